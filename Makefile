@@ -11,15 +11,22 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[dev]'
 	touch $(STAMP)
 
-.PHONY: install demo test clean
+.PHONY: install demo test clean browser
 install: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/anklec check specs/refined.ankle
 	$(BIN)/anklec run specs/refined.ankle -o out/demo
+	$(BIN)/anklec view specs/refined.ankle --protocol ER30 --results out/demo -o out/demo/model.html
 
-test: $(STAMP)
+test: $(STAMP) browser
 	$(BIN)/python -m pytest tests
+
+# The viewer test renders in Debian's chromium; install it when we can, else that test skips.
+browser:
+	@command -v chromium >/dev/null 2>&1 || { command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ] && \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) || \
+	  echo "note: chromium not installed; the viewer browser test will be skipped"; }
 
 clean:
 	rm -rf $(VENV) out
