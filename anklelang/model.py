@@ -150,6 +150,10 @@ class IOM(Frozen):
     stiffness: float
     positions: list[float]  # mm from the distal-most fiber, proximally, per fiber
     fibers: FiberSet
+    # placement inputs (world), kept so a fiber-count/skewness change can re-place the fibers
+    distal_tibia: Vec3 | None = None
+    distal_fibula: Vec3 | None = None
+    proximal: Vec3 | None = None  # unit
     span: Span | None = None
 
 
@@ -189,6 +193,8 @@ class CartilageLayer(Frozen):
     auto_thickness: bool
     gap_before: float  # min gap (mm) bone-to-bone over the region (negative = overlap)
     gap_after: float  # min residual gap once both layers are in place
+    within: float = 3.0  # mm: region = bone surface within this distance of `opposing`
+    max_thickness: float = 2.5  # mm: cap on auto thickness
     span: Span | None = None
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
