@@ -1,0 +1,373 @@
+"""All the forces of a model at a set of bone poses: fibers, contact and applied loads.
+
+`ForceModel` turns the IR into flat body-fixed arrays once, so evaluating a pose is
+a handful of vectorised numpy passes over every fiber and contact sample point.
+Both drivers use it: the static driver through `evaluate` (generalized forces,
+potential energy and its analytic Hessian), the dynamic driver through `wrenches`.
+
+Poses: ``R`` (m, 3, 3) orientations of the bones' anatomical frames and ``p``
+(m, 3) positions of their origins, world, in ``ForceModel.bones`` order.  The
+neutral pose is (Bone.frame.R, Bone.frame.origin).
+
+Generalized coordinates (the local chart used by Newton, per bone, IR DOF order):
+small translation t of the origin and rotation vector w (world axes, through the
+origin), pose -> (exp([w]) R, p + t).  Generalized force = -dE/d(t, w) = the
+resultant force (world) and the torque about the bone origin (world); the
+stiffness is the Hessian d2E/d(t, w)2 at (t, w) = 0, symmetric.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from anklelang.model import Load, Model
+from anklelang.physics.cartilage import ContactSide, PiecewiseLinearPressure, contact_point_terms
+from anklelang.physics.fiber import fiber_energy, fiber_force
+from anklelang.physics.kinematics import skew
+
+DEFAULT_SDF_SPACING = 0.5  # mm
+BONY_SAMPLE_MARGIN = 3.0  # mm: bone vertices farther than this from the other bone at neutral are not sampled
+
+
+@dataclass
+class Evaluation:
+    """Forces of one pose.  Q (m, 6) generalized forces, E energy (N*mm), H (6m, 6m) or None."""
+
+    Q: np.ndarray
+    E: float
+    H: np.ndarray | None
+    force_scale: float  # sum of |force| of every fiber, contact point and load (N): residual scale
+
+
+def _G(g: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Hessian (3x3, per row) of 1/2 g.(w x (w x r)) in w: sym(g r^T) - (g.r) I."""
+    gr = np.einsum("...i,...j->...ij", g, r)
+    return 0.5 * (gr + np.swapaxes(gr, -1, -2)) - np.einsum("...i,...i->...", g, r)[..., None, None] * np.eye(3)
+
+
+class ForceModel:
+    """Body-fixed fiber, contact and load data of a Model, evaluated at poses.
+
+    `sdf_factory(bone, body_from_mesh)` builds bone B's signed-distance field in its
+    body frame (body_from_mesh: 4x4 mesh coords -> body frame); by default
+    `anklelang.geometry.sdf.SignedDistanceGrid.build` on the transformed mesh.
+    """
+
+    def __init__(self, model: Model, *, sdf_factory=None, sdf_spacing: float = DEFAULT_SDF_SPACING,
+                 contacts: bool = True):
+        self.model = model
+        self.bones = [b.name for b in model.bones]
+        self.index = {n: i for i, n in enumerate(self.bones)}
+        self.R0 = np.array([b.frame.R for b in model.bones]).reshape(-1, 3, 3)
+        self.p0 = np.array([b.frame.origin for b in model.bones], float).reshape(-1, 3)
+        self._build_fibers()
+        self._sdf_factory = sdf_factory or _default_sdf_factory(sdf_spacing)
+        self._sdfs: dict[str, object] = {}
+        self.sides: list[ContactSide] = self._build_contacts() if contacts else []
+        self.contact_names = [c.name for c in model.contacts] if contacts else []
+        self.set_loads([])
+
+    # -- construction --------------------------------------------------------------
+    def _local(self, bone_idx: np.ndarray, x_world: np.ndarray) -> np.ndarray:
+        """Body-frame coordinates of world points (neutral pose) on the given bones."""
+        return np.einsum("nji,nj->ni", self.R0[bone_idx], x_world - self.p0[bone_idx])
+
+    def _build_fibers(self) -> None:
+        owners, bo, bi, xo, xi, L0, toe, k = [], [], [], [], [], [], [], []
+        for owner, fs in self.model.fiber_sets():
+            o, ins, rest = fs.arrays()
+            n = len(rest)
+            owners += [owner] * n
+            bo += [self.index[fs.origin_bone]] * n
+            bi += [self.index[fs.insertion_bone]] * n
+            xo.append(o), xi.append(ins), L0.append(rest)
+            toe.append(np.full(n, fs.toe)), k.append(np.full(n, fs.stiffness))
+        self.fiber_owner = np.array(owners, dtype=object)
+        self.owner_names = list(dict.fromkeys(owners))
+        self.fiber_owner_idx = np.array([self.owner_names.index(o) for o in owners], int)
+        self.fb_o = np.array(bo, int)
+        self.fb_i = np.array(bi, int)
+        cat = (lambda a: np.concatenate(a) if a else np.zeros((0, 3)))
+        self.fl_o = self._local(self.fb_o, cat(xo)) if bo else np.zeros((0, 3))
+        self.fl_i = self._local(self.fb_i, cat(xi)) if bi else np.zeros((0, 3))
+        self.f_L0 = np.concatenate(L0) if L0 else np.zeros(0)
+        self.f_toe = np.concatenate(toe) if toe else np.zeros(0)
+        self.f_k = np.concatenate(k) if k else np.zeros(0)
+        # sort by bone pair so the Hessian blocks of active fibers reduce per pair
+        m = len(self.bones)
+        pair = self.fb_o * m + self.fb_i
+        order = np.argsort(pair, kind="stable")
+        self._fiber_order = order
+        for name in ("fb_o", "fb_i", "fl_o", "fl_i", "f_L0", "f_toe", "f_k", "fiber_owner_idx"):
+            setattr(self, name, getattr(self, name)[order])
+        self.fiber_owner = self.fiber_owner[order]
+        self.f_pair = pair[order]
+
+    def sdf(self, bone: str):
+        """Bone's signed-distance field in its body frame (built once)."""
+        if bone not in self._sdfs:
+            b = self.model.bone(bone)
+            i = self.index[bone]
+            body_to_world = np.eye(4)
+            body_to_world[:3, :3], body_to_world[:3, 3] = self.R0[i], self.p0[i]
+            self._sdfs[bone] = self._sdf_factory(b, np.linalg.inv(body_to_world) @ b.T)
+        return self._sdfs[bone]
+
+    def _build_contacts(self) -> list[ContactSide]:
+        from scipy.spatial import cKDTree
+
+        sides: list[ContactSide] = []
+        for c in self.model.contacts:
+            layers = [self.model.layer(n) for n in c.layers]
+            if not layers:
+                sides += self._bony_sides(c)
+                continue
+            by_bone = {c.bone_a: [l for l in layers if l.bone == c.bone_a],
+                       c.bone_b: [l for l in layers if l.bone == c.bone_b]}
+            with_pts = [b for b, ls in by_bone.items() if any(len(l.points) for l in ls)]
+            weight = 1.0 / max(len(with_pts), 1)
+            for bone in with_pts:
+                other = c.bone_b if bone == c.bone_a else c.bone_a
+                opp = [l for l in by_bone[other] if len(l.points)]
+                if opp:
+                    opp_pts = np.concatenate([l.arrays()[0] for l in opp])
+                    opp_t = np.concatenate([l.arrays()[3] for l in opp])
+                    tree = cKDTree(opp_pts)
+                for layer in by_bone[bone]:
+                    pts, _nrm, area, thick = layer.arrays()
+                    if len(pts) == 0:
+                        continue
+                    t_b = opp_t[tree.query(pts)[1]] if opp else np.zeros(len(pts))
+                    ia = self.index[bone]
+                    law = PiecewiseLinearPressure.from_curve(self.model.material(layer.material))
+                    sides.append(ContactSide(
+                        contact=c.name, bone_a=ia, bone_b=self.index[other],
+                        local_points=self._local(np.full(len(pts), ia), pts),
+                        areas=area * weight, thickness=np.maximum(thick + t_b, 1e-6),
+                        sdf=self.sdf(other), law=law))
+        return sides
+
+    def _bony_sides(self, c) -> list[ContactSide]:
+        """Bone-on-bone penalty: vertices of each bone near the other, both ways at weight 1/2."""
+        from anklelang.geometry.meshes import load_mesh, transformed
+
+        sides = []
+        for a, b in ((c.bone_a, c.bone_b), (c.bone_b, c.bone_a)):
+            ia, ib = self.index[a], self.index[b]
+            mesh = transformed(load_mesh(self.model.bone(a).mesh_file), self.model.bone(a).T)
+            verts = np.asarray(mesh.vertices, float)
+            vert_area = np.zeros(len(verts))
+            np.add.at(vert_area, np.asarray(mesh.faces).ravel(), np.repeat(mesh.area_faces / 3.0, 3))
+            local_a = self._local(np.full(len(verts), ia), verts)
+            # neutral pose: A's points in B's body frame
+            q = (verts - self.p0[ib]) @ self.R0[ib]
+            d, _ = self.sdf(b).query(q)
+            near = d < BONY_SAMPLE_MARGIN
+            if not near.any():
+                continue
+            sides.append(ContactSide(
+                contact=c.name, bone_a=ia, bone_b=ib, local_points=local_a[near],
+                areas=0.5 * vert_area[near], thickness=np.zeros(int(near.sum())),
+                sdf=self.sdf(b), law=None, bony_stiffness=c.bony_stiffness))
+        return sides
+
+    # -- loads -----------------------------------------------------------------------
+    def set_loads(self, loads: list[Load], factors=None) -> None:
+        """Dead loads (world direction) for the next evaluations; factors scale each (ramps)."""
+        factors = np.ones(len(loads)) if factors is None else np.asarray(factors, float)
+        self.load_bone = np.array([self.index[l.bone] for l in loads], int)
+        self.load_F = np.array([f * l.force * np.asarray(l.direction, float) for l, f in zip(loads, factors)],
+                               float).reshape(-1, 3)
+        pts = np.array([l.point if l.point is not None else self.p0[self.index[l.bone]] for l in loads],
+                       float).reshape(-1, 3)
+        self.load_local = self._local(self.load_bone, pts) if len(loads) else np.zeros((0, 3))
+
+    # -- evaluation --------------------------------------------------------------------
+    def neutral(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.R0.copy(), self.p0.copy()
+
+    def fiber_lengths(self, R, p) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(world origin points, world insertion points, vector o->i, length) per fiber."""
+        xo = np.einsum("nij,nj->ni", R[self.fb_o], self.fl_o) + p[self.fb_o]
+        xi = np.einsum("nij,nj->ni", R[self.fb_i], self.fl_i) + p[self.fb_i]
+        v = xi - xo
+        return xo, xi, v, np.sqrt(np.einsum("ij,ij->i", v, v))
+
+    def evaluate(self, R, p, tangent: bool = True, loads: bool = True) -> Evaluation:
+        """Generalized forces, potential energy and (if `tangent`) the analytic Hessian."""
+        R = np.asarray(R, float)
+        p = np.asarray(p, float)
+        m = len(self.bones)
+        Q = np.zeros((m, 6))
+        H = np.zeros((6 * m, 6 * m)) if tangent else None
+        E, scale = self._fibers(R, p, Q, H)
+        for side in self.sides:
+            e, s = self._side(side, R, p, Q, H)
+            E += e
+            scale += s
+        if loads and len(self.load_F):
+            e, s = self._loads(R, p, Q, H)
+            E += e
+            scale += s
+        return Evaluation(Q, float(E), H, float(scale))
+
+    def _fibers(self, R, p, Q, H):
+        if len(self.f_L0) == 0:
+            return 0.0, 0.0
+        xo, xi, v, L = self.fiber_lengths(R, p)
+        f = fiber_force(L, self.f_L0, self.f_toe, self.f_k)
+        E = float(fiber_energy(L, self.f_L0, self.f_toe, self.f_k).sum())
+        act = np.nonzero(f > 0.0)[0]
+        if len(act) == 0:
+            return E, 0.0
+        f, L, v = f[act], L[act], v[act]
+        u = v / L[:, None]
+        bo, bi = self.fb_o[act], self.fb_i[act]
+        r_o = xo[act] - p[bo]
+        r_i = xi[act] - p[bi]
+        fu = f[:, None] * u
+        # generalized forces: the origin bone is pulled toward the insertion and back
+        _scatter_q(Q, bo, fu, np.cross(r_o, fu))
+        _scatter_q(Q, bi, -fu, -np.cross(r_i, fu))
+        if H is not None:
+            k = self.f_k[act]
+            K = k[:, None, None] * u[:, :, None] * u[:, None, :] \
+                + (f / L)[:, None, None] * (np.eye(3) - u[:, :, None] * u[:, None, :])
+            J = np.zeros((len(act), 3, 12))
+            J[:, :, 0:3] = -np.eye(3)
+            J[:, :, 3:6] = skew(r_o)
+            J[:, :, 6:9] = np.eye(3)
+            J[:, :, 9:12] = -skew(r_i)
+            B = np.einsum("nki,nkl,nlj->nij", J, K, J)
+            B[:, 3:6, 3:6] += _G(-fu, r_o)
+            B[:, 9:12, 9:12] += _G(fu, r_i)
+            _scatter_pairs(H, self.f_pair[act], bo, bi, B)
+        return E, float(f.sum())
+
+    def _side_geometry(self, side: ContactSide, R, p):
+        ia, ib = side.bone_a, side.bone_b
+        x = side.local_points @ R[ia].T + p[ia]
+        q = (x - p[ib]) @ R[ib]
+        d, g = side.sdf.query(q)
+        return x, np.asarray(d, float), np.asarray(g, float)
+
+    def _side(self, side: ContactSide, R, p, Q, H):
+        x, d, g = self._side_geometry(side, R, p)
+        delta = side.thickness - d
+        act = np.nonzero(delta > 0.0)[0]
+        if len(act) == 0:
+            return 0.0, 0.0
+        ia, ib = side.bone_a, side.bone_b
+        delta = delta[act]
+        pr, dpr, w = side.pressure(delta, side.thickness[act])
+        area = side.areas[act]
+        E = float((area * w).sum())
+        n = g[act] @ R[ib].T
+        n /= np.maximum(np.linalg.norm(n, axis=1), 1e-12)[:, None]
+        xa = x[act]
+        if H is None:
+            F = (area * pr)[:, None] * n
+            Q[ia, :3] += F.sum(0)
+            Q[ia, 3:] += np.cross(xa - p[ia], F).sum(0)
+            Q[ib, :3] -= F.sum(0)
+            Q[ib, 3:] -= np.cross(xa - p[ib], F).sum(0)
+        else:
+            q12, h12 = contact_point_terms(xa, n, xa - p[ia], xa - p[ib], area, pr, dpr)
+            q = q12.sum(0)
+            Q[ia] += q[:6]
+            Q[ib] += q[6:]
+            _add_block(H, ia, ib, h12.sum(0))
+        return E, float((area * pr).sum())
+
+    def _loads(self, R, p, Q, H):
+        b = self.load_bone
+        r = np.einsum("nij,nj->ni", R[b], self.load_local)
+        x = r + p[b]
+        F = self.load_F
+        _scatter_q(Q, b, F, np.cross(r, F))
+        if H is not None:
+            G = -_G(F, r)
+            for j, bj in enumerate(b):
+                H[6 * bj + 3:6 * bj + 6, 6 * bj + 3:6 * bj + 6] += G[j]
+        return float(-(F * x).sum()), float(np.linalg.norm(F, axis=1).sum())
+
+    # -- read-outs ---------------------------------------------------------------------
+    def wrenches(self, poses: dict[str, tuple[np.ndarray, np.ndarray]], loads: bool = False
+                 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Per bone (force (3) N, torque (3) N*mm about the bone frame origin), world components.
+
+        Fibers and contact (normal, frictionless) only unless `loads`; bones missing
+        from `poses` stay at neutral.  For the dynamic driver.
+        """
+        R, p = self.neutral()
+        for name, (Rb, pb) in poses.items():
+            R[self.index[name]], p[self.index[name]] = Rb, pb
+        ev = self.evaluate(R, p, tangent=False, loads=loads)
+        return {n: (ev.Q[i, :3].copy(), ev.Q[i, 3:].copy()) for i, n in enumerate(self.bones)}
+
+    def ligament_state(self, R, p) -> dict[str, tuple[float, float]]:
+        """Per ligament/IOM: (total fiber force N, mean fiber elongation L - L0 mm)."""
+        if len(self.f_L0) == 0:
+            return {}
+        _, _, _, L = self.fiber_lengths(R, p)
+        f = fiber_force(L, self.f_L0, self.f_toe, self.f_k)
+        n = len(self.owner_names)
+        tot = np.bincount(self.fiber_owner_idx, weights=f, minlength=n)
+        elong = np.bincount(self.fiber_owner_idx, weights=L - self.f_L0, minlength=n)
+        cnt = np.bincount(self.fiber_owner_idx, minlength=n)
+        return {o: (float(tot[j]), float(elong[j] / max(cnt[j], 1))) for j, o in enumerate(self.owner_names)}
+
+    def contact_state(self, R, p) -> dict[str, tuple[float, float]]:
+        """Per contact: (|resultant force on bone A| N, min residual gap mm, < 0 = overlap)."""
+        out = {}
+        for name in self.contact_names:
+            F = None
+            gap = np.inf
+            for side in (s for s in self.sides if s.contact == name):
+                x, d, g = self._side_geometry(side, R, p)
+                gap = min(gap, float(np.min(d - side.thickness)))
+                delta = side.thickness - d
+                act = delta > 0
+                if not act.any():
+                    F = np.zeros(3) if F is None else F
+                    continue
+                pr = side.pressure(delta[act], side.thickness[act])[0]
+                n = g[act] @ R[side.bone_b].T
+                n /= np.maximum(np.linalg.norm(n, axis=1), 1e-12)[:, None]
+                Fs = ((side.areas[act] * pr)[:, None] * n).sum(0)
+                first = self.model.contacts[self.contact_names.index(name)].bone_a
+                sign = 1.0 if self.bones[side.bone_a] == first else -1.0
+                F = sign * Fs + (0.0 if F is None else F)
+            out[name] = (float(np.linalg.norm(F)) if F is not None else 0.0, gap)
+        return out
+
+
+def _scatter_q(Q, bones, F, T):
+    np.add.at(Q[:, :3], bones, F)
+    np.add.at(Q[:, 3:], bones, T)
+
+
+def _add_block(H, a, b, blk):
+    sa, sb = slice(6 * a, 6 * a + 6), slice(6 * b, 6 * b + 6)
+    H[sa, sa] += blk[:6, :6]
+    H[sa, sb] += blk[:6, 6:]
+    H[sb, sa] += blk[6:, :6]
+    H[sb, sb] += blk[6:, 6:]
+
+
+def _scatter_pairs(H, pair, bo, bi, B):
+    """Sum the 12x12 blocks of consecutive elements sharing a bone pair (pair sorted)."""
+    starts = np.r_[0, np.nonzero(np.diff(pair))[0] + 1]
+    sums = np.add.reduceat(B, starts, axis=0)
+    for s, blk in zip(starts, sums):
+        _add_block(H, int(bo[s]), int(bi[s]), blk)
+
+
+def _default_sdf_factory(spacing: float):
+    def build(bone, body_from_mesh):
+        from anklelang.geometry.meshes import load_mesh, transformed
+        from anklelang.geometry.sdf import SignedDistanceGrid
+
+        return SignedDistanceGrid.build(transformed(load_mesh(bone.mesh_file), body_from_mesh), spacing, 4.0)
+    return build
