@@ -1,0 +1,22 @@
+"""`anklec fmt SPEC [--write]`: print a spec in canonical form (comments are dropped)."""
+from __future__ import annotations
+
+import sys
+
+
+def add_arguments(p) -> None:
+    p.add_argument("spec", help="the .ankle file")
+    p.add_argument("-w", "--write", action="store_true", help="rewrite the file in place")
+
+
+def run(args) -> int:
+    from anklelang.parser import parse_file
+    from anklelang.printer import print_spec
+
+    text = print_spec(parse_file(args.spec))
+    if args.write:
+        with open(args.spec, "w", encoding="utf-8") as fh:
+            fh.write(text)
+    else:
+        sys.stdout.write(text)
+    return 0
