@@ -1,0 +1,347 @@
+"""The static driver: quasi-static equilibrium at every load step of a protocol.
+
+For each phase and load step the prescribed motion is applied (the driven bone
+turns about the phase's axis and point by the step's angle increment, new loads
+ramp up), then the free DOFs are moved to the minimum of the potential energy
+(fibers + contact - work of the loads).  Newton with the analytic Hessian of
+`ForceModel`, in a local chart per bone (translation + rotation vector, world
+axes, re-centred every iteration), with
+
+* Levenberg-Marquardt regularisation when the tangent is not positive definite
+  (slack tension-only fibers give zero stiffness at neutral),
+* a trust cap on the step and a backtracking line search on the energy
+  (trials evaluate forces and energy only, not the tangent),
+* load-step halving when a step does not converge.
+
+Convergence: ||Q_free|| / (force scale + 1 N) <= tol, where Q_free are the
+residual generalized forces of the free DOFs (torques divided by `rot_length`
+so they are in N) and the force scale is the sum of the magnitudes of every
+fiber, contact and load force at that pose.  The final poses go through the
+dartpy World of `backends.dart.world`, and every table row is read from it.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from anklelang.model import DOF_NAMES, Model, Phase, Protocol, Rotation
+from anklelang.physics.forces import ForceModel
+from anklelang.physics.kinematics import axis_angle, relative_motion, rotvec_to_matrix
+from anklelang.results import RunResult, SimulationError
+
+
+@dataclass
+class StaticOptions:
+    tol: float = 1e-6  # relative residual
+    max_iter: int = 80  # Newton iterations per (sub)step
+    max_halvings: int = 8  # load-step halvings before giving up
+    rot_length: float = 30.0  # mm: characteristic length that makes rotations comparable to translations
+    max_step: float = 2.0  # mm (rotations: mm at rot_length) per Newton iteration
+    drift_limit: float = 40.0  # mm (or rot_length-scaled rad): a free bone beyond this has drifted away
+    step_deg: float | None = None  # override the rotate phases' step count by a step size (deg)
+    null_ratio: float = 1e-9  # eigenvalue / largest below which a direction counts as unconstrained
+
+
+class _NoConvergence(Exception):
+    def __init__(self, residual: float, bodies: tuple[str, ...], why: str):
+        super().__init__(why)
+        self.residual, self.bodies, self.why = residual, bodies, why
+
+
+class StaticSolver:
+    """Equilibrium of the free DOFs of a ForceModel (arrays R (m,3,3), p (m,3))."""
+
+    def __init__(self, fm: ForceModel, opts: StaticOptions):
+        self.fm, self.opts = fm, opts
+        m = len(fm.bones)
+        self.scale = np.tile(np.r_[np.ones(3), np.full(3, 1.0 / opts.rot_length)], m)  # dq = scale * y
+
+    def residual(self, ev, free) -> float:
+        return float(np.linalg.norm((ev.Q.ravel() * self.scale)[free]) / (ev.force_scale + 1.0))
+
+    def solve(self, R, p, free: np.ndarray):
+        """Move the DOFs `free` (flat indices into 6m) to equilibrium: (R, p, residual, iterations)."""
+        o = self.opts
+        fm = self.fm
+        ev = fm.evaluate(R, p)
+        if len(free) == 0:
+            return R, p, 0.0, 0, ev
+        S = self.scale[free]
+        mu = 0.0
+        for it in range(1, o.max_iter + 1):
+            res = self.residual(ev, free)
+            if res <= o.tol:
+                return R, p, res, it - 1, ev
+            g = -(ev.Q.ravel()[free]) * S  # energy gradient in scaled coordinates
+            Hs = ev.H[np.ix_(free, free)] * S[:, None] * S[None, :]
+            hmax = max(float(np.abs(np.diag(Hs)).max()), 1e-12)
+            accepted = False
+            for _attempt in range(12):
+                y = _regularised_newton_step(Hs, g, mu, hmax)
+                n_inf = float(np.abs(y).max())
+                if n_inf > o.max_step:
+                    y *= o.max_step / n_inf
+                slope = float(g @ y)
+                if slope >= 0:  # not a descent direction: regularise more
+                    mu = max(mu * 10.0, 1e-6 * hmax, 1e-6)
+                    continue
+                alpha = 1.0
+                for _ls in range(10):
+                    Rt, pt = _move(R, p, free, alpha * y * S)
+                    et = fm.evaluate(Rt, pt, tangent=False)
+                    roundoff = 1e-11 * (abs(ev.E) + ev.force_scale + 1.0)
+                    if et.E <= ev.E + 1e-4 * alpha * slope + roundoff:
+                        accepted = True
+                        break
+                    alpha *= 0.5
+                if accepted:
+                    break
+                mu = max(mu * 10.0, 1e-6 * hmax, 1e-6)
+            if not accepted:
+                raise _NoConvergence(res, self._bodies_of(free, g), "line search failed")
+            R, p = Rt, pt
+            mu = mu * 0.1 if alpha == 1.0 else mu
+            if mu < 1e-12 * hmax:
+                mu = 0.0
+            ev = fm.evaluate(R, p)
+        res = self.residual(ev, free)
+        if res <= o.tol:
+            return R, p, res, o.max_iter, ev
+        g = -(ev.Q.ravel()[free]) * S
+        raise _NoConvergence(res, self._bodies_of(free, g), f"no convergence in {o.max_iter} iterations")
+
+    def _bodies_of(self, free, vec) -> tuple[str, ...]:
+        """Bones carrying the largest part of a residual vector over the free DOFs."""
+        per = {}
+        for idx, v in zip(free, vec):
+            b = self.fm.bones[idx // 6]
+            per[b] = per.get(b, 0.0) + float(v) ** 2
+        if not per:
+            return ()
+        top = max(per.values())
+        return tuple(b for b, v in per.items() if v >= 0.01 * top)
+
+    def unconstrained(self, ev, free) -> list[tuple[str, str]]:
+        """(bone, direction) pairs of the tangent's (near-)null space over the free DOFs."""
+        if len(free) == 0:
+            return []
+        S = self.scale[free]
+        Hs = ev.H[np.ix_(free, free)] * S[:, None] * S[None, :]
+        w, V = np.linalg.eigh(Hs)
+        top = max(float(np.abs(w).max()), 1e-12)
+        out = []
+        for j in np.nonzero(w <= self.opts.null_ratio * top)[0]:
+            k = int(np.argmax(np.abs(V[:, j])))
+            out.append((self.fm.bones[free[k] // 6], DOF_NAMES[free[k] % 6]))
+        return out
+
+
+def _regularised_newton_step(Hs, g, mu, hmax):
+    """Solve (H + mu' I) y = -g with the smallest mu' >= mu that makes the matrix positive definite."""
+    n = len(g)
+    mu_try = max(mu, 1e-10 * hmax)
+    for _ in range(30):
+        try:
+            L = np.linalg.cholesky(Hs + mu_try * np.eye(n))
+            z = np.linalg.solve(L, -g)
+            return np.linalg.solve(L.T, z)
+        except np.linalg.LinAlgError:
+            mu_try = max(mu_try * 10.0, 1e-6 * hmax, 1e-6)
+    return -g / mu_try
+
+
+def _move(R, p, free, dq):
+    """Apply increments dq (for the flat DOF indices `free`) in the local chart."""
+    m = len(p)
+    full = np.zeros(6 * m)
+    full[free] = dq
+    full = full.reshape(m, 6)
+    R2 = R.copy()
+    for b in np.nonzero(np.abs(full[:, 3:]).sum(1))[0]:
+        R2[b] = rotvec_to_matrix(full[b, 3:]) @ R[b]
+    return R2, p + full[:, :3]
+
+
+# -- protocol driver -----------------------------------------------------------------------
+@dataclass
+class _Drive:
+    """The prescribed rotation of one phase, applied in increments."""
+
+    bone: int
+    rot: Rotation
+    R_start: np.ndarray
+    p_start: np.ndarray
+
+    def axis_point(self, R, p):
+        if self.rot.frame == "body":
+            D = R[self.bone] @ self.R_start.T
+            P_local = self.R_start.T @ (np.asarray(self.rot.point) - self.p_start)
+            return D @ np.asarray(self.rot.axis, float), R[self.bone] @ P_local + p[self.bone]
+        return np.asarray(self.rot.axis, float), np.asarray(self.rot.point, float)
+
+    def turn(self, R, p, dtheta):
+        a, P = self.axis_point(R, p)
+        Q = axis_angle(a, dtheta)
+        R, p = R.copy(), p.copy()
+        b = self.bone
+        R[b] = Q @ R[b]
+        p[b] = P + Q @ (p[b] - P)
+        return R, p
+
+
+def _free_indices(fm: ForceModel, phase: Phase) -> np.ndarray:
+    idx = []
+    for i, name in enumerate(fm.bones):
+        states = phase.dofs.get(name, ("free",) * 6)
+        idx += [6 * i + j for j, s in enumerate(states) if s == "free"]
+    return np.array(idx, int)
+
+
+def _phase_steps(phase: Phase, opts: StaticOptions) -> int:
+    if phase.kind == "rotate" and phase.rotation is not None and opts.step_deg:
+        return max(1, int(np.ceil(abs(np.rad2deg(phase.rotation.angle)) / opts.step_deg - 1e-9)))
+    if phase.kind == "hold":
+        return 1
+    return max(1, int(phase.steps))
+
+
+def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = None,
+               dart_model=None, progress=None, **options) -> RunResult:
+    """Run one protocol with the static driver; rows as in anklelang.results.
+
+    `force_model`/`dart_model` may be shared between protocols of one model (the
+    distance fields are the expensive part).  `progress(done, total)` is called
+    after every load step.  Options: the fields of StaticOptions.
+    """
+    unknown = set(options) - set(StaticOptions.__dataclass_fields__)
+    if unknown:
+        raise TypeError(f"unknown static driver option(s): {', '.join(sorted(unknown))}")
+    opts = StaticOptions(**options)
+    proto: Protocol = model.protocol(protocol)
+    fm = force_model or ForceModel(model)
+    if dart_model is None:
+        from backends.dart.world import build_world
+
+        dart_model = build_world(model, meshes=False)
+    t0 = time.perf_counter()
+    solver = StaticSolver(fm, opts)
+    result = RunResult(protocol=proto.name, driver="static")
+    R, p = fm.neutral()
+    driven = proto.driven_bone
+    rotations = [ph.rotation for ph in proto.phases if ph.rotation is not None]
+    # the moment is read about the axis of the current (else the last, else the first) rotation
+    moment_drive = _Drive(fm.index[rotations[0].bone], rotations[0], *[a[fm.index[rotations[0].bone]].copy()
+                                                                      for a in (R, p)]) if rotations else None
+    total = sum(_phase_steps(ph, opts) for ph in proto.phases)
+    done, step, input_deg = 0, 0, 0.0
+    prev_loads: list = []
+    warned: set[str] = set()
+    for phase in proto.phases:
+        free = _free_indices(fm, phase)
+        n_steps = _phase_steps(phase, opts)
+        new = [l not in prev_loads for l in phase.loads]
+        drive = None
+        if phase.rotation is not None:
+            bi = fm.index[phase.rotation.bone]
+            drive = _Drive(bi, phase.rotation, R[bi].copy(), p[bi].copy())
+            moment_drive = drive
+            driven = driven or phase.rotation.bone
+        angle = phase.rotation.angle if phase.rotation is not None else 0.0
+        for k in range(1, n_steps + 1):
+            R, p, res, iters, ev = _advance(solver, fm, phase, free, drive, new, angle, n_steps, k,
+                                            R, p, opts, proto.name, step + 1)
+            step += 1
+            if drive is not None:
+                input_deg = float(np.rad2deg(angle * k / n_steps))
+            for bone, direction in solver.unconstrained(ev, free):
+                if bone not in warned:
+                    warned.add(bone)
+                    result.notes.append(
+                        f"warning: bone {bone!r} has no stiffness along {direction} in phase "
+                        f"{phase.name!r} (step {step}); it is held only by regularisation")
+            _drift_check(fm, R, p, free, opts, proto.name, phase.name, step, res)
+            _record(result, fm, dart_model, R, p, step, input_deg, phase, res, iters,
+                    driven, moment_drive)
+            done += 1
+            if progress is not None:
+                progress(done, total)
+        prev_loads = list(phase.loads)
+    result.driver_seconds = time.perf_counter() - t0
+    return result
+
+
+def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts, proto_name, step):
+    """Solve load step k of a phase, halving the increment when a substep fails."""
+    frac_done, frac_goal = (k - 1) / n_steps, k / n_steps
+    h = frac_goal - frac_done
+    halvings = 0
+    while frac_done < frac_goal - 1e-12:
+        h = min(h, frac_goal - frac_done)
+        f_new = frac_done + h
+        factors = [f_new if is_new else 1.0 for is_new in new]
+        fm.set_loads(phase.loads, factors)
+        Rt, pt = (drive.turn(R, p, angle * h) if drive is not None else (R, p))
+        try:
+            Rt, pt, res, iters, ev = solver.solve(Rt, pt, free)
+        except _NoConvergence as exc:
+            halvings += 1
+            if halvings > opts.max_halvings:
+                raise SimulationError(f"static equilibrium not found ({exc.why}) after "
+                                      f"{opts.max_halvings} load-step halvings",
+                                      protocol=proto_name, phase=phase.name, step=step,
+                                      residual=exc.residual, bodies=exc.bodies) from None
+            h *= 0.5
+            continue
+        R, p, frac_done = Rt, pt, f_new
+    return R, p, res, iters, ev
+
+
+def _drift_check(fm, R, p, free, opts, proto, phase, step, res):
+    bones = sorted({int(i) // 6 for i in free})
+    for b in bones:
+        d = float(np.linalg.norm(p[b] - fm.p0[b]))
+        ang = float(np.arccos(np.clip((np.trace(R[b] @ fm.R0[b].T) - 1) / 2, -1, 1)))
+        if d > opts.drift_limit or ang * opts.rot_length > opts.drift_limit:
+            raise SimulationError(
+                f"bone {fm.bones[b]!r} drifted {d:.1f} mm / {np.rad2deg(ang):.0f} deg from neutral: "
+                "it is not held by ligaments or contact in some direction (unconstrained)",
+                protocol=proto, phase=phase, step=step, residual=res, bodies=(fm.bones[b],))
+
+
+def _record(result, fm, dm, R, p, step, input_deg, phase, res, iters, driven, drive):
+    """Append the rows of one converged step, reading the poses back from the DART World."""
+    ground = fm.model.ground
+    for i, name in enumerate(fm.bones):
+        dm.set_pose(name, R[i], p[i])
+    for i, name in enumerate(fm.bones):
+        if name == ground:
+            continue
+        Rw, pw = dm.pose(name)
+        yaw, pitch, roll, d = relative_motion(Rw, pw, fm.R0[i], fm.p0[i])
+        result.kinematics.append(dict(protocol=result.protocol, step=step, input_deg=input_deg, bone=name,
+                                      yaw_deg=float(np.rad2deg(yaw)), pitch_deg=float(np.rad2deg(pitch)),
+                                      roll_deg=float(np.rad2deg(roll)), dx_mm=float(d[0]),
+                                      dy_mm=float(d[1]), dz_mm=float(d[2])))
+    for name, (force, elong) in fm.ligament_state(R, p).items():
+        result.ligaments.append(dict(protocol=result.protocol, step=step, input_deg=input_deg,
+                                     ligament=name, force_N=force, elongation_mm=elong))
+    for name, (force, gap) in fm.contact_state(R, p).items():
+        result.contacts.append(dict(protocol=result.protocol, step=step, input_deg=input_deg,
+                                    contact=name, force_N=force, min_gap_mm=gap))
+    result.loads.append(dict(protocol=result.protocol, step=step, input_deg=input_deg, phase=phase.name,
+                             moment_Nm=_reaction_moment(fm, R, p, driven, drive), residual=res,
+                             iterations=iters))
+
+
+def _reaction_moment(fm, R, p, driven, drive) -> float:
+    """Moment (Nm) needed to hold the driven bone: minus the ligament/contact moment about the axis."""
+    if driven is None or drive is None:
+        return 0.0
+    b = fm.index[driven]
+    ev = fm.evaluate(R, p, tangent=False, loads=False)
+    F, tau_o = ev.Q[b, :3], ev.Q[b, 3:]
+    axis, P = drive.axis_point(R, p)
+    tau_P = tau_o + np.cross(p[b] - P, F)
+    return float(-(axis @ tau_P) / 1000.0)

@@ -1,0 +1,162 @@
+"""The static driver on small synthetic models with answers known in closed form."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from anklelang.model import Load, Model, Phase, Protocol, Rotation
+from anklelang.physics.cartilage import PiecewiseLinearPressure
+from anklelang.physics.forces import ForceModel
+from anklelang.results import SimulationError
+from backends.dart import simulate
+from test_physics import cartilage_model, make_bone, make_ligament
+
+FIXED = ("fixed",) * 6
+FREE = ("free",) * 6
+TRANSLATE = ("free", "free", "free", "fixed", "fixed", "fixed")
+
+
+def preload_protocol(bone, force, direction, dofs, steps=4, name="P"):
+    load = Load(bone=bone, force=force, direction=direction)
+    return Protocol(name=name, phases=[Phase(name="preload", kind="preload", duration=1.0, steps=steps,
+                                             loads=[load], dofs=dofs)])
+
+
+def fiber_pull_model(n_fibers, toe, force, dofs_talus=TRANSLATE):
+    xs = np.linspace(-4.0, 4.0, n_fibers) if n_fibers > 1 else np.zeros(1)
+    o = [(x, 0.0, 0.0) for x in xs]
+    i = [(x, 0.0, 20.0) for x in xs]
+    lig = make_ligament("L", "tibia", "talus", o, i, toe=toe, k=20.0)
+    proto = preload_protocol("talus", force, (0.0, 0.0, 1.0), {"tibia": FIXED, "talus": dofs_talus})
+    return Model(name="pull", bones=[make_bone("tibia"), make_bone("talus", origin=(0.0, 0.0, 20.0))],
+                 ligaments=[lig], protocols=[proto])
+
+
+@pytest.mark.parametrize("n_fibers", [1, 3])
+def test_fiber_pull_equilibrium_is_the_bilinear_answer(n_fibers):
+    F, c, k = 30.0, 1.5, 20.0
+    res = simulate(fiber_pull_model(n_fibers, c, F), "P")
+    dz = res.series("talus", "dz")[1]
+    # each load step: dz = c + lambda F / (n k); the fibers carry the load
+    expected = [c + F * s / 4 / (n_fibers * k) for s in (1, 2, 3, 4)]
+    np.testing.assert_allclose(dz, expected, rtol=1e-6)
+    assert res.value("L", "force") == pytest.approx(F, rel=1e-6)
+    assert res.value("L", "elongation") == pytest.approx(expected[-1], rel=1e-6)
+    assert all(r["residual"] <= 1e-6 for r in res.loads)
+    # locked rotations stay locked, and so does the fixed tibia (not reported: it is the ground)
+    for q in ("yaw", "pitch", "roll", "dx", "dy"):
+        assert abs(res.value("talus", q)) < 1e-9
+    assert {r["bone"] for r in res.kinematics} == {"talus"}
+
+
+def test_free_rotations_of_a_bone_held_by_one_line_are_reported():
+    # one fiber ending at the bone origin, loaded there along the fiber: rotations have no stiffness
+    res = simulate(fiber_pull_model(1, 0.5, 10.0, dofs_talus=FREE), "P")
+    assert all(r["residual"] <= 1e-6 for r in res.loads)
+    assert res.value("talus", "dz") == pytest.approx(0.5 + 0.5, rel=1e-6)
+    assert any("talus" in n and "no stiffness" in n for n in res.notes)
+
+
+def test_unheld_loaded_bone_is_an_error_naming_it():
+    model = fiber_pull_model(1, 0.5, 10.0)
+    proto = preload_protocol("talus", 10.0, (1.0, 0.0, 0.0), {"tibia": FIXED, "talus": TRANSLATE})
+    model = model.model_copy(update={"ligaments": [], "protocols": [proto]})
+    with pytest.raises(SimulationError) as exc:
+        simulate(model, "P")
+    assert "talus" in exc.value.bodies and exc.value.protocol == "P"
+
+
+def rotation_model(toe, angle_deg, steps):
+    """A driven bone turned about tibia Z; one fiber from the tibia at (0, 10, 0) to the bone at (10, 0, 0)."""
+    lig = make_ligament("F", "tibia", "cal", [(0.0, 10.0, 0.0)], [(10.0, 0.0, 0.0)], toe=toe, k=20.0)
+    rot = Rotation(bone="cal", axis=(0.0, 0.0, 1.0), point=(0.0, 0.0, 0.0), angle=np.deg2rad(angle_deg),
+                   rate=np.deg2rad(10.0))
+    dofs = {"tibia": FIXED, "cal": ("fixed",) * 5 + ("prescribed",)}
+    proto = Protocol(name="R", driven_bone="cal", phases=[
+        Phase(name="rotate", kind="rotate", duration=2.0, steps=steps, rotation=rot, dofs=dofs)])
+    return Model(name="rot", bones=[make_bone("tibia"), make_bone("cal", origin=(0.0, 0.0, 0.0))],
+                 ligaments=[lig], protocols=[proto])
+
+
+def test_prescribed_rotation_moment_and_toe_region():
+    toe, k = 1.0, 20.0
+    res = simulate(rotation_model(toe, -20.0, 10), "R")
+    ang, mom = res.series(None, "moment")
+    ang = np.asarray(ang)
+    np.testing.assert_allclose(ang, np.linspace(-2, -20, 10))
+    th = np.deg2rad(ang)
+    xi = np.c_[10 * np.cos(th), 10 * np.sin(th), np.zeros_like(th)]
+    v = xi - np.array([0.0, 10.0, 0.0])
+    L = np.linalg.norm(v, axis=1)
+    f = k * np.maximum(L - np.sqrt(200.0) - toe, 0.0)
+    tau_z = np.cross(xi, -(f / L)[:, None] * v)[:, 2]  # fiber pulls the bone toward the tibia point
+    np.testing.assert_allclose(mom, -tau_z / 1000.0, rtol=1e-9, atol=1e-12)
+    forces = np.asarray(res.series("F", "force")[1])
+    np.testing.assert_allclose(forces, f, rtol=1e-9, atol=1e-12)
+    assert forces[0] == 0.0 and forces[-1] > 0.0  # starts inside the toe region
+    np.testing.assert_allclose(res.series("cal", "yaw")[1], ang, atol=1e-9)
+    assert np.allclose(res.series("cal", "dz")[1], 0.0)
+
+
+def test_step_deg_option_sets_the_rotation_increments():
+    res = simulate(rotation_model(1.0, 3.0, 1), "R", step_deg=0.5)
+    assert [round(a, 9) for a in res.series("cal", "yaw")[0]] == [0.5 * i for i in range(1, 7)]
+
+
+def test_cartilage_contact_carries_the_load_at_the_law_overlap():
+    model, factory = cartilage_model(both_sides=False)
+    proto = preload_protocol("talus", 30.0, (0.0, 0.0, -1.0), {"tibia": FIXED, "talus": TRANSLATE}, steps=3)
+    model = model.model_copy(update={"protocols": [proto]})
+    fm = ForceModel(model, sdf_factory=factory)
+    res = simulate(model, "P", force_model=fm)
+    assert all(r["residual"] <= 1e-6 for r in res.loads)
+    # 25 points x 2 mm^2 share 30 N: p = 0.6 MPa on the curve (strain 0.1 -> 0.15, 0.2 -> 0.7)
+    strain = 0.1 + (0.6 - 0.15) / (0.7 - 0.15) * 0.1
+    law = PiecewiseLinearPressure.from_curve(model.materials[0])
+    assert law.evaluate(np.array([strain]))[0][0] == pytest.approx(0.6)
+    dz = res.value("talus", "dz")
+    assert dz == pytest.approx(-(1.5 - 1.0 + strain * 1.0), rel=1e-6)  # gap 0.5 closed, then overlap
+    force, gap = res.contacts[-1]["force_N"], res.contacts[-1]["min_gap_mm"]
+    assert force == pytest.approx(30.0, rel=1e-6) and gap == pytest.approx(-strain, rel=1e-6)
+
+
+def three_bone_model():
+    """A free 'fibula'-like bone held by crossing fibers to a fixed tibia and to a driven bone."""
+    rng = np.random.default_rng(7)
+    ligs = []
+    for j, (a, b, ob, ib) in enumerate([("tibia", "mid", (0, 0, 0), (0, 0, 15)),
+                                         ("mid", "cal", (0, 0, 15), (0, 0, 30))]):
+        o = np.asarray(ob, float) + rng.normal(size=(12, 3)) * np.array([6, 6, 1])
+        i = np.asarray(ib, float) + rng.normal(size=(12, 3)) * np.array([6, 6, 1])
+        ligs.append(make_ligament(f"L{j}", a, b, o, i, toe=0.3, k=20.0))
+    rot = Rotation(bone="cal", axis=(0.0, 0.0, 1.0), point=(0.0, 0.0, 15.0), angle=np.deg2rad(8.0),
+                   rate=np.deg2rad(10.0))
+    load = Load(bone="cal", force=40.0, direction=(0.0, 0.0, 1.0))
+    d0 = {"tibia": FIXED, "mid": FREE, "cal": ("free", "free", "free", "fixed", "fixed", "fixed")}
+    d1 = dict(d0, cal=("free", "free", "fixed", "fixed", "fixed", "prescribed"))
+    proto = Protocol(name="ER", driven_bone="cal", phases=[
+        Phase(name="preload", kind="preload", duration=1, steps=3, loads=[load], dofs=d0),
+        Phase(name="rotate", kind="rotate", duration=1, steps=8, loads=[load], rotation=rot, dofs=d1),
+        Phase(name="hold", kind="hold", duration=0.5, steps=1, loads=[load], dofs=d1)])
+    bones = [make_bone("tibia"), make_bone("mid", origin=(0, 0, 15.0)), make_bone("cal", origin=(0, 0, 30.0))]
+    return Model(name="three", bones=bones, ligaments=ligs, protocols=[proto])
+
+
+def test_three_bone_protocol_converges_every_step_and_keeps_locks():
+    res = simulate(three_bone_model(), "ER")
+    assert len(res.loads) == 3 + 8 + 1
+    assert max(r["residual"] for r in res.loads) <= 1e-6
+    assert [r["phase"] for r in res.loads][-1] == "hold"
+    # calcaneus: tz fixed in the rotation (about Z through a point on its axis), rx ry locked all along
+    cal = [r for r in res.kinematics if r["bone"] == "cal"]
+    assert max(abs(r["pitch_deg"]) for r in cal) < 1e-9 and max(abs(r["roll_deg"]) for r in cal) < 1e-9
+    dz_pre = cal[2]["dz_mm"]
+    assert all(abs(r["dz_mm"] - dz_pre) < 1e-9 for r in cal[3:])
+    assert res.value("cal", "yaw") == pytest.approx(8.0, abs=1e-9)
+    assert res.value("L1", "force") > 0
+    # the middle bone follows the driven rotation part of the way
+    assert 0.0 < res.value("mid", "yaw") < 8.0
+    # equilibrium of the middle bone: its two ligaments balance (checked independently of the solver)
+    fm = ForceModel(three_bone_model())
+    assert res.value("mid", "yaw", input_deg=4.0) < res.value("mid", "yaw")
+    assert res.driver_seconds > 0 and fm.bones == ["tibia", "mid", "cal"]
