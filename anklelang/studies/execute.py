@@ -1,0 +1,214 @@
+"""Run many evaluations on a local process pool or a Dask cluster, results as they complete.
+
+`Runner.run(tasks, on_result)` calls ``on_result(record)`` in the main process the
+moment each evaluation finishes (the caller writes it to the store right away), so
+a kill loses only what was in flight.  Tasks are submitted in chunks (a bounded
+number in flight) so 1000 samples do not sit pickled in the queue at once.
+
+Failures: an exception inside an evaluation becomes a ``failed`` record with the
+reason.  If a local worker process dies (segfault, os._exit, OOM kill) the pool
+breaks; the samples that were in flight are re-run one at a time in a fresh pool,
+and the one that kills its worker again is recorded as failed ("worker process
+died").  On Dask the scheduler itself reschedules tasks of a dead worker; a task
+that kills workers repeatedly raises KilledWorker and is recorded as failed.
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from typing import Callable, Iterable
+
+from anklelang.studies.evaluator import EvaluatorRef
+from anklelang.studies.store import SampleRecord
+
+_REFS: dict[str, EvaluatorRef] = {}
+
+
+@dataclass(frozen=True)
+class Task:
+    index: int
+    params: dict[str, float]
+    ref_key: str = ""  # which registered evaluator; "" = the runner's first
+
+
+def evaluate_task(ref: EvaluatorRef, task: Task) -> SampleRecord:
+    """Run one evaluation; any exception becomes a failed record (never raises)."""
+    t0 = time.perf_counter()
+    try:
+        responses = ref.resolve()(dict(task.params))
+        out = {str(k): float(v) for k, v in responses.items()}
+        return SampleRecord(task.index, "ok", dict(task.params), out, "", time.perf_counter() - t0)
+    except Exception as exc:  # a failed simulation is a result, not a crash of the study
+        reason = f"{type(exc).__name__}: {exc}".replace("\n", " ")
+        return SampleRecord(task.index, "failed", dict(task.params), {}, reason, time.perf_counter() - t0)
+
+
+def _pool_init(refs: dict[str, EvaluatorRef]) -> None:
+    _REFS.update(refs)
+
+
+def _pool_run(task: Task) -> SampleRecord:
+    return evaluate_task(_REFS[task.ref_key], task)
+
+
+def default_workers() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+class Runner:
+    """Evaluates tasks with `workers` local processes (0 = in this process) or on `scheduler`."""
+
+    def __init__(self, refs: EvaluatorRef | Iterable[EvaluatorRef], *, workers: int | None = None,
+                 scheduler: str | None = None, progress: bool = False, description: str = "samples"):
+        refs = [refs] if isinstance(refs, EvaluatorRef) else list(refs)
+        self.refs = {r.key: r for r in refs}
+        self.default_key = refs[0].key
+        self.workers = default_workers() if workers is None else int(workers)
+        self.scheduler = scheduler
+        self.progress = progress
+        self.description = description
+        self._pool: ProcessPoolExecutor | None = None
+        self._client = None
+        self._scattered: dict = {}
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def __enter__(self) -> "Runner":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+
+    def _new_pool(self, workers: int) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                   initializer=_pool_init, initargs=(self.refs,))
+
+    # -- running ---------------------------------------------------------------------------
+    def map(self, params_list: list[dict[str, float]], ref: EvaluatorRef | None = None) -> list[SampleRecord]:
+        """Evaluate a batch; records in the order of `params_list`."""
+        key = (ref or self.refs[self.default_key]).key
+        if key not in self.refs:
+            raise KeyError("evaluator not registered with this Runner")
+        out: dict[int, SampleRecord] = {}
+        self.run([Task(i, p, key) for i, p in enumerate(params_list)], lambda r: out.__setitem__(r.index, r))
+        return [out[i] for i in range(len(params_list))]
+
+    def run(self, tasks: list[Task], on_result: Callable[[SampleRecord], None]) -> None:
+        tasks = [t if t.ref_key else Task(t.index, t.params, self.default_key) for t in tasks]
+        if not tasks:
+            return
+        with _progress(self.progress, self.description, len(tasks)) as advance:
+            def done(rec: SampleRecord) -> None:
+                on_result(rec)
+                advance()
+
+            if self.scheduler:
+                self._run_dask(tasks, done)
+            elif self.workers <= 0:
+                for t in tasks:
+                    done(evaluate_task(self.refs[t.ref_key], t))
+            else:
+                self._run_local(tasks, done)
+
+    def _run_local(self, tasks: list[Task], done: Callable[[SampleRecord], None]) -> None:
+        in_flight_max = max(2, 2 * self.workers)
+        queue = list(reversed(tasks))
+        suspects: list[Task] = []
+        while queue:
+            if self._pool is None:
+                self._pool = self._new_pool(self.workers)
+            pending = {}
+            try:
+                while queue or pending:
+                    while queue and len(pending) < in_flight_max:
+                        t = queue.pop()
+                        pending[self._pool.submit(_pool_run, t)] = t
+                    finished, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        rec = fut.result()  # raises BrokenProcessPool if its worker died
+                        pending.pop(fut)
+                        done(rec)
+            except BrokenProcessPool:
+                for fut, t in pending.items():
+                    if fut.done() and not fut.cancelled() and fut.exception() is None:
+                        done(fut.result())
+                    else:
+                        suspects.append(t)
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = None
+            # re-run the in-flight samples of a broken pool alone, to find the one that kills workers
+            while suspects:
+                t = suspects.pop(0)
+                with self._new_pool(1) as solo:
+                    try:
+                        done(solo.submit(_pool_run, t).result())
+                    except BrokenProcessPool:
+                        done(SampleRecord(t.index, "failed", dict(t.params), {},
+                                          "worker process died while evaluating this sample "
+                                          "(crash, os._exit or out of memory)"))
+
+    def _run_dask(self, tasks: list[Task], done: Callable[[SampleRecord], None]) -> None:
+        from distributed import Client, as_completed
+
+        if self._client is None:
+            self._client = Client(self.scheduler, timeout="30s")
+            self._scattered = {k: self._client.scatter(r, broadcast=True, hash=False)
+                               for k, r in self.refs.items()}
+        client = self._client
+        n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+        in_flight_max = max(4, 4 * n_workers)
+        queue = list(reversed(tasks))
+        by_future = {}
+
+        def submit(t: Task):
+            fut = client.submit(evaluate_task, self._scattered[t.ref_key], t, pure=False)
+            by_future[fut.key] = t
+            return fut
+
+        first = [submit(queue.pop()) for _ in range(min(in_flight_max, len(queue)))]
+        ac = as_completed(first)
+        for fut in ac:
+            t = by_future.pop(fut.key)
+            try:
+                done(fut.result())
+            except Exception as exc:  # KilledWorker and friends: the sample could not be run
+                done(SampleRecord(t.index, "failed", dict(t.params), {},
+                                  f"{type(exc).__name__}: {exc}".replace("\n", " ")))
+            fut.release()
+            if queue:
+                ac.add(submit(queue.pop()))
+
+
+class _progress:
+    """A rich progress bar with ETA (no-op when disabled)."""
+
+    def __init__(self, enabled: bool, description: str, total: int):
+        self.enabled, self.description, self.total = enabled, description, total
+        self._bar = None
+
+    def __enter__(self):
+        if not self.enabled:
+            return lambda: None
+        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                                   TimeElapsedColumn, TimeRemainingColumn)
+
+        self._bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                             TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
+        self._bar.__enter__()
+        task = self._bar.add_task(self.description, total=self.total)
+        return lambda: self._bar.advance(task)
+
+    def __exit__(self, *exc):
+        if self._bar is not None:
+            self._bar.__exit__(*exc)

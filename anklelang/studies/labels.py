@@ -1,0 +1,18 @@
+"""Short labels for design-variable paths, as the thesis writes them: c(ATiF), n(PTaF)."""
+from __future__ import annotations
+
+_KIND = {"toe": "c", "fibers": "n", "skewness": "skew", "stiffness": "k", "first_spacing": "d1"}
+
+
+def label(path: str) -> str:
+    parts = path.split(".")
+    if len(parts) == 3 and parts[2] in _KIND:
+        return f"{_KIND[parts[2]]}({parts[1]})"
+    return path
+
+
+def fmt(x: float) -> str:
+    """Fixed float formatting for tables (identical text for identical numbers)."""
+    if x != x:
+        return "nan"
+    return f"{x:.10g}"

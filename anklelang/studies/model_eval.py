@@ -1,0 +1,46 @@
+"""The real evaluator: set design variables on the compiled model, simulate, read responses.
+
+Built once per worker process from the model's JSON (the IR, so a worker never
+needs the spec files or the compiler), then reused for every sample.
+"""
+from __future__ import annotations
+
+from anklelang.studies.responses import ResponseKey
+
+
+def model_evaluator(model_json: str, responses: list[str], protocols: list[str] | None = None,
+                    driver: str = "static"):
+    """evaluate(params) -> {response: value}; a protocol runs once per sample for all its responses."""
+    from anklelang.model import Model
+
+    model = Model.model_validate_json(model_json)
+    keys = [ResponseKey.parse(r) for r in responses]
+    default = protocols[0] if protocols else None
+    for k in keys:
+        if k.protocol is None and default is None:
+            raise ValueError(f"response {k.text()!r} names no protocol and the study has none")
+    needed = sorted({k.protocol or default for k in keys})
+
+    def evaluate(params: dict[str, float]) -> dict[str, float]:
+        from backends.dart import simulate
+
+        m = model.with_params(params) if params else model
+        runs = {p: simulate(m, p, driver=driver) for p in needed}
+        out = {}
+        for text, k in zip(responses, keys):
+            res = runs[k.protocol or default]
+            if k.quantity == "moment":
+                out[text] = _peak_moment(res) if k.input_deg is None else res.value(k.bone, "moment", k.input_deg)
+            else:
+                out[text] = res.value(k.bone, k.quantity, k.input_deg)
+        return out
+
+    return evaluate
+
+
+def _peak_moment(res) -> float:
+    """Largest |gross moment| over the run, with its sign (the thesis's peak moment)."""
+    vals = [r["moment_Nm"] for r in res.loads]
+    if not vals:
+        raise KeyError(f"protocol {res.protocol!r} reported no moments")
+    return float(max(vals, key=abs))

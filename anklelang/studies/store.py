@@ -1,0 +1,145 @@
+"""A durable, append-only store of finished samples (one JSON line each, fsync'ed).
+
+A study of 1000 simulations must survive a killed process or machine: each sample
+is written and flushed to disk the moment it finishes, so at most the samples in
+flight are lost.  The first line identifies the study (a hash of its definition,
+seed and sample count); ``--resume`` refuses a store written for anything else.
+A line cut short by a kill is detected and dropped when the store is reopened.
+
+Failed samples are records too (status "failed" with the reason), so a resumed
+run neither repeats them nor silently forgets them.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+class StoreMismatch(Exception):
+    """The output directory holds results of a different study (or no --resume)."""
+
+
+@dataclass
+class SampleRecord:
+    index: int
+    status: str  # "ok" | "failed"
+    params: dict[str, float]
+    responses: dict[str, float] = field(default_factory=dict)
+    reason: str = ""
+    seconds: float = 0.0
+
+    def to_json(self) -> str:
+        return json.dumps({"kind": "sample", "index": self.index, "status": self.status,
+                           "params": self.params, "responses": self.responses,
+                           "reason": self.reason, "seconds": round(self.seconds, 6)},
+                          sort_keys=True, allow_nan=True)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SampleRecord":
+        return cls(int(d["index"]), str(d["status"]), dict(d["params"]), dict(d.get("responses", {})),
+                   str(d.get("reason", "")), float(d.get("seconds", 0.0)))
+
+
+def definition_hash(definition: Any) -> str:
+    """sha256 of a JSON-able description of the study (definition + seed + N + model)."""
+    text = json.dumps(definition, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+class ResultStore:
+    """``DIR/samples.jsonl``: a header line, then one line per finished sample."""
+
+    FILE = "samples.jsonl"
+
+    def __init__(self, directory: Path, study_hash: str, header: dict | None = None, *,
+                 resume: bool = False):
+        self.directory = Path(directory)
+        self.path = self.directory / self.FILE
+        self.study_hash = study_hash
+        self.records: dict[int, SampleRecord] = {}
+        self.directory.mkdir(parents=True, exist_ok=True)
+        if self.path.exists() and self.path.stat().st_size > 0:
+            if not resume:
+                raise StoreMismatch(f"{self.path} already holds study results; pass --resume to "
+                                    "continue them or choose another output directory")
+            self._load()
+        else:
+            self._write_line(json.dumps({"kind": "header", "study_hash": study_hash,
+                                         **(header or {})}, sort_keys=True))
+        self._fh = open(self.path, "a", encoding="utf-8")
+
+    # -- reading -------------------------------------------------------------------------
+    def _load(self) -> None:
+        with open(self.path, "rb") as fh:
+            data = fh.read()
+        good_end = data.rfind(b"\n") + 1
+        if good_end < len(data):  # a line cut short by a kill: drop it
+            with open(self.path, "r+b") as fh:
+                fh.truncate(good_end)
+                os.fsync(fh.fileno())
+            data = data[:good_end]
+        lines = data.decode("utf-8").splitlines()
+        try:
+            header = json.loads(lines[0])
+        except (IndexError, json.JSONDecodeError):
+            raise StoreMismatch(f"{self.path}:1: not a study store (unreadable header)") from None
+        if header.get("study_hash") != self.study_hash:
+            raise StoreMismatch(
+                f"{self.path} was written for a different study definition, seed or sample count "
+                f"(hash {str(header.get('study_hash'))[:12]} vs {self.study_hash[:12]}); "
+                "resume with the same settings or use another output directory")
+        for lineno, line in enumerate(lines[1:], start=2):
+            try:
+                d = json.loads(line)
+            except json.JSONDecodeError:
+                raise StoreMismatch(f"{self.path}:{lineno}: corrupt record") from None
+            if d.get("kind") == "sample" and int(d["index"]) not in self.records:
+                self.records[int(d["index"])] = SampleRecord.from_dict(d)
+
+    # -- writing -------------------------------------------------------------------------
+    def _write_line(self, line: str) -> None:
+        with open(self.path, "a", encoding="utf-8") as fh:
+            fh.write(line + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    def add(self, record: SampleRecord) -> None:
+        """Append and fsync one finished sample (a duplicate index is ignored)."""
+        if record.index in self.records:
+            return
+        self._fh.write(record.to_json() + "\n")
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self.records[record.index] = record
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+
+    def __enter__(self) -> "ResultStore":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- queries -------------------------------------------------------------------------
+    def done(self) -> set[int]:
+        return set(self.records)
+
+    def sorted_records(self) -> list[SampleRecord]:
+        return [self.records[i] for i in sorted(self.records)]
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    """Write JSON via a temporary file + fsync + rename, so readers never see half a file."""
+    path = Path(path)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        json.dump(obj, fh, sort_keys=True, indent=1)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
