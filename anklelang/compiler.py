@@ -75,7 +75,8 @@ def _check_spec(spec: A.Spec, *, geometry: bool = True) -> tuple[Model | None, l
     if geometry and not sink.has_errors:
         digest = hashlib.sha256("\0".join(texts).encode()).hexdigest()
         model = lower(res, sink, source_file=spec.file, source_hash=digest)
-    return model, sink.items, sources
+    diags = sorted(sink.items, key=lambda d: (d.file != spec.file, d.file, d.line, d.col))
+    return model, diags, sources
 
 
 def check_text(text: str, path: str = "<spec>", *, geometry: bool = True) -> tuple[Model | None, list[Diagnostic]]:

@@ -72,6 +72,8 @@ def expand_path(res, path: str) -> list[str]:
                         "paths start with ligament, iom, cartilage, contact, bone or protocol")
     table = getattr(res, _TABLES[kind])
     if kind == "iom" and len(parts) == 2:
+        if not table:
+            raise PathError(f"'{path}': the model has no iom block")
         if len(table) != 1:
             raise PathError(f"'{path}' is ambiguous: the model has {len(table)} IOMs",
                             "name it: iom.NAME." + parts[1])

@@ -14,6 +14,11 @@ from anklelang import ast as A
 from anklelang import units as U
 
 
+# words that may follow a value inside an attribute (never mistaken for a unit)
+VALUE_KEYWORDS = frozenset({"design", "direction", "at", "about", "through", "angle", "rate", "frame",
+                            "relative", "landmark", "auto", "of"})
+
+
 class Bad(Exception):
     """A problem in one attribute; caught by the resolver and turned into a Diagnostic."""
 
@@ -131,10 +136,22 @@ class Terms:
             return t
         return None
 
+    def _unknown_unit_check(self, dim: U.Dim) -> None:
+        """A word where a unit belongs that is neither a unit nor a keyword: say 'unknown unit'."""
+        from anklelang.errors import did_you_mean
+
+        t = self.peek()
+        if dim != U.DIMENSIONLESS and isinstance(t, A.Word) and t.text not in VALUE_KEYWORDS:
+            raise Bad(f"unknown unit '{t.text}'", t.span,
+                      did_you_mean(t.text, U.UNIT_NAMES) or f"expected a {U.dim_name(dim)} unit such as "
+                      f"'{U.DIM_EXAMPLE.get(dim, 'mm')}'")
+
     def quantity(self, dim: U.Dim, what: str | None = None) -> tuple[float, A.Span]:
         """NUMBER [UNIT] converted to IR units; a missing or wrong unit is an error."""
         n = self.number(what or f"a {U.dim_name(dim)}")
         u = self._unit_word()
+        if u is None:
+            self._unknown_unit_check(dim)
         return _convert(n.value, u, dim, n.span), n.span
 
     def integer(self, what: str = "an integer") -> tuple[int, A.Span]:
@@ -166,6 +183,8 @@ class Terms:
 
     def _group_values(self, g: A.Group, dim: U.Dim, count: int | None, what: str) -> list[float]:
         trailing = self._unit_word()
+        if trailing is None and not any(len(el) > 1 for el in g.elements):
+            self._unknown_unit_check(dim)
         if count is not None and len(g.elements) != count:
             raise Bad(f"expected {what} with {count} components, got {len(g.elements)}", g.span)
         if not g.elements and count is None:
