@@ -194,7 +194,7 @@ def cartilage_model(both_sides=True, thickness=1.0):
                   materials=[mat], cartilage=layers,
                   contacts=[Contact(name="tc", bone_a="talus", bone_b="tibia", layers=[l.name for l in layers])])
     sdfs = {"tibia": PlaneSDF((0, 0, 1), 0.0), "talus": PlaneSDF((0, 0, -1), 8.5)}  # talus surface at world z = 1.5
-    return model, (lambda bone, mesh: sdfs[bone.name])
+    return model, (lambda bone, body_from_mesh, **_: sdfs[bone.name])
 
 
 def test_cartilage_contact_force_pressure_and_energy():

@@ -28,6 +28,8 @@ from anklelang.physics.kinematics import skew
 
 DEFAULT_SDF_SPACING = 0.5  # mm
 BONY_SAMPLE_MARGIN = 3.0  # mm: bone vertices farther than this from the other bone at neutral are not sampled
+REACH = 12.0  # mm: how far contact samples may move relative to the other bone (distance-field region)
+SDF_MIN_MARGIN = 4.0  # mm
 
 
 @dataclass
@@ -49,9 +51,12 @@ def _G(g: np.ndarray, r: np.ndarray) -> np.ndarray:
 class ForceModel:
     """Body-fixed fiber, contact and load data of a Model, evaluated at poses.
 
-    `sdf_factory(bone, body_from_mesh)` builds bone B's signed-distance field in its
-    body frame (body_from_mesh: 4x4 mesh coords -> body frame); by default
+    `sdf_factory(bone, body_from_mesh, region=(lo, hi), margin=m)` builds bone B's
+    signed-distance field in its body frame (body_from_mesh: 4x4, mesh coords ->
+    body frame; region: the box the samples can reach); by default
     `anklelang.geometry.sdf.SignedDistanceGrid.build` on the transformed mesh.
+    Its `query(points) -> (d, grad)` must return the exact gradient of d (the
+    force is area * p * grad d, consistent with the energy), not a normalised one.
     """
 
     def __init__(self, model: Model, *, sdf_factory=None, sdf_spacing: float = DEFAULT_SDF_SPACING,
@@ -105,71 +110,78 @@ class ForceModel:
         self.f_pair = pair[order]
 
     def sdf(self, bone: str):
-        """Bone's signed-distance field in its body frame (built once)."""
-        if bone not in self._sdfs:
-            b = self.model.bone(bone)
-            i = self.index[bone]
-            body_to_world = np.eye(4)
-            body_to_world[:3, :3], body_to_world[:3, 3] = self.R0[i], self.p0[i]
-            self._sdfs[bone] = self._sdf_factory(b, np.linalg.inv(body_to_world) @ b.T)
+        """Bone's signed-distance field in its body frame (built by _build_contacts)."""
         return self._sdfs[bone]
 
+    def _body_from_mesh(self, bone: str) -> np.ndarray:
+        i = self.index[bone]
+        body_to_world = np.eye(4)
+        body_to_world[:3, :3], body_to_world[:3, 3] = self.R0[i], self.p0[i]
+        return np.linalg.inv(body_to_world) @ self.model.bone(bone).T
+
     def _build_contacts(self) -> list[ContactSide]:
+        """Sample sets of every contact, then one distance field per tested bone.
+
+        Each field covers only the region its sample points can reach (their
+        neutral bounding box in B's frame + REACH mm), and its margin exceeds the
+        thickest layer, so clamped far values never read as overlap.
+        """
+        from anklelang.geometry.meshes import load_mesh, transformed
         from scipy.spatial import cKDTree
 
-        sides: list[ContactSide] = []
+        specs = []  # (contact, A, B, world points (n,3), areas, T, law, bony_k)
         for c in self.model.contacts:
             layers = [self.model.layer(n) for n in c.layers]
             if not layers:
-                sides += self._bony_sides(c)
+                for a, b in ((c.bone_a, c.bone_b), (c.bone_b, c.bone_a)):
+                    mesh = transformed(load_mesh(self.model.bone(a).mesh_file), self.model.bone(a).T)
+                    verts = np.asarray(mesh.vertices, float)
+                    vert_area = np.zeros(len(verts))
+                    np.add.at(vert_area, np.asarray(mesh.faces).ravel(), np.repeat(mesh.area_faces / 3.0, 3))
+                    specs.append((c.name, a, b, verts, 0.5 * vert_area, np.zeros(len(verts)), None,
+                                  c.bony_stiffness))
                 continue
-            by_bone = {c.bone_a: [l for l in layers if l.bone == c.bone_a],
-                       c.bone_b: [l for l in layers if l.bone == c.bone_b]}
-            with_pts = [b for b, ls in by_bone.items() if any(len(l.points) for l in ls)]
+            by_bone = {c.bone_a: [l for l in layers if l.bone == c.bone_a and len(l.points)],
+                       c.bone_b: [l for l in layers if l.bone == c.bone_b and len(l.points)]}
+            with_pts = [b for b, ls in by_bone.items() if ls]
             weight = 1.0 / max(len(with_pts), 1)
             for bone in with_pts:
                 other = c.bone_b if bone == c.bone_a else c.bone_a
-                opp = [l for l in by_bone[other] if len(l.points)]
+                opp = by_bone[other]
                 if opp:
-                    opp_pts = np.concatenate([l.arrays()[0] for l in opp])
+                    tree = cKDTree(np.concatenate([l.arrays()[0] for l in opp]))
                     opp_t = np.concatenate([l.arrays()[3] for l in opp])
-                    tree = cKDTree(opp_pts)
                 for layer in by_bone[bone]:
                     pts, _nrm, area, thick = layer.arrays()
-                    if len(pts) == 0:
-                        continue
                     t_b = opp_t[tree.query(pts)[1]] if opp else np.zeros(len(pts))
-                    ia = self.index[bone]
                     law = PiecewiseLinearPressure.from_curve(self.model.material(layer.material))
-                    sides.append(ContactSide(
-                        contact=c.name, bone_a=ia, bone_b=self.index[other],
-                        local_points=self._local(np.full(len(pts), ia), pts),
-                        areas=area * weight, thickness=np.maximum(thick + t_b, 1e-6),
-                        sdf=self.sdf(other), law=law))
-        return sides
-
-    def _bony_sides(self, c) -> list[ContactSide]:
-        """Bone-on-bone penalty: vertices of each bone near the other, both ways at weight 1/2."""
-        from anklelang.geometry.meshes import load_mesh, transformed
-
+                    specs.append((c.name, bone, other, pts, area * weight, np.maximum(thick + t_b, 1e-6),
+                                  law, 0.0))
+        # one field per tested bone, over the union of the regions its samples can reach
+        need: dict[str, list] = {}
+        for _c, _a, b, pts, _ar, T, _law, _k in specs:
+            ib = self.index[b]
+            q = (pts - self.p0[ib]) @ self.R0[ib]
+            need.setdefault(b, []).append((q.min(0), q.max(0), float(T.max()) if len(T) else 0.0))
+        for b, boxes in need.items():
+            lo = np.min([bx[0] for bx in boxes], axis=0) - REACH
+            hi = np.max([bx[1] for bx in boxes], axis=0) + REACH
+            margin = max(SDF_MIN_MARGIN, max(bx[2] for bx in boxes) + 2.0)
+            self._sdfs[b] = self._sdf_factory(self.model.bone(b), self._body_from_mesh(b),
+                                              region=(lo, hi), margin=margin)
         sides = []
-        for a, b in ((c.bone_a, c.bone_b), (c.bone_b, c.bone_a)):
+        for name, a, b, pts, area, T, law, k in specs:
             ia, ib = self.index[a], self.index[b]
-            mesh = transformed(load_mesh(self.model.bone(a).mesh_file), self.model.bone(a).T)
-            verts = np.asarray(mesh.vertices, float)
-            vert_area = np.zeros(len(verts))
-            np.add.at(vert_area, np.asarray(mesh.faces).ravel(), np.repeat(mesh.area_faces / 3.0, 3))
-            local_a = self._local(np.full(len(verts), ia), verts)
-            # neutral pose: A's points in B's body frame
-            q = (verts - self.p0[ib]) @ self.R0[ib]
-            d, _ = self.sdf(b).query(q)
-            near = d < BONY_SAMPLE_MARGIN
-            if not near.any():
-                continue
-            sides.append(ContactSide(
-                contact=c.name, bone_a=ia, bone_b=ib, local_points=local_a[near],
-                areas=0.5 * vert_area[near], thickness=np.zeros(int(near.sum())),
-                sdf=self.sdf(b), law=None, bony_stiffness=c.bony_stiffness))
+            if law is None:  # bony: keep the vertices near the other bone at neutral
+                d, _ = self._sdfs[b].query((pts - self.p0[ib]) @ self.R0[ib])
+                near = d < BONY_SAMPLE_MARGIN
+                if not near.any():
+                    continue
+                pts, area, T = pts[near], area[near], T[near]
+            sides.append(ContactSide(contact=name, bone_a=ia, bone_b=ib,
+                                     local_points=self._local(np.full(len(pts), ia), pts),
+                                     areas=area, thickness=T, sdf=self._sdfs[b], law=law,
+                                     bony_stiffness=k))
         return sides
 
     # -- loads -----------------------------------------------------------------------
@@ -263,8 +275,7 @@ class ForceModel:
         pr, dpr, w = side.pressure(delta, side.thickness[act])
         area = side.areas[act]
         E = float((area * w).sum())
-        n = g[act] @ R[ib].T
-        n /= np.maximum(np.linalg.norm(n, axis=1), 1e-12)[:, None]
+        n = g[act] @ R[ib].T  # grad d in world (unit for an exact distance field)
         xa = x[act]
         if H is None:
             F = (area * pr)[:, None] * n
@@ -334,7 +345,6 @@ class ForceModel:
                     continue
                 pr = side.pressure(delta[act], side.thickness[act])[0]
                 n = g[act] @ R[side.bone_b].T
-                n /= np.maximum(np.linalg.norm(n, axis=1), 1e-12)[:, None]
                 Fs = ((side.areas[act] * pr)[:, None] * n).sum(0)
                 first = self.model.contacts[self.contact_names.index(name)].bone_a
                 sign = 1.0 if self.bones[side.bone_a] == first else -1.0
@@ -365,9 +375,10 @@ def _scatter_pairs(H, pair, bo, bi, B):
 
 
 def _default_sdf_factory(spacing: float):
-    def build(bone, body_from_mesh):
+    def build(bone, body_from_mesh, region=None, margin=SDF_MIN_MARGIN):
         from anklelang.geometry.meshes import load_mesh, transformed
         from anklelang.geometry.sdf import SignedDistanceGrid
 
-        return SignedDistanceGrid.build(transformed(load_mesh(bone.mesh_file), body_from_mesh), spacing, 4.0)
+        mesh = transformed(load_mesh(bone.mesh_file), body_from_mesh)
+        return SignedDistanceGrid.build(mesh, spacing, margin, region=region)
     return build
