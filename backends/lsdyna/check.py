@@ -1,0 +1,342 @@
+"""Check an LS-DYNA keyword deck: strict PyDyna parse, round trip, and reference checks.
+
+PyDyna alone is lenient (unparsable cards are kept as raw text, unknown
+keywords only reach an import summary, no cross-references are checked), so
+this module parses strictly, fails on any summary entry or warning, and adds
+the checks a solver would otherwise fail on at run time: IDs unique per ID
+space, every referenced part/material/section/node/curve/set/vector present,
+element type matching its part's section, motion and rigid loads on
+*MAT_RIGID parts, positive shell thickness and solid volumes, plain 80-column
+ASCII, and write -> re-read -> write giving identical text.
+"""
+from __future__ import annotations
+
+import warnings
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from backends.lsdyna.cartilage_mesh import hexa_volume
+
+MAX_COLUMNS = 80
+OPTION_SUFFIXES = ("_ID", "_TITLE")
+
+
+@dataclass(frozen=True)
+class Problem:
+    keyword: str
+    line: int
+    message: str
+
+    def render(self, path: str = "") -> str:
+        where = f"{path}:{self.line}" if path else f"line {self.line}"
+        return f"{where}: {self.keyword}: {self.message}"
+
+
+@dataclass
+class Block:
+    keyword: str  # as written, e.g. *CONTACT_AUTOMATIC_SURFACE_TO_SURFACE_ID
+    line: int  # 1-based line of the keyword
+
+    @property
+    def base(self) -> str:
+        """The keyword without the _ID/_TITLE options."""
+        name = self.keyword.split()[0]
+        for suffix in OPTION_SUFFIXES:
+            if name.endswith(suffix):
+                return name[: -len(suffix)]
+        return name
+
+
+def parse_blocks(text: str) -> list[Block]:
+    """Keyword blocks with their line numbers, in file order (*KEYWORD/*TITLE/*END excluded)."""
+    out = []
+    for i, line in enumerate(text.splitlines(), start=1):
+        if line.startswith("*"):
+            name = line.strip().upper()
+            if name.split()[0] in ("*KEYWORD", "*TITLE", "*END"):
+                if name.startswith("*END"):
+                    break
+                continue
+            out.append(Block(name, i))
+    return out
+
+
+def check_deck(path) -> list[Problem]:
+    """Every problem found in the deck at `path` (empty list = the deck passes)."""
+    text = Path(path).read_bytes().decode("utf-8", errors="replace")
+    problems = _text_problems(text)
+    blocks = parse_blocks(text)
+    deck, load_problems = _strict_load(text, blocks)
+    problems += load_problems
+    if deck is None:
+        return problems
+    problems += _validate(deck)
+    problems += _round_trip(deck)
+    keywords = [k for k in deck.keywords if not isinstance(k, str)]
+    if len(keywords) != len(blocks):
+        problems.append(Problem("*KEYWORD", 1, f"parsed {len(keywords)} keywords from {len(blocks)} blocks"))
+        return problems
+    problems += ReferenceChecker(list(zip(blocks, keywords))).run()
+    return sorted(problems, key=lambda p: p.line)
+
+
+def _text_problems(text: str) -> list[Problem]:
+    out, keyword = [], "(header)"
+    for i, line in enumerate(text.splitlines(), start=1):
+        if line.startswith("*"):
+            keyword = line.split()[0] if line.split() else line
+        if "\t" in line:
+            out.append(Problem(keyword, i, "tab character (fixed-column fields need spaces)"))
+        if any(ord(ch) > 127 for ch in line):
+            out.append(Problem(keyword, i, "non-ASCII character"))
+        if len(line) > MAX_COLUMNS:
+            out.append(Problem(keyword, i, f"line is {len(line)} columns (max {MAX_COLUMNS})"))
+    if not any(line.startswith("*KEYWORD") for line in text.splitlines()):
+        out.append(Problem("*KEYWORD", 1, "deck has no *KEYWORD line"))
+    return out
+
+
+def _strict_load(text: str, blocks: list[Block]):
+    from ansys.dyna.core import Deck
+    from ansys.dyna.core.lib.import_handler import ImportContext
+
+    deck = Deck()
+    context = ImportContext(strict=True)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            result = deck.loads(text, context=context)
+        except Exception as exc:  # PyDyna raises plain exceptions in strict mode
+            line = context.line_number or 1
+            keyword = next((b.keyword for b in blocks if b.line == line), "?")
+            return None, [Problem(keyword, line, f"strict parse failed: {type(exc).__name__}: {exc}")]
+    problems = []
+    for entry in result.get_summary().splitlines():
+        name = entry.replace("Failed to process:", "").strip()
+        line = next((b.line for b in blocks if b.keyword == name.upper()), 1)
+        problems.append(Problem(name, line, "keyword not understood by PyDyna (unknown or malformed)"))
+    for message in list(result.warnings) + [str(w.message) for w in caught]:
+        problems.append(Problem("*KEYWORD", 1, f"parser warning: {message}"))
+    return deck, problems
+
+
+def _validate(deck) -> list[Problem]:
+    result = deck.validate()
+    out = [Problem("*KEYWORD", 1, f"PyDyna validate(): {e}") for e in getattr(result, "errors", [])]
+    return out
+
+
+def _round_trip(deck) -> list[Problem]:
+    from ansys.dyna.core import Deck
+    from ansys.dyna.core.lib.import_handler import ImportContext
+
+    first = deck.write()
+    again = Deck()
+    try:
+        again.loads(first, context=ImportContext(strict=True))
+    except Exception as exc:
+        return [Problem("*KEYWORD", 1, f"PyDyna's own output does not re-read: {exc}")]
+    second = again.write()
+    if first == second:
+        return []
+    a, b = first.splitlines(), second.splitlines()
+    k = next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
+    return [Problem("*KEYWORD", 1, f"write -> re-read -> write differs at output line {k + 1}")]
+
+
+class ReferenceChecker:
+    """Cross-reference checks over (block, parsed keyword) pairs."""
+
+    def __init__(self, pairs):
+        self.pairs = pairs
+        self.problems: list[Problem] = []
+        self.nodes: dict[int, np.ndarray] = {}
+        self.parts: dict[int, tuple[int, int, Block]] = {}  # pid -> secid, mid, block
+        self.sections: dict[int, str] = {}  # secid -> SHELL | SOLID | DISCRETE
+        self.materials: dict[int, str] = {}  # mid -> keyword
+        self.curves: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.sets: dict[str, dict[int, Block]] = defaultdict(dict)
+        self.vectors: set[int] = set()
+        self.ids: dict[str, dict[int, int]] = defaultdict(dict)
+
+    def run(self) -> list[Problem]:
+        for block, kw in self.pairs:
+            self._collect(block, kw)
+        for block, kw in self.pairs:
+            self._references(block, kw)
+        return self.problems
+
+    # -- pass 1: definitions ----------------------------------------------
+    def _define(self, space: str, ident, block: Block) -> bool:
+        ident = int(ident)
+        if ident <= 0:
+            self._bad(block, f"{space} ID {ident} must be positive")
+            return False
+        if ident in self.ids[space]:
+            self._bad(block, f"duplicate {space} ID {ident} (first defined at line {self.ids[space][ident]})")
+            return False
+        self.ids[space][ident] = block.line
+        return True
+
+    def _collect(self, block: Block, kw) -> None:
+        base = block.base
+        if base == "*NODE":
+            df = kw.nodes
+            for nid, x, y, z in zip(df["nid"], df["x"], df["y"], df["z"]):
+                if self._define("node", nid, block):
+                    self.nodes[int(nid)] = np.array([x, y, z], float)
+        elif base in ("*PART", "*PART_INERTIA"):
+            rows = (zip(kw.parts["pid"], kw.parts["secid"], kw.parts["mid"]) if base == "*PART"
+                    else [(kw.pid, kw.secid, kw.mid)])
+            for pid, secid, mid in rows:
+                if self._define("part", pid, block):
+                    self.parts[int(pid)] = (_int(secid), _int(mid), block)
+        elif base.startswith("*SECTION_"):
+            if self._define("section", kw.secid, block):
+                self.sections[int(kw.secid)] = base.split("_", 1)[1]
+            if base == "*SECTION_SHELL":
+                for t in ("t1", "t2", "t3", "t4"):
+                    if not (getattr(kw, t) or 0) > 0:
+                        self._bad(block, f"shell thickness {t.upper()} = {getattr(kw, t)} must be positive")
+        elif base.startswith("*MAT_"):
+            if self._define("material", kw.mid, block):
+                self.materials[int(kw.mid)] = base
+        elif base == "*DEFINE_CURVE":
+            if self._define("curve", kw.lcid, block):
+                x = np.asarray(kw.curves["a1"], float)
+                y = np.asarray(kw.curves["o1"], float)
+                self.curves[int(kw.lcid)] = (x, y)
+                if len(x) < 2 or np.any(np.diff(x) <= 0):
+                    self._bad(block, f"curve {kw.lcid} needs >= 2 points with increasing abscissa")
+        elif base == "*DEFINE_VECTOR":
+            if self._define("vector", kw.vid, block):
+                self.vectors.add(int(kw.vid))
+        elif base.startswith("*SET_"):
+            kind = base[len("*SET_"):].replace("_LIST", "")
+            if self._define(f"{kind.lower()} set", kw.sid, block):
+                self.sets[kind][int(kw.sid)] = block
+        elif base.startswith("*ELEMENT_"):
+            space = "element " + base[len("*ELEMENT_"):].lower()
+            for eid in kw.elements["eid"]:
+                self._define(space, eid, block)
+        elif base.startswith("*CONTACT_") and kw.is_option_active("ID"):
+            self._define("contact", kw.cid, block)
+        elif base == "*BOUNDARY_PRESCRIBED_MOTION_RIGID" and kw.is_option_active("ID"):
+            self._define("prescribed motion", kw.id, block)
+
+    # -- pass 2: references -------------------------------------------------
+    def _references(self, block: Block, kw) -> None:
+        base = block.base
+        if base in ("*PART", "*PART_INERTIA"):
+            rows = kw.parts["pid"] if base == "*PART" else [kw.pid]
+            for pid in rows:
+                secid, mid, _ = self.parts.get(int(pid), (0, 0, None))
+                if secid not in self.sections:
+                    self._bad(block, f"part {pid}: section {secid} is not defined")
+                if mid not in self.materials:
+                    self._bad(block, f"part {pid}: material {mid} is not defined")
+        elif base.startswith("*ELEMENT_"):
+            self._elements(block, kw, base[len("*ELEMENT_"):])
+        elif base == "*MAT_LOW_DENSITY_FOAM":
+            self._curve(block, kw.lcid, f"foam {kw.mid} stress-strain")
+        elif base in ("*MAT_SPRING_NONLINEAR_ELASTIC", "*MAT_S04"):
+            if self._curve(block, kw.lcd, f"spring {kw.mid} force-deflection"):
+                x, y = self.curves[int(kw.lcd)]
+                if not (x[0] < 0 and np.isclose(np.interp(0.0, x, y), 0.0)):
+                    self._bad(block, f"spring curve {kw.lcd} must start in compression and pass through (0, 0)")
+        elif base == "*LOAD_RIGID_BODY":
+            self._rigid(block, kw.pid, "rigid-body load")
+            self._curve(block, kw.lcid, "rigid-body load")
+        elif base == "*BOUNDARY_PRESCRIBED_MOTION_RIGID":
+            self._rigid(block, kw.pid, "prescribed motion")
+            self._curve(block, kw.lcid, "prescribed motion")
+            if int(kw.dof or 0) in (4, 8, -4) and _int(kw.vid) not in self.vectors:
+                self._bad(block, f"DOF {kw.dof} needs vector {kw.vid}, which is not defined")
+        elif base == "*CONSTRAINED_EXTRA_NODES_SET":
+            self._rigid(block, kw.pid, "extra nodes")
+            if _int(kw.nsid) not in self.sets["NODE"]:
+                self._bad(block, f"node set {kw.nsid} is not defined")
+        elif base.startswith("*SET_NODE"):
+            self._nodes_exist(block, [int(n) for n in kw.nodes.data if n == n and n], f"node set {kw.sid}")
+        elif base == "*SET_SEGMENT":
+            df = kw.segments
+            ids = [int(n) for col in ("n1", "n2", "n3", "n4") for n in df[col] if n == n and n]
+            self._nodes_exist(block, ids, f"segment set {kw.sid}")
+        elif base == "*SET_PART":
+            for pid in kw.parts.data:
+                if pid == pid and pid and int(pid) not in self.parts:
+                    self._bad(block, f"part set {kw.sid}: part {int(pid)} is not defined")
+        elif base.startswith("*CONTACT_"):
+            for side in ("a", "b"):
+                self._surface(block, getattr(kw, f"surf{side}"), getattr(kw, f"surf{side}typ"), side.upper())
+            for name in ("fs", "fd"):
+                if not 0 <= float(getattr(kw, name) or 0) <= 1:
+                    self._bad(block, f"friction {name.upper()} = {getattr(kw, name)} out of [0, 1]")
+
+    def _elements(self, block, kw, kind):
+        df = kw.elements
+        cols = {"SHELL": ["n1", "n2", "n3", "n4"], "SOLID": [f"n{i}" for i in range(1, 9)],
+                "DISCRETE": ["n1", "n2"]}.get(kind)
+        if cols is None:
+            self._bad(block, f"element type {kind} is not checked by this tool")
+            return
+        want = {"SHELL": "SHELL", "SOLID": "SOLID", "DISCRETE": "DISCRETE"}[kind]
+        nodes = df[cols].to_numpy()
+        for eid, pid, row in zip(df["eid"], df["pid"], nodes):
+            part = self.parts.get(int(pid))
+            if part is None:
+                self._bad(block, f"element {eid}: part {pid} is not defined")
+            elif self.sections.get(part[0], want) != want:
+                self._bad(block, f"element {eid}: part {pid} has a {self.sections[part[0]]} section, "
+                                 f"not {want}")
+            missing = [int(n) for n in row if n == n and n and int(n) not in self.nodes]
+            if missing:
+                self._bad(block, f"element {eid}: node(s) {missing[:3]} are not defined")
+                continue
+            if kind == "SOLID":
+                vol = hexa_volume(np.array([self.nodes[int(n)] for n in row]))
+                if not vol > 0:
+                    self._bad(block, f"element {eid}: volume {vol:.3g} mm^3 is not positive")
+            elif kind == "DISCRETE" and int(row[0]) == int(row[1]):
+                self._bad(block, f"element {eid}: both ends on node {int(row[0])}")
+
+    def _curve(self, block, lcid, what) -> bool:
+        if _int(lcid) not in self.curves:
+            self._bad(block, f"{what} curve {lcid} is not defined")
+            return False
+        return True
+
+    def _rigid(self, block, pid, what):
+        part = self.parts.get(_int(pid))
+        if part is None:
+            self._bad(block, f"{what} on part {pid}, which is not defined")
+        elif self.materials.get(part[1]) != "*MAT_RIGID":
+            self._bad(block, f"{what} on part {pid}, whose material {part[1]} is not *MAT_RIGID")
+
+    def _surface(self, block, ident, typ, side):
+        ident, typ = _int(ident), _int(typ)
+        table = {0: ("segment set", self.sets["SEGMENT"]), 2: ("part set", self.sets["PART"]),
+                 3: ("part", self.parts), 4: ("node set", self.sets["NODE"])}
+        if typ not in table:
+            return
+        what, defined = table[typ]
+        if ident not in defined:
+            self._bad(block, f"contact surface {side}: {what} {ident} is not defined")
+
+    def _nodes_exist(self, block, node_ids, what):
+        missing = [n for n in node_ids if n not in self.nodes]
+        if missing:
+            self._bad(block, f"{what}: node(s) {missing[:3]} are not defined")
+
+    def _bad(self, block: Block, message: str):
+        self.problems.append(Problem(block.keyword, block.line, message))
+
+
+def _int(value) -> int:
+    try:
+        return int(value)
+    except (TypeError, ValueError):
+        return 0
