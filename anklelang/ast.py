@@ -28,7 +28,7 @@ class Number:
 
     @property
     def is_int(self) -> bool:
-        return self.value == int(self.value) and "." not in self.text and "e" not in self.text.lower()
+        return self.text.lstrip("+-").isdigit()
 
 
 @dataclass(frozen=True)

@@ -56,8 +56,8 @@ def parse_text(text: str, path: str = "<spec>") -> A.Spec:
         tree = _lark().parse(text)
     except UnexpectedInput as exc:
         raise SpecError([_syntax_diag(exc, text, path)], {path: text.splitlines()}) from None
-    spec = A.Spec(file=path, items=_body(tree.children[0], path) if tree.children else [], text=text)
-    return spec
+    body = next((c for c in tree.children if isinstance(c, Tree)), None)
+    return A.Spec(file=path, items=_body(body, path) if body is not None else [], text=text)
 
 
 def parse_file(path: str | os.PathLike) -> A.Spec:

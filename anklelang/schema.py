@@ -6,6 +6,7 @@ exact offending term, so each diagnostic has a precise line:col.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -127,6 +128,8 @@ class Terms:
         t = self.next(what)
         if not isinstance(t, A.Number):
             raise Bad(f"expected {what}, got {describe(t)}", t.span)
+        if not math.isfinite(t.value) or abs(t.value) > 1e15:
+            raise Bad(f"number {t.text} is out of range", t.span)
         return t
 
     def _unit_word(self) -> A.Word | None:

@@ -1,0 +1,139 @@
+"""IR content of a compiled spec: frames, fibers on the surfaces, protocols, parameters."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from anklelang.compiler import compile_file, compile_text
+from anklelang.geometry.meshes import load_mesh, transformed
+from anklelang.geometry.sites import project_points
+
+ROOT = Path(__file__).resolve().parents[1]
+FIX = ROOT / "tests" / "fixtures"
+
+
+@pytest.fixture(scope="module")
+def model():
+    return compile_file(FIX / "mini.ankle")
+
+
+def world_mesh(model, name):
+    b = model.bone(name)
+    return transformed(load_mesh(b.mesh_file), b.T)
+
+
+def test_world_is_the_tibia_frame(model):
+    tib = model.bone("tibia")
+    assert model.ground == "tibia"
+    assert np.allclose(tib.frame.origin, 0) and np.allclose(tib.frame.R, np.eye(3))
+    T = tib.T
+    assert np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-9) and np.linalg.det(T[:3, :3]) > 0
+    # +Z distal: the talus is distal to the plafond origin, the tibia shaft proximal
+    talus_c = np.asarray(model.bone("talus").landmarks["centroid"])
+    assert talus_c[2] > 5.0
+    assert np.asarray(tib.landmarks["centroid"])[2] < -20.0
+    # +Y toward the medial malleolus apex; the fibula is lateral (-Y)
+    apex = np.asarray(tib.landmarks["medial_malleolus_apex"])
+    assert apex[1] > 10.0 and abs(apex[0]) < 1e-6
+    assert np.asarray(model.bone("fibula").landmarks["lateral_malleolus"])[1] < -20.0
+    # mesh +X (BodyParts3D medial) maps mostly onto world +Y
+    assert (T[:3, :3] @ np.array([1.0, 0, 0]))[1] > 0.8
+
+
+def test_offset_is_applied_in_the_tibia_frame(model):
+    calc, tal = model.bone("calcaneus"), model.bone("talus")
+    assert np.allclose(calc.offset, (0, 0, 1.15))
+    assert np.allclose(calc.T[:3, 3] - tal.T[:3, 3], (0, 0, 1.15))
+    assert np.allclose(calc.T[:3, :3], tal.T[:3, :3])
+
+
+def test_mass_properties_in_world(model):
+    tal = model.bone("talus")
+    assert tal.density == pytest.approx(1.9e-9)
+    assert tal.mass == pytest.approx(30290 * 1.9e-9, rel=0.01)  # volume from meshes/SOURCE.md
+    assert np.allclose(tal.com, tal.landmarks["centroid"], atol=0.5)
+    I = np.asarray(tal.inertia)
+    assert np.allclose(I, I.T) and np.all(np.linalg.eigvalsh(I) > 0)
+
+
+def test_fibers_count_and_on_surfaces(model):
+    lig = model.ligament("ATiF")
+    assert lig.n_fibers == lig.fibers.n == 8
+    o, i, rest = lig.fibers.arrays()
+    for pts, bone in ((o, "tibia"), (i, "fibula")):
+        _, dist, _ = project_points(world_mesh(model, bone), pts)
+        assert dist.max() < 0.1
+    assert np.allclose(rest, np.linalg.norm(i - o, axis=1))
+    assert lig.l0 == pytest.approx(rest.mean())
+    assert (lig.toe, lig.stiffness, lig.fibers.toe) == (1.3, 20.0, 1.3)
+    # the site spreads 15 mm along the surface
+    assert 12.0 < np.linalg.norm(o[-1] - o[0]) < 16.0
+
+
+def test_sites_are_on_the_surface_and_tangent(model):
+    for s in model.sites:
+        _, dist, normals = project_points(world_mesh(model, s.bone), np.asarray([s.center]))
+        assert dist[0] < 1e-6
+        assert abs(np.dot(s.direction, normals[0])) < 1e-6 and np.linalg.norm(s.direction) == pytest.approx(1)
+
+
+def test_protocol_states_loads_and_rotation(model):
+    p = model.protocol("ER30")
+    pre, rot, hold = p.phases
+    assert [ph.kind for ph in p.phases] == ["preload", "rotate", "hold"]
+    assert pre.dofs["tibia"] == ("fixed",) * 6
+    assert pre.dofs["calcaneus"] == ("free", "free", "free", "fixed", "fixed", "fixed")
+    assert pre.dofs["talus"] == ("free",) * 6
+    assert rot.dofs["calcaneus"] == ("free", "free", "free", "fixed", "fixed", "prescribed")
+    assert hold.dofs == rot.dofs  # inherited
+    assert [ld.force for ld in rot.loads] == [136.1] and hold.loads == rot.loads  # loads persist
+    r = rot.rotation
+    assert r.angle == pytest.approx(np.radians(30)) and r.rate == pytest.approx(np.radians(10))
+    assert rot.duration == pytest.approx(3.0) and rot.steps == 60 and hold.duration == 0.5
+    assert np.allclose(r.point, model.bone("talus").landmarks["centroid"])
+    assert p.driven_bone == "calcaneus"
+
+
+def test_parameters_and_study_variables(model):
+    p = model.parameters
+    assert p["ligament.ATiF.toe"] == 1.3 and p["ligament.ATiF.fibers"] == 8
+    assert p["contact.talocrural.friction"] == 0.05 and p["protocol.ER30.preload.force"] == 136.1
+    vs = {v.path: v for v in model.study("sens").variables}
+    assert (vs["ligament.ATiF.toe"].lower, vs["ligament.ATiF.toe"].upper) == (0.0, 8.3)
+    assert vs["ligament.ATiF.fibers"].integer and vs["ligament.ATiF.fibers"].upper == 16
+    assert (vs["contact.talocrural.friction"].lower, vs["contact.talocrural.friction"].upper) == (0.0, 0.2)
+    st = model.study("sens")
+    assert st.options == {"samples": 20, "seed": 1} and st.responses == ["talus.yaw", "calcaneus.pitch"]
+
+
+def test_relative_bounds_scale_with_l0():
+    text = (FIX / "mini.ankle").read_text().replace(
+        "vary all ligaments.toe, ", "vary all ligaments.toe relative [0, 0.2], ")
+    m = compile_text(text, str(FIX / "rel.ankle"))
+    v = m.study("sens").variables[0]
+    assert v.lower == 0 and v.upper == pytest.approx(0.2 * m.ligament("ATiF").l0)
+
+
+def test_with_params_updates_and_respreads(model):
+    m2 = model.with_params({"ligament.ATiF.toe": 2.5, "contact.talocrural.friction": 0.1})
+    assert m2.ligament("ATiF").toe == 2.5 and m2.ligament("ATiF").fibers.toe == 2.5
+    assert m2.contacts[0].friction == 0.1 and model.ligament("ATiF").toe == 1.3
+    m3 = model.with_params({"ligament.ATiF.fibers": 12})
+    lig = m3.ligament("ATiF")
+    assert lig.n_fibers == lig.fibers.n == 12 and m3.parameters["ligament.ATiF.fibers"] == 12
+    o, i, _ = lig.fibers.arrays()
+    _, dist, _ = project_points(world_mesh(model, "tibia"), o)
+    assert dist.max() < 0.1
+    m4 = model.with_params({"protocol.ER30.preload.force": 50.0})
+    assert all(ld.force == 50.0 for ph in m4.protocol("ER30").phases for ld in ph.loads)
+    with pytest.raises(KeyError, match="ligament.ATIF.toe"):
+        model.with_params({"ligament.ATIF.toe": 1.0})
+    with pytest.raises(ValueError):
+        model.with_params({"ligament.ATiF.fibers": 2.5})
+
+
+def test_model_json_round_trip(model):
+    from anklelang.model import Model
+
+    again = Model.model_validate_json(model.to_json())
+    assert again == model

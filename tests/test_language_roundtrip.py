@@ -1,0 +1,61 @@
+"""Printer round trip: compile(print(parse(x))) == compile(x) for every shipped spec."""
+import json
+from pathlib import Path
+
+import pytest
+
+from anklelang.compiler import compile_file, compile_text
+from anklelang.parser import parse_file, parse_text
+from anklelang.printer import append_block, format_text, print_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+SPECS = sorted((ROOT / "specs").glob("*.ankle")) + [ROOT / "tests" / "fixtures" / "mini.ankle"]
+
+
+def _ir(model) -> dict:
+    d = json.loads(model.to_json())
+    d.pop("source_hash")
+
+    def strip(x):
+        if isinstance(x, dict):
+            return {k: strip(v) for k, v in x.items() if k != "span"}
+        if isinstance(x, list):
+            return [strip(v) for v in x]
+        return x
+    return strip(d)
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=lambda p: p.name)
+def test_print_then_compile_is_identical(spec):
+    text = print_spec(parse_file(spec))
+    assert _ir(compile_text(text, str(spec))) == _ir(compile_file(spec))
+
+
+def test_printer_is_idempotent_and_canonical():
+    text = (ROOT / "docs" / "syntax_contract.ankle").read_text()
+    once = format_text(text)
+    assert format_text(once) == once
+    assert "#" not in once
+    assert "  offset (0, 0, 1.15) mm\n" in once
+    assert "  between talus, tibia\n" in once
+    assert "  case ER -> ER21\n" in once
+
+
+def test_printed_ast_equals_parsed_ast_modulo_spans():
+    text = (ROOT / "docs" / "syntax_contract.ankle").read_text()
+    a = parse_text(text)
+    b = parse_text(print_spec(a))
+    assert print_spec(a) == print_spec(b)
+    assert len(a.items) == len(b.items)
+
+
+def test_append_block_keeps_text_and_adds_a_block():
+    base = (ROOT / "tests" / "fixtures" / "mini.ankle").read_text()
+    block = "ligament ATiF2 {\n  origin ATiF_tib\n  insertion ATiF_fib\n  fibers 3\n  toe 0.5 mm design [0 mm, 2 mm]\n}"
+    new = append_block(base, block)
+    assert new.startswith(base)
+    m = compile_text(new, str(ROOT / "tests" / "fixtures" / "x.ankle"))
+    assert m.ligament("ATiF2").n_fibers == 3
+    from anklelang.errors import SpecError
+    with pytest.raises(SpecError):
+        append_block(base, "ligament X {\n  origin (\n}")
