@@ -13,6 +13,7 @@ import hashlib
 import importlib
 import json
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Callable
 
 Evaluate = Callable[[dict[str, float]], dict[str, float]]
@@ -25,7 +26,7 @@ class EvaluatorRef:
     target: str  # "package.module:factory"
     kwargs: dict[str, Any] = field(default_factory=dict)
 
-    @property
+    @cached_property
     def key(self) -> str:
         """Identity of the evaluator (part of a study's hash and the per-process cache key)."""
         text = json.dumps({"target": self.target, "kwargs": self.kwargs}, sort_keys=True, default=str)

@@ -55,16 +55,19 @@ TWIN_BONES = ("fibula", "talus", "navicular")
 TWIN_QUANTITIES = ("yaw", "pitch", "roll", "dx", "dy", "dz")
 
 
-def toe_twin(variables: list[str], cases: list[str], seed: int = 0, slack: dict[str, list[str]] | None = None,
-             stretch: float = 3.0, fibers: int = 20):
+def toe_twin(variables: list[str], cases: list[str], responses: list[str] | None = None, seed: int = 0,
+             slack: dict[str, list[str]] | None = None, stretch: float = 3.0, fibers: int = 20):
     """A cheap stand-in for the ankle: bone motions driven by bilinear ligaments.
 
     Ligament j is stretched by `stretch`*u_cj mm in case c; its toe region x_j takes up
     part of that stretch, so the response depends on min(x_j, stretch_cj) and goes flat
     once the ligament is slack (x_j beyond the stretch).  `slack={case: [variables]}` makes
     variables slack in those cases (stretch 0), i.e. not identifiable from them.
-    Keys: "CASE/bone.quantity" and "CASE/LIGAMENT.force".
+    Keys: "CASE/bone.quantity" and "CASE/LIGAMENT.force" (the case plays the protocol);
+    `responses` selects keys by [CASE/]BONE.QUANTITY, any "@deg" suffix is ignored.
     """
+    from anklelang.studies.responses import ResponseKey
+
     rng = np.random.default_rng(seed)
     n_r = len(TWIN_BONES) * len(TWIN_QUANTITIES)
     slack = slack or {}
@@ -94,6 +97,12 @@ def toe_twin(variables: list[str], cases: list[str], seed: int = 0, slack: dict[
             for j, v in enumerate(variables):
                 lig = v.split(".")[1] if v.count(".") >= 2 else v
                 out[f"{c}/{lig}.force"] = float(20.0 * fibers * max(0.0, s[j] - x[j]))
-        return out
+        if responses is None:
+            return out
+        picked = {}
+        for r in responses:
+            k = ResponseKey.parse(r)
+            picked[r] = out[f"{k.protocol or cases[0]}/{k.bone}.{k.quantity}"]
+        return picked
 
     return evaluate

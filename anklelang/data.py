@@ -1,0 +1,125 @@
+"""Experimental recordings as tidy CSV rows (one measured value per row).
+
+Columns: case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit
+  case             the loading case (e.g. ER, IR, EV, DF, EV+ER), mapped to a protocol by a `data` block
+  input_angle_deg  the input (calcaneus) rotation at which the value was measured
+  bone             fibula | talus | navicular | calcaneus ... (for `moment`: the driven bone)
+  quantity         yaw | pitch | roll (deg), dx | dy | dz (mm), moment (Nm), force (N)
+  value            the specimen's value
+  sd               standard deviation (may be empty)
+  lower, upper     the experimental range (may be empty; then value -+ sd, or the value itself)
+  unit             deg | mm | Nm | N (must match the quantity)
+A malformed row is reported with the file and line, never as a traceback.
+"""
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+COLUMNS = ("case", "input_angle_deg", "bone", "quantity", "value", "sd", "lower", "upper", "unit")
+UNITS = {"yaw": "deg", "pitch": "deg", "roll": "deg", "dx": "mm", "dy": "mm", "dz": "mm",
+         "moment": "Nm", "force": "N"}
+
+
+class RecordingError(ValueError):
+    """A malformed recordings file; the message names the file and line."""
+
+
+@dataclass(frozen=True)
+class Record:
+    case: str
+    input_angle_deg: float
+    bone: str
+    quantity: str
+    value: float
+    sd: float | None
+    lower: float
+    upper: float
+    unit: str
+    line: int = 0
+
+    @property
+    def response(self) -> str:
+        return f"{self.bone}.{self.quantity}"
+
+    def deviation(self, model_value: float) -> float:
+        """Distance of a model value from the experimental range (0 inside it)."""
+        if model_value < self.lower:
+            return self.lower - model_value
+        if model_value > self.upper:
+            return model_value - self.upper
+        return 0.0
+
+
+def load_recordings(path: str | Path) -> list[Record]:
+    path = Path(path)
+    try:
+        fh = open(path, newline="", encoding="utf-8")
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot read recordings ({exc.strerror})") from None
+    with fh:
+        header = None
+        records: list[Record] = []
+        for lineno, line in _skip_comments(fh):
+            row = next(csv.reader([line]))
+            if header is None:
+                header = [h.strip() for h in row]
+                missing = [c for c in COLUMNS if c not in header and c != "sd"]
+                if missing:
+                    raise RecordingError(f"{path}:{lineno}: header lacks column(s) {', '.join(missing)}; "
+                                         f"expected {','.join(COLUMNS)}")
+                continue
+            if len(row) != len(header):
+                raise RecordingError(f"{path}:{lineno}: {len(row)} fields, the header has {len(header)}")
+            records.append(_record(dict(zip(header, (c.strip() for c in row))), path, lineno))
+    if header is None:
+        raise RecordingError(f"{path}: empty recordings file (expected a header {','.join(COLUMNS)})")
+    return records
+
+
+def _skip_comments(fh):
+    for lineno, line in enumerate(fh, start=1):
+        if line.strip() and not line.lstrip().startswith("#"):
+            yield lineno, line
+
+
+def _number(d: dict, col: str, path, lineno, required: bool) -> float | None:
+    text = d.get(col, "")
+    if text == "":
+        if required:
+            raise RecordingError(f"{path}:{lineno}: column {col!r} is empty")
+        return None
+    try:
+        x = float(text)
+    except ValueError:
+        raise RecordingError(f"{path}:{lineno}: column {col!r}: {text!r} is not a number") from None
+    if not math.isfinite(x):
+        raise RecordingError(f"{path}:{lineno}: column {col!r}: {text!r} is not finite")
+    return x
+
+
+def _record(d: dict, path, lineno: int) -> Record:
+    for col in ("case", "bone", "quantity", "unit"):
+        if not d.get(col):
+            raise RecordingError(f"{path}:{lineno}: column {col!r} is empty")
+    q = d["quantity"]
+    if q not in UNITS:
+        raise RecordingError(f"{path}:{lineno}: unknown quantity {q!r} (expected one of {', '.join(UNITS)})")
+    if d["unit"] != UNITS[q]:
+        raise RecordingError(f"{path}:{lineno}: {q} is measured in {UNITS[q]}, not {d['unit']!r}")
+    angle = _number(d, "input_angle_deg", path, lineno, True)
+    value = _number(d, "value", path, lineno, True)
+    sd = _number(d, "sd", path, lineno, False)
+    lower = _number(d, "lower", path, lineno, False)
+    upper = _number(d, "upper", path, lineno, False)
+    if sd is not None and sd < 0:
+        raise RecordingError(f"{path}:{lineno}: sd {sd:g} is negative")
+    if lower is None:
+        lower = value - (sd or 0.0)
+    if upper is None:
+        upper = value + (sd or 0.0)
+    if lower > upper:
+        raise RecordingError(f"{path}:{lineno}: lower {lower:g} exceeds upper {upper:g}")
+    return Record(d["case"], angle, d["bone"], q, value, sd, lower, upper, d["unit"], lineno)
