@@ -160,3 +160,94 @@ def test_three_bone_protocol_converges_every_step_and_keeps_locks():
     fm = ForceModel(three_bone_model())
     assert res.value("mid", "yaw", input_deg=4.0) < res.value("mid", "yaw")
     assert res.driver_seconds > 0 and fm.bones == ["tibia", "mid", "cal"]
+
+
+# -- a compiled spec with generated meshes, through `anklec run` --------------------------------
+TINY_SPEC = """
+model tiny {
+  title "a cylinder (ground) and a block joined by two ligaments"
+  units mm N s deg
+  side right
+}
+bone tibia { mesh "upper.stl"; frame tibia; ground }
+bone talus { mesh "lower.stl"; frame centroid }
+site s1 { bone tibia; at (8, 8, 21) mm; width 4 mm; along (1, 0, 0) }
+site s2 { bone talus; at (8, 8, 18) mm; width 4 mm; along (1, 0, 0) }
+site s3 { bone tibia; at (-8, -8, 21) mm; width 4 mm; along (1, 0, 0) }
+site s4 { bone talus; at (-8, -8, 18) mm; width 4 mm; along (1, 0, 0) }
+ligament A { group other; origin s1; insertion s2; fibers 4; toe 0.5 mm; stiffness 20 N/mm }
+ligament B { group other; origin s3; insertion s4; fibers 4; toe 0.5 mm; stiffness 20 N/mm }
+contact block { between talus, tibia }
+protocol pull {
+  phase preload {
+    fix tibia
+    free talus tx ty tz
+    fix talus rx ry rz
+    load talus 20 N direction (0, 0, 1)
+    duration 1 s
+    steps 4
+  }
+}
+protocol push {
+  phase preload {
+    fix tibia
+    free talus tz
+    fix talus tx ty rx ry rz
+    load talus 20 N direction (0, 0, -1)
+    duration 1 s
+    steps 2
+  }
+}
+"""
+
+
+@pytest.fixture()
+def tiny_spec(tmp_path, monkeypatch):
+    import trimesh
+
+    monkeypatch.setenv("ANKLELANG_CACHE", str(tmp_path / "cache"))
+    upper = trimesh.creation.cylinder(radius=12, height=60, sections=32)
+    upper.apply_translation((0, 0, 50))
+    upper.export(tmp_path / "upper.stl")
+    lower = trimesh.creation.box(extents=(20, 20, 20))
+    lower.apply_translation((0, 0, 8))
+    lower.export(tmp_path / "lower.stl")
+    spec = tmp_path / "tiny.ankle"
+    spec.write_text(TINY_SPEC)
+    return spec
+
+
+def test_anklec_run_writes_tables_summary_and_figures(tiny_spec, tmp_path):
+    import csv
+    import json
+
+    from anklelang.cli import main
+
+    out = tmp_path / "out"
+    assert main(["run", str(tiny_spec), "-o", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["driver"] == "static" and set(summary["protocols"]) == {"pull", "push"}
+    assert summary["spec_sha256"] and summary["versions"]["dartpy"].startswith("6.20")
+    pull, push = summary["protocols"]["pull"], summary["protocols"]["push"]
+    assert pull["max_residual"] <= 1e-6 and push["max_residual"] <= 1e-6
+    # pulled apart: the two ligaments carry the 20 N (fibers slightly inclined: sum of |f| >= 20)
+    total = pull["ligaments"]["A"]["force_N"] + pull["ligaments"]["B"]["force_N"]
+    assert 20.0 <= total < 22.0 and pull["kinematics"]["talus"]["dz_mm"] > 0.5
+    assert pull["contacts"]["block"]["force_N"] == 0.0
+    # pushed together: the bony contact carries the load, ligaments slack
+    assert push["contacts"]["block"]["force_N"] == pytest.approx(20.0, rel=1e-5)
+    assert push["ligaments"]["A"]["force_N"] == 0.0
+    assert push["contacts"]["block"]["min_gap_mm"] < 0.0
+    with open(out / "loads.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["protocol"] for r in rows] == ["pull"] * 4 + ["push"] * 2
+    assert (out / "fig24_ligament_forces.png").stat().st_size > 1000
+    assert (out / "kinematics.csv").read_text().startswith("protocol,step,input_deg,bone,yaw_deg")
+
+
+def test_anklec_run_unknown_protocol_is_a_clear_error(tiny_spec, tmp_path, capsys):
+    from anklelang.cli import main
+
+    assert main(["run", str(tiny_spec), "-p", "pul", "-o", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err
+    assert "no protocol 'pul'" in err and "did you mean 'pull'" in err and "Traceback" not in err

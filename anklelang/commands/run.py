@@ -1,0 +1,171 @@
+"""`anklec run SPEC`: simulate protocols with the DART backend; CSVs, summary and figures.
+
+Writes to DIR: kinematics.csv, ligaments.csv, loads.csv, contacts.csv (all
+protocols, tidy rows), summary.json (end-of-protocol values, driver, time inside
+the driver per protocol, spec hash, versions) and the thesis figures.  With
+`--compare BASELINE_SPEC` the baseline model runs the same protocols, its CSVs go
+to DIR/baseline/ and the figures overlay both models.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def add_arguments(p) -> None:
+    p.add_argument("spec", metavar="SPEC", help=".ankle model to simulate")
+    p.add_argument("--protocol", "-p", action="append", default=None, metavar="NAME",
+                   help="protocol to run (repeatable; default: every protocol of the spec)")
+    p.add_argument("--driver", choices=("static", "dynamic"), default="static",
+                   help="static equilibrium per load step (default) or explicit dynamics")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--compare", metavar="BASELINE_SPEC", help="also run this (baseline) model and overlay it")
+    p.add_argument("--step-deg", type=float, default=None, metavar="DEG",
+                   help="rotation step size (overrides the spec's rotate-phase steps)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+
+
+def _versions() -> dict:
+    import importlib.metadata as md
+
+    out = {}
+    for pkg in ("anklelang", "dartpy", "numpy"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = "unknown"
+    return out
+
+
+def _select(model, wanted, what) -> list[str]:
+    from anklelang.cli import UserError
+    from anklelang.errors import did_you_mean
+
+    names = [p.name for p in model.protocols]
+    if not names:
+        raise UserError(f"{what} {model.source_file or model.name}: the spec defines no protocol to run")
+    if not wanted:
+        return names
+    for w in wanted:
+        if w not in names:
+            hint = did_you_mean(w, names)
+            raise UserError(f"{what} has no protocol {w!r}" + (f" ({hint})" if hint else "")
+                            + f"; protocols: {', '.join(names)}")
+    return list(dict.fromkeys(wanted))
+
+
+def simulate_all(model, protocols, driver, step_deg, progress, task, label) -> dict:
+    """Run the protocols of one model, sharing its force model (distance fields)."""
+    from anklelang.physics.forces import ForceModel
+    from backends.dart import simulate
+
+    fm = ForceModel(model)
+    results = {}
+    for name in protocols:
+        opts = {"force_model": fm}
+        if step_deg:
+            opts["step_deg"] = step_deg
+        progress.update(task, description=f"{label} {name}", completed=0, total=None)
+        if driver == "static":
+            opts["progress"] = lambda done, total: progress.update(task, completed=done, total=total)
+        results[name] = simulate(model, name, driver=driver, **opts)
+        if driver != "static":
+            progress.update(task, completed=1, total=1)
+    return results
+
+
+def end_values(res) -> dict:
+    """End-of-protocol values of one RunResult (the last step)."""
+    last = res.last_step()
+    kin = {r["bone"]: {k: r[k] for k in ("yaw_deg", "pitch_deg", "roll_deg", "dx_mm", "dy_mm", "dz_mm")}
+           for r in res.kinematics if r["step"] == last}
+    lig = {r["ligament"]: {"force_N": r["force_N"], "elongation_mm": r["elongation_mm"]}
+           for r in res.ligaments if r["step"] == last}
+    con = {r["contact"]: {"force_N": r["force_N"], "min_gap_mm": r["min_gap_mm"]}
+           for r in res.contacts if r["step"] == last}
+    load = [r for r in res.loads if r["step"] == last]
+    return {"input_deg": load[0]["input_deg"] if load else None,
+            "moment_Nm": load[0]["moment_Nm"] if load else None,
+            "max_residual": max((r["residual"] for r in res.loads), default=None),
+            "kinematics": kin, "ligaments": lig, "contacts": con}
+
+
+def _summary(model, spec, driver, results, setup_seconds) -> dict:
+    return {"spec": str(Path(spec).resolve()), "model": model.name, "spec_sha256": model.source_hash,
+            "driver": driver, "versions": _versions(), "setup_seconds": setup_seconds,
+            "protocols": {n: {"driver_seconds": r.driver_seconds, "converged": r.converged,
+                              "steps": r.last_step(), "notes": r.notes,
+                              "energy_ratio_max": r.energy_ratio_max, **end_values(r)}
+                          for n, r in results.items()}}
+
+
+def _table(results, baseline, console) -> None:
+    from rich.table import Table
+
+    t = Table(title="end of protocol")
+    for col in ("model", "protocol", "talus yaw", "talus pitch", "fibula yaw", "fibula dz",
+                "ATiF (N)", "moment (Nm)", "driver s"):
+        t.add_column(col, justify="right" if col not in ("model", "protocol") else "left")
+
+    def cell(res, bone, q):
+        try:
+            return f"{res.value(bone, q):.2f}"
+        except KeyError:
+            return "-"
+    for label, runs in (("refined", results), ("baseline", baseline or {})):
+        for name, r in runs.items():
+            t.add_row(label if baseline else "", name, cell(r, "talus", "yaw"), cell(r, "talus", "pitch"),
+                      cell(r, "fibula", "yaw"), cell(r, "fibula", "dz"), cell(r, "ATiF", "force"),
+                      cell(r, None, "moment"), f"{r.driver_seconds:.2f}")
+    console.print(t)
+
+
+def run(args) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from anklelang.compiler import compile_file
+
+    console = Console(stderr=True)
+    out = Path(args.output)
+    model = compile_file(args.spec)
+    protocols = _select(model, args.protocol, f"spec {args.spec}")
+    baseline_model = compile_file(args.compare) if args.compare else None
+    base_protocols = []
+    if baseline_model is not None:
+        have = {p.name for p in baseline_model.protocols}
+        base_protocols = [p for p in protocols if p in have]
+        missing = [p for p in protocols if p not in have]
+        if missing:
+            console.print(f"[yellow]warning:[/] baseline {args.compare} lacks protocol(s) {', '.join(missing)}")
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=console, transient=True) as progress:
+        task = progress.add_task("setup", total=None)
+        t0 = time.perf_counter()
+        results = simulate_all(model, protocols, args.driver, args.step_deg, progress, task, model.name)
+        setup = time.perf_counter() - t0 - sum(r.driver_seconds for r in results.values())
+        baseline = None
+        if baseline_model is not None and base_protocols:
+            baseline = simulate_all(baseline_model, base_protocols, args.driver, args.step_deg, progress,
+                                    task, baseline_model.name)
+    for i, r in enumerate(results.values()):
+        r.write_csv(out, append=i > 0)
+    summary = _summary(model, args.spec, args.driver, results, setup)
+    if baseline:
+        for i, r in enumerate(baseline.values()):
+            r.write_csv(out / "baseline", append=i > 0)
+        summary["baseline"] = _summary(baseline_model, args.compare, args.driver, baseline, None)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    for r in list(results.values()) + list((baseline or {}).values()):
+        for note in r.notes:
+            console.print(f"[yellow]{r.protocol}:[/] {note}")
+    _table(results, baseline, console)
+    if not args.no_figures:
+        from anklelang.figures import write_figures
+
+        paths = write_figures(out, results, baseline)
+        console.print(f"{len(paths)} figure(s) in {out}")
+    print(f"results written to {out}", file=sys.stdout)
+    return 0

@@ -1,0 +1,198 @@
+"""The thesis's result figures from RunResults (matplotlib, Agg backend, PNG files).
+
+Each function takes {protocol: RunResult} for the refined model and optionally for
+the baseline, and writes one PNG; `write_figures` writes every figure the given
+protocols support and returns the paths.  Numbers refer to the thesis figures.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from anklelang.results import RunResult  # noqa: E402
+
+REFINED_STYLE = dict(lw=1.8)  # colours follow the protocol; the baseline is dashed
+BASELINE_STYLE = dict(lw=1.3, ls="--")
+
+
+def last_rotation_steps(result: RunResult) -> set[int]:
+    """Steps of the last phase in which the input angle changes, plus the step just before it.
+
+    For a combined protocol (e.g. DF20 then ER30) this is the final rotation, so
+    curves are drawn against that rotation's angle only.
+    """
+    rows = sorted(result.loads, key=lambda r: r["step"])
+    if not rows:
+        return {r["step"] for r in result.kinematics}
+    phases: list[str] = []
+    for r in rows:
+        if not phases or phases[-1] != r["phase"]:
+            phases.append(r["phase"])
+    moving = [ph for ph in phases
+              if len({round(r["input_deg"], 9) for r in rows if r["phase"] == ph}) > 1]
+    if not moving:
+        return {r["step"] for r in rows}
+    last = moving[-1]
+    steps = [r["step"] for r in rows if r["phase"] == last]
+    first = min(steps)
+    before = [r["step"] for r in rows if r["step"] < first]
+    after = [r["step"] for r in rows if r["step"] > max(steps)]
+    return set(steps) | ({max(before)} if before else set()) | set(after)
+
+
+def curve(result: RunResult, name, quantity) -> tuple[list[float], list[float]]:
+    """(input_deg, value) over the last rotation of the protocol."""
+    keep = last_rotation_steps(result)
+    if quantity == "moment":
+        rows = [r for r in result.loads if r["step"] in keep]
+        col = "moment_Nm"
+    elif quantity in ("force", "elongation"):
+        rows = [r for r in result.ligaments if r["ligament"] == name and r["step"] in keep]
+        col = "force_N" if quantity == "force" else "elongation_mm"
+    else:
+        rows = [r for r in result.kinematics if r["bone"] == name and r["step"] in keep]
+        col = f"{quantity}_deg" if quantity in ("yaw", "pitch", "roll") else f"{quantity}_mm"
+    rows = sorted(rows, key=lambda r: r["step"])
+    return [r["input_deg"] for r in rows], [r[col] for r in rows]
+
+
+def _pairs(refined, baseline):
+    out = [("refined", refined, REFINED_STYLE)]
+    if baseline:
+        out.append(("baseline", baseline, BASELINE_STYLE))
+    return out
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def moment_figure(out: Path, refined: dict, baseline: dict | None = None) -> Path:
+    """Fig. 21: reaction moment about the driven axis vs the input rotation."""
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for label, runs, style in _pairs(refined, baseline):
+        for k, (proto, res) in enumerate(runs.items()):
+            x, y = curve(res, None, "moment")
+            ax.plot(x, y, label=f"{label} {proto}", color=f"C{k}", **style)
+    ax.set_xlabel("calcaneus rotation (deg)")
+    ax.set_ylabel("moment (Nm)")
+    ax.legend(fontsize=7)
+    ax.set_title("Moment vs. input rotation (fig. 21)")
+    return _save(fig, out / "fig21_moment.png")
+
+
+def bone_figure(out: Path, refined: dict, baseline: dict | None, bone: str, kind: str) -> Path:
+    """Fig. 22 (kind='displacement': dx, dy, dz) and fig. 23 (kind='orientation': yaw, pitch, roll)."""
+    qs = ("dx", "dy", "dz") if kind == "displacement" else ("yaw", "pitch", "roll")
+    unit = "mm" if kind == "displacement" else "deg"
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8))
+    for ax, q in zip(axes, qs):
+        for label, runs, style in _pairs(refined, baseline):
+            for k, (proto, res) in enumerate(runs.items()):
+                x, y = curve(res, bone, q)
+                ax.plot(x, y, label=f"{label} {proto}", color=f"C{k}", **style)
+        ax.set_title(f"{bone} {q}")
+        ax.set_xlabel("calcaneus rotation (deg)")
+        ax.set_ylabel(unit)
+    axes[0].legend(fontsize=7)
+    number = 22 if kind == "displacement" else 23
+    return _save(fig, out / f"fig{number}_{bone}_{kind}.png")
+
+
+def ligament_force_figure(out: Path, refined: dict, baseline: dict | None = None) -> Path:
+    """Fig. 24: total force of each ligament vs the input rotation (refined | baseline panels)."""
+    pairs = _pairs(refined, baseline)
+    fig, axes = plt.subplots(1, len(pairs), figsize=(6 * len(pairs), 4.2), squeeze=False, sharey=True)
+    for ax, (label, runs, _style) in zip(axes[0], pairs):
+        for proto, res in runs.items():
+            names = list(dict.fromkeys(r["ligament"] for r in res.ligaments))
+            for n in names:
+                x, y = curve(res, n, "force")
+                if max(y, default=0.0) > 0.0:
+                    ax.plot(x, y, label=f"{n} ({proto})" if len(runs) > 1 else n)
+        ax.set_title(f"{label}: ligament forces (fig. 24)")
+        ax.set_xlabel("calcaneus rotation (deg)")
+        ax.set_ylabel("force (N)")
+        ax.legend(fontsize=6, ncol=2)
+    return _save(fig, out / "fig24_ligament_forces.png")
+
+
+def stiffness_figure(out: Path, refined: dict) -> Path:
+    """Fig. 32: in-situ ligament stiffness, total force vs mean fiber elongation (every step)."""
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for proto, res in refined.items():
+        names = list(dict.fromkeys(r["ligament"] for r in res.ligaments))
+        for n in names:
+            rows = sorted((r for r in res.ligaments if r["ligament"] == n), key=lambda r: r["step"])
+            if max((r["force_N"] for r in rows), default=0.0) <= 0.0:
+                continue
+            ax.plot([r["elongation_mm"] for r in rows], [r["force_N"] for r in rows], ".-", ms=3,
+                    label=f"{n} ({proto})" if len(refined) > 1 else n)
+    ax.set_xlabel("mean fiber elongation L - L0 (mm)")
+    ax.set_ylabel("total force (N)")
+    ax.set_title("In-situ ligament stiffness (fig. 32)")
+    ax.legend(fontsize=6, ncol=2)
+    return _save(fig, out / "fig32_ligament_stiffness.png")
+
+
+CHAPTER4 = re.compile(r"^(DF20|EV20|DF20[_+\-]?EV20)[_+\-]?ER30$|^ER30$", re.IGNORECASE)
+
+
+def chapter4_figures(out: Path, refined: dict) -> list[Path]:
+    """Figs. 37-38: ATiF force, talus pitch/yaw, fibula yaw/dz vs calcaneus yaw, per case.
+
+    Fig. 37: ER30 and DF20+ER30; fig. 38: EV20+ER30 and DF20+EV20+ER30.
+    """
+    cases = {p: r for p, r in refined.items() if CHAPTER4.match(p)}
+    if not any(re.search(r"DF20|EV20", p, re.IGNORECASE) for p in cases):
+        return []
+    groups = {37: [p for p in cases if not re.search("EV20", p, re.IGNORECASE)],
+              38: [p for p in cases if re.search("EV20", p, re.IGNORECASE)]}
+    panels = (("ATiF", "force", "ATiF force (N)"), ("talus", "pitch", "talus pitch (deg)"),
+              ("talus", "yaw", "talus yaw (deg)"), ("fibula", "yaw", "fibula yaw (deg)"),
+              ("fibula", "dz", "fibula dz (mm)"))
+    paths = []
+    for number, protos in groups.items():
+        if not protos:
+            continue
+        fig, axes = plt.subplots(1, len(panels), figsize=(17, 3.6))
+        for ax, (name, q, title) in zip(axes, panels):
+            for proto in protos:
+                try:
+                    x, y = curve(cases[proto], name, q)
+                except KeyError:
+                    continue
+                ax.plot(x, y, label=proto)
+            ax.set_title(title, fontsize=9)
+            ax.set_xlabel("calcaneus yaw (deg)")
+        axes[0].legend(fontsize=7)
+        paths.append(_save(fig, out / f"fig{number}_chapter4.png"))
+    return paths
+
+
+def write_figures(out: Path, refined: dict[str, RunResult],
+                  baseline: dict[str, RunResult] | None = None) -> list[Path]:
+    """Every figure the results support; returns the written paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    driven = {p: r for p, r in refined.items() if any(row["moment_Nm"] != 0.0 for row in r.loads)}
+    base = {p: r for p, r in (baseline or {}).items() if p in refined} or None
+    paths = []
+    if driven:
+        paths.append(moment_figure(out, driven, base))
+    bones = {r["bone"] for res in refined.values() for r in res.kinematics}
+    if "talus" in bones:
+        paths.append(bone_figure(out, refined, base, "talus", "displacement"))
+        paths.append(bone_figure(out, refined, base, "talus", "orientation"))
+    if any(res.ligaments for res in refined.values()):
+        paths.append(ligament_force_figure(out, refined, base))
+        paths.append(stiffness_figure(out, refined))
+    paths += chapter4_figures(out, refined)
+    return paths
