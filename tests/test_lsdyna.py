@@ -1,0 +1,367 @@
+"""LS-DYNA export and deck checker, on the refined spec or (until it compiles) a hand-built IR."""
+from __future__ import annotations
+
+import hashlib
+import math
+import warnings
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from anklelang.model import (Bone, CartilageLayer, Contact, FiberSet, Frame, Ligament, Load,
+                             MaterialCurve, Model, Phase, Protocol, Rotation)
+from backends.lsdyna import curves
+from backends.lsdyna.cartilage_mesh import hexa_volume
+from backends.lsdyna.check import check_deck, parse_blocks
+from backends.lsdyna.export import export_deck
+
+ROOT = Path(__file__).resolve().parents[1]
+MESHES = ROOT / "meshes"
+DEG = math.pi / 180
+
+# mesh (LPS, +X medial for this right ankle) -> tibia frame: X_w = +Y_mesh, Y_w = +X_mesh, Z_w = -Z_mesh
+R_MESH = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+ORIGIN_MESH = np.array([-75.0, -60.0, 62.0])
+
+
+def _bone(name: str, offset=(0.0, 0.0, 0.0)) -> tuple[Bone, trimesh.Trimesh]:
+    path = MESHES / f"{name}.stl"
+    T = np.eye(4)
+    T[:3, :3] = R_MESH
+    T[:3, 3] = -R_MESH @ ORIGIN_MESH + np.asarray(offset)
+    mesh = trimesh.load(path, force="mesh")
+    mesh.apply_transform(T)
+    density = 1.9e-9
+    mesh.density = density
+    bone = Bone(name=name, mesh_file=str(path), mesh_sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
+                mesh_to_world=tuple(map(tuple, T)), watertight=bool(mesh.is_watertight),
+                density=density, mass=float(mesh.mass), com=tuple(mesh.center_mass),
+                inertia=tuple(map(tuple, mesh.moment_inertia)),
+                frame=Frame(origin=tuple(mesh.center_mass), axes=((1, 0, 0), (0, 1, 0), (0, 0, 1))),
+                offset=tuple(offset))
+    return bone, mesh
+
+
+def _fiber_set(mesh_a, mesh_b, name_a, name_b, near_a, n, toe):
+    """n fibers from the mesh_a vertices nearest `near_a` to the nearest points of mesh_b."""
+    va = mesh_a.vertices[np.argsort(np.linalg.norm(mesh_a.vertices - near_a, axis=1))[:n]]
+    vb, _, _ = trimesh.proximity.closest_point(mesh_b, va)
+    vb = vb + 0.5 * (vb - va) / np.linalg.norm(vb - va, axis=1, keepdims=True)
+    rest = np.linalg.norm(vb - va, axis=1)
+    return FiberSet(origin_bone=name_a, insertion_bone=name_b, origin=[tuple(p) for p in va],
+                    insertion=[tuple(p) for p in vb], rest_length=list(rest), toe=toe, stiffness=20.0)
+
+
+def _layer(name, bone, mesh, other, opposing, thickness):
+    d = np.abs(trimesh.proximity.signed_distance(other, mesh.vertices))
+    sel = d < 3.0
+    pts = mesh.vertices[sel]
+    nrm = mesh.vertex_normals[sel]
+    return CartilageLayer(name=name, bone=bone, opposing=opposing, material="mow_mansour",
+                          points=[tuple(p) for p in pts], normals=[tuple(v) for v in nrm],
+                          areas=[1.0] * len(pts), thickness=[thickness] * len(pts),
+                          auto_thickness=False, gap_before=float(d[sel].min()), gap_after=0.1)
+
+
+def _dofs(calc):
+    return {"tibia": ("fixed",) * 6, "talus": ("free",) * 6, "calcaneus": calc}
+
+
+def _protocols(talus_c, com_calc):
+    load = Load(bone="calcaneus", force=136.1, direction=(0.0, 0.0, -1.0))
+    pre = Phase(name="preload", kind="preload", duration=1.0, steps=5, loads=[load],
+                dofs=_dofs(("free",) * 3 + ("fixed",) * 3))
+
+    def rot(name, axis, angle):
+        axis = tuple(np.asarray(axis) / np.linalg.norm(axis))
+        k = int(np.argmax(np.abs(axis)))
+        st = ["free"] * 3 + ["fixed"] * 3
+        st[3 + k] = "prescribed"
+        return Phase(name=name, kind="rotate", duration=abs(angle) / (10 * DEG), steps=20, loads=[load],
+                     rotation=Rotation(bone="calcaneus", axis=axis, point=talus_c, angle=angle,
+                                       rate=10 * DEG), dofs=_dofs(tuple(st)))
+
+    hold = Phase(name="hold_end", kind="hold", duration=0.5, steps=1, loads=[load],
+                 dofs=_dofs(("free",) * 3 + ("fixed",) * 3))
+    er = Protocol(name="ER30", phases=[pre, rot("rotate", (0, 0, 1), 30 * DEG), hold],
+                  driven_bone="calcaneus")
+    seq = Protocol(name="DF20_EV20_ER30",
+                   phases=[pre, rot("dorsiflex", (0, 1, 0), -20 * DEG),
+                           rot("evert", (1, 0, 0.15), 20 * DEG), rot("rotate", (0, 0, 1), 30 * DEG), hold],
+                   driven_bone="calcaneus")
+    return [er, seq]
+
+
+@lru_cache(maxsize=1)
+def hand_model() -> Model:
+    """Tibia, talus, calcaneus from the real meshes; two ligaments; talocrural cartilage."""
+    tib, tib_m = _bone("tibia")
+    tal, tal_m = _bone("talus")
+    cal, cal_m = _bone("calcaneus", offset=(0.0, 0.0, 1.15))
+    medial_tip = tib_m.vertices[np.argmax(tib_m.vertices[:, 1])]
+    ligs = []
+    for name, mesh_b, bname, n, toe in (("ATTL", tal_m, "talus", 12, 1.3), ("TCL", cal_m, "calcaneus", 8, 0.6)):
+        fs = _fiber_set(tib_m, mesh_b, "tibia", bname, medial_tip, n, toe)
+        ligs.append(Ligament(name=name, group="deltoid", origin_site=f"{name}_o", insertion_site=f"{name}_i",
+                             n_fibers=n, toe=toe, stiffness=20.0, l0=float(np.mean(fs.rest_length)),
+                             fibers=fs))
+    mat = MaterialCurve(name="mow_mansour", strain=[0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30],
+                        stress=[0, 0.05, 0.15, 0.35, 0.70, 1.25, 2.0])
+    layers = [_layer("talar_dome", "talus", tal_m, tib_m, "tibia", 1.0),
+              _layer("tibial_plafond", "tibia", tib_m, tal_m, "talus", 0.8)]
+    contacts = [Contact(name="talocrural", bone_a="talus", bone_b="tibia", layers=[l.name for l in layers]),
+                Contact(name="subtalar", bone_a="talus", bone_b="calcaneus")]
+    params = {f"ligament.{l.name}.{f}": float(getattr(l, f)) for l in ligs for f in ("toe", "stiffness")}
+    return Model(name="hand", title="hand-built IR for the LS-DYNA tests", bones=[tib, tal, cal],
+                 ligaments=ligs, materials=[mat], cartilage=layers, contacts=contacts,
+                 protocols=_protocols(tal.com, cal.com), parameters=params)
+
+
+PROTOCOLS = ("ER30", "DF20_EV20_ER30")
+REFINED = ROOT / "specs" / "refined.ankle"
+
+
+@pytest.fixture(scope="module")
+def model() -> Model:
+    """The refined spec when it compiles with both protocols, else the hand-built IR."""
+    if REFINED.is_file():
+        from anklelang.compiler import compile_file
+        from anklelang.errors import SpecError
+
+        try:
+            m = compile_file(REFINED)
+        except SpecError as exc:  # the spec is written in parallel; test the backend regardless
+            warnings.warn(f"specs/refined.ankle does not compile yet ({exc}); using the hand-built IR")
+        else:
+            if all(p in [q.name for q in m.protocols] for p in PROTOCOLS):
+                return m
+            warnings.warn("specs/refined.ankle lacks ER30/DF20_EV20_ER30; using the hand-built IR")
+    return hand_model()
+
+
+@pytest.fixture(scope="module")
+def decks(model, tmp_path_factory):
+    out = tmp_path_factory.mktemp("decks")
+    return {p: export_deck(model, p, out / f"{p}.k") for p in PROTOCOLS}
+
+
+def _load(path):
+    from ansys.dyna.core import Deck
+    from ansys.dyna.core.lib.import_handler import ImportContext
+
+    deck = Deck()
+    deck.loads(Path(path).read_text(), context=ImportContext(strict=True))
+    return [k for k in deck.keywords if not isinstance(k, str)]
+
+
+def _of(keywords, cls_name):
+    return [k for k in keywords if type(k).__name__ == cls_name]
+
+
+def _curve(keywords, lcid):
+    (c,) = [k for k in _of(keywords, "DefineCurve") if k.lcid == lcid]
+    return np.asarray(c.curves["a1"], float), np.asarray(c.curves["o1"], float)
+
+
+@pytest.fixture(scope="module")
+def parsed(decks):
+    return {p: _load(info.path) for p, info in decks.items()}
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_exported_deck_passes_the_checker(decks, protocol):
+    problems = check_deck(decks[protocol].path)
+    assert problems == [], [p.render() for p in problems]
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_one_discrete_element_per_fiber(model, parsed, decks, protocol):
+    kws = parsed[protocol]
+    elements = pd_concat([k.elements for k in _of(kws, "ElementDiscrete")])
+    assert len(elements) == sum(fs.n for _, fs in model.fiber_sets()) == decks[protocol].n_discrete
+    for owner, fs in model.fiber_sets():
+        first, last = decks[protocol].fiber_elements[owner]
+        mine = elements[(elements["eid"] >= first) & (elements["eid"] <= last)]
+        assert len(mine) == fs.n and (mine["pid"] == decks[protocol].part_ids[owner]).all()
+
+
+def pd_concat(frames):
+    import pandas as pd
+
+    return pd.concat(frames, ignore_index=True)
+
+
+def test_fiber_curves_are_zero_through_the_toe_then_slope_k(model, parsed, decks):
+    kws = parsed["ER30"]
+    nodes = pd_concat([k.nodes for k in _of(kws, "Node")]).set_index("nid")
+    elements = pd_concat([k.elements for k in _of(kws, "ElementDiscrete")])
+    springs = {int(m.mid): int(m.lcd) for m in _of(kws, "MatSpringNonlinearElastic")}
+    for owner, fs in model.fiber_sets():
+        pid = decks["ER30"].part_ids[owner]
+        lcid = springs[pid]
+        assert lcid == decks["ER30"].fiber_curves[owner]
+        x, y = _curve(kws, lcid)
+        probe = np.array([-5.0, -0.5, 0.0, 0.5 * fs.toe, fs.toe])
+        assert np.allclose(np.interp(probe, x, y), 0.0)
+        beyond = fs.toe + np.array([0.1, 1.0, 7.5])
+        assert np.allclose(np.interp(beyond, x, y), fs.stiffness * (beyond - fs.toe))
+        # elongation is measured from the neutral (rest) length: initial length - offset = rest length
+        mine = elements[elements["pid"] == pid].sort_values("eid")
+        p1 = nodes.loc[mine["n1"], ["x", "y", "z"]].to_numpy()
+        p2 = nodes.loc[mine["n2"], ["x", "y", "z"]].to_numpy()
+        length = np.linalg.norm(p2 - p1, axis=1)
+        assert np.allclose(length - mine["offset"].to_numpy(), fs.rest_length, atol=1e-4)
+
+
+def _global_sign(motion, axis):
+    if motion.dof in (5, 6, 7):
+        return float(np.sign(axis[motion.dof - 5]))
+    return 1.0
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_rotation_curves_integrate_to_the_protocol_angles_in_order(model, parsed, decks, protocol):
+    kws = parsed[protocol]
+    proto = model.protocol(protocol)
+    rotations = [ph for ph in proto.phases if ph.rotation is not None]
+    info = decks[protocol]
+    assert [name for name, _, _ in info.rotation_curves] == [ph.name for ph in rotations]
+    motions = {int(m.lcid): m for m in _of(kws, "BoundaryPrescribedMotionRigid")}
+    previous_end = 0.0
+    for ph, (_, bone, lcid) in zip(rotations, info.rotation_curves):
+        m = motions[lcid]
+        assert m.pid == info.part_ids[ph.rotation.bone] and m.vad == 0
+        x, y = _curve(kws, lcid)
+        angle = curves.integrate(list(x), list(y)) * _global_sign(m, ph.rotation.axis)
+        assert angle == pytest.approx(ph.rotation.angle, rel=1e-9, abs=1e-12)
+        active = x[np.abs(y) > 0]
+        assert m.birth >= previous_end - 1e-12 and active.min() > m.birth and active.max() < m.death
+        previous_end = m.death
+    assert previous_end <= info.end_time
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_preload_magnitude_direction_and_ramp(model, parsed, decks, protocol):
+    kws = parsed[protocol]
+    load = model.protocol(protocol).phases[0].loads[0]
+    pid = decks[protocol].part_ids[load.bone]
+    force = np.zeros(3)
+    for card in _of(kws, "LoadRigidBody"):
+        assert card.pid == pid
+        if card.dof in (1, 2, 3):
+            force[card.dof - 1] += card.sf
+            x, y = _curve(kws, card.lcid)
+            assert y[0] == 0 and y[-1] == 1.0 and x[-1] >= decks[protocol].end_time
+    assert np.linalg.norm(force) == pytest.approx(load.force)
+    assert np.allclose(force / np.linalg.norm(force), load.direction)
+
+
+def test_cartilage_solids_have_positive_volume_close_to_area_times_thickness(model, parsed, decks):
+    kws = parsed["ER30"]
+    nodes = pd_concat([k.nodes for k in _of(kws, "Node")]).set_index("nid")
+    solids = pd_concat([k.elements for k in _of(kws, "ElementSolid")])
+    assert len(solids) == decks["ER30"].n_solids > 0
+    segs = {int(s.sid): s.segments for s in _of(kws, "SetSegment")}
+    for layer in model.cartilage:
+        pid = decks["ER30"].part_ids[layer.name]
+        mine = solids[solids["pid"] == pid]
+        assert len(mine) == len(segs[pid]) > 0  # one contact segment per wedge
+        cols = [f"n{i}" for i in range(1, 9)]
+        xyz = nodes.loc[mine[cols].to_numpy().ravel(), ["x", "y", "z"]].to_numpy().reshape(-1, 8, 3)
+        vols = np.array([hexa_volume(e) for e in xyz])
+        assert (vols > 0).all()
+        assert (mine["n5"] == mine["n6"]).all() and (mine["n7"] == mine["n8"]).all()
+        inner = xyz[:, [0, 1, 4]]  # N1, N2, N5 lie on the bone
+        area = 0.5 * np.linalg.norm(np.cross(inner[:, 1] - inner[:, 0], inner[:, 2] - inner[:, 0]), axis=1)
+        t = max(np.mean(layer.thickness), 0.05)
+        assert vols.sum() == pytest.approx((area * t).sum(), rel=0.25)
+
+
+def _break(text: str, how: str) -> str:
+    lines = text.splitlines()
+    if how == "missing curve":
+        start = next(i for i, l in enumerate(lines) if l.startswith("*DEFINE_CURVE_TITLE")
+                     and "fiber force" in lines[i + 1])
+        end = next(i for i in range(start + 1, len(lines)) if lines[i].startswith("*"))
+        del lines[start:end]
+    elif how == "dangling node":
+        i = next(i for i, l in enumerate(lines) if l.startswith("*ELEMENT_DISCRETE")) + 2
+        lines[i] = lines[i][:16] + "99999999" + lines[i][24:]
+    elif how == "duplicate id":
+        i = next(i for i, l in enumerate(lines) if l.startswith("*NODE")) + 2
+        lines.insert(i + 1, lines[i])
+    elif how == "tab":
+        i = next(i for i, l in enumerate(lines) if l.startswith("*CONTROL_TERMINATION")) + 2
+        lines[i] = "\t" + lines[i].lstrip()
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("how, keyword, words", [
+    ("missing curve", "*MAT_SPRING_NONLINEAR_ELASTIC", "curve"),
+    ("dangling node", "*ELEMENT_DISCRETE", "not defined"),
+    ("duplicate id", "*NODE", "duplicate node ID"),
+    ("tab", "*CONTROL_TERMINATION", "tab"),
+])
+def test_broken_decks_fail_the_checker(decks, tmp_path, how, keyword, words):
+    bad = tmp_path / "bad.k"
+    bad.write_text(_break(decks["ER30"].path.read_text(), how))
+    problems = check_deck(bad)
+    assert problems, how
+    hits = [p for p in problems if p.keyword.startswith(keyword) and words in p.message]
+    assert hits, [p.render() for p in problems]
+    lines = bad.read_text().splitlines()
+    kw_line = hits[0].line
+    assert lines[kw_line - 1].startswith("*") or how == "tab"
+    assert kw_line > 1
+
+
+def test_check_deck_cli_exit_codes(decks, tmp_path, capsys):
+    from anklelang.cli import main
+
+    assert main(["check-deck", str(decks["ER30"].path)]) == 0
+    bad = tmp_path / "bad.k"
+    bad.write_text(_break(decks["ER30"].path.read_text(), "dangling node"))
+    assert main(["check-deck", str(bad)]) == 1
+    err = capsys.readouterr().err
+    assert "*ELEMENT_DISCRETE" in err and f"{bad}:" in err
+
+
+def test_export_cli_from_compiled_json(model, tmp_path, capsys):
+    from anklelang.cli import main
+
+    spec = tmp_path / "model.json"
+    spec.write_text(model.to_json())
+    deck = tmp_path / "er30.k"
+    assert main(["export", str(spec), "--format", "lsdyna", "--protocol", "ER30", "-o", str(deck)]) == 0
+    assert check_deck(deck) == []
+    assert main(["export", str(spec), "--protocol", "ER3O", "-o", str(deck)]) == 1
+    assert "did you mean 'ER30'" in capsys.readouterr().err
+
+
+def test_changing_one_toe_changes_only_that_ligament_curve(model, tmp_path):
+    lig = model.ligaments[0]
+    other = model.with_params({f"ligament.{lig.name}.toe": lig.toe + 1.7})
+    a = export_deck(model, "ER30", tmp_path / "a.k").path.read_text().splitlines()
+    b = export_deck(other, "ER30", tmp_path / "b.k").path.read_text().splitlines()
+    assert len(a) == len(b)
+    changed = [i for i, (x, y) in enumerate(zip(a, b)) if x != y]
+    assert changed
+    blocks = parse_blocks("\n".join(a))
+    pid = ids_fiber_part(model, lig.name)
+    curve_block = [blk for blk in blocks if blk.keyword == "*DEFINE_CURVE_TITLE"
+                   and int(a[blk.line + 2][:10]) == pid]
+    assert len(curve_block) == 1
+    lo = curve_block[0].line
+    hi = min(blk.line for blk in blocks if blk.line > lo)
+    data_changes = [i + 1 for i in changed if not a[i].startswith("$")]
+    assert data_changes and all(lo < n < hi for n in data_changes), data_changes
+    assert all(lig.name in a[i] or "toe" in a[i] for i in changed if a[i].startswith("$"))
+
+
+def ids_fiber_part(model, owner):
+    from backends.lsdyna.ids import fiber_part
+
+    return fiber_part(model, owner)
