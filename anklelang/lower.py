@@ -304,9 +304,16 @@ class _Lowering:
             if c.bone not in self.geo or c.facing not in self.geo:
                 continue
             th = None if c.thickness is None else c.thickness.value
+            opposite = next((o for o in self.res.cartilage.values()
+                             if o.bone == c.facing and o.facing == c.bone), None)
+            kw = {}
+            if opposite is None:
+                kw["opposing_thickness"] = 0.0  # bare bone on the other side
+            elif opposite.thickness is not None:
+                kw["opposing_thickness"] = opposite.thickness.value
             try:
                 lay = build_layer(self.geo[c.bone].world, self.geo[c.facing].world, c.within, th,
-                                  c.max_thickness, residual=c.residual)
+                                  c.max_thickness, residual=c.residual, **kw)
             except ValueError as exc:
                 self.sink.error(f"cartilage '{c.name}': {exc}", c.span)
                 continue
@@ -315,6 +322,10 @@ class _Lowering:
                                 f"'{c.facing}'", c.span, "increase 'within'")
                 continue
             thick = np.broadcast_to(np.asarray(lay["thickness"], float), (len(lay["points"]),))
+            if float(lay["gap_after"]) < -0.05:
+                self.sink.warning(f"cartilage '{c.name}': the layers interpenetrate by {-lay['gap_after']:.2f} mm "
+                                  f"at the tightest point of the joint", c.span,
+                                  "the bones nearly touch there; a thinner minimum thickness or an offset helps")
             out.append(M.CartilageLayer(
                 name=c.name, bone=c.bone, opposing=c.facing,
                 material=c.material or self.res.defaults.cartilage_material,
