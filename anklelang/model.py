@@ -195,6 +195,7 @@ class CartilageLayer(Frozen):
     gap_after: float  # min residual gap once both layers are in place
     within: float = 3.0  # mm: region = bone surface within this distance of `opposing`
     max_thickness: float = 2.5  # mm: cap on auto thickness
+    residual: float = 0.1  # mm: gap the auto thickness leaves between the two layers
     span: Span | None = None
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
