@@ -23,6 +23,7 @@ import numpy as np
 
 from anklelang.model import Study
 from anklelang.studies.doe import Design, Variable, maximin_lhs
+from anklelang.studies.errors import StudyError
 from anklelang.studies.evaluator import EvaluatorRef
 from anklelang.studies.execute import Runner, Task
 from anklelang.studies.labels import fmt, label
@@ -42,7 +43,7 @@ class SensitivityOutcome:
 
 def study_variables(study: Study) -> list[Variable]:
     if not study.variables:
-        raise ValueError(f"study {study.name!r} varies no design variables")
+        raise StudyError(f"study {study.name!r} varies no design variables")
     return [Variable(v.path, float(v.lower), float(v.upper), bool(v.integer)) for v in study.variables]
 
 
@@ -61,9 +62,9 @@ def run_sensitivity(study: Study, ref: EvaluatorRef, out_dir: Path, *, samples: 
     seed = int(seed if seed is not None else study.options.get("seed", 0))
     variables = study_variables(study)
     if not study.responses:
-        raise ValueError(f"study {study.name!r} names no responses")
+        raise StudyError(f"study {study.name!r} names no responses")
     if n <= len(variables) + 1:
-        raise ValueError(f"study {study.name!r}: {n} samples cannot fit {len(variables)} variables; "
+        raise StudyError(f"study {study.name!r}: {n} samples cannot fit {len(variables)} variables; "
                          f"use more than {len(variables) + 1}")
     definition = study_definition(study, n, seed, ref, {"doe_iterations": doe_iterations})
     h = definition_hash(definition)

@@ -106,3 +106,15 @@ def toe_twin(variables: list[str], cases: list[str], responses: list[str] | None
         return picked
 
     return evaluate
+
+
+def study_linear(responses: list[str], variables: list[str], seed: int = 0, noise_sd: float = 0.05,
+                 sleep: float = 0.0):
+    """A linear function of a study's own variables (for `anklec study --evaluator`).
+
+    Response r depends on variable p with coefficient a_rp ~ N(0, 1) per unit of the
+    variable, drawn from `seed`; so the regression has a known answer.
+    """
+    rng = np.random.default_rng(seed)
+    coefficients = {r: {v: float(rng.normal()) for v in variables} for r in responses}
+    return linear_response(coefficients, noise_sd=noise_sd, seed=seed, sleep=sleep)

@@ -1,0 +1,175 @@
+"""`anklec study SPEC STUDY -o DIR`: run a study block (sensitivity, optimization, evaluation).
+
+    anklec study specs/refined.ankle sensitivity -o out/sens --samples 200 --workers 2
+    anklec study specs/refined.ankle sensitivity -o out/sens --resume       # after a kill
+    anklec study specs/refined.ankle sensitivity -o out/sens --scheduler tcp://10.0.0.5:8786
+    anklec study specs/refined.ankle toe_optimization -o out/opt --method both
+    anklec study specs/refined.ankle evaluation -o out/eval
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def add_arguments(p) -> None:
+    p.add_argument("spec", help="the .ankle file")
+    p.add_argument("study", help="name of the study block to run")
+    p.add_argument("-o", "--output", required=True, help="output directory (tables, figures, the result store)")
+    p.add_argument("--samples", type=int, help="sensitivity: number of samples (default: the study's `samples`)")
+    p.add_argument("--seed", type=int, help="random seed (default: the study's `seed`, else 0)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: number of cores)")
+    p.add_argument("--scheduler", help="run on a Dask cluster, e.g. tcp://HOST:8786")
+    p.add_argument("--resume", action="store_true", help="continue a killed run in the same output directory")
+    p.add_argument("--method", choices=("ga", "lm", "both"), help="optimization: override the study's `method`")
+    p.add_argument("--population", type=int, help="optimization (ga): population size (default 5)")
+    p.add_argument("--generations", type=int, help="optimization (ga): generations per sub-optimization (default 10)")
+    p.add_argument("--outer", type=int, help="optimization (ga): maximum outer-loop iterations (default 10)")
+    p.add_argument("--evaluations", type=int, help="optimization (lm): evaluation budget (default 200)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    # developer option: sample a Python function instead of the simulator (tests, benchmarks)
+    p.add_argument("--evaluator", help=argparse.SUPPRESS)
+
+
+def run(args) -> int:
+    from anklelang.cli import UserError
+    from anklelang.data import RecordingError
+    from anklelang.studies.errors import StudyError
+    from anklelang.studies.store import StoreMismatch
+
+    model = _compile(args.spec)
+    try:
+        study = model.study(args.study)
+    except KeyError:
+        from anklelang.errors import did_you_mean
+
+        hint = did_you_mean(args.study, [s.name for s in model.studies])
+        names = ", ".join(s.name for s in model.studies) or "none"
+        raise UserError(f"{args.spec}: no study named {args.study!r}" + (f"; {hint}" if hint else "")
+                        + f" (studies: {names})") from None
+    for bad, what in ((args.samples, "--samples"), (args.population, "--population"),
+                      (args.generations, "--generations"), (args.outer, "--outer"),
+                      (args.evaluations, "--evaluations")):
+        if bad is not None and bad < 1:
+            raise UserError(f"{what} must be a positive integer")
+    if args.workers is not None and args.workers < 0:
+        raise UserError("--workers must be >= 0 (0 = evaluate in this process)")
+    out = Path(args.output)
+    try:
+        if study.kind == "sensitivity":
+            return _sensitivity(args, model, study, out)
+        if study.kind == "optimization":
+            return _optimization(args, model, study, out)
+        if study.kind == "evaluation":
+            return _evaluation(args, model, study, out)
+        raise UserError(f"study {study.name!r} is a {study.kind} study; run it with `anklec diagnose`")
+    except (StudyError, StoreMismatch, RecordingError) as exc:
+        raise UserError(str(exc)) from None
+
+
+def _compile(spec: str):
+    from anklelang.cli import UserError
+    from anklelang.compiler import check_file
+    from anklelang.errors import SpecError
+
+    if not Path(spec).is_file():
+        raise UserError(f"{spec}: no such spec file")
+    model, diags = check_file(spec)
+    if model is None:
+        raise SpecError(diags)
+    return model
+
+
+def _ref_for(args, model, study):
+    """responses -> EvaluatorRef: the simulator, or the hidden --evaluator factory."""
+    from anklelang.studies.evaluator import EvaluatorRef
+    from anklelang.studies.optimize import model_ref_for
+
+    if args.evaluator:
+        variables = [v.path for v in study.variables]
+
+        def ref_for(responses):
+            return EvaluatorRef(args.evaluator, {"responses": list(responses), "variables": variables})
+
+        return ref_for
+    return model_ref_for(model)
+
+
+def _sensitivity(args, model, study, out: Path) -> int:
+    from anklelang.studies.evaluator import EvaluatorRef
+    from anklelang.studies.sensitivity import run_sensitivity
+
+    if args.evaluator:
+        ref = _ref_for(args, model, study)(list(study.responses))
+    else:
+        ref = EvaluatorRef("anklelang.studies.model_eval:model_evaluator",
+                           {"model_json": model.to_json(), "responses": list(study.responses),
+                            "protocols": list(study.protocols), "driver": "static"})
+    res = run_sensitivity(study, ref, out, samples=args.samples, seed=args.seed, workers=args.workers,
+                          scheduler=args.scheduler, resume=args.resume,
+                          progress=not args.quiet and sys.stderr.isatty(), figures=not args.no_figures)
+    print(f"{study.name}: {res.ok} of {res.n} samples ok, {res.failed} failed "
+          f"({res.ran_now} run now); tables in {out}", file=sys.stderr)
+    for resp, fit in res.fits.items():
+        top = ", ".join(f"{c.variable} {c.b:+.2f}{'*' if c.significant else ''}" for c in fit.top(3))
+        print(f"  {resp}: mR2 {fit.mr2:.3f}; top: {top}", file=sys.stderr)
+    return 0
+
+
+def _cases(model, study):
+    from anklelang.data import load_recordings
+    from anklelang.studies.errors import StudyError
+
+    if not study.data:
+        raise StudyError(f"study {study.name!r} names no `data` set to compare with")
+    ds = next((d for d in model.datasets if d.name == study.data), None)
+    if ds is None:
+        raise StudyError(f"study {study.name!r}: no data set named {study.data!r}")
+    records = load_recordings(ds.file)
+    by_proto = {p: c for c, p in ds.cases.items()}
+    missing = [p for p in study.protocols if p not in by_proto]
+    if missing:
+        raise StudyError(f"study {study.name!r}: data set {ds.name!r} has no case for protocol(s) "
+                         f"{', '.join(missing)}")
+    cases = {by_proto[p]: p for p in study.protocols}
+    return records, cases
+
+
+def _optimization(args, model, study, out: Path) -> int:
+    from anklelang.studies.doe import Variable
+    from anklelang.studies.objective import kinematic_targets
+    from anklelang.studies.optimize import FitProblem, force_keys_for, run_optimization
+    from anklelang.studies.sensitivity import study_variables
+
+    records, cases = _cases(model, study)
+    variables: list[Variable] = study_variables(study)
+    problem = FitProblem(variables, kinematic_targets(records, cases), _ref_for(args, model, study),
+                         force_keys_for(variables, cases))
+    opt = study.options
+    method = args.method or str(opt.get("method", "ga"))
+    results = run_optimization(
+        problem, out, method=method, seed=args.seed if args.seed is not None else int(opt.get("seed", 0)),
+        workers=args.workers, scheduler=args.scheduler, progress=not args.quiet and sys.stderr.isatty(),
+        population=args.population or int(opt.get("population", 5)),
+        generations=args.generations or int(opt.get("generations", 10)),
+        max_outer=args.outer or int(opt.get("outer", 10)),
+        lm_evaluations=args.evaluations or int(opt.get("evaluations", 200)))
+    for r in results.values():
+        print(f"{study.name} [{r.method}]: objective {r.objective:.4f} after {r.evaluations} evaluations "
+              f"({r.seconds:.1f} s)", file=sys.stderr)
+    print(f"tables in {out} (toe.csv, comparison.md)", file=sys.stderr)
+    return 0
+
+
+def _evaluation(args, model, study, out: Path) -> int:
+    from anklelang.studies.evaluate import run_evaluation
+
+    records, cases = _cases(model, study)
+    table = run_evaluation(records, cases, _ref_for(args, model, study), out, figures=not args.no_figures)
+    for t in table:
+        mom = "n/a" if t.moment_nm is None else f"{t.moment_nm:.1f} Nm"
+        print(f"{t.case}: orientation {t.orientation_deg:.2f} deg, position {t.position_mm:.2f} mm, "
+              f"moment {mom} from the experimental range", file=sys.stderr)
+    return 0

@@ -1,0 +1,291 @@
+"""Studies: maximin LHS, section-3.2 regression, store, executors, GA/LM optimization, evaluation."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from anklelang.data import Record, RecordingError, load_recordings
+from anklelang.model import DesignVariable, Study
+from anklelang.studies.doe import Variable, maximin_lhs, min_distance, random_lhs
+from anklelang.studies.evaluate import evaluation_rows, table11
+from anklelang.studies.evaluator import EvaluatorRef
+from anklelang.studies.execute import Runner, Task
+from anklelang.studies.ga import agreed_variables, ga_minimize, outer_loop
+from anklelang.studies.objective import kinematic_targets, opt_error, residuals
+from anklelang.studies.optimize import FitProblem, force_keys_for, run_optimization, twin_data
+from anklelang.studies.regression import fit_response
+from anklelang.studies.sensitivity import run_sensitivity
+from anklelang.studies.store import ResultStore, SampleRecord, StoreMismatch
+
+LINEAR = "anklelang.studies.synthetic:linear_response"
+
+
+# -- design of experiments ------------------------------------------------------------------
+def _vars():
+    return [Variable("ligament.A.toe", 0, 10), Variable("ligament.B.toe", 0, 6),
+            Variable("ligament.C.toe", 0, 11.4), Variable("ligament.A.fibers", 3, 12, True),
+            Variable("ligament.TiN.fibers", 1, 4, True), Variable("iom.IOM.skewness", 1, 1.2)]
+
+
+def test_maximin_beats_random_lhs_and_stays_latin():
+    n, vs = 40, _vars()
+    d = maximin_lhs(n, vs, seed=7)
+    rng = np.random.default_rng(0)
+    random_min = [min_distance(random_lhs(n, vs, rng)) for _ in range(20)]
+    assert min_distance(d.unit) > max(random_min)
+    for j, v in enumerate(vs):
+        col = d.values[:, j]
+        if v.integer:
+            counts = np.bincount((col - v.lower).astype(int), minlength=v.levels)
+            assert counts.max() - counts.min() <= 1, (v.name, counts)  # balanced levels
+            assert set(np.unique(col)) <= set(range(int(v.lower), int(v.upper) + 1))
+        else:
+            strata = np.floor((col - v.lower) / v.span * n).astype(int)
+            assert sorted(strata) == list(range(n))  # one point per stratum
+    assert np.all(d.values >= [v.lower for v in vs]) and np.all(d.values <= [v.upper for v in vs])
+
+
+def test_maximin_is_reproducible_and_seed_dependent():
+    a = maximin_lhs(25, _vars(), seed=3)
+    b = maximin_lhs(25, _vars(), seed=3)
+    c = maximin_lhs(25, _vars(), seed=4)
+    assert np.array_equal(a.values, b.values)
+    assert not np.array_equal(a.values, c.values)
+
+
+def test_integer_with_more_levels_than_samples_spreads_levels():
+    d = maximin_lhs(10, [Variable("n", 10, 100, True), Variable("x", 0, 1)], seed=1)
+    levels = d.values[:, 0]
+    assert len(set(levels)) == 10  # one level per stratum, distinct
+    assert np.array_equal(np.sort(np.floor((levels - 10) * 10 / 91)), np.arange(10))
+
+
+# -- regression (section 3.2) ---------------------------------------------------------------
+def test_regression_recovers_coefficients_and_intervals_cover():
+    rng = np.random.default_rng(11)
+    spans = np.array([10.0, 6.0, 90.0, 0.2])
+    lower = np.array([0.0, 0.0, 10.0, 1.0])
+    b_true = np.array([-15.0, 9.6, 0.0, 1.5])  # change over the full range
+    names = ["c1", "c2", "n1", "skew"]
+    covered = np.zeros(4)
+    trials = 200
+    for _ in range(trials):
+        x = lower + rng.random((150, 4)) * spans
+        y = 3.0 + (x / spans) @ b_true + rng.normal(0, 0.8, 150)
+        f = fit_response(x, y, names, spans)
+        b = np.array([c.b for c in f.coefficients])
+        lo = np.array([c.ci_low for c in f.coefficients])
+        hi = np.array([c.ci_high for c in f.coefficients])
+        covered += (lo <= b_true) & (b_true <= hi)
+    assert np.all(np.abs(b - b_true) < 0.6)
+    rate = covered / trials
+    assert np.all((rate > 0.90) & (rate < 0.99)), rate  # nominal 95 %
+    # significance rule |b| >= dB/2 agrees with p < alpha; the null variable is insignificant
+    for c in f.coefficients:
+        assert c.significant == (c.p_value < 0.05 + 1e-12)
+    assert f.coefficient("c1").significant and f.coefficient("c1").p_value < 1e-50
+    assert f.top(2)[0].variable == "c1"
+    assert 0.95 < f.mr2 < 1.0
+    assert f.residuals.shape == (150,)
+
+
+def test_regression_mr2_and_constant_variable():
+    x = np.column_stack([np.linspace(0, 1, 30), np.full(30, 2.0)])
+    y = 2 * x[:, 0] + np.sin(np.arange(30))  # partly unexplained
+    f = fit_response(x, y, ["a", "const"], np.array([1.0, 1.0]))
+    yhat = y - f.residuals
+    mr2 = np.sum((yhat - y.mean()) ** 2) / np.sum((y - y.mean()) ** 2)
+    assert f.mr2 == pytest.approx(mr2)
+    assert f.coefficient("const").p_value == 1.0 and not f.coefficient("const").significant
+    with pytest.raises(ValueError, match="samples cannot fit"):
+        fit_response(x[:2], y[:2], ["a", "const"], np.array([1.0, 1.0]))
+
+
+# -- store ----------------------------------------------------------------------------------
+def test_store_drops_torn_line_and_refuses_other_study(tmp_path):
+    with ResultStore(tmp_path, "h1") as st:
+        st.add(SampleRecord(0, "ok", {"x": 1.0}, {"y": 2.0}))
+        st.add(SampleRecord(1, "failed", {"x": 2.0}, {}, "boom"))
+    with open(tmp_path / "samples.jsonl", "a") as fh:
+        fh.write('{"kind": "sample", "index": 2, "sta')  # killed mid-write
+    with pytest.raises(StoreMismatch, match="--resume"):
+        ResultStore(tmp_path, "h1")
+    with pytest.raises(StoreMismatch, match="different study"):
+        ResultStore(tmp_path, "h2", resume=True)
+    with ResultStore(tmp_path, "h1", resume=True) as st:
+        assert st.done() == {0, 1}
+        assert st.records[1].reason == "boom"
+        st.add(SampleRecord(2, "ok", {"x": 3.0}, {"y": 6.0}))
+        st.add(SampleRecord(2, "ok", {"x": 3.0}, {"y": 7.0}))  # a duplicate is ignored
+    lines = (tmp_path / "samples.jsonl").read_text().splitlines()
+    assert [json.loads(l)["index"] for l in lines[1:]] == [0, 1, 2]
+
+
+# -- execution ------------------------------------------------------------------------------
+def _study(n=40):
+    vs = [DesignVariable(path=f"ligament.L{i}.toe", lower=0, upper=5, default=0) for i in range(4)]
+    vs.append(DesignVariable(path="ligament.L0.fibers", lower=3, upper=12, default=5, integer=True))
+    return Study(name="sens", kind="sensitivity", variables=vs, protocols=["ER30"],
+                 responses=["talus.yaw", "fibula.roll"], options={"samples": n, "seed": 5})
+
+
+COEF = {"talus.yaw": {"ligament.L0.toe": -3.0, "ligament.L1.toe": 1.2},
+        "fibula.roll": {"ligament.L2.toe": 0.3, "ligament.L0.fibers": 0.05}}
+
+
+def test_sensitivity_tables_local_pool_and_failures(tmp_path):
+    ref = EvaluatorRef(LINEAR, {"coefficients": COEF, "noise_sd": 0.05, "fail_above": {"ligament.L3.toe": 4.5}})
+    res = run_sensitivity(_study(), ref, tmp_path, workers=2, figures=True)
+    assert res.n == 40 and res.failed == 4 and res.ok == 36  # L3 > 4.5 is 1/10 of the strata
+    rows = (tmp_path / "samples.csv").read_text().splitlines()
+    assert rows[0].startswith("index,ligament.L0.toe") and rows[0].endswith("status,reason")
+    assert sum("synthetic failure" in r for r in rows) == 4
+    sens = (tmp_path / "sensitivity.csv").read_text().splitlines()
+    assert sens[0] == "response,variable,coefficient,ci_low,ci_high,p_value,significant"
+    yaw_l0 = next(r for r in sens if r.startswith("talus.yaw,ligament.L0.toe,")).split(",")
+    assert float(yaw_l0[2]) == pytest.approx(-15.0, abs=0.1)  # -3 per mm over a 5 mm range
+    assert yaw_l0[-1] == "yes"
+    assert "## Response: talus.yaw" in (tmp_path / "tables.md").read_text()
+    assert (tmp_path / "figure26.png").stat().st_size > 0 and (tmp_path / "qq.png").exists()
+    assert (tmp_path / "mr2.csv").read_text().splitlines()[0] == "response,mr2"
+
+
+def test_local_worker_crash_is_recorded_as_failed():
+    ref = EvaluatorRef(LINEAR, {"coefficients": COEF, "crash_above": {"ligament.L0.toe": 4.0}})
+    params = [{"ligament.L0.toe": x, "ligament.L1.toe": 1.0, "ligament.L2.toe": 0.0, "ligament.L0.fibers": 3}
+              for x in (1.0, 4.5, 2.0, 3.0)]
+    with Runner(ref, workers=2) as runner:
+        recs = runner.map(params)
+    assert [r.status for r in recs] == ["ok", "failed", "ok", "ok"]
+    assert "worker process died" in recs[1].reason
+    assert recs[2].responses["talus.yaw"] == pytest.approx(-3.0 * 2.0 + 1.2)
+
+
+def test_dask_local_cluster_equals_local_run(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    ref = EvaluatorRef(LINEAR, {"coefficients": COEF, "noise_sd": 0.1})
+    run_sensitivity(_study(30), ref, tmp_path / "local", workers=0, figures=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        run_sensitivity(_study(30), ref, tmp_path / "dask", scheduler=cluster.scheduler_address, figures=False)
+    for name in ("samples.csv", "sensitivity.csv", "mr2.csv", "tables.md"):
+        assert (tmp_path / "local" / name).read_text() == (tmp_path / "dask" / name).read_text(), name
+
+
+# -- optimization ----------------------------------------------------------------------------
+def test_outer_loop_rule():
+    spans = np.array([10.0, 10.0, 2.0])
+    sols = [np.array([1.0, 1.0, 0.0]), np.array([1.4, 3.0, 0.1]), np.array([1.2, 1.0, 0.05])]
+    assert agreed_variables(sols, spans).tolist() == [True, False, True]  # 0.4 <= 0.5; 2 > 0.5; 0.1 <= 0.1
+    assert agreed_variables(sols, spans, tol=0.01).tolist() == [False, False, False]
+
+
+def test_outer_loop_fixes_variables_all_cases_agree_on():
+    lower, upper = np.zeros(2), np.ones(2)
+    # both cases want x0 = 0.3; they disagree on x1 (0.1 vs 0.9)
+    def sub(target):
+        return lambda xs: [float(np.sum((x - target) ** 2)) for x in xs]
+    res = outer_loop({"A": sub(np.array([0.3, 0.1])), "B": sub(np.array([0.3, 0.9]))}, lower, upper, seed=1,
+                     max_outer=4, population=8, generations=25)
+    assert res.fixed.tolist() == [True, False]
+    assert res.x[0] == pytest.approx(0.3, abs=0.05)
+    assert res.iterations == 4
+
+
+def test_ga_is_seeded_and_improves():
+    f = lambda xs: [float(np.sum((x - 0.7) ** 2)) for x in xs]
+    a = ga_minimize(f, np.zeros(3), np.ones(3), np.random.default_rng(2), population=5, generations=30)
+    b = ga_minimize(f, np.zeros(3), np.ones(3), np.random.default_rng(2), population=5, generations=30)
+    assert np.array_equal(a.x, b.x)
+    assert a.history[-1] <= a.history[0] and a.f < 0.05
+    assert a.history == sorted(a.history, reverse=True)  # elitism: never worse
+
+
+def _rec(case, bone, q, v, lo=None, hi=None, unit=None):
+    return Record(case, 21.0, bone, q, v, None, v if lo is None else lo, v if hi is None else hi,
+                  unit or ("deg" if q in ("yaw", "pitch", "roll") else "mm"))
+
+
+def test_objective_eq2_and_residual_scaling():
+    recs = [_rec("ER", "talus", "yaw", 10.0), _rec("ER", "talus", "pitch", -2.0),
+            _rec("ER", "talus", "dx", 1.0), _rec("ER", "fibula", "dy", -3.0)]
+    t = kinematic_targets(recs, {"ER": "ER21"})["ER"]
+    model = {"ER21/talus.yaw@21": 12.0, "ER21/talus.pitch@21": -2.0, "ER21/talus.dx@21": 1.5,
+             "ER21/fibula.dy@21": -3.5}
+    expected = np.sqrt((4 + 0) / 2) / 6.0 + np.sqrt((0.25 + 0.25) / 2) / 2.0
+    assert opt_error(t, model) == pytest.approx(expected)
+    r = residuals(t, model)
+    a2 = sum(r[i] ** 2 for i, x in enumerate(t) if x.is_angle)
+    d2 = sum(r[i] ** 2 for i, x in enumerate(t) if not x.is_angle)
+    assert a2 == pytest.approx((np.sqrt(2.0) / 6.0) ** 2) and d2 == pytest.approx((0.5 / 2.0) ** 2)
+
+
+LIGS = ["ATaT", "PTaT", "CT", "TiN", "ATaF", "PTaF", "CF", "ATiF", "PTiF"]
+
+
+def test_twin_recovery_lm_beats_ga_and_flags_slack_ligament(tmp_path):
+    variables = [Variable(f"ligament.{l}.toe", 0.0, 4.0) for l in LIGS]
+    names = [v.name for v in variables]
+    cases = {"ER": "ER", "IR": "IR", "EV": "EV", "DF": "DF"}
+    slack = {c: ["ligament.PTiF.toe"] for c in cases}  # PTiF carries no load in any case
+
+    def ref_for(responses):
+        return EvaluatorRef("anklelang.studies.synthetic:toe_twin",
+                            {"variables": names, "cases": list(cases), "responses": responses,
+                             "seed": 5, "slack": slack})
+
+    truth = {n: float(x) for n, x in zip(names, np.linspace(0.4, 2.2, 9))}
+    recs = twin_data(None, truth, cases, noise_deg=0.05, noise_mm=0.02, seed=1, ref_for=ref_for)
+    problem = FitProblem(variables, kinematic_targets(recs, cases), ref_for, force_keys_for(variables, cases))
+    res = run_optimization(problem, tmp_path, method="both", workers=0, seed=2, max_outer=2,
+                           lm_evaluations=300, truth=truth)
+    lm, ga = res["lm"], res["ga"]
+    errors = {i.variable: i.error for i in lm.details["identifiability"]}
+    for n in names[:-1]:
+        assert errors[n] < 0.1, (n, errors[n])
+    ident = {i.variable: i for i in lm.details["identifiability"]}
+    assert not ident["ligament.PTiF.toe"].identifiable and "slack" in ident["ligament.PTiF.toe"].reason
+    assert all(ident[n].identifiable for n in names[:-1])
+    assert lm.objective < ga.objective
+    comp = (tmp_path / "comparison.md").read_text()
+    assert "| ga |" in comp and "| lm |" in comp and "wall time" in comp
+    assert "PTiF" in (tmp_path / "identifiability.md").read_text()
+    assert (tmp_path / "toe.csv").read_text().splitlines()[0] == "variable,lower,upper,truth,ga,lm"
+
+
+# -- evaluation and recordings -----------------------------------------------------------------
+def test_table11_deviation_is_zero_inside_range():
+    recs = [_rec("EV+ER", "talus", "yaw", 10, 8, 12), _rec("EV+ER", "talus", "roll", 2, 1, 3),
+            _rec("EV+ER", "talus", "dx", 1, 0.5, 1.5), _rec("EV+ER", "calcaneus", "moment", 30, 25, 31, "Nm")]
+    model = {"P/talus.yaw@21": 11.0, "P/talus.roll@21": 5.0, "P/talus.dx@21": 0.0, "P/calcaneus.moment@21": 34.7}
+    rows = evaluation_rows(recs, {"EV+ER": "P"}, model)
+    (t,) = table11(rows)
+    assert t.orientation_deg == pytest.approx((0 + 2.0) / 2)
+    assert t.position_mm == pytest.approx(0.5)
+    assert t.moment_nm == pytest.approx(3.7)
+
+
+def test_load_recordings_and_errors(tmp_path):
+    p = tmp_path / "rec.csv"
+    p.write_text("case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\n"
+                 "# a comment\nER,21,talus,yaw,-10,,-12,-8,deg\nER,21,talus,dx,1,0.5,,,mm\n")
+    a, b = load_recordings(p)
+    assert (a.lower, a.upper, a.line) == (-12.0, -8.0, 3)
+    assert (b.lower, b.upper) == (0.5, 1.5)
+    bad = {"ER,21,talus,yaw,x,,,,deg": "rec.csv:2: column 'value': 'x' is not a number",
+           "ER,21,talus,yaw,1,,,,mm": "rec.csv:2: yaw is measured in deg",
+           "ER,21,talus,twist,1,,,,deg": "rec.csv:2: unknown quantity 'twist'",
+           "ER,21,talus,yaw,1,,3,2,deg": "rec.csv:2: lower 3 exceeds upper 2",
+           "ER,21,talus": "rec.csv:2: 3 fields"}
+    for row, msg in bad.items():
+        p.write_text("case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\n" + row + "\n")
+        with pytest.raises(RecordingError, match=msg.replace("(", r"\(")):
+            load_recordings(p)
+    p.write_text("case,value\n")
+    with pytest.raises(RecordingError, match="header lacks"):
+        load_recordings(p)
+    with pytest.raises(RecordingError, match="cannot read"):
+        load_recordings(tmp_path / "missing.csv")
