@@ -202,8 +202,8 @@ def apply_parameters(model, values: dict[str, float]):
         out["contacts"] = [c.model_copy(update=other[("contact", c.name)]) if ("contact", c.name) in other else c
                            for c in model.contacts]
     if any(k == "cartilage" for k, _ in other):
-        out["cartilage"] = [_update_layer(model, c, other[("cartilage", c.name)]["thickness"])
-                            if ("cartilage", c.name) in other else c for c in model.cartilage]
+        out["cartilage"] = _update_layers(model, {name: upd["thickness"] for (k, name), upd in other.items()
+                                                  if k == "cartilage"})
     if any(k == "bone" for k, _ in other):
         out["bones"] = [_update_bone(b, other[("bone", b.name)]["density"]) if ("bone", b.name) in other else b
                         for b in model.bones]
@@ -273,12 +273,38 @@ def _update_iom(model, m, upd: dict):
                                 "stiffness": k, "fibers": fs, "positions": positions})
 
 
-def _update_layer(model, layer, thickness: float):
-    th = [float(thickness)] * len(layer.thickness)
-    # the residual gap changes by the change of this layer's (minimum-gap) thickness
-    old = float(np.min(layer.thickness)) if layer.thickness else 0.0
-    return layer.model_copy(update={"thickness": th, "auto_thickness": False,
-                                    "gap_after": layer.gap_after - (float(thickness) - old)})
+def _rebuild_layer(model, layer, thickness: float | None, opposing_thickness: float | None):
+    from anklelang.geometry.cartilage import build_layer
+
+    kw = {} if opposing_thickness is None else {"opposing_thickness": opposing_thickness}
+    lay = build_layer(_world_mesh(model, layer.bone), _world_mesh(model, layer.opposing), layer.within,
+                      thickness, layer.max_thickness, residual=layer.residual, **kw)
+    th = np.broadcast_to(np.asarray(lay["thickness"], float), (len(lay["points"]),))
+    return layer.model_copy(update={
+        "points": _vecs(lay["points"]), "normals": _vecs(lay["normals"]),
+        "areas": [float(a) for a in lay["areas"]], "thickness": [float(t) for t in th],
+        "auto_thickness": thickness is None, "gap_before": float(lay["gap_before"]),
+        "gap_after": float(lay["gap_after"])})
+
+
+def _update_layers(model, changed: dict[str, float]) -> list:
+    """Rebuild the layers whose thickness changed, and the auto layers facing them."""
+    by_name = {c.name: c for c in model.cartilage}
+    fixed = {n: v for n, v in changed.items()}
+    for c in model.cartilage:
+        if not c.auto_thickness and c.name not in fixed:
+            fixed[c.name] = float(np.mean(c.thickness))
+    out = []
+    for c in model.cartilage:
+        opp = next((o for o in by_name.values() if o.bone == c.opposing and o.opposing == c.bone), None)
+        opp_th = 0.0 if opp is None else fixed.get(opp.name)
+        touched = c.name in changed or (opp is not None and opp.name in changed)
+        if not touched:
+            out.append(c)
+            continue
+        out.append(_rebuild_layer(model, c, changed.get(c.name, None if c.auto_thickness else fixed[c.name]),
+                                  opp_th))
+    return out
 
 
 def _update_bone(bone, density: float):

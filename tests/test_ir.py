@@ -137,3 +137,34 @@ def test_model_json_round_trip(model):
 
     again = Model.model_validate_json(model.to_json())
     assert again == model
+
+
+@pytest.fixture(scope="module")
+def cart_model():
+    return compile_file(FIX / "mini_cartilage.ankle")
+
+
+def test_cartilage_layers_and_contact(cart_model):
+    m = cart_model
+    plaf, dome = m.layer("tibial_plafond"), m.layer("talar_dome")
+    assert plaf.auto_thickness and not dome.auto_thickness
+    assert set(dome.thickness) == {0.8} and max(plaf.thickness) <= 2.0 + 1e-9
+    assert (plaf.bone, plaf.opposing, plaf.material) == ("tibia", "talus", "soft")
+    pts, normals, areas, th = plaf.arrays()
+    assert len(pts) == len(normals) == len(areas) == len(th) > 50 and np.all(areas > 0)
+    _, dist, _ = project_points(world_mesh(m, "tibia"), pts[:200])
+    assert dist.max() < 0.05
+    c = m.contacts[0]
+    assert sorted(c.layers) == ["talar_dome", "tibial_plafond"]
+    assert m.material("soft").stress[-1] == 2.0 and m.material("soft").density == pytest.approx(1e-9)
+    assert m.parameters["cartilage.talar_dome.thickness"] == pytest.approx(0.8)
+
+
+def test_cartilage_thickness_parameter_rebuilds(cart_model):
+    m2 = cart_model.with_params({"cartilage.talar_dome.thickness": 0.5})
+    dome = m2.layer("talar_dome")
+    assert set(dome.thickness) == {0.5}
+    # the auto layer on the other side is rebuilt against the new thickness: it thickens
+    old_p, new_p = cart_model.layer("tibial_plafond"), m2.layer("tibial_plafond")
+    assert np.mean(new_p.thickness) >= np.mean(old_p.thickness) - 1e-9
+    assert new_p.gap_after == pytest.approx(dome.gap_after, abs=0.3)
