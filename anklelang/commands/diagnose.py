@@ -1,0 +1,73 @@
+"""`anklec diagnose SPEC --data RECORDINGS.csv [--holdout CASE,...] -o DIR`.
+
+Locates the mismatch between the spec's simulations and the recordings, ranks
+physical mechanisms the spec may lack, refits the best, and writes report.md,
+report.html, figures, diagnosis.json and diagnosed.ankle into DIR.
+Exit 0 whatever the verdict; 1 for a user mistake.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+FAMILIES = ("restraint", "boundary", "load", "tendon", "cartilage", "rate", "marker")
+
+
+def add_arguments(p) -> None:
+    p.add_argument("spec", metavar="SPEC", help="the .ankle model to diagnose")
+    p.add_argument("--data", required=True, metavar="RECORDINGS.csv",
+                   help="tidy recordings (case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit)")
+    p.add_argument("--holdout", default=None, metavar="CASE,...",
+                   help="cases kept out of every fit, used only to confirm (default: the last case when "
+                        "there are three or more; 'none' for no hold-out)")
+    p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--step-deg", type=float, default=None,
+                   help="static-driver step (deg) of rotate phases; default: the spec's steps")
+    p.add_argument("--refit", type=int, default=4, help="how many screened mechanisms to refit (default 4)")
+    p.add_argument("--sites", type=int, default=2, help="candidate sites per bone pair for restraints")
+    p.add_argument("--only", default=None, metavar="FAMILY,...",
+                   help="restrict the library to these families: " + ", ".join(FAMILIES))
+
+
+def run(args) -> int:
+    from anklelang.cli import UserError
+    from anklelang.data import RecordingError
+    from anklelang.diagnose.pipeline import DiagnoseError, Options, run_diagnosis
+    from anklelang.diagnose.report import write
+
+    if not os.path.isfile(args.spec):
+        raise UserError(f"spec file not found: {args.spec}")
+    if not os.path.isfile(args.data):
+        raise UserError(f"recordings file not found: {args.data}")
+    holdout = None
+    if args.holdout is not None:
+        holdout = [] if args.holdout.strip().lower() == "none" else \
+            [c.strip() for c in args.holdout.split(",") if c.strip()]
+    families = None
+    if args.only:
+        families = [f.strip() for f in args.only.split(",") if f.strip()]
+        bad = [f for f in families if f not in FAMILIES]
+        if bad:
+            raise UserError(f"--only: unknown famil{'y' if len(bad) == 1 else 'ies'} {', '.join(bad)} "
+                            f"(choose from {', '.join(FAMILIES)})")
+    if args.step_deg is not None and not args.step_deg > 0:
+        raise UserError("--step-deg must be positive")
+    opts = Options(holdout=holdout, step_deg=args.step_deg, n_refit=max(1, args.refit),
+                   sites_per_pair=max(1, args.sites), families=families)
+
+    def progress(stage, done, total):
+        print(f"\r{stage}: {done}/{total}", end="" if done < total else "\n", file=sys.stderr, flush=True)
+
+    try:
+        d = run_diagnosis(args.spec, args.data, args.out, opts, progress=progress)
+    except (DiagnoseError, RecordingError) as exc:
+        raise UserError(str(exc)) from None
+    js = write(d, args.out)
+    print(f"verdict: {js['verdict']}" + (f" — {js['mechanism']}" if js["mechanism"] else ""))
+    print(js["location"]["before"])
+    r = js["rms"]
+    print(f"normalised RMS fitted {r['fitted']['before']} -> {r['fitted']['after']}; "
+          f"held-out {r['heldout']['before']} -> {r['heldout']['after']} "
+          f"(recalibration only: {r['recalibration_only']['fitted']} / {r['recalibration_only']['heldout']})")
+    print(f"wrote {os.path.join(args.out, 'report.md')}, diagnosis.json, diagnosed.ankle")
+    return 0

@@ -1,0 +1,154 @@
+"""Simulated values at the recorded points, for a candidate mechanism and its parameters.
+
+One `Evaluator` per diagnosis: it compiles the spec once (plus once per
+structural candidate, e.g. an added ligament's sites), changes parameters on
+the compiled model, runs the static driver for each recorded protocol and
+reads the values where the recordings are.  Signed-distance fields are shared
+between all models of a diagnosis (bones never change shape), which is most of
+what makes hundreds of runs affordable.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from anklelang.compiler import compile_text
+from anklelang.diagnose.mechanisms import Candidate
+from anklelang.diagnose.observations import Observations
+from anklelang.model import Model
+from anklelang.results import RunResult, SimulationError
+
+TOE_RELATIVE_MAX = 0.2  # toe upper bound as a fraction of l0 (thesis section 3.3)
+KIN = ("yaw", "pitch", "roll", "dx", "dy", "dz")
+
+
+class _SdfCache:
+    """sdf_factory for ForceModel that reuses a field for the same mesh in the same body frame."""
+
+    def __init__(self, spacing: float | None = None):
+        from anklelang.physics.forces import DEFAULT_SDF_SPACING
+
+        self.spacing = spacing or DEFAULT_SDF_SPACING
+        self.fields: dict = {}
+
+    def __call__(self, bone, body_from_mesh):
+        key = (bone.mesh_file, np.round(np.asarray(body_from_mesh, float), 6).tobytes())
+        if key not in self.fields:
+            from anklelang.geometry.meshes import load_mesh, transformed
+            from anklelang.geometry.sdf import SignedDistanceGrid
+
+            self.fields[key] = SignedDistanceGrid.build(transformed(load_mesh(bone.mesh_file), body_from_mesh),
+                                                        self.spacing, 4.0)
+        return self.fields[key]
+
+
+class Evaluator:
+    def __init__(self, text: str, path: str, step_deg: float | None = None):
+        self.text, self.path, self.step_deg = text, path, step_deg
+        self.base: Model = compile_text(text, path)
+        self._structural: dict[str, Model] = {}
+        self._sdf = _SdfCache()
+        self._runs: dict = {}
+        self.n_runs = 0
+        self.run_seconds = 0.0
+
+    # -- models ---------------------------------------------------------------------------
+    def structural(self, cand: Candidate | None) -> Model:
+        if cand is None:
+            return self.base
+        if cand.key not in self._structural:
+            t = cand.structural_text(self.text)
+            self._structural[cand.key] = self.base if t is None else compile_text(t, self.path)
+        return self._structural[cand.key]
+
+    def model(self, cand: Candidate | None, x=None, recal: dict | None = None) -> Model:
+        m = self.structural(cand)
+        if cand is not None and cand.k:
+            m = cand.apply(m, np.asarray(x, float))
+        if recal:
+            m = m.with_params(recal)
+        return m
+
+    def recal_parameters(self) -> list[tuple[str, float, float, float]]:
+        """(path, value, lower, upper) of every existing toe region; bounds 0..0.2 l0 (thesis 3.3)."""
+        out = []
+        for lig in self.base.ligaments:
+            path = f"ligament.{lig.name}.toe"
+            if path in self.base.parameters:
+                out.append((path, lig.toe, 0.0, max(TOE_RELATIVE_MAX * lig.l0, lig.toe)))
+        return out
+
+    # -- runs ------------------------------------------------------------------------------
+    def runs(self, model: Model, protocols: list[str], key) -> dict[str, RunResult] | None:
+        """RunResults per protocol, or None if any run fails (cached by `key`)."""
+        from anklelang.physics.forces import ForceModel
+        from backends.dart import simulate
+
+        out = {}
+        fm = None
+        for proto in protocols:
+            k = (key, proto)
+            if k not in self._runs:
+                if fm is None:
+                    fm = ForceModel(model, sdf_factory=self._sdf)
+                t0 = time.perf_counter()
+                opts = {"step_deg": self.step_deg} if self.step_deg else {}
+                try:
+                    self._runs[k] = simulate(model, proto, driver="static", force_model=fm, **opts)
+                except SimulationError as exc:
+                    self._runs[k] = exc
+                self.n_runs += 1
+                self.run_seconds += time.perf_counter() - t0
+            r = self._runs[k]
+            if isinstance(r, SimulationError):
+                return None
+            out[proto] = r
+        return out
+
+    def predict(self, cand: Candidate | None, x, obs: Observations, recal: dict | None = None,
+                model_override: Model | None = None) -> np.ndarray:
+        """Simulated values at `obs` (NaN where a run failed or an angle was not reached)."""
+        x = np.atleast_1d(np.asarray([] if x is None else x, float))
+        physics = cand is not None and cand.changes_physics
+        key = (cand.key if physics else None, tuple(np.round(x, 9)) if physics else (),
+               tuple(sorted((recal or {}).items())), id(model_override) if model_override else None)
+        protos = obs.protocols()
+        per_protocol = getattr(cand, "apply_for", None)
+        if model_override is not None:
+            runs = self.runs(model_override, protos, key)
+        elif per_protocol is not None:
+            runs = {}
+            base = self.model(None, None, recal)
+            for p in protos:
+                r = self.runs(per_protocol(base, p, x), [p], key)
+                if r is None:
+                    runs = None
+                    break
+                runs.update(r)
+        else:
+            runs = self.runs(self.model(cand if physics else None, x, recal), protos, key)
+        out = np.full(len(obs), np.nan)
+        if runs is None:
+            return out
+        for i in range(len(obs)):
+            run = runs[obs.protocol[i]]
+            bone, q, xin = obs.bone[i], obs.quantity[i], obs.input_deg[i]
+            xin = None if not np.isfinite(xin) else float(xin)
+            try:
+                if cand is not None and cand.observed(bone) and q in KIN:
+                    kin = {qq: run.value(bone, qq, xin) for qq in KIN}
+                    out[i] = cand.observe(bone, kin, x)[q]
+                else:
+                    out[i] = run.value(bone, q, xin)
+            except KeyError:
+                out[i] = np.nan
+        return out
+
+    def z(self, cand, x, obs: Observations, recal: dict | None = None, **kw) -> np.ndarray:
+        """Normalised residuals; failed points get a large, finite penalty."""
+        z = obs.normalised(self.predict(cand, x, obs, recal, **kw))
+        return np.where(np.isfinite(z), z, PENALTY)
+
+
+PENALTY = 50.0

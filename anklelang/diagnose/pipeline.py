@@ -1,0 +1,150 @@
+"""`anklec diagnose` end to end: locate, hypothesise, rank, refit, decide, write the new spec.
+
+The decision is made on the fitted cases; the held-out cases are never used
+to fit, only to confirm.  The chosen mechanism is written into the spec as
+ordinary text, compiled again, and the reported "after" numbers come from
+simulating *that* compiled spec, so `anklec run diagnosed.ankle` reproduces them.
+"""
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from anklelang.compiler import compile_file, compile_text
+from anklelang.diagnose import mechanisms, spec_edit
+from anklelang.diagnose.evaluate import Evaluator
+from anklelang.diagnose.locate import Location, locate
+from anklelang.diagnose.observations import Observations, default_holdout, rms
+from anklelang.diagnose.rank import Ranking, rank
+
+
+class DiagnoseError(Exception):
+    """A user mistake in the diagnosis inputs (unknown case, no protocol for a case...)."""
+
+
+@dataclass
+class Options:
+    holdout: list[str] | None = None  # None: default (last case when >= 3 cases)
+    step_deg: float | None = None  # static-driver step for rotate phases (None: the spec's steps)
+    n_refit: int = 4
+    sites_per_pair: int = 2
+    families: list[str] | None = None  # restrict the library (None: all)
+
+
+@dataclass
+class Diagnosis:
+    spec_path: str
+    data_path: str
+    obs: Observations
+    fit_cases: list[str]
+    holdout_cases: list[str]
+    ranking: Ranking
+    pred_before: np.ndarray
+    pred_after: np.ndarray | None
+    location_before: Location
+    location_after: Location | None
+    diagnosed_text: str
+    untestable: list[tuple[str, str]]
+    runs: int
+    seconds: float
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def verdict(self) -> str:
+        return "missing_physics" if self.ranking.chosen is not None else "no_evidence"
+
+
+def case_protocols(model, data_path: str, cases: list[str]) -> tuple[dict[str, str], str | None]:
+    """Map data cases to protocols through the spec's data block for this file (else names)."""
+    target = os.path.abspath(data_path)
+    chosen = None
+    for ds in model.datasets:
+        if os.path.abspath(ds.file) == target:
+            chosen = ds
+            break
+    if chosen is None:
+        for ds in model.datasets:
+            if set(cases) <= set(ds.cases):
+                chosen = ds
+                break
+    mapping = dict(chosen.cases) if chosen is not None else {}
+    protos = {p.name for p in model.protocols}
+    out = {}
+    for c in cases:
+        p = mapping.get(c, c)
+        if p not in protos:
+            raise DiagnoseError(
+                f"recorded case {c!r} has no protocol: add `case {c} -> PROTOCOL` to a data block of the "
+                f"spec (protocols: {', '.join(sorted(protos))})")
+        out[c] = p
+    return out, (chosen.name if chosen is not None else None)
+
+
+def run_diagnosis(spec_path: str, data_path: str, out_dir: str, opts: Options | None = None,
+                  progress=None) -> Diagnosis:
+    from anklelang.data import load_recordings
+
+    opts = opts or Options()
+    t0 = time.perf_counter()
+    spec_path = os.path.abspath(spec_path)
+    model = compile_file(spec_path)  # user errors surface here with the user's own file:line:col
+    records = load_recordings(data_path)
+    if not records:
+        raise DiagnoseError(f"{data_path}: no recorded values")
+    cases = list(dict.fromkeys(r.case for r in records))
+    mapping, dataset = case_protocols(model, data_path, cases)
+    obs = Observations.from_records(records, mapping)
+    holdout = default_holdout(cases) if opts.holdout is None else list(opts.holdout)
+    unknown = [c for c in holdout if c not in cases]
+    if unknown:
+        raise DiagnoseError(f"--holdout names case(s) not in the recordings: {', '.join(unknown)} "
+                            f"(cases: {', '.join(cases)})")
+    if len(holdout) >= len(cases):
+        raise DiagnoseError("every case is held out: at least one case must remain to fit")
+    fit, hold = obs.split(holdout)
+
+    text = spec_edit.flatten(spec_path, os.path.dirname(spec_path))
+    ev = Evaluator(text, spec_path, step_deg=opts.step_deg)
+    bones = list(dict.fromkeys(obs.bone.tolist()))
+    cands = mechanisms.library(ev.base, obs.protocols(), [b for b in bones if b != ev.base.ground],
+                               dataset, opts.sites_per_pair)
+    if opts.families:
+        cands = [c for c in cands if c.family in opts.families]
+    testable, why = mechanisms.rate_status(ev.base, obs.protocols())
+    untestable = [] if testable else [("rate", why)]
+    ranking = rank(ev, cands, fit, hold if len(hold) else None, n_refit=opts.n_refit, progress=progress)
+    ranking.untestable = untestable
+
+    pred_before = ev.predict(None, None, obs)
+    out_dir = os.path.abspath(out_dir)
+    os.makedirs(out_dir, exist_ok=True)
+    target = os.path.join(out_dir, "diagnosed.ankle")
+    flat_out = spec_edit.flatten(spec_path, out_dir)
+    notes = []
+    pred_after, loc_after = None, None
+    chosen = ranking.chosen
+    if chosen is not None:
+        new_text = chosen.cand.spec_text(flat_out, chosen.x)
+        header = (f"# Diagnosed by anklec diagnose from {os.path.basename(spec_path)} and "
+                  f"{os.path.basename(data_path)}:\n# added {chosen.cand.label} "
+                  f"({', '.join(f'{k} = {v:.4g}' for k, v in chosen.cand.describe(chosen.x).items())}).\n")
+        new_text = header + new_text
+        if chosen.cand.expressible:
+            final = compile_text(new_text, target)
+            pred_after = ev.predict(chosen.cand if not chosen.cand.changes_physics else None,
+                                    chosen.x, obs, model_override=final)
+        else:
+            pred_after = ev.predict(chosen.cand, chosen.x, obs)
+            notes.append("the chosen mechanism cannot be written in the language; diagnosed.ankle "
+                         "records it as a comment and `anklec run` will not reproduce the fit")
+        loc_after = locate(obs, obs.normalised(pred_after))
+    else:
+        new_text = (f"# anklec diagnose found no evidence of missing physics in {os.path.basename(spec_path)} "
+                    f"against {os.path.basename(data_path)}: the spec is unchanged.\n" + flat_out)
+    return Diagnosis(spec_path, os.path.abspath(data_path), obs, fit.cases(), holdout, ranking, pred_before,
+                     pred_after, locate(obs, obs.normalised(pred_before)), loc_after, new_text, untestable,
+                     ev.n_runs, time.perf_counter() - t0, notes)

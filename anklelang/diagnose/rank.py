@@ -1,0 +1,232 @@
+"""Rank the mechanisms by what their sensitivity signature explains, refit the best, decide.
+
+1. Recalibration subspace: the Jacobian of the normalised residual with respect
+   to the existing model's toe regions (what re-fitting alone could fix).
+2. Screening: for each candidate, finite-difference columns around a small
+   value of its parameters; the bounded least-squares projection of the
+   residual onto [recalibration | candidate] says how much the candidate
+   explains *beyond* recalibration; candidates are ordered by the predicted
+   BIC gain.
+3. Refit: the best few are fitted with bounded nonlinear least squares; the
+   evidence (likelihood ratio, ΔBIC, held-out cases) is computed against the
+   recalibrated model, both verified by simulation.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares, lsq_linear
+
+from anklelang.diagnose import stats
+from anklelang.diagnose.evaluate import Evaluator
+from anklelang.diagnose.mechanisms import Candidate
+from anklelang.diagnose.observations import Observations, rms
+
+TOE_STEP = 0.3  # mm, finite-difference step on the existing toe regions
+
+
+@dataclass
+class Recalibration:
+    paths: list[str]
+    x0: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    J: np.ndarray  # (n_fit, m)
+
+    def solve(self, z: np.ndarray) -> np.ndarray:
+        """Toe changes minimising ||z + J d|| within bounds (linearised)."""
+        if not self.paths:
+            return np.zeros(0)
+        return lsq_linear(self.J, -z, bounds=(self.lower - self.x0, self.upper - self.x0)).x
+
+    def values(self, d: np.ndarray) -> dict[str, float]:
+        return {p: float(v) for p, v in zip(self.paths, self.x0 + d)}
+
+
+@dataclass
+class Screen:
+    cand: Candidate
+    chi2_lin: float  # mechanism alone, linearised
+    chi2_lin_recal: float  # mechanism + recalibration, linearised
+    explained: float  # fraction of the as-specified residual explained (alone)
+    explained_beyond_recal: float  # fraction of the recalibrated residual explained
+    score: float  # predicted BIC gain over recalibration
+    x_lin: np.ndarray
+    note: str = ""
+
+
+@dataclass
+class Fit:
+    cand: Candidate
+    x: np.ndarray
+    z_fit: np.ndarray
+    chi2_fit: float
+    chi2_mech_recal: float
+    recal_values: dict[str, float]
+    z_hold_after: np.ndarray | None
+    evidence: stats.Evidence
+    evaluations: int
+    note: str = ""
+
+
+@dataclass
+class Ranking:
+    screens: list[Screen]
+    fits: list[Fit]
+    chi2_base: float
+    chi2_recal: float
+    recal_values: dict[str, float]
+    z_base: np.ndarray
+    z_recal: np.ndarray
+    z_hold_base: np.ndarray | None
+    z_hold_recal: np.ndarray | None
+    chosen: Fit | None
+    untestable: list[tuple[str, str]] = field(default_factory=list)
+
+
+def recalibration(ev, obs: Observations, z0: np.ndarray) -> Recalibration:
+    """Jacobian of z with respect to the existing model's recalibration parameters (toe regions)."""
+    paths, x0, lo, hi, cols = [], [], [], [], []
+    for path, value, lower, upper in ev.recal_parameters():
+        h = TOE_STEP if value + TOE_STEP <= upper else -TOE_STEP
+        z1 = ev.z(None, None, obs, recal={path: value + h})
+        col = (z1 - z0) / h
+        if not np.any(np.abs(col) > 1e-6):
+            continue  # this toe region does not touch the recorded responses
+        paths.append(path)
+        x0.append(value)
+        lo.append(lower)
+        hi.append(upper)
+        cols.append(col)
+    J = np.column_stack(cols) if cols else np.zeros((len(z0), 0))
+    return Recalibration(paths, np.array(x0), np.array(lo), np.array(hi), J)
+
+
+def _lin(z: np.ndarray, J: np.ndarray, lb, ub) -> tuple[np.ndarray, float]:
+    if J.shape[1] == 0:
+        return np.zeros(0), float(z @ z)
+    sol = lsq_linear(J, -z, bounds=(lb, ub))
+    r = z + J @ sol.x
+    return sol.x, float(r @ r)
+
+
+def screen(ev: Evaluator, cand: Candidate, obs: Observations, z0: np.ndarray, rc: Recalibration
+           ) -> Screen:
+    n = len(z0)
+    chi0 = float(z0 @ z0)
+    _, chi_r = _lin(z0, rc.J, rc.lower - rc.x0, rc.upper - rc.x0)
+    if cand.k == 0:
+        z1 = ev.z(cand, None, obs)
+        chi_m = float(z1 @ z1)
+        _, chi_mr = _lin(z1, rc.J, rc.lower - rc.x0, rc.upper - rc.x0)
+        x_lin, k_eff = np.zeros(0), 1
+    else:
+        off = cand.x_off()
+        lo, hi = cand.bounds()
+        idx = [j for j, p in enumerate(cand.params) if p.screened]
+        cols = []
+        for j in idx:
+            p = cand.params[j]
+            x = off.copy()
+            x[j] = p.screen if p.screen != p.off else p.off + p.step
+            cols.append((ev.z(cand, x, obs) - z0) / (x[j] - off[j]))
+        Jm = np.column_stack(cols)
+        d, chi_m = _lin(z0, Jm, lo[idx] - off[idx], hi[idx] - off[idx])
+        J = np.hstack([rc.J, Jm])
+        lb = np.r_[rc.lower - rc.x0, lo[idx] - off[idx]]
+        ub = np.r_[rc.upper - rc.x0, hi[idx] - off[idx]]
+        _, chi_mr = _lin(z0, J, lb, ub)
+        x_lin = off.copy()
+        x_lin[idx] += d
+        k_eff = cand.k
+    explained = 1.0 - chi_m / chi0 if chi0 > 0 else 0.0
+    beyond = (chi_r - chi_mr) / chi_r if chi_r > 0 else 0.0
+    score = (chi_r - chi_mr) - k_eff * math.log(max(n, 2))
+    return Screen(cand, chi_m, chi_mr, explained, beyond, score, x_lin)
+
+
+def refit(ev: Evaluator, sc: Screen, obs: Observations, rc: Recalibration, hold: Observations | None,
+          chi2_recal: float, z_hold_ref: np.ndarray | None, max_nfev: int = 40) -> Fit:
+    cand = sc.cand
+    count = [0]
+    if cand.k == 0:
+        x = np.zeros(0)
+        z = ev.z(cand, None, obs)
+        count[0] = 1
+    else:
+        lo, hi = cand.bounds()
+        x0 = np.clip(sc.x_lin.copy(), lo, hi)
+        for j, p in enumerate(cand.params):
+            if not p.screened and x0[j] == p.off and p.screen != p.off:
+                x0[j] = p.screen
+        span = hi - lo
+
+        def fun(x):
+            count[0] += 1
+            return ev.z(cand, x, obs)
+
+        # start inside the box (trf needs it) and let the scale follow the parameter ranges
+        x0 = np.minimum(np.maximum(x0, lo + 1e-6 * span), hi - 1e-6 * span)
+        sol = least_squares(fun, x0, bounds=(lo, hi), x_scale=span / 10.0, diff_step=1e-3,
+                            max_nfev=max_nfev, ftol=1e-4, xtol=1e-4, gtol=1e-6)
+        x = sol.x
+        z = ev.z(cand, x, obs)
+    chi_fit = float(z @ z)
+    # give the mechanism the same recalibration chance as the model without it (verified)
+    d = rc.solve(z)
+    recal = rc.values(d) if d.size else {}
+    chi_mr = chi_fit
+    if recal:
+        z_mr = ev.z(cand, x, obs, recal=recal)
+        chi_mr = min(chi_fit, float(z_mr @ z_mr))
+    z_hold = ev.z(cand, x, hold) if hold is not None and len(hold) else None
+    ev_ = stats.evidence(chi2_recal, chi_mr, len(z), max(cand.k, 1), len(rc.paths),
+                         rms(z_hold_ref) if z_hold is not None else None,
+                         rms(z_hold) if z_hold is not None else None)
+    return Fit(cand, x, z, chi_fit, chi_mr, recal, z_hold, ev_, count[0])
+
+
+def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs: Observations | None,
+         n_refit: int = 4, progress=None) -> Ranking:
+    z0 = ev.z(None, None, fit_obs)
+    chi0 = float(z0 @ z0)
+    rc = recalibration(ev, fit_obs, z0)
+    d = rc.solve(z0)
+    recal_values = rc.values(d) if d.size else {}
+    z_recal = ev.z(None, None, fit_obs, recal=recal_values) if recal_values else z0
+    chi_recal = min(chi0, float(z_recal @ z_recal))
+    if chi_recal == chi0:
+        recal_values, z_recal = {}, z0
+    has_hold = hold_obs is not None and len(hold_obs) > 0
+    z_hold_base = ev.z(None, None, hold_obs) if has_hold else None
+    z_hold_recal = ev.z(None, None, hold_obs, recal=recal_values) if has_hold and recal_values else z_hold_base
+    # held-out reference: the better of the as-specified and the recalibrated model
+    z_hold_ref = z_hold_base
+    if has_hold and rms(z_hold_recal) < rms(z_hold_base):
+        z_hold_ref = z_hold_recal
+    screens = []
+    for i, c in enumerate(cands):
+        try:
+            screens.append(screen(ev, c, fit_obs, z0, rc))
+        except Exception as exc:  # a candidate whose spec text does not compile/run is reported, not fatal
+            from anklelang.errors import SpecError
+
+            if not isinstance(exc, (SpecError, KeyError, ValueError)):
+                raise
+            screens.append(Screen(c, np.inf, np.inf, 0.0, 0.0, -np.inf, np.zeros(c.k),
+                                  note=f"not evaluated: {str(exc).splitlines()[0]}"))
+        if progress:
+            progress("screen", i + 1, len(cands))
+    screens.sort(key=lambda s: -s.score)
+    fits = []
+    top = [s for s in screens if np.isfinite(s.score)][:n_refit]
+    for i, s in enumerate(top):
+        fits.append(refit(ev, s, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref))
+        if progress:
+            progress("refit", i + 1, len(top))
+    fits.sort(key=lambda f: -f.evidence.delta_bic)
+    passing = [f for f in fits if f.evidence.significant]
+    return Ranking(screens, fits, chi0, chi_recal, recal_values, z0, z_recal, z_hold_base, z_hold_recal,
+                   passing[0] if passing else None)

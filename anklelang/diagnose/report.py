@@ -1,0 +1,216 @@
+"""Write a diagnosis: diagnosis.json, report.md, report.html, figures and diagnosed.ankle."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from anklelang.diagnose.locate import heatmap
+from anklelang.diagnose.observations import rms, unit_of
+from anklelang.diagnose.pipeline import Diagnosis
+from anklelang.diagnose.rank import Fit, Screen
+
+
+def _f(v, nd=3):
+    if v is None:
+        return None
+    v = float(v)
+    return round(v, nd) if np.isfinite(v) else None
+
+
+def _rms_block(d: Diagnosis) -> dict:
+    obs = d.obs
+    fit_mask = np.isin(obs.case, d.fit_cases)
+    hold_mask = np.isin(obs.case, d.holdout_cases)
+    zb = obs.normalised(d.pred_before)
+    za = obs.normalised(d.pred_after) if d.pred_after is not None else zb
+    out = {}
+    for name, m in (("fitted", fit_mask), ("heldout", hold_mask)):
+        out[name] = {"before": _f(rms(zb[m])) if m.any() else None,
+                     "after": _f(rms(za[m])) if m.any() else None}
+        for unit in ("deg", "mm"):
+            um = m & np.array([unit_of(q) == unit for q in obs.quantity])
+            if um.any():
+                err_b = d.pred_before[um] - obs.value[um]
+                err_a = (d.pred_after[um] if d.pred_after is not None else d.pred_before[um]) - obs.value[um]
+                out[name][f"before_{unit}"] = _f(rms(err_b))
+                out[name][f"after_{unit}"] = _f(rms(err_a))
+    rk = d.ranking
+    out["recalibration_only"] = {"fitted": _f(np.sqrt(rk.chi2_recal / max(len(rk.z_recal), 1))),
+                                 "heldout": _f(rms(rk.z_hold_recal)) if rk.z_hold_recal is not None else None}
+    out["units"] = "RMS of (simulated - recorded) / recording SD (or range half-width); _deg/_mm: physical RMS"
+    return out
+
+
+def _screen_dict(s: Screen, fit: Fit | None) -> dict:
+    c = s.cand
+    d = {"key": c.key, "family": c.family, "mechanism": c.label, "bones": c.bones, "k": c.k,
+         "explained": _f(s.explained), "explained_beyond_recalibration": _f(s.explained_beyond_recal),
+         "screen_score": _f(s.score, 2), "refitted": fit is not None}
+    if s.note:
+        d["note"] = s.note
+    if fit is not None:
+        d["parameters"] = {k: _f(v, 4) for k, v in c.describe(fit.x).items()}
+        d["chi2_fit"] = _f(fit.chi2_fit, 2)
+        d["evidence"] = {k: (_f(v, 3) if isinstance(v, float) else v) for k, v in fit.evidence.to_dict().items()}
+        d["evaluations"] = fit.evaluations
+    return d
+
+
+def diagnosis_dict(d: Diagnosis) -> dict:
+    rk = d.ranking
+    fits = {f.cand.key: f for f in rk.fits}
+    ch = rk.chosen
+    ranking = [_screen_dict(s, fits.get(s.cand.key)) for s in rk.screens]
+    ranking.sort(key=lambda r: (not r["refitted"], -(r.get("evidence", {}).get("delta_bic") or -1e18)
+                                if r["refitted"] else -(r["screen_score"] or -1e18)))
+    for fam, why in d.untestable:
+        ranking.append({"family": fam, "mechanism": "rate / viscoelastic effects", "status": "untestable",
+                        "note": why, "refitted": False})
+    return {
+        "verdict": d.verdict,
+        "mechanism": ch.cand.label if ch else None,
+        "mechanism_key": ch.cand.key if ch else None,
+        "family": ch.cand.family if ch else None,
+        "bones": ch.cand.bones if ch else [],
+        "parameters": {k: _f(v, 4) for k, v in ch.cand.describe(ch.x).items()} if ch else {},
+        "explanation": ch.cand.explanation if ch else None,
+        "rms": _rms_block(d),
+        "chi2": {"as_specified": _f(rk.chi2_base, 2), "recalibrated": _f(rk.chi2_recal, 2),
+                 "n_fitted": int(len(rk.z_base))},
+        "recalibration": {k: _f(v, 4) for k, v in rk.recal_values.items()},
+        "location": {"before": d.location_before.sentence,
+                     "after": d.location_after.sentence if d.location_after else None,
+                     "channel_share_before": {k: _f(v) for k, v in d.location_before.channel_share.items()},
+                     "case_share_before": {k: _f(v) for k, v in d.location_before.case_share.items()}},
+        "fitted_cases": d.fit_cases, "heldout_cases": d.holdout_cases,
+        "ranking": ranking,
+        "spec": d.spec_path, "data": d.data_path,
+        "runs": d.runs, "seconds": _f(d.seconds, 1), "notes": d.notes,
+    }
+
+
+def fit_figures(d: Diagnosis, out_dir: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    obs, names = d.obs, []
+    for case in obs.cases():
+        m = obs.case == case
+        chans = list(dict.fromkeys(zip(obs.bone[m].tolist(), obs.quantity[m].tolist())))
+        fig, axes = plt.subplots(1, len(chans), figsize=(3.2 * len(chans) + 0.5, 3.0), squeeze=False)
+        for ax, (b, q) in zip(axes[0], chans):
+            mm = m & (obs.bone == b) & (obs.quantity == q)
+            x = np.where(np.isfinite(obs.input_deg[mm]), obs.input_deg[mm], 0.0)
+            o = np.argsort(x)
+            ax.errorbar(x[o], obs.value[mm][o], yerr=obs.scale[mm][o], fmt="ko", ms=3, label="recorded")
+            ax.plot(x[o], d.pred_before[mm][o], "C0--", label="as specified")
+            if d.pred_after is not None:
+                ax.plot(x[o], d.pred_after[mm][o], "C3-", label="diagnosed")
+            ax.set_title(f"{b} {q}", fontsize=9)
+            ax.set_xlabel("input (deg)")
+            ax.set_ylabel(unit_of(q))
+        axes[0][0].legend(fontsize=7)
+        held = " (held out)" if case in d.holdout_cases else ""
+        fig.suptitle(f"{case}{held}", fontsize=10)
+        fig.tight_layout()
+        name = f"fit_{case}.png"
+        fig.savefig(out_dir / name, dpi=110)
+        plt.close(fig)
+        names.append(name)
+    return names
+
+
+def _md_table(cols, rows) -> str:
+    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    out += ["| " + " | ".join("—" if v is None else str(v) for v in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def write(d: Diagnosis, out_dir: str | os.PathLike) -> dict:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    js = diagnosis_dict(d)
+    (out / "diagnosis.json").write_text(json.dumps(js, indent=1))
+    (out / "diagnosed.ankle").write_text(d.diagnosed_text)
+    heatmap(d.obs, d.obs.normalised(d.pred_before), out / "residuals_before.png",
+            "Normalised residual, as specified")
+    figs = ["residuals_before.png"]
+    if d.pred_after is not None:
+        heatmap(d.obs, d.obs.normalised(d.pred_after), out / "residuals_after.png",
+                "Normalised residual, diagnosed")
+        figs.append("residuals_after.png")
+    figs += fit_figures(d, out)
+    md = markdown(js, figs)
+    (out / "report.md").write_text(md)
+    _html(js, figs, out)
+    return js
+
+
+def _rank_rows(js):
+    rows = []
+    for r in js["ranking"]:
+        e = r.get("evidence", {})
+        rows.append([r.get("mechanism"), ", ".join(r.get("bones", [])), r.get("k", "—"),
+                     r.get("explained"), r.get("explained_beyond_recalibration"),
+                     e.get("delta_chi2"), e.get("delta_bic"), e.get("heldout_gain"),
+                     ("yes" if e.get("significant") else "no") if e else r.get("status", "screened only")])
+    return rows
+
+
+RANK_COLS = ["mechanism", "bones", "k", "explained", "beyond recal.", "Δχ²", "ΔBIC", "held-out gain", "evidence"]
+
+
+def markdown(js: dict, figs: list[str]) -> str:
+    r = js["rms"]
+    verdict = ("**Missing physics found: " + js["mechanism"] + "**" if js["verdict"] == "missing_physics"
+               else "**No evidence of missing physics**: no mechanism improves the fit beyond what noise and "
+                    "recalibration of the toe regions explain.")
+    lines = [f"# Diagnosis of {os.path.basename(js['spec'])} against {os.path.basename(js['data'])}", "",
+             verdict, "", "## Where the misfit is", "", js["location"]["before"], "",
+             "![residuals before](residuals_before.png)", ""]
+    if js["verdict"] == "missing_physics":
+        lines += ["## What was left out", "", js["explanation"], "",
+                  "Fitted parameters: " + ", ".join(f"{k} = {v}" for k, v in js["parameters"].items()), "",
+                  "After adding it: " + (js["location"]["after"] or ""), "",
+                  "![residuals after](residuals_after.png)", ""]
+    lines += ["## Fit (normalised RMS)", "",
+              _md_table(["cases", "as specified", "recalibrated toes only", "diagnosed"],
+                        [["fitted", r["fitted"]["before"], r["recalibration_only"]["fitted"], r["fitted"]["after"]],
+                         ["held out (" + ", ".join(js["heldout_cases"]) + ")", r["heldout"]["before"],
+                          r["recalibration_only"]["heldout"], r["heldout"]["after"]]]), "",
+              "## Ranking of hypotheses", "",
+              "Screened by the fraction of the normalised residual their sensitivity signature explains "
+              "(alone, and beyond what recalibrating the toe regions explains); the best were refitted. "
+              "Evidence requires Δχ² above the likelihood-ratio threshold (α = 0.001), ΔBIC > 10 against the "
+              "recalibrated model, and a lower held-out RMS.", "",
+              _md_table(RANK_COLS, _rank_rows(js)), "", "## Fits per case", ""]
+    lines += [f"![{f}]({f})" for f in figs if f.startswith("fit_")]
+    lines += ["", f"{js['runs']} static runs, {js['seconds']} s."]
+    if js["notes"]:
+        lines += [""] + [f"- {n}" for n in js["notes"]]
+    return "\n".join(lines) + "\n"
+
+
+def _html(js: dict, figs: list[str], out: Path) -> None:
+    from anklelang.report import Section, Table, write_report
+
+    r = js["rms"]
+    sections = [
+        Section("Verdict", text=(f"Missing physics: {js['mechanism']}" if js["verdict"] == "missing_physics"
+                                 else "No evidence of missing physics."),
+                notes=[js["location"]["before"]] + ([js["explanation"]] if js["explanation"] else []),
+                figures=[f for f in figs if f.startswith("residuals")]),
+        Section("Fit (normalised RMS)", tables=[Table(
+            ["cases", "as specified", "recalibrated toes only", "diagnosed"],
+            [["fitted", r["fitted"]["before"], r["recalibration_only"]["fitted"], r["fitted"]["after"]],
+             ["held out", r["heldout"]["before"], r["recalibration_only"]["heldout"], r["heldout"]["after"]]])]),
+        Section("Ranking of hypotheses", tables=[Table(RANK_COLS, _rank_rows(js))]),
+        Section("Fits per case", figures=[f for f in figs if f.startswith("fit_")],
+                links=["diagnosis.json", "diagnosed.ankle", "report.md"]),
+    ]
+    write_report(out, "anklec diagnose", sections, meta=os.path.basename(js["spec"]))

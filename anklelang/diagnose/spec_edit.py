@@ -1,0 +1,189 @@
+"""Edit spec text in place, keeping everything the user wrote (comments, layout).
+
+The diagnosis writes its conclusion as ordinary spec text.  Edits are made on
+the text, located through the parser's spans, never by printing a new spec:
+`flatten` inlines includes (so an edit can reach a protocol that lives in an
+included file) and rewrites relative file paths for the folder the new spec
+will be written to.
+"""
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+from anklelang import ast as A
+from anklelang.parser import parse_text
+
+PATH_KEYS = ("mesh", "file")
+
+
+def _offsets(text: str) -> list[int]:
+    starts, pos = [0], 0
+    for line in text.splitlines(keepends=True):
+        pos += len(line)
+        starts.append(pos)
+    return starts
+
+
+def _at(starts: list[int], line: int, col: int) -> int:
+    return starts[line - 1] + col - 1
+
+
+def _apply(text: str, edits: list[tuple[int, int, str]]) -> str:
+    for start, end, new in sorted(edits, key=lambda e: -e[0]):
+        text = text[:start] + new + text[end:]
+    return text
+
+
+def flatten(path: str | os.PathLike, target_dir: str | os.PathLike, _seen: tuple = ()) -> str:
+    """The spec at `path` with every include inlined and file paths relative to `target_dir`."""
+    path = os.path.abspath(os.fspath(path))
+    if path in _seen:
+        raise ValueError(f"include cycle through {path}")
+    text = Path(path).read_text(encoding="utf-8")
+    if not text.endswith("\n"):
+        text += "\n"
+    spec = parse_text(text, path)
+    starts = _offsets(text)
+    base = os.path.dirname(path)
+    edits: list[tuple[int, int, str]] = []
+
+    def visit(items):
+        for it in items:
+            if isinstance(it, A.Block):
+                visit(it.items)
+                continue
+            if not it.terms or not isinstance(it.terms[0], A.String):
+                continue
+            s = it.terms[0]
+            full = os.path.normpath(os.path.join(base, s.value))
+            if it.key == "include" and not isinstance(it, A.Block):
+                inner = flatten(full, target_dir, _seen + (path,))
+                start = _at(starts, it.span.line, it.span.col)
+                end = _at(starts, s.span.end_line, s.span.end_col)
+                edits.append((start, end, f"# ---- begin include {s.value} ----\n{inner}"
+                                          f"# ---- end include {s.value} ----"))
+            elif it.key in PATH_KEYS:
+                rel = os.path.relpath(full, os.path.abspath(os.fspath(target_dir)))
+                start = _at(starts, s.span.line, s.span.col)
+                end = _at(starts, s.span.end_line, s.span.end_col)
+                edits.append((start, end, '"' + rel.replace(os.sep, "/") + '"'))
+
+    visit(spec.items)
+    return _apply(text, edits)
+
+
+def _blocks(items, kind: str):
+    for it in items:
+        if isinstance(it, A.Block):
+            if it.kind == kind:
+                yield it
+            yield from _blocks(it.items, kind)
+
+
+def _after_brace(text: str, starts: list[int], block: A.Block) -> int:
+    sp = block.name_span or block.span
+    i = text.index("{", _at(starts, sp.line, sp.col))
+    return i + 1
+
+
+def insert_in_first_phase(text: str, lines: list[str], protocols: list[str] | None = None,
+                          path: str = "<spec>") -> str:
+    """Add statements at the start of the first phase of each (or the named) protocol."""
+    spec = parse_text(text, path)
+    starts = _offsets(text)
+    edits = []
+    for proto in _blocks(spec.items, "protocol"):
+        if protocols is not None and proto.name not in protocols:
+            continue
+        phases = [b for b in proto.blocks() if b.kind == "phase"]
+        if not phases:
+            continue
+        pos = _after_brace(text, starts, phases[0])
+        edits.append((pos, pos, _statements(lines, "    ")))
+    return _apply(text, edits)
+
+
+def _statements(lines: list[str], indent: str) -> str:
+    return f"\n{indent}# added by anklec diagnose" + "".join(f"\n{indent}{ln}" for ln in lines) + "\n"
+
+
+def append_to_phases(text: str, lines: list[str], protocols: list[str] | None = None,
+                     path: str = "<spec>") -> str:
+    """Add statements at the end of every phase (they then hold in every phase)."""
+    spec = parse_text(text, path)
+    starts = _offsets(text)
+    edits = []
+    for proto in _blocks(spec.items, "protocol"):
+        if protocols is not None and proto.name not in protocols:
+            continue
+        for ph in (b for b in proto.blocks() if b.kind == "phase"):
+            pos = _after_brace(text, starts, ph)
+            edits.append((pos, pos, _statements(lines, "    ")))
+    return _apply(text, edits)
+
+
+def scale_load_forces(text: str, bone: str, factor: float, protocols: list[str] | None = None,
+                      path: str = "<spec>") -> str:
+    """Multiply the magnitude of every `load BONE F N ...` statement by `factor`."""
+    spec = parse_text(text, path)
+    starts = _offsets(text)
+    edits = []
+    for proto in _blocks(spec.items, "protocol"):
+        if protocols is not None and proto.name not in protocols:
+            continue
+        for ph in (b for b in proto.blocks() if b.kind == "phase"):
+            for a in ph.attrs():
+                if a.key != "load" or len(a.terms) < 2:
+                    continue
+                if not (isinstance(a.terms[0], A.Word) and a.terms[0].text == bone):
+                    continue
+                num = a.terms[1]
+                if isinstance(num, A.Number):
+                    s, e = _at(starts, num.span.line, num.span.col), _at(starts, num.span.end_line,
+                                                                          num.span.end_col)
+                    edits.append((s, e, f"{num.value * factor:.4g}"))
+    return _apply(text, edits)
+
+
+def scale_material(text: str, material: str, factor: float, path: str = "<spec>") -> str:
+    """Multiply every stress value of a material curve by `factor`."""
+    spec = parse_text(text, path)
+    starts = _offsets(text)
+    edits = []
+    for m in _blocks(spec.items, "material"):
+        if m.name != material:
+            continue
+        for a in m.attrs():
+            if a.key == "stress" and a.terms and isinstance(a.terms[0], A.Group):
+                for seq in a.terms[0].elements:
+                    for t in seq:
+                        if isinstance(t, A.Number):
+                            s = _at(starts, t.span.line, t.span.col)
+                            e = _at(starts, t.span.end_line, t.span.end_col)
+                            edits.append((s, e, f"{t.value * factor:.4g}"))
+    return _apply(text, edits)
+
+
+def add_to_block(text: str, kind: str, name: str | None, lines: list[str], path: str = "<spec>") -> str:
+    """Add statements at the start of the named block (e.g. a data block)."""
+    spec = parse_text(text, path)
+    starts = _offsets(text)
+    for b in _blocks(spec.items, kind):
+        if name is None or b.name == name:
+            pos = _after_brace(text, starts, b)
+            return _apply(text, [(pos, pos, _statements(lines, "  "))])
+    raise KeyError(f"no {kind} block {name!r} in the spec")
+
+
+def append_blocks(text: str, block_text: str, title: str) -> str:
+    return text.rstrip("\n") + f"\n\n# ---- {title} (added by anklec diagnose) ----\n" + block_text.strip("\n") + "\n"
+
+
+def names_in(text: str, kind: str, path: str = "<spec>") -> list[str]:
+    return [b.name for b in _blocks(parse_text(text, path).items, kind) if b.name]
+
+
+def safe_name(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_]", "_", text)

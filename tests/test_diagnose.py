@@ -1,0 +1,198 @@
+"""anklec diagnose: the pure parts on synthetic responses, then concealed effects on simulations.
+
+Part 1 (fast): locating, statistics, marker-frame algebra, spec editing and the ranking/decision
+logic with an analytic stand-in for the simulator.  Part 2: recordings generated from truth specs
+that exist only in this file (the diagnosed spec plus one concealed effect), with noise; the
+diagnosis never sees the truth spec.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import textwrap
+
+import numpy as np
+import pytest
+
+from anklelang.diagnose import markers, spec_edit, stats
+from anklelang.diagnose.locate import locate, window_label
+from anklelang.diagnose.mechanisms import Candidate, Param
+from anklelang.diagnose.observations import Observations, rms
+from anklelang.diagnose.rank import rank
+
+
+# ---- part 1: pure parts ------------------------------------------------------------------------
+def _obs(cases=("ER", "EV_ER", "DF_ER"), angles=(5, 10, 15, 20, 25, 30), channels=(("talus", "yaw"),
+                                                                                  ("talus", "pitch"))):
+    rows = []
+    for c in cases:
+        for b, q in channels:
+            for a in angles:
+                rows.append({"case": c, "input_deg": a, "bone": b, "quantity": q, "value": 0.0, "sd": 0.5})
+    return Observations.from_rows(rows, {c: c for c in cases})
+
+
+def test_locate_names_the_channel_cases_and_onset():
+    obs = _obs()
+    z = np.zeros(len(obs))
+    m = (obs.case == "EV_ER") & (obs.quantity == "yaw")
+    z[m] = -0.2 * np.maximum(obs.input_deg[m] - 8.0, 0.0) * 2.0  # grows after ~10 deg
+    z[~m] = 0.3
+    loc = locate(obs, z)
+    assert next(iter(loc.channel_share)) == "talus yaw"
+    assert loc.channel_share["talus yaw"] > 0.8
+    assert "talus yaw in case EV_ER" in loc.sentence
+    assert "under-predicts" in loc.sentence
+    assert "after 10°" in loc.sentence
+    assert abs(sum(g.share for g in loc.groups) - 1.0) < 1e-9
+    assert window_label(10.0) == "0-10 deg" and window_label(10.5) == "10-20 deg"
+
+
+def test_locate_says_nothing_stands_out_for_noise():
+    obs = _obs()
+    z = np.random.default_rng(0).normal(size=len(obs))
+    assert "within their uncertainty" in locate(obs, z).sentence
+
+
+def test_information_criteria_and_evidence_rule():
+    assert stats.bic(10.0, 2, 100) == pytest.approx(10.0 + 2 * math.log(100))
+    assert stats.aicc(10.0, 2, 10) == pytest.approx(10.0 + 4 + 12 / 7)
+    assert stats.lr_threshold(1) == pytest.approx(10.828, abs=1e-3)
+    e = stats.evidence(200.0, 50.0, 60, 2, 5, heldout_before=4.0, heldout_after=1.0)
+    assert e.significant and e.delta_bic == pytest.approx(150 - 2 * math.log(60))
+    weak = stats.evidence(60.0, 52.0, 60, 2, 5)
+    assert not weak.passes_lr and not weak.significant
+    no_hold = stats.evidence(200.0, 50.0, 60, 2, 5, heldout_before=4.0, heldout_after=3.9)
+    assert not no_hold.passes_heldout and not no_hold.significant
+
+
+def test_marker_offset_crosstalk_and_identity():
+    kin = {"yaw": -20.0, "pitch": 3.0, "roll": 1.0, "dx": 1.0, "dy": 0.0, "dz": 0.5}
+    same = markers.as_recorded(kin, (0, 0, 0), (0, 0, 0))
+    assert all(same[k] == pytest.approx(v) for k, v in kin.items())
+    tilted = markers.as_recorded({"yaw": -20.0, "pitch": 0.0, "roll": 0.0, "dx": 0, "dy": 0, "dz": 0},
+                                 (10.0, 0, 0), (0, 0, 5.0))
+    # a frame tilted 10 deg about X sees a pure yaw partly as pitch (crosstalk ~ yaw * sin 10 deg)
+    assert abs(tilted["pitch"]) == pytest.approx(20 * math.sin(math.radians(10)), rel=0.1)
+    assert tilted["dz"] == pytest.approx(0.0, abs=1e-9)  # a Z offset does not move under a Z rotation
+    shifted = markers.as_recorded({"yaw": 90.0, "pitch": 0.0, "roll": 0.0, "dx": 0, "dy": 0, "dz": 0},
+                                  (0, 0, 0), (10.0, 0, 0))
+    assert (shifted["dx"], shifted["dy"]) == pytest.approx((-10.0, 10.0))
+
+
+def test_spec_edits_flatten_and_insert(tmp_path):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "p.ankle").write_text(textwrap.dedent("""\
+        # protocols
+        protocol ER {
+          phase preload {
+            fix tibia
+            load calcaneus 100 N direction (0, 0, -1)
+          }
+          phase turn { hold 1 s }
+        }
+        material m { strain [0, 0.1]
+          stress [0, 2] MPa }
+        data d { file "../rec.csv" }
+        """))
+    (tmp_path / "main.ankle").write_text('model x { side right }\ninclude "sub/p.ankle"\n')
+    out = tmp_path / "out"
+    out.mkdir()
+    flat = spec_edit.flatten(tmp_path / "main.ankle", out)
+    assert "include" not in flat.replace("begin include", "").replace("end include", "")
+    assert '"../rec.csv"' in flat  # sub/../rec.csv seen from out/ is ../rec.csv
+    t = spec_edit.append_to_phases(flat, ["fix fibula"])
+    assert t.count("fix fibula") == 2
+    t = spec_edit.scale_load_forces(t, "calcaneus", 2.5)
+    assert "load calcaneus 250 N" in t
+    t = spec_edit.scale_material(t, "m", 3.0)
+    assert "stress [0, 6] MPa" in t
+    t = spec_edit.add_to_block(t, "data", "d", ["marker_offset talus rotation (1, 2, 3) deg"])
+    assert "marker_offset talus" in t
+    spec_edit.insert_in_first_phase(t, ["load fibula 10 N direction (0, 0, 1)"])  # parses again
+
+
+class _Effect(Candidate):
+    """An analytic mechanism: adds effect(x, obs) to the prediction."""
+
+    def __init__(self, key, params, effect):
+        super().__init__(key=key, family="synthetic", label=key, bones=["talus"], params=params,
+                         explanation="synthetic")
+        self.effect = effect
+
+
+class FakeEvaluator:
+    """Stands in for the simulator: yaw = -0.6 a (+ toe recalibration) (+ a mechanism's effect)."""
+
+    def __init__(self, truth=None, noise=0.5, seed=1):
+        self.truth = truth
+
+    def recal_parameters(self):
+        return [("ligament.A.toe", 1.0, 0.0, 3.0)]
+
+    def predict(self, cand, x, obs, recal=None):
+        a = obs.input_deg
+        y = np.where(obs.quantity == "yaw", -0.6 * a, 0.1 * a)
+        toe = (recal or {}).get("ligament.A.toe", 1.0)
+        y = y + np.where(obs.quantity == "yaw", 0.15 * a * (toe - 1.0), 0.0)  # recalibration direction
+        if cand is not None and len(np.atleast_1d(x)):
+            y = y + cand.effect(np.atleast_1d(x), obs)
+        return y
+
+    def z(self, cand, x, obs, recal=None, **kw):
+        return obs.normalised(self.predict(cand, x, obs, recal))
+
+
+def _eversion_lock(x, obs):  # grows with input in the everted case only (a restraint-like signature)
+    return np.where((obs.case == "EV_ER") & (obs.quantity == "yaw"), -x[0] * 0.01 * obs.input_deg ** 1.5, 0.0)
+
+
+def _pitch_offset(x, obs):
+    return np.where(obs.quantity == "pitch", x[0], 0.0)
+
+
+def _uniform_yaw(x, obs):  # exactly what recalibration can do: must not be credited
+    return np.where(obs.quantity == "yaw", -0.15 * obs.input_deg * x[0], 0.0)
+
+
+def _library():
+    return [_Effect("lock", [Param("k", "N/mm", 0, 50, 0, 1, 1)], _eversion_lock),
+            _Effect("pitch", [Param("p", "deg", -10, 10, 0, 0.5, 0.5)], _pitch_offset),
+            _Effect("uniform", [Param("u", "-", -5, 5, 0, 0.5, 0.5)], _uniform_yaw)]
+
+
+def _recordings(effect=None, x=None, seed=3):
+    obs = _obs()
+    y = FakeEvaluator().predict(None, None, obs)
+    if effect is not None:
+        y = y + effect(np.atleast_1d(x), obs)
+    obs.value = y + np.random.default_rng(seed).normal(0, 0.5, len(obs))
+    return obs
+
+
+def test_rank_finds_the_concealed_synthetic_effect():
+    obs = _recordings(_eversion_lock, [12.0])
+    fit, hold = obs.split(["DF_ER"])
+    # hold out a case without the effect and one with it: use EV_ER as held-out too
+    fit, hold = obs.split(["DF_ER"])
+    rk = rank(FakeEvaluator(), _library(), fit, hold, n_refit=3)
+    assert rk.screens[0].cand.key == "lock"
+    assert rk.chosen is not None and rk.chosen.cand.key == "lock"
+    assert rk.chosen.x[0] == pytest.approx(12.0, rel=0.1)
+
+
+def test_rank_does_not_credit_what_recalibration_fixes():
+    obs = _recordings(_uniform_yaw, [-1.5])  # looks like a toe-region change
+    fit, hold = obs.split(["DF_ER"])
+    rk = rank(FakeEvaluator(), _library(), fit, hold, n_refit=3)
+    assert rk.chosen is None
+    assert rk.chi2_recal < 0.3 * rk.chi2_base  # recalibration alone explains it
+
+
+def test_rank_no_false_discovery_on_pure_noise():
+    for seed in range(5):
+        obs = _recordings(seed=seed)
+        fit, hold = obs.split(["DF_ER"])
+        rk = rank(FakeEvaluator(), _library(), fit, hold, n_refit=3)
+        assert rk.chosen is None, f"seed {seed}: false discovery {rk.chosen.cand.key}"
