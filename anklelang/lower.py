@@ -85,8 +85,10 @@ class _Lowering:
         g = res.ground
         if g is None or g.name not in meshes:
             return False
+        # BodyParts3D LPS mesh frame: +X is anatomical left, i.e. medial for a right ankle
+        medial = np.array([1.0, 0.0, 0.0]) if res.model.side == "right" else np.array([-1.0, 0.0, 0.0])
         try:
-            o, R, tib_lm = tibia_frame(meshes[g.name], g.exclude_above)
+            o, R, tib_lm = tibia_frame(meshes[g.name], g.exclude_above, medial=medial)
         except ValueError as exc:
             sink.error(f"bone '{g.name}': cannot compute the tibia frame: {exc}", g.frame_span or g.span)
             return False
@@ -120,6 +122,7 @@ class _Lowering:
                     continue
                 try:
                     kw = {"plafond": plafond_mesh - R @ b.offset} if name == "lateral_malleolus" else {}
+                    kw["medial"] = medial
                     lm_mesh[name] = np.asarray(auto_landmark(mesh, name, R, b.exclude_above, **kw), float)
                 except ValueError as exc:
                     sp = decl.span if decl is not None else b.span

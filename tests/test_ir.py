@@ -168,3 +168,22 @@ def test_cartilage_thickness_parameter_rebuilds(cart_model):
     old_p, new_p = cart_model.layer("tibial_plafond"), m2.layer("tibial_plafond")
     assert np.mean(new_p.thickness) >= np.mean(old_p.thickness) - 1e-9
     assert new_p.gap_after == pytest.approx(dome.gap_after, abs=0.3)
+
+
+def test_left_side_uses_the_mirrored_medial_direction(tmp_path):
+    import trimesh
+
+    for name in ("tibia", "talus"):
+        m = trimesh.load(ROOT / "meshes" / f"{name}.stl")
+        mirrored = trimesh.Trimesh(m.vertices * [-1.0, 1.0, 1.0], m.faces[:, ::-1], process=False)
+        mirrored.export(tmp_path / f"{name}.stl")
+    spec = tmp_path / "left.ankle"
+    spec.write_text('model left { side left }\n'
+                    'bone tibia { mesh "tibia.stl"; frame tibia; landmark medial_malleolus_apex auto\n'
+                    '  exclude_above 179 mm; ground }\n'
+                    'bone talus { mesh "talus.stl"; frame centroid }\n')
+    m = compile_file(spec)
+    apex = np.asarray(m.bone("tibia").landmarks["medial_malleolus_apex"])
+    assert apex[1] > 10.0 and m.side == "left"
+    assert (m.bone("tibia").T[:3, :3] @ np.array([-1.0, 0, 0]))[1] > 0.8  # mesh -X = medial on a left leg
+    assert np.asarray(m.bone("talus").landmarks["centroid"])[2] > 5.0
