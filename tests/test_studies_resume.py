@@ -1,0 +1,91 @@
+"""Resume after SIGKILL: no sample lost or redone, final tables identical to an uninterrupted run."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from anklelang.model import DesignVariable, Study
+from anklelang.studies.evaluator import EvaluatorRef
+from anklelang.studies.sensitivity import run_sensitivity
+from anklelang.studies.store import ResultStore
+
+N = 48
+COEF = {"talus.yaw": {"ligament.L0.toe": -3.0, "ligament.L1.toe": 1.2},
+        "navicular.roll": {"ligament.L2.toe": 0.8, "ligament.L0.fibers": 0.05}}
+
+RUNNER = """
+import json, sys
+from anklelang.model import Study
+from anklelang.studies.evaluator import EvaluatorRef
+from anklelang.studies.sensitivity import run_sensitivity
+if __name__ == "__main__":
+    study = Study.model_validate_json(sys.argv[1])
+    ref = EvaluatorRef(**json.loads(sys.argv[2]))
+    run_sensitivity(study, ref, sys.argv[3], workers=2, resume=len(sys.argv) > 4, figures=False)
+"""
+
+
+def _study() -> Study:
+    vs = [DesignVariable(path=f"ligament.L{i}.toe", lower=0, upper=5, default=0) for i in range(4)]
+    vs.append(DesignVariable(path="ligament.L0.fibers", lower=3, upper=12, default=5, integer=True))
+    return Study(name="sens", kind="sensitivity", variables=vs, protocols=["ER30"],
+                 responses=list(COEF), options={"samples": N, "seed": 9})
+
+
+def _ref(sleep: float) -> EvaluatorRef:
+    return EvaluatorRef("anklelang.studies.synthetic:linear_response",
+                        {"coefficients": COEF, "noise_sd": 0.2, "sleep": sleep})
+
+
+def _sample_lines(d: Path) -> list[dict]:
+    lines = (d / "samples.jsonl").read_text().splitlines()[1:]
+    return [json.loads(l) for l in lines if l.endswith("}")]
+
+
+@pytest.mark.slow
+def test_resume_after_sigkill_matches_uninterrupted_run(tmp_path):
+    study, ref = _study(), _ref(sleep=0.08)
+    killed = tmp_path / "killed"
+    script = tmp_path / "runner.py"
+    script.write_text(RUNNER)
+    args = [sys.executable, str(script), study.model_dump_json(),
+            json.dumps({"target": ref.target, "kwargs": ref.kwargs}), str(killed)]
+    proc = subprocess.Popen(args, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.time() + 60
+    try:
+        while time.time() < deadline:
+            if (killed / "samples.jsonl").exists() and len(_sample_lines(killed)) >= 12:
+                break
+            if proc.poll() is not None:
+                pytest.fail(f"study ended before the kill: {proc.stderr.read().decode()}")
+            time.sleep(0.02)
+        else:
+            pytest.fail("the study did not record 12 samples within 60 s")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the study and its workers, mid-run
+        proc.wait()
+    before = {d["index"] for d in _sample_lines(killed)}
+    assert 12 <= len(before) < N, "the kill must land mid-run"
+    # resume (with the same definition, in-process) runs only the rest
+    res = run_sensitivity(study, ref, killed, workers=0, resume=True, figures=False)
+    assert res.ran_now == N - len(before)
+    lines = _sample_lines(killed)
+    assert sorted(d["index"] for d in lines) == list(range(N))  # none lost, none redone
+    with pytest.raises(Exception, match="different study"):  # another seed must not mix in
+        ResultStore(killed, "another-hash", resume=True)
+    # an uninterrupted run with the same seed writes the same tables
+    clean = tmp_path / "clean"
+    run_sensitivity(study, _ref(sleep=0.0), clean, workers=0, figures=False)
+    for name in ("samples.csv", "sensitivity.csv", "mr2.csv", "tables.md"):
+        assert (killed / name).read_text() == (clean / name).read_text(), name
+    # resuming a finished run does nothing and changes nothing
+    again = run_sensitivity(study, ref, killed, workers=0, resume=True, figures=False)
+    assert again.ran_now == 0
+    assert (killed / "samples.csv").read_text() == (clean / "samples.csv").read_text()
