@@ -9,6 +9,7 @@ on the spec object that caused them.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +23,37 @@ from anklelang.resolve import PointRef, Resolved, rotation_dofs
 from anklelang.schema import Bad, Terms
 
 CAP_MARGIN = 0.5  # mm below `exclude_above` still counted as the artificial cap
+
+
+_MEMO: "OrderedDict[tuple, object]" = OrderedDict()
+_MEMO_MAX = 512
+
+
+def _memo(key: tuple, compute):
+    """Process-wide memo of pure geometry results (recompiling a spec variant reuses them)."""
+    hit = _MEMO.get(key)
+    if hit is not None:
+        _MEMO.move_to_end(key)
+        return hit
+    value = compute()
+    _MEMO[key] = value
+    if len(_MEMO) > _MEMO_MAX:
+        _MEMO.popitem(last=False)
+    return value
+
+
+def _key(*parts) -> tuple:
+    from anklelang.geometry.meshes import geometry_key
+
+    out = []
+    for p in parts:
+        if hasattr(p, "vertices") and hasattr(p, "faces"):
+            out.append(geometry_key(p))
+        elif isinstance(p, np.ndarray):
+            out.append(np.round(p.astype(float), 12).tobytes())
+        else:
+            out.append(p)
+    return tuple(out)
 
 
 def _span(sp: A.Span | None) -> M.Span | None:
@@ -221,10 +253,12 @@ class _Lowering:
     def spread(self, site: M.Site, n: int, span):
         from anklelang.geometry.sites import spread_site
 
+        world = self.geo[site.bone].world
+        c, d = np.asarray(site.center), np.asarray(site.direction)
+        d2 = None if site.direction2 is None else np.asarray(site.direction2)
         try:
-            return spread_site(self.geo[site.bone].world, np.asarray(site.center), site.width,
-                               np.asarray(site.direction), n, site.width2,
-                               None if site.direction2 is None else np.asarray(site.direction2))
+            return _memo(_key("spread", world, c, site.width, d, n, site.width2, d2),
+                         lambda: spread_site(world, c, site.width, d, n, site.width2, d2))
         except ValueError as exc:
             self.sink.error(f"site '{site.name}': cannot spread {n} fibers: {exc}", span)
             return None
@@ -315,8 +349,10 @@ class _Lowering:
             elif opposite.thickness is not None:
                 kw["opposing_thickness"] = opposite.thickness.value
             try:
-                lay = build_layer(self.geo[c.bone].world, self.geo[c.facing].world, c.within, th,
-                                  c.max_thickness, residual=c.residual, **kw)
+                a, b = self.geo[c.bone].world, self.geo[c.facing].world
+                lay = _memo(_key("layer", a, b, c.within, th, c.max_thickness, c.residual,
+                                 kw.get("opposing_thickness")),
+                            lambda: build_layer(a, b, c.within, th, c.max_thickness, residual=c.residual, **kw))
             except ValueError as exc:
                 self.sink.error(f"cartilage '{c.name}': {exc}", c.span)
                 continue
