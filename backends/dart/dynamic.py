@@ -46,16 +46,19 @@ DRIVER = "dart-dynamic"
 @dataclass
 class DynamicOptions:
     dt: float = 2e-3  # s, protocol time
-    damping: float | None = None  # 1/s, mass-proportional; None = 2*zeta*omega_dt/dt
-    zeta: float = 3.0  # damping ratio of the stiffest (mass-scaled) mode when damping is None
+    damping: float | None = None  # 1/s, mass-proportional rate alpha; None = 2*soft_fraction*omega_dt/dt
+    soft_fraction: float = 0.05  # modes at this fraction of the stiffest frequency are critically damped
+    stiffness_zeta: float = 0.7  # damping ratio of the stiffest mode from the beta*K term
+    prior_strain: float = 0.15  # cartilage slope for the a-priori masses: the law's at this strain
     omega_dt: float = 0.5  # target omega_max * dt after mass scaling
     stiffness_every: int = 10  # steps between tangent-stiffness checks
     ramp_fraction: float = 0.6  # of a phase, for loads new in that phase
     friction_velocity: float = 0.05  # mm/s, regularisation of Coulomb friction
     energy_floor: float = 0.05  # IE fraction of the peak below which KE/IE is not judged
-    max_energy_ratio: float = 1.0  # KE/IE above this at a sample (IE judged) = blow-up
+    max_energy_ratio: float = 10.0  # KE above this x (peak IE, load work) at a sample = blow-up
     max_translation: float = 50.0  # mm from neutral: blow-up
     max_penetration: float = 1.0  # mm bone into bone (sample points): blow-up
+    step_deg: float | None = None  # sample rotate phases every step_deg (as the static option)
 
 
 def run_dynamic(model: Model, protocol: Protocol | str, friction: float | None = None,
@@ -74,9 +77,7 @@ def run_dynamic(model: Model, protocol: Protocol | str, friction: float | None =
         o.dt = float(dt)
     if damping is not None:
         o.damping = float(damping)
-    if o.damping is None:
-        o.damping = 2.0 * o.zeta * o.omega_dt / o.dt
-    if o.dt <= 0 or o.damping < 0:
+    if o.dt <= 0 or (o.damping is not None and o.damping < 0):
         raise SimulationError(f"dt ({o.dt}) must be > 0 and damping ({o.damping}) >= 0", protocol=proto.name)
     if force_model is None:
         from anklelang.physics.forces import ForceModel
@@ -94,100 +95,128 @@ class _DynamicRun:
         self.model, self.proto, self.fm, self.o = model, proto, fm, o
         self.names = list(fm.bones)
         self.dm: DartModel = build_world(model, proto, dt=o.dt, meshes=False)
+        if self.dm.names != self.names:
+            raise SimulationError("force model and DART world disagree on the bones", protocol=proto.name)
         mu = {c.name: (c.friction if friction is None else float(friction)) for c in model.contacts}
         self.side_mu = np.array([mu.get(s.contact, 0.0) for s in fm.sides], float)
         self.R0, self.p0 = fm.neutral()
-        self.ever_free_rot = {n: False for n in self.names}
+        self.ever_free = {n: np.zeros(6, bool) for n in self.names}  # DOFs free in some phase
         for ph in proto.phases:
             for n in self.names:
-                st = ph.dofs.get(n, ("free",) * 6)
-                self.ever_free_rot[n] |= any(s == "free" for s in st[3:])
-        self.stiff_scale = {n: 1.0 for n in self.names}
+                self.ever_free[n] |= np.array([s == "free" for s in ph.dofs.get(n, ("free",) * 6)])
+        w_max = o.omega_dt / o.dt
+        self.alpha = o.damping if o.damping is not None else 2.0 * o.soft_fraction * w_max
+        self.beta = 2.0 * o.stiffness_zeta / w_max
+        self.C_stiff = np.zeros((6 * len(self.names), 6 * len(self.names)))
         self.result = RunResult(protocol=proto.name, driver=DRIVER)
         self.ke, self.ie = [], []
         self.step_global = 0
+        self.load_work = 0.0
         self.sample_index = 0
         self.input_deg = 0.0
 
-    # -- state ---------------------------------------------------------------------
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        R, p = self.R0.copy(), self.p0.copy()
-        for i, n in enumerate(self.names):
-            R[i], p[i] = self.dm.pose(n)
-        return R, p
-
     # -- mass scaling and damping --------------------------------------------------------
     def _dof_masses(self, name: str) -> np.ndarray:
-        b = self.dm.bodies[name]
-        m = b.mass * b.mass_scale
-        I = np.diag(b.inertia_origin) * b.mass_scale * b.inertia_scale
-        return np.r_[np.full(3, m), I]
+        """Diagonal of the bone's generalized mass (IR DOF order), for damping and friction."""
+        return np.diag(self.dm.mass_matrix(name)).copy()
 
-    def prior_mass_scaling(self) -> None:
-        """Masses for the stiffest state any bone can reach: every fiber taut and every
-        contact sample point engaged at the material's steepest slope (a per-DOF bound).
-        Without it a bone inside a toe region or short of contact would be light, then
-        meet the full stiffness within a step."""
-        m = len(self.names)
-        Kt, Kr = np.zeros(m), np.zeros((m, 3))
+    def engaged_stiffness(self) -> np.ndarray:
+        """(m, 6, 6) stiffness in (translation, rotation vector) of every bone with every
+        fiber taut and every contact sample point engaged at the steepest slope of its
+        law, directions at neutral: sum of k [u; r x u][u; r x u]^T.  A bound on what a
+        bone can meet during a run (geometric terms aside)."""
         fm = self.fm
+        K = np.zeros((len(self.names), 6, 6))
 
-        def add(bone_idx, r, k):
-            np.add.at(Kt, bone_idx, k)
-            np.add.at(Kr, bone_idx, k[:, None] * (np.einsum("ij,ij->i", r, r)[:, None] - r * r))
+        def add(bone_idx, r, u, k):
+            j = np.concatenate([u, np.cross(r, u)], axis=1)
+            np.add.at(K, bone_idx, k[:, None, None] * j[:, :, None] * j[:, None, :])
 
         if len(fm.f_k):
-            add(fm.fb_o, np.einsum("nij,nj->ni", self.R0[fm.fb_o], fm.fl_o), fm.f_k)
-            add(fm.fb_i, np.einsum("nij,nj->ni", self.R0[fm.fb_i], fm.fl_i), fm.f_k)
+            xo, xi, v, L = fm.fiber_lengths(self.R0, self.p0)
+            u = v / np.maximum(L, 1e-12)[:, None]
+            add(fm.fb_o, xo - self.p0[fm.fb_o], u, fm.f_k)
+            add(fm.fb_i, xi - self.p0[fm.fb_i], u, fm.f_k)
         for side in fm.sides:
             ia, ib = side.bone_a, side.bone_b
             if side.law is None:
                 k = side.areas * side.bony_stiffness
             else:
-                slope = np.max(np.diff(side.law.stress) / np.diff(side.law.strain))
-                k = side.areas * slope / side.thickness
-            x = side.local_points @ self.R0[ia].T + self.p0[ia]
-            add(np.full(len(k), ia), x - self.p0[ia], k)
-            add(np.full(len(k), ib), x - self.p0[ib], k)
-        c = (self.o.dt / self.o.omega_dt) ** 2
+                k = side.areas * side.law.evaluate(np.array([self.o.prior_strain]))[1][0] / side.thickness
+            x, _d, g = fm._side_geometry(side, self.R0, self.p0)
+            n = g @ self.R0[ib].T
+            n /= np.maximum(np.linalg.norm(n, axis=1), 1e-12)[:, None]
+            add(np.full(len(k), ia), x - self.p0[ia], n, k)
+            add(np.full(len(k), ib), x - self.p0[ib], n, k)
+        return K
+
+    def prior_mass_scaling(self) -> None:
+        """Masses for the stiffest state a bone can reach (`engaged_stiffness`).
+
+        Without it a bone inside a toe region or short of contact would stay light and
+        then meet the full stiffness within a step.  Translations get a scalar mass,
+        rotations an added inertia c*K_rr (so a bone is heavy only about the axes that
+        are stiff); the factor 2 in c covers the translation-rotation coupling."""
+        K = self.engaged_stiffness()
+        c = 2.0 * (self.o.dt / self.o.omega_dt) ** 2
         for i, n in enumerate(self.names):
+            if not self.ever_free[n].any():
+                continue
             b = self.dm.bodies[n]
-            ms = max(1.0, c * Kt[i] / max(b.mass, 1e-300))
-            I = np.diag(b.inertia_origin)
-            total_is = max(1.0, float(np.max(c * Kr[i] / np.maximum(I, 1e-300))))
-            if not self.ever_free_rot[n]:
-                total_is = 1.0
-            self.dm.set_inertia_scaling(n, ms, total_is / ms)
+            m_s = max(b.mass, c * float(np.linalg.eigvalsh(K[i, :3, :3]).max()))
+            I_s = b.inertia_com + (c * K[i, 3:, 3:] if self.ever_free[n][3:].any() else 0.0)
+            self.dm.set_simulated_inertia(n, m_s, I_s)
+            self._enforce_stability(n, K[i], self.ever_free[n], rotated=False)
 
     def update_mass_scaling(self, R, p) -> None:
-        """Raise masses so the stiffest free mode of each bone meets omega*dt <= omega_dt."""
+        """Raise masses (never lower) so the stiffest free mode of each bone, from the
+        force model's tangent at this pose, meets omega*dt <= omega_dt."""
         H = self.fm.evaluate(R, p, tangent=True, loads=True).H
-        lim = (self.o.omega_dt / self.o.dt) ** 2
+        self.set_stiffness_damping(H)
         for i, n in enumerate(self.names):
-            b = self.dm.bodies[n]
-            free = np.array([s == "free" for s in b.states])
-            if not free.any():
-                continue
-            K = H[6 * i:6 * i + 6, 6 * i:6 * i + 6][np.ix_(free, free)]
-            M = self._dof_masses(n)[free]
-            s = 1.0 / np.sqrt(M)
-            lam = float(np.linalg.eigvalsh(0.5 * (K + K.T) * s[:, None] * s[None, :]).max())
-            if lam > lim:
-                factor = lam / lim
-                self.dm.set_inertia_scaling(n, b.mass_scale * factor,
-                                            b.inertia_scale if self.ever_free_rot[n] else 1.0 / (b.mass_scale * factor))
-                self.set_damping(n)
+            free = np.array([s == "free" for s in self.dm.bodies[n].states])
+            K = H[6 * i:6 * i + 6, 6 * i:6 * i + 6]
+            if free.any():
+                self._enforce_stability(n, K, free, rotated=True)
+
+    def _enforce_stability(self, name: str, K_tw: np.ndarray, free: np.ndarray, rotated: bool) -> None:
+        """Scale the bone's simulated inertia by lambda_max dt^2 / omega_dt^2 if that is > 1,
+        lambda from K q = lambda M q over its free joint coordinates (DART's mass matrix)."""
+        import scipy.linalg
+
+        J = self.dm.rate_jacobian(name) if rotated else np.eye(6)
+        K = J.T @ (0.5 * (K_tw + K_tw.T)) @ J
+        M = self.dm.mass_matrix(name)
+        K, M = K[np.ix_(free, free)], M[np.ix_(free, free)]
+        lam = float(scipy.linalg.eigh(K, M, eigvals_only=True).max())
+        f = lam * (self.o.dt / self.o.omega_dt) ** 2
+        if f > 1.0:
+            m_s, I_s = self.dm.simulated_inertia(name)
+            b = self.dm.bodies[name]
+            I_new = I_s * f if self.ever_free[name][3:].any() else I_s
+            self.dm.set_simulated_inertia(name, m_s * f, I_new)
+            self.set_damping(name)
 
     def set_damping(self, name: str) -> None:
-        self.dm.set_joint_damping(name, self.o.damping * self._dof_masses(name))
+        """Mass-proportional joint damping alpha*M_ii (implicit in DART)."""
+        self.dm.set_joint_damping(name, self.alpha * self._dof_masses(name))
+
+    def set_stiffness_damping(self, H: np.ndarray) -> None:
+        """beta*K damping from the tangent (its positive part): it damps the stiff relative
+        motions (a bone on cartilage) without slowing the soft ones, which mass-proportional
+        damping strong enough for the stiff modes would overdamp."""
+        w, V = np.linalg.eigh(0.5 * (H + H.T))
+        self.C_stiff = (V * (self.beta * np.maximum(w, 0.0))) @ V.T
+
+    def damping_wrenches(self, tw) -> np.ndarray:
+        return -(self.C_stiff @ tw.ravel()).reshape(-1, 6)
 
     # -- forces -------------------------------------------------------------------------
-    def friction_wrenches(self, R, p) -> np.ndarray:
+    def friction_wrenches(self, R, p, vel) -> np.ndarray:
         """(m, 6) friction force and torque about each bone origin, world."""
         W = np.zeros((len(self.names), 6))
         if not np.any(self.side_mu > 0):
             return W
-        vel = np.array([np.r_[self.dm.twist(n)] for n in self.names])  # (m, 6): v, w
         for side, mu in zip(self.fm.sides, self.side_mu):
             if mu <= 0:
                 continue
@@ -220,6 +249,11 @@ class _DynamicRun:
         m = min(self._dof_masses(self.names[ia])[0], self._dof_masses(self.names[ib])[0])
         return max(self.o.friction_velocity, 2.0 * mu_n * self.o.dt / max(m, 1e-300))
 
+    def _load_point_velocities(self, R, tw) -> np.ndarray:
+        fm = self.fm
+        r = np.einsum("nij,nj->ni", R[fm.load_bone], fm.load_local)
+        return tw[fm.load_bone, :3] + np.cross(tw[fm.load_bone, 3:], r)
+
     def load_wrenches(self, R, p) -> np.ndarray:
         W = np.zeros((len(self.names), 6))
         fm = self.fm
@@ -236,7 +270,7 @@ class _DynamicRun:
         prev_loads: list[Load] = []
         for k, phase in enumerate(self.proto.phases):
             self.dm.apply_phase(phase)
-            R, p = self.arrays()
+            _q, _qd, R, p, _tw = self.dm.state()
             self.update_mass_scaling(R, p)
             for n in self.names:
                 self.set_damping(n)
@@ -248,52 +282,54 @@ class _DynamicRun:
     def run_phase(self, phase: Phase, prev_loads: list[Load]) -> None:
         o, fm = self.o, self.fm
         n_steps = max(1, int(math.ceil(phase.duration / o.dt - 1e-9)))
-        n_samples = max(1, phase.steps)
-        sample_at = {min(n_steps, int(round(n_steps * (j + 1) / n_samples))): j for j in range(n_samples)}
+        n_samples = _phase_samples(phase, o)
+        sample_at = {min(n_steps, int(round(n_steps * (j + 1) / n_samples))) for j in range(n_samples)}
         new = np.array([not any(l == q for q in prev_loads) for l in phase.loads], bool)
-        start = {n: self.dm.pose(n) for n in self.names}
-        start_q = {n: self.dm.dofs(n) for n in self.names}
+        q, qd, R, p, tw = self.dm.state()
+        start_q, start_R, start_p = q.copy(), R.copy(), p.copy()
         rot = phase.rotation
-        rot_total = 0.0 if rot is None else rot.angle
+        i_rot = None if rot is None else self.names.index(rot.bone)
         rot_time = 0.0 if rot is None else abs(rot.angle) / rot.rate
-        input_start = self.input_deg
+        presc = [(i, [j for j in range(6) if self.dm.bodies[n].states[j] == "prescribed"])
+                 for i, n in enumerate(self.names)]
+        presc = [(i, js) for i, js in presc if js]
         last_sample_step = 0
         for s in range(1, n_steps + 1):
             t_end = min(s * o.dt, phase.duration) if s < n_steps else phase.duration
             ramp = min(1.0, t_end / max(o.ramp_fraction * phase.duration, 1e-300))
             fm.set_loads(phase.loads, np.where(new, ramp, 1.0))
             # prescribed DOFs: command the velocity that lands on the target at the step's end
-            theta = 0.0 if rot is None else rot_total * min(1.0, t_end / max(rot_time, 1e-300))
-            for n in self.names:
-                b = self.dm.bodies[n]
-                if "prescribed" not in b.states:
-                    continue
-                target = start_q[n]
-                if rot is not None and rot.bone == n:
-                    target = self._rotated_dofs(n, start[n], rot, theta)
-                q = self.dm.dofs(n)
-                for j, d in enumerate(DOF_NAMES):
-                    if b.states[j] == "prescribed":
-                        b.joints[d].setCommand(0, (target[j] - q[j]) / o.dt)
-            R, p = self.arrays()
+            theta = 0.0 if rot is None else rot.angle * min(1.0, t_end / max(rot_time, 1e-300))
+            for i, js in presc:
+                n = self.names[i]
+                target = start_q[i]
+                if i == i_rot:
+                    target = self._rotated_dofs(n, (start_R[i], start_p[i]), rot, theta)
+                joints = self.dm.bodies[n].joints
+                for j in js:
+                    joints[DOF_NAMES[j]].setCommand(0, (target[j] - q[i, j]) / o.dt)
             if s % o.stiffness_every == 0:
                 self.update_mass_scaling(R, p)
             ev = fm.evaluate(R, p, tangent=False, loads=False)
-            W = ev.Q + self.load_wrenches(R, p) + self.friction_wrenches(R, p)
+            W = ev.Q + self.load_wrenches(R, p) + self.friction_wrenches(R, p, tw) + self.damping_wrenches(tw)
             for i, n in enumerate(self.names):
                 self.dm.set_wrench(n, W[i, :3], W[i, 3:])
             self.dm.world.step()
             self.step_global += 1
+            q, qd, R, p, tw = self.dm.state()
+            if len(fm.load_F):
+                self.load_work += float(np.sum(fm.load_F * self._load_point_velocities(R, tw))) * o.dt
             ke = self.dm.kinetic_energy()
             self.ke.append(ke)
             self.ie.append(ev.E)
-            self.check_divergence(phase)
-            if rot is not None:
-                self.input_deg = input_start + math.degrees(theta)
+            self.check_divergence(phase, q)
+            if rot is not None:  # as the static driver: the angle reached within this phase
+                self.input_deg = math.degrees(theta)
             if s in sample_at:
-                self.check_energy(phase, ke, ev.E)
-                R, p = self.arrays()
-                self.sample(phase, R, p, W, s - last_sample_step, ke, ev.E)
+                self.check_energy(phase, ke, qd)
+                ev = fm.evaluate(R, p, tangent=False, loads=False)
+                tissue = ev.Q + self.friction_wrenches(R, p, tw)
+                self.sample(phase, R, p, tissue, s - last_sample_step, ke, ev.E)
                 last_sample_step = s
 
     def _rotated_dofs(self, name, start_pose, rot, theta) -> np.ndarray:
@@ -308,31 +344,35 @@ class _DynamicRun:
         return self.dm.pose_to_dofs(name, Q @ R_s, P + Q @ (p_s - P))
 
     # -- checks and output ------------------------------------------------------------------
-    def check_divergence(self, phase: Phase) -> None:
-        bad = []
-        for n in self.names:
-            q = self.dm.dofs(n)
-            if not np.all(np.isfinite(q)) or np.linalg.norm(q[:3]) > self.o.max_translation:
-                bad.append(n)
+    def check_divergence(self, phase: Phase, q: np.ndarray) -> None:
+        bad = [n for n, qi in zip(self.names, q)
+               if not np.all(np.isfinite(qi)) or np.linalg.norm(qi[:3]) > self.o.max_translation]
         if bad:
             raise SimulationError(f"bones diverged (non-finite or moved > {self.o.max_translation} mm; "
                                   f"try a smaller dt or more damping)", protocol=self.proto.name,
                                   phase=phase.name, step=self.step_global, bodies=tuple(bad))
 
-    def check_energy(self, phase: Phase, ke: float, ie: float) -> None:
-        peak = max(self.ie) if self.ie else 0.0
-        if ie > self.o.energy_floor * peak and peak > 0 and ke > self.o.max_energy_ratio * ie:
-            moving = sorted(self.names, key=lambda n: -float(np.sum(self.dm.dof_velocities(n) ** 2)))[:2]
-            raise SimulationError(f"kinetic energy {ke:.3g} N*mm exceeds {self.o.max_energy_ratio:g} of "
-                                  f"internal energy {ie:.3g} N*mm: the run is not quasi-static",
-                                  protocol=self.proto.name, phase=phase.name, step=self.step_global,
-                                  residual=ke / ie, bodies=tuple(moving))
+    def check_energy(self, phase: Phase, ke: float, qd: np.ndarray) -> None:
+        """Blow-up: kinetic energy beyond `max_energy_ratio` times all the energy the run has
+        been given (peak internal energy, work of the loads) can only be made by the
+        integrator.  (The quasi-static ratio itself is judged over the whole run in finish.)"""
+        budget = max(max(self.ie) if self.ie else 0.0, self.load_work)
+        if ke > self.o.max_energy_ratio * budget and ke > 0:
+            moving = [self.names[i] for i in np.argsort(-np.sum(qd ** 2, axis=1))[:2]]
+            raise SimulationError(f"kinetic energy {ke:.3g} N*mm exceeds {self.o.max_energy_ratio:g} x the "
+                                  f"energy put in ({budget:.3g} N*mm): the integration is unstable "
+                                  "(try a smaller dt)", protocol=self.proto.name, phase=phase.name,
+                                  step=self.step_global, residual=ke / max(budget, 1e-300),
+                                  bodies=tuple(moving))
 
-    def sample(self, phase, R, p, W, iterations, ke, ie) -> None:
+    def sample(self, phase, R, p, tissue, iterations, ke, ie) -> None:
+        """Rows of one sample; `tissue` = fiber, contact and friction wrenches (m, 6)."""
         self.sample_index += 1
         step, x = self.sample_index, self.input_deg
         res = self.result
         for i, n in enumerate(self.names):
+            if n == self.model.ground:
+                continue
             yaw, pitch, roll, d = relative_motion(R[i], p[i], self.R0[i], self.p0[i])
             res.kinematics.append(dict(protocol=self.proto.name, step=step, input_deg=x, bone=n,
                                        yaw_deg=math.degrees(yaw), pitch_deg=math.degrees(pitch),
@@ -349,7 +389,7 @@ class _DynamicRun:
                                       protocol=self.proto.name, phase=phase.name,
                                       step=self.step_global, bodies=self._contact_bones(c))
         res.loads.append(dict(protocol=self.proto.name, step=step, input_deg=x, phase=phase.name,
-                              moment_Nm=self._driving_moment(phase, R, p, W),
+                              moment_Nm=self._driving_moment(phase, R, p, tissue),
                               residual=(ke / ie if ie > 0 else 0.0), iterations=iterations))
 
     def _layer_thickness(self, contact: str) -> float:
@@ -362,7 +402,8 @@ class _DynamicRun:
         return (c.bone_a, c.bone_b)
 
     def _driving_moment(self, phase, R, p, W) -> float:
-        """Moment (N*m) the rig applies about the rotation axis: minus the tissue moment."""
+        """Moment (N*m) the rig applies about the rotation axis: minus the tissue moment
+        (fibers, contact, friction), as the static driver reads it."""
         rot = phase.rotation or self._last_rotation(phase)
         if rot is None:
             return 0.0
@@ -372,7 +413,9 @@ class _DynamicRun:
         return float(-np.dot(np.asarray(rot.axis, float), torque_P) / 1000.0)
 
     def _last_rotation(self, phase):
-        rot = None
+        """The latest rotation up to `phase`, else the protocol's first (as the static driver)."""
+        rots = [ph.rotation for ph in self.proto.phases if ph.rotation is not None]
+        rot = rots[0] if rots else None
         for ph in self.proto.phases:
             if ph.rotation is not None:
                 rot = ph.rotation
@@ -388,6 +431,16 @@ class _DynamicRun:
         self.result.energy_ratio_max = float((ke[judged] / ie[judged]).max()) if judged.any() else 0.0
         scales = ", ".join(f"{n} x{self.dm.bodies[n].mass_scale:.3g}" for n in self.names
                            if self.dm.bodies[n].mass_scale > 1.0)
+        damping = f"{self.alpha:.3g}/s * M + {self.beta:.3g} s * K"
         self.result.notes.append(f"dynamic: dt {self.o.dt:g} s, {self.step_global} steps, damping "
-                                 f"{self.o.damping:g}/s, max KE/IE {self.result.energy_ratio_max:.3g}"
+                                 f"{damping}, max KE/IE {self.result.energy_ratio_max:.3g}"
                                  + (f", mass scaling {scales}" if scales else ""))
+
+
+def _phase_samples(phase: Phase, o: DynamicOptions) -> int:
+    """Sample count of a phase: the static driver's load steps (hold phases: one)."""
+    if phase.kind == "rotate" and phase.rotation is not None and o.step_deg:
+        return max(1, int(math.ceil(abs(math.degrees(phase.rotation.angle)) / o.step_deg - 1e-9)))
+    if phase.kind == "hold":
+        return 1
+    return max(1, int(phase.steps))

@@ -32,6 +32,7 @@ CHAIN = (("tx", "prismatic", (1.0, 0.0, 0.0)), ("ty", "prismatic", (0.0, 1.0, 0.
 ACTUATOR = {"fixed": dart.dynamics.ActuatorType.LOCKED,
             "prescribed": dart.dynamics.ActuatorType.VELOCITY,
             "free": dart.dynamics.ActuatorType.FORCE}
+CHAIN_INDEX = {d: i for i, (d, _k, _a) in enumerate(CHAIN)}
 _LINK_MASS_FRACTION = 1e-9  # intermediate chain links: numerically present, physically nothing
 
 
@@ -60,10 +61,14 @@ class BoneBody:
     origin0: np.ndarray
     R0: np.ndarray
     mass: float  # physical mass (t)
-    inertia_origin: np.ndarray  # physical inertia about the bone origin, world axes (t*mm^2)
-    mass_scale: float = 1.0
-    inertia_scale: float = 1.0
+    inertia_com: np.ndarray  # physical inertia about the COM, world axes at neutral (t*mm^2)
+    sim_mass: float = 0.0  # simulated (possibly scaled) mass; 0 = physical
+    sim_inertia_com: np.ndarray | None = None  # simulated inertia about the COM; None = physical
     states: tuple[str, ...] = field(default=("free",) * 6)
+
+    @property
+    def mass_scale(self) -> float:
+        return (self.sim_mass or self.mass) / self.mass if self.mass > 0 else 1.0
 
 
 class DartModel:
@@ -122,6 +127,25 @@ class DartModel:
         for d, v in zip(DOF_NAMES, qd):
             j[d].setVelocity(0, float(v))
 
+    def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """All bones at once (one DART call per skeleton and quantity, for time stepping):
+        q, qd (m, 6) IR-ordered joint coordinates and rates, R (m, 3, 3), p (m, 3) poses and
+        twists (m, 6) = (origin velocity, angular velocity), world."""
+        order = [CHAIN_INDEX[d] for d in DOF_NAMES]
+        bodies = list(self.bodies.values())
+        q = np.array([np.asarray(b.skeleton.getPositions())[order] for b in bodies]).reshape(-1, 6)
+        qd = np.array([np.asarray(b.skeleton.getVelocities())[order] for b in bodies]).reshape(-1, 6)
+        m = len(bodies)
+        R, p, tw = np.empty((m, 3, 3)), np.empty((m, 3)), np.empty((m, 6))
+        for i, b in enumerate(bodies):
+            Rz = zyx_matrix(q[i, 5], 0.0, 0.0)
+            Rzy = zyx_matrix(q[i, 5], q[i, 4], 0.0)
+            Rrel = zyx_matrix(q[i, 5], q[i, 4], q[i, 3])
+            R[i], p[i] = Rrel @ b.R0, b.origin0 + q[i, :3]
+            tw[i, :3] = qd[i, :3]
+            tw[i, 3:] = qd[i, 3] * Rzy[:, 0] + qd[i, 4] * Rz[:, 1] + np.array([0.0, 0.0, qd[i, 5]])
+        return q, qd, R, p, tw
+
     def twist(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(v, w): world velocity of the bone origin and world angular velocity."""
         bn = self.bodies[name].body
@@ -144,11 +168,35 @@ class DartModel:
             self.apply_dof_states(n, phase.dofs.get(n, ("free",) * 6))
 
     # -- inertia, damping, forces ---------------------------------------------------
-    def set_inertia_scaling(self, name: str, mass_scale: float, inertia_scale: float) -> None:
-        """Mass/inertia scaling (explicit-dynamics practice): the bone keeps its COM."""
+    def set_simulated_inertia(self, name: str, mass: float, inertia_com) -> None:
+        """Mass scaling (explicit-dynamics practice): the simulated mass and inertia about
+        the COM (world axes at neutral); the bone keeps its COM."""
         b = self.bodies[name]
-        b.mass_scale, b.inertia_scale = float(mass_scale), float(inertia_scale)
+        b.sim_mass, b.sim_inertia_com = float(mass), np.array(inertia_com, float)
         _set_body_inertia(b)
+
+    def simulated_inertia(self, name: str) -> tuple[float, np.ndarray]:
+        b = self.bodies[name]
+        return (b.sim_mass or b.mass,
+                b.inertia_com.copy() if b.sim_inertia_com is None else b.sim_inertia_com.copy())
+
+    def mass_matrix(self, name: str) -> np.ndarray:
+        """6x6 generalized mass in IR DOF order (DART's, chain links included)."""
+        M = np.array(self.bodies[name].skeleton.getMassMatrix())
+        order = [CHAIN_INDEX[d] for d in DOF_NAMES]
+        return M[np.ix_(order, order)]
+
+    def rate_jacobian(self, name: str) -> np.ndarray:
+        """J (6x6): (origin velocity, angular velocity), world = J @ IR-ordered joint rates."""
+        q = self.dofs(name)
+        Rz = zyx_matrix(q[5], 0.0, 0.0)
+        Rzy = zyx_matrix(q[5], q[4], 0.0)
+        J = np.zeros((6, 6))
+        J[:3, :3] = np.eye(3)
+        J[3:, 3] = Rzy[:, 0]  # roll about the twice-rotated X
+        J[3:, 4] = Rz[:, 1]  # pitch about the rotated Y
+        J[3:, 5] = (0.0, 0.0, 1.0)  # yaw about world Z
+        return J
 
     def set_joint_damping(self, name: str, coefficients) -> None:
         """Viscous damping per IR DOF (N*s/mm, N*mm*s/rad); DART integrates it implicitly."""
@@ -168,19 +216,14 @@ class DartModel:
 
 
 def _set_body_inertia(b: BoneBody) -> None:
-    m = b.mass * b.mass_scale
+    m = b.sim_mass or b.mass
     com_local = b.R0.T @ (np.asarray(b.bone.com, float) - b.origin0)
-    I_com_world = np.asarray(b.bone.inertia, float) * b.inertia_scale * b.mass_scale
+    I_com_world = b.inertia_com if b.sim_inertia_com is None else b.sim_inertia_com
     I_local = b.R0.T @ I_com_world @ b.R0
     b.body.setInertia(dart.dynamics.Inertia(m, com_local, I_local))
     tiny = max(m, 1e-12) * _LINK_MASS_FRACTION
     for link in b.links:
         link.setInertia(dart.dynamics.Inertia(tiny, np.zeros(3), np.eye(3) * tiny))
-
-
-def _inertia_about_origin(bone: Bone, origin: np.ndarray) -> np.ndarray:
-    d = np.asarray(bone.com, float) - origin
-    return np.asarray(bone.inertia, float) + bone.mass * (d @ d * np.eye(3) - np.outer(d, d))
 
 
 def _attach_mesh(body: dart.dynamics.BodyNode, bone: Bone, R0: np.ndarray, origin0: np.ndarray) -> None:
@@ -226,8 +269,7 @@ def _build_bone(bone: Bone, meshes: bool) -> BoneBody:
         links.append(body)
     bone_body = links.pop()
     b = BoneBody(bone=bone, skeleton=sk, joints=joints, body=bone_body, links=links,
-                 origin0=origin0, R0=R0, mass=bone.mass,
-                 inertia_origin=_inertia_about_origin(bone, origin0))
+                 origin0=origin0, R0=R0, mass=bone.mass, inertia_com=np.asarray(bone.inertia, float))
     _set_body_inertia(b)
     if meshes:
         _attach_mesh(bone_body, bone, R0, origin0)
