@@ -182,6 +182,9 @@ def test_cartilage_between_spheres_closes_gap():
     top_b = B["points"][j] + B["normals"][j] * B["thickness"][j]
     assert 0.0 < top_b[2] - top_a[2] <= 0.2
     assert A["gap_after"] == pytest.approx(0.1, abs=1e-9)
+    alone = build_layer(a, b, within=3.0, opposing_thickness=0.0)  # bare bone opposite
+    assert alone["thickness"][k] == pytest.approx(A["gap"][k] - 0.1)
+    assert alone["gap_after"] == pytest.approx(0.1, abs=1e-9)
     everything = build_layer(a, b, within=1e3, facing_cos=-1.0)
     assert everything["areas"].sum() == pytest.approx(a.area, rel=1e-9)
     with pytest.raises(ValueError, match="within"):

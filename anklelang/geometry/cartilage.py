@@ -66,7 +66,9 @@ def build_layer(mesh: trimesh.Trimesh, opposing_mesh: trimesh.Trimesh, within: f
     normal faces the opposing surface (n . n_opposing <= -facing_cos).
     exclude_above_z drops pieces whose centre has z above it, in the given
     coordinates (e.g. a crop cap).
-    Automatic thickness: auto_thickness() of the local gap.
+    Automatic thickness: auto_thickness() of the local gap when the opposing
+    layer is automatic too; if opposing_thickness is given (0 = bare bone),
+    the gap minus residual minus that thickness, clipped the same way.
     Returns points (k,3), normals (k,3), areas (k,), thickness (k,), gap (k,)
     (bone-to-bone signed distance), gap_before (min gap) and gap_after (min of
     gap - own thickness - opposing thickness, the opposing layer following
@@ -82,8 +84,12 @@ def build_layer(mesh: trimesh.Trimesh, opposing_mesh: trimesh.Trimesh, within: f
         raise ValueError("cartilage residual gap must be >= 0")
     opp = SurfaceIndex.of(opposing_mesh)
     pts, normals, areas, gap = _region(mesh, opp, within, spacing, facing_cos, exclude_above_z)
-    auto = auto_thickness(gap, residual, min_thickness, max_thickness)
+    if opposing_thickness is None:
+        auto = auto_thickness(gap, residual, min_thickness, max_thickness)
+        t_opp = auto
+    else:  # the opposing layer is fixed (0 = bare bone): fill what it leaves
+        t_opp = np.full(len(gap), float(opposing_thickness))
+        auto = np.clip(gap - residual - t_opp, min_thickness, max_thickness)
     t = auto if thickness is None else np.full(len(gap), float(thickness))
-    t_opp = auto if opposing_thickness is None else np.full(len(gap), float(opposing_thickness))
     return dict(points=pts, normals=normals, areas=areas, thickness=t, gap=gap,
                 gap_before=float(gap.min()), gap_after=float((gap - t - t_opp).min()))

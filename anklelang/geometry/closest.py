@@ -12,6 +12,8 @@ the winding number instead (anklelang.geometry.winding).
 """
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
@@ -77,7 +79,8 @@ def closest_on_triangles(p, a, b, c):
 class SurfaceIndex:
     """Closest-point queries on one mesh (in the mesh's own coordinates)."""
 
-    _cache: dict[tuple[str, float], "SurfaceIndex"] = {}
+    _cache: "OrderedDict[tuple[str, float], SurfaceIndex]" = OrderedDict()
+    _cache_max = 32  # a tibia index is ~10 MB
 
     def __init__(self, mesh: trimesh.Trimesh, sample_spacing: float = 1.0):
         self.vertices = np.asarray(mesh.vertices, dtype=float)
@@ -118,6 +121,10 @@ class SurfaceIndex:
         if idx is None:
             idx = cls(mesh, sample_spacing)
             cls._cache[key] = idx
+            if len(cls._cache) > cls._cache_max:
+                cls._cache.popitem(last=False)
+        else:
+            cls._cache.move_to_end(key)
         return idx
 
     def _pseudo_normals(self, mesh: trimesh.Trimesh) -> None:
@@ -153,14 +160,20 @@ class SurfaceIndex:
             p = P[s:s + chunk]
             _, nn = self.tree.query(p, k=k)
             nn = nn.reshape(len(p), k)
-            cand = self.sample_face[nn]  # (n,k) candidate faces (duplicates are harmless)
-            pr = np.repeat(p, k, axis=0)
-            cf = cand.ravel()
+            cand = np.sort(self.sample_face[nn], axis=1)  # (n,k) candidate faces
+            fresh = np.ones(cand.shape, dtype=bool)  # evaluate each distinct face once
+            fresh[:, 1:] = cand[:, 1:] != cand[:, :-1]
+            rows, cols = np.nonzero(fresh)
+            cf = cand[rows, cols]
             t = self.tri[cf]
-            q, reg = closest_on_triangles(pr, t[:, 0], t[:, 1], t[:, 2])
-            d2 = np.einsum("ij,ij->i", pr - q, pr - q).reshape(len(p), k)
+            q, reg = closest_on_triangles(p[rows], t[:, 0], t[:, 1], t[:, 2])
+            diff_all = p[rows] - q
+            d2 = np.full(cand.shape, np.inf)
+            d2[rows, cols] = np.einsum("ij,ij->i", diff_all, diff_all)
             best = np.argmin(d2, axis=1)
-            sel = np.arange(len(p)) * k + best
+            slot = np.full(cand.shape, -1, dtype=np.int64)
+            slot[rows, cols] = np.arange(len(rows))
+            sel = slot[np.arange(len(p)), best]
             qb, rb, fb = q[sel], reg[sel], cf[sel]
             nb = self._feature_normal(fb, rb)
             diff = p - qb
