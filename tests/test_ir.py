@@ -101,6 +101,7 @@ def test_parameters_and_study_variables(model):
     vs = {v.path: v for v in model.study("sens").variables}
     assert (vs["ligament.ATiF.toe"].lower, vs["ligament.ATiF.toe"].upper) == (0.0, 8.3)
     assert vs["ligament.ATiF.fibers"].integer and vs["ligament.ATiF.fibers"].upper == 16
+    assert (vs["iom.IOM.skewness"].lower, vs["iom.IOM.skewness"].upper) == (1.0, 1.2)
     assert (vs["contact.talocrural.friction"].lower, vs["contact.talocrural.friction"].upper) == (0.0, 0.2)
     st = model.study("sens")
     assert st.options == {"samples": 20, "seed": 1} and st.responses == ["talus.yaw", "calcaneus.pitch"]
@@ -187,3 +188,27 @@ def test_left_side_uses_the_mirrored_medial_direction(tmp_path):
     assert apex[1] > 10.0 and m.side == "left"
     assert (m.bone("tibia").T[:3, :3] @ np.array([-1.0, 0, 0]))[1] > 0.8  # mesh -X = medial on a left leg
     assert np.asarray(m.bone("talus").landmarks["centroid"])[2] > 5.0
+
+
+def test_iom_geometric_spacing(model):
+    iom = model.iom[0]
+    assert iom.n_fibers == iom.fibers.n == 10 and iom.skewness == 1.1 and iom.first_spacing == 1.0
+    pos = np.asarray(iom.positions)
+    gaps = np.diff(pos)
+    assert pos[0] == pytest.approx(0.0)
+    assert np.allclose(gaps, 1.0 * 1.1 ** np.arange(9), rtol=1e-6)  # d_j = first_spacing * alpha^(j-1)
+    o, i, rest = iom.fibers.arrays()
+    for pts, bone in ((o, "tibia"), (i, "fibula")):
+        _, dist, _ = project_points(world_mesh(model, bone), pts)
+        assert dist.max() < 0.1
+    # stacked proximally: world -Z is proximal
+    assert o[-1][2] < o[0][2] - 10
+    assert model.parameters["iom.IOM.skewness"] == 1.1 and model.parameters["iom.IOM.fibers"] == 10
+
+
+def test_iom_with_params_replaces_fibers(model):
+    m2 = model.with_params({"iom.skewness": 1.0, "iom.IOM.fibers": 6})
+    iom = m2.iom[0]
+    assert iom.n_fibers == iom.fibers.n == 6 and iom.skewness == 1.0
+    assert np.allclose(np.diff(iom.positions), 1.0)
+    assert np.allclose(iom.fibers.origin[0], model.iom[0].fibers.origin[0], atol=1e-6)

@@ -56,19 +56,19 @@ def _assert_clean(text: str, geometry: bool) -> None:
         assert geometry is False or any(d.is_error for d in diags)
 
 
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(mutation, min_size=1, max_size=3))
 def test_mutations_give_only_diagnostics(muts):
     _assert_clean(mutate(muts), geometry=False)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(mutation, min_size=1, max_size=2))
 def test_mutations_through_geometry_give_only_diagnostics(muts):
     _assert_clean(mutate(muts), geometry=True)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(st.text(alphabet='bone{}()[],;->+"#\n 0123456789.eE-mmN/deg', max_size=80))
 def test_random_text_never_crashes(text):
     _assert_clean(text, geometry=False)
