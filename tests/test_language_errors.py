@@ -312,3 +312,15 @@ def test_cli_exit_codes(tmp_path, capsys):
     line, col = pos(bad.read_text(), "up\n")
     assert f"{bad}:{line}:{col}: error: 'side' expects one of right, left; got 'up'" in err
     assert main(["compile", str(bad)]) == 1
+
+
+def test_check_prints_the_joint_gap_table(capsys):
+    from anklelang.cli import main
+
+    assert main(["check", str(FIX / "mini_cartilage.ankle")]) == 0
+    out = capsys.readouterr().out
+    assert "ok (4 bones, 1 ligaments, 1 IOM, 2 cartilage layers, 1 contacts" in out
+    row = next(l for l in out.splitlines() if l.startswith("talocrural"))
+    assert "talus-tibia" in row and "tibial_plafond, talar_dome" in row
+    before, after = [float(x) for x in row.split()[2:5:2]]
+    assert -0.5 < before < 1.0 and after < before

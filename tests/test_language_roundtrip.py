@@ -9,7 +9,8 @@ from anklelang.parser import parse_file, parse_text
 from anklelang.printer import append_block, format_text, print_spec
 
 ROOT = Path(__file__).resolve().parents[1]
-SPECS = sorted((ROOT / "specs").glob("*.ankle")) + [ROOT / "tests" / "fixtures" / "mini.ankle"]
+SPECS = (sorted((ROOT / "specs").glob("*.ankle")) + sorted((ROOT / "specs" / "variants").glob("*.ankle"))
+         + [ROOT / "tests" / "fixtures" / "mini.ankle", ROOT / "tests" / "fixtures" / "mini_cartilage.ankle"])
 
 
 def _ir(model) -> dict:
