@@ -156,23 +156,20 @@ class SignedDistanceGrid:
     def query(self, points) -> tuple[np.ndarray, np.ndarray]:
         """(signed distance (m,), gradient (m,3)) by trilinear interpolation."""
         P = np.asarray(points, dtype=float).reshape(-1, 3)
-        g = (P - self.lo) / self.spacing
-        i = np.floor(g).astype(np.int64)
-        n = np.array(self.values.shape)
-        valid = np.all((i >= 0) & (i < n - 1), axis=1)
-        # clamp the edge voxel exactly on hi into the last cell
-        on_hi = np.all((g >= 0) & (g <= n - 1), axis=1) & ~valid
-        if on_hi.any():
-            i[on_hi] = np.minimum(i[on_hi], n - 2)
-            valid |= on_hi
+        g = (P - self.lo) * (1.0 / self.spacing)
+        n = self.values.shape
+        valid = ((g[:, 0] >= 0) & (g[:, 1] >= 0) & (g[:, 2] >= 0)
+                 & (g[:, 0] < n[0] - 1) & (g[:, 1] < n[1] - 1) & (g[:, 2] < n[2] - 1))
         dist = np.full(len(P), self.margin)
         grad = np.zeros((len(P), 3))
-        if not valid.any():
+        every = bool(valid.all())
+        if not every and not valid.any():
             return dist, grad
-        iv = i[valid]
-        f = g[valid] - iv
+        gv = g if every else g[valid]
+        iv = gv.astype(np.int64)  # floor, since gv >= 0
+        f = gv - iv
         flat = self.values.reshape(-1)
-        sx, sy = int(n[1] * n[2]), int(n[2])
+        sx, sy = n[1] * n[2], n[2]
         b = iv[:, 0] * sx + iv[:, 1] * sy + iv[:, 2]
         c000 = flat[b]; c100 = flat[b + sx]
         c010 = flat[b + sy]; c110 = flat[b + sx + sy]
@@ -185,11 +182,15 @@ class SignedDistanceGrid:
         c11 = c011 + (c111 - c011) * fx
         c0 = c00 + (c10 - c00) * fy
         c1 = c01 + (c11 - c01) * fy
-        dist[valid] = c0 + (c1 - c0) * fz
+        val = c0 + (c1 - c0) * fz
         dx0 = (c100 - c000) + ((c110 - c010) - (c100 - c000)) * fy
         dx1 = (c101 - c001) + ((c111 - c011) - (c101 - c001)) * fy
         ddx = dx0 + (dx1 - dx0) * fz
         ddy = (c10 - c00) + ((c11 - c01) - (c10 - c00)) * fz
         ddz = c1 - c0
-        grad[valid] = np.column_stack([ddx, ddy, ddz]) / self.spacing
+        gr = np.column_stack([ddx, ddy, ddz]) * (1.0 / self.spacing)
+        if every:
+            return val, gr
+        dist[valid] = val
+        grad[valid] = gr
         return dist, grad
