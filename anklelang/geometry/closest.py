@@ -143,11 +143,12 @@ class SurfaceIndex:
         self.edge_normals = en
         self.face_edges = fue
 
-    def nearest(self, points, k: int = 6, chunk: int = 50000):
+    def nearest(self, points, k: int = 6, chunk: int = 50000, signed: bool = True):
         """(closest (m,3), signed distance (m,), face (m,), pseudo-normal (m,3)).
 
-        Signed distance is negative inside the mesh.  The pseudo-normal is
-        the outward normal of the feature (face, edge or vertex) hit.
+        Signed distance is negative inside the mesh (signed=False: unsigned,
+        skipping the multi-shell inside test).  The pseudo-normal is the
+        outward normal of the feature (face, edge or vertex) hit.
         """
         P = np.asarray(points, dtype=float).reshape(-1, 3)
         m = len(P)
@@ -179,7 +180,9 @@ class SurfaceIndex:
             diff = p - qb
             dd = np.sqrt(d2[np.arange(len(p)), best])
             sign = np.where(np.einsum("ij,ij->i", diff, nb) < 0, -1.0, 1.0)
-            if self.multi_shell:
+            if not signed:
+                sign = np.ones(len(p))
+            elif self.multi_shell:
                 sign = np.where(self.columns.inside(p), -1.0, 1.0)
             closest[s:s + chunk] = qb
             dist[s:s + chunk] = sign * dd

@@ -122,8 +122,7 @@ class SignedDistanceGrid:
         d = np.empty(len(pts))
         near = approx[bidx] <= exact_band + h
         if near.any():
-            _, sd, _, _ = index.nearest(pts[near], k=4)
-            d[near] = np.abs(sd)
+            d[near] = index.nearest(pts[near], k=4, signed=False)[1]
 
         # 4. farther out: the face of the nearest marked voxel and its edge neighbours
         far = ~near
