@@ -130,58 +130,66 @@ class _Lowering:
         T0[:3, 3] = -R.T @ o
         plafond_mesh = np.asarray(o, float)
         for b in res.bones.values():
-            if b.name not in meshes:
-                continue
-            mesh = meshes[b.name]
-            T = T0.copy()
-            T[:3, 3] += b.offset
-            world = transformed(mesh, T)
-            bg = _BoneGeo(b.name, mesh, world, T, exclude_above=b.exclude_above)
-            self.geo[b.name] = bg
-            tight = is_watertight(mesh)
-            if not tight:
-                sink.warning(f"mesh of bone '{b.name}' is not watertight; mass properties use its convex hull",
-                             b.mesh_span)
-            lm_mesh: dict[str, np.ndarray] = {}
-            if b.ground:
-                lm_mesh.update({k: np.asarray(v, float) for k, v in tib_lm.items()})
-            names = dict(b.landmarks)
-            for name, decl in [("centroid", None)] + list(names.items()):
-                if decl is not None and decl.point is not None:
-                    lm_mesh[name] = np.asarray(decl.point, float)
-                    continue
-                if name in lm_mesh:
-                    continue
-                try:
-                    kw = {"plafond": plafond_mesh - R @ b.offset} if name == "lateral_malleolus" else {}
-                    kw["medial"] = medial
-                    lm_mesh[name] = np.asarray(auto_landmark(mesh, name, R, b.exclude_above, **kw), float)
-                except ValueError as exc:
-                    sp = decl.span if decl is not None else b.span
-                    sink.error(f"bone '{b.name}': cannot compute landmark '{name}': {exc}", sp)
-            bg.landmarks_world = {k: bg.to_world(v) for k, v in lm_mesh.items()}
-            if b.frame == "tibia":
-                origin = np.zeros(3)
-            elif b.frame == "landmark":
-                origin = bg.landmarks_world.get(b.frame_landmark, np.zeros(3))
-            else:
-                origin = bg.landmarks_world.get("centroid", np.zeros(3))
-            bg.origin_world = origin
-            bg.landmarks_world.setdefault("origin", origin)
-            density = b.density if b.density is not None else res.defaults.bone_density
             try:
-                mass, com, inertia = mass_properties(world if tight else world.convex_hull, density)
-            except ValueError as exc:
-                sink.error(f"bone '{b.name}': cannot compute mass properties: {exc}", b.mesh_span)
-                continue
-            self.bones.append(M.Bone(
-                name=b.name, mesh_file=b.mesh, mesh_sha256=mesh_sha256(b.mesh), mesh_to_world=tuple(
-                    tuple(float(x) for x in row) for row in T), watertight=tight, density=density,
-                mass=float(mass), com=_v(com), inertia=_mat(inertia),
-                frame=M.Frame(origin=_v(origin), axes=_mat(np.eye(3))),
-                landmarks={k: _v(v) for k, v in bg.landmarks_world.items()}, offset=_v(b.offset),
-                span=_span(b.span)))
+                if b.name not in meshes:
+                    continue
+                mesh = meshes[b.name]
+                T = T0.copy()
+                T[:3, 3] += b.offset
+                world = transformed(mesh, T)
+                bg = _BoneGeo(b.name, mesh, world, T, exclude_above=b.exclude_above)
+                self.geo[b.name] = bg
+                tight = is_watertight(mesh)
+                if not tight:
+                    sink.warning(f"mesh of bone '{b.name}' is not watertight; mass properties use its convex hull",
+                                 b.mesh_span)
+                lm_mesh: dict[str, np.ndarray] = {}
+                if b.ground:
+                    lm_mesh.update({k: np.asarray(v, float) for k, v in tib_lm.items()})
+                names = dict(b.landmarks)
+                for name, decl in [("centroid", None)] + list(names.items()):
+                    if decl is not None and decl.point is not None:
+                        lm_mesh[name] = np.asarray(decl.point, float)
+                        continue
+                    if name in lm_mesh:
+                        continue
+                    try:
+                        kw = {"plafond": plafond_mesh - R @ b.offset} if name == "lateral_malleolus" else {}
+                        kw["medial"] = medial
+                        lm_mesh[name] = np.asarray(auto_landmark(mesh, name, R, b.exclude_above, **kw), float)
+                    except ValueError as exc:
+                        sp = decl.span if decl is not None else b.span
+                        sink.error(f"bone '{b.name}': cannot compute landmark '{name}': {exc}", sp)
+                bg.landmarks_world = {k: bg.to_world(v) for k, v in lm_mesh.items()}
+                if b.frame == "tibia":
+                    origin = np.zeros(3)
+                elif b.frame == "landmark":
+                    origin = bg.landmarks_world.get(b.frame_landmark, np.zeros(3))
+                else:
+                    origin = bg.landmarks_world.get("centroid", np.zeros(3))
+                bg.origin_world = origin
+                bg.landmarks_world.setdefault("origin", origin)
+                density = b.density if b.density is not None else res.defaults.bone_density
+                try:
+                    mass, com, inertia = mass_properties(world if tight else world.convex_hull, density)
+                except ValueError as exc:
+                    sink.error(f"bone '{b.name}': cannot compute mass properties: {exc}", b.mesh_span)
+                    continue
+                self.bones.append(M.Bone(
+                    name=b.name, mesh_file=b.mesh, mesh_sha256=mesh_sha256(b.mesh), mesh_to_world=tuple(
+                        tuple(float(x) for x in row) for row in T), watertight=tight, density=density,
+                    mass=float(mass), com=_v(com), inertia=_mat(inertia),
+                    frame=M.Frame(origin=_v(origin), axes=_mat(np.eye(3))),
+                    landmarks={k: _v(v) for k, v in bg.landmarks_world.items()}, offset=_v(b.offset),
+                    span=_span(b.span)))
+            except Exception as exc:  # degenerate geometry must not become a traceback
+                self._failed("bone", b, exc)
         return True
+
+    def _failed(self, what: str, decl, exc: Exception) -> None:
+        first = (str(exc).strip().splitlines() or [""])[0]
+        self.sink.error(f"{what} '{decl.name}': geometry failed ({type(exc).__name__}: {first})", decl.span,
+                        "check the mesh and the points given for it")
 
     # -- points --------------------------------------------------------------------------
     def point_world(self, ref: PointRef, owner: str | None, world_coords: bool = False) -> np.ndarray | None:
@@ -217,27 +225,30 @@ class _Lowering:
     # -- sites & ligaments ------------------------------------------------------------------
     def lower_sites(self) -> None:
         for s in self.res.sites.values():
-            if s.bone not in self.geo or s.at is None:
-                continue
-            p = self.point_world(s.at, s.bone)
-            if p is None:
-                continue
-            tol = s.tolerance if s.tolerance is not None else self.res.defaults.site_tolerance
-            hit = self._on_surface(s.bone, p, tol, f"site '{s.name}'", s.at.span)
-            if hit is None:
-                continue
-            c, normal = hit
-            bg = self.geo[s.bone]
-            d1 = self._tangent(bg.Rm @ s.along if s.along is not None else None, normal, s, s.along_span)
-            d2 = self._tangent(bg.Rm @ s.along2 if s.along2 is not None else None, normal, s, s.along2_span)
-            if (s.along is not None and d1 is None) or (s.along2 is not None and d2 is None):
-                continue
-            if d1 is None:  # a point site: any tangent direction
-                d1 = self._tangent(np.cross(normal, [1.0, 0, 0]) if abs(normal[0]) < 0.9
-                                   else np.cross(normal, [0, 1.0, 0]), normal, s, s.span)
-            self.sites[s.name] = M.Site(name=s.name, bone=s.bone, center=_v(c), width=s.width,
-                                        direction=_v(d1), width2=s.width2,
-                                        direction2=None if d2 is None else _v(d2), span=_span(s.span))
+            try:
+                if s.bone not in self.geo or s.at is None:
+                    continue
+                p = self.point_world(s.at, s.bone)
+                if p is None:
+                    continue
+                tol = s.tolerance if s.tolerance is not None else self.res.defaults.site_tolerance
+                hit = self._on_surface(s.bone, p, tol, f"site '{s.name}'", s.at.span)
+                if hit is None:
+                    continue
+                c, normal = hit
+                bg = self.geo[s.bone]
+                d1 = self._tangent(bg.Rm @ s.along if s.along is not None else None, normal, s, s.along_span)
+                d2 = self._tangent(bg.Rm @ s.along2 if s.along2 is not None else None, normal, s, s.along2_span)
+                if (s.along is not None and d1 is None) or (s.along2 is not None and d2 is None):
+                    continue
+                if d1 is None:  # a point site: any tangent direction
+                    d1 = self._tangent(np.cross(normal, [1.0, 0, 0]) if abs(normal[0]) < 0.9
+                                       else np.cross(normal, [0, 1.0, 0]), normal, s, s.span)
+                self.sites[s.name] = M.Site(name=s.name, bone=s.bone, center=_v(c), width=s.width,
+                                            direction=_v(d1), width2=s.width2,
+                                            direction2=None if d2 is None else _v(d2), span=_span(s.span))
+            except Exception as exc:  # degenerate geometry must not become a traceback
+                self._failed("site", s, exc)
 
     def _tangent(self, d, normal, s, span):
         if d is None:
@@ -267,27 +278,30 @@ class _Lowering:
         d = self.res.defaults
         out = []
         for l in self.res.ligaments.values():
-            so, si = self.sites.get(l.origin), self.sites.get(l.insertion)
-            if so is None or si is None:
-                continue
-            n = int(l.fibers.value)
-            o = self.spread(so, n, l.origin_span)
-            i = self.spread(si, n, l.insertion_span)
-            if o is None or i is None:
-                continue
-            rest = np.linalg.norm(i - o, axis=1)
-            toe = l.toe.value if l.toe is not None else d.fiber_toe
-            k = l.stiffness.value if l.stiffness is not None else d.fiber_stiffness
-            if toe >= rest.min():
-                self.sink.error(f"ligament '{l.name}': toe {toe:g} mm is not shorter than its shortest fiber "
-                                f"({rest.min():.2f} mm)", l.toe.span if l.toe is not None else l.span,
-                                "the toe region is a slack length; it must be smaller than the fiber length")
-                continue
-            fs = M.FiberSet(origin_bone=so.bone, insertion_bone=si.bone, origin=_vecs(o), insertion=_vecs(i),
-                            rest_length=[float(x) for x in rest], toe=toe, stiffness=k)
-            out.append(M.Ligament(name=l.name, group=l.group, origin_site=l.origin, insertion_site=l.insertion,
-                                  n_fibers=n, toe=toe, stiffness=k, l0=float(rest.mean()), fibers=fs,
-                                  source=l.source, span=_span(l.span)))
+            try:
+                so, si = self.sites.get(l.origin), self.sites.get(l.insertion)
+                if so is None or si is None:
+                    continue
+                n = int(l.fibers.value)
+                o = self.spread(so, n, l.origin_span)
+                i = self.spread(si, n, l.insertion_span)
+                if o is None or i is None:
+                    continue
+                rest = np.linalg.norm(i - o, axis=1)
+                toe = l.toe.value if l.toe is not None else d.fiber_toe
+                k = l.stiffness.value if l.stiffness is not None else d.fiber_stiffness
+                if toe >= rest.min():
+                    self.sink.error(f"ligament '{l.name}': toe {toe:g} mm is not shorter than its shortest fiber "
+                                    f"({rest.min():.2f} mm)", l.toe.span if l.toe is not None else l.span,
+                                    "the toe region is a slack length; it must be smaller than the fiber length")
+                    continue
+                fs = M.FiberSet(origin_bone=so.bone, insertion_bone=si.bone, origin=_vecs(o), insertion=_vecs(i),
+                                rest_length=[float(x) for x in rest], toe=toe, stiffness=k)
+                out.append(M.Ligament(name=l.name, group=l.group, origin_site=l.origin, insertion_site=l.insertion,
+                                      n_fibers=n, toe=toe, stiffness=k, l0=float(rest.mean()), fibers=fs,
+                                      source=l.source, span=_span(l.span)))
+            except Exception as exc:  # degenerate geometry must not become a traceback
+                self._failed("ligament", l, exc)
         return out
 
     def lower_iom(self) -> list[M.IOM]:
@@ -296,40 +310,43 @@ class _Lowering:
         d = self.res.defaults
         out = []
         for m in self.res.ioms.values():
-            if m.tibia not in self.geo or m.fibula not in self.geo:
-                continue
-            tol = d.site_tolerance
-            ends = []
-            for bone, p, sp, what in ((m.tibia, m.distal_tibia, m.distal_tibia_span, "distal_tibia"),
-                                      (m.fibula, m.distal_fibula, m.distal_fibula_span, "distal_fibula")):
-                if p is None:
-                    ends.append(None)
-                    continue
-                hit = self._on_surface(bone, self.geo[bone].to_world(p), tol, f"iom '{m.name}' {what}", sp)
-                ends.append(None if hit is None else hit[0])
-            if any(e is None for e in ends) or m.proximal is None:
-                continue
-            prox = self.geo[m.tibia].Rm @ m.proximal
-            n = int(m.fibers.value)
             try:
-                tib, fib, pos = place_iom(self.geo[m.tibia].world, self.geo[m.fibula].world, ends[0], ends[1],
-                                          prox, n, m.skewness.value, m.first_spacing.value)
-            except ValueError as exc:
-                self.sink.error(f"iom '{m.name}': cannot place {n} fibers: {exc}", m.span)
-                continue
-            rest = np.linalg.norm(np.asarray(fib) - np.asarray(tib), axis=1)
-            toe = m.toe.value if m.toe is not None else d.fiber_toe
-            k = m.stiffness.value if m.stiffness is not None else d.fiber_stiffness
-            if toe >= rest.min():
-                self.sink.error(f"iom '{m.name}': toe {toe:g} mm is not shorter than its shortest fiber "
-                                f"({rest.min():.2f} mm)", m.toe.span if m.toe is not None else m.span)
-                continue
-            fs = M.FiberSet(origin_bone=m.tibia, insertion_bone=m.fibula, origin=_vecs(tib), insertion=_vecs(fib),
-                            rest_length=[float(x) for x in rest], toe=toe, stiffness=k)
-            out.append(M.IOM(name=m.name, tibia=m.tibia, fibula=m.fibula, n_fibers=n, skewness=m.skewness.value,
-                             first_spacing=m.first_spacing.value, toe=toe, stiffness=k,
-                             positions=[float(x) for x in pos], fibers=fs, span=_span(m.span),
-                             **_iom_extra(ends[0], ends[1], prox)))
+                if m.tibia not in self.geo or m.fibula not in self.geo:
+                    continue
+                tol = d.site_tolerance
+                ends = []
+                for bone, p, sp, what in ((m.tibia, m.distal_tibia, m.distal_tibia_span, "distal_tibia"),
+                                          (m.fibula, m.distal_fibula, m.distal_fibula_span, "distal_fibula")):
+                    if p is None:
+                        ends.append(None)
+                        continue
+                    hit = self._on_surface(bone, self.geo[bone].to_world(p), tol, f"iom '{m.name}' {what}", sp)
+                    ends.append(None if hit is None else hit[0])
+                if any(e is None for e in ends) or m.proximal is None:
+                    continue
+                prox = self.geo[m.tibia].Rm @ m.proximal
+                n = int(m.fibers.value)
+                try:
+                    tib, fib, pos = place_iom(self.geo[m.tibia].world, self.geo[m.fibula].world, ends[0], ends[1],
+                                              prox, n, m.skewness.value, m.first_spacing.value)
+                except ValueError as exc:
+                    self.sink.error(f"iom '{m.name}': cannot place {n} fibers: {exc}", m.span)
+                    continue
+                rest = np.linalg.norm(np.asarray(fib) - np.asarray(tib), axis=1)
+                toe = m.toe.value if m.toe is not None else d.fiber_toe
+                k = m.stiffness.value if m.stiffness is not None else d.fiber_stiffness
+                if toe >= rest.min():
+                    self.sink.error(f"iom '{m.name}': toe {toe:g} mm is not shorter than its shortest fiber "
+                                    f"({rest.min():.2f} mm)", m.toe.span if m.toe is not None else m.span)
+                    continue
+                fs = M.FiberSet(origin_bone=m.tibia, insertion_bone=m.fibula, origin=_vecs(tib), insertion=_vecs(fib),
+                                rest_length=[float(x) for x in rest], toe=toe, stiffness=k)
+                out.append(M.IOM(name=m.name, tibia=m.tibia, fibula=m.fibula, n_fibers=n, skewness=m.skewness.value,
+                                 first_spacing=m.first_spacing.value, toe=toe, stiffness=k,
+                                 positions=[float(x) for x in pos], fibers=fs, span=_span(m.span),
+                                 **_iom_extra(ends[0], ends[1], prox)))
+            except Exception as exc:  # degenerate geometry must not become a traceback
+                self._failed("iom", m, exc)
         return out
 
     # -- cartilage & contacts ---------------------------------------------------------------
@@ -338,40 +355,43 @@ class _Lowering:
 
         out = []
         for c in self.res.cartilage.values():
-            if c.bone not in self.geo or c.facing not in self.geo:
-                continue
-            th = None if c.thickness is None else c.thickness.value
-            opposite = next((o for o in self.res.cartilage.values()
-                             if o.bone == c.facing and o.facing == c.bone), None)
-            kw = {}
-            if opposite is None:
-                kw["opposing_thickness"] = 0.0  # bare bone on the other side
-            elif opposite.thickness is not None:
-                kw["opposing_thickness"] = opposite.thickness.value
             try:
-                a, b = self.geo[c.bone].world, self.geo[c.facing].world
-                lay = _memo(_key("layer", a, b, c.within, th, c.max_thickness, c.residual,
-                                 kw.get("opposing_thickness")),
-                            lambda: build_layer(a, b, c.within, th, c.max_thickness, residual=c.residual, **kw))
-            except ValueError as exc:
-                self.sink.error(f"cartilage '{c.name}': {exc}", c.span)
-                continue
-            if len(lay["points"]) == 0:
-                self.sink.error(f"cartilage '{c.name}': no surface of '{c.bone}' lies within {c.within:g} mm of "
-                                f"'{c.facing}'", c.span, "increase 'within'")
-                continue
-            thick = np.broadcast_to(np.asarray(lay["thickness"], float), (len(lay["points"]),))
-            if float(lay["gap_after"]) < -0.05:
-                self.sink.warning(f"cartilage '{c.name}': the layers interpenetrate by {-lay['gap_after']:.2f} mm "
-                                  f"at the tightest point of the joint", c.span,
-                                  "the bones nearly touch there; a thinner minimum thickness or an offset helps")
-            out.append(M.CartilageLayer(
-                name=c.name, bone=c.bone, opposing=c.facing,
-                material=c.material or self.res.defaults.cartilage_material,
-                points=_vecs(lay["points"]), normals=_vecs(lay["normals"]),
-                areas=[float(a) for a in lay["areas"]], thickness=[float(t) for t in thick],
-                auto_thickness=c.thickness is None, gap_before=float(lay["gap_before"]),
-                gap_after=float(lay["gap_after"]), span=_span(c.span), **_layer_extra(c)))
+                if c.bone not in self.geo or c.facing not in self.geo:
+                    continue
+                th = None if c.thickness is None else c.thickness.value
+                opposite = next((o for o in self.res.cartilage.values()
+                                 if o.bone == c.facing and o.facing == c.bone), None)
+                kw = {}
+                if opposite is None:
+                    kw["opposing_thickness"] = 0.0  # bare bone on the other side
+                elif opposite.thickness is not None:
+                    kw["opposing_thickness"] = opposite.thickness.value
+                try:
+                    a, b = self.geo[c.bone].world, self.geo[c.facing].world
+                    lay = _memo(_key("layer", a, b, c.within, th, c.max_thickness, c.residual,
+                                     kw.get("opposing_thickness")),
+                                lambda: build_layer(a, b, c.within, th, c.max_thickness, residual=c.residual, **kw))
+                except ValueError as exc:
+                    self.sink.error(f"cartilage '{c.name}': {exc}", c.span)
+                    continue
+                if len(lay["points"]) == 0:
+                    self.sink.error(f"cartilage '{c.name}': no surface of '{c.bone}' lies within {c.within:g} mm of "
+                                    f"'{c.facing}'", c.span, "increase 'within'")
+                    continue
+                thick = np.broadcast_to(np.asarray(lay["thickness"], float), (len(lay["points"]),))
+                if float(lay["gap_after"]) < -0.05:
+                    self.sink.warning(f"cartilage '{c.name}': the layers interpenetrate by {-lay['gap_after']:.2f} mm "
+                                      f"at the tightest point of the joint", c.span,
+                                      "the bones nearly touch there; a thinner minimum thickness or an offset helps")
+                out.append(M.CartilageLayer(
+                    name=c.name, bone=c.bone, opposing=c.facing,
+                    material=c.material or self.res.defaults.cartilage_material,
+                    points=_vecs(lay["points"]), normals=_vecs(lay["normals"]),
+                    areas=[float(a) for a in lay["areas"]], thickness=[float(t) for t in thick],
+                    auto_thickness=c.thickness is None, gap_before=float(lay["gap_before"]),
+                    gap_after=float(lay["gap_after"]), span=_span(c.span), **_layer_extra(c)))
+            except Exception as exc:  # degenerate geometry must not become a traceback
+                self._failed("cartilage", c, exc)
         return out
 
     def lower_contacts(self, layers: list[M.CartilageLayer]) -> list[M.Contact]:
@@ -393,54 +413,57 @@ class _Lowering:
         out = []
         names = list(self.res.bones)
         for p in self.res.protocols.values():
-            states = {b: ["free"] * 6 for b in names}
-            loads: list[M.Load] = []
-            phases = []
-            driven = p.driven
-            ok = True
-            for ph in p.phases:
-                for op in ph.ops:
-                    if op.bone in states:
-                        for dof in op.dofs:
-                            states[op.bone][dof] = op.state
-                rotation = None
-                if ph.rotation is not None:
-                    r = ph.rotation
-                    for dof in rotation_dofs(r.axis):
-                        states[r.bone][dof] = "prescribed"
-                    if r.through is None:
-                        point = self.geo[r.bone].origin_world if r.bone in self.geo else np.zeros(3)
-                    else:
-                        point = self.point_world(r.through, r.bone, world_coords=r.through_world)
-                    if point is None:
-                        ok = False
-                        continue
-                    rotation = M.Rotation(bone=r.bone, axis=_v(r.axis), point=_v(point), angle=r.angle,
-                                          rate=r.rate, frame=r.frame)
-                    driven = driven or r.bone
-                for ld in ph.loads:
-                    pt = None
-                    if ld.at is not None:
-                        pt = self.point_world(ld.at, ld.bone)
-                        if pt is None:
+            try:
+                states = {b: ["free"] * 6 for b in names}
+                loads: list[M.Load] = []
+                phases = []
+                driven = p.driven
+                ok = True
+                for ph in p.phases:
+                    for op in ph.ops:
+                        if op.bone in states:
+                            for dof in op.dofs:
+                                states[op.bone][dof] = op.state
+                    rotation = None
+                    if ph.rotation is not None:
+                        r = ph.rotation
+                        for dof in rotation_dofs(r.axis):
+                            states[r.bone][dof] = "prescribed"
+                        if r.through is None:
+                            point = self.geo[r.bone].origin_world if r.bone in self.geo else np.zeros(3)
+                        else:
+                            point = self.point_world(r.through, r.bone, world_coords=r.through_world)
+                        if point is None:
                             ok = False
                             continue
-                        pt = _v(pt)
-                    loads = [x for x in loads if x.bone != ld.bone]
-                    loads.append(M.Load(bone=ld.bone, force=ld.force, direction=_v(ld.direction), point=pt))
-                if rotation is not None:
-                    kind = "rotate"
-                    duration = ph.duration if ph.duration is not None else abs(rotation.angle) / rotation.rate
-                    steps = ph.steps or max(1, math.ceil(abs(math.degrees(rotation.angle))))
-                elif ph.hold is not None:
-                    kind, duration, steps = "hold", ph.hold, ph.steps or 1
-                else:
-                    kind, duration, steps = "preload", ph.duration if ph.duration is not None else 1.0, ph.steps or 5
-                phases.append(M.Phase(name=ph.name, kind=kind, duration=duration, steps=steps, loads=list(loads),
-                                      rotation=rotation, dofs={b: tuple(s) for b, s in states.items()},
-                                      span=_span(ph.span)))
-            if ok:
-                out.append(M.Protocol(name=p.name, phases=phases, driven_bone=driven, span=_span(p.span)))
+                        rotation = M.Rotation(bone=r.bone, axis=_v(r.axis), point=_v(point), angle=r.angle,
+                                              rate=r.rate, frame=r.frame)
+                        driven = driven or r.bone
+                    for ld in ph.loads:
+                        pt = None
+                        if ld.at is not None:
+                            pt = self.point_world(ld.at, ld.bone)
+                            if pt is None:
+                                ok = False
+                                continue
+                            pt = _v(pt)
+                        loads = [x for x in loads if x.bone != ld.bone]
+                        loads.append(M.Load(bone=ld.bone, force=ld.force, direction=_v(ld.direction), point=pt))
+                    if rotation is not None:
+                        kind = "rotate"
+                        duration = ph.duration if ph.duration is not None else abs(rotation.angle) / rotation.rate
+                        steps = ph.steps or max(1, math.ceil(abs(math.degrees(rotation.angle))))
+                    elif ph.hold is not None:
+                        kind, duration, steps = "hold", ph.hold, ph.steps or 1
+                    else:
+                        kind, duration, steps = "preload", ph.duration if ph.duration is not None else 1.0, ph.steps or 5
+                    phases.append(M.Phase(name=ph.name, kind=kind, duration=duration, steps=steps, loads=list(loads),
+                                          rotation=rotation, dofs={b: tuple(s) for b, s in states.items()},
+                                          span=_span(ph.span)))
+                if ok:
+                    out.append(M.Protocol(name=p.name, phases=phases, driven_bone=driven, span=_span(p.span)))
+            except Exception as exc:  # degenerate geometry must not become a traceback
+                self._failed("protocol", p, exc)
         return out
 
     # -- data & studies -----------------------------------------------------------------------

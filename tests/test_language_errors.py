@@ -324,3 +324,22 @@ def test_check_prints_the_joint_gap_table(capsys):
     assert "talus-tibia" in row and "tibial_plafond, talar_dome" in row
     before, after = [float(x) for x in row.split()[2:5:2]]
     assert -0.5 < before < 1.0 and after < before
+
+
+def test_degenerate_meshes_give_diagnostics_not_tracebacks(tmp_path):
+    trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]]).export(tmp_path / "flat.stl")
+    trimesh.creation.box((10, 10, 10)).export(tmp_path / "box.stl")
+    tibia = FIX.parents[1] / "meshes" / "tibia.stl"
+    for talus in ("flat.stl", "box.stl"):
+        spec = tmp_path / "deg.ankle"
+        spec.write_text(
+            f'bone tibia {{ mesh "{tibia}"; frame tibia; ground }}\n'
+            f'bone talus {{ mesh "{talus}"; frame centroid; landmark plafond auto }}\n'
+            'site a { bone tibia; at (-80.0, -72.0, 68.0) mm; width 2 mm; along (1, 0, 0) }\n'
+            'site b { bone talus; at (0, 0, 0.5) mm; width 2 mm; along (1, 0, 0) }\n'
+            'ligament L { origin a; insertion b; fibers 3 }\n'
+            'protocol P { phase p { fix tibia; hold 1 s } }\n')
+        model, ds = check_file(spec)
+        assert model is None and any(d.is_error and d.line in (2, 4) for d in ds)
+        for d in ds:
+            d.render()
