@@ -724,8 +724,9 @@ def resolve(items: list[A.Item], sink: DiagnosticSink) -> Resolved:
             table[item.name] = obj
             _read_block(ctx, item, obj, kind)
         else:
-            sink.error(f"unknown block kind '{kind}'", item.span,
-                       did_you_mean(kind, TOP_KINDS + ("phase",)))
+            hint = "a phase goes inside a protocol block" if kind == "phase" else did_you_mean(kind, TOP_KINDS)
+            sink.error(f"unknown block kind '{kind}'" if kind != "phase" else "a 'phase' outside a protocol",
+                       item.span, hint)
     _check_references(res, sink)
     return res
 
@@ -753,8 +754,11 @@ def _read_block(ctx: _Ctx, block: A.Block, obj, kind: str, needs_name=True, no_n
             if kind == "study":
                 reader = _study_option
             else:
+                hint = did_you_mean(item.key, allowed) or f"allowed: {', '.join(allowed)}"
+                if kind == "protocol" and item.key in SCHEMAS["phase"]:
+                    hint = f"'{item.key}' goes inside a phase: phase NAME {{ {item.key} ... }}"
                 sink.error(f"unknown attribute '{item.key}' in {kind}" + (f" '{block.name}'" if block.name else ""),
-                           item.span, did_you_mean(item.key, allowed) or f"allowed: {', '.join(allowed)}")
+                           item.span, hint)
                 continue
         if item.key in seen and (kind, item.key) not in REPEATABLE:
             sink.error(f"duplicate attribute '{item.key}' in {kind}" + (f" '{block.name}'" if block.name else ""),
