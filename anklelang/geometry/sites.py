@@ -11,20 +11,20 @@ import math
 import numpy as np
 import trimesh
 
+from anklelang.geometry.closest import SurfaceIndex
+
 
 def project_to_surface(mesh: trimesh.Trimesh, point):
     """(closest surface point (3,), distance, outward face normal (3,))."""
-    p = np.asarray(point, dtype=float).reshape(1, 3)
-    closest, dist, tri = trimesh.proximity.closest_point(mesh, p)
-    return (np.asarray(closest[0], float), float(dist[0]),
-            np.asarray(mesh.face_normals[tri[0]], float))
+    closest, dist, normal = project_points(mesh, np.asarray(point, dtype=float).reshape(1, 3))
+    return closest[0], float(dist[0]), normal[0]
 
 
 def project_points(mesh: trimesh.Trimesh, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Vectorised project_to_surface: (closest (m,3), distance (m,), normals (m,3))."""
-    p = np.asarray(points, dtype=float).reshape(-1, 3)
-    closest, dist, tri = trimesh.proximity.closest_point(mesh, p)
-    return np.asarray(closest, float), np.asarray(dist, float), np.asarray(mesh.face_normals[tri], float)
+    """Vectorised project_to_surface: (closest (m,3), distance (m,), face normals (m,3))."""
+    index = SurfaceIndex.of(mesh)
+    closest, d, face, _ = index.nearest(np.asarray(points, dtype=float).reshape(-1, 3), signed=False)
+    return closest, d, index.face_normals[face].copy()
 
 
 def _tangent(d, normal, what: str) -> np.ndarray:
