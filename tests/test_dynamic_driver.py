@@ -1,0 +1,240 @@
+"""The dynamic (explicit, damped, mass-scaled) DART driver.
+
+Closed-form answers on tiny models (analytic contact planes, no meshes), the
+quasi-static energy check, friction stick/slip, blow-up reporting, and the
+static/dynamic agreement on a synthetic three-bone ankle and on ER30 of
+specs/refined.ankle (slow).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from anklelang.model import (CartilageLayer, Contact, Load, MaterialCurve, Model, Phase, Protocol,
+                             Rotation)
+from anklelang.physics.forces import ForceModel
+from anklelang.results import SimulationError
+from backends.dart import simulate
+from backends.dart.dynamic import run_dynamic
+from backends.dart.world import build_world
+from test_physics import PlaneSDF, make_bone, make_ligament
+
+FIXED = ("fixed",) * 6
+FREE = ("free",) * 6
+TZ_ONLY = ("fixed", "fixed", "free", "fixed", "fixed", "fixed")
+TRANSLATE = ("free", "free", "free", "fixed", "fixed", "fixed")
+REFINED = Path(__file__).resolve().parents[1] / "specs" / "refined.ankle"
+QUANTITIES = ("yaw", "pitch", "roll", "dx", "dy", "dz")
+
+
+# -- models ----------------------------------------------------------------------------
+def pull_model(n_fibers=3, toe=1.0, force=30.0, k=20.0):
+    """Bone b pulled away from fixed bone a along +Z by `force`, held by parallel fibers."""
+    xs = np.linspace(-2.0, 2.0, n_fibers) if n_fibers > 1 else np.zeros(1)
+    lig = make_ligament("L", "a", "b", [(x, 0.0, 5.0) for x in xs], [(x, 0.0, 15.0) for x in xs],
+                        toe=toe, k=k)
+    load = Load(bone="b", force=force, direction=(0.0, 0.0, 1.0))
+    dofs = {"a": FIXED, "b": TZ_ONLY}
+    phases = [Phase(name="preload", kind="preload", duration=1.0, steps=5, loads=[load], dofs=dofs),
+              Phase(name="hold", kind="hold", duration=0.5, steps=1, loads=[load], dofs=dofs)]
+    return Model(name="pull", ground="a", bones=[make_bone("a"), make_bone("b", origin=(0.0, 0.0, 20.0))],
+                 ligaments=[lig], protocols=[Protocol(name="P", phases=phases)])
+
+
+def _ring(r, z, n, phase=0.0):
+    a = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False) + phase
+    return [(r * np.cos(t), r * np.sin(t), z) for t in a]
+
+
+def _layer(name, bone, opposing, z, half=6.0, n=5):
+    xs = np.linspace(-half, half, n)
+    pts = [(x, y, z) for x in xs for y in xs]
+    area = (2.0 * half / (n - 1)) ** 2
+    return CartilageLayer(name=name, bone=bone, opposing=opposing, material="m", points=pts,
+                          normals=[(0.0, 0.0, -1.0)] * len(pts), areas=[area] * len(pts),
+                          thickness=[1.0] * len(pts), auto_thickness=False, gap_before=1.5, gap_after=0.5)
+
+
+def synthetic_ankle(preload=50.0, angle_deg=30.0, friction=0.05):
+    """Tibia (fixed) / talus (free) / calcaneus (translations free, turned about tibia Z).
+
+    Cartilage planes between the bones, ring ligaments tibia-talus (taut under the
+    preload), talus-calcaneus and tibia-calcaneus (taut under the rotation): during the
+    rotation the talocrural contact opens, so the talus ends on ligaments and the
+    subtalar contact only (a path with a soft direction: a demanding quasi-static test).
+    Returns (model, sdf_factory)."""
+    bones = [make_bone("tibia", mass=2e-4), make_bone("talus", origin=(0.0, 0.0, 10.0), mass=6e-5),
+             make_bone("calcaneus", origin=(0.0, 0.0, 25.0), mass=1e-4)]
+    ligs = [make_ligament("TT", "tibia", "talus", _ring(14, 12, 6), _ring(8, 8, 6, 0.3), toe=0.0),
+            make_ligament("TC", "talus", "calcaneus", _ring(9, 14, 6), _ring(11, 19, 6, 0.3), toe=0.2),
+            make_ligament("CF", "tibia", "calcaneus", _ring(14, 12, 4, 0.2), _ring(14, 28, 4, -0.4), toe=0.5)]
+    mat = MaterialCurve(name="m", strain=[0, 0.05, 0.1, 0.2, 0.3], stress=[0, 0.05, 0.15, 0.7, 2.0])
+    layers = [_layer("dome", "talus", "tibia", 1.5), _layer("post", "calcaneus", "talus", 19.5)]
+    contacts = [Contact(name="talocrural", bone_a="talus", bone_b="tibia", layers=["dome"], friction=friction),
+                Contact(name="subtalar", bone_a="calcaneus", bone_b="talus", layers=["post"], friction=friction)]
+    load = Load(bone="calcaneus", force=preload, direction=(0.0, 0.0, -1.0))
+    rot = Rotation(bone="calcaneus", axis=(0.0, 0.0, 1.0), point=(0.0, 0.0, 10.0),
+                   angle=np.deg2rad(angle_deg), rate=np.deg2rad(10.0))
+    pre = {"tibia": FIXED, "talus": FREE, "calcaneus": TRANSLATE}
+    turn = {"tibia": FIXED, "talus": FREE, "calcaneus": TRANSLATE[:5] + ("prescribed",)}
+    phases = [Phase(name="preload", kind="preload", duration=1.0, steps=5, loads=[load], dofs=pre),
+              Phase(name="rotate", kind="rotate", duration=angle_deg / 10.0, steps=int(2 * angle_deg),
+                    loads=[load], rotation=rot, dofs=turn),
+              Phase(name="hold_end", kind="hold", duration=0.5, steps=1, loads=[load], dofs=turn)]
+    model = Model(name="synth", bones=bones, ligaments=ligs, materials=[mat], cartilage=layers,
+                  contacts=contacts, protocols=[Protocol(name="ER", phases=phases, driven_bone="calcaneus")])
+    sdfs = {"tibia": PlaneSDF((0, 0, 1), 0.0), "talus": PlaneSDF((0, 0, 1), 8.0)}
+    return model, (lambda bone, body_from_mesh, **_: sdfs[bone.name])
+
+
+def sliding_model(normal, tangential, friction):
+    """A talus pressed on a tibia plane by `normal` N, pushed along X by `tangential` N."""
+    model, factory = synthetic_ankle(friction=friction)
+    press = Load(bone="talus", force=normal, direction=(0.0, 0.0, -1.0))
+    push = Load(bone="talus", force=tangential, direction=(1.0, 0.0, 0.0))
+    dofs = {"tibia": FIXED, "talus": TRANSLATE, "calcaneus": FIXED}
+    phases = [Phase(name="press", kind="preload", duration=0.5, steps=2, loads=[press], dofs=dofs),
+              Phase(name="push", kind="preload", duration=1.0, steps=4, loads=[press, push], dofs=dofs)]
+    model = model.model_copy(update={"ligaments": [], "cartilage": model.cartilage[:1],
+                                     "contacts": model.contacts[:1],
+                                     "protocols": [Protocol(name="S", phases=phases)]})
+    return model, factory
+
+
+# -- closed-form answers -------------------------------------------------------------------
+@pytest.mark.parametrize("n_fibers", [1, 3])
+def test_preloaded_fiber_settles_at_the_bilinear_displacement(n_fibers):
+    F, c, k = 30.0, 1.0, 20.0
+    model = pull_model(n_fibers, c, F, k)
+    res = run_dynamic(model, "P", force_model=ForceModel(model, contacts=False))
+    assert res.driver == "dart-dynamic"
+    assert res.value("b", "dz") == pytest.approx(c + F / (n_fibers * k), abs=1e-4)
+    assert res.value("L", "force") == pytest.approx(F, rel=1e-4)
+    # rows at the static driver's load steps: 5 preload steps + 1 hold
+    assert [r["step"] for r in res.kinematics] == [1, 2, 3, 4, 5, 6]
+    assert {r["bone"] for r in res.kinematics} == {"b"}  # the ground is not reported
+
+
+def test_locked_dofs_stay_locked_and_a_relock_holds_against_a_new_load():
+    model = pull_model(3, 0.5, 20.0)
+    press = model.protocols[0].phases[0].loads[0]
+    sideways = Load(bone="b", force=50.0, direction=(0.6, 0.8, 0.0), point=(3.0, 0.0, 20.0))
+    locked_all = {"a": FIXED, "b": FIXED}
+    phases = list(model.protocols[0].phases[:1]) + [
+        Phase(name="lock", kind="preload", duration=0.5, steps=2, loads=[press, sideways], dofs=locked_all)]
+    model = model.model_copy(update={"protocols": [Protocol(name="P", phases=phases)]})
+    res = run_dynamic(model, "P", force_model=ForceModel(model, contacts=False))
+    dz_end_of_first = res.kinematics[4]["dz_mm"]
+    for row in res.kinematics:
+        for q in ("yaw_deg", "pitch_deg", "roll_deg", "dx_mm", "dy_mm"):
+            assert row[q] == 0.0, (row["step"], q)
+    # the second phase locks tz too: the sideways load and its moment move nothing
+    assert res.kinematics[-1]["dz_mm"] == pytest.approx(dz_end_of_first, abs=1e-12)
+
+
+def test_world_pose_round_trip_and_dof_states():
+    model = pull_model()
+    dm = build_world(model, model.protocols[0], meshes=False)
+    assert dm.bodies["b"].states == TZ_ONLY
+    q = np.array([0.3, -0.2, 0.5, 0.05, -0.1, 0.4])
+    dm.set_dofs("b", q)
+    R, p = dm.pose("b")
+    np.testing.assert_allclose(dm.pose_to_dofs("b", R, p), q, atol=1e-12)
+    _q, _qd, Rs, ps, _tw = dm.state()
+    np.testing.assert_allclose(Rs[1], R, atol=1e-12)
+    np.testing.assert_allclose(ps[1], p, atol=1e-12)
+    with pytest.raises(ValueError, match="'b'"):
+        dm.apply_dof_states("b", ("free",) * 5)
+
+
+# -- friction -----------------------------------------------------------------------------------
+def test_coulomb_friction_sticks_below_mu_n_and_slides_above():
+    mu, N = 0.2, 40.0
+
+    def slide(T):
+        model, factory = sliding_model(N, T, mu)
+        res = run_dynamic(model, "S", force_model=ForceModel(model, sdf_factory=factory))
+        return abs(res.value("talus", "dx"))
+
+    stick, slip = slide(0.5 * mu * N), slide(2.0 * mu * N)
+    frictionless_model, factory = sliding_model(N, 0.5 * mu * N, mu)
+    free = run_dynamic(frictionless_model, "S", friction=0.0,
+                       force_model=ForceModel(frictionless_model, sdf_factory=factory))
+    assert stick < 0.05  # creep of the regularised law only
+    assert slip > 20 * stick
+    assert abs(free.value("talus", "dx")) > 20 * stick  # the same push slides without friction
+
+
+# -- quasi-static quality and failure reports ------------------------------------------------------
+@pytest.fixture(scope="module")
+def synthetic_runs():
+    model, factory = synthetic_ankle()
+    static = simulate(model, "ER", "static", force_model=ForceModel(model, sdf_factory=factory))
+    dynamic = simulate(model, "ER", "dynamic", friction=0.0, force_model=ForceModel(model, sdf_factory=factory))
+    return model, factory, static, dynamic
+
+
+def test_synthetic_ankle_static_and_dynamic_agree(synthetic_runs):
+    _model, _f, static, dynamic = synthetic_runs
+    assert [r["step"] for r in static.loads] == [r["step"] for r in dynamic.loads]
+    assert [r["input_deg"] for r in static.loads] == pytest.approx([r["input_deg"] for r in dynamic.loads])
+    for bone in ("talus", "calcaneus"):
+        for q in QUANTITIES:
+            tol = 0.5 if q in ("yaw", "pitch", "roll") else 0.2
+            assert dynamic.value(bone, q) == pytest.approx(static.value(bone, q), abs=tol), (bone, q)
+            # and along the way (at 15 deg, no hold to catch up): a quarter of the tolerance
+            assert dynamic.value(bone, q, 15.0) == pytest.approx(static.value(bone, q, 15.0), abs=tol / 4)
+    assert dynamic.value("calcaneus", "yaw") == pytest.approx(30.0, abs=1e-9)
+    assert dynamic.value("", "moment") == pytest.approx(static.value("", "moment"), rel=0.02)
+
+
+def test_energy_ratio_is_reported_and_quasi_static(synthetic_runs):
+    _model, _f, _static, dynamic = synthetic_runs
+    assert dynamic.energy_ratio_max is not None
+    assert 0.0 < dynamic.energy_ratio_max < 0.025
+    assert any("KE/IE" in n for n in dynamic.notes)
+
+
+def test_friction_changes_the_synthetic_ankle_result(synthetic_runs):
+    model, factory, _static, frictionless = synthetic_runs
+    rough = simulate(model, "ER", "dynamic", force_model=ForceModel(model, sdf_factory=factory))
+    diff = max(abs(rough.value("talus", q) - frictionless.value("talus", q)) for q in QUANTITIES)
+    assert diff > 1e-3  # friction acts on the sliding talus ...
+    assert abs(rough.value("talus", "yaw") - frictionless.value("talus", "yaw")) < 5.0  # ... but mu is small
+
+
+def test_unstable_time_step_raises_simulation_error_naming_phase_and_bodies():
+    model, factory = synthetic_ankle()
+    with pytest.raises(SimulationError) as exc:
+        run_dynamic(model, "ER", friction=0.0, omega_dt=3.0, stiffness_every=10 ** 9,
+                    force_model=ForceModel(model, sdf_factory=factory))
+    err = exc.value
+    assert err.protocol == "ER" and err.phase and err.step > 0
+    assert set(err.bodies) & {"talus", "calcaneus"}
+
+
+# -- the refined model --------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def refined_er30():
+    if not REFINED.exists():
+        pytest.skip("specs/refined.ankle is not in the tree")
+    from anklelang.compiler import compile_file
+
+    model = compile_file(REFINED)
+    fm = ForceModel(model)
+    static = simulate(model, "ER30", "static", force_model=fm)
+    dynamic = simulate(model, "ER30", "dynamic", friction=0.0, force_model=fm)
+    return model, static, dynamic
+
+
+@pytest.mark.slow
+def test_refined_er30_static_and_dynamic_agree_at_the_end(refined_er30):
+    model, static, dynamic = refined_er30
+    bones = [b.name for b in model.bones if b.name != model.ground]
+    for bone in bones:
+        for q in QUANTITIES:
+            tol = 0.5 if q in ("yaw", "pitch", "roll") else 0.2
+            assert dynamic.value(bone, q) == pytest.approx(static.value(bone, q), abs=tol), (bone, q)
+    assert dynamic.energy_ratio_max < 0.025
