@@ -289,3 +289,132 @@ def test_load_recordings_and_errors(tmp_path):
         load_recordings(p)
     with pytest.raises(RecordingError, match="cannot read"):
         load_recordings(tmp_path / "missing.csv")
+
+
+# -- the real compiler + simulator on a two-bone spec --------------------------------------------
+MESHES = Path(__file__).resolve().parents[1] / "meshes"
+
+TWO_BONE_SPEC = """
+model syndesmosis {{
+  units mm N s deg
+  side right
+}}
+bone tibia {{
+  mesh "{m}/tibia.stl"
+  frame tibia
+  landmark medial_malleolus_apex auto
+  landmark plafond auto
+  exclude_above 179 mm
+  ground
+}}
+bone fibula {{
+  mesh "{m}/fibula.stl"
+  frame centroid of lateral_malleolus
+  landmark lateral_malleolus auto
+  exclude_above 179 mm
+}}
+site ATiF_tib {{
+  bone tibia
+  at (-94.0, -77.0, 77.0) mm
+  width 15 mm
+  along (0, 0, 1)
+}}
+site ATiF_fib {{
+  bone fibula
+  at (-103.9, -64.6, 62.7) mm
+  width 15 mm
+  along (0, 0, 1)
+}}
+site PTiF_tib {{
+  bone tibia
+  at (-94.2, -42.8, 77.5) mm
+  width 15 mm
+  along (0, 0, 1)
+}}
+site PTiF_fib {{
+  bone fibula
+  at (-98.9, -40.0, 63.5) mm
+  width 10 mm
+  along (0, 0, 1)
+}}
+ligament ATiF {{
+  group syndesmotic
+  origin ATiF_tib
+  insertion ATiF_fib
+  fibers 76 design [38, 152]
+  toe 1.3 mm design [0 mm, 8.3 mm]
+}}
+ligament PTiF {{
+  group syndesmotic
+  origin PTiF_tib
+  insertion PTiF_fib
+  fibers 63 design [31, 126]
+  toe 0.4 mm design [0 mm, 7.4 mm]
+}}
+protocol PULL {{
+  phase preload {{
+    fix tibia
+    free fibula
+    load fibula 100 N direction (-1, 0, 0.2)
+    duration 1 s
+    steps 5
+  }}
+}}
+study sens {{
+  kind sensitivity
+  protocol PULL
+  vary ligament.ATiF.toe, ligament.PTiF.toe, ligament.ATiF.fibers
+  responses fibula.yaw, fibula.x
+  samples 12
+  seed 4
+}}
+"""
+
+
+@pytest.fixture(scope="module")
+def two_bone_spec(tmp_path_factory):
+    p = tmp_path_factory.mktemp("spec") / "syndesmosis.ankle"
+    p.write_text(TWO_BONE_SPEC.format(m=MESHES))
+    return p
+
+
+def test_cli_study_with_developer_evaluator(two_bone_spec, tmp_path, capsys):
+    from anklelang.cli import main
+
+    out = tmp_path / "out"
+    argv = ["study", str(two_bone_spec), "sens", "-o", str(out), "--workers", "0", "--quiet",
+            "--evaluator", "anklelang.studies.synthetic:study_linear"]
+    assert main(argv) == 0
+    assert "12 of 12 samples ok" in capsys.readouterr().err
+    assert len((out / "samples.csv").read_text().splitlines()) == 13
+    assert main(argv) == 1  # the directory holds results: refuse without --resume
+    assert "pass --resume" in capsys.readouterr().err
+    assert main(argv + ["--resume"]) == 0
+    assert "(0 run now)" in capsys.readouterr().err
+    assert main(["study", str(two_bone_spec), "senz", "-o", str(out)]) == 1
+    assert "did you mean 'sens'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_twin_identifiability_with_the_static_driver(two_bone_spec, tmp_path):
+    """Recordings from the simulator with known toe regions: LM recovers PTiF; ATiF is slack
+    under a pull that only stretches PTiF, and is reported as not identifiable."""
+    from anklelang.compiler import check_file
+    from anklelang.studies.optimize import model_ref_for
+
+    model, diags = check_file(two_bone_spec)
+    assert model is not None, [d.render() for d in diags]
+    variables = [Variable("ligament.ATiF.toe", 0.0, 3.4), Variable("ligament.PTiF.toe", 0.0, 3.0)]
+    truth = {"ligament.ATiF.toe": 1.3, "ligament.PTiF.toe": 1.6}
+    cases = {"pull": "PULL"}
+    recs = twin_data(model, truth, cases, noise_deg=0.05, noise_mm=0.02, seed=3,
+                     bones=("fibula",), input_deg={"pull": 0.0})
+    assert len(recs) == 6 and {r.unit for r in recs} == {"deg", "mm"}
+    ref_for = model_ref_for(model)
+    problem = FitProblem(variables, kinematic_targets(recs, cases), ref_for, force_keys_for(variables, cases))
+    res = run_optimization(problem, tmp_path, method="lm", workers=2, lm_evaluations=40, truth=truth)
+    ident = {i.variable: i for i in res["lm"].details["identifiability"]}
+    assert ident["ligament.PTiF.toe"].identifiable
+    assert ident["ligament.PTiF.toe"].error < 0.15
+    assert not ident["ligament.ATiF.toe"].identifiable
+    assert "slack" in ident["ligament.ATiF.toe"].reason

@@ -12,6 +12,10 @@ KINEMATIC = ("yaw", "pitch", "roll", "dx", "dy", "dz")
 ANGLES = ("yaw", "pitch", "roll")
 DISPLACEMENTS = ("dx", "dy", "dz")
 OTHER = ("force", "elongation", "moment")
+# the language's spellings (anklelang.resolve.RESPONSE_QUANTITIES) -> RunResult quantities;
+# yaw-pitch-roll are intrinsic Z-Y'-X'' angles, so rz/ry/rx name yaw/pitch/roll
+ALIASES = {"x": "dx", "y": "dy", "z": "dz", "tx": "dx", "ty": "dy", "tz": "dz",
+           "rz": "yaw", "ry": "pitch", "rx": "roll"}
 
 
 @dataclass(frozen=True)
@@ -26,6 +30,7 @@ class ResponseKey:
         body, at, deg = text.partition("@")
         proto, slash, rest = body.rpartition("/")
         name, dot, quantity = rest.rpartition(".")
+        quantity = ALIASES.get(quantity, quantity)
         if not dot or not name or quantity not in KINEMATIC + OTHER:
             raise ValueError(f"response {text!r} must look like [PROTOCOL/]BONE.QUANTITY[@DEG] with "
                              f"QUANTITY one of {', '.join(KINEMATIC + OTHER)}")
