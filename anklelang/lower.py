@@ -157,7 +157,7 @@ class _Lowering:
                         kw = {"plafond": plafond_mesh - R @ b.offset} if name == "lateral_malleolus" else {}
                         kw["medial"] = medial
                         lm_mesh[name] = np.asarray(auto_landmark(mesh, name, R, b.exclude_above, **kw), float)
-                    except ValueError as exc:
+                    except (ValueError, np.linalg.LinAlgError) as exc:
                         sp = decl.span if decl is not None else b.span
                         sink.error(f"bone '{b.name}': cannot compute landmark '{name}': {exc}", sp)
                 bg.landmarks_world = {k: bg.to_world(v) for k, v in lm_mesh.items()}
@@ -172,7 +172,7 @@ class _Lowering:
                 density = b.density if b.density is not None else res.defaults.bone_density
                 try:
                     mass, com, inertia = mass_properties(world if tight else world.convex_hull, density)
-                except ValueError as exc:
+                except Exception as exc:  # an open or flat mesh may have no usable hull
                     sink.error(f"bone '{b.name}': cannot compute mass properties: {exc}", b.mesh_span)
                     continue
                 self.bones.append(M.Bone(
