@@ -29,8 +29,6 @@ that the ratio of two near-zero numbers says nothing).
 """
 from __future__ import annotations
 
-import copy
-import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -53,8 +51,7 @@ class DynamicOptions:
     stiffness_zeta: float = 0.7  # damping ratio of the stiffest mode from the beta*K term
     prior_strain: float = 0.15  # cartilage slope for the a-priori masses: the law's at this strain
     omega_dt: float = 0.5  # target omega_max * dt after mass scaling
-    stiffness_every: int = 10  # steps between tangent-stiffness checks and near-contact refreshes
-    near_band: float = 0.5  # mm: contact points farther from contact than this (plus motion) are skipped
+    stiffness_every: int = 10  # steps between tangent-stiffness checks
     ramp_fraction: float = 0.6  # of a phase, for loads new in that phase
     friction_velocity: float = 0.05  # mm/s, regularisation of Coulomb friction
     energy_floor: float = 0.05  # IE fraction of the peak below which KE/IE is not judged
@@ -102,7 +99,6 @@ class _DynamicRun:
             raise SimulationError("force model and DART world disagree on the bones", protocol=proto.name)
         mu = {c.name: (c.friction if friction is None else float(friction)) for c in model.contacts}
         self.mu = mu
-        self.near = fm  # the force model restricted to contact points near contact (refresh_near)
         self.R0, self.p0 = fm.neutral()
         self.ever_free = {n: np.zeros(6, bool) for n in self.names}  # DOFs free in some phase
         for ph in proto.phases:
@@ -175,7 +171,7 @@ class _DynamicRun:
     def update_mass_scaling(self, R, p) -> None:
         """Raise masses (never lower) so the stiffest free mode of each bone, from the
         force model's tangent at this pose, meets omega*dt <= omega_dt."""
-        H = self.near.evaluate(R, p, tangent=True, loads=True).H
+        H = self.fm.evaluate(R, p, tangent=True, loads=True).H
         self.set_stiffness_damping(H)
         for i, n in enumerate(self.names):
             free = np.array([s == "free" for s in self.dm.bodies[n].states])
@@ -216,43 +212,23 @@ class _DynamicRun:
         return -(self.C_stiff @ tw.ravel()).reshape(-1, 6)
 
     # -- forces -------------------------------------------------------------------------
-    def refresh_near(self, R, p, tw) -> None:
-        """Keep only the contact sample points that can touch before the next refresh.
-
-        A point stays if its overlap margin d - T is below `near_band` plus three times
-        the distance the fastest bone point could cover until the next refresh; far
-        points give no force, so the forces are unchanged and each step is cheaper (a
-        view of the same ForceModel, not a second contact model)."""
-        fm, o = self.fm, self.o
-        reach = max([float(np.max(np.linalg.norm(s.local_points, axis=1))) for s in fm.sides] or [0.0])
-        speed = np.linalg.norm(tw[:, :3], axis=1) + np.linalg.norm(tw[:, 3:], axis=1) * reach
-        band = o.near_band + 3.0 * 2.0 * float(speed.max()) * o.stiffness_every * o.dt
-        sides = []
-        for side in fm.sides:
-            _x, d, _g = fm._side_geometry(side, R, p)
-            keep = d - side.thickness < band
-            if keep.any():
-                sides.append(dataclasses.replace(side, local_points=side.local_points[keep],
-                                                 areas=side.areas[keep], thickness=side.thickness[keep]))
-        near = copy.copy(fm)
-        near.sides = sides
-        self.near = near
-
     def friction_wrenches(self, R, p, vel) -> np.ndarray:
         """(m, 6) friction force and torque about each bone origin, world."""
         W = np.zeros((len(self.names), 6))
-        for side in self.near.sides:
+        for side in self.fm.sides:
             mu = self.mu.get(side.contact, 0.0)
             if mu <= 0:
                 continue
-            x, d, g = self.near._side_geometry(side, R, p)
-            delta = side.thickness - d
+            # the force model's own near-contact candidates (its Verlet-list culling)
+            idx, x, d, g = self.fm._side_candidates(side, R, p)
+            delta = side.thickness[idx] - d
             act = delta > 0.0
             if not act.any():
                 continue
             ia, ib = side.bone_a, side.bone_b
-            pr = side.pressure(delta[act], side.thickness[act])[0]
-            N = side.areas[act] * pr
+            pts = idx[act]
+            pr = side.pressure(delta[act], side.thickness[pts])[0]
+            N = side.areas[pts] * pr
             n = g[act] @ R[ib].T
             n /= np.maximum(np.linalg.norm(n, axis=1), 1e-12)[:, None]
             xa = x[act]
@@ -276,7 +252,8 @@ class _DynamicRun:
         if not masses:
             return self.o.friction_velocity
         m = min(masses) / len(masses)  # the reduced mass is at least this
-        return max(self.o.friction_velocity, 2.0 * mu_n * self.o.dt / max(m, 1e-300))
+        # explicit viscosity c = mu N / v_eps is stable for c dt / m < 2; keep a factor 2
+        return max(self.o.friction_velocity, mu_n * self.o.dt / max(m, 1e-300))
 
     def _load_point_velocities(self, R, tw) -> np.ndarray:
         fm = self.fm
@@ -299,8 +276,7 @@ class _DynamicRun:
         prev_loads: list[Load] = []
         for k, phase in enumerate(self.proto.phases):
             self.dm.apply_phase(phase)
-            _q, _qd, R, p, tw = self.dm.state()
-            self.refresh_near(R, p, tw)
+            _q, _qd, R, p, _tw = self.dm.state()
             self.update_mass_scaling(R, p)
             for n in self.names:
                 self.set_damping(n)
@@ -339,9 +315,8 @@ class _DynamicRun:
                 for j in js:
                     joints[DOF_NAMES[j]].setCommand(0, (target[j] - q[i, j]) / o.dt)
             if s % o.stiffness_every == 0:
-                self.refresh_near(R, p, tw)
                 self.update_mass_scaling(R, p)
-            ev = self.near.evaluate(R, p, tangent=False, loads=False)
+            ev = fm.evaluate(R, p, tangent=False, loads=False)
             W = ev.Q + self.load_wrenches(R, p) + self.friction_wrenches(R, p, tw) + self.damping_wrenches(tw)
             for i, n in enumerate(self.names):
                 self.dm.set_wrench(n, W[i, :3], W[i, 3:])
