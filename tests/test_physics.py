@@ -44,6 +44,26 @@ class PlaneSDF:
         return q @ self.n - self.c, np.broadcast_to(self.n, q.shape).copy()
 
 
+class QuadraticSDF:
+    """d = z + k/2 (x^2 + y^2) + c xy: a curved field with a known Hessian."""
+
+    def __init__(self, k=0.05, c=0.02, offset=0.0):
+        self.k, self.c, self.offset = k, c, offset
+
+    def query(self, q):
+        q = np.asarray(q, float)
+        x, y, z = q[:, 0], q[:, 1], q[:, 2]
+        d = z - self.offset + 0.5 * self.k * (x * x + y * y) + self.c * x * y
+        g = np.column_stack([self.k * x + self.c * y, self.k * y + self.c * x, np.ones(len(q))])
+        return d, g
+
+    def hessian(self, q):
+        H = np.zeros((len(q), 3, 3))
+        H[:, 0, 0] = H[:, 1, 1] = self.k
+        H[:, 0, 1] = H[:, 1, 0] = self.c
+        return H
+
+
 def random_pose(rng, m, scale_t=0.5, scale_w=0.05):
     R = np.array([kinematics.rotvec_to_matrix(rng.normal(size=3) * scale_w) for _ in range(m)])
     p = rng.normal(size=(m, 3)) * scale_t
@@ -234,3 +254,91 @@ def test_contact_tangent_matches_finite_differences():
     p = p + dp + np.array([[0, 0, 0], [0.0, 0.0, -0.9]])
     ev = check_tangent(fm, R, p)
     assert ev.E > 0
+
+
+def test_curved_field_tangent_matches_finite_differences():
+    model, _ = cartilage_model(both_sides=False)
+    sdfs = {"tibia": QuadraticSDF()}
+    fm = ForceModel(model, sdf_factory=lambda bone, body_from_mesh, **_: sdfs[bone.name])
+    R, p = fm.neutral()
+    rng = np.random.default_rng(6)
+    dR, dp = random_pose(rng, 2, scale_t=0.05, scale_w=0.01)
+    R = np.einsum("nij,njk->nik", dR, R)
+    p = p + dp + np.array([[0, 0, 0], [0.0, 0.0, -0.9]])
+    check_tangent(fm, R, p)
+
+
+def test_trilinear_grid_hessian_is_the_interpolant_second_derivative():
+    from types import SimpleNamespace
+
+    from anklelang.physics.cartilage import distance_hessian
+
+    rng = np.random.default_rng(8)
+    grid = SimpleNamespace(lo=np.array([-1.0, -2.0, 0.5]), spacing=0.5, values=rng.normal(size=(6, 7, 5)))
+
+    def trilinear(q):
+        g = (q - grid.lo) / grid.spacing
+        i = np.floor(g).astype(int)
+        f = g - i
+        out = 0.0
+        for a in (0, 1):
+            for b in (0, 1):
+                for e in (0, 1):
+                    w = (f[0] if a else 1 - f[0]) * (f[1] if b else 1 - f[1]) * (f[2] if e else 1 - f[2])
+                    out += w * grid.values[i[0] + a, i[1] + b, i[2] + e]
+        return out
+    q = np.array([0.13, -0.61, 1.37])
+    H = distance_hessian(grid, q[None])[0]
+    h = 1e-4
+    for j in range(3):
+        for k in range(3):
+            ej, ek = np.eye(3)[j] * h, np.eye(3)[k] * h
+            fd = (trilinear(q + ej + ek) - trilinear(q + ej - ek) - trilinear(q - ej + ek)
+                  + trilinear(q - ej - ek)) / (4 * h * h)
+            assert H[j, k] == pytest.approx(fd, abs=1e-6)
+
+
+def test_smooth_field_gradient_and_hessian_are_derivatives_and_continuous():
+    from types import SimpleNamespace
+
+    from anklelang.physics.field import SmoothDistanceField
+
+    h = 0.5
+    xs = np.arange(-4, 4.01, h)
+    X, Y, Z = np.meshgrid(xs, xs, xs, indexing="ij")
+    values = np.sqrt(X**2 + Y**2 + Z**2) - 2.5  # a sphere of radius 2.5
+    f = SmoothDistanceField(SimpleNamespace(lo=np.array([-4.0] * 3), spacing=h, values=values, margin=4.0))
+    rng = np.random.default_rng(9)
+    q = rng.uniform(-2.5, 2.5, size=(20, 3))
+    d, g = f.query(q)
+    H = f.hessian(q)
+    e = 1e-6
+    for k in range(3):
+        dq = np.eye(3)[k] * e
+        dp, gp = f.query(q + dq)
+        dm, gm = f.query(q - dq)
+        np.testing.assert_allclose(g[:, k], (dp - dm) / (2 * e), atol=1e-6)
+        np.testing.assert_allclose(H[:, :, k], (gp - gm) / (2 * e), atol=1e-5)
+    # C1 across a cell boundary (trilinear would jump here), and close to the true distance
+    b = np.array([[0.25 - 1e-9, 1.1, 1.3], [0.25 + 1e-9, 1.1, 1.3]])
+    _, gb = f.query(b)
+    np.testing.assert_allclose(gb[0], gb[1], atol=1e-6)
+    r = np.linalg.norm(q, axis=1)
+    near = np.abs(r - 2.5) < 1.0
+    np.testing.assert_allclose(d[near], r[near] - 2.5, atol=0.05)
+    # outside the grid: far (margin) and no force
+    d_out, g_out = f.query(np.array([[10.0, 0, 0]]))
+    assert d_out[0] == 4.0 and not g_out.any()
+
+
+def test_cluster_samples_keeps_area_and_centroid():
+    from anklelang.physics.cartilage import cluster_samples
+
+    rng = np.random.default_rng(10)
+    pts = rng.uniform(0, 5, size=(2000, 3))
+    area = rng.uniform(0.05, 0.1, 2000)
+    T = rng.uniform(1, 2, 2000)
+    P, A, TT = cluster_samples(pts, area, T, 1.0)
+    assert len(P) <= 125 and A.sum() == pytest.approx(area.sum())
+    np.testing.assert_allclose((P * A[:, None]).sum(0), (pts * area[:, None]).sum(0))
+    assert (TT * A).sum() == pytest.approx((T * area).sum())

@@ -12,9 +12,10 @@ and combined cartilage thickness T = t_A + t_B:
     energy     = area * w(delta),   w = integral of p over the overlap
 
 so the static problem stays a minimisation of potential energy.  The tangent is
-exact for the rigid-body terms (both bodies move, the SDF moves with B); the
-curvature of B's surface is neglected (its second-order term is p/radius, small
-against the layer stiffness p'/T).
+the exact Hessian of that energy: rigid-body terms (both bodies move, the field
+moves with B) plus the second derivatives of the distance field itself (for a
+trilinear grid, its within-cell mixed derivatives), so Newton converges
+quadratically between cell crossings.
 """
 from __future__ import annotations
 
@@ -79,6 +80,17 @@ class ContactSide:
     law: PiecewiseLinearPressure | None  # None: bony penalty
     bony_stiffness: float = 0.0  # N/mm^3
 
+    @property
+    def box_corners(self) -> np.ndarray:
+        """The 8 corners of the points' bounding box (A's frame): bound rigid displacements."""
+        c = self.__dict__.get("_corners")
+        if c is None:
+            lo, hi = self.local_points.min(0), self.local_points.max(0)
+            c = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]]
+                          for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+            self.__dict__["_corners"] = c
+        return c
+
     def pressure(self, delta: np.ndarray, T: np.ndarray):
         """(p, dp/d delta, w) for overlaps delta (only called on active points)."""
         if self.law is None:
@@ -88,40 +100,106 @@ class ContactSide:
         return sig, dsig / T, W * T
 
 
-def contact_point_terms(x, n, r_a, r_b, area, p, dp):
-    """Generalized forces (n, 12) and Hessian blocks (n, 12, 12) of one side's active points.
+def distance_hessian(sdf, q) -> np.ndarray | None:
+    """Second derivatives (n, 3, 3) of the field's d at body-frame points q, or None if zero.
 
-    DOF order per point: A (tx ty tz rx ry rz), then B.  x world points on A,
-    n unit outward normals of B at x (world), r_a = x - origin_A, r_b = x - origin_B,
-    area-weighted pressure p and its slope dp (per mm of overlap).
+    Uses `sdf.hessian(q)` when the field has one; for a trilinear grid (lo,
+    spacing, values) the interpolant's mixed derivatives (its pure second
+    derivatives vanish inside a cell); other fields count as locally flat.
+    """
+    if hasattr(sdf, "hessian"):
+        return np.asarray(sdf.hessian(q), float)
+    if not all(hasattr(sdf, a) for a in ("lo", "spacing", "values")):
+        return None
+    V = sdf.values
+    h = float(sdf.spacing)
+    g = (np.asarray(q, float) - sdf.lo) / h
+    i = np.floor(g).astype(np.int64)
+    n = np.array(V.shape)
+    i = np.minimum(i, n - 2)
+    ok = np.all((i >= 0) & (g <= n - 1), axis=1)
+    out = np.zeros((len(g), 3, 3))
+    if not ok.any():
+        return out
+    iv, f = i[ok], g[ok] - i[ok]
+    x0, y0, z0 = iv[:, 0], iv[:, 1], iv[:, 2]
+    c = {(a, b, e): V[x0 + a, y0 + b, z0 + e] for a in (0, 1) for b in (0, 1) for e in (0, 1)}
+    fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+    dxy = ((c[1, 1, 0] - c[0, 1, 0] - c[1, 0, 0] + c[0, 0, 0]) * (1 - fz)
+           + (c[1, 1, 1] - c[0, 1, 1] - c[1, 0, 1] + c[0, 0, 1]) * fz) / h**2
+    dxz = ((c[1, 0, 1] - c[0, 0, 1] - c[1, 0, 0] + c[0, 0, 0]) * (1 - fy)
+           + (c[1, 1, 1] - c[0, 1, 1] - c[1, 1, 0] + c[0, 1, 0]) * fy) / h**2
+    dyz = ((c[0, 1, 1] - c[0, 0, 1] - c[0, 1, 0] + c[0, 0, 0]) * (1 - fx)
+           + (c[1, 1, 1] - c[1, 0, 1] - c[1, 1, 0] + c[1, 0, 0]) * fx) / h**2
+    Hk = np.zeros((len(iv), 3, 3))
+    Hk[:, 0, 1] = Hk[:, 1, 0] = dxy
+    Hk[:, 0, 2] = Hk[:, 2, 0] = dxz
+    Hk[:, 1, 2] = Hk[:, 2, 1] = dyz
+    out[ok] = Hk
+    return out
+
+
+def contact_side_terms(n, r_a, r_b, area, p, dp, hess_world=None, tangent=True):
+    """Summed generalized forces (12,) and Hessian (12, 12) of one side's active points.
+
+    DOF order: A (tx ty tz rx ry rz), then B.  n: grad d at the points (world),
+    r_a = x - origin_A, r_b = x - origin_B, area-weighted pressure p and its slope
+    dp (per mm of overlap), hess_world (N, 3, 3) the field's second derivatives in
+    world axes (None = flat).  Everything is reduced with matrix products, so the
+    cost is linear in the number of points with a small constant.
     """
     from anklelang.physics.kinematics import skew
 
-    m = len(x)
-    j = np.empty((m, 12))
-    j[:, 0:3] = n
-    j[:, 3:6] = np.cross(r_a, n)
-    j[:, 6:9] = -n
-    j[:, 9:12] = -np.cross(r_b, n)
+    m = len(n)
+    J = np.empty((m, 12))
+    J[:, 0:3] = n
+    J[:, 3:6] = np.cross(r_a, n)
+    J[:, 6:9] = -n
+    J[:, 9:12] = -np.cross(r_b, n)
     ap = area * p
-    Q = ap[:, None] * j  # generalized force = -dE/dq = a p dd/dq
-    H = (area * dp)[:, None, None] * j[:, :, None] * j[:, None, :]
-    # -a p * (second derivative of d under the rigid motions of A and B)
+    Q = J.T @ ap  # generalized force = -dE/dq = a p dd/dq
+    if not tangent:
+        return Q, None
+    H = (J * (area * dp)[:, None]).T @ J
+    # -sum a p * (second derivative of d under the rigid motions of A and B)
     eye = np.eye(3)
-    nra = np.einsum("ij,ij->i", n, r_a)[:, None, None]
-    nrb = np.einsum("ij,ij->i", n, r_b)[:, None, None]
-    G_a = 0.5 * (n[:, :, None] * r_a[:, None, :] + r_a[:, :, None] * n[:, None, :]) - nra * eye
-    G_b = 0.5 * (n[:, :, None] * r_b[:, None, :] + r_b[:, :, None] * n[:, None, :]) - nrb * eye
-    N = skew(n)
-    C = -n[:, :, None] * r_a[:, None, :] + nra * eye  # omega_A x omega_B block
-    D2 = np.zeros((m, 12, 12))
-    D2[:, 3:6, 3:6] = G_a
-    D2[:, 9:12, 9:12] = G_b
-    D2[:, 6:9, 9:12] = N
-    D2[:, 9:12, 6:9] = np.swapaxes(N, 1, 2)
-    D2[:, 0:3, 9:12] = -N
-    D2[:, 9:12, 0:3] = -np.swapaxes(N, 1, 2)
-    D2[:, 3:6, 9:12] = C
-    D2[:, 9:12, 3:6] = np.swapaxes(C, 1, 2)
-    H -= ap[:, None, None] * D2
-    return Q, H
+    apn = n * ap[:, None]
+    S_a, S_b = apn.T @ r_a, apn.T @ r_b  # sum a p n r^T
+    s_a, s_b = np.trace(S_a), np.trace(S_b)
+    G_a = 0.5 * (S_a + S_a.T) - s_a * eye
+    G_b = 0.5 * (S_b + S_b.T) - s_b * eye
+    N = skew(apn.sum(0))
+    C = -S_a + s_a * eye  # omega_A x omega_B block
+    D2 = np.zeros((12, 12))
+    D2[3:6, 3:6] = G_a
+    D2[9:12, 9:12] = G_b
+    D2[6:9, 9:12], D2[9:12, 6:9] = N, N.T
+    D2[0:3, 9:12], D2[9:12, 0:3] = -N, -N.T
+    D2[3:6, 9:12], D2[9:12, 3:6] = C, C.T
+    if hess_world is not None:  # curvature of the field: J_rel^T Hd J_rel, x_rel = x_A - x_B
+        Jr = np.zeros((m, 3, 12))
+        Jr[:, :, 0:3] = eye
+        Jr[:, :, 3:6] = -skew(r_a)
+        Jr[:, :, 6:9] = -eye
+        Jr[:, :, 9:12] = skew(r_b)
+        A = np.matmul(hess_world * ap[:, None, None], Jr)
+        D2 += Jr.reshape(-1, 12).T @ A.reshape(-1, 12)
+    return Q, H - D2
+
+
+def cluster_samples(points, areas, thickness, resolution):
+    """Merge sample points into cells of `resolution` mm: area-weighted centre and thickness, summed area.
+
+    The elastic foundation only needs the overlap field resolved at the scale
+    over which it varies; far finer sampling (the compiler's) costs time only.
+    """
+    if resolution is None or resolution <= 0 or len(points) == 0:
+        return points, areas, thickness
+    keys = np.floor(points / resolution).astype(np.int64)
+    _, inv = np.unique(keys, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    k = inv.max() + 1
+    A = np.bincount(inv, weights=areas, minlength=k)
+    P = np.column_stack([np.bincount(inv, weights=areas * points[:, j], minlength=k) for j in range(3)])
+    T = np.bincount(inv, weights=areas * thickness, minlength=k)
+    return P / A[:, None], A, T / A

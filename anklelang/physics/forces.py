@@ -22,7 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from anklelang.model import Load, Model
-from anklelang.physics.cartilage import ContactSide, PiecewiseLinearPressure, contact_point_terms
+from anklelang.physics.cartilage import (ContactSide, PiecewiseLinearPressure, cluster_samples,
+                                        contact_side_terms, distance_hessian)
 from anklelang.physics.fiber import fiber_energy, fiber_force
 from anklelang.physics.kinematics import skew
 
@@ -30,6 +31,8 @@ DEFAULT_SDF_SPACING = 0.5  # mm
 BONY_SAMPLE_MARGIN = 3.0  # mm: bone vertices farther than this from the other bone at neutral are not sampled
 REACH = 12.0  # mm: how far contact samples may move relative to the other bone (distance-field region)
 SDF_MIN_MARGIN = 4.0  # mm
+CULL_SKIN = 0.5  # mm
+CONTACT_RESOLUTION = 1.0  # mm: contact samples are merged into cells this size (None: keep every sample): relative motion allowed before a side's candidate list is rebuilt
 
 
 @dataclass
@@ -60,8 +63,9 @@ class ForceModel:
     """
 
     def __init__(self, model: Model, *, sdf_factory=None, sdf_spacing: float = DEFAULT_SDF_SPACING,
-                 contacts: bool = True):
+                 contacts: bool = True, contact_resolution: float | None = CONTACT_RESOLUTION):
         self.model = model
+        self.contact_resolution = contact_resolution
         self.bones = [b.name for b in model.bones]
         self.index = {n: i for i, n in enumerate(self.bones)}
         self.R0 = np.array([b.frame.R for b in model.bones]).reshape(-1, 3, 3)
@@ -70,6 +74,7 @@ class ForceModel:
         self._sdf_factory = sdf_factory or _default_sdf_factory(sdf_spacing)
         self._sdfs: dict[str, object] = {}
         self.sides: list[ContactSide] = self._build_contacts() if contacts else []
+        self._cull: dict[int, tuple] = {}  # id(side) -> (R_rel, p_rel, candidate indices)
         self.contact_names = [c.name for c in model.contacts] if contacts else []
         self.set_loads([])
 
@@ -178,6 +183,7 @@ class ForceModel:
                 if not near.any():
                     continue
                 pts, area, T = pts[near], area[near], T[near]
+            pts, area, T = cluster_samples(pts, area, T, self.contact_resolution)
             sides.append(ContactSide(contact=name, bone_a=ia, bone_b=ib,
                                      local_points=self._local(np.full(len(pts), ia), pts),
                                      areas=area, thickness=T, sdf=self._sdfs[b], law=law,
@@ -264,31 +270,58 @@ class ForceModel:
         d, g = side.sdf.query(q)
         return x, np.asarray(d, float), np.asarray(g, float)
 
-    def _side(self, side: ContactSide, R, p, Q, H):
+    def _side_candidates(self, side: ContactSide, R, p):
+        """(indices, world points, d, grad) of the points of a side that may be in contact.
+
+        Verlet-list culling: a full query records every point's gap d - T and the
+        relative pose of A in B; while A has moved less than SKIN relative to B
+        (bounded at the corners of the points' box, exact for a rigid motion),
+        only points whose recorded gap was below sqrt(3) * SKIN (the trilinear
+        field is at most sqrt(3)-Lipschitz) are queried.  The others cannot be
+        in contact, so energy and forces are unchanged by the culling.
+        """
+        ia, ib = side.bone_a, side.bone_b
+        Rrel = R[ib].T @ R[ia]
+        prel = R[ib].T @ (p[ia] - p[ib])
+        cache = self._cull.get(id(side))
+        if cache is not None:
+            c = side.box_corners
+            moved = float(np.max(np.linalg.norm(c @ (Rrel - cache[0]).T + (prel - cache[1]), axis=1)))
+            if moved <= CULL_SKIN:
+                idx = cache[2]
+                if len(idx) == 0:
+                    return idx, np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3))
+                q = side.local_points[idx] @ Rrel.T + prel
+                d, g = side.sdf.query(q)
+                return idx, q @ R[ib].T + p[ib], np.asarray(d, float), np.asarray(g, float)
         x, d, g = self._side_geometry(side, R, p)
-        delta = side.thickness - d
+        idx = np.nonzero(d - side.thickness <= np.sqrt(3.0) * CULL_SKIN)[0]
+        self._cull[id(side)] = (Rrel, prel, idx)
+        return idx, x[idx], d[idx], g[idx]
+
+    def _side(self, side: ContactSide, R, p, Q, H):
+        idx, x, d, g = self._side_candidates(side, R, p)
+        delta = side.thickness[idx] - d
         act = np.nonzero(delta > 0.0)[0]
         if len(act) == 0:
             return 0.0, 0.0
         ia, ib = side.bone_a, side.bone_b
+        pts = idx[act]
         delta = delta[act]
-        pr, dpr, w = side.pressure(delta, side.thickness[act])
-        area = side.areas[act]
+        pr, dpr, w = side.pressure(delta, side.thickness[pts])
+        area = side.areas[pts]
         E = float((area * w).sum())
         n = g[act] @ R[ib].T  # grad d in world (unit for an exact distance field)
         xa = x[act]
-        if H is None:
-            F = (area * pr)[:, None] * n
-            Q[ia, :3] += F.sum(0)
-            Q[ia, 3:] += np.cross(xa - p[ia], F).sum(0)
-            Q[ib, :3] -= F.sum(0)
-            Q[ib, 3:] -= np.cross(xa - p[ib], F).sum(0)
-        else:
-            q12, h12 = contact_point_terms(xa, n, xa - p[ia], xa - p[ib], area, pr, dpr)
-            q = q12.sum(0)
-            Q[ia] += q[:6]
-            Q[ib] += q[6:]
-            _add_block(H, ia, ib, h12.sum(0))
+        Hw = None
+        if H is not None:
+            Hl = distance_hessian(side.sdf, (xa - p[ib]) @ R[ib])
+            Hw = None if Hl is None else np.einsum("ij,njk,lk->nil", R[ib], Hl, R[ib])
+        q12, h12 = contact_side_terms(n, xa - p[ia], xa - p[ib], area, pr, dpr, Hw, tangent=H is not None)
+        Q[ia] += q12[:6]
+        Q[ib] += q12[6:]
+        if H is not None:
+            _add_block(H, ia, ib, h12)
         return E, float((area * pr).sum())
 
     def _loads(self, R, p, Q, H):
@@ -336,20 +369,26 @@ class ForceModel:
             F = None
             gap = np.inf
             for side in (s for s in self.sides if s.contact == name):
-                x, d, g = self._side_geometry(side, R, p)
-                gap = min(gap, float(np.min(d - side.thickness)))
-                delta = side.thickness - d
+                idx, x, d, g = self._side_candidates(side, R, p)
+                if len(idx) == 0:  # nothing near: the exact minimum needs every point
+                    x, d, g = self._side_geometry(side, R, p)
+                    idx = np.arange(len(d))
+                T = side.thickness[idx]
+                gap = min(gap, float(np.min(d - T)))
+                delta = T - d
                 act = delta > 0
                 if not act.any():
                     F = np.zeros(3) if F is None else F
                     continue
-                pr = side.pressure(delta[act], side.thickness[act])[0]
+                pr = side.pressure(delta[act], T[act])[0]
                 n = g[act] @ R[side.bone_b].T
-                Fs = ((side.areas[act] * pr)[:, None] * n).sum(0)
+                Fs = ((side.areas[idx][act] * pr)[:, None] * n).sum(0)
                 first = self.model.contacts[self.contact_names.index(name)].bone_a
                 sign = 1.0 if self.bones[side.bone_a] == first else -1.0
                 F = sign * Fs + (0.0 if F is None else F)
-            out[name] = (float(np.linalg.norm(F)) if F is not None else 0.0, gap)
+            # a contact with no sample near the other bone at neutral: never engaged, gap unknown (nan)
+            out[name] = (float(np.linalg.norm(F)) if F is not None else 0.0,
+                         gap if np.isfinite(gap) else float("nan"))
         return out
 
 
@@ -379,6 +418,8 @@ def _default_sdf_factory(spacing: float):
         from anklelang.geometry.meshes import load_mesh, transformed
         from anklelang.geometry.sdf import SignedDistanceGrid
 
+        from anklelang.physics.field import SmoothDistanceField
+
         mesh = transformed(load_mesh(bone.mesh_file), body_from_mesh)
-        return SignedDistanceGrid.build(mesh, spacing, margin, region=region)
+        return SmoothDistanceField(SignedDistanceGrid.build(mesh, spacing, margin, region=region))
     return build

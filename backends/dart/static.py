@@ -55,6 +55,7 @@ class StaticSolver:
 
     def __init__(self, fm: ForceModel, opts: StaticOptions):
         self.fm, self.opts = fm, opts
+        self.trace: list | None = None  # set to a list to record (iteration, residual, mu, alpha, energy)
         m = len(fm.bones)
         self.scale = np.tile(np.r_[np.ones(3), np.full(3, 1.0 / opts.rot_length)], m)  # dq = scale * y
 
@@ -72,6 +73,8 @@ class StaticSolver:
         mu = 0.0
         for it in range(1, o.max_iter + 1):
             res = self.residual(ev, free)
+            if self.trace is not None:
+                self.trace.append((it, res, mu, ev.E, self._bodies_of(free, ev.Q.ravel()[free] * S)))
             if res <= o.tol:
                 return R, p, res, it - 1, ev
             g = -(ev.Q.ravel()[free]) * S  # energy gradient in scaled coordinates
@@ -90,7 +93,7 @@ class StaticSolver:
                 alpha = 1.0
                 for _ls in range(10):
                     Rt, pt = _move(R, p, free, alpha * y * S)
-                    et = fm.evaluate(Rt, pt, tangent=False)
+                    et = fm.evaluate(Rt, pt, tangent=alpha == 1.0)  # full steps are usually kept
                     roundoff = 1e-11 * (abs(ev.E) + ev.force_scale + 1.0)
                     if et.E <= ev.E + 1e-4 * alpha * slope + roundoff:
                         accepted = True
@@ -105,7 +108,7 @@ class StaticSolver:
             mu = mu * 0.1 if alpha == 1.0 else mu
             if mu < 1e-12 * hmax:
                 mu = 0.0
-            ev = fm.evaluate(R, p)
+            ev = et if et.H is not None else fm.evaluate(R, p)
         res = self.residual(ev, free)
         if res <= o.tol:
             return R, p, res, o.max_iter, ev
@@ -242,6 +245,7 @@ def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = 
         free = _free_indices(fm, phase)
         n_steps = _phase_steps(phase, opts)
         new = [l not in prev_loads for l in phase.loads]
+        memory: dict = {}
         drive = None
         if phase.rotation is not None:
             bi = fm.index[phase.rotation.bone]
@@ -251,10 +255,10 @@ def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = 
         angle = phase.rotation.angle if phase.rotation is not None else 0.0
         for k in range(1, n_steps + 1):
             R, p, res, iters, ev = _advance(solver, fm, phase, free, drive, new, angle, n_steps, k,
-                                            R, p, opts, proto.name, step + 1)
+                                            R, p, opts, proto.name, step + 1, memory)
             step += 1
             if drive is not None:
-                input_deg = float(np.rad2deg(angle * k / n_steps))
+                input_deg = round(float(np.rad2deg(angle)) * k / n_steps, 9)
             for bone, direction in solver.unconstrained(ev, free):
                 if bone not in warned:
                     warned.add(bone)
@@ -272,8 +276,22 @@ def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = 
     return result
 
 
-def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts, proto_name, step):
-    """Solve load step k of a phase, halving the increment when a substep fails."""
+def _increment(R0, p0, R1, p1) -> np.ndarray:
+    """Per-bone (translation, rotation vector) from pose 0 to pose 1, flat (6m,)."""
+    from anklelang.physics.kinematics import matrix_to_rotvec
+
+    w = np.array([matrix_to_rotvec(a @ b.T) for a, b in zip(R1, R0)])
+    return np.column_stack([p1 - p0, w]).ravel()
+
+
+def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts, proto_name, step,
+             memory):
+    """Solve load step k of a phase, halving the increment when a substep fails.
+
+    `memory["rate"]` (free-DOF motion per unit phase fraction at the last
+    converged substep of this phase) predicts the start of the next substep:
+    a secant predictor, so Newton starts close to the new equilibrium.
+    """
     frac_done, frac_goal = (k - 1) / n_steps, k / n_steps
     h = frac_goal - frac_done
     halvings = 0
@@ -283,6 +301,9 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
         factors = [f_new if is_new else 1.0 for is_new in new]
         fm.set_loads(phase.loads, factors)
         Rt, pt = (drive.turn(R, p, angle * h) if drive is not None else (R, p))
+        Rs, ps = Rt, pt
+        if memory.get("rate") is not None and halvings == 0:
+            Rt, pt = _move(Rt, pt, free, memory["rate"] * h)
         try:
             Rt, pt, res, iters, ev = solver.solve(Rt, pt, free)
         except _NoConvergence as exc:
@@ -293,7 +314,9 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
                                       protocol=proto_name, phase=phase.name, step=step,
                                       residual=exc.residual, bodies=exc.bodies) from None
             h *= 0.5
+            memory["rate"] = None
             continue
+        memory["rate"] = _increment(Rs, ps, Rt, pt)[free] / h
         R, p, frac_done = Rt, pt, f_new
     return R, p, res, iters, ev
 
