@@ -89,3 +89,40 @@ def test_resume_after_sigkill_matches_uninterrupted_run(tmp_path):
     again = run_sensitivity(study, ref, killed, workers=0, resume=True, figures=False)
     assert again.ran_now == 0
     assert (killed / "samples.csv").read_text() == (clean / "samples.csv").read_text()
+
+
+def test_optimization_resume_reuses_every_stored_evaluation(tmp_path, monkeypatch):
+    import numpy as np
+
+    from anklelang.studies import optimize
+    from anklelang.studies.doe import Variable
+    from anklelang.studies.objective import kinematic_targets
+    from anklelang.studies.store import EvaluationCache, StoreMismatch
+
+    names = [f"ligament.L{i}.toe" for i in range(3)]
+    variables = [Variable(n, 0.0, 3.0) for n in names]
+    cases = {"ER": "ER", "IR": "IR"}
+
+    def ref_for(responses):
+        return EvaluatorRef("anklelang.studies.synthetic:toe_twin",
+                            {"variables": names, "cases": list(cases), "responses": responses, "seed": 2})
+
+    truth = dict(zip(names, (0.5, 1.0, 1.5)))
+    recs = optimize.twin_data(None, truth, cases, seed=1, ref_for=ref_for)
+    problem = optimize.FitProblem(variables, kinematic_targets(recs, cases), ref_for)
+    first = optimize.run_optimization(problem, tmp_path, method="both", workers=0, seed=4, max_outer=2)
+    n_cached = len((tmp_path / "evaluations.jsonl").read_text().splitlines()) - 1
+    assert n_cached > 50
+    with pytest.raises(StoreMismatch, match="--resume"):
+        optimize.run_optimization(problem, tmp_path, method="both", workers=0, seed=4, max_outer=2)
+    # a resumed run must not evaluate anything: make any real evaluation fail loudly
+    calls = []
+    real_run = optimize.Runner.run
+    monkeypatch.setattr(optimize.Runner, "run", lambda self, tasks, cb: (calls.extend(tasks), real_run(self, tasks, cb)))
+    toe_before = (tmp_path / "toe.csv").read_text()
+    again = optimize.run_optimization(problem, tmp_path, method="both", workers=0, seed=4, max_outer=2, resume=True)
+    assert calls == []
+    assert (tmp_path / "toe.csv").read_text() == toe_before
+    for m in ("ga", "lm"):
+        assert np.array_equal(first[m].x, again[m].x)
+    assert len((tmp_path / "evaluations.jsonl").read_text().splitlines()) - 1 == n_cached

@@ -155,7 +155,7 @@ def _optimization(args, model, study, out: Path) -> int:
         population=args.population or int(opt.get("population", 5)),
         generations=args.generations or int(opt.get("generations", 10)),
         max_outer=args.outer or int(opt.get("outer", 10)),
-        lm_evaluations=args.evaluations or int(opt.get("evaluations", 200)))
+        lm_evaluations=args.evaluations or int(opt.get("evaluations", 200)), resume=args.resume)
     for r in results.values():
         print(f"{study.name} [{r.method}]: objective {r.objective:.4f} after {r.evaluations} evaluations "
               f"({r.seconds:.1f} s)", file=sys.stderr)

@@ -24,13 +24,15 @@ import numpy as np
 
 from anklelang.data import Record
 from anklelang.studies.doe import Variable
+from anklelang.studies.errors import StudyError
 from anklelang.studies.evaluator import EvaluatorRef
-from anklelang.studies.execute import Runner
+from anklelang.studies.execute import Runner, Task
 from anklelang.studies.ga import OuterResult, outer_loop
 from anklelang.studies.labels import fmt, label
 from anklelang.studies.lm import LMResult, lm_minimize
 from anklelang.studies.objective import Target, kinematic_targets, opt_error, residuals
-from anklelang.studies.responses import ANGLES, DISPLACEMENTS, ResponseKey
+from anklelang.studies.responses import ANGLES, DISPLACEMENTS
+from anklelang.studies.store import EvaluationCache, SampleRecord, definition_hash
 
 RefFor = Callable[[list[str]], EvaluatorRef]
 
@@ -92,6 +94,33 @@ def force_keys_for(variables: list[Variable], cases: dict[str, str]) -> list[str
     return keys
 
 
+class CachedRunner:
+    """A Runner whose evaluations are also written to (and first looked up in) an EvaluationCache,
+    each one as it completes, so a killed optimization resumes without re-simulating."""
+
+    def __init__(self, runner: Runner, cache: EvaluationCache | None):
+        self.runner, self.cache = runner, cache
+
+    def map(self, params_list: list[dict[str, float]], ref: EvaluatorRef) -> list[SampleRecord]:
+        out: list[SampleRecord | None] = [None] * len(params_list)
+        keys = [EvaluationCache.key(ref.key, p) for p in params_list] if self.cache else []
+        todo = []
+        for i, p in enumerate(params_list):
+            hit = self.cache.get(keys[i]) if self.cache else None
+            if hit is None:
+                todo.append(Task(i, p, ref.key))
+            else:
+                out[i] = SampleRecord(i, hit["status"], p, hit["responses"], hit["reason"])
+
+        def done(rec: SampleRecord) -> None:
+            out[rec.index] = rec
+            if self.cache:
+                self.cache.put(keys[rec.index], rec.status, rec.responses, rec.reason)
+
+        self.runner.run(todo, done)
+        return out  # type: ignore[return-value]
+
+
 # -- the two methods -------------------------------------------------------------------------
 @dataclass
 class MethodResult:
@@ -104,7 +133,7 @@ class MethodResult:
     details: dict = field(default_factory=dict)
 
 
-def run_ga(problem: FitProblem, runner: Runner, seed: int, *, population: int = 5, generations: int = 10,
+def run_ga(problem: FitProblem, runner: Runner | CachedRunner, seed: int, *, population: int = 5, generations: int = 10,
            max_outer: int = 10, tol_fix: float = 0.05, x0: np.ndarray | None = None) -> MethodResult:
     t0 = time.perf_counter()
     subs = {}
@@ -129,7 +158,7 @@ def run_ga(problem: FitProblem, runner: Runner, seed: int, *, population: int = 
                          "sub_objectives": res.sub_objectives, "log": res.log})
 
 
-def run_lm(problem: FitProblem, runner: Runner, *, x0: np.ndarray | None = None, fd_step: float = 0.01,
+def run_lm(problem: FitProblem, runner: Runner | CachedRunner, *, x0: np.ndarray | None = None, fd_step: float = 0.01,
            max_evaluations: int = 200) -> MethodResult:
     t0 = time.perf_counter()
     ref = problem.joint_ref()
@@ -247,20 +276,30 @@ def run_optimization(problem: FitProblem, out_dir: Path, *, method: str = "both"
                      workers: int | None = None, scheduler: str | None = None, progress: bool = False,
                      population: int = 5, generations: int = 10, max_outer: int = 10,
                      lm_evaluations: int = 200, fd_step: float = 0.01,
-                     truth: dict[str, float] | None = None) -> dict[str, MethodResult]:
-    """Run ga, lm or both; write toe.csv, comparison.md, identifiability.md, ga_log.json."""
+                     truth: dict[str, float] | None = None, resume: bool = False) -> dict[str, MethodResult]:
+    """Run ga, lm or both; write toe.csv, comparison.md, identifiability.md, ga_log.json.
+
+    Every evaluation is kept in DIR/evaluations.jsonl; `resume` reuses them (same definition
+    and seed give the same sequence of parameter sets, so only the missing ones are simulated).
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if method not in ("ga", "lm", "both"):
-        raise ValueError(f"optimization method {method!r}: expected ga, lm or both")
+        raise StudyError(f"optimization method {method!r}: expected ga, lm or both")
+    definition = {"variables": [v.__dict__ for v in problem.variables], "seed": seed,
+                  "targets": {c: [t.key + f"={t.record.value!r}" for t in ts] for c, ts in problem.targets.items()},
+                  "evaluators": [r.key for r in problem.refs()]}
+    cache = EvaluationCache(out_dir, definition_hash(definition), resume=resume)
     results: dict[str, MethodResult] = {}
     with Runner(problem.refs(), workers=workers, scheduler=scheduler, progress=progress,
-                description="evaluations") as runner:
+                description="evaluations") as plain:
+        runner = CachedRunner(plain, cache)
         if method in ("ga", "both"):
             results["ga"] = run_ga(problem, runner, seed, population=population, generations=generations,
                                    max_outer=max_outer)
         if method in ("lm", "both"):
             results["lm"] = run_lm(problem, runner, fd_step=fd_step, max_evaluations=lm_evaluations)
+    cache.close()
     _write_toe_table(out_dir / "toe.csv", problem, results, truth)
     (out_dir / "comparison.md").write_text(comparison_markdown(problem, results, truth))
     if "ga" in results:

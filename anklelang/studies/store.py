@@ -143,3 +143,69 @@ def write_json_atomic(path: Path, obj: Any) -> None:
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
+
+
+class EvaluationCache:
+    """``DIR/evaluations.jsonl``: evaluations keyed by a hash of (evaluator, parameters).
+
+    The optimizers are deterministic for a given seed, so a resumed optimization asks
+    for the same parameter sets again: every one already on disk is answered from here
+    and only the rest is simulated.  Written and fsync'ed one line per evaluation.
+    """
+
+    FILE = "evaluations.jsonl"
+
+    def __init__(self, directory: Path, study_hash: str, *, resume: bool = False):
+        self.path = Path(directory) / self.FILE
+        Path(directory).mkdir(parents=True, exist_ok=True)
+        self.entries: dict[str, dict] = {}
+        self.hits = 0
+        if self.path.exists() and self.path.stat().st_size > 0:
+            if not resume:
+                raise StoreMismatch(f"{self.path} already holds evaluations; pass --resume to reuse them "
+                                    "or choose another output directory")
+            with open(self.path, "rb") as fh:
+                data = fh.read()
+            end = data.rfind(b"\n") + 1
+            if end < len(data):
+                with open(self.path, "r+b") as fh:
+                    fh.truncate(end)
+                    os.fsync(fh.fileno())
+            lines = data[:end].decode("utf-8").splitlines()
+            header = json.loads(lines[0]) if lines else {}
+            if header.get("study_hash") != study_hash:
+                raise StoreMismatch(f"{self.path} was written for a different optimization (definition, "
+                                    "data or seed); use another output directory")
+            for line in lines[1:]:
+                d = json.loads(line)
+                self.entries.setdefault(d["key"], d)
+        else:
+            with open(self.path, "w", encoding="utf-8") as fh:
+                fh.write(json.dumps({"kind": "header", "study_hash": study_hash}) + "\n")
+                fh.flush()
+                os.fsync(fh.fileno())
+        self._fh = open(self.path, "a", encoding="utf-8")
+
+    @staticmethod
+    def key(evaluator_key: str, params: dict[str, float]) -> str:
+        text = json.dumps({"e": evaluator_key, "p": {k: repr(float(v)) for k, v in sorted(params.items())}})
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def get(self, key: str) -> dict | None:
+        d = self.entries.get(key)
+        if d is not None:
+            self.hits += 1
+        return d
+
+    def put(self, key: str, status: str, responses: dict[str, float], reason: str = "") -> None:
+        if key in self.entries:
+            return
+        d = {"key": key, "status": status, "responses": responses, "reason": reason}
+        self._fh.write(json.dumps(d, sort_keys=True) + "\n")
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self.entries[key] = d
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
