@@ -52,43 +52,37 @@ class SmoothDistanceField:
         base = i @ self._strides
         return self._flat[base[:, None] + self._offsets[None, :]].reshape(-1, 3, 3, 3)
 
-    def query(self, q):
+    def evaluate(self, q, hessian: bool = False):
+        """(d, grad, Hessian or None) at body-frame points q, from one 27-point gather."""
         g, i, ok = self._stencil(q)
-        d = np.full(len(g), self.margin)
-        grad = np.zeros((len(g), 3))
+        m = len(g)
+        d = np.full(m, self.margin)
+        grad = np.zeros((m, 3))
+        H = np.zeros((m, 3, 3)) if hessian else None
         if not ok.any():
-            return d, grad
-        V = self._gather(i[ok])
-        t = g[ok] - i[ok]
-        w, dw, _ = _weights(t)
-        wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
-        dx, dy, dz = dw[:, 0], dw[:, 1], dw[:, 2]
-        Vz = np.einsum("nabc,nc->nab", V, wz)
-        Vzd = np.einsum("nabc,nc->nab", V, dz)
-        Vyz = np.einsum("nab,nb->na", Vz, wy)
-        d[ok] = np.einsum("na,na->n", Vyz, wx)
-        gx = np.einsum("na,na->n", Vyz, dx)
-        gy = np.einsum("na,na->n", np.einsum("nab,nb->na", Vz, dy), wx)
-        gz = np.einsum("na,na->n", np.einsum("nab,nb->na", Vzd, wy), wx)
-        grad[ok] = np.column_stack([gx, gy, gz]) / self.h
+            return d, grad, H
+        V = self._gather(i[ok])  # (n, a, b, c) = x, y, z offsets
+        w, dw, ddw = _weights(g[ok] - i[ok])
+        W = np.stack([w, dw, ddw], axis=1)  # (n, order, axis, offset)
+        # separable contraction: C[n, ox, oy, oz] = sum_abc V[n,a,b,c] Wx[ox,a] Wy[oy,b] Wz[oz,c]
+        A = np.matmul(V, np.swapaxes(W[:, :, 2, :], 1, 2)[:, None])  # (n, a, b, oz)
+        B = np.matmul(W[:, :, 1, :][:, None], A)  # (n, a, oy, oz)
+        C = np.matmul(W[:, :, 0, :], B.reshape(len(V), 3, 9)).reshape(-1, 3, 3, 3)  # (n, ox, oy, oz)
+        h = self.h
+        d[ok] = C[:, 0, 0, 0]
+        grad[ok] = np.column_stack([C[:, 1, 0, 0], C[:, 0, 1, 0], C[:, 0, 0, 1]]) / h
+        if hessian:
+            Hk = np.empty((len(V), 3, 3))
+            Hk[:, 0, 0], Hk[:, 1, 1], Hk[:, 2, 2] = C[:, 2, 0, 0], C[:, 0, 2, 0], C[:, 0, 0, 2]
+            Hk[:, 0, 1] = Hk[:, 1, 0] = C[:, 1, 1, 0]
+            Hk[:, 0, 2] = Hk[:, 2, 0] = C[:, 1, 0, 1]
+            Hk[:, 1, 2] = Hk[:, 2, 1] = C[:, 0, 1, 1]
+            H[ok] = Hk / h**2
+        return d, grad, H
+
+    def query(self, q):
+        d, grad, _ = self.evaluate(q)
         return d, grad
 
     def hessian(self, q):
-        g, i, ok = self._stencil(q)
-        H = np.zeros((len(g), 3, 3))
-        if not ok.any():
-            return H
-        V = self._gather(i[ok])
-        w, dw, ddw = _weights(g[ok] - i[ok])
-        sets = (w, dw, ddw)
-        out = np.zeros((int(ok.sum()), 3, 3))
-        for a in range(3):
-            for b in range(a, 3):
-                order = [0, 0, 0]
-                order[a] += 1
-                order[b] += 1
-                wx, wy, wz = (sets[order[k]][:, k] for k in range(3))
-                val = np.einsum("nabc,na,nb,nc->n", V, wx, wy, wz)
-                out[:, a, b] = out[:, b, a] = val
-        H[ok] = out / self.h**2
-        return H
+        return self.evaluate(q, hessian=True)[2]

@@ -270,7 +270,7 @@ class ForceModel:
         d, g = side.sdf.query(q)
         return x, np.asarray(d, float), np.asarray(g, float)
 
-    def _side_candidates(self, side: ContactSide, R, p):
+    def _side_candidates(self, side: ContactSide, R, p, hessian: bool = False):
         """(indices, world points, d, grad) of the points of a side that may be in contact.
 
         Verlet-list culling: a full query records every point's gap d - T and the
@@ -287,20 +287,24 @@ class ForceModel:
         if cache is not None:
             c = side.box_corners
             moved = float(np.max(np.linalg.norm(c @ (Rrel - cache[0]).T + (prel - cache[1]), axis=1)))
-            if moved <= CULL_SKIN:
-                idx = cache[2]
-                if len(idx) == 0:
-                    return idx, np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3))
-                q = side.local_points[idx] @ Rrel.T + prel
-                d, g = side.sdf.query(q)
-                return idx, q @ R[ib].T + p[ib], np.asarray(d, float), np.asarray(g, float)
-        x, d, g = self._side_geometry(side, R, p)
-        idx = np.nonzero(d - side.thickness <= np.sqrt(3.0) * CULL_SKIN)[0]
-        self._cull[id(side)] = (Rrel, prel, idx)
-        return idx, x[idx], d[idx], g[idx]
+            if moved > CULL_SKIN:
+                cache = None
+        if cache is None:
+            x, d, _g = self._side_geometry(side, R, p)
+            idx = np.nonzero(d - side.thickness <= np.sqrt(3.0) * CULL_SKIN)[0]
+            self._cull[id(side)] = (Rrel, prel, idx)
+        else:
+            idx = cache[2]
+        q = side.local_points[idx] @ Rrel.T + prel
+        if hasattr(side.sdf, "evaluate"):
+            d, g, Hl = side.sdf.evaluate(q, hessian=hessian)
+        else:
+            d, g = side.sdf.query(q)
+            Hl = distance_hessian(side.sdf, q) if hessian else None
+        return idx, q @ R[ib].T + p[ib], np.asarray(d, float), np.asarray(g, float), Hl
 
     def _side(self, side: ContactSide, R, p, Q, H):
-        idx, x, d, g = self._side_candidates(side, R, p)
+        idx, x, d, g, Hl = self._side_candidates(side, R, p, hessian=H is not None)
         delta = side.thickness[idx] - d
         act = np.nonzero(delta > 0.0)[0]
         if len(act) == 0:
@@ -314,9 +318,9 @@ class ForceModel:
         n = g[act] @ R[ib].T  # grad d in world (unit for an exact distance field)
         xa = x[act]
         Hw = None
-        if H is not None:
-            Hl = distance_hessian(side.sdf, (xa - p[ib]) @ R[ib])
-            Hw = None if Hl is None else np.einsum("ij,njk,lk->nil", R[ib], Hl, R[ib])
+        if Hl is not None:  # field curvature, body frame of B -> world
+            Rb = R[ib]
+            Hw = np.matmul(np.matmul(Rb, Hl[act]), Rb.T)
         q12, h12 = contact_side_terms(n, xa - p[ia], xa - p[ib], area, pr, dpr, Hw, tangent=H is not None)
         Q[ia] += q12[:6]
         Q[ib] += q12[6:]
@@ -369,7 +373,7 @@ class ForceModel:
             F = None
             gap = np.inf
             for side in (s for s in self.sides if s.contact == name):
-                idx, x, d, g = self._side_candidates(side, R, p)
+                idx, x, d, g, _ = self._side_candidates(side, R, p)
                 if len(idx) == 0:  # nothing near: the exact minimum needs every point
                     x, d, g = self._side_geometry(side, R, p)
                     idx = np.arange(len(d))
