@@ -270,8 +270,15 @@ class ForceModel:
         d, g = side.sdf.query(q)
         return x, np.asarray(d, float), np.asarray(g, float)
 
-    def _side_candidates(self, side: ContactSide, R, p, hessian: bool = False):
+    def _side_candidates(self, side: ContactSide, R, p):
         """(indices, world points, d, grad) of the points of a side that may be in contact.
+
+        Used by the dynamic driver too; see `_side_candidates_full` for the rules.
+        """
+        return self._side_candidates_full(side, R, p)[:4]
+
+    def _side_candidates_full(self, side: ContactSide, R, p, hessian: bool = False):
+        """(indices, world points, d, grad, body-frame Hessian of d or None) of the candidates.
 
         Verlet-list culling: a full query records every point's gap d - T and the
         relative pose of A in B; while A has moved less than SKIN relative to B
@@ -304,7 +311,7 @@ class ForceModel:
         return idx, q @ R[ib].T + p[ib], np.asarray(d, float), np.asarray(g, float), Hl
 
     def _side(self, side: ContactSide, R, p, Q, H):
-        idx, x, d, g, Hl = self._side_candidates(side, R, p, hessian=H is not None)
+        idx, x, d, g, Hl = self._side_candidates_full(side, R, p, hessian=H is not None)
         delta = side.thickness[idx] - d
         act = np.nonzero(delta > 0.0)[0]
         if len(act) == 0:
@@ -373,7 +380,7 @@ class ForceModel:
             F = None
             gap = np.inf
             for side in (s for s in self.sides if s.contact == name):
-                idx, x, d, g, _ = self._side_candidates(side, R, p)
+                idx, x, d, g = self._side_candidates(side, R, p)
                 if len(idx) == 0:  # nothing near: the exact minimum needs every point
                     x, d, g = self._side_geometry(side, R, p)
                     idx = np.arange(len(d))
