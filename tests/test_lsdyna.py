@@ -14,7 +14,7 @@ import trimesh
 from anklelang.model import (Bone, CartilageLayer, Contact, FiberSet, Frame, Ligament, Load,
                              MaterialCurve, Model, Phase, Protocol, Rotation)
 from backends.lsdyna import curves
-from backends.lsdyna.cartilage_mesh import hexa_volume
+from backends.lsdyna.cartilage_mesh import hexa_volumes
 from backends.lsdyna.check import check_deck, parse_blocks
 from backends.lsdyna.export import export_deck
 
@@ -27,8 +27,8 @@ R_MESH = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 ORIGIN_MESH = np.array([-75.0, -60.0, 62.0])
 
 
-def _bone(name: str, offset=(0.0, 0.0, 0.0)) -> tuple[Bone, trimesh.Trimesh]:
-    path = MESHES / f"{name}.stl"
+def _bone(name: str, offset=(0.0, 0.0, 0.0), path: Path | None = None) -> tuple[Bone, trimesh.Trimesh]:
+    path = path or MESHES / f"{name}.stl"
     T = np.eye(4)
     T[:3, :3] = R_MESH
     T[:3, 3] = -R_MESH @ ORIGIN_MESH + np.asarray(offset)
@@ -55,14 +55,16 @@ def _fiber_set(mesh_a, mesh_b, name_a, name_b, near_a, n, toe):
                     insertion=[tuple(p) for p in vb], rest_length=list(rest), toe=toe, stiffness=20.0)
 
 
-def _layer(name, bone, mesh, other, opposing, thickness):
+def _layer(name, bone, mesh, other, opposing, thickness, reach):
     d = np.abs(trimesh.proximity.signed_distance(other, mesh.vertices))
-    sel = d < 3.0
+    sel = d < reach
     pts = mesh.vertices[sel]
     nrm = mesh.vertex_normals[sel]
+    vertex_area = np.zeros(len(mesh.vertices))
+    np.add.at(vertex_area, mesh.faces.ravel(), np.repeat(mesh.area_faces / 3.0, 3))
     return CartilageLayer(name=name, bone=bone, opposing=opposing, material="mow_mansour",
                           points=[tuple(p) for p in pts], normals=[tuple(v) for v in nrm],
-                          areas=[1.0] * len(pts), thickness=[thickness] * len(pts),
+                          areas=list(vertex_area[sel]), thickness=[thickness] * len(pts),
                           auto_thickness=False, gap_before=float(d[sel].min()), gap_after=0.1)
 
 
@@ -95,12 +97,24 @@ def _protocols(talus_c, com_calc):
     return [er, seq]
 
 
-@lru_cache(maxsize=1)
-def hand_model() -> Model:
-    """Tibia, talus, calcaneus from the real meshes; two ligaments; talocrural cartilage."""
-    tib, tib_m = _bone("tibia")
-    tal, tal_m = _bone("talus")
-    cal, cal_m = _bone("calcaneus", offset=(0.0, 0.0, 1.15))
+@lru_cache(maxsize=2)
+def hand_model(small_meshes_in: Path | None = None) -> Model:
+    """Tibia, talus, calcaneus from the real meshes; two ligaments; talocrural cartilage.
+
+    With `small_meshes_in`, the bones are coarse spheres at the bones' places
+    (a deck of a few hundred lines, for the many broken-deck checks).
+    """
+    paths = {}
+    if small_meshes_in is not None:
+        for name, centre, radius in (("tibia", (-75, -62, 90), 20), ("talus", (-77, -62, 52), 14),
+                                     ("calcaneus", (-80, -50, 22), 16)):
+            sphere = trimesh.creation.icosphere(subdivisions=2, radius=radius)
+            sphere.apply_translation(centre)
+            paths[name] = small_meshes_in / f"{name}.stl"
+            sphere.export(paths[name])
+    tib, tib_m = _bone("tibia", path=paths.get("tibia"))
+    tal, tal_m = _bone("talus", path=paths.get("talus"))
+    cal, cal_m = _bone("calcaneus", offset=(0.0, 0.0, 1.15), path=paths.get("calcaneus"))
     medial_tip = tib_m.vertices[np.argmax(tib_m.vertices[:, 1])]
     ligs = []
     for name, mesh_b, bname, n, toe in (("ATTL", tal_m, "talus", 12, 1.3), ("TCL", cal_m, "calcaneus", 8, 0.6)):
@@ -110,8 +124,9 @@ def hand_model() -> Model:
                              fibers=fs))
     mat = MaterialCurve(name="mow_mansour", strain=[0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30],
                         stress=[0, 0.05, 0.15, 0.35, 0.70, 1.25, 2.0])
-    layers = [_layer("talar_dome", "talus", tal_m, tib_m, "tibia", 1.0),
-              _layer("tibial_plafond", "tibia", tib_m, tal_m, "talus", 0.8)]
+    reach = 3.0 if small_meshes_in is None else 12.0
+    layers = [_layer("talar_dome", "talus", tal_m, tib_m, "tibia", 1.0, reach),
+              _layer("tibial_plafond", "tibia", tib_m, tal_m, "talus", 0.8, reach)]
     contacts = [Contact(name="talocrural", bone_a="talus", bone_b="tibia", layers=[l.name for l in layers]),
                 Contact(name="subtalar", bone_a="talus", bone_b="calcaneus")]
     params = {f"ligament.{l.name}.{f}": float(getattr(l, f)) for l in ligs for f in ("toe", "stiffness")}
@@ -133,8 +148,9 @@ def model() -> Model:
 
         try:
             m = compile_file(REFINED)
-        except SpecError as exc:  # the spec is written in parallel; test the backend regardless
-            warnings.warn(f"specs/refined.ankle does not compile yet ({exc}); using the hand-built IR")
+        except (SpecError, ImportError) as exc:  # spec and compiler land in parallel
+            warnings.warn(f"specs/refined.ankle does not compile yet ({type(exc).__name__}: {exc}); "
+                          "using the hand-built IR")
         else:
             if all(p in [q.name for q in m.protocols] for p in PROTOCOLS):
                 return m
@@ -164,6 +180,15 @@ def _of(keywords, cls_name):
 def _curve(keywords, lcid):
     (c,) = [k for k in _of(keywords, "DefineCurve") if k.lcid == lcid]
     return np.asarray(c.curves["a1"], float), np.asarray(c.curves["o1"], float)
+
+
+@pytest.fixture(scope="module")
+def small_deck(tmp_path_factory) -> Path:
+    """A few-hundred-line deck (sphere bones) for the broken-deck and CLI checks."""
+    out = tmp_path_factory.mktemp("small")
+    info = export_deck(hand_model(out), "ER30", out / "small.k")
+    assert info.n_solids > 0 and info.n_discrete > 0
+    return info.path
 
 
 @pytest.fixture(scope="module")
@@ -265,19 +290,22 @@ def test_cartilage_solids_have_positive_volume_close_to_area_times_thickness(mod
     solids = pd_concat([k.elements for k in _of(kws, "ElementSolid")])
     assert len(solids) == decks["ER30"].n_solids > 0
     segs = {int(s.sid): s.segments for s in _of(kws, "SetSegment")}
+    extra = {int(s.sid): set(s.nodes.data) for s in _of(kws, "SetNodeList")}
     for layer in model.cartilage:
         pid = decks["ER30"].part_ids[layer.name]
         mine = solids[solids["pid"] == pid]
         assert len(mine) == len(segs[pid]) > 0  # one contact segment per wedge
+        assert (mine["n5"] == mine["n6"]).all() and (mine["n7"] == mine["n8"]).all()
         cols = [f"n{i}" for i in range(1, 9)]
         xyz = nodes.loc[mine[cols].to_numpy().ravel(), ["x", "y", "z"]].to_numpy().reshape(-1, 8, 3)
-        vols = np.array([hexa_volume(e) for e in xyz])
+        vols = hexa_volumes(xyz)
         assert (vols > 0).all()
-        assert (mine["n5"] == mine["n6"]).all() and (mine["n7"] == mine["n8"]).all()
-        inner = xyz[:, [0, 1, 4]]  # N1, N2, N5 lie on the bone
-        area = 0.5 * np.linalg.norm(np.cross(inner[:, 1] - inner[:, 0], inner[:, 2] - inner[:, 0]), axis=1)
-        t = max(np.mean(layer.thickness), 0.05)
-        assert vols.sum() == pytest.approx((area * t).sum(), rel=0.25)
+        expected = float(np.dot(layer.areas, layer.thickness))
+        assert vols.sum() == pytest.approx(expected, rel=0.15), layer.name
+        # the bone-side nodes (N1, N2, N5) are tied to the bone's rigid body
+        bone_pid = decks["ER30"].part_ids[layer.bone]
+        assert set(mine[["n1", "n2", "n5"]].to_numpy().ravel()) <= extra[bone_pid]
+        assert not set(mine[["n3", "n4", "n7"]].to_numpy().ravel()) & extra[bone_pid]
 
 
 def _break(text: str, how: str) -> str:
@@ -293,6 +321,20 @@ def _break(text: str, how: str) -> str:
     elif how == "duplicate id":
         i = next(i for i, l in enumerate(lines) if l.startswith("*NODE")) + 2
         lines.insert(i + 1, lines[i])
+    elif how == "malformed field":
+        i = next(i for i, l in enumerate(lines) if l.startswith("*CONTROL_TERMINATION")) + 2
+        lines[i] = "      x.y5" + lines[i][10:]
+    elif how == "unknown keyword":
+        i = next(i for i, l in enumerate(lines) if l.startswith("*CONTROL_ENERGY"))
+        lines[i:i] = ["*CONTROL_WARP_DRIVE", "         1"]
+    elif how == "spring on a shell part":
+        i = next(i for i, l in enumerate(lines) if l.startswith("*MAT_SPRING_NONLINEAR_ELASTIC")) + 2
+        lines[i] = "         1" + lines[i][10:]  # now defines material 1 again (the tibia's)
+    elif how == "inverted wedge":
+        i = next(i for i, l in enumerate(lines) if l.startswith("*ELEMENT_SOLID")) + 2
+        f = [lines[i][k:k + 8] for k in range(0, 80, 8)]
+        f[2], f[3], f[4], f[5] = f[3], f[2], f[5], f[4]  # N1<->N2, N3<->N4 mirrors the wedge
+        lines[i] = "".join(f)
     elif how == "tab":
         i = next(i for i, l in enumerate(lines) if l.startswith("*CONTROL_TERMINATION")) + 2
         lines[i] = "\t" + lines[i].lstrip()
@@ -304,10 +346,15 @@ def _break(text: str, how: str) -> str:
     ("dangling node", "*ELEMENT_DISCRETE", "not defined"),
     ("duplicate id", "*NODE", "duplicate node ID"),
     ("tab", "*CONTROL_TERMINATION", "tab"),
+    ("inverted wedge", "*ELEMENT_SOLID", "is not positive"),
+    ("malformed field", "*CONTROL_TERMINATION", "does not parse"),
+    ("unknown keyword", "*CONTROL_WARP_DRIVE", "not understood"),
+    ("spring on a shell part", "*MAT_SPRING_NONLINEAR_ELASTIC", "duplicate material ID 1"),
 ])
-def test_broken_decks_fail_the_checker(decks, tmp_path, how, keyword, words):
+def test_broken_decks_fail_the_checker(small_deck, tmp_path, how, keyword, words):
+    assert check_deck(small_deck) == []
     bad = tmp_path / "bad.k"
-    bad.write_text(_break(decks["ER30"].path.read_text(), how))
+    bad.write_text(_break(small_deck.read_text(), how))
     problems = check_deck(bad)
     assert problems, how
     hits = [p for p in problems if p.keyword.startswith(keyword) and words in p.message]
@@ -318,22 +365,22 @@ def test_broken_decks_fail_the_checker(decks, tmp_path, how, keyword, words):
     assert kw_line > 1
 
 
-def test_check_deck_cli_exit_codes(decks, tmp_path, capsys):
+def test_check_deck_cli_exit_codes(small_deck, tmp_path, capsys):
     from anklelang.cli import main
 
-    assert main(["check-deck", str(decks["ER30"].path)]) == 0
+    assert main(["check-deck", str(small_deck)]) == 0
     bad = tmp_path / "bad.k"
-    bad.write_text(_break(decks["ER30"].path.read_text(), "dangling node"))
+    bad.write_text(_break(small_deck.read_text(), "dangling node"))
     assert main(["check-deck", str(bad)]) == 1
     err = capsys.readouterr().err
     assert "*ELEMENT_DISCRETE" in err and f"{bad}:" in err
 
 
-def test_export_cli_from_compiled_json(model, tmp_path, capsys):
+def test_export_cli_from_compiled_json(small_deck, tmp_path, capsys):
     from anklelang.cli import main
 
     spec = tmp_path / "model.json"
-    spec.write_text(model.to_json())
+    spec.write_text(hand_model(small_deck.parent).to_json())
     deck = tmp_path / "er30.k"
     assert main(["export", str(spec), "--format", "lsdyna", "--protocol", "ER30", "-o", str(deck)]) == 0
     assert check_deck(deck) == []
@@ -341,10 +388,10 @@ def test_export_cli_from_compiled_json(model, tmp_path, capsys):
     assert "did you mean 'ER30'" in capsys.readouterr().err
 
 
-def test_changing_one_toe_changes_only_that_ligament_curve(model, tmp_path):
+def test_changing_one_toe_changes_only_that_ligament_curve(model, decks, tmp_path):
     lig = model.ligaments[0]
     other = model.with_params({f"ligament.{lig.name}.toe": lig.toe + 1.7})
-    a = export_deck(model, "ER30", tmp_path / "a.k").path.read_text().splitlines()
+    a = decks["ER30"].path.read_text().splitlines()
     b = export_deck(other, "ER30", tmp_path / "b.k").path.read_text().splitlines()
     assert len(a) == len(b)
     changed = [i for i, (x, y) in enumerate(zip(a, b)) if x != y]

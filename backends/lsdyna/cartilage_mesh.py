@@ -1,64 +1,71 @@
 """Cartilage layers as one-element-thick wedge (pentahedron) solids.
 
-The IR gives a layer as surface points with normals and thicknesses.  The
-surface patch is triangulated (the bone mesh's own faces when the points are
-its vertices, else a Delaunay triangulation in the patch's tangent plane), and
-each triangle is extruded along the point normals by the local thickness.
+The IR gives a layer as dense surface samples (points, normals, thickness).
+The solid's inner surface is the bone mesh itself over the sampled region
+(the bone faces whose centroids lie near a sample, split so no edge exceeds
+MAX_EDGE), so the layer sits exactly on the rigid shell surface; the
+thickness and normal at each inner node come from the nearest samples, and
+each triangle is extruded along those normals into a wedge.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import Delaunay, cKDTree
+import trimesh
+from scipy.spatial import cKDTree
 
 MIN_THICKNESS = 0.05  # mm: thinner layer points are raised to this so no wedge is flat
+MAX_EDGE = 2.0  # mm: bone faces in a layer are split to at most this edge length
+REGION_SPACINGS = 1.0  # a face is in the region if a sample lies within this many sample spacings
+NEIGHBOURS = 4  # samples averaged (inverse distance) for a node's thickness and normal
 
 
 @dataclass(frozen=True)
 class LayerMesh:
-    inner: np.ndarray  # (n, 3) points on the bone surface
+    inner: np.ndarray  # (n, 3) nodes on the bone surface
     outer: np.ndarray  # (n, 3) inner + thickness * normal
     triangles: np.ndarray  # (m, 3) indices into inner/outer, wound along the normals
-    n_thickened: int  # points raised to MIN_THICKNESS
+    thickness: np.ndarray  # (n,) mm, after MIN_THICKNESS
+    n_thickened: int  # nodes raised to MIN_THICKNESS
+    n_dropped: int = 0  # wedges left out because extrusion turned them inside out (sharp creases)
 
 
-def triangulate_patch(points: np.ndarray, normals: np.ndarray,
-                      mesh_vertices: np.ndarray | None = None,
-                      mesh_faces: np.ndarray | None = None) -> np.ndarray:
-    """Triangles over the layer points, oriented so their normals follow `normals`."""
-    tris = _faces_from_mesh(points, mesh_vertices, mesh_faces)
-    if tris is None or len(tris) == 0:
-        tris = _delaunay_in_tangent_plane(points, normals)
-    return _orient(points, normals, tris)
+def layer_mesh(points, normals, thickness, vertices, faces) -> LayerMesh:
+    """The wedge mesh of a layer sampled by points/normals/thickness on the bone mesh (vertices, faces)."""
+    points = np.asarray(points, float)
+    tree = cKDTree(points)
+    spacing = float(np.median(tree.query(points, k=2)[0][:, 1])) if len(points) > 1 else 1.0
+    centroids = np.asarray(vertices)[np.asarray(faces)].mean(axis=1)
+    near = tree.query(centroids, distance_upper_bound=REGION_SPACINGS * spacing + 1e-9)[0]
+    region = np.asarray(faces)[np.isfinite(near)]
+    if len(region) == 0:
+        raise ValueError("no bone-mesh face lies under the layer's sample points")
+    used, inverse = np.unique(region, return_inverse=True)
+    v, f = trimesh.remesh.subdivide_to_size(np.asarray(vertices)[used], inverse.reshape(-1, 3),
+                                            max_edge=MAX_EDGE)
+    v, f = _drop_unused(v, f)
+    dist, idx = tree.query(v, k=min(NEIGHBOURS, len(points)))
+    dist, idx = dist.reshape(len(v), -1), idx.reshape(len(v), -1)
+    w = 1.0 / np.maximum(dist, 1e-6)
+    w /= w.sum(axis=1, keepdims=True)
+    t = (w * np.asarray(thickness, float)[idx]).sum(axis=1)
+    sample_n = (w[:, :, None] * np.asarray(normals, float)[idx]).sum(axis=1)
+    tris = _orient(v, sample_n, f)
+    # Extrude along the patch's own smooth vertex normals: sample normals can disagree
+    # with the faces at creases and would shear wedges inside out.
+    n = trimesh.Trimesh(v, tris, process=False).vertex_normals
+    t_used = np.maximum(t, MIN_THICKNESS)
+    outer = v + n * t_used[:, None]
+    nodes = np.vstack([v, outer])
+    wedges = np.array([wedge_nodes(tri, len(v)) for tri in tris]).reshape(-1, 8)
+    good = hexa_volumes(nodes[wedges]) > 0
+    return LayerMesh(v, outer, tris[good], t_used, int((t < MIN_THICKNESS).sum()), int((~good).sum()))
 
 
-def _faces_from_mesh(points, vertices, faces):
-    """Bone-mesh faces whose three vertices are all layer points (None if points are not vertices)."""
-    if vertices is None or faces is None or len(points) < 3:
-        return None
-    dist, idx = cKDTree(points).query(vertices, distance_upper_bound=1e-6)
-    hit = np.isfinite(dist)
-    if hit.sum() < 0.9 * len(points):
-        return None
-    vertex_to_point = np.full(len(vertices), -1)
-    vertex_to_point[hit] = idx[hit]
-    mapped = vertex_to_point[np.asarray(faces)]
-    return mapped[(mapped >= 0).all(axis=1)]
-
-
-def _delaunay_in_tangent_plane(points, normals):
-    centred = points - points.mean(axis=0)
-    n_mean = normals.mean(axis=0)
-    n_mean /= np.linalg.norm(n_mean)
-    u = np.linalg.svd(centred - np.outer(centred @ n_mean, n_mean))[2][0]
-    v = np.cross(n_mean, u)
-    uv = np.column_stack([centred @ u, centred @ v])
-    tris = Delaunay(uv).simplices
-    # Drop triangles that bridge across the patch boundary or a concavity.
-    edges = np.linalg.norm(points[tris] - points[np.roll(tris, 1, axis=1)], axis=2).max(axis=1)
-    spacing = np.median(cKDTree(points).query(points, k=2)[0][:, 1])
-    return tris[edges <= 3.0 * spacing]
+def _drop_unused(v, f):
+    used, inverse = np.unique(f, return_inverse=True)
+    return v[used], inverse.reshape(-1, 3)
 
 
 def _orient(points, normals, tris):
@@ -70,14 +77,6 @@ def _orient(points, normals, tris):
     tris = tris.copy()
     tris[flip] = tris[flip][:, [0, 2, 1]]
     return tris
-
-
-def extrude(points, normals, thickness, triangles) -> LayerMesh:
-    """Outer surface = inner points moved along the unit normals by the thickness."""
-    n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
-    t = np.maximum(thickness, MIN_THICKNESS)
-    outer = points + n * t[:, None]
-    return LayerMesh(points, outer, triangles, int((thickness < MIN_THICKNESS).sum()))
 
 
 def wedge_nodes(tri: np.ndarray, n_points: int) -> list[int]:
@@ -96,13 +95,9 @@ _XI = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1],
                 [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], dtype=float)
 
 
-def hexa_volume(xyz: np.ndarray) -> float:
-    """Signed volume of an 8-node (possibly degenerate) hexahedron, 2x2x2 Gauss rule.
-
-    Positive for LS-DYNA's node order; a wedge written with repeated nodes
-    gets its true volume, so the same function checks tets, wedges and hexes.
-    """
-    vol = 0.0
+def _shape_gradients() -> np.ndarray:
+    """dN/dxi of the trilinear hexahedron at the 8 Gauss points: (8 points, 8 nodes, 3)."""
+    out = []
     for g1 in _GAUSS:
         for g2 in _GAUSS:
             for g3 in _GAUSS:
@@ -111,5 +106,23 @@ def hexa_volume(xyz: np.ndarray) -> float:
                 for k in range(3):
                     others = [m for m in range(3) if m != k]
                     dN[:, k] = _XI[:, k] / 8.0 * np.prod(1.0 + _XI[:, others] * g[others], axis=1)
-                vol += np.linalg.det(xyz.T @ dN)
-    return float(vol)
+                out.append(dN)
+    return np.array(out)
+
+
+_DN = _shape_gradients()
+
+
+def hexa_volumes(xyz: np.ndarray) -> np.ndarray:
+    """Signed volumes of (m, 8, 3) 8-node (possibly degenerate) hexahedra, 2x2x2 Gauss rule.
+
+    Positive for LS-DYNA's node order; a wedge written with repeated nodes
+    gets its true volume, so the same function checks tets, wedges and hexes.
+    """
+    jac = np.einsum("eni,gnj->egij", np.asarray(xyz, float), _DN)  # (m, 8 gauss, 3, 3)
+    return np.linalg.det(jac).sum(axis=1)
+
+
+def hexa_volume(xyz: np.ndarray) -> float:
+    """Signed volume of one 8-node hexahedron (see hexa_volumes)."""
+    return float(hexa_volumes(np.asarray(xyz, float)[None])[0])

@@ -18,10 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from backends.lsdyna.cartilage_mesh import hexa_volume
+from backends.lsdyna.cartilage_mesh import hexa_volumes
 
 MAX_COLUMNS = 80
 OPTION_SUFFIXES = ("_ID", "_TITLE")
+MAX_REPORTED = 20  # per keyword block and kind of problem
+SPRING_MATERIALS = ("*MAT_SPRING_", "*MAT_DAMPER_", "*MAT_S0", "*MAT_S1")
 
 
 @dataclass(frozen=True)
@@ -69,64 +71,99 @@ def check_deck(path) -> list[Problem]:
     text = Path(path).read_bytes().decode("utf-8", errors="replace")
     problems = _text_problems(text)
     blocks = parse_blocks(text)
-    deck, load_problems = _strict_load(text, blocks)
+    deck, pairs, load_problems = _load(text, blocks)
     problems += load_problems
-    if deck is None:
-        return problems
-    problems += _validate(deck)
-    problems += _round_trip(deck)
-    keywords = [k for k in deck.keywords if not isinstance(k, str)]
-    if len(keywords) != len(blocks):
-        problems.append(Problem("*KEYWORD", 1, f"parsed {len(keywords)} keywords from {len(blocks)} blocks"))
-        return problems
-    problems += ReferenceChecker(list(zip(blocks, keywords))).run()
+    if deck is not None:
+        problems += _validate(deck)
+        problems += _round_trip(deck)
+        problems += ReferenceChecker(pairs).run()
     return sorted(problems, key=lambda p: p.line)
 
 
 def _text_problems(text: str) -> list[Problem]:
-    out, keyword = [], "(header)"
-    for i, line in enumerate(text.splitlines(), start=1):
-        if line.startswith("*"):
-            keyword = line.split()[0] if line.split() else line
+    out = []
+    lines = text.splitlines()
+    suspicious = [i for i, line in enumerate(lines) if len(line) > MAX_COLUMNS]
+    if "\t" in text or not text.isascii():
+        suspicious += [i for i, line in enumerate(lines) if "\t" in line or not line.isascii()]
+    for i in sorted(set(suspicious)):
+        line = lines[i]
+        keyword = next((l.split()[0] for l in reversed(lines[: i + 1]) if l.startswith("*") and l.split()),
+                       "(header)")
         if "\t" in line:
-            out.append(Problem(keyword, i, "tab character (fixed-column fields need spaces)"))
-        if any(ord(ch) > 127 for ch in line):
-            out.append(Problem(keyword, i, "non-ASCII character"))
+            out.append(Problem(keyword, i + 1, "tab character (fixed-column fields need spaces)"))
+        if not line.isascii():
+            out.append(Problem(keyword, i + 1, "non-ASCII character"))
         if len(line) > MAX_COLUMNS:
-            out.append(Problem(keyword, i, f"line is {len(line)} columns (max {MAX_COLUMNS})"))
-    if not any(line.startswith("*KEYWORD") for line in text.splitlines()):
+            out.append(Problem(keyword, i + 1, f"line is {len(line)} columns (max {MAX_COLUMNS})"))
+    if not any(line.startswith("*KEYWORD") for line in lines):
         out.append(Problem("*KEYWORD", 1, "deck has no *KEYWORD line"))
     return out
 
 
-def _strict_load(text: str, blocks: list[Block]):
+def _load(text: str, blocks: list[Block]):
+    """Parse strictly; on failure name every keyword that does not parse, with its line.
+
+    Returns (deck or None, [(block, keyword object)], problems).  Reference
+    checks need the whole deck, so they only run when every keyword parsed.
+    """
     from ansys.dyna.core import Deck
     from ansys.dyna.core.lib.import_handler import ImportContext
 
-    deck = Deck()
-    context = ImportContext(strict=True)
+    problems = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        deck = Deck()
+        context = ImportContext(strict=True)
         try:
             result = deck.loads(text, context=context)
-        except Exception as exc:  # PyDyna raises plain exceptions in strict mode
-            line = context.line_number or 1
-            keyword = next((b.keyword for b in blocks if b.line == line), "?")
-            return None, [Problem(keyword, line, f"strict parse failed: {type(exc).__name__}: {exc}")]
-    problems = []
+        except Exception:  # PyDyna raises plain exceptions in strict mode; find them all below
+            return None, [], _every_parse_failure(text, blocks)
     for entry in result.get_summary().splitlines():
         name = entry.replace("Failed to process:", "").strip()
         line = next((b.line for b in blocks if b.keyword == name.upper()), 1)
         problems.append(Problem(name, line, "keyword not understood by PyDyna (unknown or malformed)"))
     for message in list(result.warnings) + [str(w.message) for w in caught]:
         problems.append(Problem("*KEYWORD", 1, f"parser warning: {message}"))
-    return deck, problems
+    keywords = list(deck.all_keywords)
+    if problems or len(keywords) != len(blocks) or any(isinstance(k, str) for k in keywords):
+        if not problems:
+            problems.append(Problem("*KEYWORD", 1, f"parsed {len(keywords)} keywords from {len(blocks)} blocks"))
+        return None, [], problems
+    return deck, list(zip(blocks, keywords)), problems
+
+
+def _every_parse_failure(text: str, blocks: list[Block]) -> list[Problem]:
+    """Lenient load (failures kept as raw text), then each failing block re-parsed strictly for its error."""
+    from ansys.dyna.core import Deck
+    from ansys.dyna.core.lib.import_handler import ImportContext
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        deck = Deck()
+        deck.loads(text, context=ImportContext(strict=False))
+    out = []
+    lines = text.splitlines()
+    for block, kw in zip(blocks, deck.all_keywords):
+        if not isinstance(kw, str):
+            continue
+        end = next((b.line for b in blocks if b.line > block.line), len(lines) + 1)
+        alone = "*KEYWORD\n" + "\n".join(lines[block.line - 1:end - 1]) + "\n*END\n"
+        message = "keyword not understood by PyDyna"
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                Deck().loads(alone, context=ImportContext(strict=True))
+        except Exception as exc:
+            message = f"card does not parse: {type(exc).__name__}: {exc}"
+        out.append(Problem(block.keyword, block.line, message))
+    return out or [Problem("*KEYWORD", 1, "strict parse failed")]
 
 
 def _validate(deck) -> list[Problem]:
     result = deck.validate()
-    out = [Problem("*KEYWORD", 1, f"PyDyna validate(): {e}") for e in getattr(result, "errors", [])]
-    return out
+    return ([Problem("*KEYWORD", 1, f"PyDyna validate() error: {e}") for e in result.errors]
+            + [Problem("*KEYWORD", 1, f"PyDyna validate() warning: {w}") for w in result.warnings])
 
 
 def _round_trip(deck) -> list[Problem]:
@@ -238,6 +275,11 @@ class ReferenceChecker:
                     self._bad(block, f"part {pid}: section {secid} is not defined")
                 if mid not in self.materials:
                     self._bad(block, f"part {pid}: material {mid} is not defined")
+                elif secid in self.sections:
+                    spring = self.materials[mid].startswith(SPRING_MATERIALS)
+                    if spring != (self.sections[secid] == "DISCRETE"):
+                        self._bad(block, f"part {pid}: material {self.materials[mid]} does not go with "
+                                         f"a {self.sections[secid]} section")
         elif base.startswith("*ELEMENT_"):
             self._elements(block, kw, base[len("*ELEMENT_"):])
         elif base == "*MAT_LOW_DENSITY_FOAM":
@@ -283,25 +325,30 @@ class ReferenceChecker:
         if cols is None:
             self._bad(block, f"element type {kind} is not checked by this tool")
             return
-        want = {"SHELL": "SHELL", "SOLID": "SOLID", "DISCRETE": "DISCRETE"}[kind]
-        nodes = df[cols].to_numpy()
-        for eid, pid, row in zip(df["eid"], df["pid"], nodes):
+        eids = df["eid"].to_numpy(dtype=np.int64)
+        pids = df["pid"].to_numpy(dtype=np.int64)
+        for pid in np.unique(pids):
             part = self.parts.get(int(pid))
+            first = int(eids[np.argmax(pids == pid)])
             if part is None:
-                self._bad(block, f"element {eid}: part {pid} is not defined")
-            elif self.sections.get(part[0], want) != want:
-                self._bad(block, f"element {eid}: part {pid} has a {self.sections[part[0]]} section, "
-                                 f"not {want}")
-            missing = [int(n) for n in row if n == n and n and int(n) not in self.nodes]
-            if missing:
-                self._bad(block, f"element {eid}: node(s) {missing[:3]} are not defined")
-                continue
-            if kind == "SOLID":
-                vol = hexa_volume(np.array([self.nodes[int(n)] for n in row]))
-                if not vol > 0:
-                    self._bad(block, f"element {eid}: volume {vol:.3g} mm^3 is not positive")
-            elif kind == "DISCRETE" and int(row[0]) == int(row[1]):
-                self._bad(block, f"element {eid}: both ends on node {int(row[0])}")
+                self._bad(block, f"element {first}: part {pid} is not defined")
+            elif self.sections.get(part[0], kind) != kind:
+                self._bad(block, f"element {first}: part {pid} has a {self.sections[part[0]]} section, "
+                                 f"not {kind}")
+        nodes = df[cols].fillna(0).to_numpy(dtype=np.int64)
+        known = np.fromiter(self.nodes.keys(), dtype=np.int64, count=len(self.nodes))
+        missing = ~np.isin(nodes, known) & (nodes != 0)
+        for e in np.flatnonzero(missing.any(axis=1))[:MAX_REPORTED]:
+            self._bad(block, f"element {eids[e]}: node(s) {nodes[e][missing[e]][:3].tolist()} are not defined")
+        ok = ~missing.any(axis=1)
+        if kind == "SOLID" and ok.any():
+            xyz = np.array([[self.nodes[int(n)] for n in row] for row in nodes[ok]])
+            vols = hexa_volumes(xyz)
+            for e, vol in list(zip(eids[ok][vols <= 0], vols[vols <= 0]))[:MAX_REPORTED]:
+                self._bad(block, f"element {e}: volume {vol:.3g} mm^3 is not positive")
+        elif kind == "DISCRETE":
+            for e in np.flatnonzero(nodes[:, 0] == nodes[:, 1])[:MAX_REPORTED]:
+                self._bad(block, f"element {eids[e]}: both ends on node {nodes[e, 0]}")
 
     def _curve(self, block, lcid, what) -> bool:
         if _int(lcid) not in self.curves:

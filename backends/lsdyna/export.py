@@ -140,12 +140,18 @@ def _cartilage(model, meshes, extra_nodes):
         pid = ids.cartilage_part(model, layer.name)
         pts, nrm, _, thick = layer.arrays()
         mesh = meshes[layer.bone]
-        tris = cartilage_mesh.triangulate_patch(pts, nrm, np.asarray(mesh.vertices), np.asarray(mesh.faces))
-        lm = cartilage_mesh.extrude(pts, nrm, thick, tris)
+        try:
+            lm = cartilage_mesh.layer_mesh(pts, nrm, thick, np.asarray(mesh.vertices), np.asarray(mesh.faces))
+        except ValueError as exc:
+            raise ValueError(f"cartilage {layer.name} on {layer.bone}: {exc}") from None
         if lm.n_thickened:
-            warnings.append(f"cartilage {layer.name}: {lm.n_thickened} points thinner than "
+            warnings.append(f"cartilage {layer.name}: {lm.n_thickened} nodes thinner than "
                             f"{cartilage_mesh.MIN_THICKNESS} mm were thickened to it")
-        n = len(pts)
+        if lm.n_dropped:
+            warnings.append(f"cartilage {layer.name}: {lm.n_dropped} of "
+                            f"{lm.n_dropped + len(lm.triangles)} wedges would be inside out "
+                            "(sharp crease) and were left out")
+        n = len(lm.inner)
         node_ids = [ids.entity(pid, k + 1) for k in range(2 * n)]
         xyz = np.vstack([lm.inner, lm.outer])
         solids = []
