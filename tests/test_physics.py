@@ -342,3 +342,16 @@ def test_cluster_samples_keeps_area_and_centroid():
     assert len(P) <= 125 and A.sum() == pytest.approx(area.sum())
     np.testing.assert_allclose((P * A[:, None]).sum(0), (pts * area[:, None]).sum(0))
     assert (TT * A).sum() == pytest.approx((T * area).sum())
+
+
+def test_bony_penalty_is_c1_and_energy_consistent():
+    from anklelang.physics.cartilage import BONY_ONSET, ContactSide
+
+    side = ContactSide(contact="c", bone_a=0, bone_b=1, local_points=np.zeros((1, 3)), areas=np.ones(1),
+                       thickness=np.zeros(1), sdf=None, law=None, bony_stiffness=2000.0)
+    x = np.linspace(1e-6, 0.3, 3001)
+    p, dp, w = side.pressure(x, np.zeros_like(x))
+    np.testing.assert_allclose(np.gradient(w, x)[1:-1], p[1:-1], rtol=1e-3, atol=1e-3)
+    np.testing.assert_allclose(np.gradient(p, x)[1:-1], dp[1:-1], rtol=1e-3, atol=0.5)
+    far = x > 2 * BONY_ONSET
+    np.testing.assert_allclose(dp[far], 2000.0)  # the stated stiffness past the onset

@@ -9,6 +9,7 @@ to DIR/baseline/ and the figures overlay both models.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -101,6 +102,17 @@ def _summary(model, spec, driver, results, setup_seconds) -> dict:
                           for n, r in results.items()}}
 
 
+def _finite(obj):
+    """JSON has no NaN/Infinity: non-finite numbers (e.g. the gap of a never-engaged contact) become null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
 def _table(results, baseline, console) -> None:
     from rich.table import Table
 
@@ -157,7 +169,7 @@ def run(args) -> int:
         for i, r in enumerate(baseline.values()):
             r.write_csv(out / "baseline", append=i > 0)
         summary["baseline"] = _summary(baseline_model, args.compare, args.driver, baseline, None)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    (out / "summary.json").write_text(json.dumps(_finite(summary), indent=1, default=float))
     for r in list(results.values()) + list((baseline or {}).values()):
         for note in r.notes:
             console.print(f"[yellow]{r.protocol}:[/] {note}")

@@ -24,6 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 
+BONY_ONSET = 0.05  # mm over which the bony penalty's stiffness ramps up
+
+
 @dataclass(frozen=True)
 class PiecewiseLinearPressure:
     """p(strain) through (strain, stress) knots, zero below 0, last slope extrapolated.
@@ -92,10 +95,20 @@ class ContactSide:
         return c
 
     def pressure(self, delta: np.ndarray, T: np.ndarray):
-        """(p, dp/d delta, w) for overlaps delta (only called on active points)."""
+        """(p, dp/d delta, w) for overlaps delta (only called on active points).
+
+        Bony penalty: k * delta, with its onset rounded over BONY_ONSET mm
+        (p = k delta^2 / (2 d0) below d0, then k (delta - d0/2)) so the pressure
+        slope is continuous: Newton then does not chatter between contact states
+        of the few, very stiff bone-on-bone points.
+        """
         if self.law is None:
-            k = self.bony_stiffness
-            return k * delta, np.full_like(delta, k), 0.5 * k * delta * delta
+            k, d0 = self.bony_stiffness, BONY_ONSET
+            lo = delta < d0
+            p = np.where(lo, 0.5 * k * delta * delta / d0, k * (delta - 0.5 * d0))
+            dp = np.where(lo, k * delta / d0, k)
+            w = np.where(lo, k * delta**3 / (6.0 * d0), k * (0.5 * delta * delta - 0.5 * d0 * delta + d0 * d0 / 6.0))
+            return p, dp, w
         sig, dsig, W = self.law.evaluate(delta / T)
         return sig, dsig / T, W * T
 
