@@ -254,7 +254,8 @@ def test_rotation_curves_integrate_to_the_protocol_angles_in_order(model, parsed
     rotations = [ph for ph in proto.phases if ph.rotation is not None]
     info = decks[protocol]
     assert [name for name, _, _ in info.rotation_curves] == [ph.name for ph in rotations]
-    motions = {int(m.lcid): m for m in _of(kws, "BoundaryPrescribedMotionRigid")}
+    all_motions = _of(kws, "BoundaryPrescribedMotionRigid")
+    motions = {int(m.lcid): m for m in all_motions if int(m.lcid) in {c for _, _, c in info.rotation_curves}}
     previous_end = 0.0
     for ph, (_, bone, lcid) in zip(rotations, info.rotation_curves):
         m = motions[lcid]
@@ -265,6 +266,10 @@ def test_rotation_curves_integrate_to_the_protocol_angles_in_order(model, parsed
         active = x[np.abs(y) > 0]
         assert m.birth >= previous_end - 1e-12 and active.min() > m.birth and active.max() < m.death
         previous_end = m.death
+        # nothing else drives or holds that DOF of that bone while it rotates
+        rivals = [o for o in all_motions if o is not m and o.pid == m.pid and o.dof == m.dof
+                  and o.birth < m.death and o.death > m.birth]
+        assert not rivals, [(o.id, o.dof, o.birth, o.death) for o in rivals]
     assert previous_end <= info.end_time
 
 

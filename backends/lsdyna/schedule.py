@@ -160,7 +160,7 @@ def _add_rotations_and_holds(model, protocol, states, sched):
                 if sched.rigid_fixed[bone.name][d] or state == "free":
                     continue
                 if rot is not None and rot.bone == bone.name and d >= 3:
-                    if d == dof - 5 or bone.name == skew_bone:
+                    if _dof_code(d) == dof or bone.name == skew_bone:
                         continue  # driven by the rotation card of this phase
                 needs_zero = True
                 sched.motions.append(Motion(ids.MOTION_BASE + len(sched.motions) + 1,
