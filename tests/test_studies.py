@@ -360,6 +360,22 @@ protocol PULL {{
     steps 5
   }}
 }}
+data pulls {{
+  file "pulls.csv"
+  case pull -> PULL
+}}
+study evaluation {{
+  kind evaluation
+  protocols PULL
+  data pulls
+}}
+study fit {{
+  kind optimization
+  method lm
+  vary ligament.ATiF.toe relative [0, 0.2], ligament.PTiF.toe relative [0, 0.2]
+  protocols PULL
+  data pulls
+}}
 study sens {{
   kind sensitivity
   protocol PULL
@@ -375,6 +391,10 @@ study sens {{
 def two_bone_spec(tmp_path_factory):
     p = tmp_path_factory.mktemp("spec") / "syndesmosis.ankle"
     p.write_text(TWO_BONE_SPEC.format(m=MESHES))
+    (p.parent / "pulls.csv").write_text(
+        "case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\n"
+        "pull,0,fibula,yaw,0.7,0.2,,,deg\npull,0,fibula,roll,-25,1,,,deg\n"
+        "pull,0,fibula,dx,-12,0.5,,,mm\npull,0,fibula,dy,6.9,0.5,,,mm\n")
     return p
 
 
@@ -393,6 +413,29 @@ def test_cli_study_with_developer_evaluator(two_bone_spec, tmp_path, capsys):
     assert "(0 run now)" in capsys.readouterr().err
     assert main(["study", str(two_bone_spec), "senz", "-o", str(out)]) == 1
     assert "did you mean 'sens'" in capsys.readouterr().err
+    dev = ["--workers", "0", "--quiet", "--no-figures", "--evaluator", "anklelang.studies.synthetic:study_linear"]
+    assert main(["study", str(two_bone_spec), "evaluation", "-o", str(tmp_path / "ev"), *dev]) == 0
+    assert "| pull (PULL) |" in (tmp_path / "ev" / "table11.md").read_text()
+    assert main(["study", str(two_bone_spec), "fit", "-o", str(tmp_path / "fit"), "--evaluations", "12", *dev]) == 0
+    assert "| lm |" in (tmp_path / "fit" / "comparison.md").read_text()
+    assert main(["study", str(two_bone_spec), "sens", "-o", str(tmp_path / "s2"), "--samples", "3", *dev]) == 1
+    assert "3 samples cannot fit 3 variables" in capsys.readouterr().err
+
+
+def test_run_evaluation_writes_table11(tmp_path):
+    from anklelang.studies.evaluate import run_evaluation
+
+    recs = [_rec("EV+ER", "talus", "yaw", 10, 8, 12), _rec("EV+ER", "talus", "dx", 1, 0.5, 1.5),
+            _rec("EV+ER", "calcaneus", "moment", 30, 25, 31, "Nm")]
+    model = {"P/talus.yaw@21": 13.0, "P/talus.dx@21": 1.0, "P/calcaneus.moment@21": 30.0}
+
+    def ref_for(responses):
+        return EvaluatorRef(LINEAR, {"coefficients": {r: {} for r in responses}, "intercepts": model})
+
+    (t,) = run_evaluation(recs, {"EV+ER": "P"}, ref_for, tmp_path)
+    assert (t.orientation_deg, t.position_mm, t.moment_nm) == (1.0, 0.0, 0.0)
+    assert (tmp_path / "table11.csv").read_text().splitlines()[1] == "EV+ER,1.000,0.000,0.000"
+    assert (tmp_path / "evaluation.png").stat().st_size > 0
 
 
 @pytest.mark.slow
