@@ -68,6 +68,12 @@ def _pairs(refined, baseline):
     return out
 
 
+def _legend(ax, **kw) -> None:
+    """A legend only when something is labelled (no-load runs draw no ligament curves)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kw)
+
+
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -84,7 +90,7 @@ def moment_figure(out: Path, refined: dict, baseline: dict | None = None) -> Pat
             ax.plot(x, y, label=f"{label} {proto}", color=f"C{k}", **style)
     ax.set_xlabel("calcaneus rotation (deg)")
     ax.set_ylabel("moment (Nm)")
-    ax.legend(fontsize=7)
+    _legend(ax, fontsize=7)
     ax.set_title("Moment vs. input rotation (fig. 21)")
     return _save(fig, out / "fig21_moment.png")
 
@@ -102,7 +108,7 @@ def bone_figure(out: Path, refined: dict, baseline: dict | None, bone: str, kind
         ax.set_title(f"{bone} {q}")
         ax.set_xlabel("calcaneus rotation (deg)")
         ax.set_ylabel(unit)
-    axes[0].legend(fontsize=7)
+    _legend(axes[0], fontsize=7)
     number = 22 if kind == "displacement" else 23
     return _save(fig, out / f"fig{number}_{bone}_{kind}.png")
 
@@ -121,7 +127,7 @@ def ligament_force_figure(out: Path, refined: dict, baseline: dict | None = None
         ax.set_title(f"{label}: ligament forces (fig. 24)")
         ax.set_xlabel("calcaneus rotation (deg)")
         ax.set_ylabel("force (N)")
-        ax.legend(fontsize=6, ncol=2)
+        _legend(ax, fontsize=6, ncol=2)
     return _save(fig, out / "fig24_ligament_forces.png")
 
 
@@ -139,7 +145,7 @@ def stiffness_figure(out: Path, refined: dict) -> Path:
     ax.set_xlabel("mean fiber elongation L - L0 (mm)")
     ax.set_ylabel("total force (N)")
     ax.set_title("In-situ ligament stiffness (fig. 32)")
-    ax.legend(fontsize=6, ncol=2)
+    _legend(ax, fontsize=6, ncol=2)
     return _save(fig, out / "fig32_ligament_stiffness.png")
 
 
@@ -173,7 +179,7 @@ def chapter4_figures(out: Path, refined: dict) -> list[Path]:
                 ax.plot(x, y, label=proto)
             ax.set_title(title, fontsize=9)
             ax.set_xlabel("calcaneus yaw (deg)")
-        axes[0].legend(fontsize=7)
+        _legend(axes[0], fontsize=7)
         paths.append(_save(fig, out / f"fig{number}_chapter4.png"))
     return paths
 

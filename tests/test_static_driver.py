@@ -251,3 +251,18 @@ def test_anklec_run_unknown_protocol_is_a_clear_error(tiny_spec, tmp_path, capsy
     assert main(["run", str(tiny_spec), "-p", "pul", "-o", str(tmp_path / "o")]) == 1
     err = capsys.readouterr().err
     assert "no protocol 'pul'" in err and "did you mean 'pull'" in err and "Traceback" not in err
+
+
+def test_anklec_run_compare_writes_the_baseline_beside(tiny_spec, tmp_path):
+    import json
+
+    from anklelang.cli import main
+
+    out = tmp_path / "cmp"
+    assert main(["run", str(tiny_spec), "-p", "push", "--compare", str(tiny_spec), "-o", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["baseline"]["protocols"]) == {"push"}
+    assert (out / "baseline" / "contacts.csv").is_file()
+    a = summary["protocols"]["push"]["contacts"]["block"]["force_N"]
+    b = summary["baseline"]["protocols"]["push"]["contacts"]["block"]["force_N"]
+    assert a == pytest.approx(b)  # same spec, same answer
