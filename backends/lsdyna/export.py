@@ -56,7 +56,7 @@ def export_deck(model: Model, protocol: str, path) -> DeckInfo:
     layers, foams, warnings = _cartilage(model, world_meshes, extra_nodes)
     fibers = _fibers(model, extra_nodes)
     bones = _bones(model, sched, world_meshes, extra_nodes)
-    contacts = _contacts(model)
+    contacts = _contacts(model, world_meshes)
     end = sched.end_time
     context = dict(
         model_name=model.name, protocol_name=proto.name,
@@ -202,7 +202,7 @@ def _fibers(model, extra_nodes):
     return out
 
 
-def _contacts(model):
+def _contacts(model, meshes):
     out = []
     layer_of = {(c.bone, c.name): c for c in model.cartilage}
     for k, contact in enumerate(model.contacts):
@@ -214,7 +214,25 @@ def _contacts(model):
             else:
                 sides.append((ids.bone_part(model, bone), 3, f"bone {bone}"))
         kind = " vs ".join(s[2] for s in sides)
+        sfs = 1.0
+        if all(s[1] == 3 for s in sides):
+            sfs = _bony_penalty_scale(contact.bony_stiffness,
+                                      [meshes[contact.bone_a], meshes[contact.bone_b]])
+            kind += f" (bony, ~{contact.bony_stiffness:g} N/mm^3)"
         out.append(dict(id=k + 1, name=contact.name, kind=kind, friction=contact.friction,
                         surfa=sides[0][0], surfatyp=sides[0][1],
-                        surfb=sides[1][0], surfbtyp=sides[1][1]))
+                        surfb=sides[1][0], surfbtyp=sides[1][1], sfs=sfs))
     return out
+
+
+SLSFAC = 0.1  # LS-DYNA's default penalty scale (*CONTROL_CONTACT)
+
+
+def _bony_penalty_scale(stiffness: float, meshes) -> float:
+    """SFSA/SFSB so LS-DYNA's shell penalty (SLSFAC*K*A/diagonal per segment) gives
+    `stiffness` N/mm^3 (pressure per mm of overlap) on a segment of mean diagonal."""
+    bulk = BONE_E / (3.0 * (1.0 - 2.0 * BONE_PR))
+    longest_edges = [np.linalg.norm(m.vertices[m.faces] - m.vertices[np.roll(m.faces, 1, axis=1)],
+                                    axis=2).max(axis=1).mean() for m in meshes]
+    diag = float(np.mean(longest_edges))
+    return stiffness * diag / (SLSFAC * bulk)
