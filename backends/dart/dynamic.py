@@ -94,12 +94,16 @@ class _DynamicRun:
     def __init__(self, model: Model, proto: Protocol, fm, o: DynamicOptions, friction):
         self.model, self.proto, self.fm, self.o = model, proto, fm, o
         self.names = list(fm.bones)
-        self.dm: DartModel = build_world(model, proto, dt=o.dt, meshes=False)
+        self.R0, self.p0 = fm.neutral()
+        self.K_engaged = self.engaged_stiffness()
+        self.axis_need = np.sum(np.abs(self.K_engaged[:, :3, :3]), axis=2)  # Gershgorin, per axis
+        order = {n: tuple(DOF_NAMES[j] for j in np.argsort(-self.axis_need[i], kind="stable"))
+                 for i, n in enumerate(self.names)}
+        self.dm: DartModel = build_world(model, proto, dt=o.dt, meshes=False, translation_order=order)
         if self.dm.names != self.names:
             raise SimulationError("force model and DART world disagree on the bones", protocol=proto.name)
         mu = {c.name: (c.friction if friction is None else float(friction)) for c in model.contacts}
         self.mu = mu
-        self.R0, self.p0 = fm.neutral()
         self.ever_free = {n: np.zeros(6, bool) for n in self.names}  # DOFs free in some phase
         for ph in proto.phases:
             for n in self.names:
@@ -157,15 +161,15 @@ class _DynamicRun:
         then meet the full stiffness within a step.  Translations get a scalar mass,
         rotations an added inertia c*K_rr (so a bone is heavy only about the axes that
         are stiff); the factor 2 in c covers the translation-rotation coupling."""
-        K = self.engaged_stiffness()
+        K = self.K_engaged
         c = 2.0 * (self.o.dt / self.o.omega_dt) ** 2
         for i, n in enumerate(self.names):
             if not self.ever_free[n].any():
                 continue
             b = self.dm.bodies[n]
-            m_s = max(b.mass, c * float(np.linalg.eigvalsh(K[i, :3, :3]).max()))
+            masses = {d: c * float(self.axis_need[i, j]) for j, d in enumerate(DOF_NAMES[:3])}
             I_s = b.inertia_com + (c * K[i, 3:, 3:] if self.ever_free[n][3:].any() else 0.0)
-            self.dm.set_simulated_inertia(n, m_s, I_s)
+            self.dm.set_simulated_inertia(n, masses, I_s)
             self._enforce_stability(n, K[i], self.ever_free[n], rotated=False)
 
     def update_mass_scaling(self, R, p) -> None:
@@ -191,10 +195,9 @@ class _DynamicRun:
         lam = float(scipy.linalg.eigh(K, M, eigvals_only=True).max())
         f = lam * (self.o.dt / self.o.omega_dt) ** 2
         if f > 1.0:
-            m_s, I_s = self.dm.simulated_inertia(name)
-            b = self.dm.bodies[name]
+            masses, I_s = self.dm.simulated_inertia(name)
             I_new = I_s * f if self.ever_free[name][3:].any() else I_s
-            self.dm.set_simulated_inertia(name, m_s * f, I_new)
+            self.dm.set_simulated_inertia(name, {d: m * f for d, m in masses.items()}, I_new)
             self.set_damping(name)
 
     def set_damping(self, name: str) -> None:
@@ -300,6 +303,7 @@ class _DynamicRun:
                  for i, n in enumerate(self.names)]
         presc = [(i, js) for i, js in presc if js]
         last_sample_step = 0
+        theta_prev = 0.0
         for s in range(1, n_steps + 1):
             t_end = min(s * o.dt, phase.duration) if s < n_steps else phase.duration
             ramp = min(1.0, t_end / max(o.ramp_fraction * phase.duration, 1e-300))
@@ -322,6 +326,10 @@ class _DynamicRun:
                 self.dm.set_wrench(n, W[i, :3], W[i, 3:])
             self.dm.world.step()
             self.step_global += 1
+            if i_rot is not None:
+                self._drag_free_translations(i_rot, rot, R, p, start_R[i_rot], start_p[i_rot],
+                                             theta - theta_prev)
+                theta_prev = theta
             q, qd, R, p, tw = self.dm.state()
             if len(fm.load_F):
                 self.load_work += float(np.sum(fm.load_F * self._load_point_velocities(R, tw))) * o.dt
@@ -337,6 +345,27 @@ class _DynamicRun:
                 tissue = ev.Q + self.friction_wrenches(R, p, tw)
                 self.sample(phase, R, p, tissue, s - last_sample_step, ke, ev.E)
                 last_sample_step = s
+
+    def _drag_free_translations(self, i, rot, R, p, R_s, p_s, dtheta) -> None:
+        """Carry the driven bone's free translations along the turn about the axis point.
+
+        The rig turns the bone about an axis through `rot.point`; translations it leaves
+        free are a slide on the turning rig, so the turn moves the origin by
+        Q(dtheta)(p - P) - (p - P) and the slide then settles dynamically: the same
+        increments as the static driver's turn-then-equilibrate."""
+        n = self.names[i]
+        b = self.dm.bodies[n]
+        free_t = [j for j in range(3) if b.states[j] == "free"]
+        if not free_t or dtheta == 0.0:
+            return
+        axis, P = np.asarray(rot.axis, float), np.asarray(rot.point, float)
+        if rot.frame == "body":
+            D = R[i] @ R_s.T
+            axis, P = D @ axis, p[i] + D @ (P - p_s)
+        shift = axis_angle(axis, dtheta) @ (p[i] - P) - (p[i] - P)
+        for j in free_t:
+            jt = b.joints[DOF_NAMES[j]]
+            jt.setPosition(0, jt.getPosition(0) + float(shift[j]))
 
     def _rotated_dofs(self, name, start_pose, rot, theta) -> np.ndarray:
         """DOFs of the bone turned by theta about the rotation axis from its phase-start pose.

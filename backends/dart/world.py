@@ -62,13 +62,16 @@ class BoneBody:
     R0: np.ndarray
     mass: float  # physical mass (t)
     inertia_com: np.ndarray  # physical inertia about the COM, world axes at neutral (t*mm^2)
-    sim_mass: float = 0.0  # simulated (possibly scaled) mass; 0 = physical
+    chain_index: dict[str, int] = field(default_factory=lambda: dict(CHAIN_INDEX))  # IR DOF -> joint index
+    sim_mass: float = 0.0  # simulated (possibly scaled) mass of the bone body; 0 = physical
+    axis_masses: np.ndarray | None = None  # simulated mass along each chain translation (chain order)
     sim_inertia_com: np.ndarray | None = None  # simulated inertia about the COM; None = physical
     states: tuple[str, ...] = field(default=("free",) * 6)
 
     @property
     def mass_scale(self) -> float:
-        return (self.sim_mass or self.mass) / self.mass if self.mass > 0 else 1.0
+        m = float(np.max(self.axis_masses)) if self.axis_masses is not None else (self.sim_mass or self.mass)
+        return m / self.mass if self.mass > 0 else 1.0
 
 
 class DartModel:
@@ -131,10 +134,10 @@ class DartModel:
         """All bones at once (one DART call per skeleton and quantity, for time stepping):
         q, qd (m, 6) IR-ordered joint coordinates and rates, R (m, 3, 3), p (m, 3) poses and
         twists (m, 6) = (origin velocity, angular velocity), world."""
-        order = [CHAIN_INDEX[d] for d in DOF_NAMES]
         bodies = list(self.bodies.values())
-        q = np.array([np.asarray(b.skeleton.getPositions())[order] for b in bodies]).reshape(-1, 6)
-        qd = np.array([np.asarray(b.skeleton.getVelocities())[order] for b in bodies]).reshape(-1, 6)
+        orders = [[b.chain_index[d] for d in DOF_NAMES] for b in bodies]
+        q = np.array([np.asarray(b.skeleton.getPositions())[o] for b, o in zip(bodies, orders)]).reshape(-1, 6)
+        qd = np.array([np.asarray(b.skeleton.getVelocities())[o] for b, o in zip(bodies, orders)]).reshape(-1, 6)
         m = len(bodies)
         R, p, tw = np.empty((m, 3, 3)), np.empty((m, 3)), np.empty((m, 6))
         for i, b in enumerate(bodies):
@@ -168,22 +171,34 @@ class DartModel:
             self.apply_dof_states(n, phase.dofs.get(n, ("free",) * 6))
 
     # -- inertia, damping, forces ---------------------------------------------------
-    def set_simulated_inertia(self, name: str, mass: float, inertia_com) -> None:
-        """Mass scaling (explicit-dynamics practice): the simulated mass and inertia about
-        the COM (world axes at neutral); the bone keeps its COM."""
+    def set_simulated_inertia(self, name: str, axis_masses, inertia_com) -> None:
+        """Mass scaling (explicit-dynamics practice): simulated masses along the bone's
+        translation DOFs (dict tx/ty/tz -> t, or one number for all) and inertia about the
+        COM (world axes at neutral).  Per-axis masses are realised with the chain links:
+        the chain's translations are ordered heaviest first (build_world's
+        translation_order), and a link carries the difference to the next axis."""
         b = self.bodies[name]
-        b.sim_mass, b.sim_inertia_com = float(mass), np.array(inertia_com, float)
+        if np.isscalar(axis_masses):
+            axis_masses = {d: float(axis_masses) for d in DOF_NAMES[:3]}
+        chain_t = sorted(DOF_NAMES[:3], key=lambda d: b.chain_index[d])
+        m = np.array([max(float(axis_masses[d]), b.mass) for d in chain_t])
+        m = np.maximum.accumulate(m[::-1])[::-1]  # the chain can only carry non-increasing masses
+        b.axis_masses, b.sim_mass = m, float(m[-1])
+        b.sim_inertia_com = np.array(inertia_com, float)
         _set_body_inertia(b)
 
-    def simulated_inertia(self, name: str) -> tuple[float, np.ndarray]:
+    def simulated_inertia(self, name: str) -> tuple[dict[str, float], np.ndarray]:
         b = self.bodies[name]
-        return (b.sim_mass or b.mass,
+        chain_t = sorted(DOF_NAMES[:3], key=lambda d: b.chain_index[d])
+        m = b.axis_masses if b.axis_masses is not None else np.full(3, b.mass)
+        return ({d: float(v) for d, v in zip(chain_t, m)},
                 b.inertia_com.copy() if b.sim_inertia_com is None else b.sim_inertia_com.copy())
 
     def mass_matrix(self, name: str) -> np.ndarray:
         """6x6 generalized mass in IR DOF order (DART's, chain links included)."""
-        M = np.array(self.bodies[name].skeleton.getMassMatrix())
-        order = [CHAIN_INDEX[d] for d in DOF_NAMES]
+        b = self.bodies[name]
+        M = np.array(b.skeleton.getMassMatrix())
+        order = [b.chain_index[d] for d in DOF_NAMES]
         return M[np.ix_(order, order)]
 
     def rate_jacobian(self, name: str) -> np.ndarray:
@@ -216,14 +231,20 @@ class DartModel:
 
 
 def _set_body_inertia(b: BoneBody) -> None:
+    """Physical mass at the COM; scaled (added) mass sits at the bone origin, so that a
+    heavy fictitious mass does not couple translation and rotation through a COM offset
+    (e.g. the fibula, whose origin is the lateral malleolus)."""
     m = b.sim_mass or b.mass
-    com_local = b.R0.T @ (np.asarray(b.bone.com, float) - b.origin0)
+    com_local = b.R0.T @ (np.asarray(b.bone.com, float) - b.origin0) * (b.mass / m if m > 0 else 1.0)
     I_com_world = b.inertia_com if b.sim_inertia_com is None else b.sim_inertia_com
     I_local = b.R0.T @ I_com_world @ b.R0
     b.body.setInertia(dart.dynamics.Inertia(m, com_local, I_local))
     tiny = max(m, 1e-12) * _LINK_MASS_FRACTION
-    for link in b.links:
-        link.setInertia(dart.dynamics.Inertia(tiny, np.zeros(3), np.eye(3) * tiny))
+    extra = np.zeros(len(b.links))
+    if b.axis_masses is not None:  # links after the 1st and 2nd translation carry the differences
+        extra[0], extra[1] = b.axis_masses[0] - b.axis_masses[1], b.axis_masses[1] - b.axis_masses[2]
+    for link, e in zip(b.links, extra):
+        link.setInertia(dart.dynamics.Inertia(tiny + e, np.zeros(3), np.eye(3) * tiny))
 
 
 def _attach_mesh(body: dart.dynamics.BodyNode, bone: Bone, R0: np.ndarray, origin0: np.ndarray) -> None:
@@ -247,12 +268,17 @@ def _isometry_from_matrix(M) -> dart.math.Isometry3:
     return _isometry(np.asarray(M)[:3, :3], np.asarray(M)[:3, 3])
 
 
-def _build_bone(bone: Bone, meshes: bool) -> BoneBody:
+def _build_bone(bone: Bone, meshes: bool, translation_order=None) -> BoneBody:
     sk = dart.dynamics.Skeleton(bone.name)
     origin0 = np.asarray(bone.frame.origin, float)
     R0 = bone.frame.R
     parent, joints, links = None, {}, []
-    for i, (dof, kind, axis) in enumerate(CHAIN):
+    chain = list(CHAIN)
+    if translation_order is not None:  # translations commute: any order, same kinematics
+        if sorted(translation_order) != ["tx", "ty", "tz"]:
+            raise ValueError(f"bone {bone.name!r}: translation order must permute tx, ty, tz")
+        chain[:3] = [next(c for c in CHAIN if c[0] == d) for d in translation_order]
+    for i, (dof, kind, axis) in enumerate(chain):
         if kind == "prismatic":
             joint, body = sk.createPrismaticJointAndBodyNodePair(parent)
         else:
@@ -269,7 +295,8 @@ def _build_bone(bone: Bone, meshes: bool) -> BoneBody:
         links.append(body)
     bone_body = links.pop()
     b = BoneBody(bone=bone, skeleton=sk, joints=joints, body=bone_body, links=links,
-                 origin0=origin0, R0=R0, mass=bone.mass, inertia_com=np.asarray(bone.inertia, float))
+                 origin0=origin0, R0=R0, mass=bone.mass, inertia_com=np.asarray(bone.inertia, float),
+                 chain_index={d: i for i, (d, _k, _a) in enumerate(chain)})
     _set_body_inertia(b)
     if meshes:
         _attach_mesh(bone_body, bone, R0, origin0)
@@ -277,16 +304,19 @@ def _build_bone(bone: Bone, meshes: bool) -> BoneBody:
 
 
 def build_world(model: Model, protocol: Protocol | None = None, *, dt: float = 1e-3,
-                meshes: bool = True) -> DartModel:
+                meshes: bool = True, translation_order: dict[str, tuple[str, str, str]] | None = None
+                ) -> DartModel:
     """A World with one skeleton per bone at the neutral pose, gravity off.
 
-    With a protocol, the DOF states of its first phase are applied."""
+    With a protocol, the DOF states of its first phase are applied.  translation_order
+    (bone -> a permutation of tx, ty, tz) orders a bone's prismatic joints, heaviest
+    simulated axis first (see DartModel.set_simulated_inertia)."""
     world = dart.simulation.World(model.name)
     world.setGravity(np.zeros(3))
     world.setTimeStep(float(dt))
     bodies = {}
     for bone in model.bones:
-        b = _build_bone(bone, meshes)
+        b = _build_bone(bone, meshes, (translation_order or {}).get(bone.name))
         world.addSkeleton(b.skeleton)
         bodies[bone.name] = b
     dm = DartModel(model, world, bodies)
