@@ -20,15 +20,16 @@ REFINED_STYLE = dict(lw=1.8)  # colours follow the protocol; the baseline is das
 BASELINE_STYLE = dict(lw=1.3, ls="--")
 
 
-def last_rotation_steps(result: RunResult) -> set[int]:
-    """Steps of the last phase in which the input angle changes, plus the step just before it.
+def last_rotation_steps(result: RunResult) -> tuple[set[int], int | None]:
+    """Steps of the last phase in which the input angle changes (and any after it),
+    and the step just before it (the start of that rotation, angle 0).
 
     For a combined protocol (e.g. DF20 then ER30) this is the final rotation, so
     curves are drawn against that rotation's angle only.
     """
     rows = sorted(result.loads, key=lambda r: r["step"])
     if not rows:
-        return {r["step"] for r in result.kinematics}
+        return {r["step"] for r in result.kinematics}, None
     phases: list[str] = []
     for r in rows:
         if not phases or phases[-1] != r["phase"]:
@@ -36,18 +37,19 @@ def last_rotation_steps(result: RunResult) -> set[int]:
     moving = [ph for ph in phases
               if len({round(r["input_deg"], 9) for r in rows if r["phase"] == ph}) > 1]
     if not moving:
-        return {r["step"] for r in rows}
+        return {r["step"] for r in rows}, None
     last = moving[-1]
     steps = [r["step"] for r in rows if r["phase"] == last]
     first = min(steps)
     before = [r["step"] for r in rows if r["step"] < first]
     after = [r["step"] for r in rows if r["step"] > max(steps)]
-    return set(steps) | ({max(before)} if before else set()) | set(after)
+    start = max(before) if before else None
+    return set(steps) | set(after) | ({start} if start is not None else set()), start
 
 
 def curve(result: RunResult, name, quantity) -> tuple[list[float], list[float]]:
     """(input_deg, value) over the last rotation of the protocol."""
-    keep = last_rotation_steps(result)
+    keep, start = last_rotation_steps(result)
     if quantity == "moment":
         rows = [r for r in result.loads if r["step"] in keep]
         col = "moment_Nm"
@@ -58,7 +60,7 @@ def curve(result: RunResult, name, quantity) -> tuple[list[float], list[float]]:
         rows = [r for r in result.kinematics if r["bone"] == name and r["step"] in keep]
         col = f"{quantity}_deg" if quantity in ("yaw", "pitch", "roll") else f"{quantity}_mm"
     rows = sorted(rows, key=lambda r: r["step"])
-    return [r["input_deg"] for r in rows], [r[col] for r in rows]
+    return [0.0 if r["step"] == start else r["input_deg"] for r in rows], [r[col] for r in rows]
 
 
 def _pairs(refined, baseline):

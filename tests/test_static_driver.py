@@ -266,3 +266,16 @@ def test_anklec_run_compare_writes_the_baseline_beside(tiny_spec, tmp_path):
     a = summary["protocols"]["push"]["contacts"]["block"]["force_N"]
     b = summary["baseline"]["protocols"]["push"]["contacts"]["block"]["force_N"]
     assert a == pytest.approx(b)  # same spec, same answer
+
+
+def test_figure_curves_use_the_last_rotation_only():
+    from anklelang.figures import curve
+    from anklelang.results import RunResult
+
+    res = RunResult(protocol="DF_ER", driver="static")
+    for step, (phase, ang) in enumerate([("pre", 0.0), ("df", -10.0), ("df", -20.0), ("er", 15.0), ("er", 30.0)],
+                                        start=1):
+        res.loads.append(dict(protocol="DF_ER", step=step, input_deg=ang, phase=phase, moment_Nm=float(step),
+                              residual=0.0, iterations=1))
+    x, y = curve(res, None, "moment")
+    assert x == [0.0, 15.0, 30.0] and y == [3.0, 4.0, 5.0]

@@ -141,6 +141,7 @@ def run(args) -> int:
     from anklelang.compiler import compile_file
 
     console = Console(stderr=True)
+    console.width = max(console.width, 112)  # the summary table's columns stay readable in logs
     out = Path(args.output)
     model = compile_file(args.spec)
     protocols = _select(model, args.protocol, f"spec {args.spec}")
