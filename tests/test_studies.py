@@ -405,7 +405,7 @@ def test_cli_study_with_developer_evaluator(two_bone_spec, tmp_path, capsys):
     argv = ["study", str(two_bone_spec), "sens", "-o", str(out), "--workers", "0", "--quiet",
             "--evaluator", "anklelang.studies.synthetic:study_linear"]
     assert main(argv) == 0
-    assert "12 of 12 samples ok" in capsys.readouterr().err
+    assert "12 of 12 samples finished, 12 ok" in capsys.readouterr().err
     assert len((out / "samples.csv").read_text().splitlines()) == 13
     assert main(argv) == 1  # the directory holds results: refuse without --resume
     assert "pass --resume" in capsys.readouterr().err

@@ -73,6 +73,12 @@ def test_resume_after_sigkill_matches_uninterrupted_run(tmp_path):
         proc.wait()
     before = {d["index"] for d in _sample_lines(killed)}
     assert 12 <= len(before) < N, "the kill must land mid-run"
+    # a report of what is finished runs nothing and changes nothing in the store
+    store_text = (killed / "samples.jsonl").read_text()
+    partial = run_sensitivity(study, ref, killed, report_only=True, figures=False)
+    assert partial.ran_now == 0 and partial.ok == len(before)
+    assert len((killed / "samples.csv").read_text().splitlines()) == len(before) + 1
+    assert (killed / "samples.jsonl").read_text() == store_text
     # resume (with the same definition, in-process) runs only the rest
     res = run_sensitivity(study, ref, killed, workers=0, resume=True, figures=False)
     assert res.ran_now == N - len(before)

@@ -22,6 +22,8 @@ def add_arguments(p) -> None:
     p.add_argument("--workers", type=int, help="local worker processes (default: number of cores)")
     p.add_argument("--scheduler", help="run on a Dask cluster, e.g. tcp://HOST:8786")
     p.add_argument("--resume", action="store_true", help="continue a killed run in the same output directory")
+    p.add_argument("--report-only", action="store_true",
+                   help="sensitivity: write the tables from the samples finished so far, run nothing")
     p.add_argument("--method", choices=("ga", "lm", "both"), help="optimization: override the study's `method`")
     p.add_argument("--population", type=int, help="optimization (ga): population size (default 5)")
     p.add_argument("--generations", type=int, help="optimization (ga): generations per sub-optimization (default 10)")
@@ -109,8 +111,9 @@ def _sensitivity(args, model, study, out: Path) -> int:
                             "protocols": list(study.protocols), "driver": "static"})
     res = run_sensitivity(study, ref, out, samples=args.samples, seed=args.seed, workers=args.workers,
                           scheduler=args.scheduler, resume=args.resume,
-                          progress=not args.quiet and sys.stderr.isatty(), figures=not args.no_figures)
-    print(f"{study.name}: {res.ok} of {res.n} samples ok, {res.failed} failed "
+                          progress=not args.quiet and sys.stderr.isatty(), figures=not args.no_figures,
+                          report_only=args.report_only)
+    print(f"{study.name}: {res.ok + res.failed} of {res.n} samples finished, {res.ok} ok, {res.failed} failed "
           f"({res.ran_now} run now); tables in {out}", file=sys.stderr)
     for resp, fit in res.fits.items():
         top = ", ".join(f"{c.variable} {c.b:+.2f}{'*' if c.significant else ''}" for c in fit.top(3))

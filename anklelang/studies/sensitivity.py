@@ -56,7 +56,13 @@ def study_definition(study: Study, n: int, seed: int, ref: EvaluatorRef, extra: 
 def run_sensitivity(study: Study, ref: EvaluatorRef, out_dir: Path, *, samples: int | None = None,
                     seed: int | None = None, workers: int | None = None, scheduler: str | None = None,
                     resume: bool = False, progress: bool = False,
-                    doe_iterations: int | None = None, figures: bool = True) -> SensitivityOutcome:
+                    doe_iterations: int | None = None, figures: bool = True,
+                    report_only: bool = False) -> SensitivityOutcome:
+    """Run (or continue, with `resume`) the study and write its tables.
+
+    `report_only` writes the tables from the samples finished so far (the store is only
+    read, so this is safe while another process is still running the study).
+    """
     out_dir = Path(out_dir)
     n = int(samples if samples is not None else study.options.get("samples", 100))
     seed = int(seed if seed is not None else study.options.get("seed", 0))
@@ -68,6 +74,12 @@ def run_sensitivity(study: Study, ref: EvaluatorRef, out_dir: Path, *, samples: 
                          f"use more than {len(variables) + 1}")
     definition = study_definition(study, n, seed, ref, {"doe_iterations": doe_iterations})
     h = definition_hash(definition)
+    if report_only:
+        store = ResultStore(out_dir, h, read_only=True)
+        records = store.sorted_records()
+        fits = write_outputs(out_dir, variables, list(study.responses), records, figures=figures)
+        ok = sum(r.status == "ok" for r in records)
+        return SensitivityOutcome(out_dir, n, ok, len(records) - ok, fits, 0)
     out_dir.mkdir(parents=True, exist_ok=True)
     design = _design(out_dir, h, n, variables, seed, doe_iterations, resume)
     store = ResultStore(out_dir, h, {"study": study.name, "n": n, "seed": seed}, resume=resume)

@@ -56,11 +56,19 @@ class ResultStore:
     FILE = "samples.jsonl"
 
     def __init__(self, directory: Path, study_hash: str, header: dict | None = None, *,
-                 resume: bool = False):
+                 resume: bool = False, read_only: bool = False):
+        """`read_only` reads what is there (e.g. while another process still runs the study)."""
         self.directory = Path(directory)
+        self.read_only = read_only
         self.path = self.directory / self.FILE
         self.study_hash = study_hash
         self.records: dict[int, SampleRecord] = {}
+        if read_only:
+            if not self.path.exists():
+                raise StoreMismatch(f"{self.path}: no study results to report")
+            self._load()
+            self._fh = None
+            return
         self.directory.mkdir(parents=True, exist_ok=True)
         if self.path.exists() and self.path.stat().st_size > 0:
             if not resume:
@@ -77,7 +85,7 @@ class ResultStore:
         with open(self.path, "rb") as fh:
             data = fh.read()
         good_end = data.rfind(b"\n") + 1
-        if good_end < len(data):  # a line cut short by a kill: drop it
+        if good_end < len(data) and not self.read_only:  # a line cut short by a kill: drop it
             with open(self.path, "r+b") as fh:
                 fh.truncate(good_end)
                 os.fsync(fh.fileno())
@@ -111,13 +119,15 @@ class ResultStore:
         """Append and fsync one finished sample (a duplicate index is ignored)."""
         if record.index in self.records:
             return
+        if self._fh is None:
+            raise RuntimeError("this result store was opened read-only")
         self._fh.write(record.to_json() + "\n")
         self._fh.flush()
         os.fsync(self._fh.fileno())
         self.records[record.index] = record
 
     def close(self) -> None:
-        if not self._fh.closed:
+        if self._fh is not None and not self._fh.closed:
             self._fh.close()
 
     def __enter__(self) -> "ResultStore":
