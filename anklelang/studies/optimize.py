@@ -205,10 +205,10 @@ def identifiability(problem: FitProblem, jacobian: np.ndarray, responses: dict[s
     j = np.asarray(jacobian, float) * span  # per full range, comparable across variables
     norms = np.linalg.norm(j, axis=0)
     top = norms.max() if norms.size and norms.max() > 0 else 1.0
-    sv = np.linalg.svd(j, compute_uv=False) if j.size else np.zeros(0)
+    _, sv, vt = np.linalg.svd(j, full_matrices=False)
     cond = float(sv[0] / sv[-1]) if sv.size and sv[-1] > 0 else math.inf
-    _, s, vt = np.linalg.svd(j, full_matrices=False)
-    weak = [vt[k] for k in range(len(s)) if s[k] < rel_tol * (s[0] if s[0] > 0 else 1.0) * 10]
+    # near-null directions: singular values below 1 % of the largest
+    weak = [vt[k] for k in range(len(sv)) if sv[k] < 10 * rel_tol * (sv[0] if sv[0] > 0 else 1.0)]
     out = []
     for p, v in enumerate(problem.variables):
         lig = v.name.split(".")[1] if v.name.count(".") == 2 else v.name
