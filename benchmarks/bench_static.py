@@ -61,15 +61,18 @@ def main(argv=None) -> int:
         return run_static(model, args.protocol, force_model=fm, dart_model=dm, step_deg=args.step_deg)
 
     res = once()  # warm-up (imports, caches)
-    times = []
+    times, cpu = [], []
     for _ in range(args.repeats):
+        c0 = time.process_time()
         times.append(once().driver_seconds)
+        cpu.append(time.process_time() - c0)
     steps = len(res.loads)
     iters = sum(r["iterations"] for r in res.loads)
     print(f"{args.protocol} at {args.step_deg} deg steps: {steps} load steps, {iters} Newton iterations, "
           f"max residual {max(r['residual'] for r in res.loads):.2e}")
     print(f"driver seconds: median {statistics.median(times):.3f}, min {min(times):.3f}, "
-          f"max {max(times):.3f} over {len(times)} runs")
+          f"max {max(times):.3f} over {len(times)} runs; CPU seconds median {statistics.median(cpu):.3f} "
+          f"(load average {os.getloadavg()[0]:.1f})")
     for bone in ("talus", "fibula"):
         try:
             print(f"  {bone} yaw at end: {res.value(bone, 'yaw'):.2f} deg")

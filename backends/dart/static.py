@@ -267,7 +267,7 @@ def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = 
                         f"{phase.name!r} (step {step}); it is held only by regularisation")
             _drift_check(fm, R, p, free, opts, proto.name, phase.name, step, res)
             _record(result, fm, dart_model, R, p, step, input_deg, phase, res, iters,
-                    driven, moment_drive)
+                    driven, moment_drive, ev)
             done += 1
             if progress is not None:
                 progress(done, total)
@@ -333,7 +333,7 @@ def _drift_check(fm, R, p, free, opts, proto, phase, step, res):
                 protocol=proto, phase=phase, step=step, residual=res, bodies=(fm.bones[b],))
 
 
-def _record(result, fm, dm, R, p, step, input_deg, phase, res, iters, driven, drive):
+def _record(result, fm, dm, R, p, step, input_deg, phase, res, iters, driven, drive, ev):
     """Append the rows of one converged step, reading the poses back from the DART World."""
     ground = fm.model.ground
     for i, name in enumerate(fm.bones):
@@ -354,17 +354,21 @@ def _record(result, fm, dm, R, p, step, input_deg, phase, res, iters, driven, dr
         result.contacts.append(dict(protocol=result.protocol, step=step, input_deg=input_deg,
                                     contact=name, force_N=force, min_gap_mm=gap))
     result.loads.append(dict(protocol=result.protocol, step=step, input_deg=input_deg, phase=phase.name,
-                             moment_Nm=_reaction_moment(fm, R, p, driven, drive), residual=res,
+                             moment_Nm=_reaction_moment(fm, R, p, driven, drive, ev), residual=res,
                              iterations=iters))
 
 
-def _reaction_moment(fm, R, p, driven, drive) -> float:
-    """Moment (Nm) needed to hold the driven bone: minus the ligament/contact moment about the axis."""
+def _reaction_moment(fm, R, p, driven, drive, ev) -> float:
+    """Moment (Nm) needed to hold the driven bone: minus the ligament/contact moment about the axis.
+
+    `ev` is the converged evaluation (loads included); the loads' share is taken out."""
     if driven is None or drive is None:
         return 0.0
     b = fm.index[driven]
-    ev = fm.evaluate(R, p, tangent=False, loads=False)
-    F, tau_o = ev.Q[b, :3], ev.Q[b, 3:]
+    Q_loads = np.zeros_like(ev.Q)
+    if len(fm.load_F):
+        fm._loads(R, p, Q_loads, None)
+    F, tau_o = ev.Q[b, :3] - Q_loads[b, :3], ev.Q[b, 3:] - Q_loads[b, 3:]
     axis, P = drive.axis_point(R, p)
     tau_P = tau_o + np.cross(p[b] - P, F)
     return float(-(axis @ tau_P) / 1000.0)
