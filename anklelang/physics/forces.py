@@ -31,9 +31,9 @@ DEFAULT_SDF_SPACING = 0.5  # mm
 BONY_SAMPLE_MARGIN = 3.0  # mm: bone vertices farther than this from the other bone at neutral are not sampled
 REACH = 12.0  # mm: how far contact samples may move relative to the other bone (distance-field region)
 SDF_MIN_MARGIN = 4.0  # mm
-CULL_SKIN = 0.5  # mm
+CULL_SKIN = 0.5  # mm: relative motion allowed before a side's candidate list is rebuilt
 CONTACT_RESOLUTION = 1.5  # mm: contact samples are merged into cells this size (None: keep every sample);
-# ER30 of refined.ankle moves < 0.1 deg / 0.1 N / 0.01 Nm between 0.5 and 1.5 mm (docs/performance.md): relative motion allowed before a side's candidate list is rebuilt
+# ER30 of refined.ankle moves < 0.1 deg / 0.1 N / 0.01 Nm between 0.5 and 1.5 mm (docs/performance.md)
 
 
 @dataclass
