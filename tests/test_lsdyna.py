@@ -188,6 +188,7 @@ def small_deck(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("small")
     info = export_deck(hand_model(out), "ER30", out / "small.k")
     assert info.n_solids > 0 and info.n_discrete > 0
+    assert check_deck(info.path) == []  # so every problem below comes from the breakage
     return info.path
 
 
@@ -357,7 +358,6 @@ def _break(text: str, how: str) -> str:
     ("spring on a shell part", "*MAT_SPRING_NONLINEAR_ELASTIC", "duplicate material ID 1"),
 ])
 def test_broken_decks_fail_the_checker(small_deck, tmp_path, how, keyword, words):
-    assert check_deck(small_deck) == []
     bad = tmp_path / "bad.k"
     bad.write_text(_break(small_deck.read_text(), how))
     problems = check_deck(bad)
@@ -373,7 +373,7 @@ def test_broken_decks_fail_the_checker(small_deck, tmp_path, how, keyword, words
 def test_check_deck_cli_exit_codes(small_deck, tmp_path, capsys):
     from anklelang.cli import main
 
-    assert main(["check-deck", str(small_deck)]) == 0
+    assert main(["check-deck", str(small_deck)]) == 0  # the fixture's deck is clean
     bad = tmp_path / "bad.k"
     bad.write_text(_break(small_deck.read_text(), "dangling node"))
     assert main(["check-deck", str(bad)]) == 1
