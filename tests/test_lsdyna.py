@@ -417,3 +417,30 @@ def ids_fiber_part(model, owner):
     from backends.lsdyna.ids import fiber_part
 
     return fiber_part(model, owner)
+
+
+def test_fields_fit_their_columns_or_raise():
+    from backends.lsdyna import fmt
+
+    for value in (0.0, 1.0, -101.123456789, 1e-9, 136.1, -1e20, 0.5235987755982988, 26.300899505615):
+        for width in (10, 16, 20):
+            text = fmt.real(value, width)
+            assert len(text) == width and text[0] == " "
+            assert float(text) == pytest.approx(value, rel=10 ** -(width - 8))
+    assert fmt.integer(20100005, 8) == "20100005"
+    with pytest.raises(ValueError):
+        fmt.integer(123456789, 8)
+    with pytest.raises(ValueError):
+        fmt.real(float("nan"))
+
+
+def test_wedge_in_lsdyna_order_has_its_true_volume():
+    from backends.lsdyna.cartilage_mesh import wedge_nodes
+
+    tri = np.array([[0.0, 0, 0], [2, 0, 0], [0, 1, 0]])
+    nodes = np.vstack([tri, tri + [0, 0, 0.5]])
+    order = wedge_nodes(np.array([0, 1, 2]), 3)
+    assert order[4] == order[5] and order[6] == order[7]
+    assert hexa_volumes(nodes[order][None])[0] == pytest.approx(1.0 * 0.5)
+    mirrored = [order[1], order[0], order[3], order[2]] + order[4:]
+    assert hexa_volumes(nodes[mirrored][None])[0] == pytest.approx(-0.5)

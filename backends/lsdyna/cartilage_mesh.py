@@ -122,7 +122,3 @@ def hexa_volumes(xyz: np.ndarray) -> np.ndarray:
     jac = np.einsum("eni,gnj->egij", np.asarray(xyz, float), _DN)  # (m, 8 gauss, 3, 3)
     return np.linalg.det(jac).sum(axis=1)
 
-
-def hexa_volume(xyz: np.ndarray) -> float:
-    """Signed volume of one 8-node hexahedron (see hexa_volumes)."""
-    return float(hexa_volumes(np.asarray(xyz, float)[None])[0])
