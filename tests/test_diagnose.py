@@ -143,6 +143,9 @@ class FakeEvaluator:
     def z(self, cand, x, obs, recal=None, **kw):
         return obs.normalised(self.predict(cand, x, obs, recal))
 
+    def z_batch(self, jobs):
+        return [self.z(*j) for j in jobs]
+
 
 def _eversion_lock(x, obs):  # grows with input in the everted case only (a restraint-like signature)
     return np.where((obs.case == "EV_ER") & (obs.quantity == "yaw"), -x[0] * 0.01 * obs.input_deg ** 1.5, 0.0)

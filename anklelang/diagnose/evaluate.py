@@ -24,28 +24,46 @@ KIN = ("yaw", "pitch", "roll", "dx", "dy", "dz")
 
 
 class _SdfCache:
-    """sdf_factory for ForceModel that reuses a field for the same mesh in the same body frame."""
+    """sdf_factory for ForceModel that reuses a field for the same mesh, body frame and region."""
 
-    def __init__(self, spacing: float | None = None):
-        from anklelang.physics.forces import DEFAULT_SDF_SPACING
+    def __init__(self):
+        from anklelang.physics import forces
 
-        self.spacing = spacing or DEFAULT_SDF_SPACING
+        self._build = forces._default_sdf_factory(forces.DEFAULT_SDF_SPACING)
         self.fields: dict = {}
 
-    def __call__(self, bone, body_from_mesh):
-        key = (bone.mesh_file, np.round(np.asarray(body_from_mesh, float), 6).tobytes())
+    def __call__(self, bone, body_from_mesh, *args, **kwargs):
+        key = (bone.mesh_file, _key(body_from_mesh), tuple(_key(a) for a in args),
+               tuple(sorted((k, _key(v)) for k, v in kwargs.items())))
         if key not in self.fields:
-            from anklelang.geometry.meshes import load_mesh, transformed
-            from anklelang.geometry.sdf import SignedDistanceGrid
-
-            self.fields[key] = SignedDistanceGrid.build(transformed(load_mesh(bone.mesh_file), body_from_mesh),
-                                                        self.spacing, 4.0)
+            self.fields[key] = self._build(bone, body_from_mesh, *args, **kwargs)
         return self.fields[key]
 
 
+def _key(v):
+    if v is None or isinstance(v, (str, int)):
+        return v
+    if isinstance(v, (tuple, list)):
+        return tuple(_key(x) for x in v)
+    return np.round(np.asarray(v, float), 6).tobytes()
+
+
+_ACTIVE: "Evaluator | None" = None  # the evaluator a forked worker inherits
+
+
+def _job(args):
+    cand, x, obs, recal = args
+    try:
+        return _ACTIVE.z(cand, x, obs, recal)
+    except (KeyError, ValueError):  # a parameter the model rejects: the candidate is reported
+        return None
+
+
 class Evaluator:
-    def __init__(self, text: str, path: str, step_deg: float | None = None):
+    def __init__(self, text: str, path: str, step_deg: float | None = None, workers: int = 1):
         self.text, self.path, self.step_deg = text, path, step_deg
+        self.workers = max(1, int(workers))
+        self._pool = None
         self.base: Model = compile_text(text, path)
         self._structural: dict[str, Model] = {}
         self._sdf = _SdfCache()
@@ -64,8 +82,8 @@ class Evaluator:
 
     def model(self, cand: Candidate | None, x=None, recal: dict | None = None) -> Model:
         m = self.structural(cand)
-        if cand is not None and cand.k:
-            m = cand.apply(m, np.asarray(x, float))
+        if cand is not None:
+            m = cand.apply(m, np.asarray([] if x is None else x, float))
         if recal:
             m = m.with_params(recal)
         return m
@@ -144,6 +162,36 @@ class Evaluator:
             except KeyError:
                 out[i] = np.nan
         return out
+
+    def z_batch(self, jobs: list[tuple]) -> list[np.ndarray]:
+        """z for many (cand, x, obs, recal) jobs, on forked workers when there are several.
+
+        Workers are forked after the first runs, so they inherit the compiled model and the
+        distance fields; what they simulate is not cached back (each job is new anyway).
+        """
+        if self.workers <= 1 or len(jobs) <= 1:
+            out = []
+            for j in jobs:
+                try:
+                    out.append(self.z(*j))
+                except (KeyError, ValueError):
+                    out.append(None)
+            return out
+        if self._pool is None:
+            import multiprocessing as mp
+
+            global _ACTIVE
+            _ACTIVE = self
+            self._pool = mp.get_context("fork").Pool(self.workers)
+        out = self._pool.map(_job, jobs, chunksize=1)
+        self.n_runs += sum(len(j[2].protocols()) for j in jobs)
+        return out
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
 
     def z(self, cand, x, obs: Observations, recal: dict | None = None, **kw) -> np.ndarray:
         """Normalised residuals; failed points get a large, finite penalty."""

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from anklelang.diagnose import markers, spec_edit
-from anklelang.model import DOF_NAMES, Load, Model
+from anklelang.model import DOF_NAMES, FiberSet, Ligament, Load, Model, Site
 
 FIBERS = 10  # fibers of an added restraint
 SITE_WIDTH = 6.0  # mm
@@ -97,15 +97,45 @@ class Restraint(Candidate):
                    f"  source \"anklec diagnose: {self.label}\"\n}}")
         return "\n\n".join(out)
 
-    def structural_text(self, text):
-        return spec_edit.append_blocks(text, self._blocks(self.params[0].screen, 0.0), self.label)
+    def _geometry(self, model: Model):
+        """Sites and fiber end points as the compiler would place them (cached per candidate)."""
+        if "_geo" not in self.struct:
+            from anklelang.geometry.meshes import load_mesh, transformed
+            from anklelang.geometry.sites import project_to_surface, spread_site
+
+            lig, sa, sb = self._names()
+            s = self.struct
+            sites, ends = [], []
+            for name, bone, p in ((sa, s["bone_a"], s["point_a"]), (sb, s["bone_b"], s["point_b"])):
+                b = model.bone(bone)
+                world = transformed(load_mesh(b.mesh_file), b.T)
+                c, _, normal = project_to_surface(world, (b.T @ np.append(p, 1.0))[:3])
+                d = b.T[:3, :3] @ np.asarray(s["along"], float)
+                d = d - np.dot(d, normal) * normal
+                d /= np.linalg.norm(d)
+                sites.append(Site(name=name, bone=bone, center=tuple(map(float, c)), width=SITE_WIDTH,
+                                  direction=tuple(map(float, d))))
+                ends.append(spread_site(world, c, SITE_WIDTH, d, FIBERS))
+            s["_geo"] = (sites, ends[0], ends[1])
+        return self.struct["_geo"]
 
     def apply(self, model, x):
-        lig = self._names()[0]
         k, toe = float(x[0]), float(x[1])
         if k <= 0:
-            return _without_ligament(model, lig)
-        return model.with_params({f"ligament.{lig}.stiffness": k, f"ligament.{lig}.toe": toe})
+            return model
+        lig, sa, sb = self._names()
+        sites, o, i = self._geometry(model)
+        rest = np.linalg.norm(i - o, axis=1)
+        fs = FiberSet(origin_bone=self.struct["bone_a"], insertion_bone=self.struct["bone_b"],
+                      origin=[tuple(map(float, v)) for v in o], insertion=[tuple(map(float, v)) for v in i],
+                      rest_length=[float(v) for v in rest], toe=toe, stiffness=k)
+        new = Ligament(name=lig, group="other", origin_site=sa, insertion_site=sb, n_fibers=FIBERS, toe=toe,
+                       stiffness=k, l0=float(rest.mean()), fibers=fs, source=f"anklec diagnose: {self.label}")
+        params = dict(model.parameters)
+        params.update({f"ligament.{lig}.toe": toe, f"ligament.{lig}.stiffness": k,
+                       f"ligament.{lig}.fibers": float(FIBERS)})
+        return model.model_copy(update={"ligaments": list(model.ligaments) + [new],
+                                        "sites": list(model.sites) + sites, "parameters": params})
 
     def spec_text(self, text, x):
         return spec_edit.append_blocks(text, self._blocks(float(x[0]), float(x[1])), self.label)
@@ -146,7 +176,8 @@ def restraint_candidates(model: Model, sites_per_pair: int = 2) -> list[Candidat
                 key=f"restraint:{a}-{b}:{i + 1}", family="restraint",
                 label=f"restraint {a}-{b} site {i + 1} ({what})", bones=[a, b],
                 params=[Param("stiffness", "N/mm per fiber", 0.0, 150.0, 0.0, 5.0, 5.0),
-                        Param("toe", "mm", 0.0, 4.0, 0.0, 0.0, 0.25, screened=False)],
+                        Param("toe", "mm", 0.0, round(min(4.0, 0.7 * site["gap"]), 2), 0.0, 0.0, 0.25,
+                              screened=False)],
                 explanation=(
                     f"A band of {FIBERS} tension-only fibers from {a} to {b} near where the two bones come "
                     f"closest ({site['gap']:.1f} mm apart at this site), standing for a {what}. The model "
@@ -160,18 +191,31 @@ def restraint_candidates(model: Model, sites_per_pair: int = 2) -> list[Candidat
 
 # ---- (2) boundary conditions ----------------------------------------------------------------
 class Boundary(Candidate):
-    """Discrete: no parameter; the DOF change is written into every protocol's phases."""
+    """Discrete: no parameter; the DOF change holds in every phase of every protocol."""
 
     def _lines(self):
         s = self.struct
         dofs = "" if s["dofs"] == list(DOF_NAMES) else " " + " ".join(s["dofs"])
         return [f"{s['state']} {s['bone']}{dofs}"]
 
-    def structural_text(self, text):
-        return spec_edit.append_to_phases(text, self._lines(), self.struct.get("protocols"))
+    def apply(self, model, x):
+        s = self.struct
+        state = "fixed" if s["state"] == "fix" else "free"
+        idx = [DOF_NAMES.index(d) for d in s["dofs"]]
+
+        def change(ph):
+            dofs = dict(ph.dofs)
+            cur = list(dofs.get(s["bone"], ("free",) * 6))
+            for i in idx:
+                if cur[i] != "prescribed":
+                    cur[i] = state
+            dofs[s["bone"]] = tuple(cur)
+            return ph.model_copy(update={"dofs": dofs})
+        return _map_phases(model, change)
 
     def spec_text(self, text, x):
-        return self.structural_text(text)
+        # at the END of each phase, so that it overrides what the phase itself says (as apply does)
+        return spec_edit.append_to_phases(text, self._lines(), self.struct.get("protocols"))
 
 
 def boundary_candidates(model: Model, protocols: list[str]) -> list[Candidate]:
@@ -249,12 +293,33 @@ class AddedLoad(Candidate):
             return model
         s = self.struct
         d = np.asarray(s["direction"], float)
-        load = Load(bone=s["bone"], force=f, direction=tuple(d / np.linalg.norm(d)),
-                    point=None if s.get("at_world") is None else tuple(s["at_world"]))
+        extra = f * d / np.linalg.norm(d)
+        bone = s["bone"]
+        if any(l.bone == bone for p in model.protocols for ph in p.phases for l in ph.loads):
+            # one load per bone in the language: add the force to the existing one (as the text does)
+            def summed(l):
+                if l.bone != bone:
+                    return l
+                total = l.force * np.asarray(l.direction, float) + extra
+                mag = float(np.linalg.norm(total))
+                return l.model_copy(update={"force": mag, "direction": tuple(float(v) for v in total / mag)})
+            return _map_loads(model, summed)
+        load = Load(bone=bone, force=f, direction=tuple(extra / f), point=None)
         return _map_phases(model, lambda ph: ph.model_copy(update={"loads": list(ph.loads) + [load]}))
 
     def spec_text(self, text, x):
-        return spec_edit.insert_in_first_phase(text, [self._load(float(x[0]))])
+        s = self.struct
+        f = float(x[0])
+        if s.get("at") is not None:
+            p = s["at"]
+            note = (f"+ {f:.1f} N {self.label} applied at ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}) mm (mesh); the sum "
+                    f"is exact while the {s['bone']}'s rotations are prescribed or fixed")
+        else:
+            note = f"+ {f:.1f} N {self.label}"
+        new, n = spec_edit.add_force_to_loads(text, s["bone"], f, s["direction"], "", note)
+        if n:
+            return new
+        return spec_edit.insert_in_first_phase(text, [self._load(f)])
 
 
 def _map_phases(model: Model, fn) -> Model:
@@ -356,9 +421,6 @@ def cartilage_candidates(model: Model) -> list[Candidate]:
 
 # ---- (7) misregistered marker frame ------------------------------------------------------------------
 class MarkerOffset(Candidate):
-    def __post_init__(self):
-        self.changes_physics = False
-
     def observed(self, bone):
         return bone == self.struct["bone"]
 
@@ -381,7 +443,7 @@ def marker_candidates(bones: list[str], dataset: str | None) -> list[Candidate]:
         params += [Param(f"trans_{a}", "mm", -15.0, 15.0, 0.0, 0.0, 2.0) for a in "xyz"]
         out.append(MarkerOffset(
             key=f"marker:{b}", family="marker", label=f"misregistered {b} marker frame", bones=[b],
-            params=params, struct={"bone": b, "dataset": dataset},
+            params=params, struct={"bone": b, "dataset": dataset}, changes_physics=False,
             explanation=(f"The {b}'s anatomical frame is registered to its marker cube once; a registration "
                          "error (a constant rotation of the axes and an offset of the origin) mixes yaw into "
                          "pitch and roll and adds a lever-arm term to the displacements. The physics is "
@@ -409,8 +471,6 @@ def rate_status(model: Model, protocols: list[str]) -> tuple[bool, str]:
 
 class RateStiffening(Candidate):
     """Fiber stiffness scaled by (1 + c ln(rate / slowest rate)) per protocol (quasi-linear viscoelasticity)."""
-
-    expressible = False
 
     def apply_for(self, model: Model, protocol: str, x) -> Model:
         rate = self.struct["rates"][protocol]
@@ -443,6 +503,7 @@ def rate_candidates(model: Model, protocols: list[str]) -> list[Candidate]:
     return [RateStiffening(
         key="rate:stiffening", family="rate", label="rate-dependent ligament stiffness", bones=[],
         params=[Param("c", "1", -0.5, 2.0, 0.0, 0.1, 0.1)], struct={"rates": rates, "ref": ref},
+        expressible=False,
         explanation=("Ligaments are viscoelastic: loaded faster they are stiffer. With recordings at several "
                      "rates, a stiffness factor that grows with the logarithm of the rate tests it."))]
 

@@ -33,6 +33,7 @@ class Options:
     n_refit: int = 4
     sites_per_pair: int = 2
     families: list[str] | None = None  # restrict the library (None: all)
+    workers: int = 2  # forked processes for independent runs (this machine has 2 cores)
 
 
 @dataclass
@@ -108,7 +109,14 @@ def run_diagnosis(spec_path: str, data_path: str, out_dir: str, opts: Options | 
     fit, hold = obs.split(holdout)
 
     text = spec_edit.flatten(spec_path, os.path.dirname(spec_path))
-    ev = Evaluator(text, spec_path, step_deg=opts.step_deg)
+    ev = Evaluator(text, spec_path, step_deg=opts.step_deg, workers=opts.workers)
+    try:
+        return _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold, holdout, dataset, t0)
+    finally:
+        ev.close()
+
+
+def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold, holdout, dataset, t0):
     bones = list(dict.fromkeys(obs.bone.tolist()))
     cands = mechanisms.library(ev.base, obs.protocols(), [b for b in bones if b != ev.base.ground],
                                dataset, opts.sites_per_pair)

@@ -88,10 +88,15 @@ class Ranking:
 
 def recalibration(ev, obs: Observations, z0: np.ndarray) -> Recalibration:
     """Jacobian of z with respect to the existing model's recalibration parameters (toe regions)."""
-    paths, x0, lo, hi, cols = [], [], [], [], []
+    steps = []
     for path, value, lower, upper in ev.recal_parameters():
-        h = TOE_STEP if value + TOE_STEP <= upper else -TOE_STEP
-        z1 = ev.z(None, None, obs, recal={path: value + h})
+        up, down = upper - value, value - lower
+        h = min(TOE_STEP, up) if up >= down else -min(TOE_STEP, down)
+        if abs(h) >= 1e-3:  # else no room to recalibrate within the bounds
+            steps.append((path, value, lower, upper, h))
+    zs = ev.z_batch([(None, None, obs, {path: value + h}) for path, value, _, _, h in steps])
+    paths, x0, lo, hi, cols = [], [], [], [], []
+    for (path, value, lower, upper, h), z1 in zip(steps, zs):
         col = (z1 - z0) / h
         if not np.any(np.abs(col) > 1e-6):
             continue  # this toe region does not touch the recorded responses
@@ -112,27 +117,34 @@ def _lin(z: np.ndarray, J: np.ndarray, lb, ub) -> tuple[np.ndarray, float]:
     return sol.x, float(r @ r)
 
 
-def screen(ev: Evaluator, cand: Candidate, obs: Observations, z0: np.ndarray, rc: Recalibration
-           ) -> Screen:
+def _screen_points(cand: Candidate) -> tuple[list[int], list[np.ndarray]]:
+    """Parameter vectors whose runs give the candidate's signature (one per screened parameter)."""
+    if cand.k == 0:
+        return [], [np.zeros(0)]
+    off = cand.x_off()
+    idx = [j for j, p in enumerate(cand.params) if p.screened]
+    pts = []
+    for j in idx:
+        p = cand.params[j]
+        x = off.copy()
+        x[j] = p.screen if p.screen != p.off else p.off + p.step
+        pts.append(x)
+    return idx, pts
+
+
+def _screen_from(cand: Candidate, idx, pts, zs, z0: np.ndarray, rc: Recalibration) -> Screen:
     n = len(z0)
     chi0 = float(z0 @ z0)
     _, chi_r = _lin(z0, rc.J, rc.lower - rc.x0, rc.upper - rc.x0)
     if cand.k == 0:
-        z1 = ev.z(cand, None, obs)
+        z1 = zs[0]
         chi_m = float(z1 @ z1)
         _, chi_mr = _lin(z1, rc.J, rc.lower - rc.x0, rc.upper - rc.x0)
         x_lin, k_eff = np.zeros(0), 1
     else:
         off = cand.x_off()
         lo, hi = cand.bounds()
-        idx = [j for j, p in enumerate(cand.params) if p.screened]
-        cols = []
-        for j in idx:
-            p = cand.params[j]
-            x = off.copy()
-            x[j] = p.screen if p.screen != p.off else p.off + p.step
-            cols.append((ev.z(cand, x, obs) - z0) / (x[j] - off[j]))
-        Jm = np.column_stack(cols)
+        Jm = np.column_stack([(z - z0) / (x[j] - off[j]) for j, x, z in zip(idx, pts, zs)])
         d, chi_m = _lin(z0, Jm, lo[idx] - off[idx], hi[idx] - off[idx])
         J = np.hstack([rc.J, Jm])
         lb = np.r_[rc.lower - rc.x0, lo[idx] - off[idx]]
@@ -147,8 +159,71 @@ def screen(ev: Evaluator, cand: Candidate, obs: Observations, z0: np.ndarray, rc
     return Screen(cand, chi_m, chi_mr, explained, beyond, score, x_lin)
 
 
-def refit(ev: Evaluator, sc: Screen, obs: Observations, rc: Recalibration, hold: Observations | None,
-          chi2_recal: float, z_hold_ref: np.ndarray | None, max_nfev: int = 40) -> Fit:
+def screen_all(ev, cands: list[Candidate], obs: Observations, z0: np.ndarray, rc: Recalibration
+               ) -> list[Screen]:
+    plan = [(c, *_screen_points(c)) for c in cands]
+    jobs = [(c, (x if c.k else None), obs, None) for c, _idx, pts in plan for x in pts]
+    zs = ev.z_batch(jobs)
+    out, at = [], 0
+    for c, idx, pts in plan:
+        mine = zs[at:at + len(pts)]
+        at += len(pts)
+        if any(z is None for z in mine):
+            out.append(Screen(c, np.inf, np.inf, 0.0, 0.0, -np.inf, np.zeros(c.k),
+                              note="not evaluated: the candidate could not be simulated"))
+        else:
+            out.append(_screen_from(c, idx, pts, mine, z0, rc))
+    return out
+
+
+def screen(ev, cand: Candidate, obs: Observations, z0: np.ndarray, rc: Recalibration) -> Screen:
+    return screen_all(ev, [cand], obs, z0, rc)[0]
+
+
+REFIT_ITERATIONS = 10  # Jacobian evaluations per refit (each costs k runs per protocol, in parallel)
+REFIT_STEP = 0.01  # finite-difference step as a fraction of each parameter's range
+
+
+def _least_squares(ev, cand: Candidate, obs: Observations, x0: np.ndarray, count: list[int]) -> np.ndarray:
+    """Bounded nonlinear least squares with a forward-difference Jacobian evaluated as one batch."""
+    lo, hi = cand.bounds()
+    span = hi - lo
+    cache: dict[bytes, np.ndarray] = {}
+
+    def fun(x):
+        key = np.asarray(x, float).tobytes()
+        if key not in cache:
+            count[0] += 1
+            cache[key] = ev.z(cand, x, obs)
+        return cache[key]
+
+    def jac(x):
+        x = np.asarray(x, float)
+        f0 = fun(x)
+        pts, hs = [], []
+        for j in range(len(x)):
+            h = REFIT_STEP * span[j]
+            if x[j] + h > hi[j]:
+                h = -h
+            xp = x.copy()
+            xp[j] += h
+            pts.append(xp)
+            hs.append(h)
+        count[0] += len(pts)
+        zs = ev.z_batch([(cand, p, obs, None) for p in pts])
+        return np.column_stack([(z - f0) / h for z, h in zip(zs, hs)])
+
+    x0 = np.minimum(np.maximum(x0, lo + 1e-6 * span), hi - 1e-6 * span)
+    sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale=span / 10.0,
+                        max_nfev=REFIT_ITERATIONS, ftol=1e-3, xtol=1e-3, gtol=1e-6)
+    # the best point seen (trf may end on a rejected step)
+    best = min(cache.items(), key=lambda kv: float(kv[1] @ kv[1]))
+    xb = np.frombuffer(best[0], float)
+    return sol.x if float(fun(sol.x) @ fun(sol.x)) <= float(best[1] @ best[1]) else xb.copy()
+
+
+def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observations | None,
+          chi2_recal: float, z_hold_ref: np.ndarray | None) -> Fit:
     cand = sc.cand
     count = [0]
     if cand.k == 0:
@@ -161,17 +236,7 @@ def refit(ev: Evaluator, sc: Screen, obs: Observations, rc: Recalibration, hold:
         for j, p in enumerate(cand.params):
             if not p.screened and x0[j] == p.off and p.screen != p.off:
                 x0[j] = p.screen
-        span = hi - lo
-
-        def fun(x):
-            count[0] += 1
-            return ev.z(cand, x, obs)
-
-        # start inside the box (trf needs it) and let the scale follow the parameter ranges
-        x0 = np.minimum(np.maximum(x0, lo + 1e-6 * span), hi - 1e-6 * span)
-        sol = least_squares(fun, x0, bounds=(lo, hi), x_scale=span / 10.0, diff_step=1e-3,
-                            max_nfev=max_nfev, ftol=1e-4, xtol=1e-4, gtol=1e-6)
-        x = sol.x
+        x = _least_squares(ev, cand, obs, x0, count)
         z = ev.z(cand, x, obs)
     chi_fit = float(z @ z)
     # give the mechanism the same recalibration chance as the model without it (verified)
@@ -206,19 +271,9 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
     z_hold_ref = z_hold_base
     if has_hold and rms(z_hold_recal) < rms(z_hold_base):
         z_hold_ref = z_hold_recal
-    screens = []
-    for i, c in enumerate(cands):
-        try:
-            screens.append(screen(ev, c, fit_obs, z0, rc))
-        except Exception as exc:  # a candidate whose spec text does not compile/run is reported, not fatal
-            from anklelang.errors import SpecError
-
-            if not isinstance(exc, (SpecError, KeyError, ValueError)):
-                raise
-            screens.append(Screen(c, np.inf, np.inf, 0.0, 0.0, -np.inf, np.zeros(c.k),
-                                  note=f"not evaluated: {str(exc).splitlines()[0]}"))
-        if progress:
-            progress("screen", i + 1, len(cands))
+    screens = screen_all(ev, cands, fit_obs, z0, rc)
+    if progress:
+        progress("screen", len(cands), len(cands))
     screens.sort(key=lambda s: -s.score)
     fits = []
     top = [s for s in screens if np.isfinite(s.score)][:n_refit]

@@ -20,6 +20,15 @@ def _f(v, nd=3):
     return round(v, nd) if np.isfinite(v) else None
 
 
+def _plain(o):
+    """numpy scalars and arrays as JSON values."""
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
 def _rms_block(d: Diagnosis) -> dict:
     obs = d.obs
     fit_mask = np.isin(obs.case, d.fit_cases)
@@ -135,7 +144,7 @@ def write(d: Diagnosis, out_dir: str | os.PathLike) -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     js = diagnosis_dict(d)
-    (out / "diagnosis.json").write_text(json.dumps(js, indent=1))
+    (out / "diagnosis.json").write_text(json.dumps(js, indent=1, default=_plain))
     (out / "diagnosed.ankle").write_text(d.diagnosed_text)
     heatmap(d.obs, d.obs.normalised(d.pred_before), out / "residuals_before.png",
             "Normalised residual, as specified")

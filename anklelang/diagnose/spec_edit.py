@@ -119,9 +119,32 @@ def append_to_phases(text: str, lines: list[str], protocols: list[str] | None = 
         if protocols is not None and proto.name not in protocols:
             continue
         for ph in (b for b in proto.blocks() if b.kind == "phase"):
-            pos = _after_brace(text, starts, ph)
-            edits.append((pos, pos, _statements(lines, "    ")))
+            pos = _closing_brace(text, _after_brace(text, starts, ph))
+            edits.append((pos, pos, _statements(lines, "    ") + "  "))
     return _apply(text, edits)
+
+
+def _closing_brace(text: str, pos: int) -> int:
+    """Index of the '}' that closes the block whose '{' is just before `pos`."""
+    depth, i, n = 1, pos, len(text)
+    while i < n:
+        ch = text[i]
+        if ch == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        if ch == '"':
+            i += 1
+            while i < n and text[i] != '"':
+                i += 2 if text[i] == "\\" else 1
+        elif ch == "{":
+            depth += 1
+        elif ch == "}":
+            depth -= 1
+            if depth == 0:
+                return i
+        i += 1
+    raise ValueError("unbalanced braces in spec text")
 
 
 def scale_load_forces(text: str, bone: str, factor: float, protocols: list[str] | None = None,
@@ -187,3 +210,47 @@ def names_in(text: str, kind: str, path: str = "<spec>") -> list[str]:
 
 def safe_name(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_]", "_", text)
+
+
+def _vector_of(group: A.Group) -> list[float] | None:
+    vals = []
+    for seq in group.elements:
+        nums = [t for t in seq if isinstance(t, A.Number)]
+        if len(nums) != 1:
+            return None
+        vals.append(nums[0].value)
+    return vals if len(vals) == 3 else None
+
+
+def add_force_to_loads(text: str, bone: str, force: float, direction, at_text: str, note: str,
+                       path: str = "<spec>") -> tuple[str, int]:
+    """Add a force to every existing `load BONE F N direction (d)` statement (vector sum).
+
+    The language keeps one load per bone (a later one replaces it), so an extra force on a bone
+    that already carries one is written as their sum.  Returns (text, statements changed).
+    """
+    import numpy as np
+
+    spec = parse_text(text, path)
+    starts = _offsets(text)
+    edits = []
+    extra = force * np.asarray(direction, float) / np.linalg.norm(direction)
+    for ph in _blocks(spec.items, "phase"):
+        for a in ph.attrs():
+            if a.key != "load" or len(a.terms) < 4 or not (isinstance(a.terms[0], A.Word) and a.terms[0].text == bone):
+                continue
+            num = a.terms[1]
+            group = next((t for t in a.terms if isinstance(t, A.Group)), None)
+            vec = _vector_of(group) if group is not None else None
+            if not isinstance(num, A.Number) or vec is None:
+                continue
+            d0 = np.asarray(vec, float) / np.linalg.norm(vec)
+            total = num.value * d0 + extra
+            mag = float(np.linalg.norm(total))
+            d = total / mag
+            s = _at(starts, a.span.line, a.span.col)
+            e = _at(starts, a.terms[-1].span.end_line, a.terms[-1].span.end_col)
+            new = (f"load {bone} {mag:.2f} N direction ({d[0]:.4f}, {d[1]:.4f}, {d[2]:.4f}){at_text}"
+                   f"   # {note}; was {num.value:g} N along ({', '.join(f'{v:g}' for v in vec)})")
+            edits.append((s, e, new))
+    return _apply(text, edits), len(edits)

@@ -82,8 +82,8 @@ def evidence(chi2_recal: float, chi2_mech: float, n: int, k: int, k_recal: int,
     return Evidence(n=n, k=k, k_recal=k_recal, chi2_recal=chi2_recal, chi2_mech=chi2_mech,
                     delta_chi2=d, lr_threshold=thr, delta_bic=float(dbic), delta_aicc=float(daicc),
                     heldout_rms_before=heldout_before, heldout_rms_after=heldout_after,
-                    heldout_gain=gain, passes_lr=d > thr, passes_bic=dbic > DELTA_BIC_MIN,
-                    passes_heldout=_heldout_ok(heldout_before, heldout_after, gain))
+                    heldout_gain=gain, passes_lr=bool(d > thr), passes_bic=bool(dbic > DELTA_BIC_MIN),
+                    passes_heldout=bool(_heldout_ok(heldout_before, heldout_after, gain)))
 
 
 def _heldout_ok(before, after, gain) -> bool:
