@@ -314,37 +314,40 @@ def test_cartilage_solids_have_positive_volume_close_to_area_times_thickness(mod
         assert not set(mine[["n3", "n4", "n7"]].to_numpy().ravel()) & extra[bone_pid]
 
 
-def _break(text: str, how: str) -> str:
+def _break(text: str, how: str) -> tuple[str, int]:
+    """The deck text with one fault, and the 1-based line the fault is on."""
     lines = text.splitlines()
     if how == "missing curve":
         start = next(i for i, l in enumerate(lines) if l.startswith("*DEFINE_CURVE_TITLE")
                      and "fiber force" in lines[i + 1])
         end = next(i for i in range(start + 1, len(lines)) if lines[i].startswith("*"))
         del lines[start:end]
+        i = next(i for i, l in enumerate(lines) if l.startswith("*MAT_SPRING_NONLINEAR_ELASTIC"))
     elif how == "dangling node":
-        i = next(i for i, l in enumerate(lines) if l.startswith("*ELEMENT_DISCRETE")) + 2
+        i = next(i for i, l in enumerate(lines) if l.startswith("*ELEMENT_DISCRETE")) + 3
         lines[i] = lines[i][:16] + "99999999" + lines[i][24:]
     elif how == "duplicate id":
         i = next(i for i, l in enumerate(lines) if l.startswith("*NODE")) + 2
         lines.insert(i + 1, lines[i])
+        i += 1
+    elif how == "inverted wedge":
+        i = next(i for i, l in enumerate(lines) if l.startswith("*ELEMENT_SOLID")) + 4
+        f = [lines[i][k:k + 8] for k in range(0, 80, 8)]
+        f[2], f[3], f[4], f[5] = f[3], f[2], f[5], f[4]  # N1<->N2, N3<->N4 mirrors the wedge
+        lines[i] = "".join(f)
     elif how == "malformed field":
-        i = next(i for i, l in enumerate(lines) if l.startswith("*CONTROL_TERMINATION")) + 2
-        lines[i] = "      x.y5" + lines[i][10:]
+        i = next(i for i, l in enumerate(lines) if l.startswith("*CONTROL_TERMINATION"))
+        lines[i + 2] = "      x.y5" + lines[i + 2][10:]
     elif how == "unknown keyword":
         i = next(i for i, l in enumerate(lines) if l.startswith("*CONTROL_ENERGY"))
         lines[i:i] = ["*CONTROL_WARP_DRIVE", "         1"]
     elif how == "spring on a shell part":
-        i = next(i for i, l in enumerate(lines) if l.startswith("*MAT_SPRING_NONLINEAR_ELASTIC")) + 2
-        lines[i] = "         1" + lines[i][10:]  # now defines material 1 again (the tibia's)
-    elif how == "inverted wedge":
-        i = next(i for i, l in enumerate(lines) if l.startswith("*ELEMENT_SOLID")) + 2
-        f = [lines[i][k:k + 8] for k in range(0, 80, 8)]
-        f[2], f[3], f[4], f[5] = f[3], f[2], f[5], f[4]  # N1<->N2, N3<->N4 mirrors the wedge
-        lines[i] = "".join(f)
+        i = next(i for i, l in enumerate(lines) if l.startswith("*MAT_SPRING_NONLINEAR_ELASTIC"))
+        lines[i + 2] = "         1" + lines[i + 2][10:]  # now defines material 1 again (the tibia's)
     elif how == "tab":
         i = next(i for i, l in enumerate(lines) if l.startswith("*CONTROL_TERMINATION")) + 2
         lines[i] = "\t" + lines[i].lstrip()
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n", i + 1
 
 
 @pytest.mark.parametrize("how, keyword, words", [
@@ -357,17 +360,14 @@ def _break(text: str, how: str) -> str:
     ("unknown keyword", "*CONTROL_WARP_DRIVE", "not understood"),
     ("spring on a shell part", "*MAT_SPRING_NONLINEAR_ELASTIC", "duplicate material ID 1"),
 ])
-def test_broken_decks_fail_the_checker(small_deck, tmp_path, how, keyword, words):
+def test_broken_decks_fail_the_checker_at_the_right_line(small_deck, tmp_path, how, keyword, words):
     bad = tmp_path / "bad.k"
-    bad.write_text(_break(small_deck.read_text(), how))
+    text, line = _break(small_deck.read_text(), how)
+    bad.write_text(text)
     problems = check_deck(bad)
-    assert problems, how
     hits = [p for p in problems if p.keyword.startswith(keyword) and words in p.message]
     assert hits, [p.render() for p in problems]
-    lines = bad.read_text().splitlines()
-    kw_line = hits[0].line
-    assert lines[kw_line - 1].startswith("*") or how == "tab"
-    assert kw_line > 1
+    assert hits[0].line == line, (hits[0].render(), text.splitlines()[line - 1])
 
 
 def test_check_deck_cli_exit_codes(small_deck, tmp_path, capsys):
@@ -375,7 +375,7 @@ def test_check_deck_cli_exit_codes(small_deck, tmp_path, capsys):
 
     assert main(["check-deck", str(small_deck)]) == 0  # the fixture's deck is clean
     bad = tmp_path / "bad.k"
-    bad.write_text(_break(small_deck.read_text(), "dangling node"))
+    bad.write_text(_break(small_deck.read_text(), "dangling node")[0])
     assert main(["check-deck", str(bad)]) == 1
     err = capsys.readouterr().err
     assert "*ELEMENT_DISCRETE" in err and f"{bad}:" in err

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import warnings
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +41,14 @@ class Problem:
 class Block:
     keyword: str  # as written, e.g. *CONTACT_AUTOMATIC_SURFACE_TO_SURFACE_ID
     line: int  # 1-based line of the keyword
+    data_lines: list[int] = field(default_factory=list)  # 1-based lines of its cards (no comments)
+
+    def row_line(self, row: int, n_rows: int) -> int:
+        """Line of table row `row` (one or more cards per row), else the keyword line."""
+        if n_rows and len(self.data_lines) % n_rows == 0:
+            per_row = len(self.data_lines) // n_rows
+            return self.data_lines[row * per_row]
+        return self.line
 
     @property
     def base(self) -> str:
@@ -54,15 +62,20 @@ class Block:
 
 def parse_blocks(text: str) -> list[Block]:
     """Keyword blocks with their line numbers, in file order (*KEYWORD/*TITLE/*END excluded)."""
-    out = []
+    out: list[Block] = []
+    current = None
     for i, line in enumerate(text.splitlines(), start=1):
         if line.startswith("*"):
             name = line.strip().upper()
+            current = None
             if name.split()[0] in ("*KEYWORD", "*TITLE", "*END"):
                 if name.startswith("*END"):
                     break
                 continue
-            out.append(Block(name, i))
+            current = Block(name, i)
+            out.append(current)
+        elif current is not None and not line.startswith("$"):
+            current.data_lines.append(i)
     return out
 
 
@@ -207,23 +220,24 @@ class ReferenceChecker:
         return self.problems
 
     # -- pass 1: definitions ----------------------------------------------
-    def _define(self, space: str, ident, block: Block) -> bool:
+    def _define(self, space: str, ident, block: Block, line: int | None = None) -> bool:
         ident = int(ident)
         if ident <= 0:
-            self._bad(block, f"{space} ID {ident} must be positive")
+            self._bad(block, f"{space} ID {ident} must be positive", line)
             return False
         if ident in self.ids[space]:
-            self._bad(block, f"duplicate {space} ID {ident} (first defined at line {self.ids[space][ident]})")
+            self._bad(block, f"duplicate {space} ID {ident} (first defined at line {self.ids[space][ident]})",
+                      line)
             return False
-        self.ids[space][ident] = block.line
+        self.ids[space][ident] = line or block.line
         return True
 
     def _collect(self, block: Block, kw) -> None:
         base = block.base
         if base == "*NODE":
             df = kw.nodes
-            for nid, x, y, z in zip(df["nid"], df["x"], df["y"], df["z"]):
-                if self._define("node", nid, block):
+            for row, (nid, x, y, z) in enumerate(zip(df["nid"], df["x"], df["y"], df["z"])):
+                if self._define("node", nid, block, block.row_line(row, len(df))):
                     self.nodes[int(nid)] = np.array([x, y, z], float)
         elif base in ("*PART", "*PART_INERTIA"):
             rows = (zip(kw.parts["pid"], kw.parts["secid"], kw.parts["mid"]) if base == "*PART"
@@ -257,8 +271,9 @@ class ReferenceChecker:
                 self.sets[kind][int(kw.sid)] = block
         elif base.startswith("*ELEMENT_"):
             space = "element " + base[len("*ELEMENT_"):].lower()
-            for eid in kw.elements["eid"]:
-                self._define(space, eid, block)
+            eids = kw.elements["eid"]
+            for row, eid in enumerate(eids):
+                self._define(space, eid, block, block.row_line(row, len(eids)))
         elif base.startswith("*CONTACT_") and kw.is_option_active("ID"):
             self._define("contact", kw.cid, block)
         elif base == "*BOUNDARY_PRESCRIBED_MOTION_RIGID" and kw.is_option_active("ID"):
@@ -338,17 +353,23 @@ class ReferenceChecker:
         nodes = df[cols].fillna(0).to_numpy(dtype=np.int64)
         known = np.fromiter(self.nodes.keys(), dtype=np.int64, count=len(self.nodes))
         missing = ~np.isin(nodes, known) & (nodes != 0)
+        row_of = {int(eid): row for row, eid in enumerate(eids)}
+
+        def line(eid) -> int:
+            return block.row_line(row_of[int(eid)], len(eids))
+
         for e in np.flatnonzero(missing.any(axis=1))[:MAX_REPORTED]:
-            self._bad(block, f"element {eids[e]}: node(s) {nodes[e][missing[e]][:3].tolist()} are not defined")
+            self._bad(block, f"element {eids[e]}: node(s) {nodes[e][missing[e]][:3].tolist()} are not defined",
+                      line(eids[e]))
         ok = ~missing.any(axis=1)
         if kind == "SOLID" and ok.any():
             xyz = np.array([[self.nodes[int(n)] for n in row] for row in nodes[ok]])
             vols = hexa_volumes(xyz)
             for e, vol in list(zip(eids[ok][vols <= 0], vols[vols <= 0]))[:MAX_REPORTED]:
-                self._bad(block, f"element {e}: volume {vol:.3g} mm^3 is not positive")
+                self._bad(block, f"element {e}: volume {vol:.3g} mm^3 is not positive", line(e))
         elif kind == "DISCRETE":
             for e in np.flatnonzero(nodes[:, 0] == nodes[:, 1])[:MAX_REPORTED]:
-                self._bad(block, f"element {eids[e]}: both ends on node {nodes[e, 0]}")
+                self._bad(block, f"element {eids[e]}: both ends on node {nodes[e, 0]}", line(eids[e]))
 
     def _curve(self, block, lcid, what) -> bool:
         if _int(lcid) not in self.curves:
@@ -378,8 +399,8 @@ class ReferenceChecker:
         if missing:
             self._bad(block, f"{what}: node(s) {missing[:3]} are not defined")
 
-    def _bad(self, block: Block, message: str):
-        self.problems.append(Problem(block.keyword, block.line, message))
+    def _bad(self, block: Block, message: str, line: int | None = None):
+        self.problems.append(Problem(block.keyword, line or block.line, message))
 
 
 def _int(value) -> int:
