@@ -175,6 +175,24 @@ def test_dask_local_cluster_equals_local_run(tmp_path):
         assert (tmp_path / "local" / name).read_text() == (tmp_path / "dask" / name).read_text(), name
 
 
+@pytest.mark.slow
+def test_dask_worker_death_fails_only_that_sample():
+    dask = pytest.importorskip("dask")
+    distributed = pytest.importorskip("distributed")
+    ref = EvaluatorRef(LINEAR, {"coefficients": COEF, "crash_above": {"ligament.L0.toe": 4.0}})
+    params = [{"ligament.L0.toe": x, "ligament.L1.toe": 1.0, "ligament.L2.toe": 0.0, "ligament.L0.fibers": 3}
+              for x in (1.0, 4.5, 2.0, 3.0)]
+    # a task on a dying worker counts a failure even if innocent: allow it one retry
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1, "distributed.scheduler.worker-saturation": 1.0}):
+        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                      dashboard_address=None, silence_logs=50) as cluster:
+            with Runner(ref, scheduler=cluster.scheduler_address) as runner:
+                recs = runner.map(params)
+    assert [r.status for r in recs] == ["ok", "failed", "ok", "ok"]
+    assert "KilledWorker" in recs[1].reason
+    assert recs[3].responses["talus.yaw"] == pytest.approx(-3.0 * 3.0 + 1.2)
+
+
 # -- optimization ----------------------------------------------------------------------------
 def test_outer_loop_rule():
     spans = np.array([10.0, 10.0, 2.0])

@@ -73,7 +73,6 @@ class Runner:
         self.description = description
         self._pool: ProcessPoolExecutor | None = None
         self._client = None
-        self._scattered: dict = {}
 
     # -- lifecycle -------------------------------------------------------------------------
     def __enter__(self) -> "Runner":
@@ -163,8 +162,11 @@ class Runner:
 
         if self._client is None:
             self._client = Client(self.scheduler, timeout="30s")
-            self._scattered = {k: self._client.scatter(r, broadcast=True, hash=False)
-                               for k, r in self.refs.items()}
+            # every worker (also one restarted after a crash) gets the evaluators from a plugin,
+            # so a task carries only its parameters and survives the loss of any worker
+            from anklelang.studies.dask_plugin import InstallEvaluators
+
+            self._client.register_plugin(InstallEvaluators(self.refs))
         client = self._client
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
         in_flight_max = max(4, 4 * n_workers)
@@ -172,7 +174,7 @@ class Runner:
         by_future = {}
 
         def submit(t: Task):
-            fut = client.submit(evaluate_task, self._scattered[t.ref_key], t, pure=False)
+            fut = client.submit(_pool_run, t, pure=False)
             by_future[fut.key] = t
             return fut
 
