@@ -180,5 +180,11 @@ def run(args) -> int:
 
         paths = write_figures(out, results, baseline)
         console.print(f"{len(paths)} figure(s) in {out}")
+    try:  # report.html (engineer H): a convenience, so a failure here never hides the results above
+        from anklelang.run_report import write_run_report
+
+        write_run_report(out, model, results, baseline, baseline_model)
+    except Exception as exc:  # noqa: BLE001
+        console.print(f"[yellow]warning:[/] report.html not written: {exc}")
     print(f"results written to {out}", file=sys.stdout)
     return 0

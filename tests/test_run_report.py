@@ -1,0 +1,151 @@
+"""report.html of `anklec run`: model summary, per-protocol tables, convergence, figures, links."""
+from __future__ import annotations
+
+import csv
+import html
+import re
+
+import pytest
+
+TINY_SPEC = """
+model tiny {
+  title "a cylinder (ground) and a block joined by two ligaments"
+  units mm N s deg
+  side right
+}
+bone tibia { mesh "upper.stl"; frame tibia; ground }
+bone talus { mesh "lower.stl"; frame centroid }
+site s1 { bone tibia; at (8, 8, 21) mm; width 4 mm; along (1, 0, 0) }
+site s2 { bone talus; at (8, 8, 18) mm; width 4 mm; along (1, 0, 0) }
+site s3 { bone tibia; at (-8, -8, 21) mm; width 4 mm; along (1, 0, 0) }
+site s4 { bone talus; at (-8, -8, 18) mm; width 4 mm; along (1, 0, 0) }
+ligament A { group other; origin s1; insertion s2; fibers 4; toe 0.5 mm; stiffness 20 N/mm }
+ligament B { group other; origin s3; insertion s4; fibers 3; toe 0.7 mm; stiffness 20 N/mm }
+contact block { between talus, tibia }
+protocol pull {
+  phase preload {
+    fix tibia
+    free talus tx ty tz
+    fix talus rx ry rz
+    load talus 20 N direction (0, 0, 1)
+    duration 1 s
+    steps 4
+  }
+}
+protocol push {
+  phase preload {
+    fix tibia
+    free talus tz
+    fix talus tx ty rx ry rz
+    load talus 20 N direction (0, 0, -1)
+    duration 1 s
+    steps 2
+  }
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny_spec(tmp_path_factory):
+    import trimesh
+
+    d = tmp_path_factory.mktemp("tiny")
+    upper = trimesh.creation.cylinder(radius=12, height=60, sections=32)
+    upper.apply_translation((0, 0, 50))
+    upper.export(d / "upper.stl")
+    lower = trimesh.creation.box(extents=(20, 20, 20))
+    lower.apply_translation((0, 0, 8))
+    lower.export(d / "lower.stl")
+    spec = d / "tiny.ankle"
+    spec.write_text(TINY_SPEC)
+    return spec
+
+
+def _rows(page: str, first_cell: str) -> list[list[str]]:
+    """Table rows of the page whose first cell is `first_cell` (cells as text)."""
+    out = []
+    for tr in re.findall(r"<tr>(.*?)</tr>", page, flags=re.S):
+        cells = [html.unescape(c).strip() for c in re.findall(r"<t[dh]>(.*?)</t[dh]>", tr, flags=re.S)]
+        if cells and cells[0] == first_cell:
+            out.append(cells)
+    return out
+
+
+@pytest.fixture(scope="module")
+def compared_run(tiny_spec, tmp_path_factory):
+    import os
+
+    from anklelang.cli import main
+
+    out = tmp_path_factory.mktemp("run") / "out"
+    old = os.environ.get("ANKLELANG_CACHE")
+    os.environ["ANKLELANG_CACHE"] = str(out.parent / "cache")
+    try:
+        assert main(["run", str(tiny_spec), "--compare", str(tiny_spec), "-o", str(out)]) == 0
+    finally:
+        if old is None:
+            os.environ.pop("ANKLELANG_CACHE", None)
+        else:
+            os.environ["ANKLELANG_CACHE"] = old
+    return out
+
+
+def test_report_summarises_the_model(compared_run):
+    page = (compared_run / "report.html").read_text()
+    a, = [r for r in _rows(page, "A") if len(r) == 7]  # the ligament table (not the force tables)
+    b, = [r for r in _rows(page, "B") if len(r) == 7]
+    # ligament, group, bones, fibers, toe, k, l0: fiber counts and toes as declared
+    assert a[1] == "other" and a[3] == "4" and a[4] == "0.50" and a[5] == "20.0"
+    assert b[3] == "3" and b[4] == "0.70"
+    l0 = float(a[6].split()[0])
+    assert 2.0 < l0 < 4.0  # sites 3 mm apart in z on the two surfaces
+    block = [r for r in _rows(page, "block") if len(r) == 5]
+    assert block and block[0][2] == "bony"
+
+
+def test_report_convergence_matches_loads_csv(compared_run):
+    page = (compared_run / "report.html").read_text()
+    with open(compared_run / "loads.csv") as fh:
+        loads = [r for r in csv.DictReader(fh)]
+    for proto in ("pull", "push"):
+        rows = [r for r in loads if r["protocol"] == proto]
+        its = [int(r["iterations"]) for r in rows]
+        conv = [r for r in _rows(page, "tiny") if r[1] == proto]
+        assert conv, f"no convergence row for {proto}"
+        row = conv[0]
+        assert row[2] == "yes" and int(row[3]) == len(rows) and int(row[4]) == sum(its)
+        assert int(row[6]) == max(its)
+        assert float(row[7]) == pytest.approx(max(float(r["residual"]) for r in rows), rel=0.02)
+    # the baseline's rows are labelled as such
+    assert [r for r in _rows(page, "tiny (baseline)") if r[1] == "push"]
+
+
+def test_report_has_protocol_tables_figures_and_links(compared_run):
+    page = (compared_run / "report.html").read_text()
+    assert "<h2>pull</h2>" in page and "<h2>push</h2>" in page and "tiny (baseline): push" in page
+    import json
+
+    talus = [r for r in _rows(page, "talus") if len(r) == 7]  # kinematics tables: bone + 6 values
+    assert len(talus) == 4  # pull, push, and both again for the baseline
+    dz = json.loads((compared_run / "summary.json").read_text())["protocols"]["pull"]["kinematics"]["talus"]["dz_mm"]
+    assert dz > 0.1 and float(talus[0][6]) == pytest.approx(dz, abs=0.006)  # pull lifts the talus
+    for name in ("kinematics.csv", "loads.csv", "summary.json", "baseline/ligaments.csv"):
+        assert f'href="{name}"' in page
+    figs = re.findall(r'<img src="([^"]+)"', page)
+    assert "fig24_ligament_forces.png" in figs
+    assert all((compared_run / f).is_file() for f in figs)
+
+
+def test_a_failing_report_does_not_hide_the_results(tiny_spec, tmp_path, monkeypatch, capsys):
+    import anklelang.run_report as rr
+    from anklelang.cli import main
+
+    def broken(*a, **k):
+        raise RuntimeError("template exploded")
+
+    monkeypatch.setenv("ANKLELANG_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(rr, "write_run_report", broken)
+    out = tmp_path / "o"
+    assert main(["run", str(tiny_spec), "-p", "push", "--no-figures", "-o", str(out)]) == 0
+    assert (out / "summary.json").is_file() and not (out / "report.html").exists()
+    assert "report.html not written: template exploded" in capsys.readouterr().err
