@@ -199,3 +199,147 @@ def test_rank_no_false_discovery_on_pure_noise():
         fit, hold = obs.split(["DF_ER"])
         rk = rank(FakeEvaluator(), _library(), fit, hold, n_refit=3)
         assert rk.chosen is None, f"seed {seed}: false discovery {rk.chosen.cand.key}"
+
+
+# ---- part 2: concealed effects on the refined model (static driver) ------------------------------
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REFINED = os.path.join(ROOT, "specs", "refined.ankle")
+STEP_DEG = 10.0  # coarse load steps: recordings at 10, 20, 30 deg lie on steps
+CONTACT_RES = 3.0  # mm: coarse contact sampling, used for the truth and the diagnosis alike
+CASES = {"ER30": ("ER30", [10, 20, 30]), "EV20_ER30": ("EV20_ER30", [10, 20, 30]),
+         "DF20_ER30": ("DF20_ER30", [10, 20, 30])}
+HOLDOUT = ["DF20_ER30"]
+CHANNELS = ([("talus", q) for q in ("yaw", "pitch", "roll", "dx", "dy", "dz")]
+            + [("fibula", "yaw"), ("fibula", "dz"), ("calcaneus", "dx"), ("calcaneus", "dy")])
+
+# Truth effects: each is the refined spec plus ONE construct the diagnosed spec lacks.  They are
+# written here only; the diagnosis sees refined.ankle and the recordings.
+TC_LIGAMENT = """
+site TRUTH_ITC_talus {
+  bone talus
+  at (-77.3, -74.6, 45.1) mm
+  width 6 mm
+  along (0, -0.88, -0.48)
+}
+site TRUTH_ITC_calc {
+  bone calcaneus
+  at (-77.3, -71.3, 39.2) mm
+  width 6 mm
+  along (0, -0.88, -0.48)
+}
+ligament TRUTH_ITC {
+  group other
+  origin TRUTH_ITC_talus
+  insertion TRUTH_ITC_calc
+  fibers 10
+  toe 0.5 mm
+  stiffness 40 N/mm
+}
+"""
+
+
+def _truth_text(kind: str) -> str:
+    flat = spec_edit.flatten(REFINED, os.path.dirname(REFINED))
+    if kind == "none":
+        return flat
+    if kind == "tc_ligament":
+        return spec_edit.append_blocks(flat, TC_LIGAMENT, "truth")
+    if kind == "potted_fibula":
+        return spec_edit.append_to_phases(flat, ["fix fibula"])
+    if kind == "achilles":
+        d = (math.sin(math.radians(25.0)) * 0.917, -math.sin(math.radians(25.0)) * 0.383,
+             -math.cos(math.radians(25.0)))
+        return spec_edit.add_force_to_loads(flat, "calcaneus", 200.0, d, "", "truth Achilles 200 N")[0]
+    if kind == "preload":
+        return spec_edit.scale_load_forces(flat, "calcaneus", 3.0)  # 408 N instead of 136.1 N
+    if kind == "marker":
+        return flat  # the physics is unchanged; the recording frame is not
+    raise ValueError(kind)
+
+
+MARKER = {"bone": "talus", "rotation": (6.0, -8.0, 0.0), "translation": (0.0, 0.0, 0.0)}
+
+
+def _diagnose(kind: str, tmp_path):
+    from anklelang.compiler import compile_text
+    from anklelang.diagnose.pipeline import Options, run_diagnosis
+    from anklelang.diagnose.report import write
+    from anklelang.diagnose.synthetic import recordings_from_model, write_csv
+
+    truth = compile_text(_truth_text(kind), REFINED)
+    rows = recordings_from_model(truth, CASES, CHANNELS, seed=11, step_deg=STEP_DEG,
+                                 marker=MARKER if kind == "marker" else None, contact_resolution=CONTACT_RES)
+    rec = write_csv(rows, tmp_path / "recordings.csv")
+    out = tmp_path / "out"
+    d = run_diagnosis(REFINED, str(rec), str(out),
+                      Options(holdout=HOLDOUT, step_deg=STEP_DEG, contact_resolution=CONTACT_RES,
+                              sites_per_pair=1, n_refit=3))
+    js = write(d, out)
+    (tmp_path / "summary.json").write_text(json.dumps({"kind": kind, **{k: js[k] for k in (
+        "verdict", "mechanism", "bones", "parameters", "rms")}}, indent=1))
+    return js, out
+
+
+def _assert_found(js, key_prefix: str, bones: set[str]):
+    assert js["verdict"] == "missing_physics", js["location"]["before"]
+    assert js["mechanism_key"].startswith(key_prefix), js["mechanism_key"]
+    assert set(js["bones"]) == bones
+    r = js["rms"]["heldout"]
+    assert r["after"] <= 0.5 * r["before"], r
+
+
+needs_refined = pytest.mark.skipif(not os.path.isfile(REFINED), reason="specs/refined.ankle missing")
+
+
+@needs_refined
+@pytest.mark.slow
+def test_concealed_talocalcaneal_ligament(tmp_path):
+    js, out = _diagnose("tc_ligament", tmp_path)
+    _assert_found(js, "restraint:talus-calcaneus", {"talus", "calcaneus"})
+    k = js["parameters"]["stiffness"]
+    assert 10.0 <= k <= 150.0  # truth 40 N/mm per fiber at a nearby (not identical) site
+    from anklelang.compiler import compile_file
+
+    m = compile_file(out / "diagnosed.ankle")  # the written spec compiles
+    assert any(l.name.startswith("DX_") for l in m.ligaments)
+
+
+@needs_refined
+@pytest.mark.slow
+def test_concealed_potted_fibula(tmp_path):
+    js, _ = _diagnose("potted_fibula", tmp_path)
+    _assert_found(js, "boundary:fix-fibula", {"fibula"})
+    assert js["mechanism_key"] == "boundary:fix-fibula"
+
+
+@needs_refined
+@pytest.mark.slow
+def test_concealed_larger_preload(tmp_path):
+    js, _ = _diagnose("preload", tmp_path)
+    _assert_found(js, "load:scale-calcaneus", {"calcaneus"})
+    assert js["parameters"]["force_N"] == pytest.approx(408.3, rel=0.25)
+
+
+@needs_refined
+@pytest.mark.slow
+def test_concealed_achilles_load(tmp_path):
+    js, _ = _diagnose("achilles", tmp_path)
+    _assert_found(js, "tendon:achilles", {"calcaneus"})
+    assert js["parameters"]["force"] == pytest.approx(200.0, rel=0.4)
+
+
+@needs_refined
+@pytest.mark.slow
+def test_concealed_misregistered_talus_frame(tmp_path):
+    js, _ = _diagnose("marker", tmp_path)
+    _assert_found(js, "marker:talus", {"talus"})
+    p = js["parameters"]
+    assert p["rot_x"] == pytest.approx(6.0, abs=1.5) and p["rot_y"] == pytest.approx(-8.0, abs=1.5)
+
+
+@needs_refined
+@pytest.mark.slow
+def test_no_false_discovery_on_the_spec_itself(tmp_path):
+    js, _ = _diagnose("none", tmp_path)
+    assert js["verdict"] == "no_evidence", js["mechanism"]
+    assert js["rms"]["fitted"]["before"] < 1.5  # the recordings are the spec plus noise

@@ -23,6 +23,12 @@ def add_arguments(p) -> None:
     p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--step-deg", type=float, default=None,
                    help="static-driver step (deg) of rotate phases; default: the spec's steps")
+    p.add_argument("--contact-resolution", type=float, default=None, metavar="MM",
+                   help="merge contact samples at this spacing (coarser = faster; default: the backend's)")
+    p.add_argument("--recalibrate", default="deltoid,lateral,syndesmotic", metavar="GROUP,...|none",
+                   help="ligament groups whose toe regions may be re-fitted alongside each mechanism "
+                        "(default: the thesis's nine ankle ligaments)")
+    p.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
     p.add_argument("--refit", type=int, default=4, help="how many screened mechanisms to refit (default 4)")
     p.add_argument("--sites", type=int, default=2, help="candidate sites per bone pair for restraints")
     p.add_argument("--only", default=None, metavar="FAMILY,...",
@@ -52,8 +58,11 @@ def run(args) -> int:
                             f"(choose from {', '.join(FAMILIES)})")
     if args.step_deg is not None and not args.step_deg > 0:
         raise UserError("--step-deg must be positive")
+    groups = None if args.recalibrate.strip().lower() == "all" else tuple(
+        g.strip() for g in args.recalibrate.split(",") if g.strip() and g.strip().lower() != "none")
     opts = Options(holdout=holdout, step_deg=args.step_deg, n_refit=max(1, args.refit),
-                   sites_per_pair=max(1, args.sites), families=families)
+                   sites_per_pair=max(1, args.sites), families=families, workers=max(1, args.workers),
+                   contact_resolution=args.contact_resolution, recal_groups=groups)
 
     def progress(stage, done, total):
         print(f"\r{stage}: {done}/{total}", end="" if done < total else "\n", file=sys.stderr, flush=True)

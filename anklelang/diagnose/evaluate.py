@@ -60,8 +60,11 @@ def _job(args):
 
 
 class Evaluator:
-    def __init__(self, text: str, path: str, step_deg: float | None = None, workers: int = 1):
+    def __init__(self, text: str, path: str, step_deg: float | None = None, workers: int = 1,
+                 contact_resolution: float | None = None, recal_groups: tuple[str, ...] | None = None):
         self.text, self.path, self.step_deg = text, path, step_deg
+        self.contact_resolution = contact_resolution
+        self.recal_groups = recal_groups
         self.workers = max(1, int(workers))
         self._pool = None
         self.base: Model = compile_text(text, path)
@@ -92,6 +95,8 @@ class Evaluator:
         """(path, value, lower, upper) of every existing toe region; bounds 0..0.2 l0 (thesis 3.3)."""
         out = []
         for lig in self.base.ligaments:
+            if self.recal_groups is not None and lig.group not in self.recal_groups:
+                continue
             path = f"ligament.{lig.name}.toe"
             if path in self.base.parameters:
                 out.append((path, lig.toe, 0.0, max(TOE_RELATIVE_MAX * lig.l0, lig.toe)))
@@ -109,7 +114,8 @@ class Evaluator:
             k = (key, proto)
             if k not in self._runs:
                 if fm is None:
-                    fm = ForceModel(model, sdf_factory=self._sdf)
+                    kw = {} if self.contact_resolution is None else {"contact_resolution": self.contact_resolution}
+                    fm = ForceModel(model, sdf_factory=self._sdf, **kw)
                 t0 = time.perf_counter()
                 opts = {"step_deg": self.step_deg} if self.step_deg else {}
                 try:

@@ -433,17 +433,21 @@ class MarkerOffset(Candidate):
         r, t = x[:3], x[3:6]
         line = (f"marker_offset {self.struct['bone']} rotation ({r[0]:.2f}, {r[1]:.2f}, {r[2]:.2f}) deg "
                 f"translation ({t[0]:.2f}, {t[1]:.2f}, {t[2]:.2f}) mm")
-        return spec_edit.add_to_block(text, "data", self.struct.get("dataset"), [line])
+        if self.struct.get("dataset"):
+            return spec_edit.add_to_block(text, "data", self.struct["dataset"], [line])
+        block = (f"data recordings_frames {{\n  file \"{self.struct['data_file']}\"\n  {line}\n}}")
+        return spec_edit.append_blocks(text, block, self.label)
 
 
-def marker_candidates(bones: list[str], dataset: str | None) -> list[Candidate]:
+def marker_candidates(bones: list[str], dataset: str | None, data_file: str = "") -> list[Candidate]:
     out = []
     for b in bones:
         params = [Param(f"rot_{a}", "deg", -20.0, 20.0, 0.0, 0.0, 2.0) for a in "xyz"]
         params += [Param(f"trans_{a}", "mm", -15.0, 15.0, 0.0, 0.0, 2.0) for a in "xyz"]
         out.append(MarkerOffset(
             key=f"marker:{b}", family="marker", label=f"misregistered {b} marker frame", bones=[b],
-            params=params, struct={"bone": b, "dataset": dataset}, changes_physics=False,
+            params=params, struct={"bone": b, "dataset": dataset, "data_file": data_file},
+            changes_physics=False,
             explanation=(f"The {b}'s anatomical frame is registered to its marker cube once; a registration "
                          "error (a constant rotation of the axes and an offset of the origin) mixes yaw into "
                          "pitch and roll and adds a lever-arm term to the displacements. The physics is "
@@ -509,8 +513,8 @@ def rate_candidates(model: Model, protocols: list[str]) -> list[Candidate]:
 
 
 def library(model: Model, protocols: list[str], recorded_bones: list[str], dataset: str | None,
-            sites_per_pair: int = 2) -> list[Candidate]:
+            sites_per_pair: int = 2, data_file: str = "") -> list[Candidate]:
     """Every candidate for this model and these recordings."""
     return (restraint_candidates(model, sites_per_pair) + boundary_candidates(model, protocols)
             + load_candidates(model, protocols) + tendon_candidates(model) + cartilage_candidates(model)
-            + rate_candidates(model, protocols) + marker_candidates(recorded_bones, dataset))
+            + rate_candidates(model, protocols) + marker_candidates(recorded_bones, dataset, data_file))

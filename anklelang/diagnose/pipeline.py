@@ -34,6 +34,8 @@ class Options:
     sites_per_pair: int = 2
     families: list[str] | None = None  # restrict the library (None: all)
     workers: int = 2  # forked processes for independent runs (this machine has 2 cores)
+    contact_resolution: float | None = None  # mm; contact samples merged at this spacing (None: default)
+    recal_groups: tuple[str, ...] | None = ("deltoid", "lateral", "syndesmotic")  # toe regions re-fitted
 
 
 @dataclass
@@ -109,7 +111,8 @@ def run_diagnosis(spec_path: str, data_path: str, out_dir: str, opts: Options | 
     fit, hold = obs.split(holdout)
 
     text = spec_edit.flatten(spec_path, os.path.dirname(spec_path))
-    ev = Evaluator(text, spec_path, step_deg=opts.step_deg, workers=opts.workers)
+    ev = Evaluator(text, spec_path, step_deg=opts.step_deg, workers=opts.workers,
+                   contact_resolution=opts.contact_resolution, recal_groups=opts.recal_groups)
     try:
         return _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold, holdout, dataset, t0)
     finally:
@@ -119,7 +122,7 @@ def run_diagnosis(spec_path: str, data_path: str, out_dir: str, opts: Options | 
 def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold, holdout, dataset, t0):
     bones = list(dict.fromkeys(obs.bone.tolist()))
     cands = mechanisms.library(ev.base, obs.protocols(), [b for b in bones if b != ev.base.ground],
-                               dataset, opts.sites_per_pair)
+                               dataset, opts.sites_per_pair, os.path.abspath(data_path))
     if opts.families:
         cands = [c for c in cands if c.family in opts.families]
     testable, why = mechanisms.rate_status(ev.base, obs.protocols())

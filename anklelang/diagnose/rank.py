@@ -180,7 +180,7 @@ def screen(ev, cand: Candidate, obs: Observations, z0: np.ndarray, rc: Recalibra
     return screen_all(ev, [cand], obs, z0, rc)[0]
 
 
-REFIT_ITERATIONS = 10  # Jacobian evaluations per refit (each costs k runs per protocol, in parallel)
+REFIT_ITERATIONS = 6  # Jacobian evaluations per refit (each costs k runs per protocol, in parallel)
 REFIT_STEP = 0.01  # finite-difference step as a fraction of each parameter's range
 
 

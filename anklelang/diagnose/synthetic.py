@@ -18,7 +18,7 @@ NOISE = {"deg": 0.5, "mm": 0.2}  # measurement noise SD (the issue's 0.5 deg, 0.
 
 def recordings_from_model(model, cases: dict[str, tuple[str, list[float]]], channels: list[tuple[str, str]],
                           seed: int = 0, noise: dict[str, float] | None = None, step_deg: float | None = None,
-                          marker: dict | None = None) -> list[dict]:
+                          marker: dict | None = None, contact_resolution: float | None = None) -> list[dict]:
     """Rows (data.COLUMNS) for each case -> (protocol, input angles) and (bone, quantity) channel.
 
     `marker` = {"bone": B, "rotation": (..) deg, "translation": (..) mm} records B through a
@@ -30,7 +30,7 @@ def recordings_from_model(model, cases: dict[str, tuple[str, list[float]]], chan
 
     noise = dict(NOISE if noise is None else noise)
     rng = np.random.default_rng(seed)
-    fm = ForceModel(model)
+    fm = ForceModel(model) if contact_resolution is None else ForceModel(model, contact_resolution=contact_resolution)
     rows = []
     for case, (protocol, angles) in cases.items():
         opts = {"step_deg": step_deg} if step_deg else {}
