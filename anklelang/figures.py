@@ -7,6 +7,7 @@ protocols support and returns the paths.  Numbers refer to the thesis figures.
 from __future__ import annotations
 
 import re
+import warnings
 from pathlib import Path
 
 import matplotlib
@@ -77,8 +78,10 @@ def _legend(ax, **kw) -> None:
 
 
 def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with warnings.catch_warnings():  # crowded legends (many protocols): bbox_inches still fits them
+        warnings.simplefilter("ignore", UserWarning)
+        fig.tight_layout()
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path
 
