@@ -161,7 +161,12 @@ class Runner:
         from distributed import Client, as_completed
 
         if self._client is None:
-            self._client = Client(self.scheduler, timeout="30s")
+            try:
+                self._client = Client(self.scheduler, timeout="20s")
+            except (OSError, ValueError, TimeoutError) as exc:
+                from anklelang.studies.errors import StudyError
+
+                raise StudyError(f"cannot reach the Dask scheduler {self.scheduler!r}: {exc}") from None
             # every worker (also one restarted after a crash) gets the evaluators from a plugin,
             # so a task carries only its parameters and survives the loss of any worker
             from anklelang.studies.dask_plugin import InstallEvaluators

@@ -70,12 +70,13 @@ class ResultStore:
             self._fh = None
             return
         self.directory.mkdir(parents=True, exist_ok=True)
-        if self.path.exists() and self.path.stat().st_size > 0:
+        if self.path.exists() and _has_samples(self.path):
             if not resume:
                 raise StoreMismatch(f"{self.path} already holds study results; pass --resume to "
                                     "continue them or choose another output directory")
             self._load()
-        else:
+        else:  # new, or only the header of a run that finished no sample: start afresh
+            self.path.unlink(missing_ok=True)
             self._write_line(json.dumps({"kind": "header", "study_hash": study_hash,
                                          **(header or {})}, sort_keys=True))
         self._fh = open(self.path, "a", encoding="utf-8")
@@ -142,6 +143,12 @@ class ResultStore:
 
     def sorted_records(self) -> list[SampleRecord]:
         return [self.records[i] for i in sorted(self.records)]
+
+
+def _has_samples(path: Path) -> bool:
+    with open(path, "rb") as fh:
+        fh.readline()
+        return bool(fh.readline().strip())
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:
