@@ -444,3 +444,32 @@ def test_wedge_in_lsdyna_order_has_its_true_volume():
     assert hexa_volumes(nodes[order][None])[0] == pytest.approx(1.0 * 0.5)
     mirrored = [order[1], order[0], order[3], order[2]] + order[4:]
     assert hexa_volumes(nodes[mirrored][None])[0] == pytest.approx(-0.5)
+
+
+def test_rotation_about_an_off_centre_axis_with_held_translations_moves_the_centre_on_the_arc(
+        small_deck, tmp_path):
+    base = hand_model(small_deck.parent)
+    er = base.protocol("ER30")
+    held = ("fixed",) * 3 + ("fixed", "fixed", "prescribed")
+    phases = [ph.model_copy(update={"dofs": {**ph.dofs, "calcaneus": held if ph.rotation else ("fixed",) * 6}})
+              for ph in er.phases]
+    model = base.model_copy(update={"protocols": [er.model_copy(update={"name": "ER30_held", "phases": phases})]})
+    info = export_deck(model, "ER30_held", tmp_path / "held.k")
+    assert check_deck(info.path) == []
+    kws = _load(info.path)
+    pid = info.part_ids["calcaneus"]
+    motions = [m for m in _of(kws, "BoundaryPrescribedMotionRigid") if m.pid == pid]
+    rot = next(ph for ph in phases if ph.rotation).rotation
+    window = next(m for m in motions if m.lcid == info.rotation_curves[0][2])
+    during = [m for m in motions if m.birth < window.death and m.death > window.birth]
+    translation_cards = [m for m in during if m.dof in (1, 2, 3)]
+    assert sorted(m.dof for m in translation_cards) == [1, 2, 3]
+    assert all(m.lcid != 3001 for m in translation_cards)  # not simply held at zero
+    moved = np.array([curves.integrate(*map(list, _curve(kws, m.lcid)))
+                      for m in sorted(translation_cards, key=lambda m: m.dof)])
+    c0, p = np.asarray(model.bone("calcaneus").com), np.asarray(rot.point)
+    a, th = np.asarray(rot.axis), rot.angle
+    r = c0 - p
+    expected = p + r * np.cos(th) + np.cross(a, r) * np.sin(th) + a * (a @ r) * (1 - np.cos(th)) - c0
+    assert np.linalg.norm(expected) > 1.0  # the axis really is off the centre of mass
+    assert np.allclose(moved, expected, atol=1e-3)

@@ -68,3 +68,28 @@ def constant_zero(t_end: float) -> tuple[list[float], list[float]]:
 def integrate(xs: list[float], ys: list[float]) -> float:
     """Trapezoidal integral of a piecewise-linear curve (exact for it)."""
     return sum(0.5 * (ys[i] + ys[i + 1]) * (xs[i + 1] - xs[i]) for i in range(len(xs) - 1))
+
+
+def arc_velocity(pulse: tuple[list[float], list[float]], axis, point, start, t0: float, t1: float,
+                 t_end: float, samples: int = 200):
+    """Velocity curves (vx, vy, vz) of a point carried around `axis` through `point` by `pulse`.
+
+    LS-DYNA turns a rigid body about its centre of mass; prescribing these
+    centre-of-mass velocities as well makes the motion a rotation about
+    `point`.  Returns (times, [vx, vy, vz], end position).
+    """
+    import numpy as np
+
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    r0 = np.asarray(start, float) - np.asarray(point, float)
+    t = np.unique(np.concatenate([np.linspace(t0, t1, samples), [x for x in pulse[0] if t0 <= x <= t1]]))
+    omega = np.interp(t, pulse[0], pulse[1])
+    theta = np.concatenate([[0.0], np.cumsum(0.5 * (omega[1:] + omega[:-1]) * np.diff(t))])
+    c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    r = r0 * c + np.cross(a, r0) * s + np.outer(1 - c[:, 0], a) * (a @ r0)  # Rodrigues
+    v = omega[:, None] * np.cross(a, r)
+    times = ([0.0] if t0 > 0 else []) + t.tolist() + ([t_end] if t_end > t1 else [])
+    comps = []
+    for k in range(3):
+        comps.append(([0.0] if t0 > 0 else []) + v[:, k].tolist() + ([0.0] if t_end > t1 else []))
+    return times, comps, np.asarray(point, float) + r[-1]

@@ -7,8 +7,8 @@ sheets 201-299.  Nodes and elements of a part are part_id * 100000 + k
 Materials reuse the part ID; sections are 1 (bone shells), 2 (cartilage
 solids), 3 (fibers).  Curves: the cartilage material curves 101-199, each
 ligament's force curve = its part ID, load ramps 1001+, rotation pulses 2001+,
-the zero curve 3001.  Node sets for the extra nodes of bone part p: set p.
-Segment sets for cartilage part c: set c.
+the zero curve 3001, centre-of-mass arc velocities 4001+.  Node sets for the
+extra nodes of bone part p: set p.  Segment sets for cartilage part c: set c.
 """
 from __future__ import annotations
 
@@ -21,6 +21,7 @@ SEC_SHELL, SEC_SOLID, SEC_DISCRETE = 1, 2, 3
 LOAD_CURVE_BASE = 1000
 ROTATION_CURVE_BASE = 2000
 ZERO_CURVE = 3001
+ARC_CURVE_BASE = 4000
 MOTION_BASE = 0
 
 
