@@ -225,6 +225,9 @@ def test_fiber_curves_are_zero_through_the_toe_then_slope_k(model, parsed, decks
     nodes = pd_concat([k.nodes for k in _of(kws, "Node")]).set_index("nid")
     elements = pd_concat([k.elements for k in _of(kws, "ElementDiscrete")])
     springs = {int(m.mid): int(m.lcd) for m in _of(kws, "MatSpringNonlinearElastic")}
+    extra = {int(s.sid): set(s.nodes.data) for s in _of(kws, "SetNodeList")}
+    tied = {int(c.nsid): int(c.pid) for c in _of(kws, "ConstrainedExtraNodesSet")}
+    assert all(sid == pid for sid, pid in tied.items())  # set p ties to bone part p
     for owner, fs in model.fiber_sets():
         pid = decks["ER30"].part_ids[owner]
         lcid = springs[pid]
@@ -240,6 +243,9 @@ def test_fiber_curves_are_zero_through_the_toe_then_slope_k(model, parsed, decks
         p2 = nodes.loc[mine["n2"], ["x", "y", "z"]].to_numpy()
         length = np.linalg.norm(p2 - p1, axis=1)
         assert np.allclose(length - mine["offset"].to_numpy(), fs.rest_length, atol=1e-4)
+        # each end is an extra node of its own bone's rigid body
+        assert set(mine["n1"]) <= extra[decks["ER30"].part_ids[fs.origin_bone]]
+        assert set(mine["n2"]) <= extra[decks["ER30"].part_ids[fs.insertion_bone]]
 
 
 def _global_sign(motion, axis):
