@@ -50,6 +50,7 @@ class DynamicOptions:
     soft_fraction: float = 0.05  # modes at this fraction of the stiffest frequency are critically damped
     stiffness_zeta: float = 0.7  # damping ratio of the stiffest mode from the beta*K term
     prior_strain: float = 0.15  # cartilage slope for the a-priori masses: the law's at this strain
+    prior_fraction: float = 1.0  # scale of the a-priori masses (the tangent checks raise them as needed)
     omega_dt: float = 0.5  # target omega_max * dt after mass scaling
     stiffness_every: int = 10  # steps between tangent-stiffness checks
     ramp_fraction: float = 0.6  # of a phase, for loads new in that phase
@@ -59,6 +60,7 @@ class DynamicOptions:
     max_translation: float = 50.0  # mm from neutral: blow-up
     max_penetration: float = 1.0  # mm bone into bone (sample points): blow-up
     step_deg: float | None = None  # sample rotate phases every step_deg (as the static option)
+    settle: float = 0.0  # s: extra hold after the last phase, one more row (0 = none)
 
 
 def run_dynamic(model: Model, protocol: Protocol | str, friction: float | None = None,
@@ -155,26 +157,19 @@ class _DynamicRun:
         return K
 
     def prior_mass_scaling(self) -> None:
-        """Masses for the stiffest state a bone can reach (`engaged_stiffness`).
+        """Masses for the stiffest state a bone can reach (`engaged_stiffness`, scaled by
+        `prior_fraction`), per DOF.
 
         Without it a bone inside a toe region or short of contact would stay light and
-        then meet the full stiffness within a step.  Translations get a scalar mass,
-        rotations an added inertia c*K_rr (so a bone is heavy only about the axes that
-        are stiff); the factor 2 in c covers the translation-rotation coupling."""
-        K = self.K_engaged
-        c = 2.0 * (self.o.dt / self.o.omega_dt) ** 2
+        then meet the full stiffness within a step."""
         for i, n in enumerate(self.names):
-            if not self.ever_free[n].any():
-                continue
-            b = self.dm.bodies[n]
-            masses = {d: c * float(self.axis_need[i, j]) for j, d in enumerate(DOF_NAMES[:3])}
-            I_s = b.inertia_com + (c * K[i, 3:, 3:] if self.ever_free[n][3:].any() else 0.0)
-            self.dm.set_simulated_inertia(n, masses, I_s)
-            self._enforce_stability(n, K[i], self.ever_free[n], rotated=False)
+            if self.ever_free[n].any():
+                self._enforce_stability(n, self.o.prior_fraction * self.K_engaged[i], self.ever_free[n],
+                                        rotated=False)
 
     def update_mass_scaling(self, R, p) -> None:
-        """Raise masses (never lower) so the stiffest free mode of each bone, from the
-        force model's tangent at this pose, meets omega*dt <= omega_dt."""
+        """Raise masses (never lower) so every free DOF of each bone, under the force
+        model's tangent at this pose, meets omega*dt <= omega_dt."""
         H = self.fm.evaluate(R, p, tangent=True, loads=True).H
         self.set_stiffness_damping(H)
         for i, n in enumerate(self.names):
@@ -184,21 +179,38 @@ class _DynamicRun:
                 self._enforce_stability(n, K, free, rotated=True)
 
     def _enforce_stability(self, name: str, K_tw: np.ndarray, free: np.ndarray, rotated: bool) -> None:
-        """Scale the bone's simulated inertia by lambda_max dt^2 / omega_dt^2 if that is > 1,
-        lambda from K q = lambda M q over its free joint coordinates (DART's mass matrix)."""
+        """Raise the generalized masses D_i of the free DOFs, each only as far as it needs.
+
+        First per DOF, D_i >= K_ii / lim (lim = (omega_dt/dt)^2), so a DOF that meets no
+        stiffness stays light (one scale factor for the whole bone would make the soft
+        directions of a bone with one stiff direction, e.g. the fibula, needlessly slow);
+        then, if the coupled problem K q = lambda M q (DART's mass matrix) still has
+        lambda > lim, all by lambda / lim.  Translations are realised as per-axis masses,
+        rotations as added inertia about world axes."""
         import scipy.linalg
 
         J = self.dm.rate_jacobian(name) if rotated else np.eye(6)
-        K = J.T @ (0.5 * (K_tw + K_tw.T)) @ J
-        M = self.dm.mass_matrix(name)
-        K, M = K[np.ix_(free, free)], M[np.ix_(free, free)]
+        K = (J.T @ (0.5 * (K_tw + K_tw.T)) @ J)[np.ix_(free, free)]
+        lim = (self.o.omega_dt / self.o.dt) ** 2
+        D0 = np.diag(self.dm.mass_matrix(name))[free]
+        D = np.maximum(D0, np.maximum(np.diag(K), 0.0) / lim)
+        changed = np.any(D > D0 * (1.0 + 1e-9))
+        if changed:
+            self._raise_dof_masses(name, free, D - D0)
+        M = self.dm.mass_matrix(name)[np.ix_(free, free)]
         lam = float(scipy.linalg.eigh(K, M, eigvals_only=True).max())
-        f = lam * (self.o.dt / self.o.omega_dt) ** 2
-        if f > 1.0:
-            masses, I_s = self.dm.simulated_inertia(name)
-            I_new = I_s * f if self.ever_free[name][3:].any() else I_s
-            self.dm.set_simulated_inertia(name, {d: m * f for d, m in masses.items()}, I_new)
+        if lam > lim:
+            self._raise_dof_masses(name, free, np.diag(M) * (lam / lim - 1.0))
+            changed = True
+        if changed:
             self.set_damping(name)
+
+    def _raise_dof_masses(self, name: str, free: np.ndarray, increments: np.ndarray) -> None:
+        full = np.zeros(6)
+        full[free] = increments
+        masses, I_s = self.dm.simulated_inertia(name)
+        masses = {d: masses[d] + full[j] for j, d in enumerate(DOF_NAMES[:3])}
+        self.dm.set_simulated_inertia(name, masses, I_s + np.diag(full[3:]))
 
     def set_damping(self, name: str) -> None:
         """Mass-proportional joint damping alpha*M_ii (implicit in DART)."""
@@ -285,6 +297,12 @@ class _DynamicRun:
                 self.set_damping(n)
             self.run_phase(phase, prev_loads)
             prev_loads = list(phase.loads)
+        if self.o.settle > 0 and self.proto.phases:
+            # an extra hold: lets the lag of soft, heavily mass-scaled modes relax before the
+            # last row (reported as one more step in a phase named "settle")
+            last = self.proto.phases[-1]
+            self.run_phase(last.model_copy(update={"name": "settle", "kind": "hold", "rotation": None,
+                                                   "duration": self.o.settle, "steps": 1}), prev_loads)
         self.finish()
         return self.result
 
