@@ -149,3 +149,49 @@ def test_a_failing_report_does_not_hide_the_results(tiny_spec, tmp_path, monkeyp
     assert main(["run", str(tiny_spec), "-p", "push", "--no-figures", "-o", str(out)]) == 0
     assert (out / "summary.json").is_file() and not (out / "report.html").exists()
     assert "report.html not written: template exploded" in capsys.readouterr().err
+
+
+# -- report.html of `anklec study` (anklelang/study_report.py) -----------------------------------
+STUDY_BLOCK = """
+study sens {
+  kind sensitivity
+  protocol pull
+  vary ligament.A.toe [0, 2] mm, ligament.B.toe [0, 2] mm
+  responses talus.z, talus.x
+  samples 8
+  seed 3
+}
+"""
+
+
+def test_study_writes_report_with_its_markdown_tables(tiny_spec, tmp_path):
+    from anklelang.cli import main
+
+    spec = tiny_spec.parent / "tiny_study.ankle"
+    spec.write_text(TINY_SPEC + STUDY_BLOCK)
+    out = tmp_path / "sens"
+    dev = ["--workers", "0", "--quiet", "--evaluator", "anklelang.studies.synthetic:study_linear"]
+    assert main(["study", str(spec), "sens", "-o", str(out), *dev]) == 0
+    page = (out / "report.html").read_text()
+    assert "sensitivity study &#39;sens&#39;" in page or "sensitivity study 'sens'" in page
+    assert "ligament.A.toe [0, 2]" in page
+    # the regression results in sensitivity.csv appear as links, the markdown tables as HTML tables
+    assert 'href="sensitivity.csv"' in page and 'href="tables.md"' in page
+    with open(out / "sensitivity.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["response"] for r in rows} == {"talus.z", "talus.x"}
+    md_tables = (out / "tables.md").read_text().count("\n|---") + (out / "tables.md").read_text().count("\n| ---")
+    assert md_tables >= 1 and page.count("<table>") >= md_tables
+    figs = re.findall(r'<img src="([^"]+)"', page)
+    assert "figure26.png" in figs and all((out / f).is_file() for f in figs)
+
+
+def test_markdown_section_parses_tables_and_text(tmp_path):
+    from anklelang.study_report import markdown_section
+
+    p = tmp_path / "x.md"
+    p.write_text("# Title here\n\nSome text\nwrapped.\n\n| a | b |\n|---|---:|\n| 1 | 2 |\n| 3 | 4 |\n\nAfter.\n")
+    s = markdown_section(p)
+    assert s.heading == "Title here (x.md)"
+    assert s.notes == ["Some text wrapped.", "After."]
+    assert len(s.tables) == 1 and s.tables[0].columns == ["a", "b"] and s.tables[0].rows == [["1", "2"], ["3", "4"]]

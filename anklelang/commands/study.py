@@ -60,12 +60,14 @@ def run(args) -> int:
         raise UserError("--workers must be >= 0 (0 = evaluate in this process)")
     out = Path(args.output)
     try:
+        from anklelang.study_report import finish  # report.html (engineer H), guarded
+
         if study.kind == "sensitivity":
-            return _sensitivity(args, model, study, out)
+            return finish(out, model, study, _sensitivity(args, model, study, out))
         if study.kind == "optimization":
-            return _optimization(args, model, study, out)
+            return finish(out, model, study, _optimization(args, model, study, out))
         if study.kind == "evaluation":
-            return _evaluation(args, model, study, out)
+            return finish(out, model, study, _evaluation(args, model, study, out))
         raise UserError(f"study {study.name!r} is a {study.kind} study; run it with `anklec diagnose`")
     except (StudyError, StoreMismatch, RecordingError) as exc:
         raise UserError(str(exc)) from None
