@@ -355,3 +355,37 @@ def test_bony_penalty_is_c1_and_energy_consistent():
     np.testing.assert_allclose(np.gradient(p, x)[1:-1], dp[1:-1], rtol=1e-3, atol=0.5)
     far = x > 2 * BONY_ONSET
     np.testing.assert_allclose(dp[far], 2000.0)  # the stated stiffness past the onset
+
+
+def test_cartilage_backstop_stops_bone_through_bone():
+    """A huge load squeezes the layers to nothing, but bone never passes bone by more than ~0.1 mm."""
+    from backends.dart.static import StaticOptions, StaticSolver
+
+    model, factory = cartilage_model(both_sides=True)  # T = 2 mm, 50 mm^2 of contact
+    fm = ForceModel(model, sdf_factory=factory)
+    for force in (2000.0, 20000.0):  # 40 and 400 MPa: strain 1 of the curve carries 11 MPa
+        fm.set_loads([Load(bone="talus", force=force, direction=(0.0, 0.0, -1.0))])
+        solver = StaticSolver(fm, StaticOptions(tol=1e-10))
+        R, p = fm.neutral()
+        free = np.array([6 + 2])  # talus tz
+        R, p, res, iters, ev = solver.solve(R, p, free)
+        assert res <= 1e-10 and iters < 30
+        _force, gap = fm.contact_state(R, p)["tc"]
+        excess = -gap - 2.0  # overlap past the combined thickness = bone-into-bone depth
+        assert 0.0 < excess < 0.1 + force / 50.0 / 2000.0
+        assert ev.Q[1, 2] == pytest.approx(0.0, abs=1e-6 * force)
+
+
+def test_backstop_is_c1_and_energy_consistent_across_zero_thickness():
+    model, factory = cartilage_model(both_sides=True)
+    side = ForceModel(model, sdf_factory=factory).sides[0]
+    T = np.full(4001, 2.0)
+    x = np.linspace(1.5, 2.4, 4001)  # strain 0.75 .. 1.2
+    p, dp, w = side.pressure(x, T)
+    np.testing.assert_allclose(np.gradient(w, x)[1:-1], p[1:-1], rtol=1e-4, atol=1e-4)
+    # dp is continuous but kinks at the onset (p is C1): a central difference errs by ~h * k / d0 there
+    np.testing.assert_allclose(np.gradient(p, x)[2:-2], dp[2:-2], rtol=1e-3, atol=5.0)
+    law = PiecewiseLinearPressure.from_curve(model.materials[0])
+    below = x <= 2.0
+    np.testing.assert_allclose(p[below], law.evaluate(x[below] / 2.0)[0])  # untouched before strain 1
+    assert dp[-1] > 2000.0  # the bony stiffness past the onset

@@ -6,12 +6,22 @@ signed-distance field.  At a point with bone-to-bone distance d (d > 0 outside B
 and combined cartilage thickness T = t_A + t_B:
 
     overlap  delta = T - d          (bony contact: T = 0, delta = penetration)
-    pressure p(delta)               (cartilage: MaterialCurve at strain delta/T;
+    pressure p(delta)               (cartilage: MaterialCurve at strain delta/T,
+                                     plus the bony backstop on delta - T > 0;
                                      bony: Contact.bony_stiffness * delta)
     force on A = area * p * n_B     (n_B = SDF gradient of B; B gets the opposite)
     energy     = area * w(delta),   w = integral of p over the overlap
 
-so the static problem stays a minimisation of potential energy.  The tangent is
+so the static problem stays a minimisation of potential energy.
+
+Backstop: cartilage cannot be compressed below zero thickness, but the measured
+curve ends at a finite strain and its linear extrapolation stays finite at
+strain 1, so a large load could push bone through bone.  Past strain 1 (overlap
+beyond the combined thickness, i.e. bone touching bone) the contact's
+`bony_stiffness` penalty acts on the excess overlap delta - T, with the same
+rounded onset as bony contact: pressure and its slope stay continuous (energy
+C2), Newton keeps its quadratic convergence, and the excess stays about
+p / bony_stiffness + BONY_ONSET / 2 (0.03 mm at 10 MPa for 2000 N/mm^3).  The tangent is
 the exact Hessian of that energy: rigid-body terms (both bodies move, the field
 moves with B) plus the second derivatives of the distance field itself (for a
 trilinear grid, its within-cell mixed derivatives), so Newton converges
@@ -97,20 +107,33 @@ class ContactSide:
     def pressure(self, delta: np.ndarray, T: np.ndarray):
         """(p, dp/d delta, w) for overlaps delta (only called on active points).
 
-        Bony penalty: k * delta, with its onset rounded over BONY_ONSET mm
-        (p = k delta^2 / (2 d0) below d0, then k (delta - d0/2)) so the pressure
-        slope is continuous: Newton then does not chatter between contact states
-        of the few, very stiff bone-on-bone points.
+        Bony contact: the rounded penalty on delta.  Cartilage: the curve at
+        strain delta / T plus the rounded penalty on the excess delta - T (the
+        backstop, zero until the layers are squeezed to nothing).
         """
         if self.law is None:
-            k, d0 = self.bony_stiffness, BONY_ONSET
-            lo = delta < d0
-            p = np.where(lo, 0.5 * k * delta * delta / d0, k * (delta - 0.5 * d0))
-            dp = np.where(lo, k * delta / d0, k)
-            w = np.where(lo, k * delta**3 / (6.0 * d0), k * (0.5 * delta * delta - 0.5 * d0 * delta + d0 * d0 / 6.0))
-            return p, dp, w
+            return rounded_penalty(delta, self.bony_stiffness)
         sig, dsig, W = self.law.evaluate(delta / T)
-        return sig, dsig / T, W * T
+        p, dp, w = sig, dsig / T, W * T
+        if self.bony_stiffness > 0.0:
+            bp, bdp, bw = rounded_penalty(delta - T, self.bony_stiffness)
+            p, dp, w = p + bp, dp + bdp, w + bw
+        return p, dp, w
+
+
+def rounded_penalty(x: np.ndarray, k: float, d0: float = BONY_ONSET):
+    """(p, dp/dx, w) of the penalty k * x with its onset rounded over d0 mm; zero for x <= 0.
+
+    p = k x^2 / (2 d0) below d0, then k (x - d0/2): the pressure slope is
+    continuous, so Newton does not chatter between contact states of the few,
+    very stiff bone-on-bone points.
+    """
+    x = np.maximum(np.asarray(x, float), 0.0)
+    lo = x < d0
+    p = np.where(lo, 0.5 * k * x * x / d0, k * (x - 0.5 * d0))
+    dp = np.where(lo, k * x / d0, k)
+    w = np.where(lo, k * x**3 / (6.0 * d0), k * (0.5 * x * x - 0.5 * d0 * x + d0 * d0 / 6.0))
+    return p, dp, w
 
 
 def distance_hessian(sdf, q) -> np.ndarray | None:

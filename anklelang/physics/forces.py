@@ -162,7 +162,7 @@ class ForceModel:
                     t_b = opp_t[tree.query(pts)[1]] if opp else np.zeros(len(pts))
                     law = PiecewiseLinearPressure.from_curve(self.model.material(layer.material))
                     specs.append((c.name, bone, other, pts, area * weight, np.maximum(thick + t_b, 1e-6),
-                                  law, 0.0))
+                                  law, c.bony_stiffness))  # backstop past zero thickness
         # one field per tested bone, over the union of the regions its samples can reach
         need: dict[str, list] = {}
         for _c, _a, b, pts, _ar, T, _law, _k in specs:
