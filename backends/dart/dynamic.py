@@ -172,13 +172,38 @@ class _DynamicRun:
         model's tangent at this pose, meets omega*dt <= omega_dt."""
         H = self.fm.evaluate(R, p, tangent=True, loads=True).H
         self.set_stiffness_damping(H)
+        visc = self.friction_viscosity(R, p)
         for i, n in enumerate(self.names):
             free = np.array([s == "free" for s in self.dm.bodies[n].states])
             K = H[6 * i:6 * i + 6, 6 * i:6 * i + 6]
             if free.any():
-                self._enforce_stability(n, K, free, rotated=True)
+                self._enforce_stability(n, K, free, rotated=True, viscosity=visc[i])
 
-    def _enforce_stability(self, name: str, K_tw: np.ndarray, free: np.ndarray, rotated: bool) -> None:
+    def friction_viscosity(self, R, p) -> np.ndarray:
+        """(m, 6) viscosity mu*N/v_eps that the regularised friction puts on each DOF
+        (rotations: times the squared lever arm): explicit friction is stable only if
+        c dt / M < 2, so it takes part in the mass scaling."""
+        C = np.zeros((len(self.names), 6))
+        for side in self.fm.sides:
+            mu = self.mu.get(side.contact, 0.0)
+            if mu <= 0:
+                continue
+            idx, x, d, _g = self.fm._side_candidates(side, R, p)
+            delta = side.thickness[idx] - d
+            act = delta > 0.0
+            if not act.any():
+                continue
+            pts = idx[act]
+            N = side.areas[pts] * side.pressure(delta[act], side.thickness[pts])[0]
+            c = mu * N / self.o.friction_velocity
+            for b in (side.bone_a, side.bone_b):
+                r = x[act] - p[b]
+                C[b, :3] += c.sum()
+                C[b, 3:] += (c[:, None] * (np.einsum("ij,ij->i", r, r)[:, None] - r * r)).sum(0)
+        return C
+
+    def _enforce_stability(self, name: str, K_tw: np.ndarray, free: np.ndarray, rotated: bool,
+                           viscosity: np.ndarray | None = None) -> None:
         """Raise the generalized masses D_i of the free DOFs, each only as far as it needs.
 
         First per DOF, D_i >= K_ii / lim (lim = (omega_dt/dt)^2), so a DOF that meets no
@@ -194,6 +219,8 @@ class _DynamicRun:
         lim = (self.o.omega_dt / self.o.dt) ** 2
         D0 = np.diag(self.dm.mass_matrix(name))[free]
         D = np.maximum(D0, np.maximum(np.diag(K), 0.0) / lim)
+        if viscosity is not None:  # explicit friction: c dt / D <= 1
+            D = np.maximum(D, viscosity[free] * self.o.dt)
         changed = np.any(D > D0 * (1.0 + 1e-9))
         if changed:
             self._raise_dof_masses(name, free, D - D0)
