@@ -209,8 +209,9 @@ def build(folder: Path, figures: Path) -> tuple[str, dict]:
            f"| peak ATiF force | {_order(peaks)} | {_order(t_peaks)} |",
            f"| talus-yaw magnitude at ER = 30 | {_order(yaws)} | {_order(t_yaws)} |"]
 
+    xs = curve(refined["ER30"], None, "moment")[0]
     md += ["", "### Smoothness of the curves: baseline (bony) vs refined (cartilage)", "",
-           "Over the external-rotation phase (61 points, 0.5 deg steps).  Local extrema = sign changes of "
+           f"Over the external-rotation phase ({len(xs)} points, {xs[1] - xs[0]:.2g} deg steps).  Local extrema = sign changes of "
            "the step-to-step difference (differences below 1e-3 Nm / 1e-3 deg ignored); total variation "
            "(TV) = sum of |differences|; TV / net = 1 for a monotone curve.", "",
            "| protocol | curve | model | local extrema | TV | net change | TV / net |",
