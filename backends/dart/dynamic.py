@@ -7,13 +7,20 @@ cartilage friction (regularised Coulomb) and path dependence.
 
 How it stays fast and quasi-static (all in protocol time, mm-t-s-N, gravity off):
 
-* Mass scaling, as in explicit FE: every `stiffness_every` steps the tangent stiffness
-  of the force model (fibers + contact) is evaluated and each bone's mass and inertia
-  are raised (never lowered) until ``omega_max * dt <= omega_dt`` for that bone's free
-  DOFs (semi-implicit Euler is stable up to 2).  Bones whose rotations are never free
-  keep their physical inertia, so a prescribed rotation adds no spurious kinetic energy.
-* Mass-proportional joint damping ``c = damping * M`` on every DOF (DART integrates
-  joint damping implicitly); it removes the ringing that explicit loading excites.
+* Mass scaling, as in explicit FE, per DOF: before the run from the stiffness every
+  bone could meet (all fibers taut, all contact samples engaged), then every
+  `stiffness_every` steps from the force model's tangent (and the friction viscosity),
+  each free DOF's generalized mass is raised (never lowered) to what its own stiffness
+  needs for ``omega * dt <= omega_dt`` (semi-implicit Euler is stable up to 2), then all
+  of a bone's if the coupled eigenvalue still exceeds it.  Translations get per-axis
+  masses through the chain links, rotations added inertia; the added mass sits at the
+  bone origin.  A DOF that meets no stiffness stays light.
+* Damping: mass-proportional ``alpha * M`` on every joint (DART integrates joint damping
+  implicitly; light, so soft modes are not overdamped) plus ``beta * K`` from the
+  positive part of the tangent, applied as wrenches, which damps the stiff relative
+  motions (a bone on cartilage) near critically.
+* The driven bone's free translations are carried along its turn about the axis point
+  (a slide on the turning rig), as the static driver's turn-then-equilibrate does.
 * Loads new in a phase ramp linearly over `ramp_fraction` of it, then hold; prescribed
   rotations run at the protocol's rate; DART actuator types switch per phase
   (fixed = LOCKED, prescribed = VELOCITY, free = FORCE).
