@@ -1,6 +1,7 @@
 """Public API of the compiler: spec file -> checked, lowered `Model`.
 
-Pipeline: parse (parser.py) -> expand includes (here) -> resolve (resolve.py:
+Pipeline: parse (parser.py) -> expand includes (here) -> `remove`/`override`
+(overrides.py) -> resolve (resolve.py:
 schemas, names, units, ranges) -> lower (lower.py: geometry) -> Model.
 Every stage adds to one list of diagnostics; errors raise a single SpecError.
 """
@@ -65,11 +66,13 @@ def load_items(spec: A.Spec, sink: DiagnosticSink, sources: dict[str, list[str]]
 
 def _check_spec(spec: A.Spec, *, geometry: bool = True) -> tuple[Model | None, list[Diagnostic], dict]:
     from anklelang.lower import lower
+    from anklelang.overrides import apply_edits
     from anklelang.resolve import resolve
 
     sink = DiagnosticSink()
     sources: dict[str, list[str]] = {}
     items, texts = load_items(spec, sink, sources)
+    items = apply_edits(items, sink, spec.file)
     res = resolve(items, sink)
     model = None
     if geometry and not sink.has_errors:

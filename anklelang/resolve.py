@@ -684,7 +684,7 @@ NAMED = {"material": MaterialDecl, "bone": BoneDecl, "site": SiteDecl, "ligament
 _TABLE = {"material": "materials", "bone": "bones", "site": "sites", "ligament": "ligaments", "iom": "ioms",
           "cartilage": "cartilage", "contact": "contacts", "protocol": "protocols", "data": "datasets",
           "study": "studies"}
-TOP_KINDS = ("model", "defaults", "include") + tuple(NAMED)
+TOP_KINDS = ("model", "defaults", "include", "remove", "override") + tuple(NAMED)
 
 
 # ---- driver -------------------------------------------------------------------------------
@@ -702,8 +702,10 @@ def resolve(items: list[A.Item], sink: DiagnosticSink) -> Resolved:
             continue
         kind = item.kind
         if kind == "model":
-            if seen_model is not None:
-                sink.error("duplicate 'model' block", item.span, f"first defined at line {seen_model.line}")
+            if seen_model is not None:  # two in one file (overrides.py merges top file over included)
+                sink.error("duplicate 'model' block", item.span,
+                           f"first defined at line {seen_model.line}; a spec has one model: change an included "
+                           "one with `override model NAME { ... }`")
                 continue
             seen_model = item.span
             res.model.name, res.model.span = item.name or "model", item.span

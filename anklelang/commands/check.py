@@ -2,7 +2,7 @@
 
 Exit 0 when every spec compiles, 1 when any has an error.  The table shows, for each
 contact, the initial bone-to-bone gap (negative = overlap) and the residual gap once
-the cartilage layers of that joint are in place.
+the cartilage layers of that joint are in place (a bony contact: the same gap).
 """
 from __future__ import annotations
 
@@ -24,10 +24,11 @@ def joint_rows(model) -> list[dict]:
         a, b = model.bone(c.bone_a), model.bone(c.bone_b)
         gap = joint_gap(transformed(load_mesh(a.mesh_file), a.T), transformed(load_mesh(b.mesh_file), b.T))
         layers = [model.layer(n) for n in c.layers]
-        after = min((l.gap_after for l in layers), default=None)
+        # a bony contact (no layers) keeps its gap: after = before
+        after = min((l.gap_after for l in layers), default=float(gap["min_gap"]))
         rows.append({"joint": c.name, "bones": f"{c.bone_a}-{c.bone_b}", "gap_before": float(gap["min_gap"]),
                      "penetration": float(gap.get("max_penetration", 0.0)), "gap_after": after,
-                     "layers": ", ".join(c.layers) or "(bony)"})
+                     "layers": ", ".join(c.layers) or "none (bony)"})
     return rows
 
 

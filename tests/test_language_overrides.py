@@ -1,0 +1,202 @@
+"""`remove` / `override` / model precedence: exact line:col errors and their effect on the IR."""
+from pathlib import Path
+
+import pytest
+
+from anklelang.compiler import check_text, compile_file, compile_text
+from anklelang.printer import print_spec
+from anklelang.parser import parse_file
+
+FIX = Path(__file__).resolve().parent / "fixtures"
+ROOT = FIX.parents[1]
+HERE = str(FIX / "edit.ankle")  # `include "mini.ankle"` resolves from tests/fixtures
+HEAD = 'include "mini_cartilage.ankle"\n'
+
+
+def pos(text: str, needle: str, nth: int = 0) -> tuple[int, int]:
+    i = -1
+    for _ in range(nth + 1):
+        i = text.index(needle, i + 1)
+    return text.count("\n", 0, i) + 1, i - (text.rfind("\n", 0, i) + 1) + 1
+
+
+def errors(text: str):
+    return [d for d in check_text(text, HERE, geometry=False)[1] if d.is_error]
+
+
+def assert_error_at(text, needle, message, nth=0, hint=None):
+    found = [d for d in errors(text) if message in d.message]
+    assert found, f"no error with {message!r}; got {[d.message for d in errors(text)]}"
+    d = found[0]
+    assert (d.file, d.line, d.col) == (HERE, *pos(text, needle, nth)), (d.message, d.line, d.col)
+    if hint is not None:
+        assert hint in d.hint, d.hint
+    return d
+
+
+# ---- remove: errors -------------------------------------------------------------------------
+def test_remove_unknown_name_with_did_you_mean():
+    text = HEAD + "remove cartilage talar_dom\n"
+    assert_error_at(text, "talar_dom\n", "no cartilage 'talar_dom' to remove", hint="did you mean 'talar_dome'?")
+
+
+def test_remove_unknown_kind_and_plural_kind():
+    assert_error_at(HEAD + "remove cartilages *\n", "cartilages", "cannot remove 'cartilages' blocks",
+                    hint="singular: 'cartilage'")
+    assert_error_at(HEAD + "remove ligamnt ATiF\n", "ligamnt", "cannot remove 'ligamnt'", hint="'ligament'")
+    assert_error_at(HEAD + "remove model\n", "model\n", "cannot remove 'model'", hint="override model")
+
+
+def test_remove_without_name_and_twice():
+    assert_error_at(HEAD + "remove cartilage\n", "cartilage\n", "'remove cartilage' needs a name or '*'")
+    text = HEAD + "remove cartilage talar_dome\nremove cartilage talar_dome\n"
+    assert_error_at(text, "talar_dome", "already removed", nth=1, hint="edit.ankle:2")
+
+
+def test_remove_star_on_nothing_is_a_warning():
+    text = 'include "mini.ankle"\nremove cartilage *\n'
+    ds = check_text(text, HERE, geometry=False)[1]
+    assert not any(d.is_error for d in ds)
+    w = [d for d in ds if "no cartilage block left" in d.message]
+    assert w and (w[0].line, w[0].col) == pos(text, "*")
+
+
+def test_removing_a_site_still_used_by_a_ligament_is_refused():
+    text = HEAD + "remove site ATiF_tib\n"
+    d = assert_error_at(text, "ATiF_tib\n", "cannot remove site 'ATiF_tib': ligament 'ATiF' still uses it",
+                        hint="remove or override ligament 'ATiF'")
+    assert "mini.ankle:" in d.message  # where the use is written
+
+
+def test_removing_a_material_still_used_by_cartilage_is_refused_unless_that_goes_too():
+    text = HEAD + "remove material soft\n"
+    assert_error_at(text, "soft\n", "cannot remove material 'soft': cartilage 'tibial_plafond' still uses it",
+                    hint="remove or override")
+    assert "(and 1 more)" in errors(text)[0].message
+    assert errors(HEAD + "remove cartilage *\nremove material soft\n") == []
+
+
+def test_removing_a_ligament_used_by_a_study_path_needs_the_study_removed():
+    text = HEAD + "remove ligament ATiF\nremove site ATiF_tib, ATiF_fib\n"
+    assert_error_at(text, "ATiF\n", "cannot remove ligament 'ATiF': study 'sens' still uses it")
+    assert errors(text + "remove study sens\n") == []
+
+
+def test_removing_a_protocol_used_by_a_study():
+    assert_error_at(HEAD + "remove protocol ER30\n", "ER30\n", "study 'sens' still uses it")
+
+
+def test_removing_a_bone_used_by_a_contact_and_a_phase():
+    text = HEAD + "remove bone calcaneus\n"
+    assert_error_at(text, "calcaneus\n", "cannot remove bone 'calcaneus'", hint="protocol 'ER30'")
+
+
+def test_bad_remove_list():
+    assert_error_at(HEAD + "remove cartilage talar_dome tibial_plafond\n", "tibial_plafond",
+                    "unexpected 'tibial_plafond' in 'remove'")
+
+
+# ---- override: errors -----------------------------------------------------------------------
+def test_override_unknown_name_with_did_you_mean():
+    text = HEAD + "override ligament ATIF {\n  fibers 4\n}\n"
+    assert_error_at(text, "ATIF", "no ligament 'ATIF' to override", hint="did you mean 'ATiF'?")
+
+
+def test_override_without_name_or_with_unknown_kind():
+    assert_error_at(HEAD + "override ligament {\n  fibers 4\n}\n", "ligament",
+                    "'override ligament' needs the name")
+    assert_error_at(HEAD + "override ligamnts ATiF {\n  fibers 4\n}\n", "ligamnts", "cannot override 'ligamnts'")
+
+
+def test_override_attribute_is_checked_by_the_schema_at_its_own_line():
+    text = HEAD + "override ligament ATiF {\n  fibres 4\n  toe -1 mm\n}\n"
+    assert_error_at(text, "fibres", "unknown attribute 'fibres' in ligament 'ATiF'", hint="'fibers'")
+    assert_error_at(text, "-1", "toe length must be >= 0")
+
+
+def test_override_of_a_removed_block():
+    text = HEAD + "remove cartilage talar_dome\noverride cartilage talar_dome {\n  within 2 mm\n}\n"
+    assert_error_at(text, "talar_dome", "is removed; it cannot be overridden", nth=1, hint="edit.ankle:2")
+
+
+def test_override_of_an_unknown_phase():
+    text = HEAD + "override protocol ER30 {\n  phase rotat {\n    steps 3\n  }\n}\n"
+    assert_error_at(text, "rotat", "protocol 'ER30' has no phase 'rotat'", hint="did you mean 'rotate'?")
+
+
+# ---- model blocks ---------------------------------------------------------------------------
+def test_two_included_models_clash_with_a_message_that_points_to_override(tmp_path):
+    a = tmp_path / "a.ankle"
+    a.write_text(f'include "{FIX / "mini.ankle"}"\n')
+    b = tmp_path / "b.ankle"
+    b.write_text('model other {\n  title "x"\n}\n')
+    top = tmp_path / "top.ankle"
+    top.write_text('include "a.ankle"\ninclude "b.ankle"\n')
+    from anklelang.compiler import check_file
+    errs = [d for d in check_file(top, geometry=False)[1] if d.is_error]
+    assert len(errs) == 1
+    d = errs[0]
+    assert (d.file, d.line, d.col) == (str(b), 1, 1)
+    assert "second 'model' block 'other'" in d.message and "mini.ankle:2" in d.message
+    assert "override model NAME" in d.hint and "takes precedence" in d.hint
+
+
+def test_two_models_in_the_top_file_clash():
+    text = 'model a {\n  title "a"\n}\nmodel b {\n  title "b"\n}\n'
+    assert_error_at(text, "model b", "second 'model' block 'b'", hint="override model")
+
+
+def test_override_model_with_the_wrong_name():
+    text = HEAD + 'override model mni {\n  title "t"\n}\n'
+    assert_error_at(text, "mni", "no model 'mni' to override", hint="did you mean 'mini'?")
+
+
+# ---- effect on the IR -----------------------------------------------------------------------
+def test_remove_override_and_model_precedence_in_the_ir():
+    text = ('model edited {\n  title "edited"\n}\n' + HEAD + "remove cartilage *\nremove material soft\n"
+            "override ligament ATiF {\n  fibers 4 design [2, 16]\n}\n"
+            "override protocol ER30 {\n  phase rotate {\n"
+            "    rotate calcaneus about (0, 0, 1) through landmark talus.centroid angle 10 deg rate 10 deg/s frame tibia\n"
+            "    prescribe calcaneus rz\n    steps 7\n  }\n}\n")
+    m = compile_text(text, HERE)
+    assert (m.name, m.title, m.side) == ("edited", "edited", "right")  # side inherited from mini
+    assert m.cartilage == [] and m.materials == []
+    assert m.contacts[0].name == "talocrural" and m.contacts[0].layers == []
+    lig = m.ligament("ATiF")
+    assert lig.n_fibers == 4 and lig.toe == pytest.approx(1.3)  # only `fibers` replaced
+    rot = [p for p in m.protocols if p.name == "ER30"][0].phases[1]
+    assert rot.steps == 7 and rot.rotation.angle == pytest.approx(0.17453292519943295)
+    t = compile_text(HEAD + 'override model mini {\n  title "renamed title"\n}\n', HERE)
+    assert (t.name, t.title) == ("mini", "renamed title") and len(t.cartilage) == 2
+
+
+@pytest.fixture(scope="module")
+def refined_and_baseline():
+    return compile_file(ROOT / "specs" / "refined.ankle"), compile_file(ROOT / "specs" / "baseline.ankle")
+
+
+def test_baseline_is_refined_without_cartilage(refined_and_baseline):
+    refined, base = refined_and_baseline
+    assert base.name == "baseline" and "without cartilage" in base.title
+    assert len(refined.cartilage) > 0 and base.cartilage == []
+    assert [c.name for c in base.contacts] == [c.name for c in refined.contacts]
+    assert any(c.layers for c in refined.contacts) and all(c.layers == [] for c in base.contacts)
+    assert [l.model_dump() for l in base.ligaments] == [l.model_dump() for l in refined.ligaments]
+    assert [i.model_dump() for i in base.iom] == [i.model_dump() for i in refined.iom]
+    assert [p.name for p in base.protocols] == [p.name for p in refined.protocols]
+    assert [s.name for s in base.studies] == [s.name for s in refined.studies]
+
+
+def test_check_shows_bony_contacts_with_unchanged_gaps(refined_and_baseline):
+    from anklelang.commands.check import format_rows, joint_rows
+    _, base = refined_and_baseline
+    rows = joint_rows(base.model_copy(update={"contacts": base.contacts[:2]}))  # gap queries are slow
+    assert rows and all(r["gap_after"] == r["gap_before"] and r["layers"] == "none (bony)" for r in rows)
+    assert "none (bony)" in format_rows(rows)
+
+
+def test_baseline_file_uses_include_and_remove_not_a_copy():
+    spec = parse_file(ROOT / "specs" / "baseline.ankle")
+    text = print_spec(spec)
+    assert 'include "refined.ankle"' in text and "remove cartilage *" in text
+    assert not any(getattr(i, "kind", "") in ("bone", "ligament", "site") for i in spec.items)
