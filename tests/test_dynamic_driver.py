@@ -245,3 +245,20 @@ def test_refined_er30_static_and_dynamic_agree_at_the_end(refined_er30):
             tol = 0.5 if q in ("yaw", "pitch", "roll") else 0.2
             assert dynamic.value(bone, q) == pytest.approx(static.value(bone, q), abs=tol), (bone, q)
     assert dynamic.energy_ratio_max < 0.025
+
+
+def test_world_attaches_each_mesh_where_the_ir_places_it(tmp_path):
+    import trimesh
+
+    from anklelang.physics.kinematics import zyx_matrix
+
+    stl = tmp_path / "box.stl"
+    trimesh.creation.box(extents=(10.0, 20.0, 5.0)).export(stl)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = zyx_matrix(0.3, -0.2, 0.1), (5.0, -7.0, 12.0)
+    bone = make_bone("b", origin=(1.0, 2.0, 3.0)).model_copy(
+        update={"mesh_file": str(stl), "mesh_to_world": tuple(map(tuple, T))})
+    model = Model(name="m", ground="b", bones=[bone])
+    dm = build_world(model, meshes=True)
+    node = dm.bodies["b"].body.getShapeNode(0)
+    np.testing.assert_allclose(node.getWorldTransform().matrix(), T, atol=1e-12)
