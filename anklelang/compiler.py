@@ -72,7 +72,7 @@ def _check_spec(spec: A.Spec, *, geometry: bool = True) -> tuple[Model | None, l
     sink = DiagnosticSink()
     sources: dict[str, list[str]] = {}
     items, texts = load_items(spec, sink, sources)
-    items = apply_edits(items, sink, spec.file)
+    items = apply_edits(items, sink)
     res = resolve(items, sink)
     model = None
     if geometry and not sink.has_errors:

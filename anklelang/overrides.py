@@ -3,13 +3,15 @@
 Runs on the include-expanded item list, before resolution, so the resolver sees one
 ordinary spec.  Statements:
 
-* `remove KIND NAME`, `remove KIND A, B`, `remove KIND *` — drop named blocks.  Refused
+* `remove KIND NAME`, `remove KIND A, B`, `remove KIND *` — drop named blocks;
+  `remove cartilage of contact NAME` drops the layers that contact uses (it becomes bony).  Refused
   (at the statement) when a block that stays still refers to a removed one.
 * `override KIND NAME { ATTR ...; phase P { ... } }` — the attributes it names replace
   every line of that attribute in the block (others are kept); a nested `phase P`
-  replaces that phase whole.  Works for `override model NAME { title "..." }` too.
-* A `model` block in the top file takes precedence over the one of an included file:
-  its name replaces the included name and the attributes it names replace those lines.
+  replaces that phase whole.
+* `override model NAME [as NEW_NAME] { title "..." }` retitles (and renames) the model;
+  a second `model` block is an error whose hint says so.  Edits do not depend on which
+  file they are written in, so a flattened spec (diagnose/spec_edit.flatten) means the same.
 """
 from __future__ import annotations
 
@@ -21,7 +23,8 @@ from anklelang.errors import DiagnosticSink, did_you_mean
 from anklelang.references import references
 
 EDITABLE = ("material", "bone", "site", "ligament", "iom", "cartilage", "contact", "protocol", "data", "study")
-USAGE_REMOVE = "write `remove KIND NAME`, `remove KIND A, B` or `remove KIND *`"
+USAGE_REMOVE = ("write `remove KIND NAME`, `remove KIND A, B`, `remove KIND *` "
+                "or `remove cartilage of contact NAME`")
 USAGE_OVERRIDE = "write `override KIND NAME { ATTRIBUTE ... }`"
 
 
@@ -29,9 +32,9 @@ def _where(span: A.Span) -> str:
     return f"{os.path.basename(span.file)}:{span.line}"
 
 
-def apply_edits(items: list[A.Item], sink: DiagnosticSink, top_file: str) -> list[A.Item]:
-    """`items` with the model precedence, every `override` and every `remove` applied."""
-    items = _merge_models(items, sink, top_file)
+def apply_edits(items: list[A.Item], sink: DiagnosticSink) -> list[A.Item]:
+    """`items` with every `override` and `remove` applied, in the order written."""
+    items = _one_model(items, sink)
     edits = [i for i in items if _is_remove(i) or _is_override(i)]
     if not edits:
         return items
@@ -93,6 +96,9 @@ def _remove(stmt: A.Attr, blocks, removed, sink: DiagnosticSink) -> None:
         sink.error(f"'remove {kind}' needs a name or '*'", stmt.terms[0].span, USAGE_REMOVE)
         return
     table = _named(blocks, kind)
+    if kind == "cartilage" and isinstance(names[0], A.Word) and names[0].text == "of":
+        _remove_contact_layers(stmt, names, blocks, table, removed, sink)
+        return
     if len(names) == 1 and isinstance(names[0], A.Symbol) and names[0].text == "*":
         live = [n for n in table if (kind, n) not in removed]
         if not live:
@@ -115,6 +121,34 @@ def _remove(stmt: A.Attr, blocks, removed, sink: DiagnosticSink) -> None:
                        f"removed at {_where(removed[(kind, term.text)])}")
         else:
             removed[(kind, term.text)] = term.span
+
+
+def _first_word(block: A.Block, key: str) -> str | None:
+    a = next((x for x in block.attrs() if x.key == key), None)
+    return a.terms[0].text if a is not None and a.terms and isinstance(a.terms[0], A.Word) else None
+
+
+def _remove_contact_layers(stmt: A.Attr, names, blocks, layers: dict[str, A.Block], removed, sink) -> None:
+    """`remove cartilage of contact NAME`: the layers that contact uses (its bones facing each other)."""
+    usage = "write `remove cartilage of contact NAME`"
+    if len(names) != 3 or not all(isinstance(t, A.Word) for t in names[1:]) or names[1].text != "contact":
+        sink.error("expected `of contact NAME` after 'remove cartilage'", names[-1].span, usage)
+        return
+    word = names[2]
+    contacts = _named(blocks, "contact")
+    contact = contacts.get(word.text)
+    if contact is None:
+        sink.error(f"no contact '{word.text}'", word.span,
+                   did_you_mean(word.text, contacts) or f"contacts: {', '.join(contacts) or 'none'}")
+        return
+    between = next((a for a in contact.attrs() if a.key == "between"), None)
+    pair = {t.text for t in between.terms if isinstance(t, A.Word)} if between is not None else set()
+    mine = [n for n, b in layers.items() if {_first_word(b, "bone"), _first_word(b, "facing")} == pair
+            and (("cartilage", n) not in removed)]
+    if not mine:
+        sink.warning(f"contact '{word.text}' uses no cartilage layer (it is already bony)", word.span)
+    for n in mine:
+        removed[("cartilage", n)] = word.span
 
 
 def _describe(t) -> str:
@@ -149,10 +183,19 @@ def _override(ov: A.Block, blocks: list[A.Item], removed, sink: DiagnosticSink) 
     if not ov.header or not isinstance(ov.header[0], A.Word):
         sink.error(f"'override {kind}' needs the name of the {kind} to change", ov.name_span, USAGE_OVERRIDE)
         return blocks
-    name_word = ov.header[0]
-    if len(ov.header) > 1:
-        sink.error(f"unexpected {_describe(ov.header[1])} in the 'override' header", ov.header[1].span,
-                   USAGE_OVERRIDE)
+    name_word, new_name = ov.header[0], None
+    rest = ov.header[1:]
+    if kind == "model" and len(rest) == 2 and isinstance(rest[0], A.Word) and rest[0].text == "as" \
+            and isinstance(rest[1], A.Word):
+        new_name = rest[1]
+    elif rest:
+        if kind == "model":
+            as_hint = "write `override model NAME as NEW_NAME { ... }`"
+        elif isinstance(rest[0], A.Word) and rest[0].text == "as":
+            as_hint = "only the model can be renamed (blocks refer to each other by name)"
+        else:
+            as_hint = USAGE_OVERRIDE
+        sink.error(f"unexpected {_describe(rest[0])} in the 'override' header", rest[0].span, as_hint)
         return blocks
     table = _named(blocks, kind)
     if kind == "model":
@@ -167,7 +210,8 @@ def _override(ov: A.Block, blocks: list[A.Item], removed, sink: DiagnosticSink) 
         sink.error(f"{kind} '{name_word.text}' is removed; it cannot be overridden", name_word.span,
                    f"removed at {_where(removed[(kind, name_word.text)])}")
         return blocks
-    merged = merge_block(target, ov.items, sink)
+    merged = merge_block(target, ov.items, sink, name=new_name.text if new_name else None,
+                         name_span=new_name.span if new_name else None)
     return [merged if b is target else b for b in blocks]
 
 
@@ -198,29 +242,17 @@ def merge_block(target: A.Block, edits: list[A.Item], sink: DiagnosticSink | Non
                    name_span=name_span if name_span is not None else target.name_span)
 
 
-# ---- model precedence -----------------------------------------------------------------
-def _merge_models(items: list[A.Item], sink: DiagnosticSink, top_file: str) -> list[A.Item]:
+# ---- one model ------------------------------------------------------------------------
+def _one_model(items: list[A.Item], sink: DiagnosticSink) -> list[A.Item]:
+    """A second `model` block is an error that explains `override model` (the first is kept)."""
     models = [i for i in items if isinstance(i, A.Block) and i.kind == "model"]
     if len(models) < 2:
         return items
-    top = [m for m in models if m.span.file == top_file]
-    included = [m for m in models if m.span.file != top_file]
-    hint = ("a spec has one model; to change an included model write `override model NAME { title \"...\" }`, "
-            "or give the top file its own `model` block (it takes precedence over the included one)")
-    drop: set[int] = set()
-    for extra in included[1:] + top[1:]:
-        first = included[0] if extra in included else top[0]
+    first = models[0]
+    hint = (f"a spec has one model; to rename or retitle an included model write "
+            f"`override model {first.name or 'NAME'} as NEW_NAME {{ title \"...\" }}`")
+    for extra in models[1:]:
         sink.error(f"second 'model' block '{extra.name or 'model'}' (the first, '{first.name or 'model'}', "
                    f"is at {_where(first.span)})", extra.span, hint)
-        drop.add(id(extra))
-    if top and included:
-        mine, base = top[0], included[0]
-        merged = merge_block(base, mine.items, None, name=mine.name or base.name, name_span=mine.name_span)
-        merged = replace(merged, span=mine.span, header=mine.header)
-        out = []
-        for i in items:
-            if i is base or id(i) in drop:
-                continue
-            out.append(merged if i is mine else i)
-        return out
+    drop = {id(m) for m in models[1:]}
     return [i for i in items if id(i) not in drop]

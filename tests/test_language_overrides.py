@@ -138,12 +138,31 @@ def test_two_included_models_clash_with_a_message_that_points_to_override(tmp_pa
     d = errs[0]
     assert (d.file, d.line, d.col) == (str(b), 1, 1)
     assert "second 'model' block 'other'" in d.message and "mini.ankle:2" in d.message
-    assert "override model NAME" in d.hint and "takes precedence" in d.hint
+    assert "override model mini as NEW_NAME" in d.hint
 
 
 def test_two_models_in_the_top_file_clash():
     text = 'model a {\n  title "a"\n}\nmodel b {\n  title "b"\n}\n'
     assert_error_at(text, "model b", "second 'model' block 'b'", hint="override model")
+
+
+def test_only_the_model_can_be_renamed():
+    text = HEAD + "override ligament ATiF as ATiF2 {\n  fibers 4\n}\n"
+    assert_error_at(text, "as ATiF2", "unexpected 'as' in the 'override' header", hint="only the model")
+    text = HEAD + 'override model mini as {\n  title "t"\n}\n'
+    assert_error_at(text, "as {", "unexpected 'as'", hint="override model NAME as NEW_NAME")
+
+
+def test_remove_the_layers_of_one_contact():
+    text = HEAD + "remove cartilage of contact talocrual\n"
+    assert_error_at(text, "talocrual", "no contact 'talocrual'", hint="did you mean 'talocrural'?")
+    assert_error_at(HEAD + "remove cartilage of talocrural\n", "talocrural",
+                    "expected `of contact NAME`")
+    text = HEAD + "remove cartilage of contact talocrural\nremove cartilage talar_dome\n"
+    assert_error_at(text, "talar_dome", "already removed", hint="edit.ankle:2")
+    ds = check_text(HEAD + "remove cartilage of contact talocrural\nremove material soft\n", HERE,
+                    geometry=False)[1]
+    assert ds == []  # both layers went with the contact, so the material is unused
 
 
 def test_override_model_with_the_wrong_name():
@@ -152,14 +171,15 @@ def test_override_model_with_the_wrong_name():
 
 
 # ---- effect on the IR -----------------------------------------------------------------------
-def test_remove_override_and_model_precedence_in_the_ir():
-    text = ('model edited {\n  title "edited"\n}\n' + HEAD + "remove cartilage *\nremove material soft\n"
+def test_remove_override_and_model_rename_in_the_ir():
+    text = (HEAD + 'override model mini as edited {\n  title "edited"\n}\n'
+            "remove cartilage *\nremove material soft\n"
             "override ligament ATiF {\n  fibers 4 design [2, 16]\n}\n"
             "override protocol ER30 {\n  phase rotate {\n"
             "    rotate calcaneus about (0, 0, 1) through landmark talus.centroid angle 10 deg rate 10 deg/s frame tibia\n"
             "    prescribe calcaneus rz\n    steps 7\n  }\n}\n")
     m = compile_text(text, HERE)
-    assert (m.name, m.title, m.side) == ("edited", "edited", "right")  # side inherited from mini
+    assert (m.name, m.title, m.side) == ("edited", "edited", "right")  # side kept from mini
     assert m.cartilage == [] and m.materials == []
     assert m.contacts[0].name == "talocrural" and m.contacts[0].layers == []
     lig = m.ligament("ATiF")
