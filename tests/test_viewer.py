@@ -59,3 +59,14 @@ def test_screenshot_is_not_blank(page, tmp_path):
     # many distinct colours = shaded bones and fibers were drawn
     colours = np.unique((img[..., :3] * 255).astype(int).reshape(-1, 3), axis=0)
     assert len(colours) > 200
+
+
+def test_payload_has_every_fiber_and_group(page):
+    from anklelang.viewer import build_payload
+
+    _, model = page
+    data = build_payload(model)
+    n_ir = sum(fs.n for _, fs in model.fiber_sets())
+    assert sum(len(f["origin"]) for f in data["fibers"]) == n_ir
+    assert {"deltoid", "lateral", "syndesmotic", "IOM"} <= set(data["groups"])
+    assert len(data["cartilage"]) == len(model.cartilage)
