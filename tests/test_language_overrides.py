@@ -210,7 +210,8 @@ def test_baseline_is_refined_without_cartilage(refined_and_baseline):
 def test_check_shows_bony_contacts_with_unchanged_gaps(refined_and_baseline):
     from anklelang.commands.check import format_rows, joint_rows
     _, base = refined_and_baseline
-    rows = joint_rows(base.model_copy(update={"contacts": base.contacts[:2]}))  # gap queries are slow
+    small = [c for c in base.contacts if c.name == "talofibular"]  # gap queries on big meshes are slow
+    rows = joint_rows(base.model_copy(update={"contacts": small}))
     assert rows and all(r["gap_after"] == r["gap_before"] and r["layers"] == "none (bony)" for r in rows)
     assert "none (bony)" in format_rows(rows)
 
