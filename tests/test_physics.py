@@ -389,3 +389,56 @@ def test_backstop_is_c1_and_energy_consistent_across_zero_thickness():
     below = x <= 2.0
     np.testing.assert_allclose(p[below], law.evaluate(x[below] / 2.0)[0])  # untouched before strain 1
     assert dp[-1] > 2000.0  # the bony stiffness past the onset
+
+
+def _grid_field(sign, offset, curvature, lo_z):
+    """SmoothDistanceField of d = sign * (z - offset) + curvature * (x^2 + y^2) on a 0.5 mm grid."""
+    from types import SimpleNamespace
+
+    from anklelang.physics.field import SmoothDistanceField
+
+    h = 0.5
+    xs, zs = np.arange(-8.0, 8.01, h), np.arange(lo_z, lo_z + 8.01, h)
+    X, Y, Z = np.meshgrid(xs, xs, zs, indexing="ij")
+    values = sign * (Z - offset) + curvature * (X**2 + Y**2) + 0.01 * X * Y
+    return SmoothDistanceField(SimpleNamespace(lo=np.array([-8.0, -8.0, lo_z]), spacing=h, values=values,
+                                               margin=4.0))
+
+
+def test_compiled_kernels_match_the_numpy_reference():
+    """Forces, energy, tangent and read-outs of the numba kernels equal the numpy path to 1e-9."""
+    import dataclasses
+
+    model, _ = cartilage_model(both_sides=True)
+    lig = make_ligament("L", "tibia", "talus", [(-3, 0, 25), (3, 1, 25), (0, -3, 25)],
+                        [(-3, 0, 15), (3, 1, 15), (0, -3, 15)], toe=0.1)  # taut once the talus sinks
+    model = model.model_copy(update={"ligaments": [lig]})
+    fields = {"tibia": _grid_field(1.0, 0.0, 0.02, -4.0), "talus": _grid_field(-1.0, -8.5, 0.02, -12.5)}
+    factory = (lambda bone, body_from_mesh, **_: fields[bone.name])
+    fast = ForceModel(model, sdf_factory=factory)
+    ref = ForceModel(model, sdf_factory=factory, kernels=False)
+    # a bony side too: the tibia's points pressed against the talus field with the penalty law
+    bony = dataclasses.replace(fast.sides[1], law=None, thickness=np.zeros(len(fast.sides[1].areas)))
+    fast.sides.append(bony)
+    ref.sides.append(dataclasses.replace(bony))
+    rng = np.random.default_rng(11)
+    for lift in (-0.9, -2.3):  # cartilage only; cartilage past zero thickness + bone on bone
+        R, p = fast.neutral()
+        dR, dp = random_pose(rng, 2, scale_t=0.05, scale_w=0.01)
+        R = np.einsum("nij,njk->nik", dR, R)
+        p = p + dp + np.array([[0, 0, 0], [0.0, 0.0, lift]])
+        for tangent in (True, False):
+            a, b = fast.evaluate(R, p, tangent=tangent), ref.evaluate(R, p, tangent=tangent)
+            assert a.E == pytest.approx(b.E, rel=1e-9) and b.E > 0
+            np.testing.assert_allclose(a.Q, b.Q, rtol=0, atol=1e-9 * np.abs(b.Q).max())
+            assert a.force_scale == pytest.approx(b.force_scale, rel=1e-9)
+            if tangent:
+                np.testing.assert_allclose(a.H, b.H, rtol=0, atol=1e-9 * np.abs(b.H).max())
+        assert ref.ligament_state(R, p)["L"][0] > 0
+        for name, (force, gap) in ref.contact_state(R, p).items():
+            assert fast.contact_state(R, p)[name] == pytest.approx((force, gap), rel=1e-9)
+    q = rng.uniform(-3, 3, size=(50, 3))
+    for hess in (False, True):
+        for x, y in zip(fields["tibia"].evaluate(q, hess), fields["tibia"].evaluate_numpy(q, hess)):
+            if y is not None:
+                np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)

@@ -53,7 +53,15 @@ class SmoothDistanceField:
         return self._flat[base[:, None] + self._offsets[None, :]].reshape(-1, 3, 3, 3)
 
     def evaluate(self, q, hessian: bool = False):
-        """(d, grad, Hessian or None) at body-frame points q, from one 27-point gather."""
+        """(d, grad, Hessian or None) at body-frame points q: the compiled kernel."""
+        from anklelang.physics.kernels import field_evaluate
+
+        q = np.ascontiguousarray(q, dtype=float).reshape(-1, 3)
+        d, grad, H = field_evaluate(self.values, self.lo, self.h, self.margin, q, hessian)
+        return d, grad, (H if hessian else None)
+
+    def evaluate_numpy(self, q, hessian: bool = False):
+        """The numpy reference of `evaluate` (one 27-point gather, separable contraction)."""
         g, i, ok = self._stencil(q)
         m = len(g)
         d = np.full(m, self.margin)

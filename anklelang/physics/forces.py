@@ -64,8 +64,10 @@ class ForceModel:
     """
 
     def __init__(self, model: Model, *, sdf_factory=None, sdf_spacing: float = DEFAULT_SDF_SPACING,
-                 contacts: bool = True, contact_resolution: float | None = CONTACT_RESOLUTION):
+                 contacts: bool = True, contact_resolution: float | None = CONTACT_RESOLUTION,
+                 kernels: bool = True):
         self.model = model
+        self.kernels = kernels  # compiled kernels (anklelang.physics.kernels); False: numpy reference
         self.contact_resolution = contact_resolution
         self.bones = [b.name for b in model.bones]
         self.index = {n: i for i, n in enumerate(self.bones)}
@@ -220,9 +222,10 @@ class ForceModel:
         m = len(self.bones)
         Q = np.zeros((m, 6))
         H = np.zeros((6 * m, 6 * m)) if tangent else None
-        E, scale = self._fibers(R, p, Q, H)
+        E, scale = (self._fibers_kernel if self.kernels else self._fibers)(R, p, Q, H)
         for side in self.sides:
-            e, s = self._side(side, R, p, Q, H)
+            e, s = (self._side_kernel if self.kernels and _kernel_field(side.sdf) else self._side)(
+                side, R, p, Q, H)
             E += e
             scale += s
         if loads and len(self.load_F):
@@ -264,6 +267,32 @@ class ForceModel:
             _scatter_pairs(H, self.f_pair[act], bo, bi, B)
         return E, float(f.sum())
 
+    def _fibers_kernel(self, R, p, Q, H):
+        from anklelang.physics import kernels
+
+        if len(self.f_L0) == 0:
+            return 0.0, 0.0
+        E, s = kernels.fibers(np.ascontiguousarray(R), np.ascontiguousarray(p), self.fb_o, self.fb_i,
+                              self.fl_o, self.fl_i, self.f_L0, self.f_toe, self.f_k, Q,
+                              H if H is not None else _NO_H, H is not None)
+        return float(E), float(s)
+
+    def _side_kernel(self, side: ContactSide, R, p, Q, H):
+        """`_side` through the compiled kernel (same candidates, forces, energy and tangent)."""
+        from anklelang.physics import kernels
+
+        idx, Rrel, prel = self._candidate_indices(side, R, p)
+        if len(idx) == 0:
+            return 0.0, 0.0
+        f = side.sdf
+        e, st, segE = _law_arrays(side)
+        E, s = kernels.contact_side(side.local_points, idx, side.areas, side.thickness, Rrel, prel,
+                                    np.ascontiguousarray(R[side.bone_b]), side.bone_a, side.bone_b,
+                                    f.values, f.lo, f.h, f.margin, side.law is None, e, st, segE,
+                                    float(side.bony_stiffness), Q, H if H is not None else _NO_H,
+                                    H is not None)
+        return float(E), float(s)
+
     def _side_geometry(self, side: ContactSide, R, p):
         ia, ib = side.bone_a, side.bone_b
         x = side.local_points @ R[ia].T + p[ia]
@@ -278,6 +307,32 @@ class ForceModel:
         """
         return self._side_candidates_full(side, R, p)[:4]
 
+    def _candidate_indices(self, side: ContactSide, R, p):
+        """(candidate indices, R_rel, p_rel: A's pose in B's frame) with Verlet culling (see below)."""
+        ia, ib = side.bone_a, side.bone_b
+        Rrel = np.ascontiguousarray(R[ib].T @ R[ia])
+        prel = np.ascontiguousarray(R[ib].T @ (p[ia] - p[ib]))
+        cache = self._cull.get(id(side))
+        if cache is not None:
+            c = side.box_corners
+            moved = float(np.max(np.linalg.norm(c @ (Rrel - cache[0]).T + (prel - cache[1]), axis=1)))
+            if moved > CULL_SKIN:
+                cache = None
+        if cache is None:
+            if self.kernels and _kernel_field(side.sdf):
+                from anklelang.physics.kernels import side_gaps
+
+                f = side.sdf
+                gap = side_gaps(side.local_points, Rrel, prel, side.thickness, f.values, f.lo, f.h, f.margin)
+            else:
+                _x, d, _g = self._side_geometry(side, R, p)
+                gap = d - side.thickness
+            idx = np.nonzero(gap <= np.sqrt(3.0) * CULL_SKIN)[0]
+            self._cull[id(side)] = (Rrel, prel, idx)
+        else:
+            idx = cache[2]
+        return idx, Rrel, prel
+
     def _side_candidates_full(self, side: ContactSide, R, p, hessian: bool = False):
         """(indices, world points, d, grad, body-frame Hessian of d or None) of the candidates.
 
@@ -288,24 +343,12 @@ class ForceModel:
         field is at most sqrt(3)-Lipschitz) are queried.  The others cannot be
         in contact, so energy and forces are unchanged by the culling.
         """
-        ia, ib = side.bone_a, side.bone_b
-        Rrel = R[ib].T @ R[ia]
-        prel = R[ib].T @ (p[ia] - p[ib])
-        cache = self._cull.get(id(side))
-        if cache is not None:
-            c = side.box_corners
-            moved = float(np.max(np.linalg.norm(c @ (Rrel - cache[0]).T + (prel - cache[1]), axis=1)))
-            if moved > CULL_SKIN:
-                cache = None
-        if cache is None:
-            x, d, _g = self._side_geometry(side, R, p)
-            idx = np.nonzero(d - side.thickness <= np.sqrt(3.0) * CULL_SKIN)[0]
-            self._cull[id(side)] = (Rrel, prel, idx)
-        else:
-            idx = cache[2]
+        ib = side.bone_b
+        idx, Rrel, prel = self._candidate_indices(side, R, p)
         q = side.local_points[idx] @ Rrel.T + prel
         if hasattr(side.sdf, "evaluate"):
-            d, g, Hl = side.sdf.evaluate(q, hessian=hessian)
+            read = side.sdf.evaluate if self.kernels else getattr(side.sdf, "evaluate_numpy", side.sdf.evaluate)
+            d, g, Hl = read(q, hessian=hessian)
         else:
             d, g = side.sdf.query(q)
             Hl = distance_hessian(side.sdf, q) if hessian else None
@@ -402,6 +445,29 @@ class ForceModel:
             out[name] = (float(np.linalg.norm(F)) if F is not None else 0.0,
                          gap if np.isfinite(gap) else float("nan"))
         return out
+
+
+_NO_H = np.zeros((0, 0))  # the kernels' H argument when no tangent is wanted
+
+
+def _kernel_field(sdf) -> bool:
+    """Fields the contact kernel reads directly (the B-spline grid); others go through numpy."""
+    from anklelang.physics.field import SmoothDistanceField
+
+    return isinstance(sdf, SmoothDistanceField)
+
+
+def _law_arrays(side: ContactSide):
+    """(strain knots, stress knots, energy at each knot) of a side's law, cached on the side."""
+    arr = side.__dict__.get("_law_arrays")
+    if arr is None:
+        if side.law is None:
+            arr = (np.zeros(2), np.zeros(2), np.zeros(2))
+        else:
+            e, st = np.ascontiguousarray(side.law.strain, float), np.ascontiguousarray(side.law.stress, float)
+            arr = (e, st, np.r_[0.0, np.cumsum(0.5 * (st[1:] + st[:-1]) * np.diff(e))])
+        side.__dict__["_law_arrays"] = arr
+    return arr
 
 
 def _scatter_q(Q, bones, F, T):
