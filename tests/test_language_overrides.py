@@ -221,3 +221,26 @@ def test_baseline_file_uses_include_and_remove_not_a_copy():
     text = print_spec(spec)
     assert 'include "refined.ankle"' in text and "remove cartilage *" in text
     assert not any(getattr(i, "kind", "") in ("bone", "ligament", "site") for i in spec.items)
+
+
+# ---- fuzz: any edit statement gives diagnostics, never an exception --------------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+WORDS = ["remove", "override", "cartilage", "site", "ligament", "model", "contact", "study", "bone", "as",
+         "of", "*", ",", "ATiF", "ATiF_tib", "talar_dome", "talocrural", "mini", "sens", "ER30", "x", "1", "mm"]
+BODIES = ["", "{\n}", "{\n  fibers 3\n}", "{\n  phase rotate {\n    steps 2\n  }\n}", '{\n  title "t"\n}',
+          "{\n  fix tibia\n}"]
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.lists(st.sampled_from(WORDS), min_size=1, max_size=5), st.sampled_from(BODIES)),
+                min_size=1, max_size=3))
+def test_random_edit_statements_only_give_located_diagnostics(stmts):
+    text = HEAD + "".join(" ".join(ws) + (" " + body if body and ws[0] != "remove" else "") + "\n"
+                          for ws, body in stmts)
+    model, ds = check_text(text, HERE, geometry=False)
+    for d in ds:
+        assert d.message and d.severity in ("error", "warning")
+        assert d.file != HERE or (d.line >= 1 and d.col >= 1)
+        d.render({HERE: text.splitlines()})
