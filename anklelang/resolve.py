@@ -702,10 +702,10 @@ def resolve(items: list[A.Item], sink: DiagnosticSink) -> Resolved:
             continue
         kind = item.kind
         if kind == "model":
-            if seen_model is not None:  # two in one file (overrides.py merges top file over included)
+            if seen_model is not None:  # overrides.apply_edits reports this first; kept as a guard
                 sink.error("duplicate 'model' block", item.span,
                            f"first defined at line {seen_model.line}; a spec has one model: change an included "
-                           "one with `override model NAME { ... }`")
+                           "one with `override model NAME [as NEW_NAME] { ... }`")
                 continue
             seen_model = item.span
             res.model.name, res.model.span = item.name or "model", item.span
