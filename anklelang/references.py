@@ -18,6 +18,7 @@ FIRST_WORD = {
     ("defaults", "cartilage_material"): "material", ("protocol", "driven"): "bone",
     ("phase", "fix"): "bone", ("phase", "free"): "bone", ("phase", "prescribe"): "bone",
     ("phase", "load"): "bone", ("phase", "rotate"): "bone", ("study", "data"): "data",
+    ("data", "marker_offset"): "bone",
 }
 # (block kind, attribute) -> kind named by every word of a comma list
 EVERY_WORD = {("contact", "between"): "bone", ("study", "protocol"): "protocol",
