@@ -215,7 +215,7 @@ def _override(ov: A.Block, blocks: list[A.Item], removed, sink: DiagnosticSink) 
     return [merged if b is target else b for b in blocks]
 
 
-def merge_block(target: A.Block, edits: list[A.Item], sink: DiagnosticSink | None = None,
+def merge_block(target: A.Block, edits: list[A.Item], sink: DiagnosticSink,
                 name: str | None = None, name_span: A.Span | None = None) -> A.Block:
     """`target` with each attribute key in `edits` replaced (in place) and nested blocks swapped."""
     items = list(target.items)
@@ -233,7 +233,7 @@ def merge_block(target: A.Block, edits: list[A.Item], sink: DiagnosticSink | Non
         same = [i for i, x in enumerate(items) if isinstance(x, A.Block) and x.kind == e.kind and x.name == e.name]
         if same:
             items[same[0]] = e
-        elif sink is not None:
+        else:
             names = [x.name for x in items if isinstance(x, A.Block) and x.kind == e.kind and x.name]
             sink.error(f"{target.kind} '{target.name}' has no {e.kind} '{e.name}' to override",
                        e.name_span or e.span, did_you_mean(e.name or "", names)
