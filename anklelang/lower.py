@@ -475,7 +475,8 @@ class _Lowering:
                 if case in cases:
                     self.sink.error(f"data '{ds.name}': duplicate case '{case}'", sp)
                 cases[case] = proto
-            out.append(M.DataSet(name=ds.name, file=ds.file, cases=cases, span=_span(ds.span)))
+            markers = [M.MarkerOffset(bone=b, rotation=_v(r), translation=_v(t)) for b, _sp, r, t in ds.marker_offsets]
+            out.append(M.DataSet(name=ds.name, file=ds.file, cases=cases, span=_span(ds.span), marker_offsets=markers))
         return out
 
     def lower_studies(self, params: dict[str, float], l0: dict[str, float]) -> list[M.Study]:

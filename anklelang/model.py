@@ -263,11 +263,24 @@ class Protocol(Frozen):
     span: Span | None = None
 
 
+class MarkerOffset(Frozen):
+    """A misregistered marker frame of `bone` in a data set (see anklelang.diagnose.markers).
+
+    The recorded frame is off by a constant rotation (rotation vector, rad, body-fixed) and an origin
+    offset (mm, tibia frame at neutral); only the comparison with the recordings changes.
+    """
+
+    bone: str
+    rotation: Vec3 = (0.0, 0.0, 0.0)
+    translation: Vec3 = (0.0, 0.0, 0.0)
+
+
 class DataSet(Frozen):
     name: str
     file: str  # absolute path of the tidy CSV
     cases: dict[str, str]  # data case -> protocol name
     span: Span | None = None
+    marker_offsets: list[MarkerOffset] = Field(default_factory=list)  # additive (diagnosis)
 
 
 class DesignVariable(Frozen):

@@ -230,6 +230,7 @@ class DataDecl:
     file: str = ""
     file_span: A.Span | None = None
     cases: list[tuple[str, str, A.Span]] = field(default_factory=list)
+    marker_offsets: list[tuple] = field(default_factory=list)  # (bone, span, rotation rad, translation mm)
 
 
 @dataclass
@@ -569,6 +570,24 @@ def _data_case(c, o, t, a):
     o.cases.append((case, proto, psp))
 
 
+def _data_marker(c, o, t, a):
+    """`marker_offset BONE rotation (rx, ry, rz) deg [translation (x, y, z) mm]`."""
+    bone, bsp = _name(t, "a bone name")
+    rot, tr = np.zeros(3), np.zeros(3)
+    seen = False
+    while not t.done():
+        kw = t.keyword(("rotation", "translation"))
+        seen = True
+        if kw.text == "rotation":
+            rot, _ = t.vector(U.ANGLE)
+        else:
+            tr, _ = t.vector(U.LENGTH)
+    if not seen:
+        raise Bad("'marker_offset' needs 'rotation (rx, ry, rz) deg' and/or 'translation (x, y, z) mm'",
+                  t._end_span())
+    o.marker_offsets.append((bone, bsp, rot, tr))
+
+
 # study
 def _study_kind(c, o, t, a): o.kind = t.keyword(STUDY_KINDS).text
 def _study_protocols(c, o, t, a):
@@ -665,12 +684,12 @@ SCHEMAS: dict[str, dict[str, Reader]] = {
     "phase": {"fix": _dof_op("fixed", False), "free": _dof_op("free", False),
               "prescribe": _dof_op("prescribed", True), "load": _phase_load, "rotate": _phase_rotate,
               "duration": _phase_duration, "hold": _phase_hold, "steps": _phase_steps},
-    "data": {"file": _data_file, "case": _data_case},
+    "data": {"file": _data_file, "case": _data_case, "marker_offset": _data_marker},
     "study": {"kind": _study_kind, "protocol": _study_protocols, "protocols": _study_protocols,
               "data": _study_data, "vary": _study_vary, "responses": _study_responses},
 }
 REPEATABLE = {("bone", "landmark"), ("phase", "fix"), ("phase", "free"), ("phase", "prescribe"),
-              ("phase", "load"), ("data", "case"), ("study", "vary"), ("study", "responses"),
+              ("phase", "load"), ("data", "case"), ("data", "marker_offset"), ("study", "vary"), ("study", "responses"),
               ("model", "units")}
 REQUIRED = {
     "bone": ("mesh",), "site": ("bone", "at"), "ligament": ("origin", "insertion"),
@@ -878,6 +897,8 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
             sink.error(f"data file not found: {ds.file}", ds.file_span)
         for case, proto, sp in ds.cases:
             _ref(sink, res.protocols, proto, sp, "protocol")
+        for bone, bsp, _r, _t in ds.marker_offsets:
+            _ref(sink, res.bones, bone, bsp, "bone")
     for st in res.studies.values():
         for name, sp in st.protocols:
             _ref(sink, res.protocols, name, sp, "protocol")
