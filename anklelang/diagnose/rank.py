@@ -232,11 +232,20 @@ def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observatio
         count[0] = 1
     else:
         lo, hi = cand.bounds()
-        x0 = np.clip(sc.x_lin.copy(), lo, hi)
-        for j, p in enumerate(cand.params):
-            if not p.screened and x0[j] == p.off and p.screen != p.off:
-                x0[j] = p.screen
-        x = _least_squares(ev, cand, obs, x0, count)
+        off = cand.x_off()
+        # the linear projection may overshoot a nonlinear (tension-only, toe) response: try a few
+        # fractions of it in one parallel batch and start from the best
+        starts = []
+        for frac in (0.25, 0.5, 1.0):
+            x0 = np.clip(off + frac * (sc.x_lin - off), lo, hi)
+            for j, p in enumerate(cand.params):
+                if not p.screened and x0[j] == p.off and p.screen != p.off:
+                    x0[j] = p.screen
+            starts.append(x0)
+        zs = ev.z_batch([(cand, x0, obs, None) for x0 in starts])
+        count[0] += len(starts)
+        best = min(range(len(starts)), key=lambda i: np.inf if zs[i] is None else float(zs[i] @ zs[i]))
+        x = _least_squares(ev, cand, obs, starts[best], count)
         z = ev.z(cand, x, obs)
     chi_fit = float(z @ z)
     # give the mechanism the same recalibration chance as the model without it (verified)
