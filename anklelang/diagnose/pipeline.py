@@ -146,8 +146,13 @@ def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold,
         new_text = header + new_text
         if chosen.cand.expressible:
             final = compile_text(new_text, target)
+            x_after = chosen.x
+            if not chosen.cand.changes_physics:  # read the offsets back from the compiled spec
+                mos = [mo for ds in final.datasets for mo in ds.marker_offsets if mo.bone == chosen.cand.bones[0]]
+                if mos:
+                    x_after = np.r_[np.degrees(mos[-1].rotation), mos[-1].translation]
             pred_after = ev.predict(chosen.cand if not chosen.cand.changes_physics else None,
-                                    chosen.x, obs, model_override=final)
+                                    x_after, obs, model_override=final)
         else:
             pred_after = ev.predict(chosen.cand, chosen.x, obs)
             notes.append("the chosen mechanism cannot be written in the language; diagnosed.ankle "
