@@ -25,6 +25,7 @@ from anklelang.model import Load, Model
 from anklelang.physics.cartilage import (ContactSide, PiecewiseLinearPressure, cluster_samples,
                                         contact_side_terms, distance_hessian)
 from anklelang.physics.fiber import fiber_energy, fiber_force
+from anklelang.physics.field import SmoothDistanceField
 from anklelang.physics.kinematics import skew
 
 DEFAULT_SDF_SPACING = 0.5  # mm
@@ -217,8 +218,8 @@ class ForceModel:
 
     def evaluate(self, R, p, tangent: bool = True, loads: bool = True) -> Evaluation:
         """Generalized forces, potential energy and (if `tangent`) the analytic Hessian."""
-        R = np.asarray(R, float)
-        p = np.asarray(p, float)
+        R = np.ascontiguousarray(R, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
         m = len(self.bones)
         Q = np.zeros((m, 6))
         H = np.zeros((6 * m, 6 * m)) if tangent else None
@@ -272,7 +273,7 @@ class ForceModel:
 
         if len(self.f_L0) == 0:
             return 0.0, 0.0
-        E, s = kernels.fibers(np.ascontiguousarray(R), np.ascontiguousarray(p), self.fb_o, self.fb_i,
+        E, s = kernels.fibers(R, p, self.fb_o, self.fb_i,
                               self.fl_o, self.fl_i, self.f_L0, self.f_toe, self.f_k, Q,
                               H if H is not None else _NO_H, H is not None)
         return float(E), float(s)
@@ -281,17 +282,40 @@ class ForceModel:
         """`_side` through the compiled kernel (same candidates, forces, energy and tangent)."""
         from anklelang.physics import kernels
 
+        f = side.sdf
+        e, st, segE = _law_arrays(side)
+        cache = self._cull.get(id(side))
+        Hk = H if H is not None else _NO_H
+        if cache is not None:  # the common case: the candidate list is still valid, one compiled call
+            E, s, ok = kernels.contact_side_culled(
+                side.local_points, cache[2], side.areas, side.thickness, R, p, side.bone_a, side.bone_b,
+                cache[0], cache[1], side.box_corners, CULL_SKIN, f.values, f.lo, f.h, f.margin,
+                side.law is None, e, st, segE, float(side.bony_stiffness), Q, Hk, H is not None)
+            if ok:
+                return float(E), float(s)
         idx, Rrel, prel = self._candidate_indices(side, R, p)
         if len(idx) == 0:
             return 0.0, 0.0
-        f = side.sdf
-        e, st, segE = _law_arrays(side)
         E, s = kernels.contact_side(side.local_points, idx, side.areas, side.thickness, Rrel, prel,
                                     np.ascontiguousarray(R[side.bone_b]), side.bone_a, side.bone_b,
                                     f.values, f.lo, f.h, f.margin, side.law is None, e, st, segE,
                                     float(side.bony_stiffness), Q, H if H is not None else _NO_H,
                                     H is not None)
         return float(E), float(s)
+
+    def _side_force_gap(self, side: ContactSide, R, p):
+        """contact_state's (force on A, world; min gap) of one side through the kernel."""
+        from anklelang.physics import kernels
+
+        idx, Rrel, prel = self._candidate_indices(side, R, p)
+        if len(idx) == 0:  # nothing near: the exact minimum needs every point
+            idx = np.arange(len(side.areas))
+        f = side.sdf
+        e, st, segE = _law_arrays(side)
+        Fb, gap = kernels.side_force_gap(side.local_points, idx, side.areas, side.thickness, Rrel, prel,
+                                         f.values, f.lo, f.h, f.margin, side.law is None, e, st, segE,
+                                         float(side.bony_stiffness))
+        return R[side.bone_b] @ Fb, float(gap)
 
     def _side_geometry(self, side: ContactSide, R, p):
         ia, ib = side.bone_a, side.bone_b
@@ -313,13 +337,19 @@ class ForceModel:
         Rrel = np.ascontiguousarray(R[ib].T @ R[ia])
         prel = np.ascontiguousarray(R[ib].T @ (p[ia] - p[ib]))
         cache = self._cull.get(id(side))
+        fast = self.kernels and _kernel_field(side.sdf)
         if cache is not None:
             c = side.box_corners
-            moved = float(np.max(np.linalg.norm(c @ (Rrel - cache[0]).T + (prel - cache[1]), axis=1)))
+            if fast:
+                from anklelang.physics.kernels import corner_motion
+
+                moved = corner_motion(c, Rrel - cache[0], prel - cache[1])
+            else:
+                moved = float(np.max(np.linalg.norm(c @ (Rrel - cache[0]).T + (prel - cache[1]), axis=1)))
             if moved > CULL_SKIN:
                 cache = None
         if cache is None:
-            if self.kernels and _kernel_field(side.sdf):
+            if fast:
                 from anklelang.physics.kernels import side_gaps
 
                 f = side.sdf
@@ -384,10 +414,12 @@ class ForceModel:
         r = np.einsum("nij,nj->ni", R[b], self.load_local)
         x = r + p[b]
         F = self.load_F
-        _scatter_q(Q, b, F, np.cross(r, F))
-        if H is not None:
-            G = -_G(F, r)
-            for j, bj in enumerate(b):
+        tau = np.cross(r, F)
+        G = -_G(F, r) if H is not None else None
+        for j, bj in enumerate(b):
+            Q[bj, :3] += F[j]
+            Q[bj, 3:] += tau[j]
+            if G is not None:
                 H[6 * bj + 3:6 * bj + 6, 6 * bj + 3:6 * bj + 6] += G[j]
         return float(-(F * x).sum()), float(np.linalg.norm(F, axis=1).sum())
 
@@ -424,6 +456,13 @@ class ForceModel:
             F = None
             gap = np.inf
             for side in (s for s in self.sides if s.contact == name):
+                first = self.model.contacts[self.contact_names.index(name)].bone_a
+                sign = 1.0 if self.bones[side.bone_a] == first else -1.0
+                if self.kernels and _kernel_field(side.sdf):
+                    Fs, g_min = self._side_force_gap(side, R, p)
+                    gap = min(gap, g_min)
+                    F = sign * Fs + (0.0 if F is None else F)
+                    continue
                 idx, x, d, g = self._side_candidates(side, R, p)
                 if len(idx) == 0:  # nothing near: the exact minimum needs every point
                     x, d, g = self._side_geometry(side, R, p)
@@ -438,8 +477,6 @@ class ForceModel:
                 pr = side.pressure(delta[act], T[act])[0]
                 n = g[act] @ R[side.bone_b].T
                 Fs = ((side.areas[idx][act] * pr)[:, None] * n).sum(0)
-                first = self.model.contacts[self.contact_names.index(name)].bone_a
-                sign = 1.0 if self.bones[side.bone_a] == first else -1.0
                 F = sign * Fs + (0.0 if F is None else F)
             # a contact with no sample near the other bone at neutral: never engaged, gap unknown (nan)
             out[name] = (float(np.linalg.norm(F)) if F is not None else 0.0,
@@ -452,8 +489,6 @@ _NO_H = np.zeros((0, 0))  # the kernels' H argument when no tangent is wanted
 
 def _kernel_field(sdf) -> bool:
     """Fields the contact kernel reads directly (the B-spline grid); others go through numpy."""
-    from anklelang.physics.field import SmoothDistanceField
-
     return isinstance(sdf, SmoothDistanceField)
 
 

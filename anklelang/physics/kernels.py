@@ -75,6 +75,62 @@ def _bspline_point(V, lo, h, margin, q0, q1, q2, out_g, out_H, want_hess):
     return d
 
 
+@njit(cache=True, inline="always")
+def _bspline_value(V, lo, h, margin, q0, q1, q2):
+    """The field value alone (as _bspline_point's d, same arithmetic order)."""
+    nx, ny, nz = V.shape
+    g0, g1, g2 = (q0 - lo[0]) / h, (q1 - lo[1]) / h, (q2 - lo[2]) / h
+    i0, i1, i2 = int(np.rint(g0)), int(np.rint(g1)), int(np.rint(g2))
+    if i0 < 1 or i1 < 1 or i2 < 1 or i0 > nx - 2 or i1 > ny - 2 or i2 > nz - 2:
+        return margin
+    wx0, wx1, wx2, _a, _b, _c = _weights(g0 - i0)
+    wy0, wy1, wy2, _a, _b, _c = _weights(g1 - i1)
+    wz0, wz1, wz2, _a, _b, _c = _weights(g2 - i2)
+    wx, wy, wz = (wx0, wx1, wx2), (wy0, wy1, wy2), (wz0, wz1, wz2)
+    d = 0.0
+    for a in range(3):
+        for b in range(3):
+            wab = wx[a] * wy[b]
+            for c in range(3):
+                d += wab * wz[c] * V[i0 + a - 1, i1 + b - 1, i2 + c - 1]
+    return d
+
+
+@njit(cache=True)
+def corner_motion(corners, dR, dp):
+    """Largest displacement of the box corners under x -> dR x + dp (the Verlet-list skin test)."""
+    out = 0.0
+    for j in range(corners.shape[0]):
+        s = 0.0
+        for r in range(3):
+            v = dR[r, 0] * corners[j, 0] + dR[r, 1] * corners[j, 1] + dR[r, 2] * corners[j, 2] + dp[r]
+            s += v * v
+        out = max(out, s)
+    return np.sqrt(out)
+
+
+@njit(cache=True)
+def side_force_gap(P, idx, areas, thick, Rrel, prel, V, lo, h, margin, bony, e, s, segE, k):
+    """(sum a p grad d in B's frame, min gap d - T) over the points idx of a side (read-outs)."""
+    f = np.zeros(3)
+    g = np.empty(3)
+    Hd = np.zeros((3, 3))
+    gap = np.inf
+    for jj in range(idx.shape[0]):
+        j = idx[jj]
+        q0 = Rrel[0, 0] * P[j, 0] + Rrel[0, 1] * P[j, 1] + Rrel[0, 2] * P[j, 2] + prel[0]
+        q1 = Rrel[1, 0] * P[j, 0] + Rrel[1, 1] * P[j, 1] + Rrel[1, 2] * P[j, 2] + prel[1]
+        q2 = Rrel[2, 0] * P[j, 0] + Rrel[2, 1] * P[j, 1] + Rrel[2, 2] * P[j, 2] + prel[2]
+        d = _bspline_point(V, lo, h, margin, q0, q1, q2, g, Hd, False)
+        gap = min(gap, d - thick[j])
+        delta = thick[j] - d
+        if delta > 0.0:
+            ap = areas[j] * _pressure(delta, thick[j], bony, e, s, segE, k)[0]
+            for r in range(3):
+                f[r] += ap * g[r]
+    return f, gap
+
+
 @njit(cache=True)
 def field_evaluate(V, lo, h, margin, q, want_hess):
     """(d (n,), grad (n, 3), Hessian (n, 3, 3)) of the B-spline field at points q (n, 3)."""
@@ -157,6 +213,26 @@ def _skew(v):
 
 
 @njit(cache=True)
+def relative_pose(R, p, ia, ib):
+    """(R_rel, p_rel): A's pose in B's body frame."""
+    Rb = R[ib]
+    return np.ascontiguousarray(Rb.T @ R[ia]), Rb.T @ (p[ia] - p[ib])
+
+
+@njit(cache=True)
+def contact_side_culled(P, idx, areas, thick, R, p, ia, ib, Rrel0, prel0, corners, skin, V, lo, h, margin,
+                        bony, e, s, segE, k, Q, H, tangent):
+    """contact_side at the poses R, p if A moved less than `skin` relative to B since the candidate
+    list idx was made at (Rrel0, prel0): (energy, sum of |force|, True); else (0, 0, False), untouched."""
+    Rrel, prel = relative_pose(R, p, ia, ib)
+    if corner_motion(corners, Rrel - Rrel0, prel - prel0) > skin:
+        return 0.0, 0.0, False
+    E, sc = contact_side(P, idx, areas, thick, Rrel, prel, np.ascontiguousarray(R[ib]), ia, ib, V, lo, h,
+                         margin, bony, e, s, segE, k, Q, H, tangent)
+    return E, sc, True
+
+
+@njit(cache=True)
 def contact_side(P, idx, areas, thick, Rrel, prel, Rb, ia, ib, V, lo, h, margin,
                  bony, e, s, segE, k, Q, H, tangent):
     """Add one side's contact forces to Q (m, 6) and (if `tangent`) its Hessian to H (6m, 6m).
@@ -180,10 +256,10 @@ def contact_side(P, idx, areas, thick, Rrel, prel, Rb, ia, ib, V, lo, h, margin,
         j = idx[jj]
         for r in range(3):
             q[r] = Rrel[r, 0] * P[j, 0] + Rrel[r, 1] * P[j, 1] + Rrel[r, 2] * P[j, 2] + prel[r]
+        if not thick[j] - _bspline_value(V, lo, h, margin, q[0], q[1], q[2]) > 0.0:
+            continue  # most candidates are not in contact: the value alone decides
         d = _bspline_point(V, lo, h, margin, q[0], q[1], q[2], g, Hd, tangent)
         delta = thick[j] - d
-        if not delta > 0.0:
-            continue
         p, dp, w = _pressure(delta, thick[j], bony, e, s, segE, k)
         a = areas[j]
         ap = a * p
@@ -267,12 +343,18 @@ def contact_side(P, idx, areas, thick, Rrel, prel, Rb, ia, ib, V, lo, h, margin,
     Hb[9:12, 0:3] += N.T
     Hb[3:6, 9:12] -= C
     Hb[9:12, 3:6] -= C.T
-    # rotate every 3x3 block to world axes and add to the bone blocks
-    base = (6 * ia, 6 * ia + 3, 6 * ib, 6 * ib + 3)
-    for bi in range(4):
-        for bj in range(4):
-            blk = Rb @ np.ascontiguousarray(Hb[3 * bi:3 * bi + 3, 3 * bj:3 * bj + 3]) @ Rb.T
-            H[base[bi]:base[bi] + 3, base[bj]:base[bj] + 3] += blk
+    # rotate every 3x3 block to world axes (Rb4 Hb Rb4^T) and add to the bone blocks
+    Rb4 = np.zeros((12, 12))
+    for bk in range(4):
+        Rb4[3 * bk:3 * bk + 3, 3 * bk:3 * bk + 3] = Rb
+    Hw = Rb4 @ Hb @ Rb4.T
+    for x in range(2):
+        bx = ia if x == 0 else ib
+        for y in range(2):
+            by = ia if y == 0 else ib
+            for r in range(6):
+                for c in range(6):
+                    H[6 * bx + r, 6 * by + c] += Hw[6 * x + r, 6 * y + c]
     return E, scale
 
 
@@ -281,10 +363,17 @@ def fibers(R, p, fb_o, fb_i, fl_o, fl_i, L0, toe, kf, Q, H, tangent):
     """Add every fiber's tension to Q (m, 6) and its tangent to H; returns (energy, sum of tension)."""
     E = 0.0
     scale = 0.0
-    I3 = np.eye(3)
     ro = np.empty(3)
     ri = np.empty(3)
     v = np.empty(3)
+    u = np.empty(3)
+    K = np.empty((3, 3))
+    J = np.zeros((3, 12))
+    A = np.empty((3, 12))
+    B = np.empty((12, 12))
+    for r in range(3):
+        J[r, r] = -1.0
+        J[r, 6 + r] = 1.0
     for j in range(L0.shape[0]):
         bo, bi = fb_o[j], fb_i[j]
         for r in range(3):
@@ -299,32 +388,54 @@ def fibers(R, p, fb_o, fb_i, fl_o, fl_i, L0, toe, kf, Q, H, tangent):
         fj = k * st
         E += 0.5 * k * st * st
         scale += fj
-        u = v / L
-        fu = fj * u
-        to = np.cross(ro, fu)
-        ti = np.cross(ri, fu)
         for r in range(3):
-            Q[bo, r] += fu[r]
-            Q[bo, 3 + r] += to[r]
-            Q[bi, r] -= fu[r]
-            Q[bi, 3 + r] -= ti[r]
+            u[r] = v[r] / L
+        f0, f1, f2 = fj * u[0], fj * u[1], fj * u[2]
+        Q[bo, 0] += f0
+        Q[bo, 1] += f1
+        Q[bo, 2] += f2
+        Q[bo, 3] += ro[1] * f2 - ro[2] * f1
+        Q[bo, 4] += ro[2] * f0 - ro[0] * f2
+        Q[bo, 5] += ro[0] * f1 - ro[1] * f0
+        Q[bi, 0] -= f0
+        Q[bi, 1] -= f1
+        Q[bi, 2] -= f2
+        Q[bi, 3] -= ri[1] * f2 - ri[2] * f1
+        Q[bi, 4] -= ri[2] * f0 - ri[0] * f2
+        Q[bi, 5] -= ri[0] * f1 - ri[1] * f0
         if not tangent:
             continue
-        uu = np.outer(u, u)
-        K = k * uu + (fj / L) * (I3 - uu)
-        J = np.zeros((3, 12))
-        J[:, 0:3] = -I3
-        J[:, 3:6] = _skew(ro)
-        J[:, 6:9] = I3
-        J[:, 9:12] = -_skew(ri)
-        B = J.T @ (K @ J)
+        c = fj / L
+        for r in range(3):
+            for cc in range(3):
+                K[r, cc] = (k - c) * u[r] * u[cc] + (c if r == cc else 0.0)
+        # J = [-I, [ro], I, -[ri]]
+        J[0, 4], J[0, 5], J[1, 3], J[1, 5], J[2, 3], J[2, 4] = -ro[2], ro[1], ro[2], -ro[0], -ro[1], ro[0]
+        J[0, 10], J[0, 11], J[1, 9], J[1, 11], J[2, 9], J[2, 10] = ri[2], -ri[1], -ri[2], ri[0], ri[1], -ri[0]
+        for r in range(3):
+            for cc in range(12):
+                A[r, cc] = K[r, 0] * J[0, cc] + K[r, 1] * J[1, cc] + K[r, 2] * J[2, cc]
+        for r in range(12):
+            for cc in range(r, 12):
+                B[r, cc] = J[0, r] * A[0, cc] + J[1, r] * A[1, cc] + J[2, r] * A[2, cc]
+        for r in range(12):
+            for cc in range(r):
+                B[r, cc] = B[cc, r]
         # _G(g, r) = sym(g r^T) - (g.r) I, with g = -fu at the origin and fu at the insertion
-        go = np.outer(-fu, ro)
-        gi = np.outer(fu, ri)
-        B[3:6, 3:6] += 0.5 * (go + go.T) - np.trace(go) * I3
-        B[9:12, 9:12] += 0.5 * (gi + gi.T) - np.trace(gi) * I3
-        base = (6 * bo, 6 * bi)
+        fu = (f0, f1, f2)
+        tro = fu[0] * ro[0] + fu[1] * ro[1] + fu[2] * ro[2]
+        tri = fu[0] * ri[0] + fu[1] * ri[1] + fu[2] * ri[2]
+        for r in range(3):
+            for cc in range(3):
+                B[3 + r, 3 + cc] -= 0.5 * (fu[r] * ro[cc] + fu[cc] * ro[r])
+                B[9 + r, 9 + cc] += 0.5 * (fu[r] * ri[cc] + fu[cc] * ri[r])
+            B[3 + r, 3 + r] += tro
+            B[9 + r, 9 + r] -= tri
         for x in range(2):
+            bx = bo if x == 0 else bi
             for y in range(2):
-                H[base[x]:base[x] + 6, base[y]:base[y] + 6] += B[6 * x:6 * x + 6, 6 * y:6 * y + 6]
+                by = bo if y == 0 else bi
+                for r in range(6):
+                    for cc in range(6):
+                        H[6 * bx + r, 6 * by + cc] += B[6 * x + r, 6 * y + cc]
     return E, scale
