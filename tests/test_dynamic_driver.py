@@ -232,12 +232,10 @@ def refined_er30():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "known gap (docs/validation.md, Static vs dynamic): at the end of the 3 s rotation the "
-    "mass-scaled dynamic run still lags the static equilibrium in soft directions (fibula yaw, "
-    "calcaneus dx, navicular); a Newton solve started from the dynamic end state lands on the "
-    "static answer, so this is lag, not a second equilibrium"))
 def test_refined_er30_static_and_dynamic_agree_at_the_end(refined_er30):
+    """The issue's target: every bone within 0.5 deg / 0.2 mm of the static driver at the end
+    of ER30 (no hold), quasi-static.  Per-DOF mass scaling missed it by 2.5 deg / 2.4 mm
+    (soft-mode lag); selective mass scaling meets it (docs/validation.md)."""
     model, static, dynamic = refined_er30
     bones = [b.name for b in model.bones if b.name != model.ground]
     for bone in bones:
@@ -245,6 +243,57 @@ def test_refined_er30_static_and_dynamic_agree_at_the_end(refined_er30):
             tol = 0.5 if q in ("yaw", "pitch", "roll") else 0.2
             assert dynamic.value(bone, q) == pytest.approx(static.value(bone, q), abs=tol), (bone, q)
     assert dynamic.energy_ratio_max < 0.025
+    assert any("selective" in n for n in dynamic.notes)
+
+
+# -- selective mass scaling -------------------------------------------------------------------
+def test_selective_mass_bounds_every_mode_and_leaves_soft_modes_light():
+    """K q = lambda (M + A) q has lambda <= (omega_dt/dt)^2 for every mode, and a mode 1e6
+    times softer than the stiff one gets (relatively) 1e6 times less added mass."""
+    from backends.dart.dynamic import DynamicOptions
+    from backends.dart.selective_mass import SelectiveMass
+    import scipy.linalg
+
+    model = pull_model()
+    model = model.model_copy(update={"bones": [model.bones[0], model.bones[1]]})
+    dm = build_world(model, meshes=False)
+    dm.apply_dof_states("a", FIXED)
+    o = DynamicOptions()
+    lim = (o.omega_dt / o.dt) ** 2
+    rng = np.random.default_rng(3)
+    V, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    k = np.array([1e6, 1e4, 1e2, 1.0, 1.0, 1.0])  # N/mm-ish: one stiff mode, the rest soft
+    H = np.zeros((12, 12))
+    H[6:, 6:] = (V * k) @ V.T
+    sm = SelectiveMass.build(dm, ["a", "b"], H, np.zeros((2, 6)), o, alpha=0.0, beta=0.0)
+    M = dm.mass_matrix("b")
+    J = dm.rate_jacobian("b")
+    Kq = J.T @ H[6:, 6:] @ J
+    lam = scipy.linalg.eigh(Kq, M + sm.A, eigvals_only=True)
+    assert lam.max() <= lim * (1 + 1e-9)
+    # the added mass along each eigenvector is k / lim
+    w, U = np.linalg.eigh(Kq)
+    added = np.einsum("ij,ik,kj->j", U, sm.A, U)
+    np.testing.assert_allclose(added, np.maximum(w, 0) / lim, rtol=1e-6, atol=1e-12)
+    assert added[-1] > 1e5 * added[0]
+    # with nothing in the tangent the step matrix is the identity (DART's own masses)
+    light = SelectiveMass.build(dm, ["a", "b"], np.zeros((12, 12)), np.zeros((2, 6)), o, 0.0, 0.0)
+    np.testing.assert_allclose(light.T, np.eye(6), atol=1e-12)
+
+
+def test_unknown_mass_scaling_is_a_clear_error():
+    model = pull_model()
+    with pytest.raises(SimulationError, match="mass_scaling"):
+        run_dynamic(model, "P", mass_scaling="modal", force_model=ForceModel(model, contacts=False))
+
+
+def test_per_dof_mass_scaling_is_still_available():
+    """The previous scheme (mass_scaling='dof') still runs; on the preloaded fiber both settle
+    to the bilinear answer."""
+    model = pull_model(3, 1.0, 30.0, 20.0)
+    for mode in ("selective", "dof"):
+        res = run_dynamic(model, "P", mass_scaling=mode, force_model=ForceModel(model, contacts=False))
+        assert res.value("b", "dz") == pytest.approx(1.0 + 30.0 / 60.0, abs=1e-3), mode
 
 
 def test_world_attaches_each_mesh_where_the_ir_places_it(tmp_path):

@@ -45,6 +45,7 @@ import numpy as np
 from anklelang.model import DOF_NAMES, Load, Model, Phase, Protocol
 from anklelang.physics.kinematics import axis_angle, relative_motion
 from anklelang.results import RunResult, SimulationError
+from backends.dart.selective_mass import SelectiveMass
 from backends.dart.world import DartModel, build_world
 
 DRIVER = "dart-dynamic"
@@ -68,6 +69,10 @@ class DynamicOptions:
     max_penetration: float = 1.0  # mm bone into bone (sample points): blow-up
     step_deg: float | None = None  # sample rotate phases every step_deg (as the static option)
     settle: float = 0.0  # s: extra hold after the last phase, one more row (0 = none)
+    prior_margin: float = 0.5  # mm: selective mode, contact samples this near their layer are in the prior
+    near_prior: float = 1.0  # selective mode: share of a near contact sample's stiffness in the prior
+    standing_prior: float = 0.1  # selective mode: share of every contact sample's stiffness in the prior
+    mass_scaling: str = "selective"  # "selective": M + K+/lim (stiff modes only); "dof": per-DOF diagonal
 
 
 def run_dynamic(model: Model, protocol: Protocol | str, friction: float | None = None,
@@ -121,6 +126,12 @@ class _DynamicRun:
         self.alpha = o.damping if o.damping is not None else 2.0 * o.soft_fraction * w_max
         self.beta = 2.0 * o.stiffness_zeta / w_max
         self.C_stiff = np.zeros((6 * len(self.names), 6 * len(self.names)))
+        if o.mass_scaling not in ("selective", "dof"):
+            raise SimulationError(f"mass_scaling must be 'selective' or 'dof', got {o.mass_scaling!r}",
+                                  protocol=proto.name)
+        self.selective = o.mass_scaling == "selective"
+        self.sel = None  # SelectiveMass of the current DOF states (selective mode)
+        self._standing, self._near_key, self._H, self._visc = None, (), None, None
         self.result = RunResult(protocol=proto.name, driver=DRIVER)
         self.ke, self.ie = [], []
         self.step_global = 0
@@ -133,7 +144,7 @@ class _DynamicRun:
         """Diagonal of the bone's generalized mass (IR DOF order), for damping and friction."""
         return np.diag(self.dm.mass_matrix(name)).copy()
 
-    def engaged_stiffness(self) -> np.ndarray:
+    def engaged_stiffness(self, fibers: bool = True, contacts: bool = True) -> np.ndarray:
         """(m, 6, 6) stiffness in (translation, rotation vector) of every bone with every
         fiber taut and every contact sample point engaged at the steepest slope of its
         law, directions at neutral: sum of k [u; r x u][u; r x u]^T.  A bound on what a
@@ -145,12 +156,12 @@ class _DynamicRun:
             j = np.concatenate([u, np.cross(r, u)], axis=1)
             np.add.at(K, bone_idx, k[:, None, None] * j[:, :, None] * j[:, None, :])
 
-        if len(fm.f_k):
+        if len(fm.f_k) and fibers:
             xo, xi, v, L = fm.fiber_lengths(self.R0, self.p0)
             u = v / np.maximum(L, 1e-12)[:, None]
             add(fm.fb_o, xo - self.p0[fm.fb_o], u, fm.f_k)
             add(fm.fb_i, xi - self.p0[fm.fb_i], u, fm.f_k)
-        for side in fm.sides:
+        for side in (fm.sides if contacts else []):
             ia, ib = side.bone_a, side.bone_b
             if side.law is None:
                 k = side.areas * side.bony_stiffness
@@ -174,12 +185,66 @@ class _DynamicRun:
                 self._enforce_stability(n, self.o.prior_fraction * self.K_engaged[i], self.ever_free[n],
                                         rotated=False)
 
-    def update_mass_scaling(self, R, p) -> None:
+    def selective_prior(self, R, p, tw) -> tuple[np.ndarray, tuple]:
+        """(m, 6, 6) a-priori stiffness of the selective mass, and which contact samples are in it.
+
+        Two parts, both at the cartilage slope of `prior_strain` (bony contacts: their
+        backstop stiffness): every contact sample with directions at neutral, times
+        `standing_prior` (a small standing share: a light bone pushed from rest must not cross a
+        cartilage layer within a step), and, in full (`near_prior`), each sample that is
+        engaged or could engage within the next step (gap to its layer below `prior_margin`
+        plus twice the distance it moves in a step at its present speed), re-checked every
+        step.  Samples far from contact add only the standing share, so the soft directions
+        of a bone short of a contact stay light.  Fibers are not in it: a fiber going taut
+        reaches the tangent within `stiffness_every` steps, inside the stability margin
+        (omega_dt 0.5 of 2)."""
+        if self._standing is None:
+            self._standing = self.o.standing_prior * self.engaged_stiffness(fibers=False)
+        K = self._standing.copy()
+        masks = []
+        if self.o.near_prior <= 0:
+            return K, ()
+        reach = 2.0 * self.o.dt
+        for side in self.fm.sides:
+            ia, ib = side.bone_a, side.bone_b
+            x, d, g = self.fm._side_geometry(side, R, p)
+            va = tw[ia, :3] + np.cross(tw[ia, 3:], x - p[ia])
+            vb = tw[ib, :3] + np.cross(tw[ib, 3:], x - p[ib])
+            near = d - side.thickness < self.o.prior_margin + reach * np.linalg.norm(va - vb, axis=1)
+            masks.append(near.tobytes())
+            if not near.any():
+                continue
+            if side.law is None:
+                k = side.areas[near] * side.bony_stiffness
+            else:
+                k = side.areas[near] * side.law.evaluate(np.array([self.o.prior_strain]))[1][0] / side.thickness[near]
+            n = g[near] @ R[ib].T
+            n /= np.maximum(np.linalg.norm(n, axis=1), 1e-12)[:, None]
+            for b in (ia, ib):
+                j = np.concatenate([n, np.cross(x[near] - p[b], n)], axis=1)
+                K[b] += self.o.near_prior * np.einsum("i,ij,ik->jk", k, j, j)
+        return K, tuple(masks)
+
+    def refresh_selective_prior(self, R, p, tw) -> None:
+        """Every step: rebuild the selective mass (same tangent) if contact samples came near."""
+        K, key = self.selective_prior(R, p, tw)
+        if key != self._near_key:
+            self._near_key = key
+            self.sel = SelectiveMass.build(self.dm, self.names, self._H, self._visc, self.o, self.alpha,
+                                           self.beta, K_prior=K)
+
+    def update_mass_scaling(self, R, p, tw) -> None:
         """Raise masses (never lower) so every free DOF of each bone, under the force
         model's tangent at this pose, meets omega*dt <= omega_dt."""
         H = self.fm.evaluate(R, p, tangent=True, loads=True).H
-        self.set_stiffness_damping(H)
         visc = self.friction_viscosity(R, p)
+        if self.selective:
+            K, self._near_key = self.selective_prior(R, p, tw)
+            self._H, self._visc = H, visc
+            self.sel = SelectiveMass.build(self.dm, self.names, H, visc, self.o, self.alpha, self.beta,
+                                           K_prior=K)
+            return
+        self.set_stiffness_damping(H)
         for i, n in enumerate(self.names):
             free = np.array([s == "free" for s in self.dm.bodies[n].states])
             K = H[6 * i:6 * i + 6, 6 * i:6 * i + 6]
@@ -247,8 +312,9 @@ class _DynamicRun:
         self.dm.set_simulated_inertia(name, masses, I_s + np.diag(full[3:]))
 
     def set_damping(self, name: str) -> None:
-        """Mass-proportional joint damping alpha*M_ii (implicit in DART)."""
-        self.dm.set_joint_damping(name, self.alpha * self._dof_masses(name))
+        """Mass-proportional joint damping alpha*M_ii (implicit in DART); selective mode: none
+        (its damping is part of the step, see SelectiveMass)."""
+        self.dm.set_joint_damping(name, np.zeros(6) if self.selective else self.alpha * self._dof_masses(name))
 
     def set_stiffness_damping(self, H: np.ndarray) -> None:
         """beta*K damping from the tangent (its positive part): it damps the stiff relative
@@ -262,8 +328,11 @@ class _DynamicRun:
 
     # -- forces -------------------------------------------------------------------------
     def friction_wrenches(self, R, p, vel) -> np.ndarray:
-        """(m, 6) friction force and torque about each bone origin, world."""
+        """(m, 6) friction force and torque about each bone origin, world.  Also keeps
+        `self.friction_visc` (m, 6), the viscosity mu N / v_eps of this pose (as
+        `friction_viscosity`), which the selective step takes implicitly."""
         W = np.zeros((len(self.names), 6))
+        self.friction_visc = C = np.zeros((len(self.names), 6))
         for side in self.fm.sides:
             mu = self.mu.get(side.contact, 0.0)
             if mu <= 0:
@@ -287,6 +356,11 @@ class _DynamicRun:
             vt = vr - np.einsum("ij,ij->i", vr, n)[:, None] * n
             veps = self._friction_velocity(mu * N.sum(), ia, ib)
             F = -(mu * N / np.sqrt(np.einsum("ij,ij->i", vt, vt) + veps ** 2))[:, None] * vt
+            c = mu * N / veps
+            for b in (ia, ib):
+                r = xa - p[b]
+                C[b, :3] += c.sum()
+                C[b, 3:] += (c[:, None] * (np.einsum("ij,ij->i", r, r)[:, None] - r * r)).sum(0)
             W[ia, :3] += F.sum(0)
             W[ia, 3:] += np.cross(xa - p[ia], F).sum(0)
             W[ib, :3] -= F.sum(0)
@@ -298,7 +372,7 @@ class _DynamicRun:
         mu*N/v_eps would exceed the stable rate for the lighter bone."""
         masses = [self._dof_masses(self.names[i])[0] for i in (ia, ib)
                   if "free" in self.dm.bodies[self.names[i]].states]
-        if not masses:
+        if not masses or self.selective:  # selective: the viscosity is integrated implicitly
             return self.o.friction_velocity
         m = min(masses) / len(masses)  # the reduced mass is at least this
         # explicit viscosity c = mu N / v_eps is stable for c dt / m < 2; keep a factor 2
@@ -321,12 +395,13 @@ class _DynamicRun:
 
     # -- the run ------------------------------------------------------------------------
     def execute(self) -> RunResult:
-        self.prior_mass_scaling()
+        if not self.selective:
+            self.prior_mass_scaling()
         prev_loads: list[Load] = []
         for k, phase in enumerate(self.proto.phases):
             self.dm.apply_phase(phase)
-            _q, _qd, R, p, _tw = self.dm.state()
-            self.update_mass_scaling(R, p)
+            _q, _qd, R, p, tw = self.dm.state()
+            self.update_mass_scaling(R, p, tw)
             for n in self.names:
                 self.set_damping(n)
             self.run_phase(phase, prev_loads)
@@ -371,11 +446,17 @@ class _DynamicRun:
                 for j in js:
                     joints[DOF_NAMES[j]].setCommand(0, (target[j] - q[i, j]) / o.dt)
             if s % o.stiffness_every == 0:
-                self.update_mass_scaling(R, p)
+                self.update_mass_scaling(R, p, tw)
+            elif self.selective:
+                self.refresh_selective_prior(R, p, tw)
             ev = fm.evaluate(R, p, tangent=False, loads=False)
-            W = ev.Q + self.load_wrenches(R, p) + self.friction_wrenches(R, p, tw) + self.damping_wrenches(tw)
-            for i, n in enumerate(self.names):
-                self.dm.set_wrench(n, W[i, :3], W[i, 3:])
+            W = ev.Q + self.load_wrenches(R, p) + self.friction_wrenches(R, p, tw)
+            if self.selective:
+                self.sel.apply(W, qd, self.friction_visc)
+            else:
+                W = W + self.damping_wrenches(tw)
+                for i, n in enumerate(self.names):
+                    self.dm.set_wrench(n, W[i, :3], W[i, 3:])
             self.dm.world.step()
             self.step_global += 1
             if i_rot is not None:
@@ -385,7 +466,7 @@ class _DynamicRun:
             q, qd, R, p, tw = self.dm.state()
             if len(fm.load_F):
                 self.load_work += float(np.sum(fm.load_F * self._load_point_velocities(R, tw))) * o.dt
-            ke = self.dm.kinetic_energy()
+            ke = self.dm.kinetic_energy() + (self.sel.added_kinetic_energy(qd) if self.selective else 0.0)
             self.ke.append(ke)
             self.ie.append(ev.E)
             self.check_divergence(phase, q)
@@ -518,6 +599,8 @@ class _DynamicRun:
         self.result.energy_ratio_max = float((ke[judged] / ie[judged]).max()) if judged.any() else 0.0
         scales = ", ".join(f"{n} x{self.dm.bodies[n].mass_scale:.3g}" for n in self.names
                            if self.dm.bodies[n].mass_scale > 1.0)
+        if self.selective:
+            scales = f"selective M + K+/{(self.o.omega_dt / self.o.dt) ** 2:.3g}"
         damping = f"{self.alpha:.3g}/s * M + {self.beta:.3g} s * K"
         self.result.notes.append(f"dynamic: dt {self.o.dt:g} s, {self.step_global} steps, damping "
                                  f"{damping}, max KE/IE {self.result.energy_ratio_max:.3g}"
