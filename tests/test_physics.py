@@ -421,6 +421,8 @@ def test_compiled_kernels_match_the_numpy_reference():
     bony = dataclasses.replace(fast.sides[1], law=None, thickness=np.zeros(len(fast.sides[1].areas)))
     fast.sides.append(bony)
     ref.sides.append(dataclasses.replace(bony))
+    for fm in (fast, ref):
+        fm.set_loads([Load(bone="talus", force=30.0, direction=(0.6, 0.0, -0.8), point=(2.0, 1.0, 12.0))])
     rng = np.random.default_rng(11)
     for lift in (-0.9, -2.3):  # cartilage only; cartilage past zero thickness + bone on bone
         R, p = fast.neutral()

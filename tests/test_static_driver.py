@@ -279,3 +279,24 @@ def test_figure_curves_use_the_last_rotation_only():
                               residual=0.0, iterations=1))
     x, y = curve(res, None, "moment")
     assert x == [0.0, 15.0, 30.0] and y == [3.0, 4.0, 5.0]
+
+
+def test_with_params_variants_share_the_contact_geometry(tiny_spec):
+    """Studies: a variant of ligament parameters reuses the distance fields and sample sets, same results."""
+    from anklelang.compiler import compile_file
+    from anklelang.physics import forces
+
+    model = compile_file(tiny_spec)
+    toe = next(k for k in model.parameters if k.endswith(".toe"))
+    variant = model.with_params({toe: model.parameters[toe] + 0.5})
+    base = forces.ForceModel(model)
+    shared = forces.ForceModel(variant)
+    assert base.sides and all(a is b for a, b in zip(base.sides, shared.sides))
+    forces._GEOMETRY_CACHE.clear()
+    fresh = forces.ForceModel(variant)
+    assert fresh.sides[0] is not shared.sides[0]
+    r1 = simulate(variant, "push", force_model=shared)
+    r2 = simulate(variant, "push", force_model=fresh)
+    assert max(r["force_N"] for r in r2.contacts) > 0  # the contact is engaged
+    assert [(r["force_N"], r["min_gap_mm"]) for r in r1.contacts] == [(r["force_N"], r["min_gap_mm"]) for r in r2.contacts]
+    assert [r["dz_mm"] for r in r1.kinematics] == [r["dz_mm"] for r in r2.kinematics]

@@ -17,6 +17,7 @@ stiffness is the Hessian d2E/d(t, w)2 at (t, w) = 0, symmetric.
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +36,11 @@ SDF_MIN_MARGIN = 4.0  # mm
 CULL_SKIN = 0.5  # mm: relative motion allowed before a side's candidate list is rebuilt
 CONTACT_RESOLUTION = 1.5  # mm: contact samples are merged into cells this size (None: keep every sample);
 # ER30 of refined.ankle moves < 0.1 deg / 0.1 N / 0.01 Nm between 0.5 and 1.5 mm (docs/performance.md)
+
+
+GEOMETRY_CACHE_SIZE = 4  # models whose contact geometry is kept in memory (studies: one base model)
+_GEOMETRY_CACHE: "OrderedDict[tuple, tuple]" = OrderedDict()
+_PACKED_CACHE: "OrderedDict[tuple, tuple]" = OrderedDict()  # static packed side arrays, by side ids
 
 
 @dataclass
@@ -77,7 +83,26 @@ class ForceModel:
         self._build_fibers()
         self._sdf_factory = sdf_factory or _default_sdf_factory(sdf_spacing)
         self._sdfs: dict[str, object] = {}
-        self.sides: list[ContactSide] = self._build_contacts() if contacts else []
+        self.sides: list[ContactSide] = []
+        if contacts:
+            # studies build one ForceModel per with_params variant; the contact geometry (distance
+            # fields, sample sets) depends only on the bones, layers, contacts and materials, which
+            # a variant of ligament parameters shares (same objects), so it is built once
+            key = None if sdf_factory is not None else (
+                sdf_spacing, contact_resolution,
+                *(tuple(id(x) for x in xs) for xs in (model.bones, model.contacts, model.cartilage,
+                                                       model.materials)))
+            hit = _GEOMETRY_CACHE.get(key) if key is not None else None
+            if hit is not None:
+                _GEOMETRY_CACHE.move_to_end(key)
+                self.sides, self._sdfs = list(hit[1]), dict(hit[2])
+            else:
+                self.sides = self._build_contacts()
+                if key is not None:
+                    keep = (model.bones, model.contacts, model.cartilage, model.materials)  # ids stay valid
+                    _GEOMETRY_CACHE[key] = (keep, list(self.sides), dict(self._sdfs))
+                    while len(_GEOMETRY_CACHE) > GEOMETRY_CACHE_SIZE:
+                        _GEOMETRY_CACHE.popitem(last=False)
         self._cull: dict[int, tuple] = {}  # id(side) -> (R_rel, p_rel, candidate indices)
         self.contact_names = [c.name for c in model.contacts] if contacts else []
         self.set_loads([])
@@ -224,11 +249,20 @@ class ForceModel:
         Q = np.zeros((m, 6))
         H = np.zeros((6 * m, 6 * m)) if tangent else None
         E, scale = (self._fibers_kernel if self.kernels else self._fibers)(R, p, Q, H)
-        for side in self.sides:
-            e, s = (self._side_kernel if self.kernels and _kernel_field(side.sdf) else self._side)(
-                side, R, p, Q, H)
+        packed = self._packed_sides() if self.kernels else None
+        if packed is not None:
+            from anklelang.physics.kernels import all_contacts
+
+            e, s = all_contacts(*packed, CULL_SKIN, np.sqrt(3.0) * CULL_SKIN, R, p, Q,
+                                H if H is not None else _NO_H, H is not None)
             E += e
             scale += s
+        else:
+            for side in self.sides:
+                e, s = (self._side_kernel if self.kernels and _kernel_field(side.sdf) else self._side)(
+                    side, R, p, Q, H)
+                E += e
+                scale += s
         if loads and len(self.load_F):
             e, s = self._loads(R, p, Q, H)
             E += e
@@ -267,6 +301,29 @@ class ForceModel:
             B[:, 9:12, 9:12] += _G(fu, r_i)
             _scatter_pairs(H, self.f_pair[act], bo, bi, B)
         return E, float(f.sum())
+
+    def _packed_sides(self):
+        """Every side's arrays concatenated for kernels.all_contacts (None: a side is not a grid field).
+
+        Built once; holds the packed Verlet lists too (separate from `_cull`, same rule).
+        """
+        key = tuple(id(s) for s in self.sides)
+        if getattr(self, "_packed_key", None) == key:
+            return self._packed
+        self._packed_key, self._packed = key, None
+        if not self.sides or not all(_kernel_field(s.sdf) for s in self.sides):
+            return None
+        hit = _PACKED_CACHE.get(key)
+        if hit is None:
+            hit = (list(self.sides), _pack_static(self.sides))  # the side refs keep the ids valid
+            _PACKED_CACHE[key] = hit
+            while len(_PACKED_CACHE) > GEOMETRY_CACHE_SIZE:
+                _PACKED_CACHE.popitem(last=False)
+        static = hit[1]
+        n, k = len(static[1]), len(self.sides)
+        self._packed = static + (np.zeros(n, np.int64), np.full(k, -1, np.int64), np.zeros((k, 3, 3)),
+                                 np.zeros((k, 3)))  # this model's Verlet lists
+        return self._packed
 
     def _fibers_kernel(self, R, p, Q, H):
         from anklelang.physics import kernels
@@ -410,6 +467,13 @@ class ForceModel:
         return E, float((area * pr).sum())
 
     def _loads(self, R, p, Q, H):
+        if self.kernels:
+            from anklelang.physics.kernels import dead_loads
+
+            E, s = dead_loads(np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(p, dtype=float),
+                              self.load_bone, self.load_local, self.load_F, Q,
+                              H if H is not None else _NO_H, H is not None)
+            return float(E), float(s)
         b = self.load_bone
         r = np.einsum("nij,nj->ni", R[b], self.load_local)
         x = r + p[b]
@@ -490,6 +554,31 @@ _NO_H = np.zeros((0, 0))  # the kernels' H argument when no tangent is wanted
 def _kernel_field(sdf) -> bool:
     """Fields the contact kernel reads directly (the B-spline grid); others go through numpy."""
     return isinstance(sdf, SmoothDistanceField)
+
+
+def _pack_static(sides):
+    """The geometry part of kernels.all_contacts' arguments: sides' points, laws and fields, concatenated."""
+    fields, f_index = [], {}
+    for sd in sides:
+        if id(sd.sdf) not in f_index:
+            f_index[id(sd.sdf)] = len(fields)
+            fields.append(sd.sdf)
+    sizes = [f.values.size for f in fields]
+    laws = [_law_arrays(sd) for sd in sides]
+    lens = np.array([len(sd.areas) for sd in sides])
+    n = int(lens.sum())
+    cat = (lambda xs: np.ascontiguousarray(np.concatenate(xs)))
+    return (cat([sd.local_points for sd in sides]).reshape(n, 3), cat([sd.areas for sd in sides]),
+            cat([sd.thickness for sd in sides]), np.r_[0, np.cumsum(lens)].astype(np.int64),
+            np.array([sd.bone_a for sd in sides], np.int64), np.array([sd.bone_b for sd in sides], np.int64),
+            np.array([f_index[id(sd.sdf)] for sd in sides], np.int64),
+            np.array([sd.law is None for sd in sides]), np.array([float(sd.bony_stiffness) for sd in sides]),
+            np.r_[0, np.cumsum([len(l[0]) for l in laws])].astype(np.int64),
+            cat([l[0] for l in laws]), cat([l[1] for l in laws]), cat([l[2] for l in laws]),
+            np.ascontiguousarray(np.array([sd.box_corners for sd in sides], float)),
+            cat([f.values.ravel() for f in fields]), np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int64),
+            np.array([f.values.shape for f in fields], np.int64), np.array([f.lo for f in fields], float),
+            np.array([f.h for f in fields], float), np.array([f.margin for f in fields], float))
 
 
 def _law_arrays(side: ContactSide):

@@ -439,3 +439,76 @@ def fibers(R, p, fb_o, fb_i, fl_o, fl_i, L0, toe, kf, Q, H, tangent):
                     for cc in range(6):
                         H[6 * bx + r, 6 * by + cc] += B[6 * x + r, 6 * y + cc]
     return E, scale
+
+
+@njit(cache=True)
+def all_contacts(P, areas, thick, side_start, side_a, side_b, side_field, side_bony, side_k,
+                 law_start, law_e, law_s, law_segE, corners, V_all, f_off, f_shape, f_lo, f_h, f_margin,
+                 cand, ncand, Rrel0, prel0, skin, cull_gap, R, p, Q, H, tangent):
+    """Every contact side in one call (no per-side dispatch): Verlet culling, then contact_side.
+
+    Side s owns points side_start[s]:side_start[s+1] of the packed arrays and reads field
+    side_field[s] (flat V_all[f_off:...] of shape f_shape); its candidate list lives in
+    cand[side_start[s]:side_start[s] + ncand[s]] (ncand < 0: none yet) and was made at the
+    relative pose (Rrel0[s], prel0[s]).  Returns (energy, sum of |force|).
+    """
+    E = 0.0
+    scale = 0.0
+    for s in range(side_start.shape[0] - 1):
+        a0, a1 = side_start[s], side_start[s + 1]
+        ia, ib = side_a[s], side_b[s]
+        fi = side_field[s]
+        nx, ny, nz = f_shape[fi, 0], f_shape[fi, 1], f_shape[fi, 2]
+        V = V_all[f_off[fi]:f_off[fi] + nx * ny * nz].reshape((nx, ny, nz))
+        lo, h, margin = f_lo[fi], f_h[fi], f_margin[fi]
+        Rrel, prel = relative_pose(R, p, ia, ib)
+        Pk = P[a0:a1]
+        if ncand[s] < 0 or corner_motion(corners[s], Rrel - Rrel0[s], prel - prel0[s]) > skin:
+            gaps = side_gaps(Pk, Rrel, prel, thick[a0:a1], V, lo, h, margin)
+            n = 0
+            for j in range(a1 - a0):
+                if gaps[j] <= cull_gap:
+                    cand[a0 + n] = j
+                    n += 1
+            ncand[s] = n
+            Rrel0[s] = Rrel
+            prel0[s] = prel
+        n = ncand[s]
+        if n == 0:
+            continue
+        l0, l1 = law_start[s], law_start[s + 1]
+        e_s, sc = contact_side(Pk, cand[a0:a0 + n], areas[a0:a1], thick[a0:a1], Rrel, prel,
+                               np.ascontiguousarray(R[ib]), ia, ib, V, lo, h, margin, side_bony[s],
+                               law_e[l0:l1], law_s[l0:l1], law_segE[l0:l1], side_k[s], Q, H, tangent)
+        E += e_s
+        scale += sc
+    return E, scale
+
+
+@njit(cache=True)
+def dead_loads(R, p, bone, local, F, Q, H, tangent):
+    """Dead loads F (world) at body-fixed points: generalized forces, the -G(F, r) rotation stiffness,
+    and (returned) the potential -F.x and sum of |F|."""
+    E = 0.0
+    scale = 0.0
+    for j in range(bone.shape[0]):
+        b = bone[j]
+        r = np.empty(3)
+        for i in range(3):
+            r[i] = R[b, i, 0] * local[j, 0] + R[b, i, 1] * local[j, 1] + R[b, i, 2] * local[j, 2]
+        f = F[j]
+        Q[b, 0] += f[0]
+        Q[b, 1] += f[1]
+        Q[b, 2] += f[2]
+        Q[b, 3] += r[1] * f[2] - r[2] * f[1]
+        Q[b, 4] += r[2] * f[0] - r[0] * f[2]
+        Q[b, 5] += r[0] * f[1] - r[1] * f[0]
+        E -= f[0] * (r[0] + p[b, 0]) + f[1] * (r[1] + p[b, 1]) + f[2] * (r[2] + p[b, 2])
+        scale += np.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+        if tangent:
+            fr = f[0] * r[0] + f[1] * r[1] + f[2] * r[2]
+            for i in range(3):
+                for k in range(3):
+                    H[6 * b + 3 + i, 6 * b + 3 + k] -= 0.5 * (f[i] * r[k] + f[k] * r[i])
+                H[6 * b + 3 + i, 6 * b + 3 + i] += fr
+    return E, scale
