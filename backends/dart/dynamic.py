@@ -7,18 +7,25 @@ cartilage friction (regularised Coulomb) and path dependence.
 
 How it stays fast and quasi-static (all in protocol time, mm-t-s-N, gravity off):
 
-* Mass scaling, as in explicit FE, per DOF: before the run from the stiffness every
-  bone could meet (all fibers taut, all contact samples engaged), then every
-  `stiffness_every` steps from the force model's tangent (and the friction viscosity),
-  each free DOF's generalized mass is raised (never lowered) to what its own stiffness
-  needs for ``omega * dt <= omega_dt`` (semi-implicit Euler is stable up to 2), then all
-  of a bone's if the coupled eigenvalue still exceeds it.  Translations get per-axis
-  masses through the chain links, rotations added inertia; the added mass sits at the
-  bone origin.  A DOF that meets no stiffness stays light.
-* Damping: mass-proportional ``alpha * M`` on every joint (DART integrates joint damping
-  implicitly; light, so soft modes are not overdamped) plus ``beta * K`` from the
-  positive part of the tangent, applied as wrenches, which damps the stiff relative
-  motions (a bone on cartilage) near critically.
+* Mass scaling, as in explicit FE, but selective (`mass_scaling="selective"`, the
+  default; `backends.dart.selective_mass`): an added mass matrix ``A = K+ / lim``,
+  ``lim = (omega_dt/dt)^2``, from the positive part of the force model's tangent in the
+  free joint rates (coupled across bones), rebuilt every `stiffness_every` steps.  Every
+  mode then obeys ``omega * dt <= omega_dt`` (semi-implicit Euler is stable up to 2),
+  while a soft mode gets only its own k / lim: it keeps its physical inertia and follows
+  the quasi-static path (per-DOF scaling made the fibula yaw or the calcaneus slide as
+  heavy as the stiffest direction of the same DOF, and they lagged the static answer by
+  up to 2.5 deg / 2.4 mm on refined ER30).  A look-ahead prior joins the tangent: a
+  small standing share of every contact sample's stiffness, and the full stiffness of
+  samples that are engaged or could engage within a step (re-checked every step), so a
+  light bone cannot cross the cartilage in one step.  The old per-DOF diagonal scheme
+  (`mass_scaling="dof"`: a-priori from the all-engaged stiffness, then from the tangent,
+  never lowered) is kept for comparison.
+* Damping: Rayleigh ``alpha (M + A) + beta K+``; alpha critically damps modes at
+  `soft_fraction` of the stiffest frequency, beta damps the stiffest at
+  `stiffness_zeta`.  In selective mode it and the friction viscosity are taken linearly
+  implicit in the step (see selective_mass); in per-DOF mode alpha*M is DART's implicit
+  joint damping and beta*K an explicit wrench.
 * The driven bone's free translations are carried along its turn about the axis point
   (a slide on the turning rig), as the static driver's turn-then-equilibrate does.
 * Loads new in a phase ramp linearly over `ramp_fraction` of it, then hold; prescribed
@@ -30,7 +37,8 @@ here only, friction mu*N at every active contact point against the sliding veloc
 ``-mu N v_t / sqrt(|v_t|^2 + v_eps^2)``.
 
 Energies: internal = fiber + contact strain energy from the force model; kinetic from
-DART with the scaled masses (what was simulated).  The reported ratio is the maximum
+DART with the scaled masses plus 1/2 v^T A v of the selective added mass (what was
+simulated).  The reported ratio is the maximum
 of KE/IE over steps whose IE is at least `energy_floor` of the run's peak IE (before
 that the ratio of two near-zero numbers says nothing).
 """
@@ -131,7 +139,8 @@ class _DynamicRun:
                                   protocol=proto.name)
         self.selective = o.mass_scaling == "selective"
         self.sel = None  # SelectiveMass of the current DOF states (selective mode)
-        self._standing, self._near_key, self._H, self._visc = None, (), None, None
+        self._standing, self._prior_K, self._H, self._visc = None, None, None, None
+        self._near: dict[int, tuple] = {}  # contact side -> (near mask, its prior (2, 6, 6), Rrel, prel)
         self.result = RunResult(protocol=proto.name, driver=DRIVER)
         self.ke, self.ie = [], []
         self.step_global = 0
@@ -185,53 +194,73 @@ class _DynamicRun:
                 self._enforce_stability(n, self.o.prior_fraction * self.K_engaged[i], self.ever_free[n],
                                         rotated=False)
 
-    def selective_prior(self, R, p, tw) -> tuple[np.ndarray, tuple]:
-        """(m, 6, 6) a-priori stiffness of the selective mass, and which contact samples are in it.
+    def selective_prior(self, R, p, tw, only_moved: bool = False) -> bool:
+        """Update `self._prior_K` (m, 6, 6), the a-priori stiffness of the selective mass;
+        True if it changed.
 
         Two parts, both at the cartilage slope of `prior_strain` (bony contacts: their
         backstop stiffness): every contact sample with directions at neutral, times
-        `standing_prior` (a small standing share: a light bone pushed from rest must not cross a
-        cartilage layer within a step), and, in full (`near_prior`), each sample that is
-        engaged or could engage within the next step (gap to its layer below `prior_margin`
-        plus twice the distance it moves in a step at its present speed), re-checked every
-        step.  Samples far from contact add only the standing share, so the soft directions
-        of a bone short of a contact stay light.  Fibers are not in it: a fiber going taut
+        `standing_prior` (a small standing share: a light bone pushed from rest must not
+        cross a cartilage layer within a step), and, in full (`near_prior`), each sample
+        that is engaged or could engage within the next step (gap to its layer below
+        `prior_margin` plus twice the distance it moves in a step at its present speed).
+        Samples far from contact add only the standing share, so the soft directions of a
+        bone short of a contact stay light.  Fibers are not in it: a fiber going taut
         reaches the tangent within `stiffness_every` steps, inside the stability margin
-        (omega_dt 0.5 of 2)."""
+        (omega_dt 0.5 of 2).  only_moved: re-check only the sides whose relative motion
+        since their last check (plus two steps at the present speed) could bring a sample
+        from outside the criterion to half the margin (cheap enough for every step)."""
         if self._standing is None:
             self._standing = self.o.standing_prior * self.engaged_stiffness(fibers=False)
-        K = self._standing.copy()
-        masks = []
-        if self.o.near_prior <= 0:
-            return K, ()
-        reach = 2.0 * self.o.dt
-        for side in self.fm.sides:
+            self._side_r = [float(np.max(np.linalg.norm(sd.local_points, axis=1))) for sd in self.fm.sides]
+        changed = False
+        for si, side in enumerate(self.fm.sides):
             ia, ib = side.bone_a, side.bone_b
+            Rrel, prel = R[ib].T @ R[ia], R[ib].T @ (p[ia] - p[ib])
+            old = self._near.get(si)
+            if only_moved and old is not None:
+                _mask, _Kb, R0, p0 = old
+                ang = math.acos(max(-1.0, min(1.0, 0.5 * (np.trace(Rrel @ R0.T) - 1.0))))
+                moved = np.linalg.norm(prel - p0) + ang * self._side_r[si]
+                w = np.linalg.norm(tw[ia, 3:] - tw[ib, 3:])
+                speed = np.linalg.norm(tw[ia, :3] - tw[ib, :3]) + w * (self._side_r[si] + np.linalg.norm(p[ia] - p[ib]))
+                if moved + 2.0 * self.o.dt * speed < 0.5 * self.o.prior_margin:
+                    continue
             x, d, g = self.fm._side_geometry(side, R, p)
             va = tw[ia, :3] + np.cross(tw[ia, 3:], x - p[ia])
             vb = tw[ib, :3] + np.cross(tw[ib, 3:], x - p[ib])
-            near = d - side.thickness < self.o.prior_margin + reach * np.linalg.norm(va - vb, axis=1)
-            masks.append(near.tobytes())
-            if not near.any():
-                continue
-            if side.law is None:
-                k = side.areas[near] * side.bony_stiffness
+            near = d - side.thickness < self.o.prior_margin + 2.0 * self.o.dt * np.linalg.norm(va - vb, axis=1)
+            Kb = np.zeros((2, 6, 6))
+            if near.any() and self.o.near_prior > 0:
+                if side.law is None:
+                    k = side.areas[near] * side.bony_stiffness
+                else:
+                    slope = side.law.evaluate(np.array([self.o.prior_strain]))[1][0]
+                    k = side.areas[near] * slope / side.thickness[near]
+                n = g[near] @ R[ib].T
+                n /= np.maximum(np.linalg.norm(n, axis=1), 1e-12)[:, None]
+                for t, b in enumerate((ia, ib)):
+                    j = np.concatenate([n, np.cross(x[near] - p[b], n)], axis=1)
+                    Kb[t] = self.o.near_prior * np.einsum("i,ij,ik->jk", k, j, j)
+            if old is None or not np.array_equal(old[0], near):
+                changed = True
+                self._near[si] = (near, Kb, Rrel, prel)
             else:
-                k = side.areas[near] * side.law.evaluate(np.array([self.o.prior_strain]))[1][0] / side.thickness[near]
-            n = g[near] @ R[ib].T
-            n /= np.maximum(np.linalg.norm(n, axis=1), 1e-12)[:, None]
-            for b in (ia, ib):
-                j = np.concatenate([n, np.cross(x[near] - p[b], n)], axis=1)
-                K[b] += self.o.near_prior * np.einsum("i,ij,ik->jk", k, j, j)
-        return K, tuple(masks)
+                self._near[si] = (near, old[1], Rrel, prel)
+        if changed or self._prior_K is None:
+            K = self._standing.copy()
+            for si, (_m, Kb, _R, _p) in self._near.items():
+                K[self.fm.sides[si].bone_a] += Kb[0]
+                K[self.fm.sides[si].bone_b] += Kb[1]
+            self._prior_K = K
+            return True
+        return False
 
     def refresh_selective_prior(self, R, p, tw) -> None:
         """Every step: rebuild the selective mass (same tangent) if contact samples came near."""
-        K, key = self.selective_prior(R, p, tw)
-        if key != self._near_key:
-            self._near_key = key
+        if self.selective_prior(R, p, tw, only_moved=True):
             self.sel = SelectiveMass.build(self.dm, self.names, self._H, self._visc, self.o, self.alpha,
-                                           self.beta, K_prior=K)
+                                           self.beta, K_prior=self._prior_K)
 
     def update_mass_scaling(self, R, p, tw) -> None:
         """Raise masses (never lower) so every free DOF of each bone, under the force
@@ -239,10 +268,10 @@ class _DynamicRun:
         H = self.fm.evaluate(R, p, tangent=True, loads=True).H
         visc = self.friction_viscosity(R, p)
         if self.selective:
-            K, self._near_key = self.selective_prior(R, p, tw)
+            self.selective_prior(R, p, tw)
             self._H, self._visc = H, visc
             self.sel = SelectiveMass.build(self.dm, self.names, H, visc, self.o, self.alpha, self.beta,
-                                           K_prior=K)
+                                           K_prior=self._prior_K)
             return
         self.set_stiffness_damping(H)
         for i, n in enumerate(self.names):
