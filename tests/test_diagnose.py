@@ -345,3 +345,40 @@ def test_no_false_discovery_on_the_spec_itself(tmp_path):
     js, _ = _diagnose("none", tmp_path)
     assert js["verdict"] == "no_evidence", js["mechanism"]
     assert js["rms"]["fitted"]["before"] < 1.5  # the recordings are the spec plus noise
+
+
+def test_cli_reports_user_mistakes_without_traceback(tmp_path, capsys):
+    from anklelang.cli import main
+
+    spec = tmp_path / "tiny.ankle"
+    spec.write_text(textwrap.dedent(f"""\
+        model tiny {{ side right }}
+        bone tibia {{
+          mesh "{ROOT}/meshes/tibia.stl"
+          frame tibia
+          landmark medial_malleolus_apex auto
+          landmark plafond auto
+          exclude_above 179 mm
+          ground
+        }}
+        bone talus {{ mesh "{ROOT}/meshes/talus.stl"; frame centroid }}
+        protocol P {{
+          phase preload {{
+            fix tibia
+            load talus 10 N direction (0, 0, -1)
+          }}
+        }}
+        """))
+    rec = tmp_path / "rec.csv"
+    rec.write_text("case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\n"
+                   "XX,10,talus,yaw,1.0,0.5,,,deg\n")
+    assert main(["diagnose", str(spec), "--data", str(rec), "-o", str(tmp_path / "o")]) == 1
+    assert "recorded case 'XX' has no protocol" in capsys.readouterr().err
+    rec.write_text("case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\n"
+                   "P,0,talus,yaw,1.0,0.5,,,deg\n")
+    assert main(["diagnose", str(spec), "--data", str(rec), "--holdout", "Q", "-o", str(tmp_path / "o")]) == 1
+    assert "--holdout names case(s) not in the recordings: Q" in capsys.readouterr().err
+    assert main(["diagnose", str(spec), "--data", str(tmp_path / "missing.csv"), "-o", str(tmp_path)]) == 1
+    assert "recordings file not found" in capsys.readouterr().err
+    assert main(["diagnose", str(spec), "--data", str(rec), "--only", "magic", "-o", str(tmp_path)]) == 1
+    assert "unknown family magic" in capsys.readouterr().err
