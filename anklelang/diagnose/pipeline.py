@@ -140,9 +140,10 @@ def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold,
     chosen = ranking.chosen
     if chosen is not None:
         new_text = chosen.cand.spec_text(flat_out, chosen.x)
+        values = ", ".join(f"{k} = {v:.4g}" for k, v in chosen.cand.describe(chosen.x).items())
         header = (f"# Diagnosed by anklec diagnose from {os.path.basename(spec_path)} and "
-                  f"{os.path.basename(data_path)}:\n# added {chosen.cand.label} "
-                  f"({', '.join(f'{k} = {v:.4g}' for k, v in chosen.cand.describe(chosen.x).items())}).\n")
+                  f"{os.path.basename(data_path)}:\n# added {chosen.cand.label}"
+                  + (f" ({values})" if values else "") + ".\n")
         new_text = header + new_text
         if chosen.cand.expressible:
             final = compile_text(new_text, target)

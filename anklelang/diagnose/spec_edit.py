@@ -120,7 +120,12 @@ def append_to_phases(text: str, lines: list[str], protocols: list[str] | None = 
             continue
         for ph in (b for b in proto.blocks() if b.kind == "phase"):
             pos = _closing_brace(text, _after_brace(text, starts, ph))
-            edits.append((pos, pos, _statements(lines, "    ") + "  "))
+            line_start = text.rfind("\n", 0, pos) + 1
+            if text[line_start:pos].strip() == "":  # '}' on its own line: insert whole lines before it
+                body = "    # added by anklec diagnose\n" + "".join(f"    {ln}\n" for ln in lines)
+                edits.append((line_start, line_start, body))
+            else:
+                edits.append((pos, pos, _statements(lines, "    ")))
     return _apply(text, edits)
 
 
