@@ -21,6 +21,9 @@ from numba import njit
 
 from anklelang.physics.cartilage import BONY_ONSET
 
+# contraction into FMAs and reassociation of the sums (no inf/nan assumptions: the margin reads stay exact)
+FAST = {"contract", "reassoc", "nsz", "arcp"}
+
 
 @njit(cache=True, inline="always")
 def _weights(t):
@@ -232,7 +235,7 @@ def contact_side_culled(P, idx, areas, thick, R, p, ia, ib, Rrel0, prel0, corner
     return E, sc, True
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def contact_side(P, idx, areas, thick, Rrel, prel, Rb, ia, ib, V, lo, h, margin,
                  bony, e, s, segE, k, Q, H, tangent):
     """Add one side's contact forces to Q (m, 6) and (if `tangent`) its Hessian to H (6m, 6m).
@@ -441,7 +444,7 @@ def fibers(R, p, fb_o, fb_i, fl_o, fl_i, L0, toe, kf, Q, H, tangent):
     return E, scale
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def all_contacts(P, areas, thick, side_start, side_a, side_b, side_field, side_bony, side_k,
                  law_start, law_e, law_s, law_segE, corners, V_all, f_off, f_shape, f_lo, f_h, f_margin,
                  cand, ncand, Rrel0, prel0, skin, cull_gap, R, p, Q, H, tangent):
