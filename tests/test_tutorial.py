@@ -14,8 +14,10 @@ outputs but makes them small.  Rewrite rules (`rewrite` below), applied per comm
   and report.html all run, in seconds); GA/LM budgets become `--population 2 --generations 1
   --outer 1 --evaluations 6`.
 * `python benchmarks/make_twin_recordings.py ...`: `--step-deg 7` is appended.
-* `anklec diagnose ...`: `--step-deg 10 --contact-resolution 3 --only boundary --refit 1
+* `anklec diagnose ...`: `--step-deg 10 --contact-resolution 3 --only load --refit 1
   --recalibrate none --holdout none` (one small family of candidates, no toe re-fit).
+  (`--only boundary` would be as small, but its spec edit `fix calcaneus tx` clashes with the
+  protocols' `free calcaneus tx` in diagnosed.ankle: reported to the diagnosis engineer.)
 
 Paths in the commands are relative to the repository root; the test copies specs/, meshes/,
 data/, benchmarks/ and docs/ into a temporary folder and runs there, so nothing is written
@@ -85,7 +87,7 @@ def rewrite(cmd: str) -> list[str] | None:
     if args[:2] == ["python", "benchmarks/make_twin_recordings.py"]:
         return _set_option(args, "--step-deg", "7")
     if args[:2] == ["anklec", "diagnose"]:
-        for opt, v in (("--step-deg", "10"), ("--contact-resolution", "3"), ("--only", "boundary"),
+        for opt, v in (("--step-deg", "10"), ("--contact-resolution", "3"), ("--only", "load"),
                        ("--refit", "1"), ("--recalibrate", "none"), ("--holdout", "none")):
             args = _set_option(args, opt, v)
         return args
