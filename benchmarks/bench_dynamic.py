@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_dynamic.py [--spec S] [--protocol P] [--dt 0.002]
                                                   [--friction 0] [--repeats 3] [--profile]
-                                                  [--compare]
+                                                  [--compare] [--mass-scaling selective|dof]
 
 Runs on one core (BLAS threads = 1, CPU affinity pinned).  The force model
 (distance fields, cached on disk) is built once and not timed; the timed part is
@@ -47,6 +47,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--profile", action="store_true", help="print the top functions of one run")
     ap.add_argument("--compare", action="store_true", help="static vs dynamic, friction 0.05 vs 0")
+    ap.add_argument("--mass-scaling", default="selective", choices=("selective", "dof"),
+                    help="the dynamic driver's mass scaling (default selective)")
     args = ap.parse_args(argv)
     try:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[-1]})
@@ -70,7 +72,8 @@ def main(argv=None) -> int:
 
     def once(friction=args.friction):
         c0 = time.process_time()
-        res = run_dynamic(model, args.protocol, friction=friction, dt=args.dt, force_model=fm)
+        res = run_dynamic(model, args.protocol, friction=friction, dt=args.dt, force_model=fm,
+                          mass_scaling=args.mass_scaling)
         return res, time.process_time() - c0
 
     walls, cpus = [], []
@@ -101,8 +104,9 @@ def main(argv=None) -> int:
         print(f"static driver: {static.driver_seconds:.1f} s")
         print("dynamic (friction 0) - static, end of protocol:")
         print("\n".join(_differences(model, static, res if args.friction == 0 else once(0.0)[0])))
-        rough, _ = once(0.05)
-        print(f"dynamic friction 0.05 - friction 0, end of protocol (max KE/IE {rough.energy_ratio_max:.4f}):")
+        rough, cpu = once(0.05)
+        print(f"dynamic friction 0.05 - friction 0, end of protocol (max KE/IE {rough.energy_ratio_max:.4f}, "
+              f"{cpu:.1f} s cpu, {rough.driver_seconds:.1f} s wall):")
         print("\n".join(_differences(model, res, rough)))
     return 0
 
