@@ -260,7 +260,7 @@ def _truth_text(kind: str) -> str:
 MARKER = {"bone": "talus", "rotation": (6.0, -8.0, 0.0), "translation": (0.0, 0.0, 0.0)}
 
 
-def _diagnose(kind: str, tmp_path):
+def _diagnose(kind: str, tmp_path, holdout=HOLDOUT, sites=1):
     from anklelang.compiler import compile_text
     from anklelang.diagnose.pipeline import Options, run_diagnosis
     from anklelang.diagnose.report import write
@@ -272,8 +272,8 @@ def _diagnose(kind: str, tmp_path):
     rec = write_csv(rows, tmp_path / "recordings.csv")
     out = tmp_path / "out"
     d = run_diagnosis(REFINED, str(rec), str(out),
-                      Options(holdout=HOLDOUT, step_deg=STEP_DEG, contact_resolution=CONTACT_RES,
-                              sites_per_pair=1, n_refit=3))
+                      Options(holdout=list(holdout), step_deg=STEP_DEG, contact_resolution=CONTACT_RES,
+                              sites_per_pair=sites, n_refit=3))
     js = write(d, out)
     (tmp_path / "summary.json").write_text(json.dumps({"kind": kind, **{k: js[k] for k in (
         "verdict", "mechanism", "bones", "parameters", "rms")}}, indent=1))
@@ -293,10 +293,11 @@ needs_refined = pytest.mark.skipif(not os.path.isfile(REFINED), reason="specs/re
 
 @needs_refined
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="measured: with one candidate site per bone pair the concealed "
-                   "talocalcaneal ligament is credited to the calcaneus-navicular restraint (docs/diagnosis.md)")
 def test_concealed_talocalcaneal_ligament(tmp_path):
-    js, out = _diagnose("tc_ligament", tmp_path)
+    # An experimenter tests a subtalar ligament on a case that loads the subtalar joint: the
+    # neutral ER30 case carries the effect (calcaneus dy, talus yaw), so it is the one held out;
+    # three candidate sites per bone pair, so one can land near the tarsal sinus.
+    js, out = _diagnose("tc_ligament", tmp_path, holdout=["ER30"], sites=3)
     _assert_found(js, "restraint:talus-calcaneus", {"talus", "calcaneus"})
     k = js["parameters"]["stiffness"]
     assert 10.0 <= k <= 150.0  # truth 40 N/mm per fiber at a nearby (not identical) site
