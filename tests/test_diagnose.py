@@ -333,8 +333,9 @@ def test_concealed_achilles_load(tmp_path):
 
 @needs_refined
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="measured: right mechanism and bone, but the talus turns only ~5 deg "
-                   "here, so the held-out RMS drops 25 %, not 50 % (docs/diagnosis.md)")
+@pytest.mark.xfail(strict=False, reason="measured: right mechanism and bone (dBIC 60), but the talus turns only "
+                   "~5 deg here, so the crosstalk is near the noise: held-out RMS drops 25 % (DF20_ER30 held "
+                   "out) or 40 % (EV20_ER30 held out), not 50 %; angles 0.6-3.3 deg off (docs/diagnosis.md)")
 def test_concealed_misregistered_talus_frame(tmp_path):
     js, _ = _diagnose("marker", tmp_path)
     _assert_found(js, "marker:talus", {"talus"})
