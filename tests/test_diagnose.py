@@ -113,6 +113,24 @@ def test_spec_edits_flatten_and_insert(tmp_path):
     spec_edit.insert_in_first_phase(t, ["load fibula 10 N direction (0, 0, 1)"])  # parses again
 
 
+def test_boundary_edits_compile_and_match_the_search_model():
+    """What diagnosed.ankle says must be what was searched: text edit == in-memory change."""
+    from anklelang.compiler import compile_file, compile_text
+    from anklelang.diagnose.mechanisms import boundary_candidates
+
+    spec = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "specs", "refined.ankle")
+    model = compile_file(spec)
+    flat = spec_edit.flatten(spec, os.path.dirname(spec))
+    cands = boundary_candidates(model, [p.name for p in model.protocols])
+    assert {c.key for c in cands} >= {"boundary:fix-fibula", "boundary:fix-calcaneus-tx", "boundary:free-calcaneus-tz"}
+    for c in cands:
+        written = compile_text(c.spec_text(flat, []), spec)  # no 'both fixed and free' error
+        searched = c.apply(model, np.zeros(0))
+        for pw, ps in zip(written.protocols, searched.protocols):
+            for phw, phs in zip(pw.phases, ps.phases):
+                assert phw.dofs == phs.dofs, (c.key, pw.name, phw.name)
+
+
 class _Effect(Candidate):
     """An analytic mechanism: adds effect(x, obs) to the prediction."""
 

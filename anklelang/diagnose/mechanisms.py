@@ -193,11 +193,6 @@ def restraint_candidates(model: Model, sites_per_pair: int = 2) -> list[Candidat
 class Boundary(Candidate):
     """Discrete: no parameter; the DOF change holds in every phase of every protocol."""
 
-    def _lines(self):
-        s = self.struct
-        dofs = "" if s["dofs"] == list(DOF_NAMES) else " " + " ".join(s["dofs"])
-        return [f"{s['state']} {s['bone']}{dofs}"]
-
     def apply(self, model, x):
         s = self.struct
         state = "fixed" if s["state"] == "fix" else "free"
@@ -214,8 +209,9 @@ class Boundary(Candidate):
         return _map_phases(model, change)
 
     def spec_text(self, text, x):
-        # at the END of each phase, so that it overrides what the phase itself says (as apply does)
-        return spec_edit.append_to_phases(text, self._lines(), self.struct.get("protocols"))
+        # the phase's own fix/free of these DOFs is taken out, then the change holds in every phase
+        s = self.struct
+        return spec_edit.set_dof_state(text, s["bone"], list(s["dofs"]), s["state"], s.get("protocols"))
 
 
 def boundary_candidates(model: Model, protocols: list[str]) -> list[Candidate]:

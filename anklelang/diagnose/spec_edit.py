@@ -109,23 +109,65 @@ def _statements(lines: list[str], indent: str) -> str:
     return f"\n{indent}# added by anklec diagnose" + "".join(f"\n{indent}{ln}" for ln in lines) + "\n"
 
 
+def _phases(spec: A.Spec, protocols: list[str] | None):
+    """Every phase block of every (or of the named) protocol."""
+    for proto in _blocks(spec.items, "protocol"):
+        if protocols is not None and proto.name not in protocols:
+            continue
+        yield from (b for b in proto.blocks() if b.kind == "phase")
+
+
+def _end_of_phase_edit(text: str, starts: list[int], ph: A.Block, lines: list[str]) -> tuple[int, int, str]:
+    pos = _closing_brace(text, _after_brace(text, starts, ph))
+    line_start = text.rfind("\n", 0, pos) + 1
+    if text[line_start:pos].strip() == "":  # '}' on its own line: insert whole lines before it
+        body = "    # added by anklec diagnose\n" + "".join(f"    {ln}\n" for ln in lines)
+        return line_start, line_start, body
+    return pos, pos, _statements(lines, "    ")
+
+
 def append_to_phases(text: str, lines: list[str], protocols: list[str] | None = None,
                      path: str = "<spec>") -> str:
     """Add statements at the end of every phase (they then hold in every phase)."""
     spec = parse_text(text, path)
     starts = _offsets(text)
+    return _apply(text, [_end_of_phase_edit(text, starts, ph, lines) for ph in _phases(spec, protocols)])
+
+
+DOF_WORDS = ("tx", "ty", "tz", "rx", "ry", "rz")
+
+
+def set_dof_state(text: str, bone: str, dofs: list[str], state: str, protocols: list[str] | None = None,
+                  path: str = "<spec>") -> str:
+    """Make `state` (fix|free) BONE DOFS hold in every phase, without contradicting the phase.
+
+    The compiler rejects a DOF that a phase both fixes and frees, so the DOFs are first taken out
+    of the phase's own `fix`/`free BONE ...` statements (a statement left with no DOF is commented
+    out, with the reason), then `state BONE DOFS` is added at the end of the phase.
+    """
+    spec = parse_text(text, path)
+    starts = _offsets(text)
     edits = []
-    for proto in _blocks(spec.items, "protocol"):
-        if protocols is not None and proto.name not in protocols:
-            continue
-        for ph in (b for b in proto.blocks() if b.kind == "phase"):
-            pos = _closing_brace(text, _after_brace(text, starts, ph))
-            line_start = text.rfind("\n", 0, pos) + 1
-            if text[line_start:pos].strip() == "":  # '}' on its own line: insert whole lines before it
-                body = "    # added by anklec diagnose\n" + "".join(f"    {ln}\n" for ln in lines)
-                edits.append((line_start, line_start, body))
-            else:
-                edits.append((pos, pos, _statements(lines, "    ")))
+    changed = set(dofs)
+    line = f"{state} {bone}" + ("" if set(dofs) == set(DOF_WORDS) else " " + " ".join(dofs))
+    for ph in _phases(spec, protocols):
+        for a in ph.attrs():
+            if a.key not in ("fix", "free") or not a.terms:
+                continue
+            if not (isinstance(a.terms[0], A.Word) and a.terms[0].text == bone):
+                continue
+            words = [t.text for t in a.terms[1:] if isinstance(t, A.Word)]
+            own = words if words else list(DOF_WORDS)
+            keep = [d for d in own if d not in changed]
+            if keep == own:
+                continue
+            s = _at(starts, a.span.line, a.span.col)
+            e = _at(starts, a.end.end_line, a.end.end_col)
+            old = text[s:e]
+            new = (f"{a.key} {bone} {' '.join(keep)}   # anklec diagnose: was '{old}'" if keep
+                   else f"# anklec diagnose: '{old}' replaced below")
+            edits.append((s, e, new))
+        edits.append(_end_of_phase_edit(text, starts, ph, [line]))
     return _apply(text, edits)
 
 
@@ -158,20 +200,17 @@ def scale_load_forces(text: str, bone: str, factor: float, protocols: list[str] 
     spec = parse_text(text, path)
     starts = _offsets(text)
     edits = []
-    for proto in _blocks(spec.items, "protocol"):
-        if protocols is not None and proto.name not in protocols:
-            continue
-        for ph in (b for b in proto.blocks() if b.kind == "phase"):
-            for a in ph.attrs():
-                if a.key != "load" or len(a.terms) < 2:
-                    continue
-                if not (isinstance(a.terms[0], A.Word) and a.terms[0].text == bone):
-                    continue
-                num = a.terms[1]
-                if isinstance(num, A.Number):
-                    s, e = _at(starts, num.span.line, num.span.col), _at(starts, num.span.end_line,
-                                                                          num.span.end_col)
-                    edits.append((s, e, f"{num.value * factor:.4g}"))
+    for ph in _phases(spec, protocols):
+        for a in ph.attrs():
+            if a.key != "load" or len(a.terms) < 2:
+                continue
+            if not (isinstance(a.terms[0], A.Word) and a.terms[0].text == bone):
+                continue
+            num = a.terms[1]
+            if isinstance(num, A.Number):
+                s, e = _at(starts, num.span.line, num.span.col), _at(starts, num.span.end_line,
+                                                                      num.span.end_col)
+                edits.append((s, e, f"{num.value * factor:.4g}"))
     return _apply(text, edits)
 
 
