@@ -7,58 +7,11 @@ import re
 
 import pytest
 
-TINY_SPEC = """
-model tiny {
-  title "a cylinder (ground) and a block joined by two ligaments"
-  units mm N s deg
-  side right
-}
-bone tibia { mesh "upper.stl"; frame tibia; ground }
-bone talus { mesh "lower.stl"; frame centroid }
-site s1 { bone tibia; at (8, 8, 21) mm; width 4 mm; along (1, 0, 0) }
-site s2 { bone talus; at (8, 8, 18) mm; width 4 mm; along (1, 0, 0) }
-site s3 { bone tibia; at (-8, -8, 21) mm; width 4 mm; along (1, 0, 0) }
-site s4 { bone talus; at (-8, -8, 18) mm; width 4 mm; along (1, 0, 0) }
-ligament A { group other; origin s1; insertion s2; fibers 4; toe 0.5 mm; stiffness 20 N/mm }
-ligament B { group other; origin s3; insertion s4; fibers 3; toe 0.7 mm; stiffness 20 N/mm }
-contact block { between talus, tibia }
-protocol pull {
-  phase preload {
-    fix tibia
-    free talus tx ty tz
-    fix talus rx ry rz
-    load talus 20 N direction (0, 0, 1)
-    duration 1 s
-    steps 4
-  }
-}
-protocol push {
-  phase preload {
-    fix tibia
-    free talus tz
-    fix talus tx ty rx ry rz
-    load talus 20 N direction (0, 0, -1)
-    duration 1 s
-    steps 2
-  }
-}
-"""
-
 
 @pytest.fixture(scope="module")
-def tiny_spec(tmp_path_factory):
-    import trimesh
-
-    d = tmp_path_factory.mktemp("tiny")
-    upper = trimesh.creation.cylinder(radius=12, height=60, sections=32)
-    upper.apply_translation((0, 0, 50))
-    upper.export(d / "upper.stl")
-    lower = trimesh.creation.box(extents=(20, 20, 20))
-    lower.apply_translation((0, 0, 8))
-    lower.export(d / "lower.stl")
-    spec = d / "tiny.ankle"
-    spec.write_text(TINY_SPEC)
-    return spec
+def tiny_spec(tmp_path_factory, tiny_spec_files):
+    # ligament B differs from A (3 fibers, 0.7 mm toe) so the report's ligament rows can be told apart
+    return tiny_spec_files(tmp_path_factory.mktemp("tiny"), b_fibers=3, b_toe=0.7)
 
 
 def _rows(page: str, first_cell: str) -> list[list[str]]:
@@ -168,7 +121,7 @@ def test_study_writes_report_with_its_markdown_tables(tiny_spec, tmp_path):
     from anklelang.cli import main
 
     spec = tiny_spec.parent / "tiny_study.ankle"
-    spec.write_text(TINY_SPEC + STUDY_BLOCK)
+    spec.write_text(tiny_spec.read_text() + STUDY_BLOCK)
     out = tmp_path / "sens"
     dev = ["--workers", "0", "--quiet", "--evaluator", "anklelang.studies.synthetic:study_linear"]
     assert main(["study", str(spec), "sens", "-o", str(out), *dev]) == 0

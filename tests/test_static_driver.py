@@ -163,58 +163,10 @@ def test_three_bone_protocol_converges_every_step_and_keeps_locks():
 
 
 # -- a compiled spec with generated meshes, through `anklec run` --------------------------------
-TINY_SPEC = """
-model tiny {
-  title "a cylinder (ground) and a block joined by two ligaments"
-  units mm N s deg
-  side right
-}
-bone tibia { mesh "upper.stl"; frame tibia; ground }
-bone talus { mesh "lower.stl"; frame centroid }
-site s1 { bone tibia; at (8, 8, 21) mm; width 4 mm; along (1, 0, 0) }
-site s2 { bone talus; at (8, 8, 18) mm; width 4 mm; along (1, 0, 0) }
-site s3 { bone tibia; at (-8, -8, 21) mm; width 4 mm; along (1, 0, 0) }
-site s4 { bone talus; at (-8, -8, 18) mm; width 4 mm; along (1, 0, 0) }
-ligament A { group other; origin s1; insertion s2; fibers 4; toe 0.5 mm; stiffness 20 N/mm }
-ligament B { group other; origin s3; insertion s4; fibers 4; toe 0.5 mm; stiffness 20 N/mm }
-contact block { between talus, tibia }
-protocol pull {
-  phase preload {
-    fix tibia
-    free talus tx ty tz
-    fix talus rx ry rz
-    load talus 20 N direction (0, 0, 1)
-    duration 1 s
-    steps 4
-  }
-}
-protocol push {
-  phase preload {
-    fix tibia
-    free talus tz
-    fix talus tx ty rx ry rz
-    load talus 20 N direction (0, 0, -1)
-    duration 1 s
-    steps 2
-  }
-}
-"""
-
-
 @pytest.fixture()
-def tiny_spec(tmp_path, monkeypatch):
-    import trimesh
-
+def tiny_spec(tmp_path, monkeypatch, tiny_spec_files):
     monkeypatch.setenv("ANKLELANG_CACHE", str(tmp_path / "cache"))
-    upper = trimesh.creation.cylinder(radius=12, height=60, sections=32)
-    upper.apply_translation((0, 0, 50))
-    upper.export(tmp_path / "upper.stl")
-    lower = trimesh.creation.box(extents=(20, 20, 20))
-    lower.apply_translation((0, 0, 8))
-    lower.export(tmp_path / "lower.stl")
-    spec = tmp_path / "tiny.ankle"
-    spec.write_text(TINY_SPEC)
-    return spec
+    return tiny_spec_files(tmp_path, b_fibers=4, b_toe=0.5)
 
 
 def test_anklec_run_writes_tables_summary_and_figures(tiny_spec, tmp_path):
