@@ -160,8 +160,24 @@ def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold,
                          "records it as a comment and `anklec run` will not reproduce the fit")
         loc_after = locate(obs, obs.normalised(pred_after))
     else:
+        notes += _unseen_misfit_note(ranking, holdout)
         new_text = (f"# anklec diagnose found no evidence of missing physics in {os.path.basename(spec_path)} "
                     f"against {os.path.basename(data_path)}: the spec is unchanged.\n" + flat_out)
     return Diagnosis(spec_path, os.path.abspath(data_path), obs, fit.cases(), holdout, ranking, pred_before,
                      pred_after, locate(obs, obs.normalised(pred_before)), loc_after, new_text, untestable,
                      ev.n_runs, time.perf_counter() - t0, notes)
+
+
+FITS_WITHIN_NOISE = 1.5  # normalised RMS at which recordings agree with the model to their uncertainty
+HELDOUT_MISFIT = 2.0  # held-out RMS above which the held-out cases clearly misfit
+
+
+def _unseen_misfit_note(ranking: Ranking, holdout: list[str]) -> list[str]:
+    """Say so when only the held-out cases misfit: the fit never saw the effect, so no verdict can."""
+    zf, zh = ranking.z_recal, ranking.z_hold_base
+    if zh is None or not len(zh) or rms(zf) > FITS_WITHIN_NOISE or rms(zh) <= HELDOUT_MISFIT:
+        return []
+    return [f"the held-out case(s) {', '.join(holdout)} misfit (normalised RMS {rms(zh):.2f}) while the fitted "
+            f"cases agree within their uncertainty (RMS {rms(zf):.2f}): whatever is missing shows only in the "
+            "held-out cases, so the fit could not see it. Hold out a different case (--holdout) so that the "
+            "fitted cases include one that shows the misfit."]

@@ -69,6 +69,26 @@ class Fit:
     evidence: stats.Evidence
     evaluations: int
     note: str = ""
+    se: np.ndarray | None = None  # standard error per parameter (NaN on a bound)
+
+    def describe_with_se(self) -> dict[str, tuple[float, float]]:
+        """Reported parameters (cand.describe) with SEs propagated through describe() linearly."""
+        base = self.cand.describe(self.x)
+        if self.se is None or not len(self.x):
+            return {k: (v, float("nan")) for k, v in base.items()}
+        out = {}
+        lo, hi = self.cand.bounds()
+        grads = []
+        for j in range(len(self.x)):
+            h = 1e-6 * (hi[j] - lo[j])
+            xp = self.x.copy()
+            xp[j] += h
+            d = self.cand.describe(xp)
+            grads.append({k: (d[k] - base[k]) / h for k in base})
+        for key, v in base.items():
+            terms = [g[key] * s for g, s in zip(grads, self.se) if g[key] != 0.0]
+            out[key] = (v, float(np.sqrt(sum(t * t for t in terms))) if terms else float("nan"))
+        return out
 
 
 @dataclass
@@ -184,6 +204,40 @@ REFIT_ITERATIONS = 6  # Jacobian evaluations per refit (each costs k runs per pr
 REFIT_STEP = 0.01  # finite-difference step as a fraction of each parameter's range
 
 
+def _fd_jacobian(ev, cand: Candidate, obs: Observations, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
+    """Forward differences of z in every parameter, the k runs as one parallel batch."""
+    lo, hi = cand.bounds()
+    span = hi - lo
+    pts, hs = [], []
+    for j in range(len(x)):
+        h = REFIT_STEP * span[j]
+        if x[j] + h > hi[j]:
+            h = -h
+        xp = x.copy()
+        xp[j] += h
+        pts.append(xp)
+        hs.append(h)
+    zs = ev.z_batch([(cand, p, obs, None) for p in pts])
+    return np.column_stack([(z - f0) / h for z, h in zip(zs, hs)])
+
+
+def standard_errors(cand: Candidate, x: np.ndarray, z: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """Asymptotic SE of each fitted parameter: s^2 (J'J)^-1 with s^2 the reduced chi-square (>= 1).
+
+    z is already in units of the recording SDs, so s^2 = 1 when the mechanism explains the data
+    to within noise; a larger s^2 widens the intervals for a fit that is still poor.  A parameter
+    on its bound gets NaN: there the quadratic approximation does not hold.
+    """
+    n, k = J.shape
+    s2 = max(1.0, float(z @ z) / max(n - k, 1))
+    cov = s2 * np.linalg.pinv(J.T @ J)
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    lo, hi = cand.bounds()
+    tol = 1e-3 * (hi - lo)
+    se[(x <= lo + tol) | (x >= hi - tol)] = np.nan
+    return se
+
+
 def _least_squares(ev, cand: Candidate, obs: Observations, x0: np.ndarray, count: list[int]) -> np.ndarray:
     """Bounded nonlinear least squares with a forward-difference Jacobian evaluated as one batch."""
     lo, hi = cand.bounds()
@@ -199,19 +253,8 @@ def _least_squares(ev, cand: Candidate, obs: Observations, x0: np.ndarray, count
 
     def jac(x):
         x = np.asarray(x, float)
-        f0 = fun(x)
-        pts, hs = [], []
-        for j in range(len(x)):
-            h = REFIT_STEP * span[j]
-            if x[j] + h > hi[j]:
-                h = -h
-            xp = x.copy()
-            xp[j] += h
-            pts.append(xp)
-            hs.append(h)
-        count[0] += len(pts)
-        zs = ev.z_batch([(cand, p, obs, None) for p in pts])
-        return np.column_stack([(z - f0) / h for z, h in zip(zs, hs)])
+        count[0] += len(x)
+        return _fd_jacobian(ev, cand, obs, x, fun(x))
 
     x0 = np.minimum(np.maximum(x0, lo + 1e-6 * span), hi - 1e-6 * span)
     sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale=span / 10.0,
@@ -227,7 +270,7 @@ def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observatio
     cand = sc.cand
     count = [0]
     if cand.k == 0:
-        x = np.zeros(0)
+        x, se = np.zeros(0), np.zeros(0)
         z = ev.z(cand, None, obs)
         count[0] = 1
     else:
@@ -247,6 +290,8 @@ def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observatio
         best = min(range(len(starts)), key=lambda i: np.inf if zs[i] is None else float(zs[i] @ zs[i]))
         x = _least_squares(ev, cand, obs, starts[best], count)
         z = ev.z(cand, x, obs)
+        count[0] += len(x)
+        se = standard_errors(cand, x, z, _fd_jacobian(ev, cand, obs, x, z))
     chi_fit = float(z @ z)
     # give the mechanism the same recalibration chance as the model without it (verified)
     d = rc.solve(z)
@@ -259,7 +304,7 @@ def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observatio
     ev_ = stats.evidence(chi2_recal, chi_mr, len(z), max(cand.k, 1), len(rc.paths),
                          rms(z_hold_ref) if z_hold is not None else None,
                          rms(z_hold) if z_hold is not None else None)
-    return Fit(cand, x, z, chi_fit, chi_mr, recal, z_hold, ev_, count[0])
+    return Fit(cand, x, z, chi_fit, chi_mr, recal, z_hold, ev_, count[0], se=se)
 
 
 def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs: Observations | None,

@@ -53,6 +53,15 @@ def _rms_block(d: Diagnosis) -> dict:
     return out
 
 
+def _se_dict(fit: Fit) -> dict:
+    """SE per reported parameter; None where it is undefined (parameter on its bound)."""
+    return {k: (None if not np.isfinite(se) else _f(se, 4)) for k, (_, se) in fit.describe_with_se().items()}
+
+
+def _with_se(value, se) -> str:
+    return f"{value}" if se is None else f"{value} ± {se}"
+
+
 def _screen_dict(s: Screen, fit: Fit | None) -> dict:
     c = s.cand
     d = {"key": c.key, "family": c.family, "mechanism": c.label, "bones": c.bones, "k": c.k,
@@ -62,6 +71,7 @@ def _screen_dict(s: Screen, fit: Fit | None) -> dict:
         d["note"] = s.note
     if fit is not None:
         d["parameters"] = {k: _f(v, 4) for k, v in c.describe(fit.x).items()}
+        d["parameters_se"] = _se_dict(fit)
         d["chi2_fit"] = _f(fit.chi2_fit, 2)
         d["evidence"] = {k: (_f(v, 3) if isinstance(v, float) else v) for k, v in fit.evidence.to_dict().items()}
         d["evaluations"] = fit.evaluations
@@ -85,6 +95,7 @@ def diagnosis_dict(d: Diagnosis) -> dict:
         "family": ch.cand.family if ch else None,
         "bones": ch.cand.bones if ch else [],
         "parameters": {k: _f(v, 4) for k, v in ch.cand.describe(ch.x).items()} if ch else {},
+        "parameters_se": _se_dict(ch) if ch else {},
         "explanation": ch.cand.explanation if ch else None,
         "rms": _rms_block(d),
         "chi2": {"as_specified": _f(rk.chi2_base, 2), "recalibrated": _f(rk.chi2_recal, 2),
@@ -184,7 +195,9 @@ def markdown(js: dict, figs: list[str]) -> str:
              "![residuals before](residuals_before.png)", ""]
     if js["verdict"] == "missing_physics":
         lines += ["## What was left out", "", js["explanation"], "",
-                  "Fitted parameters: " + ", ".join(f"{k} = {v}" for k, v in js["parameters"].items()), "",
+                  "Fitted parameters (± asymptotic standard error; none given for a parameter on its bound): "
+                  + ", ".join(f"{k} = {_with_se(v, js['parameters_se'].get(k))}" for k, v in js["parameters"].items()),
+                  "",
                   "After adding it: " + (js["location"]["after"] or ""), "",
                   "![residuals after](residuals_after.png)", ""]
     lines += ["## Fit (normalised RMS)", "",
