@@ -1,8 +1,10 @@
-"""Resume after SIGKILL: no sample lost or redone, final tables identical to an uninterrupted run."""
+"""Resume after SIGKILL or a clean stop (SIGTERM): no sample lost or redone, final tables identical
+to an uninterrupted run."""
 from __future__ import annotations
 
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -132,3 +134,142 @@ def test_optimization_resume_reuses_every_stored_evaluation(tmp_path, monkeypatc
     for m in ("ga", "lm"):
         assert np.array_equal(first[m].x, again[m].x)
     assert len((tmp_path / "evaluations.jsonl").read_text().splitlines()) - 1 == n_cached
+
+
+# -- SIGTERM / SIGINT: a clean stop of `anklec study` --------------------------------------------
+SLOW_EVALUATOR = """
+from anklelang.studies.synthetic import study_linear
+
+
+def slow_linear(responses, variables):
+    return study_linear(responses, variables, sleep=0.1)
+"""
+STUDY_BLOCK = """
+study sens {
+  kind sensitivity
+  protocol pull
+  vary ligament.A.toe [0, 2] mm, ligament.B.toe [0, 2] mm
+  responses talus.z, talus.x
+  samples 60
+  seed 3
+}
+"""
+
+
+def _processes() -> dict[int, tuple[int, int]]:
+    """pid -> (parent pid, process group) of every live, non-zombie process (psutil, else /proc)."""
+    out = {}
+    try:
+        import psutil
+    except ImportError:
+        for d in Path("/proc").iterdir():
+            try:
+                state, ppid, pgid = (d / "stat").read_text().rsplit(")", 1)[1].split()[:3]
+            except (OSError, ValueError):  # not a process, or gone meanwhile
+                continue
+            if state != "Z":
+                out[int(d.name)] = (int(ppid), int(pgid))
+        return out
+    for p in psutil.process_iter(["ppid", "status"]):
+        try:
+            if p.info["status"] != psutil.STATUS_ZOMBIE:
+                out[p.pid] = (p.info["ppid"], os.getpgid(p.pid))
+        except (psutil.Error, ProcessLookupError):
+            continue
+    return out
+
+
+def _descendants(pid: int) -> set[int]:
+    procs, found, todo = _processes(), set(), [pid]
+    while todo:
+        parent = todo.pop()
+        kids = {c for c, (ppid, _) in procs.items() if ppid == parent} - found
+        found |= kids
+        todo.extend(kids)
+    return found
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signame, code", [("SIGTERM", 143), ("SIGINT", 130)])
+def test_a_stop_signal_ends_the_workers_keeps_the_store_and_prints_the_resume_command(
+        signame, code, tmp_path, tiny_spec_files, monkeypatch):
+    from anklelang.cli import build_parser, main
+
+    (tmp_path / "slow_eval.py").write_text(SLOW_EVALUATOR)
+    (tmp_path / "spec").mkdir()
+    spec = tiny_spec_files(tmp_path / "spec", extra=STUDY_BLOCK)
+    out = tmp_path / "stopped"
+    env = dict(os.environ, ANKLELANG_CACHE=str(tmp_path / "cache"),
+               PYTHONPATH=os.pathsep.join([str(tmp_path), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    cli = [sys.executable, "-m", "anklelang.cli"]
+    # SIGINT starts ignored, as for a background job of a non-interactive shell (`anklec study ... &`)
+    ignore_int = ["sh", "-c", 'trap "" INT; exec "$0" "$@"'] if signame == "SIGINT" else []
+    argv = ["study", str(spec), "sens", "-o", str(out), "--workers", "2", "--quiet", "--no-figures",
+            "--evaluator", "slow_eval:slow_linear"]
+    log = tmp_path / "stderr.txt"  # a file, not a pipe: a surviving worker must not hold up the wait
+    with open(log, "w") as fh:
+        proc = subprocess.Popen(ignore_int + cli + argv, env=env, start_new_session=True,
+                                stdout=subprocess.DEVNULL, stderr=fh)
+    try:
+        deadline = time.time() + 45
+        while time.time() < deadline:
+            if (out / "samples.jsonl").exists() and len(_sample_lines(out)) >= 12:
+                break
+            if proc.poll() is not None:
+                pytest.fail(f"study ended before the signal: {log.read_text()}")
+            time.sleep(0.02)
+        else:
+            pytest.fail("the study did not record 12 samples within 45 s")
+        workers = _descendants(proc.pid)
+        assert len(workers) >= 2, "the study should run a pool of 2 worker processes"
+        t0 = time.time()
+        proc.send_signal(getattr(signal, signame))  # to the study process only, as `kill PID` does
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the study did not exit within 15 s of {signame}")
+        stopped_in = time.time() - t0
+        err = log.read_text()
+        assert proc.returncode == code and stopped_in < 5.0, (proc.returncode, stopped_in, err)
+        # no worker survives its study: neither a child seen before the signal nor any process of its group
+        deadline = time.time() + 5
+        while True:
+            survivors = [p for p, (_, pgid) in _processes().items() if p in workers or pgid == proc.pid]
+            if not survivors or time.time() > deadline:
+                break
+            time.sleep(0.1)
+        assert survivors == [], "worker processes outlived the stopped study"
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # whatever is left of it, also when the test failed
+        except ProcessLookupError:
+            pass
+        proc.wait()
+    # one clear line, no traceback: how many samples are stored and the exact command that resumes
+    assert "Traceback" not in err
+    line, = [x for x in err.splitlines() if signame in x]
+    assert line.startswith(f"anklec: study 'sens' stopped by {signame}: ")
+    stored = _sample_lines(out)
+    assert f": {len(stored)} of 60 samples stored in {out / 'samples.jsonl'};" in line
+    assert 12 <= len(stored) < 60, "the signal must land mid-run"
+    # the store is intact: every line whole, no sample twice, no sample wrongly marked failed
+    store_text = (out / "samples.jsonl").read_text()
+    assert store_text.endswith("\n") and len(store_text.splitlines()) == len(stored) + 1
+    assert len({d["index"] for d in stored}) == len(stored) and all(d["status"] == "ok" for d in stored)
+    resume = shlex.split(line.split("resume with: ", 1)[1])
+    assert resume[:2] == ["anklec", "study"] and resume[-1] == "--resume"
+    parse = build_parser().parse_args
+    assert vars(parse(resume[1:])) == dict(vars(parse(argv)), resume=True)  # the same options, + --resume
+    # the printed command completes the run, adding only the missing samples
+    done = subprocess.run(cli + resume[1:], env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert (out / "samples.jsonl").read_text().startswith(store_text)
+    assert sorted(d["index"] for d in _sample_lines(out)) == list(range(60))  # none lost, none redone
+    assert f"({60 - len(stored)} run now)" in done.stderr
+    # ... and writes the same tables as an uninterrupted run
+    monkeypatch.setenv("ANKLELANG_CACHE", str(tmp_path / "cache"))
+    clean = tmp_path / "clean"
+    assert main(["study", str(spec), "sens", "-o", str(clean), "--workers", "0", "--quiet", "--no-figures",
+                 "--evaluator", "anklelang.studies.synthetic:study_linear"]) == 0
+    for name in ("samples.csv", "sensitivity.csv", "mr2.csv", "tables.md"):
+        assert (out / name).read_text() == (clean / name).read_text(), name

@@ -5,10 +5,17 @@
     anklec study specs/refined.ankle sensitivity -o out/sens --scheduler tcp://10.0.0.5:8786
     anklec study specs/refined.ankle toe_optimization -o out/opt --method both
     anklec study specs/refined.ankle evaluation -o out/eval
+
+SIGINT (Ctrl-C, also for a background job) and SIGTERM stop a study cleanly: the
+worker processes are terminated, the store keeps every finished sample, one line
+says how many are stored and the exact command that resumes, and the exit code is
+130 (SIGINT) or 143 (SIGTERM).
 """
 from __future__ import annotations
 
 import argparse
+import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -36,6 +43,60 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    from anklelang.studies.execute import StudyInterrupted, stop_on_signals
+
+    try:
+        with stop_on_signals():
+            return _run(args)
+    except StudyInterrupted as stop:
+        print(f"anklec: study {args.study!r} {stop}: {_stored(Path(args.output))}; "
+              f"resume with: {resume_command(args)}", file=sys.stderr)
+        return stop.exit_code
+
+
+def _stored(out: Path) -> str:
+    """'12 of 40 samples stored in DIR/samples.jsonl' (what is on disk, read after the store closed)."""
+    for name, unit in (("samples.jsonl", "samples"), ("evaluations.jsonl", "evaluations")):
+        path = out / name
+        if not path.is_file():
+            continue
+        header, keys = {}, set()
+        with open(path, "rb") as fh:
+            for i, raw in enumerate(fh):
+                if not raw.endswith(b"\n"):
+                    break  # a line cut short (a kill): dropped on resume
+                try:
+                    d = json.loads(raw)
+                except ValueError:
+                    break
+                if i == 0:
+                    header = d
+                elif unit == "samples" and d.get("kind") == "sample":
+                    keys.add(d.get("index"))
+                elif unit == "evaluations":
+                    keys.add(d.get("key"))
+        of = f" of {header['n']}" if unit == "samples" and isinstance(header.get("n"), int) else ""
+        return f"{len(keys)}{of} {unit} stored in {path}"
+    return f"nothing stored yet in {out}"
+
+
+def resume_command(args) -> str:
+    """The command line that continues this run (same options, plus --resume)."""
+    argv = ["anklec", "study", args.spec, args.study, "-o", args.output]
+    for flag in ("samples", "seed", "workers", "scheduler", "method", "population", "generations", "outer",
+                 "evaluations", "evaluator"):
+        value = getattr(args, flag, None)
+        if value is not None:
+            argv += [f"--{flag}", str(value)]
+    for flag in ("no_figures", "quiet"):
+        if getattr(args, flag, False):
+            argv.append("--" + flag.replace("_", "-"))
+    if getattr(args, "debug", False):
+        argv.insert(1, "--debug")
+    return shlex.join(argv + ["--resume"])
+
+
+def _run(args) -> int:
     from anklelang.cli import UserError
     from anklelang.data import RecordingError
     from anklelang.studies.errors import StudyError

@@ -11,21 +11,109 @@ breaks; the samples that were in flight are re-run one at a time in a fresh pool
 and the one that kills its worker again is recorded as failed ("worker process
 died").  On Dask the scheduler itself reschedules tasks of a dead worker; a task
 that kills workers repeatedly raises KilledWorker and is recorded as failed.
+
+Stopping: inside `stop_on_signals()` (what `anklec study` runs under) SIGINT and
+SIGTERM raise `StudyInterrupted`.  While the local pool runs, the signal is only
+noted and acted on at a safe point (never in the middle of writing a result):
+the results already finished are handed to ``on_result`` first, then the runner
+raises, and leaving the `Runner` terminates its worker processes instead of
+waiting for the samples in flight.  Pool workers ignore SIGINT (a Ctrl-C reaches
+the whole process group; the main process stops them).
 """
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Iterator
 
 from anklelang.studies.evaluator import EvaluatorRef
 from anklelang.studies.store import SampleRecord
 
 _REFS: dict[str, EvaluatorRef] = {}
+_POLL_S = 0.2  # how often a waiting runner looks for a stop signal
+
+
+# -- stop signals ----------------------------------------------------------------------------
+class StudyInterrupted(BaseException):
+    """SIGINT or SIGTERM stopped the study (a BaseException: no `except Exception` swallows it)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = int(signum)
+
+    @property
+    def signal_name(self) -> str:
+        try:
+            return signal.Signals(self.signum).name
+        except ValueError:
+            return f"signal {self.signum}"
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum  # 130 for SIGINT, 143 for SIGTERM (the shell's convention)
+
+    def __str__(self) -> str:
+        return f"stopped by {self.signal_name}"
+
+
+class _StopState:
+    signum: int | None = None  # the first stop signal received
+    defer = 0  # > 0: only note the signal; the runner raises at its next safe point
+
+
+_STOP = _StopState()
+
+
+def _on_stop_signal(signum, frame) -> None:
+    if _STOP.signum is not None:  # already stopping: let the clean-up finish
+        return
+    _STOP.signum = signum
+    if not _STOP.defer:
+        raise StudyInterrupted(signum)
+
+
+@contextmanager
+def stop_on_signals(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
+    """SIGINT/SIGTERM raise StudyInterrupted inside the block (also a SIGINT that was ignored,
+    as for a background job).  Outside the main thread this does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _STOP.signum = None
+    previous = {s: signal.signal(s, _on_stop_signal) for s in signals}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        _STOP.signum = None
+
+
+def stop_requested() -> int | None:
+    """The stop signal received inside `stop_on_signals`, if any."""
+    return _STOP.signum
+
+
+def _check_stop() -> None:
+    if _STOP.signum is not None:
+        raise StudyInterrupted(_STOP.signum)
+
+
+@contextmanager
+def _deferred_stop() -> Iterator[None]:
+    """A stop signal arriving in here is only noted (the caller checks with _check_stop)."""
+    _STOP.defer += 1
+    try:
+        yield
+    finally:
+        _STOP.defer -= 1
 
 
 @dataclass(frozen=True)
@@ -48,6 +136,8 @@ def evaluate_task(ref: EvaluatorRef, task: Task) -> SampleRecord:
 
 
 def _pool_init(refs: dict[str, EvaluatorRef]) -> None:
+    # a Ctrl-C goes to the whole process group: the main process stops the workers (no traceback here)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _REFS.update(refs)
 
 
@@ -72,14 +162,18 @@ class Runner:
         self.progress = progress
         self.description = description
         self._pool: ProcessPoolExecutor | None = None
+        self._solo: ProcessPoolExecutor | None = None
         self._client = None
 
     # -- lifecycle -------------------------------------------------------------------------
     def __enter__(self) -> "Runner":
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:  # stopped (signal) or failed: the samples in flight are abandoned, do not wait for them
+            self.terminate()
 
     def close(self) -> None:
         if self._pool is not None:
@@ -88,6 +182,21 @@ class Runner:
         if self._client is not None:
             self._client.close()
             self._client = None
+
+    def terminate(self) -> None:
+        """Stop now: kill the local worker processes (SIGTERM, then SIGKILL), drop the Dask client."""
+        with _deferred_stop():  # a second signal must not cut the clean-up short
+            for attr in ("_solo", "_pool"):
+                pool = getattr(self, attr)
+                setattr(self, attr, None)
+                if pool is not None:
+                    _terminate_pool(pool)
+            if self._client is not None:
+                client, self._client = self._client, None
+                try:
+                    client.close(timeout=5)
+                except Exception:  # the scheduler may already be gone
+                    pass
 
     def _new_pool(self, workers: int) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
@@ -112,19 +221,27 @@ class Runner:
                 on_result(rec)
                 advance()
 
+            def record(rec: SampleRecord) -> None:
+                with _deferred_stop():  # a result is written whole before a stop takes effect
+                    done(rec)
+                _check_stop()
+
             if self.scheduler:
-                self._run_dask(tasks, done)
+                self._run_dask(tasks, record)
             elif self.workers <= 0:
                 for t in tasks:
-                    done(evaluate_task(self.refs[t.ref_key], t))
+                    record(evaluate_task(self.refs[t.ref_key], t))
             else:
-                self._run_local(tasks, done)
+                with _deferred_stop():
+                    self._run_local(tasks, done)
 
     def _run_local(self, tasks: list[Task], done: Callable[[SampleRecord], None]) -> None:
+        """Runs with stop signals deferred: it checks for one while waiting and between results."""
         in_flight_max = max(2, 2 * self.workers)
         queue = list(reversed(tasks))
         suspects: list[Task] = []
         while queue:
+            _check_stop()
             if self._pool is None:
                 self._pool = self._new_pool(self.workers)
             pending = {}
@@ -133,11 +250,13 @@ class Runner:
                     while queue and len(pending) < in_flight_max:
                         t = queue.pop()
                         pending[self._pool.submit(_pool_run, t)] = t
-                    finished, _ = wait(list(pending), return_when=FIRST_COMPLETED)
-                    for fut in finished:
+                    wait(list(pending), timeout=_POLL_S, return_when=FIRST_COMPLETED)
+                    # hand over every finished result before acting on a stop: none is lost
+                    for fut in [f for f in pending if f.done()]:
                         rec = fut.result()  # raises BrokenProcessPool if its worker died
                         pending.pop(fut)
                         done(rec)
+                    _check_stop()
             except BrokenProcessPool:
                 for fut, t in pending.items():
                     if fut.done() and not fut.cancelled() and fut.exception() is None:
@@ -146,16 +265,25 @@ class Runner:
                         suspects.append(t)
                 self._pool.shutdown(wait=False, cancel_futures=True)
                 self._pool = None
+                _check_stop()  # workers killed by the stop signal itself (e.g. sent to the group)
             # re-run the in-flight samples of a broken pool alone, to find the one that kills workers
             while suspects:
                 t = suspects.pop(0)
-                with self._new_pool(1) as solo:
-                    try:
-                        done(solo.submit(_pool_run, t).result())
-                    except BrokenProcessPool:
-                        done(SampleRecord(t.index, "failed", dict(t.params), {},
-                                          "worker process died while evaluating this sample "
-                                          "(crash, os._exit or out of memory)"))
+                self._solo = self._new_pool(1)  # on a stop, terminate() kills it (no waiting)
+                fut = self._solo.submit(_pool_run, t)
+                while not fut.done():
+                    wait([fut], timeout=_POLL_S)
+                    _check_stop()
+                try:
+                    rec = fut.result()
+                except BrokenProcessPool:
+                    _check_stop()
+                    rec = SampleRecord(t.index, "failed", dict(t.params), {},
+                                       "worker process died while evaluating this sample "
+                                       "(crash, os._exit or out of memory)")
+                solo, self._solo = self._solo, None
+                solo.shutdown(wait=True)
+                done(rec)
 
     def _run_dask(self, tasks: list[Task], done: Callable[[SampleRecord], None]) -> None:
         from distributed import Client, as_completed
@@ -195,6 +323,21 @@ class Runner:
             fut.release()
             if queue:
                 ac.add(submit(queue.pop()))
+
+
+def _terminate_pool(pool: ProcessPoolExecutor, grace_s: float = 5.0) -> None:
+    """Kill the pool's worker processes and shut it down without waiting for their samples."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    deadline = time.monotonic() + grace_s
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join(1.0)
+    pool.shutdown(wait=False, cancel_futures=True)
 
 
 class _progress:
