@@ -56,11 +56,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import os
+
+    for name in ("stdout", "stderr"):  # started with a closed stream (`anklec ... >&-`): write nowhere
+        if getattr(sys, name) is None:
+            setattr(sys, name, open(os.devnull, "w", encoding="utf-8"))
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # also while parsing arguments or importing a command
+        print("anklec: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not args.command:
-        parser.print_help()
-        return 1
+        parser.print_usage(sys.stderr)
+        print("anklec: error: no command given\n"
+              "hint: `anklec --help` lists the commands, `anklec COMMAND --help` their options",
+              file=sys.stderr)
+        return 2
     if getattr(args, "_missing", None):
         print(f"anklec: error: command '{args._missing}' is not available in this installation",
               file=sys.stderr)
@@ -75,13 +91,26 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except SimulationError as exc:
         print(f"anklec: error: simulation did not converge: {exc}", file=sys.stderr)
-        return 2
+        if exc.hint:
+            print(f"hint: {exc.hint}", file=sys.stderr)
+        return 1
     except UserError as exc:
         print(f"anklec: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("anklec: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `anklec compile SPEC | head`: the reader went away; not an error
+        _silence_stdout()
+        return 0
+    except OSError as exc:  # a file the command could not read or write (permissions, disk full, ...)
+        if getattr(args, "debug", False):
+            raise
+        name = f" {exc.filename}" if exc.filename else ""
+        print(f"anklec: error: cannot access{name}: {exc.strerror or exc}\n"
+              "hint: check that the path exists, is the right kind (file or directory) and is writable",
+              file=sys.stderr)
+        return 1
     except Exception as exc:  # a bug, not a user mistake
         if getattr(args, "debug", False):
             raise
@@ -90,5 +119,83 @@ def main(argv: list[str] | None = None) -> int:
         return 3
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def _silence_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so the interpreter's final flush stays quiet."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
+# -- shared argument checks of the commands ---------------------------------------------------------
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0 (bad values are usage errors, exit 2)."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def _first_existing(path):
+    from pathlib import Path
+
+    p = Path(path).absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_output_dir(path, option: str = "-o") -> None:
+    """Fail before any work if `path` cannot be (created and) written as a directory."""
+    import os
+    from pathlib import Path
+
+    if str(path).strip() == "":
+        raise UserError(f"{option}: the output directory is empty; give a directory name, e.g. {option} out/run")
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UserError(f"{option} {path}: exists and is not a directory; choose a new or existing directory")
+    base = _first_existing(p)
+    if not base.is_dir():
+        raise UserError(f"{option} {path}: cannot create it, {base} is a file; choose another directory")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise UserError(f"{option} {path}: {base} is not writable; choose a directory you can write to")
+
+
+def check_output_file(path, option: str = "-o", create_parents: bool = False, example: str = "out") -> None:
+    """Fail before any work if the file `path` cannot be written."""
+    import os
+    from pathlib import Path
+
+    if str(path).strip() == "":
+        raise UserError(f"{option}: the output file name is empty; give a file name")
+    p = Path(path)
+    if p.is_dir():
+        raise UserError(f"{option} {path}: is a directory; give a file name, e.g. {option} {p / example}")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise UserError(f"{option} {path}: the file is not writable")
+    parent = p.absolute().parent
+    if not create_parents and not parent.is_dir():
+        if parent.exists():
+            raise UserError(f"{option} {path}: {p.parent} is a file, not a directory; choose another path")
+        raise UserError(f"{option} {path}: directory {p.parent} does not exist; create it first or choose another path")
+    base = _first_existing(parent)
+    if not base.is_dir():
+        raise UserError(f"{option} {path}: cannot create {p.parent}, {base} is a file")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise UserError(f"{option} {path}: {base} is not writable; choose a directory you can write to")
+
+
+if __name__ == "__main__":  # `python -m anklelang.cli`: run the imported module, so that the commands'
+    from anklelang.cli import main as _main_of_module  # `from anklelang.cli import UserError` is this class
+
+    sys.exit(_main_of_module())

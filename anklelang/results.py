@@ -18,21 +18,43 @@ CONTACT_COLUMNS = ("protocol", "step", "input_deg", "contact", "force_N", "min_g
 
 
 class SimulationError(RuntimeError):
-    """A run that did not converge or could not start; says where and why."""
+    """A run that did not converge or could not start; says where and why.
+
+    Where: protocol, phase, step (the load step, or the time step of the dynamic
+    driver), `angle_deg` (the input angle of a rotate phase: target of the failed step,
+    `last_deg` the last angle reached) and `time_s`.  Why: the message, the
+    `residual` (vs `tolerance`), the `bodies` and the `dof` (e.g. "talus tz") carrying it; `hint`:
+    what the user can try.
+    """
 
     def __init__(self, message: str, *, protocol: str = "", phase: str = "", step: int = -1,
-                 residual: float | None = None, bodies: tuple[str, ...] = ()):
+                 residual: float | None = None, bodies: tuple[str, ...] = (), angle_deg: float | None = None,
+                 last_deg: float | None = None, time_s: float | None = None, dof: str = "", hint: str = "",
+                 residual_name: str = "residual", tolerance: float | None = None):
         super().__init__(message)
         self.protocol, self.phase, self.step = protocol, phase, step
         self.residual, self.bodies = residual, bodies
+        self.angle_deg, self.last_deg, self.time_s = angle_deg, last_deg, time_s
+        self.dof, self.hint, self.residual_name, self.tolerance = dof, hint, residual_name, tolerance
 
     def __str__(self) -> str:  # one clear line for the CLI
         where = f"protocol {self.protocol!r}" + (f", phase {self.phase!r}" if self.phase else "")
         if self.step >= 0:
             where += f", step {self.step}"
+        if self.angle_deg is not None:
+            where += f" (at {self.angle_deg:.4g} deg"
+            if self.last_deg is not None and abs(self.last_deg - self.angle_deg) > 1e-9:
+                where += f", last converged {self.last_deg:.4g} deg"
+            where += ")"
+        if self.time_s is not None:
+            where += f", t = {self.time_s:.4g} s"
         extra = ""
         if self.residual is not None:
-            extra += f"; residual {self.residual:.3g}"
+            extra += f"; {self.residual_name} {self.residual:.3g}"
+            if self.tolerance is not None:
+                extra += f" (tolerance {self.tolerance:g})"
+        if self.dof:
+            extra += f"; largest at {self.dof}"
         if self.bodies:
             extra += f"; bodies: {', '.join(self.bodies)}"
         return f"{where}: {self.args[0]}{extra}"

@@ -11,12 +11,22 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from anklelang.cli import UserError
-    from backends.lsdyna.check import check_deck
+    from backends.lsdyna.check import Problem, check_deck
 
     path = Path(args.deck)
+    if path.is_dir():
+        raise UserError(f"{args.deck} is a directory; give the keyword file (.k) that `anklec export` wrote")
     if not path.is_file():
-        raise UserError(f"no such file: {args.deck}")
-    problems = check_deck(path)
+        raise UserError(f"no such file: {args.deck}; write a deck with `anklec export SPEC -o {args.deck}`")
+    data = path.read_bytes()
+    if b"\0" in data[:65536]:
+        raise UserError(f"{args.deck} is a binary file, not an LS-DYNA keyword deck (text starting with *KEYWORD)")
+    problems = _before_keyword(data.decode("utf-8", errors="replace"), Problem)
+    if not problems:
+        try:
+            problems = check_deck(path)
+        except Exception as exc:  # noqa: BLE001 - PyDyna raises plain exceptions on decks it cannot read
+            problems = [Problem("*KEYWORD", 1, f"PyDyna cannot read the deck: {exc}")]
     for p in problems:
         print(p.render(str(path)), file=sys.stderr)
     if problems:
@@ -24,3 +34,14 @@ def run(args) -> int:
         return 1
     print(f"{path}: ok (strict parse, references, round trip)", file=sys.stderr)
     return 0
+
+
+def _before_keyword(text: str, Problem) -> list:
+    """Only blank and comment ($) lines may precede *KEYWORD (PyDyna refuses the deck otherwise)."""
+    for i, line in enumerate(text.splitlines(), start=1):
+        if line.startswith("*KEYWORD"):
+            return []
+        if line.strip() and not line.startswith("$"):
+            return [Problem("*KEYWORD", i, f"text before *KEYWORD ({line.strip()[:40]!r}): only comment "
+                                           "lines ($) may precede it; is this an LS-DYNA keyword deck?")]
+    return []  # no *KEYWORD line at all: check_deck reports that

@@ -13,6 +13,10 @@ def run(args) -> int:
     from anklelang.compiler import check_file
     from anklelang.errors import SpecError
 
+    if args.output is not None:
+        from anklelang.cli import check_output_file
+
+        check_output_file(args.output, example="model.json")
     model, diags = check_file(args.spec)
     if model is None:
         raise SpecError(diags)

@@ -13,9 +13,10 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from anklelang.cli import UserError
+    from anklelang.cli import UserError, check_output_file
     from backends.lsdyna.export import export_deck
 
+    check_output_file(args.output, example="deck.k")
     model = _load_model(args.spec)
     if not model.protocols:
         raise UserError(f"{args.spec}: the model has no protocol to export")
@@ -28,8 +29,6 @@ def run(args) -> int:
         raise UserError(f"no protocol named '{protocol}' in {args.spec} (has: {', '.join(names)})"
                         + (f"; {hint}" if hint else ""))
     out = Path(args.output)
-    if not out.parent.is_dir():
-        raise UserError(f"output directory {out.parent} does not exist")
     info = export_deck(model, protocol, out)
     for w in info.warnings:
         print(f"anklec: warning: {w}", file=sys.stderr)
@@ -43,15 +42,18 @@ def _load_model(spec: str):
     from anklelang.cli import UserError
 
     path = Path(spec)
+    if path.is_dir():
+        raise UserError(f"{spec} is a directory; give a .ankle spec or a compiled model .json")
     if not path.is_file():
-        raise UserError(f"no such file: {spec}")
+        raise UserError(f"no such file: {spec}; give a .ankle spec or a compiled model .json")
     if path.suffix == ".json":
         from anklelang.model import Model
 
         try:
-            return Model.model_validate_json(path.read_text(encoding="utf-8"))
+            return Model.model_validate_json(path.read_bytes())
         except ValueError as exc:
-            raise UserError(f"{spec} is not a compiled anklelang model: {exc}") from None
+            raise UserError(f"{spec} is not a compiled anklelang model ({_first_error(exc)}); "
+                            "write one with `anklec compile SPEC -o model.json`") from None
     from anklelang.compiler import check_file
     from anklelang.errors import SpecError
 
@@ -61,3 +63,19 @@ def _load_model(spec: str):
     for d in diags:
         print(d.render(), file=sys.stderr)
     return model
+
+
+def _first_error(exc: ValueError) -> str:
+    """One line from a pydantic ValidationError (its text spans many lines)."""
+    errors = getattr(exc, "errors", None)
+    if callable(errors):
+        try:
+            errs = errors()
+        except Exception:  # noqa: BLE001 - a message is all we want
+            errs = []
+        if errs:
+            e = errs[0]
+            loc = ".".join(str(x) for x in e.get("loc", ())) or "model"
+            more = f" (+{len(errs) - 1} more)" if len(errs) > 1 else ""
+            return f"{loc}: {e.get('msg', 'invalid')}{more}"
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -15,6 +15,9 @@ def run(args) -> int:
 
     text = print_spec(parse_file(args.spec))
     if args.write:
+        from anklelang.cli import check_output_file
+
+        check_output_file(args.spec, option="--write")
         with open(args.spec, "w", encoding="utf-8") as fh:
             fh.write(text)
     else:

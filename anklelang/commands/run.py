@@ -15,7 +15,12 @@ import time
 from pathlib import Path
 
 
+MAX_STEPS = 100_000  # load steps of one run: more is a typo in --step-deg, not a simulation
+
+
 def add_arguments(p) -> None:
+    from anklelang.cli import positive_float
+
     p.add_argument("spec", metavar="SPEC", help=".ankle model to simulate")
     p.add_argument("--protocol", "-p", action="append", default=None, metavar="NAME",
                    help="protocol to run (repeatable; default: every protocol of the spec)")
@@ -23,7 +28,7 @@ def add_arguments(p) -> None:
                    help="static equilibrium per load step (default) or explicit dynamics")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
     p.add_argument("--compare", metavar="BASELINE_SPEC", help="also run this (baseline) model and overlay it")
-    p.add_argument("--step-deg", type=float, default=None, metavar="DEG",
+    p.add_argument("--step-deg", type=positive_float, default=None, metavar="DEG",
                    help="rotation step size (overrides the spec's rotate-phase steps)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
 
@@ -46,7 +51,8 @@ def _select(model, wanted, what) -> list[str]:
 
     names = [p.name for p in model.protocols]
     if not names:
-        raise UserError(f"{what} {model.source_file or model.name}: the spec defines no protocol to run")
+        raise UserError(f"{what} defines no protocol to run; add a `protocol NAME {{ phase ... }}` block "
+                        "(docs/language.md)")
     if not wanted:
         return names
     for w in wanted:
@@ -55,6 +61,22 @@ def _select(model, wanted, what) -> list[str]:
             raise UserError(f"{what} has no protocol {w!r}" + (f" ({hint})" if hint else "")
                             + f"; protocols: {', '.join(names)}")
     return list(dict.fromkeys(wanted))
+
+
+def _check_step_count(model, protocols, step_deg) -> None:
+    """--step-deg so small that a rotation would take millions of load steps is a mistake."""
+    if not step_deg:
+        return
+    from anklelang.cli import UserError
+
+    for name in protocols:
+        for ph in model.protocol(name).phases:
+            if ph.kind == "rotate" and ph.rotation is not None:
+                n = abs(math.degrees(ph.rotation.angle)) / step_deg
+                if n > MAX_STEPS:
+                    raise UserError(f"--step-deg {step_deg:g} would turn phase {ph.name!r} of protocol {name!r} "
+                                    f"({abs(math.degrees(ph.rotation.angle)):g} deg) in {n:.3g} steps "
+                                    f"(limit {MAX_STEPS}); use a larger step, e.g. --step-deg 1")
 
 
 def simulate_all(model, protocols, driver, step_deg, progress, task, label) -> dict:
@@ -142,9 +164,13 @@ def run(args) -> int:
 
     console = Console(stderr=True)
     console.width = max(console.width, 112)  # the summary table's columns stay readable in logs
+    from anklelang.cli import check_output_dir
+
+    check_output_dir(args.output)  # before any work: not after minutes of simulation
     out = Path(args.output)
     model = compile_file(args.spec)
     protocols = _select(model, args.protocol, f"spec {args.spec}")
+    _check_step_count(model, protocols, args.step_deg)
     baseline_model = compile_file(args.compare) if args.compare else None
     base_protocols = []
     if baseline_model is not None:
@@ -154,7 +180,8 @@ def run(args) -> int:
         if missing:
             console.print(f"[yellow]warning:[/] baseline {args.compare} lacks protocol(s) {', '.join(missing)}")
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=console, transient=True) as progress:
+    # no bar when stderr is not a terminal (logs, pipes): it would only leave a blank line
+    with Progress(*columns, console=console, transient=True, disable=not console.is_terminal) as progress:
         task = progress.add_task("setup", total=None)
         t0 = time.perf_counter()
         results = simulate_all(model, protocols, args.driver, args.step_deg, progress, task, model.name)

@@ -545,9 +545,16 @@ class _DynamicRun:
         bad = [n for n, qi in zip(self.names, q)
                if not np.all(np.isfinite(qi)) or np.linalg.norm(qi[:3]) > self.o.max_translation]
         if bad:
-            raise SimulationError(f"bones diverged (non-finite or moved > {self.o.max_translation} mm; "
+            moved = [float(np.linalg.norm(qi[:3])) for n, qi in zip(self.names, q) if n in bad]
+            how = ", ".join(f"{n} {m:.3g} mm" if math.isfinite(m) else f"{n} non-finite"
+                            for n, m in zip(bad, moved))
+            raise SimulationError(f"bones diverged (non-finite or moved > {self.o.max_translation} mm: {how}; "
                                   f"try a smaller dt or more damping)", protocol=self.proto.name,
-                                  phase=phase.name, step=self.step_global, bodies=tuple(bad))
+                                  phase=phase.name, step=self.step_global, bodies=tuple(bad),
+                                  **self._where(phase),
+                                  hint=f"a load of phase {phase.name!r} larger than the ligaments and contacts "
+                                       "can carry, or a bone nothing holds, also diverges: check the loads "
+                                       "and fix/free DOFs (the static driver names the DOF)")
 
     def check_energy(self, phase: Phase, ke: float, qd: np.ndarray) -> None:
         """Blow-up: kinetic energy beyond `max_energy_ratio` times all the energy the run has
@@ -560,7 +567,8 @@ class _DynamicRun:
                                   f"energy put in ({budget:.3g} N*mm): the integration is unstable "
                                   "(try a smaller dt)", protocol=self.proto.name, phase=phase.name,
                                   step=self.step_global, residual=ke / max(budget, 1e-300),
-                                  bodies=tuple(moving))
+                                  bodies=tuple(moving), residual_name="KE / energy put in",
+                                  **self._where(phase))
 
     def sample(self, phase, R, p, tissue, iterations, ke, ie) -> None:
         """Rows of one sample; `tissue` = fiber, contact and friction wrenches (m, 6)."""
@@ -584,10 +592,16 @@ class _DynamicRun:
             if gap < -self.o.max_penetration - self._layer_thickness(c):
                 raise SimulationError(f"contact {c!r}: bones interpenetrate by {-gap:.2f} mm",
                                       protocol=self.proto.name, phase=phase.name,
-                                      step=self.step_global, bodies=self._contact_bones(c))
+                                      step=self.step_global, bodies=self._contact_bones(c),
+                                      **self._where(phase))
         res.loads.append(dict(protocol=self.proto.name, step=step, input_deg=x, phase=phase.name,
                               moment_Nm=self._driving_moment(phase, R, p, tissue),
                               residual=(ke / ie if ie > 0 else 0.0), iterations=iterations))
+
+    def _where(self, phase: Phase) -> dict:
+        """Angle (rotate phases) and time of the current integration step, for error messages."""
+        return {"angle_deg": self.input_deg if phase.rotation is not None else None,
+                "time_s": self.step_global * self.o.dt}
 
     def _layer_thickness(self, contact: str) -> float:
         """Combined cartilage thickness of a contact (gap below -T = bone in bone)."""

@@ -45,9 +45,9 @@ class StaticOptions:
 
 
 class _NoConvergence(Exception):
-    def __init__(self, residual: float, bodies: tuple[str, ...], why: str):
+    def __init__(self, residual: float, bodies: tuple[str, ...], why: str, dof: str = ""):
         super().__init__(why)
-        self.residual, self.bodies, self.why = residual, bodies, why
+        self.residual, self.bodies, self.why, self.dof = residual, bodies, why, dof
 
 
 class StaticSolver:
@@ -103,7 +103,7 @@ class StaticSolver:
                     break
                 mu = max(mu * 10.0, 1e-6 * hmax, 1e-6)
             if not accepted:
-                raise _NoConvergence(res, self._bodies_of(free, g), "line search failed")
+                raise _NoConvergence(res, self._bodies_of(free, g), "line search failed", self._dof_of(free, g))
             R, p = Rt, pt
             mu = mu * 0.1 if alpha == 1.0 else mu
             if mu < 1e-12 * hmax:
@@ -113,7 +113,15 @@ class StaticSolver:
         if res <= o.tol:
             return R, p, res, o.max_iter, ev
         g = -(ev.Q.ravel()[free]) * S
-        raise _NoConvergence(res, self._bodies_of(free, g), f"no convergence in {o.max_iter} iterations")
+        raise _NoConvergence(res, self._bodies_of(free, g), f"no convergence in {o.max_iter} iterations",
+                             self._dof_of(free, g))
+
+    def _dof_of(self, free, vec) -> str:
+        """'bone dof' of the largest component of a residual vector over the free DOFs (for messages)."""
+        if len(free) == 0 or not np.all(np.isfinite(vec)):
+            return ""
+        i = int(free[int(np.argmax(np.abs(vec)))])
+        return f"{self.fm.bones[i // 6]} {DOF_NAMES[i % 6]}"
 
     def _bodies_of(self, free, vec) -> tuple[str, ...]:
         """Bones carrying the largest part of a residual vector over the free DOFs."""
@@ -239,6 +247,7 @@ def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = 
                                                                       for a in (R, p)]) if rotations else None
     total = sum(_phase_steps(ph, opts) for ph in proto.phases)
     done, step, input_deg = 0, 0, 0.0
+    ref = (fm.R0.copy(), fm.p0.copy())  # neutral, carried along by the prescribed rotations (drift check)
     prev_loads: list = []
     warned: set[str] = set()
     for phase in proto.phases:
@@ -254,18 +263,21 @@ def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = 
             driven = driven or phase.rotation.bone
         angle = phase.rotation.angle if phase.rotation is not None else 0.0
         for k in range(1, n_steps + 1):
+            R_before, p_before = R, p
             R, p, res, iters, ev = _advance(solver, fm, phase, free, drive, new, angle, n_steps, k,
                                             R, p, opts, proto.name, step + 1, memory)
             step += 1
             if drive is not None:
                 input_deg = round(float(np.rad2deg(angle)) * k / n_steps, 9)
+                ref = _carry(ref, drive, R_before, p_before, angle / n_steps)
             for bone, direction in solver.unconstrained(ev, free):
                 if bone not in warned:
                     warned.add(bone)
                     result.notes.append(
                         f"warning: bone {bone!r} has no stiffness along {direction} in phase "
                         f"{phase.name!r} (step {step}); it is held only by regularisation")
-            _drift_check(fm, R, p, free, opts, proto.name, phase.name, step, res)
+            _drift_check(fm, R, p, free, opts, proto.name, phase.name, step, res, ref,
+                         input_deg if drive is not None else None)
             _record(result, fm, dart_model, R, p, step, input_deg, phase, res, iters,
                     driven, moment_drive, ev)
             done += 1
@@ -309,10 +321,21 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
         except _NoConvergence as exc:
             halvings += 1
             if halvings > opts.max_halvings:
+                at = last = None
+                if drive is not None:
+                    at, last = (float(np.rad2deg(angle)) * f for f in (f_new, frac_done))
+                ramped = [l for l, is_new in zip(phase.loads, new) if is_new]
+                loads = (f" (new loads at {100 * f_new:.3g}% of full: "
+                         + ", ".join(f"{l.bone} {l.force * f_new:.3g} N" for l in ramped) + ")") if ramped else ""
                 raise SimulationError(f"static equilibrium not found ({exc.why}) after "
-                                      f"{opts.max_halvings} load-step halvings",
+                                      f"{opts.max_halvings} load-step halvings{loads}",
                                       protocol=proto_name, phase=phase.name, step=step,
-                                      residual=exc.residual, bodies=exc.bodies) from None
+                                      residual=exc.residual, bodies=exc.bodies, angle_deg=at, last_deg=last,
+                                      dof=exc.dof, residual_name="relative residual", tolerance=opts.tol,
+                                      hint=f"check the loads and the fix/free DOFs of phase {phase.name!r}: a load "
+                                           "larger than the ligaments and contacts can carry, or a direction "
+                                           "nothing holds, has no equilibrium; a rotate phase may need "
+                                           "smaller steps (--step-deg)") from None
             h *= 0.5
             memory["rate"] = None
             continue
@@ -321,16 +344,35 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
     return R, p, res, iters, ev
 
 
-def _drift_check(fm, R, p, free, opts, proto, phase, step, res):
+def _carry(ref, drive, R, p, dtheta):
+    """Turn the reference poses `ref` of the driven bone as this step's prescribed rotation turned it
+    (axis and point taken at the step's start pose (R, p)); only the drift check reads them."""
+    a, P = drive.axis_point(R, p)
+    Q = axis_angle(a, dtheta)
+    Rr, pr = ref[0].copy(), ref[1].copy()
+    b = drive.bone
+    Rr[b] = Q @ Rr[b]
+    pr[b] = P + Q @ (pr[b] - P)
+    return Rr, pr
+
+
+def _drift_check(fm, R, p, free, opts, proto, phase, step, res, ref=None, angle_deg=None):
+    """A free bone far from neutral has drifted away.  `ref`: the neutral poses carried along by
+    the prescribed rotations so far (a prescribed turn is not drift); default: neutral."""
+    R0, p0 = ref if ref is not None else (fm.R0, fm.p0)
     bones = sorted({int(i) // 6 for i in free})
     for b in bones:
-        d = float(np.linalg.norm(p[b] - fm.p0[b]))
-        ang = float(np.arccos(np.clip((np.trace(R[b] @ fm.R0[b].T) - 1) / 2, -1, 1)))
+        d = float(np.linalg.norm(p[b] - p0[b]))
+        ang = float(np.arccos(np.clip((np.trace(R[b] @ R0[b].T) - 1) / 2, -1, 1)))
         if d > opts.drift_limit or ang * opts.rot_length > opts.drift_limit:
             raise SimulationError(
-                f"bone {fm.bones[b]!r} drifted {d:.1f} mm / {np.rad2deg(ang):.0f} deg from neutral: "
-                "it is not held by ligaments or contact in some direction (unconstrained)",
-                protocol=proto, phase=phase, step=step, residual=res, bodies=(fm.bones[b],))
+                f"bone {fm.bones[b]!r} drifted {d:.1f} mm / {np.rad2deg(ang):.0f} deg from neutral "
+                f"(limit {opts.drift_limit:g} mm, rotations at {opts.rot_length:g} mm): it is not held by "
+                "ligaments or contact in some direction (unconstrained)",
+                protocol=proto, phase=phase, step=step, residual=res, bodies=(fm.bones[b],),
+                angle_deg=angle_deg, residual_name="relative residual",
+                hint=f"hold {fm.bones[b]!r} in phase {phase!r} (fix its DOFs, or add ligaments/contact that "
+                     "restrain it), or reduce the load that pushes it away")
 
 
 def _record(result, fm, dm, R, p, step, input_deg, phase, res, iters, driven, drive, ev):
