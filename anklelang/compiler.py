@@ -48,13 +48,28 @@ def load_items(spec: A.Spec, sink: DiagnosticSink, sources: dict[str, list[str]]
             chain = " -> ".join(os.path.basename(p) for p in stack + (here, target))
             sink.error(f"include cycle: {chain}", item.terms[0].span)
             continue
+        if not rel:
+            sink.error("'include' needs a file path, got an empty string", item.terms[0].span)
+            continue
+        if os.path.isdir(target):
+            sink.error(f"included path is a directory, not a spec file: {target}", item.terms[0].span,
+                       "include each .ankle file by name")
+            continue
         if not os.path.isfile(target):
             sink.error(f"included file not found: {target}", item.terms[0].span)
+            continue
+        if not target.endswith(".ankle"):
+            sink.error(f"included file is not a .ankle spec: {target}", item.terms[0].span,
+                       "only .ankle files can be included; meshes go in `bone NAME { mesh \"...\" }` "
+                       "and recordings in `data NAME { file \"...\" }`")
             continue
         try:
             sub = _parse_one(target)
         except SpecError as exc:
             for d in exc.diagnostics:
+                if d.line == 0 and d.file == target:  # unreadable file: say so at the include statement
+                    d = Diagnostic(d.severity, f"{d.message.replace('spec file', 'included file')}: {target}",
+                                   spec.file, item.terms[0].span.line, item.terms[0].span.col, d.hint)
                 sink.items.append(d)
             sources.update(exc.sources)
             continue
@@ -74,6 +89,10 @@ def _check_spec(spec: A.Spec, *, geometry: bool = True) -> tuple[Model | None, l
     items, texts = load_items(spec, sink, sources)
     items = apply_edits(items, sink)
     res = resolve(items, sink)
+    if not res.bones and not sink.has_errors:
+        sink.error("the spec defines no bones", A.Span(spec.file, 1, 1),
+                   "a model needs `bone NAME { mesh \"...\" }` blocks, one of them 'ground' "
+                   "(is the file empty, or did you mean to include another one?)")
     model = None
     if geometry and not sink.has_errors:
         digest = hashlib.sha256("\0".join(texts).encode()).hexdigest()

@@ -14,6 +14,7 @@ A malformed row is reported with the file and line, never as a traceback.
 from __future__ import annotations
 
 import csv
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +25,19 @@ UNITS = {"yaw": "deg", "pitch": "deg", "roll": "deg", "dx": "mm", "dy": "mm", "d
 
 
 class RecordingError(ValueError):
-    """A malformed recordings file; the message names the file and line."""
+    """A malformed recordings file; the message names the file and line.
+
+    `path`, `line` (0 = the whole file) and `detail` (the message without `path:line: `)
+    let the compiler report it as a diagnostic at the CSV line.
+    """
+
+    def __init__(self, message: str, path=None, line: int = 0, detail: str = ""):
+        super().__init__(message)
+        self.path, self.line, self.detail = path, line, detail or message
+
+
+def _err(path, lineno: int, detail: str) -> RecordingError:
+    return RecordingError(f"{path}:{lineno}: {detail}", path, lineno, detail)
 
 
 @dataclass(frozen=True)
@@ -56,26 +69,33 @@ class Record:
 def load_recordings(path: str | Path) -> list[Record]:
     path = Path(path)
     try:
-        fh = open(path, newline="", encoding="utf-8")
+        data = path.read_bytes()
     except OSError as exc:
-        raise RecordingError(f"{path}: cannot read recordings ({exc.strerror})") from None
-    with fh:
-        header = None
-        records: list[Record] = []
-        for lineno, line in _skip_comments(fh):
+        raise RecordingError(f"{path}: cannot read recordings ({exc.strerror})", path) from None
+    try:
+        text = data.decode("utf-8-sig")  # -sig: spreadsheet programs write a byte-order mark
+    except UnicodeDecodeError as exc:
+        raise _err(path, data.count(b"\n", 0, exc.start) + 1,
+                   f"not UTF-8 text (byte 0x{data[exc.start]:02x}); is this the CSV file you meant?") from None
+    header = None
+    records: list[Record] = []
+    for lineno, line in _skip_comments(io.StringIO(text, newline="")):
+        try:
             row = next(csv.reader([line]))
-            if header is None:
-                header = [h.strip() for h in row]
-                missing = [c for c in COLUMNS if c not in header and c != "sd"]
-                if missing:
-                    raise RecordingError(f"{path}:{lineno}: header lacks column(s) {', '.join(missing)}; "
+        except csv.Error as exc:
+            raise _err(path, lineno, f"malformed CSV line ({exc})") from None
+        if header is None:
+            header = [h.strip() for h in row]
+            missing = [c for c in COLUMNS if c not in header and c != "sd"]
+            if missing:
+                raise _err(path, lineno, f"header lacks column(s) {', '.join(missing)}; "
                                          f"expected {','.join(COLUMNS)}")
-                continue
-            if len(row) != len(header):
-                raise RecordingError(f"{path}:{lineno}: {len(row)} fields, the header has {len(header)}")
-            records.append(_record(dict(zip(header, (c.strip() for c in row))), path, lineno))
+            continue
+        if len(row) != len(header):
+            raise _err(path, lineno, f"{len(row)} fields, the header has {len(header)}")
+        records.append(_record(dict(zip(header, (c.strip() for c in row))), path, lineno))
     if header is None:
-        raise RecordingError(f"{path}: empty recordings file (expected a header {','.join(COLUMNS)})")
+        raise RecordingError(f"{path}: empty recordings file (expected a header {','.join(COLUMNS)})", path)
     return records
 
 
@@ -89,37 +109,37 @@ def _number(d: dict, col: str, path, lineno, required: bool) -> float | None:
     text = d.get(col, "")
     if text == "":
         if required:
-            raise RecordingError(f"{path}:{lineno}: column {col!r} is empty")
+            raise _err(path, lineno, f"column {col!r} is empty")
         return None
     try:
         x = float(text)
     except ValueError:
-        raise RecordingError(f"{path}:{lineno}: column {col!r}: {text!r} is not a number") from None
+        raise _err(path, lineno, f"column {col!r}: {text!r} is not a number") from None
     if not math.isfinite(x):
-        raise RecordingError(f"{path}:{lineno}: column {col!r}: {text!r} is not finite")
+        raise _err(path, lineno, f"column {col!r}: {text!r} is not finite")
     return x
 
 
 def _record(d: dict, path, lineno: int) -> Record:
     for col in ("case", "bone", "quantity", "unit"):
         if not d.get(col):
-            raise RecordingError(f"{path}:{lineno}: column {col!r} is empty")
+            raise _err(path, lineno, f"column {col!r} is empty")
     q = d["quantity"]
     if q not in UNITS:
-        raise RecordingError(f"{path}:{lineno}: unknown quantity {q!r} (expected one of {', '.join(UNITS)})")
+        raise _err(path, lineno, f"unknown quantity {q!r} (expected one of {', '.join(UNITS)})")
     if d["unit"] != UNITS[q]:
-        raise RecordingError(f"{path}:{lineno}: {q} is measured in {UNITS[q]}, not {d['unit']!r}")
+        raise _err(path, lineno, f"{q} is measured in {UNITS[q]}, not {d['unit']!r}")
     angle = _number(d, "input_angle_deg", path, lineno, True)
     value = _number(d, "value", path, lineno, True)
     sd = _number(d, "sd", path, lineno, False)
     lower = _number(d, "lower", path, lineno, False)
     upper = _number(d, "upper", path, lineno, False)
     if sd is not None and sd < 0:
-        raise RecordingError(f"{path}:{lineno}: sd {sd:g} is negative")
+        raise _err(path, lineno, f"sd {sd:g} is negative")
     if lower is None:
         lower = value - (sd or 0.0)
     if upper is None:
         upper = value + (sd or 0.0)
     if lower > upper:
-        raise RecordingError(f"{path}:{lineno}: lower {lower:g} exceeds upper {upper:g}")
+        raise _err(path, lineno, f"lower {lower:g} exceeds upper {upper:g}")
     return Record(d["case"], angle, d["bone"], q, value, sd, lower, upper, d["unit"], lineno)

@@ -97,6 +97,7 @@ class DiagnosticSink:
     """Collects diagnostics while a stage runs."""
 
     items: list[Diagnostic] = field(default_factory=list)
+    _seen: set = field(default_factory=set, repr=False)  # dedup in O(1): a spec may have thousands of errors
 
     def error(self, message: str, span=None, hint: str = "") -> None:
         self._add("error", message, span, hint)
@@ -107,7 +108,8 @@ class DiagnosticSink:
     def _add(self, severity: Severity, message: str, span, hint: str) -> None:
         file, line, col = (span.file, span.line, span.col) if span is not None else ("<spec>", 0, 0)
         d = Diagnostic(severity, message, file, line, col, hint)
-        if d not in self.items:
+        if d not in self._seen:
+            self._seen.add(d)
             self.items.append(d)
 
     @property

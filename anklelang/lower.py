@@ -23,6 +23,7 @@ from anklelang.resolve import PointRef, Resolved, rotation_dofs
 from anklelang.schema import Bad, Terms
 
 CAP_MARGIN = 0.5  # mm below `exclude_above` still counted as the artificial cap
+MAX_PIVOT_DISTANCE = 200.0  # mm: a rotation centre farther than this from the rotated bone is a typo
 
 
 _MEMO: "OrderedDict[tuple, object]" = OrderedDict()
@@ -173,7 +174,9 @@ class _Lowering:
                 try:
                     mass, com, inertia = mass_properties(world if tight else world.convex_hull, density)
                 except Exception as exc:  # an open or flat mesh may have no usable hull
-                    sink.error(f"bone '{b.name}': cannot compute mass properties: {exc}", b.mesh_span)
+                    first = (str(exc).strip().splitlines() or [""])[0]
+                    sink.error(f"bone '{b.name}': cannot compute mass properties: {first}", b.mesh_span,
+                               "the mesh must enclose a volume (a closed surface, or at least a 3-D convex hull)")
                     continue
                 self.bones.append(M.Bone(
                     name=b.name, mesh_file=b.mesh, mesh_sha256=mesh_sha256(b.mesh), mesh_to_world=tuple(
@@ -237,6 +240,7 @@ class _Lowering:
                     continue
                 c, normal = hit
                 bg = self.geo[s.bone]
+                self._nearer_bone(s, p)
                 d1 = self._tangent(bg.Rm @ s.along if s.along is not None else None, normal, s, s.along_span)
                 d2 = self._tangent(bg.Rm @ s.along2 if s.along2 is not None else None, normal, s, s.along2_span)
                 if (s.along is not None and d1 is None) or (s.along2 is not None and d2 is None):
@@ -249,6 +253,21 @@ class _Lowering:
                                             direction2=None if d2 is None else _v(d2), span=_span(s.span))
             except Exception as exc:  # degenerate geometry must not become a traceback
                 self._failed("site", s, exc)
+
+    def _nearer_bone(self, s, p_world) -> None:
+        """A site point that lies nearer another bone was probably declared on the wrong bone."""
+        from anklelang.geometry.sites import project_to_surface
+
+        own = project_to_surface(self.geo[s.bone].world, p_world)[1]
+        for name, og in self.geo.items():
+            if name == s.bone:
+                continue
+            other = project_to_surface(og.world, p_world)[1]
+            if other < own - 0.5:
+                self.sink.warning(f"site '{s.name}' is on bone '{s.bone}' but its point is nearer bone '{name}' "
+                                  f"({other:.2f} mm vs {own:.2f} mm); it is attached to '{s.bone}'", s.bone_span,
+                                  f"check 'bone {s.bone}' (or the point)")
+                return
 
     def _tangent(self, d, normal, s, span):
         if d is None:
@@ -325,6 +344,12 @@ class _Lowering:
                 if any(e is None for e in ends) or m.proximal is None:
                     continue
                 prox = self.geo[m.tibia].Rm @ m.proximal
+                if float(prox[2]) > -0.5:  # world Z = the tibia frame's distal axis
+                    self.sink.error(f"iom '{m.name}': 'proximal' does not point up the leg (it is "
+                                    f"{math.degrees(math.acos(max(-1.0, min(1.0, -float(prox[2]))))):.0f} deg from "
+                                    "the tibia's proximal axis)", m.proximal_span,
+                                    "'proximal' is in mesh coordinates and points from the ankle toward the knee")
+                    continue
                 n = int(m.fibers.value)
                 try:
                     tib, fib, pos = place_iom(self.geo[m.tibia].world, self.geo[m.fibula].world, ends[0], ends[1],
@@ -436,6 +461,11 @@ class _Lowering:
                         if point is None:
                             ok = False
                             continue
+                        far = float(np.linalg.norm(point - self.geo[r.bone].origin_world)) if r.bone in self.geo else 0
+                        if far > MAX_PIVOT_DISTANCE:
+                            self.sink.warning(f"phase '{ph.name}': the rotation centre is {far:.0f} mm from bone "
+                                              f"'{r.bone}'", r.through.span if r.through is not None else r.span,
+                                              "'through (x, y, z) mm' is in the tibia frame (mm), e.g. a landmark")
                         rotation = M.Rotation(bone=r.bone, axis=_v(r.axis), point=_v(point), angle=r.angle,
                                               rate=r.rate, frame=r.frame)
                         driven = driven or r.bone
@@ -520,6 +550,10 @@ class _Lowering:
                     raise Bad(f"lower bound {lo:g} must be less than upper bound {hi:g}", gsp)
                 if integer and (lo != int(lo) or hi != int(hi) or lo < 1):
                     raise Bad("fiber-count bounds must be positive integers", gsp)
+                least = _LEAST.get(fld)
+                if least is not None and (lo < 0 or (lo == 0 and least == ">")):
+                    raise Bad(f"the lower bound of '{path}' must be {least} 0 (as every {fld} value)", gsp,
+                              "a study samples the whole range, so both bounds must be valid values")
             except Bad as b:
                 self.sink.error(b.message, b.span, b.hint)
                 return None
@@ -533,6 +567,11 @@ class _Lowering:
                               f"[{lo:g}, {hi:g}]; the default is clipped into the bounds", item.span)
             default = min(max(default, lo), hi)
         return M.DesignVariable(path=path, lower=float(lo), upper=float(hi), default=float(default), integer=integer)
+
+
+# the sign a study bound must have (as the value itself: resolve.py / params.apply_parameters)
+_LEAST = {"toe": ">=", "friction": ">=", "force": ">=", "stiffness": ">", "skewness": ">", "first_spacing": ">",
+          "thickness": ">", "density": ">", "bony_stiffness": ">"}
 
 
 def _declared(res, path):

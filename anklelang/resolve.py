@@ -24,6 +24,13 @@ DEFAULT_SITE_TOLERANCE = 3.0  # mm: insertion points must lie this close to thei
 AUTO_LANDMARKS = ("medial_malleolus_apex", "plafond", "lateral_malleolus", "lateral_malleolus_apex", "centroid")
 RESPONSE_QUANTITIES = ("yaw", "pitch", "roll", "x", "y", "z", "tx", "ty", "tz", "rx", "ry", "rz")
 STUDY_KINDS = ("sensitivity", "optimization", "evaluation", "diagnosis")
+MAX_FIBERS = 10000  # per ligament / IOM: the thesis uses at most 152; more only exhausts memory and time
+MAX_ROTATION_DEG = 180.0  # no ankle rotation comes near half a turn: larger is a deg/rad mix-up
+TIBIA_LANDMARKS = ("medial_malleolus_apex", "plafond")  # automatic rules of the ground bone (tibia)
+FIBULA_LANDMARKS = ("lateral_malleolus", "lateral_malleolus_apex")  # automatic rules of the fibula (not the tibia)
+# study options the study runners read as integers (option -> smallest allowed value)
+STUDY_INT_OPTIONS = {"samples": 1, "seed": 0, "population": 1, "generations": 1, "outer": 1, "evaluations": 1}
+OPTIMIZATION_METHODS = ("ga", "lm", "both")
 
 
 # ---- declarations (the resolver's output) ------------------------------------------------
@@ -210,6 +217,7 @@ class PhaseDecl:
     loads: list[LoadDecl] = field(default_factory=list)
     rotation: RotationDecl | None = None
     duration: float | None = None
+    duration_span: A.Span | None = None
     hold: float | None = None
     steps: int | None = None
 
@@ -250,6 +258,7 @@ class StudyDecl:
     protocols: list[tuple[str, A.Span]] = field(default_factory=list)
     data: tuple[str, A.Span] | None = None
     vary: list[VaryItem] = field(default_factory=list)
+    vary_written: bool = False  # a 'vary' line exists (even if it had errors)
     responses: list[tuple[str, A.Span]] = field(default_factory=list)
     options: dict = field(default_factory=dict)
 
@@ -330,8 +339,8 @@ def _positive(value: float, span: A.Span, what: str, allow_zero: bool = False) -
 def _design_pos(t: Terms, dim: U.Dim, what: str, allow_zero: bool) -> Design:
     d = t.design(dim)
     _positive(d.value, d.span, what, allow_zero)
-    if d.has_bounds:
-        _positive(d.lower, d.span, f"lower bound of {what}", True)
+    if d.has_bounds:  # a study may sample the bound itself: it must be a valid value too
+        _positive(d.lower, d.span, f"lower bound of {what}", allow_zero)
     return d
 
 
@@ -341,6 +350,9 @@ def _fibers(t: Terms) -> Design:
         raise Bad(f"fiber count must be a positive integer, got {d.value:g}", d.span)
     if d.has_bounds and d.lower < 1:
         raise Bad(f"lower bound of the fiber count must be >= 1, got {d.lower:g}", d.span)
+    if max(d.value, d.upper or 0) > MAX_FIBERS:
+        raise Bad(f"fiber count {max(d.value, d.upper or 0):g} is too large (at most {MAX_FIBERS})", d.span,
+                  "a fiber bundle has tens of fibers (the thesis uses 4 to 152)")
     return d
 
 
@@ -397,6 +409,8 @@ def _monotone(vals, sp, what):
 # bone
 def _bone_mesh(c, o, t, a):
     s = t.string("a mesh file path in double quotes")
+    if not s.value.strip():
+        raise Bad("'mesh' needs a file path, got an empty string", s.span)
     o.mesh, o.mesh_span = _path(c, s), s.span
 def _bone_frame(c, o, t, a):
     w = t.keyword(("tibia", "centroid"))
@@ -507,8 +521,10 @@ def _phase_load(c, o, t, a):
     force, fsp = t.quantity(U.FORCE, "a force, e.g. 136.1 N")
     _positive(force, fsp, "load magnitude", True)
     direction, at = None, None
+    given: set[str] = set()
     while not t.done():
         kw = t.keyword(("direction", "at"))
+        _once(kw, given, "load")
         if kw.text == "direction":
             direction, _ = _direction(t)
         else:
@@ -524,8 +540,10 @@ def _phase_rotate(c, o, t, a):
     bone, bsp = _name(t, "a bone name")
     axis = axis_span = through = angle = rate = None
     through_world, frame = True, "tibia"
+    given: set[str] = set()
     while not t.done():
         kw = t.keyword(("about", "through", "angle", "rate", "frame"))
+        _once(kw, given, "rotate")
         if kw.text == "about":
             axis, axis_span = _direction(t, "an axis (x, y, z)")
         elif kw.text == "through":
@@ -535,7 +553,8 @@ def _phase_rotate(c, o, t, a):
                 v, sp = t.vector(U.LENGTH, "a point (x, y, z) mm (tibia frame) or 'landmark BONE.NAME'")
                 through, through_world = PointRef(sp, point=v), True
         elif kw.text == "angle":
-            angle, _ = t.quantity(U.ANGLE, "an angle, e.g. 30 deg")
+            angle, asp = t.quantity(U.ANGLE, "an angle, e.g. 30 deg")
+            _rotation_angle(t, angle, asp)
         elif kw.text == "rate":
             rate, rsp = t.quantity(U.ANGULAR_VELOCITY, "a rate, e.g. 10 deg/s")
             _positive(rate, rsp, "rotation rate", False)
@@ -547,7 +566,26 @@ def _phase_rotate(c, o, t, a):
     o.rotation = RotationDecl(bone, bsp, axis, axis_span, through, through_world, angle, rate, frame, a.span)
 
 
-def _phase_duration(c, o, t, a): o.duration = _q(U.TIME, "duration")(t)
+def _once(kw: A.Word, given: set[str], key: str) -> None:
+    """`load ... direction A direction B`: a second value would silently win."""
+    if kw.text in given:
+        raise Bad(f"'{kw.text}' is given twice in one '{key}'", kw.span, f"give each part of '{key}' once")
+    given.add(kw.text)
+
+
+def _rotation_angle(t: Terms, angle: float, span: A.Span) -> None:
+    if angle == 0:
+        raise Bad("rotation angle is 0: the phase would rotate nothing", span,
+                  "give the angle to rotate through, e.g. 'angle 30 deg' (a phase without motion: 'hold T s')")
+    if abs(math.degrees(angle)) > MAX_ROTATION_DEG:
+        unit = t.terms[t.i - 1].text if isinstance(t.terms[t.i - 1], A.Word) else ""
+        raise Bad(f"rotation angle {math.degrees(angle):g} deg is more than half a turn", span,
+                  "did you mean 'deg'? (the value is in radians)" if unit == "rad" else
+                  f"an ankle rotation is at most {MAX_ROTATION_DEG:g} deg")
+
+
+def _phase_duration(c, o, t, a):
+    o.duration, o.duration_span = _q(U.TIME, "duration")(t), t.terms[0].span
 def _phase_hold(c, o, t, a): o.hold = _q(U.TIME, "hold time")(t)
 def _phase_steps(c, o, t, a):
     n, sp = t.integer("a step count")
@@ -562,6 +600,8 @@ def _protocol_driven(c, o, t, a): o.driven, o.driven_span = _name(t, "a bone nam
 # data
 def _data_file(c, o, t, a):
     s = t.string("a CSV file path in double quotes")
+    if not s.value.strip():
+        raise Bad("'file' needs a CSV file path, got an empty string", s.span)
     o.file, o.file_span = _path(c, s), s.span
 def _data_case(c, o, t, a):
     case, _ = _name(t, "a data case name")
@@ -597,6 +637,9 @@ def _study_protocols(c, o, t, a):
         o.protocols.append((part[0].text, part[0].span))
 def _study_data(c, o, t, a): o.data = _name(t, "a data set name")
 def _study_vary(c, o, t, a):
+    o.vary_written = True
+    if t.done():
+        raise Bad("'vary' needs parameter paths, e.g. 'vary ligament.ATiF.toe, all ligaments.fibers'", a.span)
     for part in t.rest_split():
         sub = Terms(part, a.span, "vary")
         words = []
@@ -611,6 +654,8 @@ def _study_vary(c, o, t, a):
         if sub.peek_word("relative"):
             sub.word()
             (lo, hi), gsp = sub.values(U.DIMENSIONLESS, "fractions [lower, upper] of l0", count=2)
+            if lo < 0:
+                raise Bad(f"'relative' lower bound must be >= 0 (a toe length cannot be negative), got {lo:g}", gsp)
             if lo >= hi:
                 raise Bad(f"lower bound {lo:g} must be less than upper bound {hi:g}", gsp)
             item.relative = (lo, hi)
@@ -643,6 +688,14 @@ def _study_option(c, o, t, a):
             raise Bad(f"option '{a.key}' takes a number, a name or a string", x.span)
     if not vals:
         raise Bad(f"option '{a.key}' needs a value", a.span)
+    if a.key in STUDY_INT_OPTIONS:
+        least = STUDY_INT_OPTIONS[a.key]
+        if len(vals) != 1 or isinstance(vals[0], bool) or not isinstance(vals[0], int) or vals[0] < least:
+            raise Bad(f"option '{a.key}' must be an integer >= {least}", parts[0][0].span,
+                      f"e.g. '{a.key} {max(least, 1) * (100 if a.key == 'samples' else 1)}'")
+    if a.key == "method" and (len(vals) != 1 or vals[0] not in OPTIMIZATION_METHODS):
+        raise Bad(f"option 'method' expects one of {', '.join(OPTIMIZATION_METHODS)}", parts[0][0].span,
+                  did_you_mean(str(vals[0]), OPTIMIZATION_METHODS))
     if len(vals) == 1:
         o.options[a.key] = vals[0]
     elif all(isinstance(v, str) for v in vals):
@@ -716,8 +769,11 @@ def resolve(items: list[A.Item], sink: DiagnosticSink) -> Resolved:
         if isinstance(item, A.Attr):
             if item.key == "include":
                 continue  # expanded by the compiler before resolution
-            sink.error(f"unexpected attribute '{item.key}' at top level", item.span,
-                       did_you_mean(item.key, TOP_KINDS) or "top-level statements are blocks: bone NAME { ... }")
+            form = {"defaults": "defaults { ... }", "override": "override KIND NAME { ... }"}.get(
+                item.key, f"{item.key} NAME {{ ... }}")
+            hint = (f"'{item.key}' is a block: {form}" if item.key in TOP_KINDS else
+                    did_you_mean(item.key, TOP_KINDS) or "top-level statements are blocks: bone NAME { ... }")
+            sink.error(f"unexpected attribute '{item.key}' at top level", item.span, hint)
             continue
         kind = item.kind
         if kind == "model":
@@ -746,6 +802,8 @@ def resolve(items: list[A.Item], sink: DiagnosticSink) -> Resolved:
             _read_block(ctx, item, obj, kind)
         else:
             hint = "a phase goes inside a protocol block" if kind == "phase" else did_you_mean(kind, TOP_KINDS)
+            if kind in ("include", "remove"):
+                hint = f"'{kind}' is a statement, not a block: write it without '{{ }}'"
             sink.error(f"unknown block kind '{kind}'" if kind != "phase" else "a 'phase' outside a protocol",
                        item.span, hint)
     _check_references(res, sink)
@@ -848,7 +906,9 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
         if b.frame == "landmark" and b.frame_landmark not in b.landmarks:
             sink.error(f"bone '{b.name}': frame uses unknown landmark '{b.frame_landmark}'", b.frame_span,
                        did_you_mean(b.frame_landmark, b.landmarks) or f"declare 'landmark {b.frame_landmark} auto'")
-        if b.mesh and not os.path.isfile(b.mesh):
+        if b.mesh and os.path.isdir(b.mesh):
+            sink.error(f"mesh path is a directory, not a file: {b.mesh}", b.mesh_span, "name the mesh file itself")
+        elif b.mesh and not os.path.isfile(b.mesh):
             sink.error(f"mesh file not found: {b.mesh}", b.mesh_span)
         elif b.mesh and not os.access(b.mesh, os.R_OK):
             sink.error(f"mesh file is not readable: {b.mesh}", b.mesh_span)
@@ -871,7 +931,17 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
         for bone, sp in ((m.tibia, m.tibia_span), (m.fibula, m.fibula_span)):
             if bone:
                 _ref(sink, res.bones, bone, sp, "bone")
+        if m.tibia and m.tibia == m.fibula:
+            sink.error(f"iom '{m.name}' joins bone '{m.tibia}' to itself", m.fibula_span,
+                       "'tibia' and 'fibula' name the two bones the membrane connects")
+    _check_auto_landmarks(res, sink)
+    layers: dict[tuple[str, str], str] = {}
     for c in res.cartilage.values():
+        if c.bone and c.facing and (c.bone, c.facing) in layers:
+            sink.error(f"cartilage '{c.name}' is a second layer on '{c.bone}' facing '{c.facing}' "
+                       f"(the first is '{layers[(c.bone, c.facing)]}')", c.span,
+                       "one layer per bone and facing bone: the contact would stack both")
+        layers.setdefault((c.bone, c.facing), c.name)
         if c.bone:
             _ref(sink, res.bones, c.bone, c.bone_span, "bone")
         if c.facing:
@@ -885,16 +955,27 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
         if c.thickness is not None and c.thickness.value > c.max_thickness:
             sink.error(f"cartilage '{c.name}': thickness {c.thickness.value:g} mm exceeds max_thickness "
                        f"{c.max_thickness:g} mm", c.thickness.span)
+    pairs: dict[frozenset, str] = {}
     for c in res.contacts.values():
         for bone, sp in c.bones:
             _ref(sink, res.bones, bone, sp, "bone")
         if len(c.bones) == 2 and c.bones[0][0] == c.bones[1][0]:
             sink.error(f"contact '{c.name}' is between a bone and itself", c.bones[1][1])
+        elif len(c.bones) == 2:
+            pair = frozenset(b for b, _ in c.bones)
+            if pair in pairs:
+                sink.error(f"contact '{c.name}' is between the same bones as contact '{pairs[pair]}'", c.bones[0][1],
+                           "one contact per pair of bones (a second one would double the contact forces)")
+            pairs.setdefault(pair, c.name)
     for p in res.protocols.values():
         _check_protocol(res, sink, p)
     for ds in res.datasets.values():
-        if ds.file and not os.path.isfile(ds.file):
+        if ds.file and os.path.isdir(ds.file):
+            sink.error(f"data path is a directory, not a file: {ds.file}", ds.file_span, "name the CSV file itself")
+        elif ds.file and not os.path.isfile(ds.file):
             sink.error(f"data file not found: {ds.file}", ds.file_span)
+        elif ds.file:
+            _check_recordings(ds, sink)
         for case, proto, sp in ds.cases:
             _ref(sink, res.protocols, proto, sp, "protocol")
         for bone, bsp, _r, _t in ds.marker_offsets:
@@ -906,6 +987,10 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
             _ref(sink, res.datasets, st.data[0], st.data[1], "data set")
         for r, sp in st.responses:
             bone, _, q = r.partition(".")
+            if not q:
+                sink.error(f"response '{r}' needs a quantity: BONE.QUANTITY", sp,
+                           f"e.g. '{r}.yaw'; quantities: {', '.join(RESPONSE_QUANTITIES)}")
+                continue
             if _ref(sink, res.bones, bone, sp, "bone") and q not in RESPONSE_QUANTITIES:
                 sink.error(f"unknown response quantity '{q}' in '{r}'", sp,
                            did_you_mean(q, RESPONSE_QUANTITIES) or f"quantities: {', '.join(RESPONSE_QUANTITIES)}")
@@ -914,8 +999,44 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
             check_vary(res, item, sink)
         if st.kind == "optimization" and st.data is None:
             sink.error(f"optimization study '{st.name}' needs 'data' to fit against", st.span)
-        if st.kind in ("sensitivity", "optimization") and not st.vary:
+        if st.kind in ("sensitivity", "optimization") and not st.vary and not st.vary_written:
             sink.error(f"{st.kind} study '{st.name}' needs 'vary'", st.span)
+        if st.kind == "sensitivity" and st.responses and not st.protocols:
+            sink.error(f"sensitivity study '{st.name}' needs 'protocol' (the protocol its responses are read from)",
+                       st.span, "add e.g. 'protocol ER30'")
+
+
+def _check_auto_landmarks(res: Resolved, sink) -> None:
+    """`landmark NAME auto` only where its rule means something (it would find *a* point on any mesh)."""
+    if res.ground is None:
+        return  # reported already; every bone would be "not the tibia"
+    for b in res.bones.values():
+        for name, lm in b.landmarks.items():
+            if lm.point is not None:
+                continue
+            if name in TIBIA_LANDMARKS and not b.ground:
+                where = f"the tibia (the ground bone, '{res.ground.name}')"
+            elif name in FIBULA_LANDMARKS and b.ground:
+                where = "the fibula"
+            else:
+                continue
+            sink.error(f"bone '{b.name}': '{name}' is a landmark of {where}; it cannot be found automatically "
+                       f"on '{b.name}'", lm.span, f"give its point in mesh coordinates: landmark {name} (x, y, z) mm")
+
+
+def _check_recordings(ds: DataDecl, sink) -> None:
+    """A malformed recordings CSV is reported now, at its file:line, not when a study reads it."""
+    from anklelang.data import RecordingError, load_recordings
+
+    try:
+        load_recordings(ds.file)
+    except RecordingError as exc:
+        if exc.line:
+            sink.error(exc.detail, A.Span(str(exc.path), exc.line, 1),
+                       f"fix this line of the recordings that data '{ds.name}' reads "
+                       f"({os.path.basename(ds.file_span.file)}:{ds.file_span.line}); the format is in docs/studies.md")
+        else:
+            sink.error(f"data '{ds.name}': {exc}", ds.file_span)
 
 
 def _check_landmark(res: Resolved, sink, ref: PointRef, owner: str | None) -> None:
@@ -937,8 +1058,10 @@ def _check_protocol(res: Resolved, sink, p: ProtocolDecl) -> None:
     if not p.phases:
         sink.error(f"protocol '{p.name}' has no phases", p.span)
         return
-    if p.driven is not None:
-        _ref(sink, res.bones, p.driven, p.driven_span, "bone")
+    if p.driven is not None and _ref(sink, res.bones, p.driven, p.driven_span, "bone") \
+            and res.ground is not None and p.driven == res.ground.name:
+        sink.error(f"protocol '{p.name}': the driven bone '{p.driven}' is the ground bone", p.driven_span,
+                   "'driven' names the bone whose rotation is the input (e.g. calcaneus); the ground never moves")
     states: dict[str, list[str]] = {}
     any_fixed = False
     for ph in p.phases:
@@ -946,6 +1069,12 @@ def _check_protocol(res: Resolved, sink, p: ProtocolDecl) -> None:
             sink.error(f"phase '{ph.name}': give either 'hold' or 'duration', not both", ph.span)
         if ph.hold is not None and ph.rotation is not None:
             sink.error(f"phase '{ph.name}': a 'hold' phase cannot rotate", ph.rotation.span)
+        rot = ph.rotation
+        if rot is not None and ph.duration is not None and rot.rate > 0 and \
+                not math.isclose(ph.duration, abs(rot.angle) / rot.rate, rel_tol=1e-6):
+            sink.error(f"phase '{ph.name}': duration {ph.duration:g} s contradicts the rotation, which takes "
+                       f"|angle|/rate = {abs(rot.angle) / rot.rate:g} s", ph.duration_span,
+                       "drop 'duration' (a rotate phase lasts |angle|/rate) or change 'rate'")
         written: dict[tuple[str, int], tuple[str, A.Span]] = {}
         for op in ph.ops:
             if not _ref(sink, res.bones, op.bone, op.bone_span, "bone"):

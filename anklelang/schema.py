@@ -145,13 +145,18 @@ class Terms:
 
         t = self.peek()
         if dim != U.DIMENSIONLESS and isinstance(t, A.Word) and t.text not in VALUE_KEYWORDS:
+            try:
+                U.parse_unit(t.text)
+            except U.UnitError as exc:
+                if not str(exc).startswith("unknown unit"):  # a known unit used wrongly (e.g. m^400)
+                    raise Bad(str(exc), t.span) from None
             raise Bad(f"unknown unit '{t.text}'", t.span,
-                      did_you_mean(t.text, U.UNIT_NAMES) or f"expected a {U.dim_name(dim)} unit such as "
+                      did_you_mean(t.text, U.UNIT_NAMES) or f"expected {U.a_dim(dim)} unit such as "
                       f"'{U.DIM_EXAMPLE.get(dim, 'mm')}'")
 
     def quantity(self, dim: U.Dim, what: str | None = None) -> tuple[float, A.Span]:
         """NUMBER [UNIT] converted to IR units; a missing or wrong unit is an error."""
-        n = self.number(what or f"a {U.dim_name(dim)}")
+        n = self.number(what or U.a_dim(dim))
         u = self._unit_word()
         if u is None:
             self._unknown_unit_check(dim)
@@ -247,7 +252,7 @@ def _convert(value: float, unit: A.Word | None, dim: U.Dim, span: A.Span) -> flo
     if unit is None:
         if dim != U.DIMENSIONLESS:
             ex = U.DIM_EXAMPLE.get(dim, "")
-            raise Bad(f"missing unit: expected a {U.dim_name(dim)}" + (f", e.g. '{value:g} {ex}'" if ex else ""), span)
+            raise Bad(f"missing unit: expected {U.a_dim(dim)}" + (f", e.g. '{value:g} {ex}'" if ex else ""), span)
         return float(value)
     try:
         u = U.parse_unit(unit.text)

@@ -84,6 +84,8 @@ def parse_unit(text: str) -> Unit:
             raise UnitError(f"unknown unit '{part or text}'")
         f, d = _BASE[m.group(1)]
         p = int(m.group(2) or 1) * sign
+        if abs(p) > 12:
+            raise UnitError(f"unit power '{part}' is out of range (at most ^12)")
         factor *= f ** p
         dim = _mul(dim, d, p)
     return Unit(text, factor, dim)
@@ -112,8 +114,16 @@ def to_ir(value: float, unit_text: str, expected: Dim) -> float:
     return value * u.factor
 
 
+def a_dim(dim: Dim) -> str:
+    """'a length', 'an angle', 'a plain number (no unit)'."""
+    if dim == DIMENSIONLESS:
+        return "a plain number (no unit)"
+    name = dim_name(dim)
+    return ("an " if name[0] in "aeiou" else "a ") + name
+
+
 def dimension_message(expected: Dim, got: Unit) -> str:
     given = f"'{got.text}' ({dim_name(got.dim)})" if got.text else "no unit (dimensionless)"
     ex = DIM_EXAMPLE.get(expected)
     ex_s = f", e.g. '{ex}'" if ex else ""
-    return f"expected a {dim_name(expected)}{ex_s}, got {given}"
+    return f"expected {a_dim(expected)}{ex_s}, got {given}"

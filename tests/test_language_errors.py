@@ -245,9 +245,10 @@ def test_include_brings_blocks(tmp_path):
 
 def test_data_file_and_protocol_names(tmp_path):
     csv = tmp_path / "d.csv"
-    csv.write_text("case,input_angle_deg,bone,quantity,value,sd\n")
+    csv.write_text("case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\n")
     t = MINI + f'\ndata D {{\n  file "{csv}"\n  case ER -> ER30\n  case IR -> IR25\n}}\n'
     assert_error_at(t, "IR25", "unknown protocol 'IR25'")
+    assert [d.message for d in errors(t)] == ["unknown protocol 'IR25'"]
     t = MINI + '\ndata D {\n  file "nothere.csv"\n  case ER -> ER30\n}\n'
     assert_error_at(t, '"nothere.csv"', "data file not found")
 
@@ -343,3 +344,279 @@ def test_degenerate_meshes_give_diagnostics_not_tracebacks(tmp_path):
         assert model is None and any(d.is_error and d.line in (2, 4) for d in ds)
         for d in ds:
             d.render()
+
+
+# ---- adversarial hardening: malformed specs give a located diagnostic, never a traceback -----------
+def at_new(text: str, new: str, needle: str, message: str, shift: int = 0, geometry: bool = False,
+           severity: str = "error", hint: str | None = None, path: str = HERE) -> Diagnostic:
+    """The diagnostic containing `message` is at `needle`, searched from where `new` was put in."""
+    start = text.index(new) if new else 0
+    i = text.index(needle, start) + shift
+    line, col = text.count("\n", 0, i) + 1, i - (text.rfind("\n", 0, i) + 1) + 1
+    found = [d for d in diags(text, geometry=geometry, path=path) if d.severity == severity]
+    hits = [d for d in found if message in d.message]
+    assert hits, f"no {severity} containing {message!r}; got {[d.message for d in found]}"
+    assert (hits[0].line, hits[0].col) == (line, col), (hits[0].message, hits[0].line, hits[0].col, (line, col))
+    if hint is not None:
+        assert hint in hits[0].hint, hits[0].hint
+    return hits[0]
+
+
+TALUS = 'bone talus {\n  mesh "../../meshes/talus.stl"\n  frame centroid\n'
+CONTACT = "contact talocrural {\n  between talus, tibia\n}"
+ALL_VARY = "vary all ligaments.toe, ligament.ATiF.fibers, iom.skewness, contact.talocrural.friction [0, 0.2]"
+MAT = "material soft {\n  kind cartilage\n  strain [0, 0.1, 0.2]\n  stress [0, 0.15, 0.7] MPa\n}\n"
+LAYER = "cartilage {name} {{\n  bone talus\n  facing tibia\n  material soft\n}}\n"
+
+
+@pytest.mark.parametrize("old,new,needle,message,shift,hint", [
+    # units: a power that overflows, deg vs rad, a rate without /s
+    ("width 15 mm", "width 15 m^400", "m^400", "is out of range", 0, None),
+    ("angle 30 deg", "angle 30 rad", "30 rad", "more than half a turn", 0, "did you mean 'deg'?"),
+    ("angle 30 deg", "angle 400 deg", "400", "more than half a turn", 0, None),
+    ("angle 30 deg", "angle 0 deg", "0 deg", "rotation angle is 0", 0, "hold"),
+    ("rate 10 deg/s", "rate 10 deg", "deg", "expected an angular velocity", 0, None),
+    ("skewness 1.1 design [1, 1.2]", "skewness 1.1 mm", "mm", "expected a plain number (no unit)", 0, None),
+    # design bounds a study would sample must be valid values themselves
+    ("skewness 1.1 design [1, 1.2]", "skewness 1.1 design [0, 1.2]", "1.1", "lower bound of skewness must be > 0",
+     0, None),
+    ("stiffness 20 N/mm\n  source", "stiffness 20 N/mm design [0 N/mm, 40 N/mm]\n  source", "20 N/mm",
+     "lower bound of fiber stiffness must be > 0", 0, None),
+    ("fibers 8 design [4, 16]", "fibers 8 design [4, 1000000]", "8 design", "is too large (at most 10000)", 0, None),
+    ("fibers 10 design [5, 20]", "fibers 20000", "20000", "is too large", 0, None),
+    # study options the runners read as integers / keywords
+    ("samples 20", "samples 0", "0", "option 'samples' must be an integer >= 1", 0, None),
+    ("samples 20", "samples 2.5", "2.5", "option 'samples' must be an integer >= 1", 0, None),
+    ("samples 20", "samples many", "many", "option 'samples' must be an integer >= 1", 0, None),
+    ("seed 1", "seed -1", "-1", "option 'seed' must be an integer >= 0", 0, None),
+    ("seed 1", "seed 1\n  method gaa", "gaa", "option 'method' expects one of ga, lm, both", 0, "did you mean 'ga'?"),
+    ("vary all ligaments.toe,", "vary all ligaments.toe relative [-0.1, 0.2],", "[-0.1", "'relative' lower bound",
+     0, None),
+    (ALL_VARY, "vary", "vary", "'vary' needs parameter paths", 0, None),
+    ("responses talus.yaw", "responses talus", "talus", "response 'talus' needs a quantity", 0, "talus.yaw"),
+    # parts of one statement given twice (the second would silently win)
+    ("direction (0, 0, -1)", "direction (0, 0, -1) direction (1, 0, 0)", "direction (1", "'direction' is given twice",
+     0, None),
+    ("angle 30 deg", "angle 30 deg angle 40 deg", "angle 40", "'angle' is given twice", 0, None),
+    # contradictory protocol timing; the ground bone as the driven bone
+    ("    steps 60\n", "    steps 60\n    duration 1 s\n", "1 s", "duration 1 s contradicts the rotation", 0,
+     "drop 'duration'"),
+    ("protocol ER30 {\n", "protocol ER30 {\n  driven tibia\n", "tibia", "the driven bone 'tibia' is the ground bone",
+     0, None),
+    # the same pair twice, a bone joined to itself, automatic landmarks on the wrong bone
+    (CONTACT, CONTACT + "\ncontact tc2 {\n  between tibia, talus\n}", "tibia, talus",
+     "contact 'tc2' is between the same bones as contact 'talocrural'", 0, None),
+    ("  fibula fibula\n  distal_tibia", "  fibula tibia\n  distal_tibia", "tibia", "iom 'IOM' joins bone 'tibia' to itself",
+     0, None),
+    (TALUS, TALUS + "  landmark plafond auto\n", "plafond auto", "'plafond' is a landmark of the tibia", 0,
+     "landmark plafond (x, y, z) mm"),
+    (TALUS, TALUS + "  landmark medial_malleolus_apex auto\n", "medial_malleolus_apex auto",
+     "is a landmark of the tibia", 0, None),
+    ("  landmark plafond auto\n", "  landmark plafond auto\n  landmark lateral_malleolus auto\n",
+     "lateral_malleolus auto", "'lateral_malleolus' is a landmark of the fibula", 0, None),
+    (CONTACT, MAT + LAYER.format(name="c1") + LAYER.format(name="c2") + CONTACT, "c2",
+     "cartilage 'c2' is a second layer on 'talus' facing 'tibia'", 0, None),
+    # empty paths and directories where a file belongs
+    ('"../../meshes/talus.stl"', '""', '""', "'mesh' needs a file path, got an empty string", 0, None),
+    ('"../../meshes/talus.stl"', '"../../meshes"', '"../../meshes"', "mesh path is a directory", 0, None),
+    # statements in the wrong place
+    (CONTACT, CONTACT + "\nmodel other\n", "model other", "unexpected attribute 'model' at top level", 0,
+     "'model' is a block: model NAME { ... }"),
+    (CONTACT, CONTACT + '\ninclude "x.ankle" {\n}\n', "include", "unknown block kind 'include'", 0,
+     "is a statement, not a block"),
+])
+def test_malformed_values_and_structure(old, new, needle, message, shift, hint):
+    at_new(sub(old, new), new, needle, message, shift=shift, hint=hint)
+
+
+def test_study_without_protocol_and_no_cascade_from_a_bad_vary():
+    t = sub("  protocol ER30\n", "")
+    at_new(t, "", "sens {", "sensitivity study 'sens' needs 'protocol'")
+    t = sub("vary all ligaments.toe,", "vary all ligaments.toe relative [-0.1, 0.2],")
+    assert not [d for d in errors(t) if "needs 'vary'" in d.message]  # the vary line is written, just wrong
+
+
+@pytest.mark.parametrize("old,new,needle,message,severity", [
+    ("contact.talocrural.friction [0, 0.2]", "contact.talocrural.friction [-0.1, 0.2]", "[-0.1",
+     "the lower bound of 'contact.talocrural.friction' must be >= 0", "error"),
+    ("contact.talocrural.friction [0, 0.2]", "ligament.ATiF.stiffness [0 N/mm, 40 N/mm]", "[0 N/mm",
+     "the lower bound of 'ligament.ATiF.stiffness' must be > 0", "error"),
+    ("contact.talocrural.friction [0, 0.2]", "bone.talus.density [-1 kg/mm^3, 1 kg/mm^3]", "[-1",
+     "the lower bound of 'bone.talus.density' must be > 0", "error"),
+    ("proximal (0, 0, 1)", "proximal (0, 0, -1)", "(0, 0, -1)", "'proximal' does not point up the leg", "error"),
+    ("through landmark talus.centroid", "through (1e6, 0, 0) mm", "(1e6", "the rotation centre is", "warning"),
+    ("  bone fibula\n  at (-96.0, -58.0, 66.0) mm\n", "  bone fibula\n  at (-85.0, -62.0, 70.0) mm\n  tolerance 20 mm\n",
+     "fibula", "site 'ATiF_fib' is on bone 'fibula' but its point is nearer bone 'tibia'", "warning"),
+])
+def test_malformed_geometry_dependent(old, new, needle, message, severity):
+    at_new(sub(old, new), new, needle, message, geometry=True, severity=severity)
+
+
+# ---- adversarial: syntax, characters, encodings ----------------------------------------------------
+@pytest.mark.parametrize("old,new,needle,message,hint,shift", [
+    ('title "mini ankle"', 'title "mini ankle', '"mini', "unterminated string", "on the line where it starts", 0),
+    ('title "mini ankle"', "title \u201cmini ankle\u201d", "\u201c", "unexpected character '\u201c' (U+201C",
+     "straight double quotes", 0),
+    ("width 15 mm", "width\u00a015 mm", "\u00a0", "(U+00A0, NO-BREAK SPACE)", "plain space", 0),
+    ("width 15 mm", "width 15\u200b mm", "\u200b", "U+200B", "plain space", 0),
+    ("bone_density 1.9e-6 kg/mm^3", "bone_density 1.9e-6 kg/mm\u00b3", "\u00b3", "SUPERSCRIPT THREE", "kg/mm^3", 0),
+    ("angle 30 deg", "angle 30\u00b0", "\u00b0", "DEGREE SIGN", "30 deg", 0),
+    ("width 15 mm", "width 15\x00 mm", "\x00", "U+0000", "control character", 0),
+    ('title "mini ankle"', r'title "mini\N ankle"', "\\N", "unknown escape '\\N' in a string", "write file paths", 0),
+    ('title "mini ankle"', r'title "mini\u12 ankle"', "\\u", "unknown escape '\\u'", None, 0),
+    ('"../../meshes/talus.stl"', r'"..\..\meshes\talus.stl"', "\\.", "unknown escape '\\.'", "with '/'", 0),
+    ("design [4, 16]", "design " + "[" * 300 + "]" * 300, "[" * 33, "brackets nested more than 32 deep", None, 32),
+    ("}\n\nsite ATiF_fib", "} site ATiF_fib", "site ATiF_fib", "unexpected 'site'", "one statement per line", 0),
+    ("contact talocrural {\n  between talus, tibia\n}", "contact talocrural {\n  between talus, tibia\n}\n}",
+     "}\n}", "unexpected '}'", "closes no block", 2),
+])
+def test_malformed_syntax_and_characters(old, new, needle, message, hint, shift):
+    t = sub(old, new)
+    d = at_new(t, new, needle, message, shift=shift, hint=hint)
+    d.render({HERE: t.splitlines()})
+
+
+def test_unclosed_block_hint_names_its_line():
+    t = sub("site ATiF_fib {", "site forgot {\n  bone fibula\n\nsite ATiF_fib {")
+    (d,) = diags(t)
+    assert d.message == "unexpected end of file"
+    line, col = pos(t, "{", t[: t.index("site forgot")].count("{"))
+    assert f"the '{{' at line {line}, column {col} (site forgot) is never closed" in d.hint
+
+
+def test_empty_and_comment_only_specs_are_errors():
+    for text in ("", "# nothing here\n", ";;\n", 'model m { title "x" }\n'):
+        (d,) = errors(text)
+        assert (d.line, d.col, d.message) == (1, 1, "the spec defines no bones")
+
+
+def test_line_endings_bom_and_tabs_still_compile(tmp_path):
+    flat = MINI.replace('"../../meshes/', f'"{FIX.parents[1]}/meshes/')
+    want = [b.name for b in compile_text(MINI, HERE).bones]
+    variants = {"crlf": flat.replace("\n", "\r\n"), "cr": flat.replace("\n", "\r"), "bom": "\ufeff" + flat,
+                "tabs": flat.replace("  ", "\t"), "all": "\ufeff" + flat.replace("  ", "\t").replace("\n", "\r\n")}
+    for name, text in variants.items():
+        p = tmp_path / f"{name}.ankle"
+        p.write_bytes(text.encode())
+        model, ds = check_file(p)
+        assert model is not None and not [d for d in ds if d.is_error], (name, ds)
+        assert [b.name for b in model.bones] == want
+    # a lone CR must not hide the spec inside the first comment line (check_text does not translate newlines)
+    assert [b.name for b in compile_text(MINI.replace("\n", "\r"), HERE).bones] == want
+    # an included file with a BOM, and a diagnostic on a tab-indented line keeps its column
+    (tmp_path / "inc.ankle").write_bytes("\ufeff# included\r\n".encode())
+    main = tmp_path / "main.ankle"
+    main.write_text('include "inc.ankle"\n' + flat.replace("  width 15 mm", "\twidth 15 N", 1))
+    model, ds = check_file(main)
+    (d,) = [d for d in ds if d.is_error]
+    line, col = pos(main.read_text(), "N\n")
+    assert (d.file, d.line, d.col) == (str(main), line, col) and "got 'N' (force)" in d.message
+
+
+@pytest.mark.parametrize("data,message,where", [
+    ("caf\u00e9".encode("latin-1"), "cannot read spec file: not UTF-8 text (byte 0xe9)", (1, 4)),
+    ("bone x {}\n".encode("utf-16"), "cannot read spec file: UTF-16 text", (0, 0)),
+])
+def test_spec_file_in_another_encoding(tmp_path, data, message, where):
+    p = tmp_path / "enc.ankle"
+    p.write_bytes(data)
+    model, ds = check_file(p)
+    (d,) = ds
+    assert model is None and message in d.message and (d.line, d.col) == where and "UTF-8" in d.hint
+    d.render()
+
+
+# ---- adversarial: includes, meshes, recordings -------------------------------------------------------
+def test_include_directory_non_ankle_binary_and_empty(tmp_path):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "notes.txt").write_text("bone x {\n}\n")
+    (tmp_path / "utf16.ankle").write_bytes("bone x {}\n".encode("utf-16"))
+    stl = FIX.parents[1] / "meshes" / "talus.stl"
+    lines = ['include "sub"', 'include "notes.txt"', f'include "{stl}"', 'include "utf16.ankle"', 'include ""']
+    main = tmp_path / "main.ankle"
+    main.write_text("\n".join(lines) + "\n")
+    model, ds = check_file(main)
+    got = {(d.line, d.col): d.message for d in ds if d.file == str(main)}
+    assert got[(1, 9)].startswith("included path is a directory")
+    assert got[(2, 9)].startswith("included file is not a .ankle spec")
+    assert got[(3, 9)].startswith("included file is not a .ankle spec")
+    assert got[(4, 9)].startswith("cannot read included file: UTF-16 text")
+    assert got[(5, 9)] == "'include' needs a file path, got an empty string"
+    assert all(d.file == str(main) for d in ds)
+
+
+@pytest.mark.parametrize("name,content,message", [
+    ("garbage.obj", "v 1 2\nf 1 2 3\nnonsense\n", "not a readable OBJ mesh"),
+    ("mesh.txt", "hello\n", "unsupported mesh format 'txt'"),
+    ("noext", "hello\n", "unsupported mesh format '(no extension)'"),
+    ("empty.stl", "", "not a triangle mesh (or empty)"),
+])
+def test_unloadable_mesh_files(tmp_path, name, content, message):
+    p = tmp_path / name
+    p.write_text(content)
+    t = sub('"../../meshes/talus.stl"', f'"{p}"')
+    d = at_new(t, f'"{p}"', f'"{p}"', message, geometry=True)
+    assert d.message.startswith("bone 'talus': cannot load mesh:")
+
+
+HEADER = "case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\n"
+
+
+@pytest.mark.parametrize("content,line,message", [
+    ("case,angle,bone,quantity,value\nER,30,talus,yaw,18\n", 1, "header lacks column(s) input_angle_deg"),
+    (HEADER + "ER,30,talus,yaw,18,1,,,deg\nER,30,talus,yaw,18,1,,,rad\n", 3, "yaw is measured in deg, not 'rad'"),
+    (HEADER + "# a comment\nER,30,talus,yaw,eighteen,1,,,deg\n", 3, "column 'value': 'eighteen' is not a number"),
+    (HEADER + "ER,30,talus,yaw,nan,1,,,deg\n", 2, "is not finite"),
+    (HEADER + "ER,30,talus\n", 2, "3 fields, the header has 9"),
+    (HEADER.encode() + b"ER,30,talus,yaw,\xff\xfe,1,,,deg\n", 2, "not UTF-8 text (byte 0xff)"),
+])
+def test_bad_recordings_are_reported_at_the_csv_line(tmp_path, content, line, message):
+    p = tmp_path / "rec.csv"
+    p.write_bytes(content if isinstance(content, bytes) else content.encode())
+    t = MINI + f'\ndata D {{\n  file "{p}"\n  case ER -> ER30\n}}\n'
+    hits = [d for d in errors(t) if message in d.message]
+    assert hits and (hits[0].file, hits[0].line, hits[0].col) == (str(p), line, 1)
+    assert "data 'D'" in hits[0].hint
+    assert hits[0].render().startswith(f"{p}:{line}:1: error: ")
+
+
+def test_recordings_edge_cases(tmp_path):
+    p = tmp_path / "rec.csv"
+    t = MINI + f'\ndata D {{\n  file "{p}"\n  case ER -> ER30\n}}\n'
+    p.write_bytes(("\ufeff" + HEADER + "ER,30,talus,yaw,18,1,,,deg\n").replace("\n", "\r\n").encode())
+    assert errors(t) == []  # a spreadsheet's BOM and CRLF are fine
+    p.write_text("")
+    at_new(t, "", f'"{p}"', "empty recordings file")
+    t = MINI + f'\ndata D {{\n  file "{tmp_path}"\n  case ER -> ER30\n}}\n'
+    at_new(t, "", f'"{tmp_path}"', "data path is a directory")
+
+
+def test_many_errors_stay_fast():
+    t = MINI + "".join(f"bogus{i} x\n" for i in range(5000))
+    import time
+    t0 = time.perf_counter()
+    assert len(errors(t)) == 5000
+    assert time.perf_counter() - t0 < 30  # was quadratic: about a minute for 20000
+
+
+def test_cli_check_on_malformed_files_exits_1_without_traceback(tmp_path, capsys):
+    from anklelang.cli import main
+
+    flat = MINI.replace('"../../meshes/', f'"{FIX.parents[1]}/meshes/')
+    (tmp_path / "junk.obj").write_text("v 1 2\nf 1 2 3\n")
+    cases = {
+        "rad.ankle": flat.replace("angle 30 deg", "angle 30 rad"),
+        "escape.ankle": flat.replace('title "mini ankle"', r'title "a\N b"'),
+        "nest.ankle": flat.replace("design [4, 16]", "design " + "[" * 2000 + "]" * 2000),
+        "obj.ankle": flat.replace(f'"{FIX.parents[1]}/meshes/talus.stl"', '"junk.obj"'),
+        "unit.ankle": flat.replace("width 15 mm", "width 15 m^999"),
+        "empty.ankle": "",
+        "latin1.ankle": "caf\u00e9",
+    }
+    for name, text in cases.items():
+        p = tmp_path / name
+        p.write_bytes(text.encode("latin-1") if name == "latin1.ankle" else text.encode())
+        assert main(["check", "--no-gaps", str(p)]) == 1, name
+        err = capsys.readouterr().err
+        assert f"{p}:" in err and ": error: " in err, (name, err)
+        assert "Traceback" not in err and "internal error" not in err, (name, err)

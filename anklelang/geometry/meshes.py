@@ -20,6 +20,7 @@ _MESHES: dict[str, trimesh.Trimesh] = {}
 _TRANSFORMED: "OrderedDict[tuple[str, bytes], trimesh.Trimesh]" = OrderedDict()
 _TRANSFORMED_MAX = 256
 _HASHES: dict[tuple[str, int, int], str] = {}  # (path, size, mtime_ns) -> sha256
+MESH_FORMATS = ("stl", "obj", "ply", "off", "glb", "gltf")  # what trimesh reads as one triangle mesh
 
 
 def mesh_sha256(path: str | os.PathLike) -> str:
@@ -51,9 +52,19 @@ def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
     digest = mesh_sha256(p)
     mesh = _MESHES.get(digest)
     if mesh is None:
-        loaded = trimesh.load(p, force="mesh", process=True)
+        ext = os.path.splitext(p)[1].lower().lstrip(".")
+        if ext not in MESH_FORMATS:
+            raise ValueError(f"{p}: unsupported mesh format '{ext or '(no extension)'}' "
+                             f"(use one of {', '.join('.' + e for e in MESH_FORMATS)})")
+        try:
+            loaded = trimesh.load(p, force="mesh", process=True)
+        except Exception as exc:  # a malformed file makes the format readers fail in many ways
+            first = (str(exc).strip().splitlines() or [""])[0]
+            raise ValueError(f"{p}: not a readable {ext.upper()} mesh ({type(exc).__name__}: {first})") from None
         if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
             raise ValueError(f"{p}: not a triangle mesh (or empty)")
+        if not np.isfinite(loaded.vertices).all():
+            raise ValueError(f"{p}: the mesh has non-finite (NaN or infinite) vertex coordinates")
         loaded.metadata["anklelang_sha256"] = digest
         loaded.metadata["anklelang_path"] = p
         mesh = loaded
