@@ -75,8 +75,9 @@ def load_recordings(path: str | Path) -> list[Record]:
     try:
         text = data.decode("utf-8-sig")  # -sig: spreadsheet programs write a byte-order mark
     except UnicodeDecodeError as exc:
-        raise _err(path, data.count(b"\n", 0, exc.start) + 1,
-                   f"not UTF-8 text (byte 0x{data[exc.start]:02x}); is this the CSV file you meant?") from None
+        line = data.count(b"\n", 0, exc.start) + 1  # not a line to show: the file may be binary
+        raise RecordingError(f"{path}: not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line}); "
+                             "is this the CSV file you meant?", path) from None
     header = None
     records: list[Record] = []
     for lineno, line in _skip_comments(io.StringIO(text, newline="")):

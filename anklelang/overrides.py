@@ -46,7 +46,10 @@ def apply_edits(items: list[A.Item], sink: DiagnosticSink) -> list[A.Item]:
         else:
             _remove(edit, blocks, removed, sink)
     kept = [b for b in blocks if not (isinstance(b, A.Block) and (b.kind, b.name) in removed)]
-    _check_still_used(kept, removed, sink)
+    refused = _check_still_used(kept, removed, sink)
+    if refused:  # keep what could not be removed: its users would only add "unknown ..." errors
+        kept = [b for b in blocks if not (isinstance(b, A.Block) and (b.kind, b.name) in removed
+                                          and (b.kind, b.name) not in refused)]
     return kept
 
 
@@ -156,8 +159,8 @@ def _describe(t) -> str:
     return describe(t)
 
 
-def _check_still_used(kept: list[A.Item], removed, sink: DiagnosticSink) -> None:
-    """A removed block that a kept block refers to: an error at the `remove` statement."""
+def _check_still_used(kept: list[A.Item], removed, sink: DiagnosticSink) -> set[tuple[str, str]]:
+    """A removed block that a kept block refers to: an error at the `remove` statement (returns those)."""
     users: dict[tuple[str, str], list[tuple[A.Block, A.Span]]] = {}
     for b in kept:
         if isinstance(b, A.Block):
@@ -170,6 +173,7 @@ def _check_still_used(kept: list[A.Item], removed, sink: DiagnosticSink) -> None
         more = f" (and {len(who) - 1} more)" if len(who) > 1 else ""
         sink.error(f"cannot remove {kind} '{name}': {owner} still uses it at {_where(span)}{more}",
                    removed[(kind, name)], f"remove or override {owner} too")
+    return set(users)
 
 
 # ---- override -------------------------------------------------------------------------

@@ -568,7 +568,6 @@ HEADER = "case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\n"
     (HEADER + "# a comment\nER,30,talus,yaw,eighteen,1,,,deg\n", 3, "column 'value': 'eighteen' is not a number"),
     (HEADER + "ER,30,talus,yaw,nan,1,,,deg\n", 2, "is not finite"),
     (HEADER + "ER,30,talus\n", 2, "3 fields, the header has 9"),
-    (HEADER.encode() + b"ER,30,talus,yaw,\xff\xfe,1,,,deg\n", 2, "not UTF-8 text (byte 0xff)"),
 ])
 def test_bad_recordings_are_reported_at_the_csv_line(tmp_path, content, line, message):
     p = tmp_path / "rec.csv"
@@ -587,6 +586,8 @@ def test_recordings_edge_cases(tmp_path):
     assert errors(t) == []  # a spreadsheet's BOM and CRLF are fine
     p.write_text("")
     at_new(t, "", f'"{p}"', "empty recordings file")
+    p.write_bytes(HEADER.encode() + b"ER,30,talus,yaw,\xff\xfe,1,,,deg\n")  # binary: no CSV line to show
+    at_new(t, "", f'"{p}"', "not UTF-8 text (byte 0xff on line 2)")
     t = MINI + f'\ndata D {{\n  file "{tmp_path}"\n  case ER -> ER30\n}}\n'
     at_new(t, "", f'"{tmp_path}"', "data path is a directory")
 
@@ -620,3 +621,9 @@ def test_cli_check_on_malformed_files_exits_1_without_traceback(tmp_path, capsys
         err = capsys.readouterr().err
         assert f"{p}:" in err and ": error: " in err, (name, err)
         assert "Traceback" not in err and "internal error" not in err, (name, err)
+
+
+def test_refused_remove_gives_one_error_not_a_cascade():
+    t = MINI + "\nremove site ATiF_tib\nremove bone talus\n"
+    msgs = [d.message for d in errors(t)]  # the refused blocks stay: their users raise no "unknown ..."
+    assert len(msgs) == 2 and all(m.startswith("cannot remove ") for m in msgs), msgs
