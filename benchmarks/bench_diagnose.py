@@ -1,7 +1,7 @@
 """Benchmark: a full-library diagnosis with hold-out on the refined spec (target <= 10 min, 2 cores).
 
-The recordings come from a truth spec that exists only here: the refined model plus a
-talocalcaneal interosseous ligament (a concealed effect), talus and fibula kinematics on the
+The recordings come from a truth spec that exists only in tests/test_diagnose.py: the refined
+model plus a talocalcaneal interosseous ligament (a concealed effect), talus and fibula kinematics on the
 four chapter-4 cases with 0.5 deg / 0.2 mm noise; DF20_EV20_ER30 is held out.
 
     .venv/bin/python benchmarks/bench_diagnose.py [--step-deg 2] [--out out/bench_diagnose]
@@ -21,28 +21,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-TRUTH_EFFECT = """
-site TRUTH_TC_a {
-  bone talus
-  at (-77.3, -74.6, 45.1) mm
-  width 6 mm
-  along (0, -0.88, -0.48)
-}
-site TRUTH_TC_b {
-  bone calcaneus
-  at (-77.3, -71.3, 39.2) mm
-  width 6 mm
-  along (0, -0.88, -0.48)
-}
-ligament TRUTH_TC {
-  group other
-  origin TRUTH_TC_a
-  insertion TRUTH_TC_b
-  fibers 10
-  toe 0.5 mm
-  stiffness 40 N/mm
-}
-"""
+sys.path.insert(0, str(ROOT / "tests"))
+from test_diagnose import TC_LIGAMENT as TRUTH_EFFECT  # noqa: E402  (the truth lives in the tests only)
+
 CASES = {"ER30": ("ER30", [10, 20, 30]), "EV20_ER30": ("EV20_ER30", [10, 20, 30]),
          "DF20_ER30": ("DF20_ER30", [10, 20, 30]), "DF20_EV20_ER30": ("DF20_EV20_ER30", [10, 20, 30])}
 CHANNELS = [("talus", q) for q in ("yaw", "pitch", "roll", "dx", "dy", "dz")] + \
@@ -77,7 +58,8 @@ def main() -> int:
               "seconds_per_run": round(wall / max(d.runs, 1), 3), "verdict": js["verdict"],
               "mechanism": js["mechanism"], "parameters": js["parameters"], "rms": js["rms"],
               "candidates": len(d.ranking.screens), "refitted": len(d.ranking.fits),
-              "cpu_count": os.cpu_count(), "step_deg": a.step_deg}
+              "cpu_count": os.cpu_count(), "step_deg": a.step_deg,
+              "load_average_1min_at_end": round(os.getloadavg()[0], 2)}
     (Path(a.out) / "bench.json").write_text(json.dumps(result, indent=1))
     print(json.dumps(result, indent=1))
     return 0 if wall <= 600 else 1

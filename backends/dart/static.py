@@ -42,6 +42,12 @@ class StaticOptions:
     drift_limit: float = 40.0  # mm (or rot_length-scaled rad): a free bone beyond this has drifted away
     step_deg: float | None = None  # override the rotate phases' step count by a step size (deg)
     null_ratio: float = 1e-9  # eigenvalue / largest below which a direction counts as unconstrained
+    # branch control: a substep whose Newton correction (converged minus predicted pose) exceeds
+    # branch_rel x the predicted motion + branch_abs (mm, or rad at rot_length) is redone in halves,
+    # at most branch_refinements times; a large step can otherwise land on another equilibrium
+    branch_rel: float = 0.5
+    branch_abs: float = 0.25
+    branch_refinements: int = 3
 
 
 class _NoConvergence(Exception):
@@ -306,7 +312,7 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
     """
     frac_done, frac_goal = (k - 1) / n_steps, k / n_steps
     h = frac_goal - frac_done
-    halvings = 0
+    halvings = refinements = 0
     while frac_done < frac_goal - 1e-12:
         h = min(h, frac_goal - frac_done)
         f_new = frac_done + h
@@ -339,9 +345,22 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
             h *= 0.5
             memory["rate"] = None
             continue
-        memory["rate"] = _increment(Rs, ps, Rt, pt)[free] / h
+        moved = _increment(Rs, ps, Rt, pt)[free]
+        if (memory.get("rate") is not None and halvings == 0 and refinements < opts.branch_refinements
+                and _left_the_branch(moved, memory["rate"] * h, free, opts)):
+            refinements += 1
+            h *= 0.5
+            continue
+        memory["rate"] = moved / h
         R, p, frac_done = Rt, pt, f_new
     return R, p, res, iters, ev
+
+
+def _left_the_branch(moved: np.ndarray, predicted: np.ndarray, free: np.ndarray, opts: StaticOptions) -> bool:
+    """True when Newton ended far from the secant prediction: the step may have jumped branches."""
+    scale = np.where(free % 6 < 3, 1.0, opts.rot_length)  # rotations as mm at rot_length
+    corr = np.abs(moved - predicted) * scale
+    return bool(np.any(corr > opts.branch_rel * np.abs(predicted) * scale + opts.branch_abs))
 
 
 def _carry(ref, drive, R, p, dtheta):
