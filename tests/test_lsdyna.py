@@ -479,3 +479,13 @@ def test_rotation_about_an_off_centre_axis_with_held_translations_moves_the_cent
     expected = p + r * np.cos(th) + np.cross(a, r) * np.sin(th) + a * (a @ r) * (1 - np.cos(th)) - c0
     assert np.linalg.norm(expected) > 1.0  # the axis really is off the centre of mass
     assert np.allclose(moved, expected, atol=1e-3)
+
+
+def test_checker_reports_text_before_keyword_instead_of_raising(tmp_path):
+    from backends.lsdyna.check import check_deck
+
+    deck = tmp_path / "bad.k"
+    deck.write_text("this is not a deck\n*KEYWORD\n*END\n")
+    problems = check_deck(deck)
+    assert len(problems) == 1 and problems[0].line == 1
+    assert "text before *KEYWORD" in problems[0].message

@@ -11,7 +11,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from anklelang.cli import UserError
-    from backends.lsdyna.check import Problem, check_deck
+    from backends.lsdyna.check import check_deck
 
     path = Path(args.deck)
     if path.is_dir():
@@ -21,12 +21,7 @@ def run(args) -> int:
     data = path.read_bytes()
     if b"\0" in data[:65536]:
         raise UserError(f"{args.deck} is a binary file, not an LS-DYNA keyword deck (text starting with *KEYWORD)")
-    problems = _before_keyword(data.decode("utf-8", errors="replace"), Problem)
-    if not problems:
-        try:
-            problems = check_deck(path)
-        except Exception as exc:  # noqa: BLE001 - PyDyna raises plain exceptions on decks it cannot read
-            problems = [Problem("*KEYWORD", 1, f"PyDyna cannot read the deck: {exc}")]
+    problems = check_deck(path)
     for p in problems:
         print(p.render(str(path)), file=sys.stderr)
     if problems:
@@ -35,13 +30,3 @@ def run(args) -> int:
     print(f"{path}: ok (strict parse, references, round trip)", file=sys.stderr)
     return 0
 
-
-def _before_keyword(text: str, Problem) -> list:
-    """Only blank and comment ($) lines may precede *KEYWORD (PyDyna refuses the deck otherwise)."""
-    for i, line in enumerate(text.splitlines(), start=1):
-        if line.startswith("*KEYWORD"):
-            return []
-        if line.strip() and not line.startswith("$"):
-            return [Problem("*KEYWORD", i, f"text before *KEYWORD ({line.strip()[:40]!r}): only comment "
-                                           "lines ($) may precede it; is this an LS-DYNA keyword deck?")]
-    return []  # no *KEYWORD line at all: check_deck reports that

@@ -14,6 +14,8 @@ FAMILIES = ("restraint", "boundary", "load", "tendon", "cartilage", "rate", "mar
 
 
 def add_arguments(p) -> None:
+    from anklelang.cli import positive_float
+
     p.add_argument("spec", metavar="SPEC", help="the .ankle model to diagnose")
     p.add_argument("--data", required=True, metavar="RECORDINGS.csv",
                    help="tidy recordings (case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit)")
@@ -21,9 +23,9 @@ def add_arguments(p) -> None:
                    help="cases kept out of every fit, used only to confirm (default: the last case when "
                         "there are three or more; 'none' for no hold-out)")
     p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--step-deg", type=float, default=None,
+    p.add_argument("--step-deg", type=positive_float, default=None,
                    help="static-driver step (deg) of rotate phases; default: the spec's steps")
-    p.add_argument("--contact-resolution", type=float, default=None, metavar="MM",
+    p.add_argument("--contact-resolution", type=positive_float, default=None, metavar="MM",
                    help="merge contact samples at this spacing (coarser = faster; default: the backend's)")
     p.add_argument("--recalibrate", default="deltoid,lateral,syndesmotic", metavar="GROUP,...|none",
                    help="ligament groups whose toe regions may be re-fitted alongside each mechanism "

@@ -210,7 +210,7 @@ def scale_load_forces(text: str, bone: str, factor: float, protocols: list[str] 
             if isinstance(num, A.Number):
                 s, e = _at(starts, num.span.line, num.span.col), _at(starts, num.span.end_line,
                                                                       num.span.end_col)
-                edits.append((s, e, f"{num.value * factor:.4g}"))
+                edits.append((s, e, f"{num.value * factor:.6g}"))
     return _apply(text, edits)
 
 
@@ -229,7 +229,7 @@ def scale_material(text: str, material: str, factor: float, path: str = "<spec>"
                         if isinstance(t, A.Number):
                             s = _at(starts, t.span.line, t.span.col)
                             e = _at(starts, t.span.end_line, t.span.end_col)
-                            edits.append((s, e, f"{t.value * factor:.4g}"))
+                            edits.append((s, e, f"{t.value * factor:.6g}"))
     return _apply(text, edits)
 
 

@@ -83,14 +83,32 @@ def check_deck(path) -> list[Problem]:
     """Every problem found in the deck at `path` (empty list = the deck passes)."""
     text = Path(path).read_bytes().decode("utf-8", errors="replace")
     problems = _text_problems(text)
+    preamble = _before_keyword(text)
+    if preamble:  # PyDyna refuses such a deck outright; nothing further can be checked
+        return sorted(problems + preamble, key=lambda p: p.line)
     blocks = parse_blocks(text)
-    deck, pairs, load_problems = _load(text, blocks)
+    try:
+        deck, pairs, load_problems = _load(text, blocks)
+    except Exception as exc:  # noqa: BLE001 - PyDyna raises plain exceptions on decks it cannot read
+        return sorted(problems + [Problem("*KEYWORD", 1, f"PyDyna cannot read the deck: {exc}")],
+                      key=lambda p: p.line)
     problems += load_problems
     if deck is not None:
         problems += _validate(deck)
         problems += _round_trip(deck)
         problems += ReferenceChecker(pairs).run()
     return sorted(problems, key=lambda p: p.line)
+
+
+def _before_keyword(text: str) -> list[Problem]:
+    """Only blank and comment ($) lines may precede *KEYWORD (PyDyna refuses the deck otherwise)."""
+    for i, line in enumerate(text.splitlines(), start=1):
+        if line.startswith("*KEYWORD"):
+            return []
+        if line.strip() and not line.startswith("$"):
+            return [Problem("*KEYWORD", i, f"text before *KEYWORD ({line.strip()[:40]!r}): only comment "
+                                           "lines ($) may precede it; is this an LS-DYNA keyword deck?")]
+    return []  # no *KEYWORD line at all: _text_problems reports that
 
 
 def _text_problems(text: str) -> list[Problem]:
