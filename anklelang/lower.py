@@ -638,7 +638,24 @@ def lower(res: Resolved, sink: DiagnosticSink, source_file: str = "", source_has
         return None
     materials = [M.MaterialCurve(name=m.name, strain=m.strain, stress=m.stress, density=m.density)
                  for m in res.materials.values()]
-    return M.Model(name=res.model.name, title=res.model.title, side=res.model.side, source_file=source_file,
+    rate = _rate_dependence(res, protocols, sink)
+    return M.Model(rate_dependence=rate, name=res.model.name, title=res.model.title, side=res.model.side, source_file=source_file,
                    source_hash=source_hash, bones=lw.bones, ground=res.ground.name, sites=list(lw.sites.values()),
                    ligaments=ligaments, iom=ioms, materials=materials, cartilage=layers, contacts=contacts,
                    protocols=protocols, datasets=datasets, studies=studies, parameters=params)
+
+
+def _rate_dependence(res: Resolved, protocols: list[M.Protocol], sink: DiagnosticSink) -> M.RateDependence | None:
+    """The IR of the (single) rate_dependence block; a warning where a protocol's factor is floored."""
+    decl = next(iter(res.rate_dependence.values()), None)
+    if decl is None:
+        return None
+    rd = M.RateDependence(name=decl.name, reference_rate=decl.reference_rate, stiffening=decl.stiffening,
+                          source=decl.source, span=_span(decl.span))
+    for pr in protocols:
+        rates = [ph.rotation.rate for ph in pr.phases if ph.rotation is not None]
+        if rates and 1.0 + rd.stiffening * math.log(rates[-1] / rd.reference_rate) < M.RATE_FACTOR_FLOOR:
+            sink.warning(f"protocol '{pr.name}' at {math.degrees(rates[-1]):g} deg/s: the rate_dependence "
+                         f"stiffness factor 1 + {rd.stiffening:g} ln(rate / reference_rate) is below "
+                         f"{M.RATE_FACTOR_FLOOR:g} and is floored there", decl.span)
+    return rd

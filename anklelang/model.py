@@ -20,6 +20,7 @@ Conventions (fixed, documented in docs/architecture.md):
 """
 from __future__ import annotations
 
+import math
 from functools import cached_property
 from typing import Literal
 
@@ -302,6 +303,31 @@ class Study(Frozen):
     span: Span | None = None
 
 
+RATE_FACTOR_FLOOR = 0.05  # a rate-dependent stiffness factor never falls below this
+
+
+class RateDependence(Frozen):
+    """Rate-dependent (viscoelastic) stiffness of every fiber: ligaments and the IOM.
+
+    A protocol loaded at `rate` (the rate of its last rotate phase) scales every fiber's
+    stiffness by  max(RATE_FACTOR_FLOOR, 1 + stiffening * ln(rate / reference_rate));
+    a protocol without a rotation uses the factor 1.  The fiber arrays of the IR keep the
+    stiffness at the reference rate; the drivers apply the factor per run.
+    """
+
+    name: str = "ligaments"  # what it applies to: every ligament and IOM fiber
+    reference_rate: float  # rad/s, > 0
+    stiffening: float  # dimensionless
+    source: str = ""
+    span: Span | None = None
+
+    def factor(self, rate: float | None) -> float:
+        """Stiffness factor at `rate` (rad/s); None (no rotation) -> 1."""
+        if rate is None:
+            return 1.0
+        return max(RATE_FACTOR_FLOOR, 1.0 + self.stiffening * math.log(rate / self.reference_rate))
+
+
 class Model(Frozen):
     name: str
     title: str = ""
@@ -320,6 +346,7 @@ class Model(Frozen):
     datasets: list[DataSet] = Field(default_factory=list)
     studies: list[Study] = Field(default_factory=list)
     parameters: dict[str, float] = Field(default_factory=dict)  # every addressable numeric path -> value
+    rate_dependence: RateDependence | None = None  # None: fiber stiffness does not depend on the rate
 
     # -- lookup helpers -------------------------------------------------
     def bone(self, name: str) -> Bone:
@@ -339,6 +366,18 @@ class Model(Frozen):
 
     def layer(self, name: str) -> CartilageLayer:
         return _by_name(self.cartilage, name, "cartilage layer")
+
+    def protocol_rate(self, protocol_name: str) -> float | None:
+        """Loading rate of a protocol (rad/s): the rate of its last rotate phase; None without one."""
+        rates = [ph.rotation.rate for ph in self.protocol(protocol_name).phases if ph.rotation is not None]
+        return rates[-1] if rates else None
+
+    def stiffness_factor(self, protocol_name: str) -> float:
+        """Factor on every fiber stiffness (ligaments and IOM) while `protocol_name` runs (1 without
+        rate dependence or without a rotation)."""
+        if self.rate_dependence is None:
+            return 1.0
+        return self.rate_dependence.factor(self.protocol_rate(protocol_name))
 
     def fiber_sets(self) -> list[tuple[str, FiberSet]]:
         """All fiber sets (ligaments then IOM sheets) with their owner names."""

@@ -22,7 +22,8 @@ from anklelang import ast as A
 from anklelang.errors import DiagnosticSink, did_you_mean
 from anklelang.references import references
 
-EDITABLE = ("material", "bone", "site", "ligament", "iom", "cartilage", "contact", "protocol", "data", "study")
+EDITABLE = ("material", "bone", "site", "ligament", "iom", "cartilage", "contact", "protocol", "data", "study",
+            "rate_dependence")
 USAGE_REMOVE = ("write `remove KIND NAME`, `remove KIND A, B`, `remove KIND *` "
                 "or `remove cartilage of contact NAME`")
 USAGE_OVERRIDE = "write `override KIND NAME { ATTRIBUTE ... }`"

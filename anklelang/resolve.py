@@ -31,6 +31,8 @@ FIBULA_LANDMARKS = ("lateral_malleolus", "lateral_malleolus_apex")  # automatic 
 # study options the study runners read as integers (option -> smallest allowed value)
 STUDY_INT_OPTIONS = {"samples": 1, "seed": 0, "population": 1, "generations": 1, "outer": 1, "evaluations": 1}
 OPTIMIZATION_METHODS = ("ga", "lm", "both")
+RATE_TARGETS = ("ligaments",)  # what a rate_dependence block applies to (every ligament and IOM fiber)
+STIFFENING_RANGE = (-0.5, 5.0)  # sane log-rate stiffening coefficients (ligaments: ~0.02-0.3)
 
 
 # ---- declarations (the resolver's output) ------------------------------------------------
@@ -264,6 +266,15 @@ class StudyDecl:
 
 
 @dataclass
+class RateDecl:
+    name: str
+    span: A.Span
+    reference_rate: float | None = None  # rad/s
+    stiffening: float | None = None
+    source: str = ""
+
+
+@dataclass
 class Resolved:
     model: ModelDecl
     defaults: Defaults
@@ -277,6 +288,7 @@ class Resolved:
     protocols: dict[str, ProtocolDecl] = field(default_factory=dict)
     datasets: dict[str, DataDecl] = field(default_factory=dict)
     studies: dict[str, StudyDecl] = field(default_factory=dict)
+    rate_dependence: dict[str, RateDecl] = field(default_factory=dict)  # at most one
 
     @property
     def ground(self) -> BoneDecl | None:
@@ -628,6 +640,26 @@ def _data_marker(c, o, t, a):
     o.marker_offsets.append((bone, bsp, rot, tr))
 
 
+# rate_dependence
+def _rate_reference(c, o, t, a):
+    v, sp = t.quantity(U.ANGULAR_VELOCITY, "a rate, e.g. 10 deg/s")
+    if not math.isfinite(v) or v <= 0:
+        raise Bad(f"reference_rate must be > 0, got {math.degrees(v):g} deg/s", sp)
+    o.reference_rate = v
+def _rate_stiffening(c, o, t, a):
+    n = t.number("a number, e.g. 0.12")
+    u = t.peek()
+    if isinstance(u, A.Word):
+        raise Bad(f"'stiffening' is a plain number and takes no unit, got '{u.text}'", u.span,
+                  "fiber stiffness x (1 + stiffening * ln(rate / reference_rate)), e.g. 'stiffening 0.12'")
+    lo, hi = STIFFENING_RANGE
+    if not lo <= n.value <= hi:
+        raise Bad(f"stiffening {n.text} is outside the sane range [{lo:g}, {hi:g}]", n.span,
+                  "ligaments stiffen by a few to ~30 % per e-fold of the rate (stiffening 0.02-0.3)")
+    o.stiffening = float(n.value)
+def _rate_source(c, o, t, a): o.source = t.string().value
+
+
 # study
 def _study_kind(c, o, t, a): o.kind = t.keyword(STUDY_KINDS).text
 def _study_protocols(c, o, t, a):
@@ -738,6 +770,8 @@ SCHEMAS: dict[str, dict[str, Reader]] = {
               "prescribe": _dof_op("prescribed", True), "load": _phase_load, "rotate": _phase_rotate,
               "duration": _phase_duration, "hold": _phase_hold, "steps": _phase_steps},
     "data": {"file": _data_file, "case": _data_case, "marker_offset": _data_marker},
+    "rate_dependence": {"reference_rate": _rate_reference, "stiffening": _rate_stiffening,
+                        "source": _rate_source},
     "study": {"kind": _study_kind, "protocol": _study_protocols, "protocols": _study_protocols,
               "data": _study_data, "vary": _study_vary, "responses": _study_responses},
 }
@@ -748,14 +782,14 @@ REQUIRED = {
     "bone": ("mesh",), "site": ("bone", "at"), "ligament": ("origin", "insertion"),
     "iom": ("tibia", "fibula", "distal_tibia", "distal_fibula", "proximal"),
     "cartilage": ("bone", "facing"), "contact": ("between",), "data": ("file",), "study": ("kind",),
-    "material": ("strain", "stress"),
+    "material": ("strain", "stress"), "rate_dependence": ("reference_rate", "stiffening"),
 }
 NAMED = {"material": MaterialDecl, "bone": BoneDecl, "site": SiteDecl, "ligament": LigamentDecl,
          "iom": IomDecl, "cartilage": CartilageDecl, "contact": ContactDecl, "protocol": ProtocolDecl,
-         "data": DataDecl, "study": StudyDecl}
+         "data": DataDecl, "study": StudyDecl, "rate_dependence": RateDecl}
 _TABLE = {"material": "materials", "bone": "bones", "site": "sites", "ligament": "ligaments", "iom": "ioms",
           "cartilage": "cartilage", "contact": "contacts", "protocol": "protocols", "data": "datasets",
-          "study": "studies"}
+          "study": "studies", "rate_dependence": "rate_dependence"}
 TOP_KINDS = ("model", "defaults", "include", "remove", "override") + tuple(NAMED)
 
 
@@ -792,6 +826,12 @@ def resolve(items: list[A.Item], sink: DiagnosticSink) -> Resolved:
                 sink.error(f"'{kind}' block needs a name: {kind} NAME {{ ... }}", item.span)
                 continue
             table = getattr(res, _TABLE[kind])
+            if kind == "rate_dependence" and table:
+                first = next(iter(table.values())).span
+                sink.error("a spec has at most one 'rate_dependence' block", item.span,
+                           f"the first is at {os.path.basename(first.file)}:{first.line}; change it with "
+                           f"`override rate_dependence {next(iter(table))} {{ ... }}`")
+                continue
             if item.name in table:
                 first = table[item.name].span
                 sink.error(f"duplicate {kind} '{item.name}'", item.name_span,
@@ -882,6 +922,11 @@ def _ref(sink, table: dict, name: str, span, what: str) -> bool:
 
 def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
     d = res.defaults
+    for r in res.rate_dependence.values():
+        if r.name not in RATE_TARGETS:
+            sink.error(f"unknown rate_dependence target '{r.name}'", r.span,
+                       did_you_mean(r.name, RATE_TARGETS) or
+                       "write `rate_dependence ligaments { ... }`: it applies to every ligament and IOM fiber")
     if d.cartilage_material is not None:
         _ref(sink, res.materials, d.cartilage_material, d.cartilage_material_span, "material")
     for m in res.materials.values():

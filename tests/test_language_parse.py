@@ -14,7 +14,7 @@ def test_contract_parses_every_construct():
     spec = parse_file(ROOT / "docs" / "syntax_contract.ankle")
     kinds = [i.kind if isinstance(i, A.Block) else i.key for i in spec.items]
     for k in ("model", "include", "defaults", "material", "bone", "site", "ligament", "iom",
-              "cartilage", "contact", "protocol", "data", "study", "remove", "override"):
+              "cartilage", "contact", "protocol", "data", "study", "remove", "override", "rate_dependence"):
         assert k in kinds, k
     proto = next(i for i in spec.items if isinstance(i, A.Block) and i.kind == "protocol")
     assert [b.name for b in proto.blocks()] == ["preload", "rotate", "hold_end"]

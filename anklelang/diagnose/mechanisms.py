@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from anklelang.diagnose import markers, spec_edit
-from anklelang.model import DOF_NAMES, FiberSet, Ligament, Load, Model, Site
+from anklelang.model import DOF_NAMES, FiberSet, Ligament, Load, Model, RateDependence, Site
 
 FIBERS = 10  # fibers of an added restraint
 SITE_WIDTH = 6.0  # mm
@@ -470,23 +470,50 @@ def rate_status(model: Model, protocols: list[str]) -> tuple[bool, str]:
 
 
 class RateStiffening(Candidate):
-    """Fiber stiffness scaled by (1 + c ln(rate / slowest rate)) per protocol (quasi-linear viscoelasticity)."""
+    """Rate-dependent (viscoelastic) fiber stiffness, written as a `rate_dependence ligaments` block.
+
+    Every fiber (ligaments and IOM) of a protocol loaded at `rate` (its last rotate phase) is
+    stiffer by max(0.05, 1 + c ln(rate / reference_rate)); the reference rate is the slowest
+    recorded one, so the cases at that rate keep the spec's stiffness.  The search model is the
+    compiled model with that `RateDependence`, the same IR `anklec run` builds from the spec text,
+    so the written spec simulates exactly what was fitted.
+    """
+
+    def _reference_text(self) -> str:
+        return f"{math.degrees(self.struct['ref']):.12g}"
+
+    def rate_dependence(self, x) -> RateDependence:
+        from anklelang import units as U
+
+        # the reference rate as the compiler reads it back from the spec text (exact equality)
+        ref = float(self._reference_text()) * U.parse_unit("deg/s").factor
+        return RateDependence(reference_rate=ref, stiffening=float(np.atleast_1d(x)[0]),
+                              source=f"anklec diagnose: {self.label}")
+
+    def apply(self, model: Model, x) -> Model:
+        return model.model_copy(update={"rate_dependence": self.rate_dependence(x)})
 
     def apply_for(self, model: Model, protocol: str, x) -> Model:
-        rate = self.struct["rates"][protocol]
-        f = 1.0 + float(x[0]) * math.log(rate / self.struct["ref"])
-        if f <= 0:
-            f = 1e-3
-        return model.model_copy(update={"ligaments": [
-            l.model_copy(update={"stiffness": l.stiffness * f,
-                                 "fibers": l.fibers.model_copy(update={"stiffness": l.fibers.stiffness * f})})
-            for l in model.ligaments]})
+        """The model `protocol` runs with (the drivers apply that protocol's factor)."""
+        return self.apply(model, x)
 
     def spec_text(self, text, x):
+        c = repr(float(np.atleast_1d(x)[0]))  # shortest text that reads back as the same float
+        lines = [f"reference_rate {self._reference_text()} deg/s", f"stiffening {c}"]
+        existing = self.struct.get("existing")
+        if existing:  # the spec already has one: change it, do not add a second block
+            return spec_edit.append_blocks(
+                text, f"override rate_dependence {existing} {{\n  " + "\n  ".join(lines) + "\n}", self.label)
         return spec_edit.append_blocks(
-            text, f"# rate stiffening c = {float(x[0]):.4f}: fiber stiffness x (1 + c ln(rate/"
-                  f"{self.struct['ref']:.4g} rad/s)) per protocol; the language has no rate-dependent "
-                  "material, so this is not simulated by `anklec run`.", self.label)
+            text, "rate_dependence ligaments {\n  " + "\n  ".join(lines)
+            + f"\n  source \"anklec diagnose: {self.label}\"\n}}", self.label)
+
+    def describe(self, x):
+        c = float(np.atleast_1d(x)[0])
+        out = {"c": c}
+        for p, rate in sorted(self.struct["rates"].items()):
+            out[f"factor_{p}"] = RateDependence(reference_rate=self.struct["ref"], stiffening=c).factor(rate)
+        return out
 
 
 def rate_candidates(model: Model, protocols: list[str]) -> list[Candidate]:
@@ -496,16 +523,15 @@ def rate_candidates(model: Model, protocols: list[str]) -> list[Candidate]:
     rates = {}
     for p in model.protocols:
         if p.name in protocols:
-            rr = [ph.rotation.rate for ph in p.phases if ph.rotation is not None]
-            rates[p.name] = rr[-1] if rr else None
+            rates[p.name] = model.protocol_rate(p.name)
     ref = min(r for r in rates.values() if r)
-    rates = {k: (v or ref) for k, v in rates.items()}
+    existing = model.rate_dependence.name if model.rate_dependence is not None else None
     return [RateStiffening(
         key="rate:stiffening", family="rate", label="rate-dependent ligament stiffness", bones=[],
-        params=[Param("c", "1", -0.5, 2.0, 0.0, 0.1, 0.1)], struct={"rates": rates, "ref": ref},
-        expressible=False,
+        params=[Param("c", "1", -0.5, 2.0, 0.0, 0.1, 0.1)], struct={"rates": rates, "ref": ref, "existing": existing},
         explanation=("Ligaments are viscoelastic: loaded faster they are stiffer. With recordings at several "
-                     "rates, a stiffness factor that grows with the logarithm of the rate tests it."))]
+                     "rates, a stiffness factor that grows with the logarithm of the rate tests it: every "
+                     "ligament and IOM fiber of a case loaded at rate r is stiffer by 1 + c ln(r / r_slowest)."))]
 
 
 def library(model: Model, protocols: list[str], recorded_bones: list[str], dataset: str | None,

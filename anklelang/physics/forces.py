@@ -142,6 +142,21 @@ class ForceModel:
             setattr(self, name, getattr(self, name)[order])
         self.fiber_owner = self.fiber_owner[order]
         self.f_pair = pair[order]
+        self._f_k_ref = self.f_k  # stiffness at the reference rate; f_k = _f_k_ref * stiffness_scale
+        self.stiffness_scale = 1.0
+
+    def set_stiffness_scale(self, factor: float) -> None:
+        """Scale every fiber stiffness (ligaments and IOM) by `factor` for the next evaluations.
+
+        The drivers set a protocol's rate-dependence factor (Model.stiffness_factor) at the start
+        of its run and reset it to 1 at the end, so a ForceModel shared between protocols never
+        keeps one protocol's factor.  1 restores the model's own stiffness exactly.
+        """
+        factor = float(factor)
+        if not np.isfinite(factor) or factor <= 0:
+            raise ValueError(f"fiber stiffness scale must be finite and > 0, got {factor}")
+        self.stiffness_scale = factor
+        self.f_k = self._f_k_ref if factor == 1.0 else self._f_k_ref * factor
 
     def sdf(self, bone: str):
         """Bone's signed-distance field in its body frame (built by _build_contacts)."""

@@ -106,8 +106,17 @@ def run_dynamic(model: Model, protocol: Protocol | str, friction: float | None =
 
         force_model = ForceModel(model)
     t0 = time.perf_counter()
-    run = _DynamicRun(model, proto, force_model, o, friction)
-    result = run.execute()
+    force_model.set_stiffness_scale(model.stiffness_factor(proto.name))  # rate dependence (reset below)
+    try:
+        run = _DynamicRun(model, proto, force_model, o, friction)
+        result = run.execute()
+    finally:
+        force_model.set_stiffness_scale(1.0)
+    from backends.dart.static import rate_note
+
+    note = rate_note(model, proto.name)
+    if note:
+        result.notes.append(note)
     result.driver_seconds = time.perf_counter() - t0
     return result
 

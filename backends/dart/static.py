@@ -242,6 +242,29 @@ def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = 
         from backends.dart.world import build_world
 
         dart_model = build_world(model, meshes=False)
+    fm.set_stiffness_scale(model.stiffness_factor(proto.name))  # rate dependence: this protocol's factor
+    try:
+        result = _run(model, proto, fm, dart_model, opts, progress)
+    finally:
+        fm.set_stiffness_scale(1.0)  # a shared ForceModel never keeps one protocol's factor
+    note = rate_note(model, proto.name)
+    if note:
+        result.notes.append(note)
+    return result
+
+
+def rate_note(model: Model, protocol: str) -> str | None:
+    """What the rate dependence does to this protocol's run (None without a rate_dependence block)."""
+    rd = model.rate_dependence
+    if rd is None:
+        return None
+    rate = model.protocol_rate(protocol)
+    at = f"{np.rad2deg(rate):g} deg/s" if rate is not None else "no rotation"
+    return (f"rate dependence: fiber stiffness x {model.stiffness_factor(protocol):.6g} ({at}; reference "
+            f"{np.rad2deg(rd.reference_rate):g} deg/s, stiffening {rd.stiffening:g})")
+
+
+def _run(model: Model, proto: Protocol, fm: ForceModel, dart_model, opts: StaticOptions, progress) -> RunResult:
     t0 = time.perf_counter()
     solver = StaticSolver(fm, opts)
     result = RunResult(protocol=proto.name, driver="static")

@@ -58,6 +58,7 @@ def export_deck(model: Model, protocol: str, path) -> DeckInfo:
     bones = _bones(model, sched, world_meshes, extra_nodes)
     contacts = _contacts(model, world_meshes)
     end = sched.end_time
+    rate_lines, rate_warning = _rate_dependence(model, proto.name)
     context = dict(
         model_name=model.name, protocol_name=proto.name,
         source_file=model.source_file or "(built in memory)", source_hash=model.source_hash[:16] or "-",
@@ -65,7 +66,7 @@ def export_deck(model: Model, protocol: str, path) -> DeckInfo:
         end_time=end, tssfac=TSSFAC, dt2ms=DT2MS, out_dt=end / OUTPUT_SAMPLES, plot_dt=end / 50,
         sec_shell=ids.SEC_SHELL, sec_solid=ids.SEC_SOLID, sec_discrete=ids.SEC_DISCRETE,
         shell_t=SHELL_THICKNESS, bones=bones, layers=layers, foams=foams, fibers=fibers,
-        contacts=contacts, windows=sched.windows, vectors=sched.vectors, loads=sched.loads,
+        contacts=contacts, rate_lines=rate_lines, windows=sched.windows, vectors=sched.vectors, loads=sched.loads,
         motions=sched.motions,
         curves=[dict(id=c.id, title=c.title, lcint=c.lcint, points=list(zip(c.xs, c.ys)))
                 for c in sched.curves],
@@ -87,8 +88,40 @@ def export_deck(model: Model, protocol: str, path) -> DeckInfo:
         fiber_curves={f["name"]: f["pid"] for f in fibers},
         rotation_curves=list(sched.rotation_curves),
         load_curves=sorted({l.curve for l in sched.loads}),
-        warnings=warnings + sched.warnings,
+        warnings=warnings + sched.warnings + ([rate_warning] if rate_warning else []),
     )
+
+
+def _rate_dependence(model: Model, protocol: str) -> tuple[list[str], str | None]:
+    """($ comment lines, warning) when the model's fiber stiffness depends on the loading rate.
+
+    The deck keeps one force curve per ligament, written at the reference rate (the spec's
+    stiffness values); `anklec run` scales them by the protocol's factor, so say so.
+    """
+    rd = model.rate_dependence
+    if rd is None:
+        return [], None
+    ref = float(np.degrees(rd.reference_rate))
+    rate = model.protocol_rate(protocol)
+    factor = model.stiffness_factor(protocol)
+    at = f"{float(np.degrees(rate)):g} deg/s" if rate is not None else "no rotation"
+    lines = [
+        "RATE DEPENDENCE (spec block rate_dependence): anklec run scales every",
+        f"fiber stiffness by max(0.05, 1 + {rd.stiffening:.6g} ln(rate / {ref:g} deg/s)).",
+        "The fiber curves below are written at the reference rate",
+        f"{ref:g} deg/s (factor 1); protocol {protocol} ({at}) runs in anklec",
+        f"run with factor {factor:.6g}.  To reproduce that, set SFO = {factor:.6g}",
+        "on every fiber *DEFINE_CURVE_TITLE below.",
+    ]
+    head = (f"the model has rate-dependent fiber stiffness (rate_dependence): the deck's fiber curves are at the "
+            f"reference rate {ref:g} deg/s")
+    if factor == 1.0:
+        warning = (f"{head}; protocol {protocol} ({at}) runs with factor 1, so the deck matches `anklec run` "
+                   "here, but a deck of a protocol at another rate does not")
+    else:
+        warning = (f"{head}, while `anklec run` scales them by {factor:.6g} for protocol {protocol} ({at}): the deck "
+                   f"is a different model unless SFO = {factor:.6g} is set on the fiber curves (see the $ comment)")
+    return lines, warning
 
 
 def _environment() -> jinja2.Environment:
