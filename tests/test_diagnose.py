@@ -350,6 +350,7 @@ def test_concealed_larger_preload(tmp_path):
     js, _ = _diagnose("preload", tmp_path)
     _assert_found(js, "load:scale-calcaneus", {"calcaneus"})
     assert js["parameters"]["force_N"] == pytest.approx(408.3, rel=0.25)
+    _assert_near_truth(js, {"force_N": 408.3})
 
 
 @needs_refined
@@ -391,6 +392,7 @@ def test_concealed_softer_cartilage(tmp_path):
     _assert_found(js, "cartilage:scale-mow_mansour", set(js["bones"]))
     assert {"talus", "tibia", "calcaneus"} <= set(js["bones"])
     assert js["parameters"]["scale"] == pytest.approx(0.25, rel=0.3)
+    _assert_near_truth(js, {"scale": 0.25})
 
 
 @needs_refined
@@ -399,6 +401,7 @@ def test_concealed_fibula_load_path(tmp_path):
     js, _ = _diagnose("fibula_load", tmp_path)
     _assert_found(js, "load:fibula-share", {"fibula"})
     assert js["parameters"]["force"] == pytest.approx(200.0, rel=0.3)  # truth 200 N, 8 deg off the library axis
+    _assert_near_truth(js, {"force": 200.0 * math.cos(math.radians(8.0))})  # its component along the axis
 
 
 @needs_refined
