@@ -16,8 +16,6 @@ outputs but makes them small.  Rewrite rules (`rewrite` below), applied per comm
 * `python benchmarks/make_twin_recordings.py ...`: `--step-deg 7` is appended.
 * `anklec diagnose ...`: `--step-deg 10 --contact-resolution 3 --only load --refit 1
   --recalibrate none --holdout none` (one small family of candidates, no toe re-fit).
-  (`--only boundary` would be as small, but its spec edit `fix calcaneus tx` clashes with the
-  protocols' `free calcaneus tx` in diagnosed.ankle: reported to the diagnosis engineer.)
 
 Paths in the commands are relative to the repository root; the test copies specs/, meshes/,
 data/, benchmarks/ and docs/ into a temporary folder and runs there, so nothing is written
