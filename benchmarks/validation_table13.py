@@ -228,14 +228,17 @@ def build(folder: Path, figures: Path) -> tuple[str, dict]:
            "|---|---|---:|---:|---:|"]
     gb = {r["joint"]: r for r in joint_gaps(ROOT / "specs/baseline.ankle")}
     gr = {r["joint"]: r for r in joint_gaps(ROOT / "specs/refined.ankle")}
+    def is_bony(r):  # a contact without cartilage layers: joint_rows repeats its gap as "after"
+        return r["gap_after"] is None or str(r.get("layers", "")).startswith("none")
+
     for j, r in gr.items():
         b = gb.get(j)
-        after = "bony" if r["gap_after"] is None else f"{r['gap_after']:+.2f}"
+        after = "bony" if is_bony(r) else f"{r['gap_after']:+.2f}"
         bony = "" if b is None else f"{b['gap_before']:+.2f}"
         md.append(f"| {j} | {r['bones']} | {bony} | "
                   f"{r['gap_before']:+.2f} | {after} |")
-    afters = [r["gap_after"] for r in gr.values() if r["gap_after"] is not None]
-    befores = [r["gap_before"] for j, r in gr.items() if r["gap_after"] is not None]
+    afters = [r["gap_after"] for r in gr.values() if not is_bony(r)]
+    befores = [r["gap_before"] for r in gr.values() if not is_bony(r)]
     nums["gaps"] = {"before_min": min(befores), "before_max": max(befores),
                     "after_min": min(afters), "after_max": max(afters)}
     md += ["", f"Articulating (cartilage) pairs: gap before {min(befores):+.2f} to {max(befores):+.2f} mm, "
