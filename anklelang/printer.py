@@ -1,7 +1,9 @@
 """AST -> canonical spec text (used by `anklec fmt` and by the diagnosis to add blocks).
 
 Canonical form: two-space indentation, one attribute per line, `a, b` comma lists,
-`(x, y, z)` vectors, a blank line between top-level blocks.  Comments are not kept.
+`(x, y, z)` vectors, a blank line between top-level blocks.  With keep_comments (what
+`anklec fmt` uses) every comment of the source stays with the statement it precedes or ends:
+a researcher's notes and sources are part of the model description.
 Guarantee (tested): compile(print(parse(x))) == compile(x).
 """
 from __future__ import annotations
@@ -50,24 +52,120 @@ def item_lines(item: A.Item, depth: int = 0) -> list[str]:
     return lines
 
 
-def print_spec(spec: A.Spec | list[A.Item]) -> str:
-    """Canonical text of a whole spec."""
+def source_comments(text: str) -> dict[int, tuple[str, bool]]:
+    """line -> (comment text, whether it is alone on its line); '#' inside strings is not a comment."""
+    out = {}
+    for no, line in enumerate(text.splitlines(), start=1):
+        in_str, i = False, 0
+        while i < len(line):
+            ch = line[i]
+            if in_str:
+                if ch == "\\":
+                    i += 1
+                elif ch == '"':
+                    in_str = False
+            elif ch == '"':
+                in_str = True
+            elif ch == "#":
+                out[no] = (line[i:].rstrip(), line[:i].strip() == "")
+                break
+            i += 1
+    return out
+
+
+class _Comments:
+    """Hands out the source's comments in order as the printer reaches each statement."""
+
+    def __init__(self, spec: A.Spec):
+        self.file = spec.file
+        self.lines = spec.text.splitlines()
+        self.left = source_comments(spec.text)
+
+    def mine(self, item) -> bool:
+        return item.span is not None and item.span.file == self.file
+
+    def before(self, line: int, pad: str) -> list[str]:
+        """Own-line comments above `line` not yet printed."""
+        keys = sorted(k for k, (_, own) in self.left.items() if own and k < line)
+        return [pad + self.left.pop(k)[0] for k in keys]
+
+    def trailing(self, first: int, last: int) -> str:
+        keys = sorted(k for k, (_, own) in self.left.items() if not own and first <= k <= last)
+        return "".join("  " + self.left.pop(k)[0] for k in keys)
+
+    def rest(self, pad: str = "") -> list[str]:
+        return [pad + self.left.pop(k)[0] for k in sorted(self.left)]
+
+    def closing_line(self, block: A.Block) -> int:
+        """Line of the '}' that closes `block` (strings and comments skipped)."""
+        depth, started = 0, False
+        for no in range(block.span.line, len(self.lines) + 1):
+            line = self.lines[no - 1]
+            col0 = block.span.col - 1 if no == block.span.line else 0
+            in_str, i = False, col0
+            while i < len(line):
+                ch = line[i]
+                if in_str:
+                    if ch == "\\":
+                        i += 1
+                    elif ch == '"':
+                        in_str = False
+                elif ch == '"':
+                    in_str = True
+                elif ch == "#":
+                    break
+                elif ch == "{":
+                    depth, started = depth + 1, True
+                elif ch == "}":
+                    depth -= 1
+                    if started and depth == 0:
+                        return no
+                i += 1
+        return len(self.lines)
+
+
+def _item_lines_with_comments(item: A.Item, cm: _Comments, depth: int = 0) -> list[str]:
+    if not cm.mine(item):
+        return item_lines(item, depth)
+    pad = INDENT * depth
+    lines = cm.before(item.span.line, pad)
+    if isinstance(item, A.Attr):
+        rest = terms_text(item.terms)
+        end = item.end.end_line or item.end.line
+        return lines + [pad + item.key + (" " + rest if rest else "") + cm.trailing(item.span.line, end)]
+    head = " ".join([item.kind] + ([item.name] if item.name else []) + [term_text(t) for t in item.header])
+    close = cm.closing_line(item)
+    first_inner = min((sub.span.line for sub in item.items if cm.mine(sub)), default=close)
+    lines.append(f"{pad}{head} {{" + cm.trailing(item.span.line, max(item.span.line, first_inner - 1)
+                                               if first_inner > item.span.line else item.span.line))
+    for sub in item.items:
+        lines.extend(_item_lines_with_comments(sub, cm, depth + 1))
+    lines.extend(cm.before(close, pad + INDENT))
+    lines.append(pad + "}" + cm.trailing(close, close))
+    return lines
+
+
+def print_spec(spec: A.Spec | list[A.Item], keep_comments: bool = False) -> str:
+    """Canonical text of a whole spec (with keep_comments: the source's comments kept in place)."""
     items = spec.items if isinstance(spec, A.Spec) else spec
+    cm = _Comments(spec) if keep_comments and isinstance(spec, A.Spec) and spec.text else None
     chunks: list[str] = []
     prev_attr = False
     for item in items:
-        text = "\n".join(item_lines(item))
+        text = "\n".join(item_lines(item) if cm is None else _item_lines_with_comments(item, cm))
         is_attr = isinstance(item, A.Attr)
         if chunks and not (is_attr and prev_attr):
             chunks.append("")
         chunks.append(text)
         prev_attr = is_attr
+    if cm is not None and cm.left:
+        chunks += ([""] if chunks else []) + cm.rest()
     return "\n".join(chunks) + "\n"
 
 
-def format_text(text: str, path: str = "<spec>") -> str:
+def format_text(text: str, path: str = "<spec>", keep_comments: bool = False) -> str:
     """Canonical form of spec text (raises SpecError on a syntax error)."""
-    return print_spec(parse_text(text, path))
+    return print_spec(parse_text(text, path), keep_comments=keep_comments)
 
 
 def parse_block(block_text: str, path: str = "<block>") -> A.Block:

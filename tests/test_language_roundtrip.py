@@ -60,3 +60,30 @@ def test_append_block_keeps_text_and_adds_a_block():
     from anklelang.errors import SpecError
     with pytest.raises(SpecError):
         append_block(base, "ligament X {\n  origin (\n}")
+
+
+ALL_SPEC_FILES = sorted((ROOT / "specs").rglob("*.ankle")) + [ROOT / "docs" / "syntax_contract.ankle"]
+
+
+@pytest.mark.parametrize("spec", ALL_SPEC_FILES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_fmt_keeps_every_comment_in_order_and_is_idempotent(spec):
+    from anklelang.printer import source_comments
+
+    text = spec.read_text()
+    printed = print_spec(parse_text(text, str(spec)), keep_comments=True)
+    before = [c for c, _ in (source_comments(text)[k] for k in sorted(source_comments(text)))]
+    after = [c for c, _ in (source_comments(printed)[k] for k in sorted(source_comments(printed)))]
+    assert after == before  # every comment, verbatim and in source order
+    assert format_text(printed, str(spec), keep_comments=True) == printed
+    if spec.parent.name not in ("docs", "common"):  # fragments and the contract do not compile alone
+        assert _ir(compile_text(printed, str(spec))) == _ir(compile_file(spec))
+
+
+def test_fmt_places_comments_next_to_their_statements():
+    text = ('# head\nmodel m { side right }  # trailing on a block line\n\nbone tibia {\n'
+            '  # about the mesh\n  mesh "a.stl"   # where it is\n  ground\n  # last inside\n}  # after brace\n# tail\n')
+    out = format_text(text, keep_comments=True)
+    assert out == ('# head\nmodel m {  # trailing on a block line\n  side right\n}\n\nbone tibia {\n'
+                   '  # about the mesh\n  mesh "a.stl"  # where it is\n  ground\n  # last inside\n}  # after brace\n\n'
+                   '# tail\n')
+    assert format_text('source "a # not a comment"\n', keep_comments=True) == 'source "a # not a comment"\n'

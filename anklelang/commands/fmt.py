@@ -1,4 +1,4 @@
-"""`anklec fmt SPEC [--write]`: print a spec in canonical form (comments are dropped)."""
+"""`anklec fmt SPEC [--write]`: print a spec in canonical form, keeping its comments."""
 from __future__ import annotations
 
 import sys
@@ -13,7 +13,7 @@ def run(args) -> int:
     from anklelang.parser import parse_file
     from anklelang.printer import print_spec
 
-    text = print_spec(parse_file(args.spec))
+    text = print_spec(parse_file(args.spec), keep_comments=True)
     if args.write:
         from anklelang.cli import check_output_file
 
