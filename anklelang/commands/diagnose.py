@@ -66,8 +66,13 @@ def run(args) -> int:
                    sites_per_pair=max(1, args.sites), families=families, workers=max(1, args.workers),
                    contact_resolution=args.contact_resolution, recal_groups=groups)
 
-    def progress(stage, done, total):
-        print(f"\r{stage}: {done}/{total}", end="" if done < total else "\n", file=sys.stderr, flush=True)
+    tty = sys.stderr.isatty()
+
+    def progress(stage, done, total):  # one updating line on a terminal, one line per update in a log
+        if tty:
+            print(f"\r{stage}: {done}/{total}", end="" if done < total else "\n", file=sys.stderr, flush=True)
+        else:
+            print(f"{stage}: {done}/{total}", file=sys.stderr, flush=True)
 
     try:
         d = run_diagnosis(args.spec, args.data, args.out, opts, progress=progress)
