@@ -19,7 +19,7 @@ from anklelang import model as M
 from anklelang import units as U
 from anklelang.errors import DiagnosticSink
 from anklelang.params import NUMERIC, PathError, expand_path, field_dimension
-from anklelang.resolve import PointRef, Resolved, rotation_dofs
+from anklelang.resolve import FIBULA_LANDMARKS, PointRef, Resolved, rotation_dofs
 from anklelang.schema import Bad, Terms
 
 CAP_MARGIN = 0.5  # mm below `exclude_above` still counted as the artificial cap
@@ -95,9 +95,102 @@ class _BoneGeo:
         return self.T[:3, :3].T @ (np.asarray(p_world, float) - self.T[:3, 3])
 
 
+# the attributes that shape each block's geometry, most likely culprit first: an error reported at a
+# block whose override set one of them is put at that override (see _BlameSink)
+_GEOMETRY_KEYS = {
+    "iom": ("fibers", "skewness", "first_spacing", "distal_tibia", "distal_fibula", "proximal", "tibia", "fibula",
+            "toe"),
+    "ligament": ("fibers", "toe", "origin", "insertion"),
+    "site": ("at", "width", "along", "width2", "along2", "tolerance", "bone"),
+    "cartilage": ("within", "thickness", "max_thickness", "residual", "bone", "facing"),
+    "bone": ("mesh", "offset", "landmark", "exclude_above", "frame", "density"),
+    "rate_dependence": ("stiffening", "reference_rate"),
+}
+_DECL_TABLES = (("bone", "bones"), ("site", "sites"), ("ligament", "ligaments"), ("iom", "ioms"),
+                ("cartilage", "cartilage"), ("contact", "contacts"), ("protocol", "protocols"),
+                ("data", "datasets"), ("study", "studies"), ("rate_dependence", "rate_dependence"),
+                ("material", "materials"))
+
+
+def _value_span(attr: A.Attr) -> A.Span:
+    return attr.terms[0].span if attr.terms else attr.span
+
+
+def _within(span, attr: A.Attr) -> bool:
+    last = attr.terms[-1].span if attr.terms else attr.span
+    end = max(last.end_line or last.line, last.line)
+    return span.file == attr.span.file and attr.span.line <= span.line <= end and \
+        (span.line, span.col) >= (attr.span.line, attr.span.col)
+
+
+class _BlameSink:
+    """The lowering's sink: a problem caused by a value an `override` set is reported at that override.
+
+    Each merged block knows the attributes its overrides set (overrides.merge_block).  A diagnostic
+    * at a span inside an override's line keeps that span and gains a note naming the original block;
+    * at a block's own span (e.g. `iom IOM: cannot place 50 fibers`) or with `blame=[(decl, keys)]`
+      moves to the value of the first of those attributes an override set (keys in order; the
+      block's geometry attributes by default), with the same note.
+    """
+
+    def __init__(self, sink: DiagnosticSink, res: Resolved):
+        self.inner = sink
+        self.decls: list[tuple[str, object]] = []
+        for kind, table in _DECL_TABLES:
+            for decl in getattr(res, table, {}).values():
+                if getattr(decl, "overridden", None):
+                    self.decls.append((kind, decl))
+
+    @property
+    def has_errors(self) -> bool:
+        return self.inner.has_errors
+
+    @property
+    def items(self):
+        return self.inner.items
+
+    def error(self, message: str, span=None, hint: str = "", blame=None) -> None:
+        message, span = self._place(message, span, blame)
+        self.inner.error(message, span, hint)
+
+    def warning(self, message: str, span=None, hint: str = "", blame=None) -> None:
+        message, span = self._place(message, span, blame)
+        self.inner.warning(message, span, hint)
+
+    @staticmethod
+    def _kind_of(decl, kinds) -> str:
+        return next((k for k, d in kinds if d is decl), "")
+
+    def _place(self, message: str, span, blame):
+        if span is None or not self.decls:
+            return message, span
+        for kind, decl in self.decls:  # already at an override's line: keep it, add the note
+            for key, lines in decl.overridden.items():
+                if any(_within(span, a) for a in lines):
+                    return message + _note(kind, decl), span
+        candidates = list(blame or [])
+        for kind, decl in self.decls:  # at the block itself: that block's geometry attributes
+            if decl.span == span:
+                candidates.append((decl, _GEOMETRY_KEYS.get(kind, ())))
+        for decl, keys in candidates:
+            ov = getattr(decl, "overridden", None) or {}
+            for key in keys:
+                if ov.get(key):
+                    kind = self._kind_of(decl, self.decls)
+                    return message + _note(kind, decl), _value_span(ov[key][0])
+        return message, span
+
+
+def _note(kind: str, decl) -> str:
+    import os
+    at = getattr(decl, "defined_at", None)
+    where = f" is defined at {os.path.basename(at.file)}:{at.line}" if at is not None else ""
+    return f" (set by an override; {kind} '{decl.name}'{where})"
+
+
 class _Lowering:
     def __init__(self, res: Resolved, sink: DiagnosticSink):
-        self.res, self.sink = res, sink
+        self.res, self.sink = res, _BlameSink(sink, res)
         self.geo: dict[str, _BoneGeo] = {}
         self.bones: list[M.Bone] = []
         self.sites: dict[str, M.Site] = {}
@@ -130,6 +223,9 @@ class _Lowering:
         T0[:3, :3] = R.T
         T0[:3, 3] = -R.T @ o
         plafond_mesh = np.asarray(o, float)
+        T_ground = T0.copy()
+        T_ground[:3, 3] += g.offset
+        tibia_world = transformed(meshes[g.name], T_ground)
         for b in res.bones.values():
             try:
                 if b.name not in meshes:
@@ -154,6 +250,16 @@ class _Lowering:
                         continue
                     if name in lm_mesh:
                         continue
+                    if name in FIBULA_LANDMARKS and not b.ground and not res.ioms:
+                        why = _fibula_shape(world.vertices, tibia_world.vertices)
+                        if why:
+                            sink.error(f"bone '{b.name}': '{name}' is a landmark of the fibula, and '{b.name}' "
+                                       f"does not look like one ({why}); it cannot be found automatically",
+                                       decl.span if decl is not None else b.span,
+                                       f"the fibula is the bone an `iom` block names, else a long, thin bone "
+                                       f"lateral of the tibia; give its point in mesh coordinates: "
+                                       f"landmark {name} (x, y, z) mm")
+                            continue
                     try:
                         kw = {"plafond": plafond_mesh - R @ b.offset} if name == "lateral_malleolus" else {}
                         kw["medial"] = medial
@@ -280,7 +386,7 @@ class _Lowering:
             return None
         return t / n
 
-    def spread(self, site: M.Site, n: int, span):
+    def spread(self, site: M.Site, n: int, span, owner=None):
         from anklelang.geometry.sites import spread_site
 
         world = self.geo[site.bone].world
@@ -290,7 +396,9 @@ class _Lowering:
             return _memo(_key("spread", world, c, site.width, d, n, site.width2, d2),
                          lambda: spread_site(world, c, site.width, d, n, site.width2, d2))
         except ValueError as exc:
-            self.sink.error(f"site '{site.name}': cannot spread {n} fibers: {exc}", span)
+            blame = [(owner, ("fibers",)), (self.res.sites.get(site.name), ("width", "width2", "along", "along2", "at"))]
+            self.sink.error(f"site '{site.name}': cannot spread {n} fibers: {exc}", span,
+                            blame=[b for b in blame if b[0] is not None])
             return None
 
     def lower_ligaments(self) -> list[M.Ligament]:
@@ -302,8 +410,8 @@ class _Lowering:
                 if so is None or si is None:
                     continue
                 n = int(l.fibers.value)
-                o = self.spread(so, n, l.origin_span)
-                i = self.spread(si, n, l.insertion_span)
+                o = self.spread(so, n, l.origin_span, l)
+                i = self.spread(si, n, l.insertion_span, l)
                 if o is None or i is None:
                     continue
                 rest = np.linalg.norm(i - o, axis=1)
@@ -312,7 +420,10 @@ class _Lowering:
                 if toe >= rest.min():
                     self.sink.error(f"ligament '{l.name}': toe {toe:g} mm is not shorter than its shortest fiber "
                                     f"({rest.min():.2f} mm)", l.toe.span if l.toe is not None else l.span,
-                                    "the toe region is a slack length; it must be smaller than the fiber length")
+                                    "the toe region is a slack length; it must be smaller than the fiber length",
+                                    blame=[(l, ("toe", "origin", "insertion", "fibers"))] + [
+                                        (self.res.sites.get(x), ("at", "width", "along")) for x in
+                                        (l.origin, l.insertion) if self.res.sites.get(x) is not None])
                     continue
                 fs = M.FiberSet(origin_bone=so.bone, insertion_bone=si.bone, origin=_vecs(o), insertion=_vecs(i),
                                 rest_length=[float(x) for x in rest], toe=toe, stiffness=k)
@@ -362,7 +473,8 @@ class _Lowering:
                 k = m.stiffness.value if m.stiffness is not None else d.fiber_stiffness
                 if toe >= rest.min():
                     self.sink.error(f"iom '{m.name}': toe {toe:g} mm is not shorter than its shortest fiber "
-                                    f"({rest.min():.2f} mm)", m.toe.span if m.toe is not None else m.span)
+                                    f"({rest.min():.2f} mm)", m.toe.span if m.toe is not None else m.span,
+                                    blame=[(m, ("toe",) + _GEOMETRY_KEYS["iom"])])
                     continue
                 fs = M.FiberSet(origin_bone=m.tibia, insertion_bone=m.fibula, origin=_vecs(tib), insertion=_vecs(fib),
                                 rest_length=[float(x) for x in rest], toe=toe, stiffness=k)
@@ -533,6 +645,13 @@ class _Lowering:
                                span=_span(st.span)))
         return out
 
+    def _path_blame(self, path: str) -> list:
+        """[(decl, (field,))] of a canonical parameter path (for _BlameSink), [] for a protocol force."""
+        kind, name, fld = path.split(".")[0], path.split(".")[1], path.split(".")[-1]
+        table = dict(_DECL_TABLES).get(kind)
+        decl = getattr(self.res, table, {}).get(name) if table and kind != "protocol" else None
+        return [(decl, (fld,))] if decl is not None else []
+
     def _variable(self, st, item, path, params, l0) -> M.DesignVariable | None:
         if path not in params:
             return None  # its object failed to lower (already reported)
@@ -564,7 +683,8 @@ class _Lowering:
             lo, hi = d.lower, d.upper
         if not lo <= default <= hi:
             self.sink.warning(f"study '{st.name}': current value {default:g} of '{path}' is outside "
-                              f"[{lo:g}, {hi:g}]; the default is clipped into the bounds", item.span)
+                              f"[{lo:g}, {hi:g}]; the default is clipped into the bounds", item.span,
+                              blame=self._path_blame(path))
             default = min(max(default, lo), hi)
         return M.DesignVariable(path=path, lower=float(lo), upper=float(hi), default=float(default), integer=integer)
 
@@ -577,6 +697,34 @@ _LEAST = {"toe": ">=", "friction": ">=", "force": ">=", "stiffness": ">", "skewn
 def _declared(res, path):
     from anklelang.params import _declared_design
     return _declared_design(res, path)
+
+
+FIBULA_MIN_LATERAL = 10.0  # mm: the fibula's centroid lies at least this far lateral (-Y) of the tibia's
+FIBULA_MIN_SLENDERNESS = 3.0  # longest / second principal extent (reference fibula 5.4, tibia 2.4, talus 1.4)
+FIBULA_MAX_TILT = 30.0  # deg between its long axis and the leg (world Z)
+
+
+def _fibula_shape(verts, tibia_verts) -> str:
+    """'' if the mesh (world coordinates) is fibula-like, else why not.
+
+    World +Y is medial (the tibia frame points Y at the medial malleolus) on either side, so the
+    fibula lies on the -Y side of the tibia; it is long and thin and runs along the leg.
+    """
+    v = np.asarray(verts, float)
+    c = v.mean(axis=0)
+    lateral = float(np.asarray(tibia_verts, float).mean(axis=0)[1] - c[1])
+    if lateral < FIBULA_MIN_LATERAL:
+        return (f"its centroid is {lateral:.1f} mm lateral of the tibia's, "
+                f"a fibula lies at least {FIBULA_MIN_LATERAL:g} mm lateral (-Y)")
+    w, V = np.linalg.eigh(np.cov((v - c).T))
+    ext = np.ptp((v - c) @ V, axis=0)
+    slender = float(ext[2] / max(ext[1], 1e-9))
+    tilt = math.degrees(math.acos(min(1.0, abs(float(V[2, 2])))))
+    if slender < FIBULA_MIN_SLENDERNESS or tilt > FIBULA_MAX_TILT:
+        return (f"it is {slender:.1f} times as long as wide and its long axis is {tilt:.0f} deg from the leg; "
+                f"a fibula is at least {FIBULA_MIN_SLENDERNESS:g} times as long as wide and within "
+                f"{FIBULA_MAX_TILT:g} deg of the leg")
+    return ""
 
 
 def _iom_extra(dt, df, prox) -> dict:
@@ -638,7 +786,7 @@ def lower(res: Resolved, sink: DiagnosticSink, source_file: str = "", source_has
         return None
     materials = [M.MaterialCurve(name=m.name, strain=m.strain, stress=m.stress, density=m.density)
                  for m in res.materials.values()]
-    rate = _rate_dependence(res, protocols, sink)
+    rate = _rate_dependence(res, protocols, lw.sink)
     return M.Model(rate_dependence=rate, name=res.model.name, title=res.model.title, side=res.model.side, source_file=source_file,
                    source_hash=source_hash, bones=lw.bones, ground=res.ground.name, sites=list(lw.sites.values()),
                    ligaments=ligaments, iom=ioms, materials=materials, cartilage=layers, contacts=contacts,

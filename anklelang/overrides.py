@@ -243,8 +243,28 @@ def merge_block(target: A.Block, edits: list[A.Item], sink: DiagnosticSink,
             sink.error(f"{target.kind} '{target.name}' has no {e.kind} '{e.name}' to override",
                        e.name_span or e.span, did_you_mean(e.name or "", names)
                        or (f"its {e.kind}s: {', '.join(names)}" if names else ""))
-    return replace(target, items=items, name=name if name is not None else target.name,
-                   name_span=name_span if name_span is not None else target.name_span)
+    merged = replace(target, items=items, name=name if name is not None else target.name,
+                     name_span=name_span if name_span is not None else target.name_span)
+    _mark_overridden(merged, target, by_key)
+    return merged
+
+
+def _mark_overridden(merged: A.Block, target: A.Block, by_key: dict[str, list[A.Attr]]) -> None:
+    """Record on `merged` which attributes an override set (their lines) and where the block is defined.
+
+    `merged.overridden` maps an attribute key to the override's lines for it (the newest edit wins);
+    `merged.defined_at` is the span of the original block.  Later stages (lower.py) use them to put a
+    problem caused by an overridden value at the override, with a note naming the original block.
+    """
+    marks = dict(getattr(target, "overridden", {}) or {})
+    marks.update({key: list(lines) for key, lines in by_key.items()})
+    merged.overridden = marks
+    merged.defined_at = getattr(target, "defined_at", None) or target.name_span or target.span
+
+
+def overridden_of(block) -> tuple[dict[str, list[A.Attr]], A.Span | None]:
+    """(key -> the override lines that set it, span of the original block) of a merged block ({} , None if none)."""
+    return dict(getattr(block, "overridden", {}) or {}), getattr(block, "defined_at", None)
 
 
 # ---- one model ------------------------------------------------------------------------

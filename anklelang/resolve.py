@@ -343,6 +343,28 @@ def _direction(t: Terms, what: str = "a direction (x, y, z)") -> tuple[np.ndarra
     return v / n, sp
 
 
+# physically plausible upper limits (IR units): above them a value is almost surely a unit slip or a
+# typo, so it is a warning (the spec still compiles)
+PLAUSIBLE_MAX = {
+    "load": (10000.0, "N", "an ankle load is at most a few body weights (0 to 10 kN)"),
+    "rate": (math.radians(2000.0), "deg/s", "ankle rotation rates are 0 to 2000 deg/s (sprains reach ~1000)"),
+    "friction": (2.0, "", "joint and bone friction coefficients are 0 to 2 (cartilage ~0.01)"),
+    "stiffness": (1000.0, "N/mm", "a ligament fiber is 0 to 1000 N/mm (the reference specs use 3 to 320)"),
+    "steps": (10000.0, "", "a phase needs 1 to 10000 steps (about one per degree)"),
+}
+
+
+def _plausible(c, value: float, span: A.Span, what: str, key: str) -> None:
+    """A warning naming `value` and the plausible range when it is above PLAUSIBLE_MAX[key]."""
+    limit, unit, why = PLAUSIBLE_MAX[key]
+    if not (math.isfinite(value) and value > limit):
+        return
+    shown, lim = (math.degrees(value), math.degrees(limit)) if key == "rate" else (value, limit)
+    u = f" {unit}" if unit else ""
+    c.sink.warning(f"{what} {shown:g}{u} is implausibly large (above {lim:g}{u})", span,
+                   f"{why}; check the value and its unit")
+
+
 def _positive(value: float, span: A.Span, what: str, allow_zero: bool = False) -> None:
     if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
         raise Bad(f"{what} must be {'>= 0' if allow_zero else '> 0'}, got {value:g}", span)
@@ -380,9 +402,11 @@ def _model_units(c, o, t, a):
 
 
 # defaults
-def _set(attr: str, reader: Callable[[Terms], float]):
+def _set(attr: str, reader: Callable[[Terms], float], plausible: str | None = None):
     def f(c, o, t, a):
         setattr(o, attr, reader(t))
+        if plausible is not None and t.terms:
+            _plausible(c, getattr(o, attr), t.terms[0].span, attr, plausible)
     return f
 
 
@@ -466,7 +490,9 @@ def _lig_origin(c, o, t, a): o.origin, o.origin_span = _name(t, "a site name")
 def _lig_insertion(c, o, t, a): o.insertion, o.insertion_span = _name(t, "a site name")
 def _lig_fibers(c, o, t, a): o.fibers = _fibers(t)
 def _lig_toe(c, o, t, a): o.toe = _design_pos(t, U.LENGTH, "toe length", True)
-def _lig_stiff(c, o, t, a): o.stiffness = _design_pos(t, U.STIFFNESS, "fiber stiffness", False)
+def _lig_stiff(c, o, t, a):
+    o.stiffness = _design_pos(t, U.STIFFNESS, "fiber stiffness", False)
+    _plausible(c, o.stiffness.value, o.stiffness.span, "fiber stiffness", "stiffness")
 def _lig_source(c, o, t, a): o.source = t.string().value
 
 
@@ -498,7 +524,9 @@ def _contact_between(c, o, t, a):
     if len(parts) != 2 or any(len(p) != 1 or not isinstance(p[0], A.Word) for p in parts):
         raise Bad("'between' takes two bone names: between A, B", a.span)
     o.bones = [(p[0].text, p[0].span) for p in parts]
-def _contact_friction(c, o, t, a): o.friction = _design_pos(t, U.DIMENSIONLESS, "friction", True)
+def _contact_friction(c, o, t, a):
+    o.friction = _design_pos(t, U.DIMENSIONLESS, "friction", True)
+    _plausible(c, o.friction.value, o.friction.span, "friction", "friction")
 def _contact_bony(c, o, t, a): o.bony_stiffness = _q(U.PENALTY, "bony_stiffness")(t)
 
 
@@ -532,6 +560,7 @@ def _phase_load(c, o, t, a):
     bone, bsp = _name(t, "a bone name")
     force, fsp = t.quantity(U.FORCE, "a force, e.g. 136.1 N")
     _positive(force, fsp, "load magnitude", True)
+    _plausible(c, force, fsp, "load", "load")
     direction, at = None, None
     given: set[str] = set()
     while not t.done():
@@ -570,6 +599,7 @@ def _phase_rotate(c, o, t, a):
         elif kw.text == "rate":
             rate, rsp = t.quantity(U.ANGULAR_VELOCITY, "a rate, e.g. 10 deg/s")
             _positive(rate, rsp, "rotation rate", False)
+            _plausible(c, rate, rsp, "rotation rate", "rate")
         else:
             frame = t.keyword(("tibia", "body")).text
     for val, word in ((axis, "about (x, y, z)"), (angle, "angle A deg"), (rate, "rate R deg/s")):
@@ -603,6 +633,7 @@ def _phase_steps(c, o, t, a):
     n, sp = t.integer("a step count")
     if n < 1:
         raise Bad(f"steps must be >= 1, got {n}", sp)
+    _plausible(c, n, sp, "steps", "steps")
     o.steps = n
 
 
@@ -739,10 +770,10 @@ def _study_option(c, o, t, a):
 SCHEMAS: dict[str, dict[str, Reader]] = {
     "model": {"title": _model_title, "side": _model_side, "units": _model_units},
     "defaults": {
-        "fiber_stiffness": _set("fiber_stiffness", _q(U.STIFFNESS, "fiber_stiffness")),
+        "fiber_stiffness": _set("fiber_stiffness", _q(U.STIFFNESS, "fiber_stiffness"), "stiffness"),
         "fiber_toe": _set("fiber_toe", _q(U.LENGTH, "fiber_toe", True)),
         "cartilage_material": _defaults_material,
-        "friction": _set("friction", _q(U.DIMENSIONLESS, "friction", True)),
+        "friction": _set("friction", _q(U.DIMENSIONLESS, "friction", True), "friction"),
         "bone_density": _set("bone_density", _q(U.DENSITY, "bone density")),
         "site_tolerance": _set("site_tolerance", _q(U.LENGTH, "site_tolerance")),
         "bony_stiffness": _set("bony_stiffness", _q(U.PENALTY, "bony_stiffness")),
@@ -838,6 +869,8 @@ def resolve(items: list[A.Item], sink: DiagnosticSink) -> Resolved:
                            f"first defined at {os.path.basename(first.file)}:{first.line}")
                 continue
             obj = NAMED[kind](item.name, item.name_span)
+            obj.overridden = getattr(item, "overridden", {}) or {}  # set by overrides.merge_block
+            obj.defined_at = getattr(item, "defined_at", None)
             table[item.name] = obj
             _read_block(ctx, item, obj, kind)
         else:
@@ -1041,7 +1074,10 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
                            did_you_mean(q, RESPONSE_QUANTITIES) or f"quantities: {', '.join(RESPONSE_QUANTITIES)}")
         from anklelang.params import check_vary
         for item in st.vary:
-            check_vary(res, item, sink)
+            local = DiagnosticSink()
+            check_vary(res, item, local)
+            for d in local.items:
+                _vary_diagnostic(res, st, item, d, sink)
         if st.kind == "optimization" and st.data is None:
             sink.error(f"optimization study '{st.name}' needs 'data' to fit against", st.span)
         if st.kind in ("sensitivity", "optimization") and not st.vary and not st.vary_written:
@@ -1051,22 +1087,51 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
                        st.span, "add e.g. 'protocol ER30'")
 
 
+def _vary_diagnostic(res: Resolved, st, item, d, sink) -> None:
+    """Pass on a `vary` diagnostic; "no design range" for a value an override set (which drops the
+    old `design` range) is put at that override, naming the study."""
+    import re
+    m = re.match(r"'(\w+)\.(\w+)\.(\w+)' has no design range to vary over$", d.message)
+    table = _TABLE.get(m.group(1)) if m else None
+    decl = getattr(res, table, {}).get(m.group(2)) if table else None
+    lines = (getattr(decl, "overridden", None) or {}).get(m.group(3)) if decl is not None else None
+    if not lines:
+        sink._add(d.severity, d.message, A.Span(d.file, d.line, d.col) if d.line else None, d.hint)
+        return
+    a = lines[0]
+    at = getattr(decl, "defined_at", None)
+    where = f"{os.path.basename(at.file)}:{at.line}" if at is not None else "?"
+    sink.error(f"{d.message}: the override of {m.group(1)} '{m.group(2)}' (defined at {where}) sets "
+               f"'{m.group(3)}' without a design range, and study '{st.name}' varies it at "
+               f"{os.path.basename(item.span.file)}:{item.span.line}", a.terms[0].span if a.terms else a.span,
+               f"repeat the range in the override ('{m.group(3)} VALUE design [lo, hi]') or write bounds "
+               "after the path in the study")
+
+
 def _check_auto_landmarks(res: Resolved, sink) -> None:
     """`landmark NAME auto` only where its rule means something (it would find *a* point on any mesh)."""
     if res.ground is None:
         return  # reported already; every bone would be "not the tibia"
+    # the fibula is the bone an `iom` block names as its fibula; without an iom, lower.py checks the
+    # mesh instead (a long, thin bone lateral of the tibia: _fibula_shape)
+    fibulas = {m.fibula: m.name for m in res.ioms.values() if m.fibula in res.bones}
     for b in res.bones.values():
         for name, lm in b.landmarks.items():
             if lm.point is not None:
                 continue
+            hint = f"give its point in mesh coordinates: landmark {name} (x, y, z) mm"
             if name in TIBIA_LANDMARKS and not b.ground:
                 where = f"the tibia (the ground bone, '{res.ground.name}')"
             elif name in FIBULA_LANDMARKS and b.ground:
                 where = "the fibula"
+            elif name in FIBULA_LANDMARKS and fibulas and b.name not in fibulas:
+                fib, iom = next(iter(fibulas.items()))
+                where = f"the fibula (the bone iom '{iom}' names as its fibula, '{fib}')"
+                hint = f"put `landmark {name} auto` on bone '{fib}', or {hint}"
             else:
                 continue
             sink.error(f"bone '{b.name}': '{name}' is a landmark of {where}; it cannot be found automatically "
-                       f"on '{b.name}'", lm.span, f"give its point in mesh coordinates: landmark {name} (x, y, z) mm")
+                       f"on '{b.name}'", lm.span, hint)
 
 
 def _check_recordings(ds: DataDecl, sink) -> None:

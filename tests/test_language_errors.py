@@ -267,6 +267,66 @@ def test_toe_longer_than_fibers():
     assert_error_at(t, "40 mm", "toe 40 mm is not shorter than its shortest fiber", geometry=True)
 
 
+def _without_iom(text: str) -> str:
+    """MINI without its iom block (and the study path that varies it)."""
+    text = text[:text.index("iom IOM {")] + text[text.index("contact talocrural {"):]
+    return sub("iom.skewness, ", "", text)
+
+
+def test_lateral_malleolus_auto_only_on_the_fibula_the_iom_names():
+    t = sub("bone talus {\n  mesh \"../../meshes/talus.stl\"\n  frame centroid\n",
+            "bone talus {\n  mesh \"../../meshes/talus.stl\"\n  frame centroid\n  landmark lateral_malleolus auto\n")
+    d = assert_error_at(t, "lateral_malleolus auto", "bone 'talus': 'lateral_malleolus' is a landmark of the fibula",
+                        nth=1, hint="put `landmark lateral_malleolus auto` on bone 'fibula'")
+    assert "iom 'IOM'" in d.message
+    # the fibula itself (named by the iom) is fine, and so is a given point on another bone
+    assert errors(sub("  frame centroid\n}\n\nbone calcaneus",
+                      "  frame centroid\n  landmark lateral_malleolus (-90, -60, 60) mm\n}\n\nbone calcaneus"),
+                  geometry=True) == []
+
+
+def test_lateral_malleolus_auto_without_an_iom_needs_a_fibula_shaped_bone():
+    t = _without_iom(MINI)
+    assert errors(t, geometry=True) == []  # the real fibula: long, thin, lateral of the tibia
+    bad = sub("bone calcaneus {\n  mesh \"../../meshes/calcaneus.stl\"\n  frame centroid\n",
+              "bone calcaneus {\n  mesh \"../../meshes/calcaneus.stl\"\n  frame centroid\n"
+              "  landmark lateral_malleolus_apex auto\n", t)
+    d = assert_error_at(bad, "lateral_malleolus_apex auto", "bone 'calcaneus': 'lateral_malleolus_apex' is a landmark "
+                        "of the fibula, and 'calcaneus' does not look like one", geometry=True,
+                        hint="landmark lateral_malleolus_apex (x, y, z) mm")
+    assert "times as long as wide" in d.message
+    bad = sub("  frame centroid\n}\n\nbone calcaneus",
+              "  frame centroid\n  landmark lateral_malleolus auto\n}\n\nbone calcaneus", t)
+    d = assert_error_at(bad, "lateral_malleolus auto", "'talus' does not look like one", nth=1, geometry=True)
+    assert "lateral (-Y)" in d.message
+
+
+@pytest.mark.parametrize("old,new,needle,message", [
+    ("136.1 N", "20 kN", "20 kN", "load 20000 N is implausibly large (above 10000 N)"),
+    ("rate 10 deg/s", "rate 100 rad/s", "100 rad/s", "rotation rate 5729.58 deg/s is implausibly large (above 2000"),
+    ("friction 0.05", "friction 3", "3\n", "friction 3 is implausibly large (above 2)"),
+    ("between talus, tibia", "between talus, tibia\n  friction 2.5", "2.5", "friction 2.5 is implausibly large"),
+    ("stiffness 20 N/mm\n  source", "stiffness 2 kN/mm\n  source", "2 kN/mm",
+     "fiber stiffness 2000 N/mm is implausibly large (above 1000 N/mm)"),
+    ("fiber_stiffness 20 N/mm", "fiber_stiffness 1500 N/mm", "1500", "fiber_stiffness 1500 N/mm is implausibly large"),
+    ("  toe 0 mm\n", "  toe 0 mm\n  stiffness 5000 N/mm\n", "5000", "fiber stiffness 5000 N/mm is implausibly"),
+    ("steps 60", "steps 20000", "20000", "steps 20000 is implausibly large (above 10000)"),
+])
+def test_absurd_magnitudes_are_warnings_naming_value_and_range(old, new, needle, message):
+    t = sub(old, new)
+    d = at_new(t, new, needle, message, geometry=True, severity="warning")
+    assert "check the value and its unit" in d.hint and " to " in d.hint  # the plausible range
+    model, ds = check_text(t, HERE)
+    assert model is not None and not [x for x in ds if x.is_error]  # a warning never stops compilation
+    compile_text(t, HERE)
+
+
+def test_plausible_magnitudes_at_the_limits_do_not_warn():
+    t = sub("136.1 N", "10 kN", sub("steps 60", "steps 10000", sub("rate 10 deg/s", "rate 2000 deg/s")))
+    assert [d for d in diags(t) if "implausibly" in d.message] == []
+    assert [d for d in diags(MINI, geometry=True) if d.severity == "warning"] == []
+
+
 # ---- studies ----------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("path,message", [
     ("ligament.ATiF.group", "is not numeric"),

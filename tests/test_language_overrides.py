@@ -124,6 +124,65 @@ def test_override_of_an_unknown_phase():
     assert_error_at(text, "rotat", "protocol 'ER30' has no phase 'rotat'", hint="did you mean 'rotate'?")
 
 
+# ---- override: problems found while lowering point at the value the override set ----------------
+MINI_TEXT = (FIX / "mini.ankle").read_text()
+MINI_PATH = str(FIX / "mini.ankle")
+
+
+def geo_diags(text: str):
+    return check_text(text, HERE, geometry=True)[1]
+
+
+def assert_geo_at(text, needle, message, severity="error", nth=0):
+    found = [d for d in geo_diags(text) if d.severity == severity and message in d.message]
+    assert found, f"no {severity} with {message!r}; got {[d.message for d in geo_diags(text)]}"
+    d = found[0]
+    assert (d.file, d.line, d.col) == (HERE, *pos(text, needle, nth)), (d.file, d.line, d.col, d.message)
+    return d
+
+
+def test_an_iom_that_does_not_fit_because_of_an_override_points_at_the_override():
+    text = 'include "mini.ankle"\noverride iom IOM {\n  fibers 50 design [5, 60]\n}\n'
+    d = assert_geo_at(text, "50 design", "iom 'IOM': cannot place 50 fibers")
+    line = MINI_TEXT[:MINI_TEXT.index("iom IOM")].count("\n") + 1
+    assert f"iom 'IOM' is defined at mini.ankle:{line}" in d.message
+    # without the override the block itself is fine; an unrelated override does not move its errors
+    text2 = 'include "mini.ankle"\noverride iom IOM {\n  toe 0.5 mm\n}\n'
+    assert not [x for x in geo_diags(text2) if x.is_error]
+
+
+def test_an_overridden_site_off_the_surface_is_reported_at_the_override_with_the_block_location():
+    text = 'include "mini.ankle"\noverride site ATiF_tib {\n  at (-80.0, -82.0, 68.0) mm\n}\n'
+    d = assert_geo_at(text, "(-80.0, -82.0", "site 'ATiF_tib' is 6.13 mm from the surface of bone 'tibia'")
+    assert "site 'ATiF_tib' is defined at mini.ankle:" in d.message
+
+
+def test_an_overridden_toe_longer_than_the_fibers_points_at_the_override():
+    text = 'include "mini.ankle"\noverride ligament ATiF {\n  toe 40 mm design [0 mm, 50 mm]\n}\n'
+    d = assert_geo_at(text, "40 mm", "ligament 'ATiF': toe 40 mm is not shorter than its shortest fiber")
+    assert "ligament 'ATiF' is defined at mini.ankle:" in d.message
+
+
+def test_an_override_that_drops_a_varied_design_range_points_at_the_override():
+    text = 'include "mini.ankle"\noverride ligament ATiF {\n  toe 2 mm\n}\n'
+    d = assert_error_at(text, "2 mm", "'ligament.ATiF.toe' has no design range to vary over",
+                        hint="repeat the range in the override")
+    assert "study 'sens' varies it at mini.ankle:" in d.message
+
+
+def test_an_overridden_value_outside_a_study_bound_warns_at_the_override():
+    text = 'include "mini.ankle"\noverride contact talocrural {\n  friction 0.5\n}\n'
+    d = assert_geo_at(text, "0.5", "current value 0.5 of 'contact.talocrural.friction' is outside [0, 0.2]",
+                      severity="warning")
+    assert "contact 'talocrural' is defined at mini.ankle:" in d.message
+
+
+def test_two_overrides_of_one_block_blame_the_latest_value():
+    text = ('include "mini.ankle"\noverride iom IOM {\n  fibers 12 design [5, 20]\n}\n'
+            'override iom IOM {\n  fibers 50 design [5, 60]\n}\n')
+    assert_geo_at(text, "50 design", "cannot place 50 fibers")
+
+
 # ---- model blocks ---------------------------------------------------------------------------
 def test_two_included_models_clash_with_a_message_that_points_to_override(tmp_path):
     a = tmp_path / "a.ankle"
