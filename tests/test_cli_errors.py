@@ -292,11 +292,14 @@ def test_simulation_error_str_is_one_line():
 # -- Ctrl-C ---------------------------------------------------------------------------------------------
 
 def test_sigint_during_run_exits_130_with_one_line(spec, tmp_path):
-    # 10 deg in 0.001 deg steps: 10000 load steps, far longer than the wait below
-    cmd = [sys.executable, "-m", "anklelang.cli", "run", str(spec), "-p", "turn", "--step-deg", "0.001",
+    # 10 deg in 0.00015 deg steps: 66667 load steps (~1 min), far longer than the wait below.
+    # SIGINT is reset to its default in the child: a test run started as a background job
+    # (`make test &`, nohup) inherits SIGINT ignored, as a shell's background jobs do.
+    cmd = [sys.executable, "-m", "anklelang.cli", "run", str(spec), "-p", "turn", "--step-deg", "0.00015",
            "-o", str(tmp_path / "o"), "--no-figures"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+                            env={**os.environ, "PYTHONPATH": str(ROOT)},
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(4.0)
     assert proc.poll() is None, proc.communicate()
     proc.send_signal(signal.SIGINT)
