@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
-import re
 import statistics
 import sys
 from dataclasses import dataclass
