@@ -52,24 +52,30 @@ def item_lines(item: A.Item, depth: int = 0) -> list[str]:
     return lines
 
 
+def _outside_strings(line: str, start: int = 0):
+    """(index, char) of every character of `line` from `start` that is not inside a "string"."""
+    in_str, i = False, start
+    while i < len(line):
+        ch = line[i]
+        if in_str:
+            if ch == "\\":
+                i += 1
+            elif ch == '"':
+                in_str = False
+        elif ch == '"':
+            in_str = True
+        else:
+            yield i, ch
+        i += 1
+
+
 def source_comments(text: str) -> dict[int, tuple[str, bool]]:
     """line -> (comment text, whether it is alone on its line); '#' inside strings is not a comment."""
     out = {}
     for no, line in enumerate(text.splitlines(), start=1):
-        in_str, i = False, 0
-        while i < len(line):
-            ch = line[i]
-            if in_str:
-                if ch == "\\":
-                    i += 1
-                elif ch == '"':
-                    in_str = False
-            elif ch == '"':
-                in_str = True
-            elif ch == "#":
-                out[no] = (line[i:].rstrip(), line[:i].strip() == "")
-                break
-            i += 1
+        i = next((i for i, ch in _outside_strings(line) if ch == "#"), None)
+        if i is not None:
+            out[no] = (line[i:].rstrip(), line[:i].strip() == "")
     return out
 
 
@@ -102,25 +108,15 @@ class _Comments:
         for no in range(block.span.line, len(self.lines) + 1):
             line = self.lines[no - 1]
             col0 = block.span.col - 1 if no == block.span.line else 0
-            in_str, i = False, col0
-            while i < len(line):
-                ch = line[i]
-                if in_str:
-                    if ch == "\\":
-                        i += 1
-                    elif ch == '"':
-                        in_str = False
-                elif ch == '"':
-                    in_str = True
-                elif ch == "#":
+            for _, ch in _outside_strings(line, col0):
+                if ch == "#":
                     break
-                elif ch == "{":
+                if ch == "{":
                     depth, started = depth + 1, True
                 elif ch == "}":
                     depth -= 1
                     if started and depth == 0:
                         return no
-                i += 1
         return len(self.lines)
 
 
