@@ -50,6 +50,20 @@ def tiny_spec_text(b_fibers: int = 4, b_toe: float = 0.5) -> str:
     return TINY_SPEC_TEMPLATE.format(b_fibers=int(b_fibers), b_toe=f"{b_toe:g}")
 
 
+def tiny_study_block(samples: int) -> str:
+    """A sensitivity study on the tiny spec: both toe regions varied, two talus responses."""
+    return f"""
+study sens {{
+  kind sensitivity
+  protocol pull
+  vary ligament.A.toe [0, 2] mm, ligament.B.toe [0, 2] mm
+  responses talus.z, talus.x
+  samples {int(samples)}
+  seed 3
+}}
+"""
+
+
 def write_tiny_spec(directory: Path, b_fibers: int = 4, b_toe: float = 0.5, extra: str = "") -> Path:
     """Write upper.stl (cylinder), lower.stl (block) and tiny.ankle (+ `extra` text) into `directory`."""
     import trimesh

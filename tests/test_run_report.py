@@ -7,6 +7,8 @@ import re
 
 import pytest
 
+from conftest import tiny_study_block
+
 
 @pytest.fixture(scope="module")
 def tiny_spec(tmp_path_factory, tiny_spec_files):
@@ -105,16 +107,7 @@ def test_a_failing_report_does_not_hide_the_results(tiny_spec, tmp_path, monkeyp
 
 
 # -- report.html of `anklec study` (anklelang/study_report.py) -----------------------------------
-STUDY_BLOCK = """
-study sens {
-  kind sensitivity
-  protocol pull
-  vary ligament.A.toe [0, 2] mm, ligament.B.toe [0, 2] mm
-  responses talus.z, talus.x
-  samples 8
-  seed 3
-}
-"""
+STUDY_BLOCK = tiny_study_block(samples=8)
 
 
 def test_study_writes_report_with_its_markdown_tables(tiny_spec, tmp_path):

@@ -17,6 +17,7 @@ from anklelang.model import DesignVariable, Study
 from anklelang.studies.evaluator import EvaluatorRef
 from anklelang.studies.sensitivity import run_sensitivity
 from anklelang.studies.store import ResultStore
+from conftest import tiny_study_block
 
 N = 48
 COEF = {"talus.yaw": {"ligament.L0.toe": -3.0, "ligament.L1.toe": 1.2},
@@ -144,16 +145,7 @@ from anklelang.studies.synthetic import study_linear
 def slow_linear(responses, variables):
     return study_linear(responses, variables, sleep=0.1)
 """
-STUDY_BLOCK = """
-study sens {
-  kind sensitivity
-  protocol pull
-  vary ligament.A.toe [0, 2] mm, ligament.B.toe [0, 2] mm
-  responses talus.z, talus.x
-  samples 60
-  seed 3
-}
-"""
+STUDY_BLOCK = tiny_study_block(samples=60)
 
 
 def _processes() -> dict[int, tuple[int, int]]:
