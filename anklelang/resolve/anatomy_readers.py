@@ -1,0 +1,132 @@
+"""Attribute readers of the model, defaults, material, bone, site, ligament, iom, cartilage and contact blocks."""
+from __future__ import annotations
+
+from anklelang import ast as A
+from anklelang import units as U
+from anklelang.errors import did_you_mean
+from anklelang.resolve.decls import AUTO_LANDMARKS, LandmarkDecl
+from anklelang.resolve.readers import _design_pos, _direction, _fibers, _name, _path, _plausible, _point_ref, _q
+from anklelang.schema import Bad
+
+
+# model
+def _model_title(c, o, t, a): o.title = t.string().value
+def _model_side(c, o, t, a): o.side = t.keyword(("right", "left")).text
+def _model_units(c, o, t, a):
+    while not t.done():
+        w = t.word("a unit")
+        if not U.is_unit(w.text):
+            raise Bad(f"unknown unit '{w.text}'", w.span, did_you_mean(w.text, U.UNIT_NAMES))
+        o.units.append(w.text)
+
+
+def _defaults_material(c, o, t, a):
+    o.cartilage_material, o.cartilage_material_span = _name(t, "a material name")
+
+
+# material
+def _mat_kind(c, o, t, a): o.kind = t.keyword(("cartilage",)).text
+def _mat_source(c, o, t, a): o.source = t.string().value
+def _mat_strain(c, o, t, a):
+    vals, sp = t.values(U.DIMENSIONLESS, "a strain list [0, 0.05, ...]")
+    _monotone(vals, sp, "strain")
+    o.strain = vals
+def _mat_stress(c, o, t, a):
+    vals, sp = t.values(U.PRESSURE, "a stress list [0, 0.05, ...] MPa")
+    _monotone(vals, sp, "stress")
+    o.stress = vals
+
+
+def _monotone(vals, sp, what):
+    if vals[0] != 0:
+        raise Bad(f"the {what} curve must start at 0", sp)
+    if any(b <= a for a, b in zip(vals, vals[1:])):
+        raise Bad(f"the {what} values must increase strictly", sp)
+
+
+# bone
+def _bone_mesh(c, o, t, a):
+    s = t.string("a mesh file path in double quotes")
+    if not s.value.strip():
+        raise Bad("'mesh' needs a file path, got an empty string", s.span)
+    o.mesh, o.mesh_span = _path(c, s), s.span
+def _bone_frame(c, o, t, a):
+    w = t.keyword(("tibia", "centroid"))
+    o.frame_span = w.span
+    if w.text == "tibia":
+        o.frame = "tibia"
+    elif t.peek_word("of"):
+        t.word()
+        o.frame, (o.frame_landmark, o.frame_span) = "landmark", _name(t, "a landmark name")
+    else:
+        o.frame = "centroid"
+def _bone_landmark(c, o, t, a):
+    name, sp = _name(t, "a landmark name")
+    if name in o.landmarks:
+        raise Bad(f"duplicate landmark '{name}' on bone '{o.name}'", sp)
+    if t.peek_word("auto"):
+        w = t.word()
+        if name not in AUTO_LANDMARKS:
+            raise Bad(f"no automatic rule for landmark '{name}'", sp,
+                      did_you_mean(name, AUTO_LANDMARKS) or f"automatic landmarks: {', '.join(AUTO_LANDMARKS)}")
+        o.landmarks[name] = LandmarkDecl(name, sp, None)
+        del w
+    else:
+        v, _ = t.vector(U.LENGTH, "'auto' or a point (x, y, z) mm")
+        o.landmarks[name] = LandmarkDecl(name, sp, v)
+def _bone_exclude(c, o, t, a): o.exclude_above = t.quantity(U.LENGTH)[0]
+def _bone_ground(c, o, t, a): o.ground = True
+def _bone_offset(c, o, t, a): o.offset = t.vector(U.LENGTH)[0]
+
+
+# site
+def _site_bone(c, o, t, a): o.bone, o.bone_span = _name(t, "a bone name")
+def _site_at(c, o, t, a): o.at = _point_ref(t)
+def _site_along(c, o, t, a): o.along, o.along_span = _direction(t)
+def _site_along2(c, o, t, a): o.along2, o.along2_span = _direction(t)
+
+
+# ligament
+def _lig_group(c, o, t, a): o.group = t.word("a group name").text
+def _lig_origin(c, o, t, a): o.origin, o.origin_span = _name(t, "a site name")
+def _lig_insertion(c, o, t, a): o.insertion, o.insertion_span = _name(t, "a site name")
+def _lig_fibers(c, o, t, a): o.fibers = _fibers(t)
+def _lig_toe(c, o, t, a): o.toe = _design_pos(t, U.LENGTH, "toe length", True)
+def _lig_stiff(c, o, t, a):
+    o.stiffness = _design_pos(t, U.STIFFNESS, "fiber stiffness", False)
+    _plausible(c, o.stiffness.value, o.stiffness.span, "fiber stiffness", "stiffness")
+def _lig_source(c, o, t, a): o.source = t.string().value
+
+
+# iom
+def _iom_tibia(c, o, t, a): o.tibia, o.tibia_span = _name(t, "a bone name")
+def _iom_fibula(c, o, t, a): o.fibula, o.fibula_span = _name(t, "a bone name")
+def _iom_dt(c, o, t, a): o.distal_tibia, o.distal_tibia_span = t.vector(U.LENGTH)
+def _iom_df(c, o, t, a): o.distal_fibula, o.distal_fibula_span = t.vector(U.LENGTH)
+def _iom_prox(c, o, t, a): o.proximal, o.proximal_span = _direction(t)
+def _iom_skew(c, o, t, a): o.skewness = _design_pos(t, U.DIMENSIONLESS, "skewness", False)
+def _iom_spacing(c, o, t, a): o.first_spacing = _design_pos(t, U.LENGTH, "first_spacing", False)
+
+
+# cartilage
+def _cart_bone(c, o, t, a): o.bone, o.bone_span = _name(t, "a bone name")
+def _cart_facing(c, o, t, a): o.facing, o.facing_span = _name(t, "a bone name")
+def _cart_thickness(c, o, t, a):
+    if t.peek_word("auto"):
+        t.word()
+        o.thickness = None
+    else:
+        o.thickness = _design_pos(t, U.LENGTH, "cartilage thickness", False)
+def _cart_material(c, o, t, a): o.material, o.material_span = _name(t, "a material name")
+
+
+# contact
+def _contact_between(c, o, t, a):
+    parts = t.rest_split()
+    if len(parts) != 2 or any(len(p) != 1 or not isinstance(p[0], A.Word) for p in parts):
+        raise Bad("'between' takes two bone names: between A, B", a.span)
+    o.bones = [(p[0].text, p[0].span) for p in parts]
+def _contact_friction(c, o, t, a):
+    o.friction = _design_pos(t, U.DIMENSIONLESS, "friction", True)
+    _plausible(c, o.friction.value, o.friction.span, "friction", "friction")
+def _contact_bony(c, o, t, a): o.bony_stiffness = _q(U.PENALTY, "bony_stiffness")(t)

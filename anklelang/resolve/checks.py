@@ -1,0 +1,210 @@
+"""Cross-reference checks after reading: names, grounds, layers, contacts, data files, study paths."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from anklelang import ast as A
+from anklelang.errors import DiagnosticSink, did_you_mean
+from anklelang.resolve.decls import (FIBULA_LANDMARKS, RATE_TARGETS, RESPONSE_QUANTITIES, TIBIA_LANDMARKS, DataDecl,
+                                     Resolved)
+from anklelang.resolve.lookup import _check_landmark, _ref
+from anklelang.resolve.protocol_checks import _check_protocol
+from anklelang.resolve.schemas import _TABLE
+
+
+def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
+    d = res.defaults
+    for r in res.rate_dependence.values():
+        if r.name not in RATE_TARGETS:
+            sink.error(f"unknown rate_dependence target '{r.name}'", r.span,
+                       did_you_mean(r.name, RATE_TARGETS) or
+                       "write `rate_dependence ligaments { ... }`: it applies to every ligament and IOM fiber")
+    if d.cartilage_material is not None:
+        _ref(sink, res.materials, d.cartilage_material, d.cartilage_material_span, "material")
+    for m in res.materials.values():
+        if m.strain and m.stress and len(m.strain) != len(m.stress):
+            sink.error(f"material '{m.name}': strain has {len(m.strain)} values but stress has {len(m.stress)}", m.span)
+        elif m.strain and len(m.strain) < 2:
+            sink.error(f"material '{m.name}' needs at least two curve points", m.span)
+    grounds = [b for b in res.bones.values() if b.ground]
+    if res.bones and not grounds:
+        first = next(iter(res.bones.values()))
+        sink.error("no bone is marked 'ground' (the bone whose frame is the world)", first.span,
+                   "add 'ground' and 'frame tibia' to the tibia block")
+    for extra in grounds[1:]:
+        sink.error(f"more than one ground bone ('{grounds[0].name}' and '{extra.name}')", extra.span)
+    for b in res.bones.values():
+        if b.frame == "tibia" and not b.ground:
+            sink.error(f"bone '{b.name}': 'frame tibia' is only for the ground bone", b.frame_span)
+        if b.ground and b.frame != "tibia":
+            sink.error(f"ground bone '{b.name}' needs 'frame tibia' (its frame is the world frame)", b.span)
+        if b.ground and np.any(b.offset != 0):
+            sink.error(f"ground bone '{b.name}' cannot have an offset", b.span)
+        if b.frame == "landmark" and b.frame_landmark not in b.landmarks:
+            sink.error(f"bone '{b.name}': frame uses unknown landmark '{b.frame_landmark}'", b.frame_span,
+                       did_you_mean(b.frame_landmark, b.landmarks) or f"declare 'landmark {b.frame_landmark} auto'")
+        if b.mesh and os.path.isdir(b.mesh):
+            sink.error(f"mesh path is a directory, not a file: {b.mesh}", b.mesh_span, "name the mesh file itself")
+        elif b.mesh and not os.path.isfile(b.mesh):
+            sink.error(f"mesh file not found: {b.mesh}", b.mesh_span)
+        elif b.mesh and not os.access(b.mesh, os.R_OK):
+            sink.error(f"mesh file is not readable: {b.mesh}", b.mesh_span)
+    for s in res.sites.values():
+        if s.bone and _ref(sink, res.bones, s.bone, s.bone_span, "bone") and s.at and s.at.landmark:
+            _check_landmark(res, sink, s.at, s.bone)
+        if s.width > 0 and s.along is None:
+            sink.error(f"site '{s.name}' has a width but no 'along' direction", s.span)
+        if s.width2 > 0 and s.along2 is None:
+            sink.error(f"site '{s.name}' has width2 but no 'along2' direction", s.span)
+    for l in res.ligaments.values():
+        if l.origin:
+            _ref(sink, res.sites, l.origin, l.origin_span, "site")
+        if l.insertion:
+            _ref(sink, res.sites, l.insertion, l.insertion_span, "site")
+        if l.origin in res.sites and l.insertion in res.sites and \
+                res.sites[l.origin].bone == res.sites[l.insertion].bone and res.sites[l.origin].bone:
+            sink.error(f"ligament '{l.name}' joins bone '{res.sites[l.origin].bone}' to itself", l.span)
+    for m in res.ioms.values():
+        for bone, sp in ((m.tibia, m.tibia_span), (m.fibula, m.fibula_span)):
+            if bone:
+                _ref(sink, res.bones, bone, sp, "bone")
+        if m.tibia and m.tibia == m.fibula:
+            sink.error(f"iom '{m.name}' joins bone '{m.tibia}' to itself", m.fibula_span,
+                       "'tibia' and 'fibula' name the two bones the membrane connects")
+    _check_auto_landmarks(res, sink)
+    layers: dict[tuple[str, str], str] = {}
+    for c in res.cartilage.values():
+        if c.bone and c.facing and (c.bone, c.facing) in layers:
+            sink.error(f"cartilage '{c.name}' is a second layer on '{c.bone}' facing '{c.facing}' "
+                       f"(the first is '{layers[(c.bone, c.facing)]}')", c.span,
+                       "one layer per bone and facing bone: the contact would stack both")
+        layers.setdefault((c.bone, c.facing), c.name)
+        if c.bone:
+            _ref(sink, res.bones, c.bone, c.bone_span, "bone")
+        if c.facing:
+            _ref(sink, res.bones, c.facing, c.facing_span, "bone")
+        if c.bone and c.bone == c.facing:
+            sink.error(f"cartilage '{c.name}' faces its own bone", c.facing_span)
+        if c.material is not None:
+            _ref(sink, res.materials, c.material, c.material_span, "material")
+        elif d.cartilage_material is None:
+            sink.error(f"cartilage '{c.name}' has no material and defaults.cartilage_material is not set", c.span)
+        if c.thickness is not None and c.thickness.value > c.max_thickness:
+            sink.error(f"cartilage '{c.name}': thickness {c.thickness.value:g} mm exceeds max_thickness "
+                       f"{c.max_thickness:g} mm", c.thickness.span)
+    pairs: dict[frozenset, str] = {}
+    for c in res.contacts.values():
+        for bone, sp in c.bones:
+            _ref(sink, res.bones, bone, sp, "bone")
+        if len(c.bones) == 2 and c.bones[0][0] == c.bones[1][0]:
+            sink.error(f"contact '{c.name}' is between a bone and itself", c.bones[1][1])
+        elif len(c.bones) == 2:
+            pair = frozenset(b for b, _ in c.bones)
+            if pair in pairs:
+                sink.error(f"contact '{c.name}' is between the same bones as contact '{pairs[pair]}'", c.bones[0][1],
+                           "one contact per pair of bones (a second one would double the contact forces)")
+            pairs.setdefault(pair, c.name)
+    for p in res.protocols.values():
+        _check_protocol(res, sink, p)
+    for ds in res.datasets.values():
+        if ds.file and os.path.isdir(ds.file):
+            sink.error(f"data path is a directory, not a file: {ds.file}", ds.file_span, "name the CSV file itself")
+        elif ds.file and not os.path.isfile(ds.file):
+            sink.error(f"data file not found: {ds.file}", ds.file_span)
+        elif ds.file:
+            _check_recordings(ds, sink)
+        for case, proto, sp in ds.cases:
+            _ref(sink, res.protocols, proto, sp, "protocol")
+        for bone, bsp, _r, _t in ds.marker_offsets:
+            _ref(sink, res.bones, bone, bsp, "bone")
+    for st in res.studies.values():
+        for name, sp in st.protocols:
+            _ref(sink, res.protocols, name, sp, "protocol")
+        if st.data is not None:
+            _ref(sink, res.datasets, st.data[0], st.data[1], "data set")
+        for r, sp in st.responses:
+            bone, _, q = r.partition(".")
+            if not q:
+                sink.error(f"response '{r}' needs a quantity: BONE.QUANTITY", sp,
+                           f"e.g. '{r}.yaw'; quantities: {', '.join(RESPONSE_QUANTITIES)}")
+                continue
+            if _ref(sink, res.bones, bone, sp, "bone") and q not in RESPONSE_QUANTITIES:
+                sink.error(f"unknown response quantity '{q}' in '{r}'", sp,
+                           did_you_mean(q, RESPONSE_QUANTITIES) or f"quantities: {', '.join(RESPONSE_QUANTITIES)}")
+        from anklelang.params import check_vary
+        for item in st.vary:
+            local = DiagnosticSink()
+            check_vary(res, item, local)
+            for d in local.items:
+                _vary_diagnostic(res, st, item, d, sink)
+        if st.kind == "optimization" and st.data is None:
+            sink.error(f"optimization study '{st.name}' needs 'data' to fit against", st.span)
+        if st.kind in ("sensitivity", "optimization") and not st.vary and not st.vary_written:
+            sink.error(f"{st.kind} study '{st.name}' needs 'vary'", st.span)
+        if st.kind == "sensitivity" and st.responses and not st.protocols:
+            sink.error(f"sensitivity study '{st.name}' needs 'protocol' (the protocol its responses are read from)",
+                       st.span, "add e.g. 'protocol ER30'")
+
+
+def _vary_diagnostic(res: Resolved, st, item, d, sink) -> None:
+    """Pass on a `vary` diagnostic; "no design range" for a value an override set (which drops the
+    old `design` range) is put at that override, naming the study."""
+    import re
+    m = re.match(r"'(\w+)\.(\w+)\.(\w+)' has no design range to vary over$", d.message)
+    table = _TABLE.get(m.group(1)) if m else None
+    decl = getattr(res, table, {}).get(m.group(2)) if table else None
+    lines = (getattr(decl, "overridden", None) or {}).get(m.group(3)) if decl is not None else None
+    if not lines:
+        sink._add(d.severity, d.message, A.Span(d.file, d.line, d.col) if d.line else None, d.hint)
+        return
+    a = lines[0]
+    at = getattr(decl, "defined_at", None)
+    where = f"{os.path.basename(at.file)}:{at.line}" if at is not None else "?"
+    sink.error(f"{d.message}: the override of {m.group(1)} '{m.group(2)}' (defined at {where}) sets "
+               f"'{m.group(3)}' without a design range, and study '{st.name}' varies it at "
+               f"{os.path.basename(item.span.file)}:{item.span.line}", a.terms[0].span if a.terms else a.span,
+               f"repeat the range in the override ('{m.group(3)} VALUE design [lo, hi]') or write bounds "
+               "after the path in the study")
+
+
+def _check_auto_landmarks(res: Resolved, sink) -> None:
+    """`landmark NAME auto` only where its rule means something (it would find *a* point on any mesh)."""
+    if res.ground is None:
+        return  # reported already; every bone would be "not the tibia"
+    # the fibula is the bone an `iom` block names as its fibula; without an iom, lower.py checks the
+    # mesh instead (a long, thin bone lateral of the tibia: _fibula_shape)
+    fibulas = {m.fibula: m.name for m in res.ioms.values() if m.fibula in res.bones}
+    for b in res.bones.values():
+        for name, lm in b.landmarks.items():
+            if lm.point is not None:
+                continue
+            hint = f"give its point in mesh coordinates: landmark {name} (x, y, z) mm"
+            if name in TIBIA_LANDMARKS and not b.ground:
+                where = f"the tibia (the ground bone, '{res.ground.name}')"
+            elif name in FIBULA_LANDMARKS and b.ground:
+                where = "the fibula"
+            elif name in FIBULA_LANDMARKS and fibulas and b.name not in fibulas:
+                fib, iom = next(iter(fibulas.items()))
+                where = f"the fibula (the bone iom '{iom}' names as its fibula, '{fib}')"
+                hint = f"put `landmark {name} auto` on bone '{fib}', or {hint}"
+            else:
+                continue
+            sink.error(f"bone '{b.name}': '{name}' is a landmark of {where}; it cannot be found automatically "
+                       f"on '{b.name}'", lm.span, hint)
+
+
+def _check_recordings(ds: DataDecl, sink) -> None:
+    """A malformed recordings CSV is reported now, at its file:line, not when a study reads it."""
+    from anklelang.data import RecordingError, load_recordings
+
+    try:
+        load_recordings(ds.file)
+    except RecordingError as exc:
+        if exc.line:
+            sink.error(exc.detail, A.Span(str(exc.path), exc.line, 1),
+                       f"fix this line of the recordings that data '{ds.name}' reads "
+                       f"({os.path.basename(ds.file_span.file)}:{ds.file_span.line}); the format is in docs/studies.md")
+        else:
+            sink.error(f"data '{ds.name}': {exc}", ds.file_span)

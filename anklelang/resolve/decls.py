@@ -1,0 +1,282 @@
+"""The resolver's output: typed declarations in IR units, one dataclass per block kind."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from anklelang import ast as A
+from anklelang.schema import Design
+
+DEFAULT_SITE_TOLERANCE = 3.0  # mm: insertion points must lie this close to their bone
+AUTO_LANDMARKS = ("medial_malleolus_apex", "plafond", "lateral_malleolus", "lateral_malleolus_apex", "centroid")
+RESPONSE_QUANTITIES = ("yaw", "pitch", "roll", "x", "y", "z", "tx", "ty", "tz", "rx", "ry", "rz")
+STUDY_KINDS = ("sensitivity", "optimization", "evaluation", "diagnosis")
+MAX_FIBERS = 10000  # per ligament / IOM: the thesis uses at most 152; more only exhausts memory and time
+MAX_ROTATION_DEG = 180.0  # no ankle rotation comes near half a turn: larger is a deg/rad mix-up
+TIBIA_LANDMARKS = ("medial_malleolus_apex", "plafond")  # automatic rules of the ground bone (tibia)
+FIBULA_LANDMARKS = ("lateral_malleolus", "lateral_malleolus_apex")  # automatic rules of the fibula (not the tibia)
+# study options the study runners read as integers (option -> smallest allowed value)
+STUDY_INT_OPTIONS = {"samples": 1, "seed": 0, "population": 1, "generations": 1, "outer": 1, "evaluations": 1}
+OPTIMIZATION_METHODS = ("ga", "lm", "both")
+RATE_TARGETS = ("ligaments",)  # what a rate_dependence block applies to (every ligament and IOM fiber)
+STIFFENING_RANGE = (-0.5, 5.0)  # sane log-rate stiffening coefficients (ligaments: ~0.02-0.3)
+
+
+@dataclass
+class ModelDecl:
+    name: str = "model"
+    title: str = ""
+    side: str = "right"
+    units: list[str] = field(default_factory=list)
+    span: A.Span | None = None
+
+
+@dataclass
+class Defaults:
+    fiber_stiffness: float = 20.0
+    fiber_toe: float = 0.0
+    cartilage_material: str | None = None
+    cartilage_material_span: A.Span | None = None
+    friction: float = 0.05
+    bone_density: float = 1.9e-9
+    site_tolerance: float = DEFAULT_SITE_TOLERANCE
+    bony_stiffness: float = 2000.0
+
+
+@dataclass
+class MaterialDecl:
+    name: str
+    span: A.Span
+    kind: str = "cartilage"
+    source: str = ""
+    strain: list[float] = field(default_factory=list)
+    stress: list[float] = field(default_factory=list)
+    density: float = 1.0e-9
+
+
+@dataclass
+class LandmarkDecl:
+    name: str
+    span: A.Span
+    point: np.ndarray | None = None  # mesh coords; None = auto
+
+
+@dataclass
+class BoneDecl:
+    name: str
+    span: A.Span
+    mesh: str = ""
+    mesh_span: A.Span | None = None
+    density: float | None = None
+    frame: str = "centroid"  # tibia | centroid | landmark
+    frame_landmark: str | None = None
+    frame_span: A.Span | None = None
+    landmarks: dict[str, LandmarkDecl] = field(default_factory=dict)
+    exclude_above: float | None = None
+    ground: bool = False
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass
+class PointRef:
+    """A point on a bone: mesh coordinates, or a landmark plus an offset (mesh coords)."""
+
+    span: A.Span
+    point: np.ndarray | None = None
+    landmark: str | None = None  # "name" (of the owning bone) or "bone.name"
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass
+class SiteDecl:
+    name: str
+    span: A.Span
+    bone: str = ""
+    bone_span: A.Span | None = None
+    at: PointRef | None = None
+    width: float = 0.0
+    along: np.ndarray | None = None
+    along_span: A.Span | None = None
+    width2: float = 0.0
+    along2: np.ndarray | None = None
+    along2_span: A.Span | None = None
+    tolerance: float | None = None
+
+
+@dataclass
+class LigamentDecl:
+    name: str
+    span: A.Span
+    group: str = "other"
+    origin: str = ""
+    origin_span: A.Span | None = None
+    insertion: str = ""
+    insertion_span: A.Span | None = None
+    fibers: Design = Design(1, integer=True)
+    toe: Design | None = None
+    stiffness: Design | None = None
+    source: str = ""
+
+
+@dataclass
+class IomDecl:
+    name: str
+    span: A.Span
+    tibia: str = ""
+    tibia_span: A.Span | None = None
+    fibula: str = ""
+    fibula_span: A.Span | None = None
+    distal_tibia: np.ndarray | None = None
+    distal_tibia_span: A.Span | None = None
+    distal_fibula: np.ndarray | None = None
+    distal_fibula_span: A.Span | None = None
+    proximal: np.ndarray | None = None
+    proximal_span: A.Span | None = None
+    fibers: Design = Design(1, integer=True)
+    skewness: Design = Design(1.0)
+    first_spacing: Design = Design(1.0)
+    toe: Design | None = None
+    stiffness: Design | None = None
+
+
+@dataclass
+class CartilageDecl:
+    name: str
+    span: A.Span
+    bone: str = ""
+    bone_span: A.Span | None = None
+    facing: str = ""
+    facing_span: A.Span | None = None
+    within: float = 3.0
+    thickness: Design | None = None  # None = auto
+    max_thickness: float = 2.5
+    material: str | None = None
+    material_span: A.Span | None = None
+    residual: float = 0.1
+
+
+@dataclass
+class ContactDecl:
+    name: str
+    span: A.Span
+    bones: list[tuple[str, A.Span]] = field(default_factory=list)
+    friction: Design | None = None
+    bony_stiffness: float | None = None
+
+
+@dataclass
+class LoadDecl:
+    bone: str
+    bone_span: A.Span
+    force: float
+    direction: np.ndarray
+    span: A.Span
+    at: PointRef | None = None
+
+
+@dataclass
+class RotationDecl:
+    bone: str
+    bone_span: A.Span
+    axis: np.ndarray
+    axis_span: A.Span
+    through: PointRef | None
+    through_world: bool
+    angle: float
+    rate: float
+    frame: str
+    span: A.Span
+
+
+@dataclass
+class DofOp:
+    state: str  # fixed | free | prescribed
+    bone: str
+    bone_span: A.Span
+    dofs: list[int]
+    span: A.Span
+
+
+@dataclass
+class PhaseDecl:
+    name: str
+    span: A.Span
+    ops: list[DofOp] = field(default_factory=list)
+    loads: list[LoadDecl] = field(default_factory=list)
+    rotation: RotationDecl | None = None
+    duration: float | None = None
+    duration_span: A.Span | None = None
+    hold: float | None = None
+    steps: int | None = None
+
+
+@dataclass
+class ProtocolDecl:
+    name: str
+    span: A.Span
+    phases: list[PhaseDecl] = field(default_factory=list)
+    driven: str | None = None
+    driven_span: A.Span | None = None
+
+
+@dataclass
+class DataDecl:
+    name: str
+    span: A.Span
+    file: str = ""
+    file_span: A.Span | None = None
+    cases: list[tuple[str, str, A.Span]] = field(default_factory=list)
+    marker_offsets: list[tuple] = field(default_factory=list)  # (bone, span, rotation rad, translation mm)
+
+
+@dataclass
+class VaryItem:
+    path: str  # as written, "all ligaments.toe" or "ligament.ATiF.toe"
+    span: A.Span
+    relative: tuple[float, float] | None = None
+    bounds: tuple[float, float] | None = None  # in the unit given (converted later per target)
+    bounds_terms: list[A.Term] = field(default_factory=list)
+
+
+@dataclass
+class StudyDecl:
+    name: str
+    span: A.Span
+    kind: str = "evaluation"
+    protocols: list[tuple[str, A.Span]] = field(default_factory=list)
+    data: tuple[str, A.Span] | None = None
+    vary: list[VaryItem] = field(default_factory=list)
+    vary_written: bool = False  # a 'vary' line exists (even if it had errors)
+    responses: list[tuple[str, A.Span]] = field(default_factory=list)
+    options: dict = field(default_factory=dict)
+
+
+@dataclass
+class RateDecl:
+    name: str
+    span: A.Span
+    reference_rate: float | None = None  # rad/s
+    stiffening: float | None = None
+    source: str = ""
+
+
+@dataclass
+class Resolved:
+    model: ModelDecl
+    defaults: Defaults
+    materials: dict[str, MaterialDecl] = field(default_factory=dict)
+    bones: dict[str, BoneDecl] = field(default_factory=dict)
+    sites: dict[str, SiteDecl] = field(default_factory=dict)
+    ligaments: dict[str, LigamentDecl] = field(default_factory=dict)
+    ioms: dict[str, IomDecl] = field(default_factory=dict)
+    cartilage: dict[str, CartilageDecl] = field(default_factory=dict)
+    contacts: dict[str, ContactDecl] = field(default_factory=dict)
+    protocols: dict[str, ProtocolDecl] = field(default_factory=dict)
+    datasets: dict[str, DataDecl] = field(default_factory=dict)
+    studies: dict[str, StudyDecl] = field(default_factory=dict)
+    rate_dependence: dict[str, RateDecl] = field(default_factory=dict)  # at most one
+
+    @property
+    def ground(self) -> BoneDecl | None:
+        return next((b for b in self.bones.values() if b.ground), None)

@@ -1,0 +1,133 @@
+"""The resolver's driver: read every block through its schema, then run the cross-reference checks."""
+from __future__ import annotations
+
+import os
+
+from anklelang import ast as A
+from anklelang.errors import DiagnosticSink, did_you_mean
+from anklelang.resolve.checks import _check_references
+from anklelang.resolve.decls import Defaults, ModelDecl, PhaseDecl, ProtocolDecl, Resolved
+from anklelang.resolve.protocol_readers import _study_option
+from anklelang.resolve.readers import _Ctx
+from anklelang.resolve.schemas import _TABLE, NAMED, REPEATABLE, REQUIRED, SCHEMAS, TOP_KINDS
+from anklelang.schema import Bad, Terms
+
+
+def resolve(items: list[A.Item], sink: DiagnosticSink) -> Resolved:
+    """Read every block through its schema, then check cross-references."""
+    res = Resolved(ModelDecl(), Defaults())
+    ctx = _Ctx(sink, res, os.getcwd())
+    seen_model = None
+    for item in items:
+        if isinstance(item, A.Attr):
+            if item.key == "include":
+                continue  # expanded by the compiler before resolution
+            form = {"defaults": "defaults { ... }", "override": "override KIND NAME { ... }"}.get(
+                item.key, f"{item.key} NAME {{ ... }}")
+            hint = (f"'{item.key}' is a block: {form}" if item.key in TOP_KINDS else
+                    did_you_mean(item.key, TOP_KINDS) or "top-level statements are blocks: bone NAME { ... }")
+            sink.error(f"unexpected attribute '{item.key}' at top level", item.span, hint)
+            continue
+        kind = item.kind
+        if kind == "model":
+            if seen_model is not None:  # overrides.apply_edits reports this first; kept as a guard
+                sink.error("duplicate 'model' block", item.span,
+                           f"first defined at line {seen_model.line}; a spec has one model: change an included "
+                           "one with `override model NAME [as NEW_NAME] { ... }`")
+                continue
+            seen_model = item.span
+            res.model.name, res.model.span = item.name or "model", item.span
+            _read_block(ctx, item, res.model, "model", needs_name=False)
+        elif kind == "defaults":
+            _read_block(ctx, item, res.defaults, "defaults", needs_name=False, no_name=True)
+        elif kind in NAMED:
+            if not item.name:
+                sink.error(f"'{kind}' block needs a name: {kind} NAME {{ ... }}", item.span)
+                continue
+            table = getattr(res, _TABLE[kind])
+            if kind == "rate_dependence" and table:
+                first = next(iter(table.values())).span
+                sink.error("a spec has at most one 'rate_dependence' block", item.span,
+                           f"the first is at {os.path.basename(first.file)}:{first.line}; change it with "
+                           f"`override rate_dependence {next(iter(table))} {{ ... }}`")
+                continue
+            if item.name in table:
+                first = table[item.name].span
+                sink.error(f"duplicate {kind} '{item.name}'", item.name_span,
+                           f"first defined at {os.path.basename(first.file)}:{first.line}")
+                continue
+            obj = NAMED[kind](item.name, item.name_span)
+            obj.overridden = getattr(item, "overridden", {}) or {}  # set by overrides.merge_block
+            obj.defined_at = getattr(item, "defined_at", None)
+            table[item.name] = obj
+            _read_block(ctx, item, obj, kind)
+        else:
+            hint = "a phase goes inside a protocol block" if kind == "phase" else did_you_mean(kind, TOP_KINDS)
+            if kind in ("include", "remove"):
+                hint = f"'{kind}' is a statement, not a block: write it without '{{ }}'"
+            sink.error(f"unknown block kind '{kind}'" if kind != "phase" else "a 'phase' outside a protocol",
+                       item.span, hint)
+    _check_references(res, sink)
+    return res
+
+
+def _read_block(ctx: _Ctx, block: A.Block, obj, kind: str, needs_name=True, no_name=False) -> None:
+    sink = ctx.sink
+    if block.header:
+        sink.error(f"unexpected {_describe(block.header[0])} in the '{kind}' header", block.header[0].span,
+                   f"a block header is `{kind} NAME {{`")
+    if no_name and block.name:
+        sink.error(f"'{kind}' takes no name", block.name_span)
+    schema = SCHEMAS[kind]
+    seen: dict[str, A.Span] = {}
+    for item in block.items:
+        if isinstance(item, A.Block):
+            if kind == "protocol" and item.kind == "phase":
+                _read_phase(ctx, obj, item)
+            else:
+                sink.error(f"a '{item.kind}' block cannot appear inside '{kind}'", item.span,
+                           "phases go inside protocols" if item.kind != "phase" else "")
+            continue
+        reader = schema.get(item.key)
+        if reader is None:
+            allowed = tuple(schema)
+            if kind == "study":
+                reader = _study_option
+            else:
+                hint = did_you_mean(item.key, allowed) or f"allowed: {', '.join(allowed)}"
+                if kind == "protocol" and item.key in SCHEMAS["phase"]:
+                    hint = f"'{item.key}' goes inside a phase: phase NAME {{ {item.key} ... }}"
+                sink.error(f"unknown attribute '{item.key}' in {kind}" + (f" '{block.name}'" if block.name else ""),
+                           item.span, hint)
+                continue
+        if item.key in seen and (kind, item.key) not in REPEATABLE:
+            sink.error(f"duplicate attribute '{item.key}' in {kind}" + (f" '{block.name}'" if block.name else ""),
+                       item.span, f"first given at line {seen[item.key].line}")
+            continue
+        seen[item.key] = item.span
+        t = Terms(item.terms, item.span, item.key)
+        try:
+            reader(ctx, obj, t, item)
+            t.end()
+        except Bad as b:
+            sink.error(b.message, b.span, b.hint)
+    for req in REQUIRED.get(kind, ()):
+        if req not in seen:
+            sink.error(f"{kind} '{block.name}' is missing '{req}'", block.name_span or block.span)
+
+
+def _read_phase(ctx: _Ctx, proto: ProtocolDecl, block: A.Block) -> None:
+    if not block.name:
+        ctx.sink.error("'phase' needs a name: phase NAME { ... }", block.span)
+        return
+    if any(p.name == block.name for p in proto.phases):
+        ctx.sink.error(f"duplicate phase '{block.name}' in protocol '{proto.name}'", block.name_span)
+        return
+    ph = PhaseDecl(block.name, block.name_span)
+    proto.phases.append(ph)
+    _read_block(ctx, block, ph, "phase")
+
+
+def _describe(t: A.Term) -> str:
+    from anklelang.schema import describe
+    return describe(t)

@@ -1,0 +1,83 @@
+"""Protocol checks: phases, DOF states, rotations, loads and their landmarks."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from anklelang import ast as A
+from anklelang.model import DOF_NAMES
+from anklelang.resolve.decls import PhaseDecl, ProtocolDecl, Resolved
+from anklelang.resolve.lookup import _check_landmark, _ref
+
+
+def _check_protocol(res: Resolved, sink, p: ProtocolDecl) -> None:
+    if not p.phases:
+        sink.error(f"protocol '{p.name}' has no phases", p.span)
+        return
+    if p.driven is not None and _ref(sink, res.bones, p.driven, p.driven_span, "bone") \
+            and res.ground is not None and p.driven == res.ground.name:
+        sink.error(f"protocol '{p.name}': the driven bone '{p.driven}' is the ground bone", p.driven_span,
+                   "'driven' names the bone whose rotation is the input (e.g. calcaneus); the ground never moves")
+    states: dict[str, list[str]] = {}
+    any_fixed = False
+    for ph in p.phases:
+        if ph.hold is not None and ph.duration is not None:
+            sink.error(f"phase '{ph.name}': give either 'hold' or 'duration', not both", ph.span)
+        if ph.hold is not None and ph.rotation is not None:
+            sink.error(f"phase '{ph.name}': a 'hold' phase cannot rotate", ph.rotation.span)
+        rot = ph.rotation
+        if rot is not None and ph.duration is not None and rot.rate > 0 and \
+                not math.isclose(ph.duration, abs(rot.angle) / rot.rate, rel_tol=1e-6):
+            sink.error(f"phase '{ph.name}': duration {ph.duration:g} s contradicts the rotation, which takes "
+                       f"|angle|/rate = {abs(rot.angle) / rot.rate:g} s", ph.duration_span,
+                       "drop 'duration' (a rotate phase lasts |angle|/rate) or change 'rate'")
+        written: dict[tuple[str, int], tuple[str, A.Span]] = {}
+        for op in ph.ops:
+            if not _ref(sink, res.bones, op.bone, op.bone_span, "bone"):
+                continue
+            for dof in op.dofs:
+                prev = written.get((op.bone, dof))
+                if prev and prev[0] != op.state:
+                    sink.error(f"{op.bone} {DOF_NAMES[dof]} is both {prev[0]} and {op.state} in phase '{ph.name}'",
+                               op.span, f"the first is at line {prev[1].line}")
+                written[(op.bone, dof)] = (op.state, op.span)
+                states.setdefault(op.bone, ["free"] * 6)[dof] = op.state
+        for ld in ph.loads:
+            if _ref(sink, res.bones, ld.bone, ld.bone_span, "bone") and ld.at is not None and ld.at.landmark:
+                _check_landmark(res, sink, ld.at, ld.bone)
+        rot = ph.rotation
+        if rot is not None and _ref(sink, res.bones, rot.bone, rot.bone_span, "bone"):
+            if rot.through is not None and rot.through.landmark:
+                _check_landmark(res, sink, rot.through, rot.bone)
+            for dof in rotation_dofs(rot.axis):
+                w = written.get((rot.bone, dof))
+                if w and w[0] != "prescribed":
+                    sink.error(f"phase '{ph.name}' rotates {rot.bone} about an axis that needs "
+                               f"{DOF_NAMES[dof]} prescribed, but {DOF_NAMES[dof]} is {w[0]} here", w[1])
+                states.setdefault(rot.bone, ["free"] * 6)[dof] = "prescribed"
+            if res.ground is not None and rot.bone == res.ground.name:
+                sink.error(f"phase '{ph.name}' rotates the ground bone '{rot.bone}'", rot.bone_span)
+        else:
+            for (bone, dof), (state, sp) in written.items():
+                if state == "prescribed" and ph.hold is None and not _was_rotated(p, ph, bone):
+                    sink.warning(f"{bone} {DOF_NAMES[dof]} is prescribed but nothing drives it in phase "
+                                 f"'{ph.name}'; it is held at its current value", sp)
+        if any(all(s == "fixed" for s in st) for st in states.values()):
+            any_fixed = True
+    if not any_fixed:
+        sink.error(f"protocol '{p.name}' has no fixed bone", p.span, "add e.g. 'fix tibia' to the first phase")
+
+
+def _was_rotated(p: ProtocolDecl, upto: PhaseDecl, bone: str) -> bool:
+    for ph in p.phases:
+        if ph is upto:
+            return False
+        if ph.rotation is not None and ph.rotation.bone == bone:
+            return True
+    return False
+
+
+def rotation_dofs(axis: np.ndarray) -> list[int]:
+    """Rotational DOFs (3..5) an axis of rotation involves (its non-zero world components)."""
+    return [3 + i for i in range(3) if abs(axis[i]) > 1e-9]

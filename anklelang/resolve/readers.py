@@ -1,0 +1,132 @@
+"""The attribute readers' toolkit: names, points, directions, checked quantities, plausibility."""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from anklelang import ast as A
+from anklelang import units as U
+from anklelang.errors import DiagnosticSink
+from anklelang.resolve.decls import MAX_FIBERS, PointRef, Resolved
+from anklelang.schema import Bad, Design, Terms
+
+Reader = Callable[["_Ctx", object, Terms, A.Attr], None]
+
+
+@dataclass
+class _Ctx:
+    sink: DiagnosticSink
+    res: Resolved
+    base_dir: str  # directory of the file the current block came from
+
+
+def _dir_of(span: A.Span) -> str:
+    return os.path.dirname(span.file) if os.path.isabs(span.file) else os.getcwd()
+
+
+def _path(ctx: _Ctx, s: A.String) -> str:
+    p = s.value
+    return os.path.normpath(p if os.path.isabs(p) else os.path.join(_dir_of(s.span), p))
+
+
+def _name(t: Terms, what: str) -> tuple[str, A.Span]:
+    w = t.word(what)
+    return w.text, w.span
+
+
+def _point_ref(t: Terms) -> PointRef:
+    """`(x, y, z) mm` or `landmark NAME [+ (dx, dy, dz) mm]`."""
+    first = t.peek()
+    if isinstance(first, A.Word) and first.text == "landmark":
+        t.word()
+        w = t.word("a landmark name")
+        ref = PointRef(w.span, landmark=w.text)
+        if t.peek_symbol("+"):
+            t.symbol("+")
+            ref.offset, _ = t.vector(U.LENGTH, "an offset (dx, dy, dz) mm")
+        return ref
+    v, sp = t.vector(U.LENGTH, "a point (x, y, z) mm or 'landmark NAME'")
+    return PointRef(sp, point=v)
+
+
+def _direction(t: Terms, what: str = "a direction (x, y, z)") -> tuple[np.ndarray, A.Span]:
+    v, sp = t.vector(U.DIMENSIONLESS, what)
+    n = float(np.linalg.norm(v))
+    if not math.isfinite(n) or n < 1e-12:
+        raise Bad(f"'{t.key}' direction has zero length", sp)
+    return v / n, sp
+
+
+# physically plausible upper limits (IR units): above them a value is almost surely a unit slip or a
+# typo, so it is a warning (the spec still compiles)
+PLAUSIBLE_MAX = {
+    "load": (10000.0, "N", "an ankle load is at most a few body weights (0 to 10 kN)"),
+    "rate": (math.radians(2000.0), "deg/s", "ankle rotation rates are 0 to 2000 deg/s (sprains reach ~1000)"),
+    "friction": (2.0, "", "joint and bone friction coefficients are 0 to 2 (cartilage ~0.01)"),
+    "stiffness": (1000.0, "N/mm", "a ligament fiber is 0 to 1000 N/mm (the reference specs use 3 to 320)"),
+    "steps": (10000.0, "", "a phase needs 1 to 10000 steps (about one per degree)"),
+}
+
+
+def _plausible(c, value: float, span: A.Span, what: str, key: str) -> None:
+    """A warning naming `value` and the plausible range when it is above PLAUSIBLE_MAX[key]."""
+    limit, unit, why = PLAUSIBLE_MAX[key]
+    if not (math.isfinite(value) and value > limit):
+        return
+    shown, lim = (math.degrees(value), math.degrees(limit)) if key == "rate" else (value, limit)
+    u = f" {unit}" if unit else ""
+    c.sink.warning(f"{what} {shown:g}{u} is implausibly large (above {lim:g}{u})", span,
+                   f"{why}; check the value and its unit")
+
+
+def _positive(value: float, span: A.Span, what: str, allow_zero: bool = False) -> None:
+    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise Bad(f"{what} must be {'>= 0' if allow_zero else '> 0'}, got {value:g}", span)
+
+
+def _design_pos(t: Terms, dim: U.Dim, what: str, allow_zero: bool) -> Design:
+    d = t.design(dim)
+    _positive(d.value, d.span, what, allow_zero)
+    if d.has_bounds:  # a study may sample the bound itself: it must be a valid value too
+        _positive(d.lower, d.span, f"lower bound of {what}", allow_zero)
+    return d
+
+
+def _fibers(t: Terms) -> Design:
+    d = t.design(U.DIMENSIONLESS, integer=True)
+    if d.value < 1:
+        raise Bad(f"fiber count must be a positive integer, got {d.value:g}", d.span)
+    if d.has_bounds and d.lower < 1:
+        raise Bad(f"lower bound of the fiber count must be >= 1, got {d.lower:g}", d.span)
+    if max(d.value, d.upper or 0) > MAX_FIBERS:
+        raise Bad(f"fiber count {max(d.value, d.upper or 0):g} is too large (at most {MAX_FIBERS})", d.span,
+                  "a fiber bundle has tens of fibers (the thesis uses 4 to 152)")
+    return d
+
+
+# defaults
+def _set(attr: str, reader: Callable[[Terms], float], plausible: str | None = None):
+    def f(c, o, t, a):
+        setattr(o, attr, reader(t))
+        if plausible is not None and t.terms:
+            _plausible(c, getattr(o, attr), t.terms[0].span, attr, plausible)
+    return f
+
+
+def _q(dim, what, allow_zero=False):
+    def r(t: Terms) -> float:
+        v, sp = t.quantity(dim)
+        _positive(v, sp, what, allow_zero)
+        return v
+    return r
+
+
+def _once(kw: A.Word, given: set[str], key: str) -> None:
+    """`load ... direction A direction B`: a second value would silently win."""
+    if kw.text in given:
+        raise Bad(f"'{kw.text}' is given twice in one '{key}'", kw.span, f"give each part of '{key}' once")
+    given.add(kw.text)
