@@ -1,0 +1,199 @@
+"""Lowering of bones: meshes, the tibia frame, landmarks, mass properties; points on bones."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from anklelang import model as M
+from anklelang.lower.convert import _mat, _span, _v
+from anklelang.resolve import FIBULA_LANDMARKS, PointRef
+
+CAP_MARGIN = 0.5  # mm below `exclude_above` still counted as the artificial cap
+
+
+@dataclass
+class _BoneGeo:
+    name: str
+    mesh: object  # trimesh in mesh coords
+    world: object  # trimesh in world coords
+    T: np.ndarray
+    landmarks_world: dict[str, np.ndarray] = field(default_factory=dict)
+    origin_world: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    exclude_above: float | None = None
+
+    @property
+    def Rm(self) -> np.ndarray:
+        return self.T[:3, :3]
+
+    def to_world(self, p_mesh) -> np.ndarray:
+        return self.T[:3, :3] @ np.asarray(p_mesh, float) + self.T[:3, 3]
+
+    def to_mesh(self, p_world) -> np.ndarray:
+        return self.T[:3, :3].T @ (np.asarray(p_world, float) - self.T[:3, 3])
+
+
+class _BonesMixin:
+    # -- bones ---------------------------------------------------------------------------
+    def lower_bones(self) -> bool:
+        from anklelang.geometry.frames import auto_landmark, mass_properties, tibia_frame
+        from anklelang.geometry.meshes import is_watertight, load_mesh, mesh_sha256, transformed
+
+        res, sink = self.res, self.sink
+        meshes = {}
+        for b in res.bones.values():
+            try:
+                meshes[b.name] = load_mesh(b.mesh)
+            except (OSError, ValueError) as exc:
+                sink.error(f"bone '{b.name}': cannot load mesh: {exc}", b.mesh_span)
+        g = res.ground
+        if g is None or g.name not in meshes:
+            return False
+        # BodyParts3D LPS mesh frame: +X is anatomical left, i.e. medial for a right ankle
+        medial = np.array([1.0, 0.0, 0.0]) if res.model.side == "right" else np.array([-1.0, 0.0, 0.0])
+        try:
+            o, R, tib_lm = tibia_frame(meshes[g.name], g.exclude_above, medial=medial)
+        except ValueError as exc:
+            sink.error(f"bone '{g.name}': cannot compute the tibia frame: {exc}", g.frame_span or g.span)
+            return False
+        self.R0 = R
+        T0 = np.eye(4)
+        T0[:3, :3] = R.T
+        T0[:3, 3] = -R.T @ o
+        plafond_mesh = np.asarray(o, float)
+        T_ground = T0.copy()
+        T_ground[:3, 3] += g.offset
+        tibia_world = transformed(meshes[g.name], T_ground)
+        for b in res.bones.values():
+            try:
+                if b.name not in meshes:
+                    continue
+                mesh = meshes[b.name]
+                T = T0.copy()
+                T[:3, 3] += b.offset
+                world = transformed(mesh, T)
+                bg = _BoneGeo(b.name, mesh, world, T, exclude_above=b.exclude_above)
+                self.geo[b.name] = bg
+                tight = is_watertight(mesh)
+                if not tight:
+                    sink.warning(f"mesh of bone '{b.name}' is not watertight; mass properties use its convex hull",
+                                 b.mesh_span)
+                lm_mesh: dict[str, np.ndarray] = {}
+                if b.ground:
+                    lm_mesh.update({k: np.asarray(v, float) for k, v in tib_lm.items()})
+                names = dict(b.landmarks)
+                for name, decl in [("centroid", None)] + list(names.items()):
+                    if decl is not None and decl.point is not None:
+                        lm_mesh[name] = np.asarray(decl.point, float)
+                        continue
+                    if name in lm_mesh:
+                        continue
+                    if name in FIBULA_LANDMARKS and not b.ground and not res.ioms:
+                        why = _fibula_shape(world.vertices, tibia_world.vertices)
+                        if why:
+                            sink.error(f"bone '{b.name}': '{name}' is a landmark of the fibula, and '{b.name}' "
+                                       f"does not look like one ({why}); it cannot be found automatically",
+                                       decl.span if decl is not None else b.span,
+                                       f"the fibula is the bone an `iom` block names, else a long, thin bone "
+                                       f"lateral of the tibia; give its point in mesh coordinates: "
+                                       f"landmark {name} (x, y, z) mm")
+                            continue
+                    try:
+                        kw = {"plafond": plafond_mesh - R @ b.offset} if name == "lateral_malleolus" else {}
+                        kw["medial"] = medial
+                        lm_mesh[name] = np.asarray(auto_landmark(mesh, name, R, b.exclude_above, **kw), float)
+                    except (ValueError, np.linalg.LinAlgError) as exc:
+                        sp = decl.span if decl is not None else b.span
+                        sink.error(f"bone '{b.name}': cannot compute landmark '{name}': {exc}", sp)
+                bg.landmarks_world = {k: bg.to_world(v) for k, v in lm_mesh.items()}
+                if b.frame == "tibia":
+                    origin = np.zeros(3)
+                elif b.frame == "landmark":
+                    origin = bg.landmarks_world.get(b.frame_landmark, np.zeros(3))
+                else:
+                    origin = bg.landmarks_world.get("centroid", np.zeros(3))
+                bg.origin_world = origin
+                bg.landmarks_world.setdefault("origin", origin)
+                density = b.density if b.density is not None else res.defaults.bone_density
+                try:
+                    mass, com, inertia = mass_properties(world if tight else world.convex_hull, density)
+                except Exception as exc:  # an open or flat mesh may have no usable hull
+                    first = (str(exc).strip().splitlines() or [""])[0]
+                    sink.error(f"bone '{b.name}': cannot compute mass properties: {first}", b.mesh_span,
+                               "the mesh must enclose a volume (a closed surface, or at least a 3-D convex hull)")
+                    continue
+                self.bones.append(M.Bone(
+                    name=b.name, mesh_file=b.mesh, mesh_sha256=mesh_sha256(b.mesh), mesh_to_world=tuple(
+                        tuple(float(x) for x in row) for row in T), watertight=tight, density=density,
+                    mass=float(mass), com=_v(com), inertia=_mat(inertia),
+                    frame=M.Frame(origin=_v(origin), axes=_mat(np.eye(3))),
+                    landmarks={k: _v(v) for k, v in bg.landmarks_world.items()}, offset=_v(b.offset),
+                    span=_span(b.span)))
+            except Exception as exc:  # degenerate geometry must not become a traceback
+                self._failed("bone", b, exc)
+        return True
+
+    def _failed(self, what: str, decl, exc: Exception) -> None:
+        first = (str(exc).strip().splitlines() or [""])[0]
+        self.sink.error(f"{what} '{decl.name}': geometry failed ({type(exc).__name__}: {first})", decl.span,
+                        "check the mesh and the points given for it")
+
+    # -- points --------------------------------------------------------------------------
+    def point_world(self, ref: PointRef, owner: str | None, world_coords: bool = False) -> np.ndarray | None:
+        """A PointRef in world coordinates (mesh coords of `owner` unless world_coords)."""
+        if ref.landmark:
+            bone, _, lm = ref.landmark.rpartition(".")
+            bone = bone or owner
+            bg = self.geo.get(bone)
+            if bg is None or lm not in bg.landmarks_world:
+                return None
+            return bg.landmarks_world[lm] + bg.Rm @ ref.offset
+        if world_coords:
+            return np.asarray(ref.point, float)
+        bg = self.geo.get(owner)
+        return None if bg is None else bg.to_world(ref.point)
+
+    def _on_surface(self, bone: str, p_world, tol: float, what: str, span) -> tuple | None:
+        from anklelang.geometry.sites import project_to_surface
+
+        bg = self.geo[bone]
+        c, dist, normal = project_to_surface(bg.world, p_world)
+        if dist > tol:
+            self.sink.error(f"{what} is {dist:.2f} mm from the surface of bone '{bone}' "
+                            f"(tolerance {tol:g} mm)", span,
+                            "coordinates are mesh coordinates (mm); check the point or raise 'tolerance'")
+            return None
+        if bg.exclude_above is not None and bg.to_mesh(c)[2] > bg.exclude_above - CAP_MARGIN:
+            self.sink.error(f"{what} lies on the artificial cap of bone '{bone}' "
+                            f"(mesh z above {bg.exclude_above:g} mm)", span)
+            return None
+        return c, normal
+
+
+FIBULA_MIN_LATERAL = 10.0  # mm: the fibula's centroid lies at least this far lateral (-Y) of the tibia's
+FIBULA_MIN_SLENDERNESS = 3.0  # longest / second principal extent (reference fibula 5.4, tibia 2.4, talus 1.4)
+FIBULA_MAX_TILT = 30.0  # deg between its long axis and the leg (world Z)
+
+
+def _fibula_shape(verts, tibia_verts) -> str:
+    """'' if the mesh (world coordinates) is fibula-like, else why not.
+
+    World +Y is medial (the tibia frame points Y at the medial malleolus) on either side, so the
+    fibula lies on the -Y side of the tibia; it is long and thin and runs along the leg.
+    """
+    v = np.asarray(verts, float)
+    c = v.mean(axis=0)
+    lateral = float(np.asarray(tibia_verts, float).mean(axis=0)[1] - c[1])
+    if lateral < FIBULA_MIN_LATERAL:
+        return (f"its centroid is {lateral:.1f} mm lateral of the tibia's, "
+                f"a fibula lies at least {FIBULA_MIN_LATERAL:g} mm lateral (-Y)")
+    w, V = np.linalg.eigh(np.cov((v - c).T))
+    ext = np.ptp((v - c) @ V, axis=0)
+    slender = float(ext[2] / max(ext[1], 1e-9))
+    tilt = math.degrees(math.acos(min(1.0, abs(float(V[2, 2])))))
+    if slender < FIBULA_MIN_SLENDERNESS or tilt > FIBULA_MAX_TILT:
+        return (f"it is {slender:.1f} times as long as wide and its long axis is {tilt:.0f} deg from the leg; "
+                f"a fibula is at least {FIBULA_MIN_SLENDERNESS:g} times as long as wide and within "
+                f"{FIBULA_MAX_TILT:g} deg of the leg")
+    return ""

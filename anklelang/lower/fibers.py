@@ -1,0 +1,174 @@
+"""Lowering of sites, ligaments and the interosseous membrane: fiber end points and rest lengths."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from anklelang import model as M
+from anklelang.lower.blame import _GEOMETRY_KEYS
+from anklelang.lower.cache import _key, _memo
+from anklelang.lower.convert import _span, _v, _vecs
+
+
+class _FibersMixin:
+    # -- sites & ligaments ------------------------------------------------------------------
+    def lower_sites(self) -> None:
+        for s in self.res.sites.values():
+            try:
+                if s.bone not in self.geo or s.at is None:
+                    continue
+                p = self.point_world(s.at, s.bone)
+                if p is None:
+                    continue
+                tol = s.tolerance if s.tolerance is not None else self.res.defaults.site_tolerance
+                hit = self._on_surface(s.bone, p, tol, f"site '{s.name}'", s.at.span)
+                if hit is None:
+                    continue
+                c, normal = hit
+                bg = self.geo[s.bone]
+                self._nearer_bone(s, p)
+                d1 = self._tangent(bg.Rm @ s.along if s.along is not None else None, normal, s, s.along_span)
+                d2 = self._tangent(bg.Rm @ s.along2 if s.along2 is not None else None, normal, s, s.along2_span)
+                if (s.along is not None and d1 is None) or (s.along2 is not None and d2 is None):
+                    continue
+                if d1 is None:  # a point site: any tangent direction
+                    d1 = self._tangent(np.cross(normal, [1.0, 0, 0]) if abs(normal[0]) < 0.9
+                                       else np.cross(normal, [0, 1.0, 0]), normal, s, s.span)
+                self.sites[s.name] = M.Site(name=s.name, bone=s.bone, center=_v(c), width=s.width,
+                                            direction=_v(d1), width2=s.width2,
+                                            direction2=None if d2 is None else _v(d2), span=_span(s.span))
+            except Exception as exc:  # degenerate geometry must not become a traceback
+                self._failed("site", s, exc)
+
+    def _nearer_bone(self, s, p_world) -> None:
+        """A site point that lies nearer another bone was probably declared on the wrong bone."""
+        from anklelang.geometry.sites import project_to_surface
+
+        own = project_to_surface(self.geo[s.bone].world, p_world)[1]
+        for name, og in self.geo.items():
+            if name == s.bone:
+                continue
+            other = project_to_surface(og.world, p_world)[1]
+            if other < own - 0.5:
+                self.sink.warning(f"site '{s.name}' is on bone '{s.bone}' but its point is nearer bone '{name}' "
+                                  f"({other:.2f} mm vs {own:.2f} mm); it is attached to '{s.bone}'", s.bone_span,
+                                  f"check 'bone {s.bone}' (or the point)")
+                return
+
+    def _tangent(self, d, normal, s, span):
+        if d is None:
+            return None
+        t = d - np.dot(d, normal) * normal
+        n = np.linalg.norm(t)
+        if n < 1e-6:
+            self.sink.error(f"site '{s.name}': direction is normal to the bone surface at the site", span,
+                            "'along' must have a component in the surface's tangent plane")
+            return None
+        return t / n
+
+    def spread(self, site: M.Site, n: int, span, owner=None):
+        from anklelang.geometry.sites import spread_site
+
+        world = self.geo[site.bone].world
+        c, d = np.asarray(site.center), np.asarray(site.direction)
+        d2 = None if site.direction2 is None else np.asarray(site.direction2)
+        try:
+            return _memo(_key("spread", world, c, site.width, d, n, site.width2, d2),
+                         lambda: spread_site(world, c, site.width, d, n, site.width2, d2))
+        except ValueError as exc:
+            blame = [(owner, ("fibers",)), (self.res.sites.get(site.name), ("width", "width2", "along", "along2", "at"))]
+            self.sink.error(f"site '{site.name}': cannot spread {n} fibers: {exc}", span,
+                            blame=[b for b in blame if b[0] is not None])
+            return None
+
+    def lower_ligaments(self) -> list[M.Ligament]:
+        d = self.res.defaults
+        out = []
+        for l in self.res.ligaments.values():
+            try:
+                so, si = self.sites.get(l.origin), self.sites.get(l.insertion)
+                if so is None or si is None:
+                    continue
+                n = int(l.fibers.value)
+                o = self.spread(so, n, l.origin_span, l)
+                i = self.spread(si, n, l.insertion_span, l)
+                if o is None or i is None:
+                    continue
+                rest = np.linalg.norm(i - o, axis=1)
+                toe = l.toe.value if l.toe is not None else d.fiber_toe
+                k = l.stiffness.value if l.stiffness is not None else d.fiber_stiffness
+                if toe >= rest.min():
+                    self.sink.error(f"ligament '{l.name}': toe {toe:g} mm is not shorter than its shortest fiber "
+                                    f"({rest.min():.2f} mm)", l.toe.span if l.toe is not None else l.span,
+                                    "the toe region is a slack length; it must be smaller than the fiber length",
+                                    blame=[(l, ("toe", "origin", "insertion", "fibers"))] + [
+                                        (self.res.sites.get(x), ("at", "width", "along")) for x in
+                                        (l.origin, l.insertion) if self.res.sites.get(x) is not None])
+                    continue
+                fs = M.FiberSet(origin_bone=so.bone, insertion_bone=si.bone, origin=_vecs(o), insertion=_vecs(i),
+                                rest_length=[float(x) for x in rest], toe=toe, stiffness=k)
+                out.append(M.Ligament(name=l.name, group=l.group, origin_site=l.origin, insertion_site=l.insertion,
+                                      n_fibers=n, toe=toe, stiffness=k, l0=float(rest.mean()), fibers=fs,
+                                      source=l.source, span=_span(l.span)))
+            except Exception as exc:  # degenerate geometry must not become a traceback
+                self._failed("ligament", l, exc)
+        return out
+
+    def lower_iom(self) -> list[M.IOM]:
+        from anklelang.geometry.iom import place_iom
+
+        d = self.res.defaults
+        out = []
+        for m in self.res.ioms.values():
+            try:
+                if m.tibia not in self.geo or m.fibula not in self.geo:
+                    continue
+                tol = d.site_tolerance
+                ends = []
+                for bone, p, sp, what in ((m.tibia, m.distal_tibia, m.distal_tibia_span, "distal_tibia"),
+                                          (m.fibula, m.distal_fibula, m.distal_fibula_span, "distal_fibula")):
+                    if p is None:
+                        ends.append(None)
+                        continue
+                    hit = self._on_surface(bone, self.geo[bone].to_world(p), tol, f"iom '{m.name}' {what}", sp)
+                    ends.append(None if hit is None else hit[0])
+                if any(e is None for e in ends) or m.proximal is None:
+                    continue
+                prox = self.geo[m.tibia].Rm @ m.proximal
+                if float(prox[2]) > -0.5:  # world Z = the tibia frame's distal axis
+                    self.sink.error(f"iom '{m.name}': 'proximal' does not point up the leg (it is "
+                                    f"{math.degrees(math.acos(max(-1.0, min(1.0, -float(prox[2]))))):.0f} deg from "
+                                    "the tibia's proximal axis)", m.proximal_span,
+                                    "'proximal' is in mesh coordinates and points from the ankle toward the knee")
+                    continue
+                n = int(m.fibers.value)
+                try:
+                    tib, fib, pos = place_iom(self.geo[m.tibia].world, self.geo[m.fibula].world, ends[0], ends[1],
+                                              prox, n, m.skewness.value, m.first_spacing.value)
+                except ValueError as exc:
+                    self.sink.error(f"iom '{m.name}': cannot place {n} fibers: {exc}", m.span)
+                    continue
+                rest = np.linalg.norm(np.asarray(fib) - np.asarray(tib), axis=1)
+                toe = m.toe.value if m.toe is not None else d.fiber_toe
+                k = m.stiffness.value if m.stiffness is not None else d.fiber_stiffness
+                if toe >= rest.min():
+                    self.sink.error(f"iom '{m.name}': toe {toe:g} mm is not shorter than its shortest fiber "
+                                    f"({rest.min():.2f} mm)", m.toe.span if m.toe is not None else m.span,
+                                    blame=[(m, ("toe",) + _GEOMETRY_KEYS["iom"])])
+                    continue
+                fs = M.FiberSet(origin_bone=m.tibia, insertion_bone=m.fibula, origin=_vecs(tib), insertion=_vecs(fib),
+                                rest_length=[float(x) for x in rest], toe=toe, stiffness=k)
+                out.append(M.IOM(name=m.name, tibia=m.tibia, fibula=m.fibula, n_fibers=n, skewness=m.skewness.value,
+                                 first_spacing=m.first_spacing.value, toe=toe, stiffness=k,
+                                 positions=[float(x) for x in pos], fibers=fs, span=_span(m.span),
+                                 **_iom_extra(ends[0], ends[1], prox)))
+            except Exception as exc:  # degenerate geometry must not become a traceback
+                self._failed("iom", m, exc)
+        return out
+
+
+def _iom_extra(dt, df, prox) -> dict:
+    fields = M.IOM.model_fields
+    extra = {"distal_tibia": _v(dt), "distal_fibula": _v(df), "proximal": _v(prox / np.linalg.norm(prox))}
+    return {k: v for k, v in extra.items() if k in fields}

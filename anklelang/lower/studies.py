@@ -1,0 +1,115 @@
+"""Lowering of studies (design variables and their bounds) and the model's parameter table."""
+from __future__ import annotations
+
+import numpy as np
+
+from anklelang import model as M
+from anklelang.lower.blame import _DECL_TABLES
+from anklelang.lower.convert import _span
+from anklelang.params import NUMERIC, PathError, expand_path, field_dimension
+from anklelang.resolve import Resolved
+from anklelang.schema import Bad, Terms
+
+
+class _StudiesMixin:
+    def lower_studies(self, params: dict[str, float], l0: dict[str, float]) -> list[M.Study]:
+        out = []
+        for st in self.res.studies.values():
+            variables: list[M.DesignVariable] = []
+            seen = set()
+            for item in st.vary:
+                try:
+                    paths = expand_path(self.res, item.path)
+                except PathError:
+                    continue  # reported by the resolver
+                for path in paths:
+                    if path in seen:
+                        self.sink.error(f"study '{st.name}' varies '{path}' twice", item.span)
+                        continue
+                    seen.add(path)
+                    var = self._variable(st, item, path, params, l0)
+                    if var is not None:
+                        variables.append(var)
+            out.append(M.Study(name=st.name, kind=st.kind, variables=variables,
+                               protocols=[n for n, _ in st.protocols], data=st.data[0] if st.data else None,
+                               responses=[r for r, _ in st.responses], options=dict(st.options),
+                               span=_span(st.span)))
+        return out
+
+    def _path_blame(self, path: str) -> list:
+        """[(decl, (field,))] of a canonical parameter path (for _BlameSink), [] for a protocol force."""
+        kind, name, fld = path.split(".")[0], path.split(".")[1], path.split(".")[-1]
+        table = dict(_DECL_TABLES).get(kind)
+        decl = getattr(self.res, table, {}).get(name) if table and kind != "protocol" else None
+        return [(decl, (fld,))] if decl is not None else []
+
+    def _variable(self, st, item, path, params, l0) -> M.DesignVariable | None:
+        if path not in params:
+            return None  # its object failed to lower (already reported)
+        default = params[path]
+        kind, name, fld = path.split(".")[0], path.split(".")[1], path.split(".")[-1]
+        integer = fld == "fibers"
+        if item.relative is not None:
+            lo, hi = item.relative[0] * l0[f"{kind}.{name}"], item.relative[1] * l0[f"{kind}.{name}"]
+        elif item.bounds_terms:
+            t = Terms(item.bounds_terms, item.span, "vary")
+            try:
+                (lo, hi), gsp = t.values(field_dimension(path), "bounds [lower, upper]", count=2)
+                t.end()
+                if lo >= hi:
+                    raise Bad(f"lower bound {lo:g} must be less than upper bound {hi:g}", gsp)
+                if integer and (lo != int(lo) or hi != int(hi) or lo < 1):
+                    raise Bad("fiber-count bounds must be positive integers", gsp)
+                least = _LEAST.get(fld)
+                if least is not None and (lo < 0 or (lo == 0 and least == ">")):
+                    raise Bad(f"the lower bound of '{path}' must be {least} 0 (as every {fld} value)", gsp,
+                              "a study samples the whole range, so both bounds must be valid values")
+            except Bad as b:
+                self.sink.error(b.message, b.span, b.hint)
+                return None
+        else:
+            d = _declared(self.res, path)
+            if d is None:
+                return None
+            lo, hi = d.lower, d.upper
+        if not lo <= default <= hi:
+            self.sink.warning(f"study '{st.name}': current value {default:g} of '{path}' is outside "
+                              f"[{lo:g}, {hi:g}]; the default is clipped into the bounds", item.span,
+                              blame=self._path_blame(path))
+            default = min(max(default, lo), hi)
+        return M.DesignVariable(path=path, lower=float(lo), upper=float(hi), default=float(default), integer=integer)
+
+
+# the sign a study bound must have (as the value itself: resolve.py / params.apply_parameters)
+_LEAST = {"toe": ">=", "friction": ">=", "force": ">=", "stiffness": ">", "skewness": ">", "first_spacing": ">",
+          "thickness": ">", "density": ">", "bony_stiffness": ">"}
+
+
+def _declared(res, path):
+    from anklelang.params import _declared_design
+    return _declared_design(res, path)
+
+
+def parameters_of(res: Resolved, ligaments, ioms, layers, contacts, bones, protocols) -> dict[str, float]:
+    """Every addressable numeric path -> current value (IR units)."""
+    p: dict[str, float] = {}
+    for l in ligaments:
+        p[f"ligament.{l.name}.toe"] = l.toe
+        p[f"ligament.{l.name}.fibers"] = float(l.n_fibers)
+        p[f"ligament.{l.name}.stiffness"] = l.stiffness
+    for m in ioms:
+        for f in NUMERIC["iom"]:
+            p[f"iom.{m.name}.{f}"] = float(m.n_fibers if f == "fibers" else getattr(m, f))
+    for c in layers:
+        p[f"cartilage.{c.name}.thickness"] = float(np.mean(c.thickness))
+    for c in contacts:
+        p[f"contact.{c.name}.friction"] = c.friction
+        p[f"contact.{c.name}.bony_stiffness"] = c.bony_stiffness
+    for b in bones:
+        p[f"bone.{b.name}.density"] = b.density
+    for pr in protocols:
+        decl = res.protocols[pr.name]
+        for ph_decl, ph in zip(decl.phases, pr.phases):
+            if len(ph_decl.loads) == 1:
+                p[f"protocol.{pr.name}.{ph.name}.force"] = ph_decl.loads[0].force
+    return p
