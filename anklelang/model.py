@@ -384,8 +384,8 @@ class Model(Frozen):
         return [(l.name, l.fibers) for l in self.ligaments] + [(m.name, m.fibers) for m in self.iom]
 
     def with_params(self, values: dict[str, float]) -> "Model":
-        """A new Model with design-variable paths set (see anklelang.params)."""
-        from anklelang.params import apply_parameters
+        """A new Model with design-variable paths set (see anklelang.lower.variant)."""
+        from anklelang.lower.variant import apply_parameters
 
         return apply_parameters(self, values)
 

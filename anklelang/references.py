@@ -9,23 +9,13 @@ from __future__ import annotations
 from typing import Iterator
 
 from anklelang import ast as A
+from anklelang import kinds as K
 
-# (block kind, attribute) -> kind named by the attribute's first word
-FIRST_WORD = {
-    ("site", "bone"): "bone", ("ligament", "origin"): "site", ("ligament", "insertion"): "site",
-    ("iom", "tibia"): "bone", ("iom", "fibula"): "bone", ("cartilage", "bone"): "bone",
-    ("cartilage", "facing"): "bone", ("cartilage", "material"): "material",
-    ("defaults", "cartilage_material"): "material", ("protocol", "driven"): "bone",
-    ("phase", "fix"): "bone", ("phase", "free"): "bone", ("phase", "prescribe"): "bone",
-    ("phase", "load"): "bone", ("phase", "rotate"): "bone", ("study", "data"): "data",
-    ("data", "marker_offset"): "bone",
-}
-# (block kind, attribute) -> kind named by every word of a comma list
-EVERY_WORD = {("contact", "between"): "bone", ("study", "protocol"): "protocol",
-              ("study", "protocols"): "protocol"}
+# (block kind, attribute) -> kind named by the attribute's first word / by every word of a comma list
+FIRST_WORD = {(k.name, a.name): a.refers for k in K.KINDS.values() for a in k.attrs if a.refers and not a.every}
+EVERY_WORD = {(k.name, a.name): a.refers for k in K.KINDS.values() for a in k.attrs if a.refers and a.every}
 # the first segment of a parameter path -> the kind it names
-PATH_KINDS = {"ligament": "ligament", "iom": "iom", "cartilage": "cartilage", "contact": "contact",
-              "bone": "bone", "protocol": "protocol"}
+PATH_KINDS = {name: name for name in list(K.PARAM_KINDS) + ["protocol"]}
 
 Ref = tuple[str, str, A.Span]  # (kind, name, where the reference is written)
 

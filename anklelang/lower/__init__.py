@@ -54,7 +54,8 @@ def lower(res: Resolved, sink: DiagnosticSink, source_file: str = "", source_has
     contacts = lw.lower_contacts(layers)
     protocols = lw.lower_protocols()
     datasets = lw.lower_datasets()
-    params = parameters_of(res, ligaments, ioms, layers, contacts, lw.bones, protocols)
+    params = parameters_of(res, {"ligament": ligaments, "iom": ioms, "cartilage": layers, "contact": contacts,
+                                  "bone": lw.bones}, protocols)
     l0 = {f"ligament.{l.name}": l.l0 for l in ligaments}
     l0.update({f"iom.{m.name}": float(np.mean(m.fibers.rest_length)) for m in ioms})
     studies = lw.lower_studies(params, l0)

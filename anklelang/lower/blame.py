@@ -2,25 +2,16 @@
 from __future__ import annotations
 
 from anklelang import ast as A
+from anklelang import kinds as K
 from anklelang.errors import DiagnosticSink
 from anklelang.resolve import Resolved
 
 
-# the attributes that shape each block's geometry, most likely culprit first: an error reported at a
-# block whose override set one of them is put at that override (see _BlameSink)
-_GEOMETRY_KEYS = {
-    "iom": ("fibers", "skewness", "first_spacing", "distal_tibia", "distal_fibula", "proximal", "tibia", "fibula",
-            "toe"),
-    "ligament": ("fibers", "toe", "origin", "insertion"),
-    "site": ("at", "width", "along", "width2", "along2", "tolerance", "bone"),
-    "cartilage": ("within", "thickness", "max_thickness", "residual", "bone", "facing"),
-    "bone": ("mesh", "offset", "landmark", "exclude_above", "frame", "density"),
-    "rate_dependence": ("stiffening", "reference_rate"),
-}
-_DECL_TABLES = (("bone", "bones"), ("site", "sites"), ("ligament", "ligaments"), ("iom", "ioms"),
-                ("cartilage", "cartilage"), ("contact", "contacts"), ("protocol", "protocols"),
-                ("data", "datasets"), ("study", "studies"), ("rate_dependence", "rate_dependence"),
-                ("material", "materials"))
+def _geometry_keys(kind: str) -> tuple[str, ...]:
+    """The attributes that shape a block's lowering, likeliest culprit first (kinds.py `blame` rank):
+    an error reported at a block whose override set one of them is put at that override."""
+    k = K.KINDS.get(kind)
+    return () if k is None else tuple(a.name for a in sorted((a for a in k.attrs if a.blame), key=lambda a: a.blame))
 
 
 def _value_span(attr: A.Attr) -> A.Span:
@@ -47,8 +38,8 @@ class _BlameSink:
     def __init__(self, sink: DiagnosticSink, res: Resolved):
         self.inner = sink
         self.decls: list[tuple[str, object]] = []
-        for kind, table in _DECL_TABLES:
-            for decl in getattr(res, table, {}).values():
+        for kind, k in K.NAMED.items():
+            for decl in getattr(res, k.table, {}).values():
                 if getattr(decl, "overridden", None):
                     self.decls.append((kind, decl))
 
@@ -82,7 +73,7 @@ class _BlameSink:
         candidates = list(blame or [])
         for kind, decl in self.decls:  # at the block itself: that block's geometry attributes
             if decl.span == span:
-                candidates.append((decl, _GEOMETRY_KEYS.get(kind, ())))
+                candidates.append((decl, _geometry_keys(kind)))
         for decl, keys in candidates:
             ov = getattr(decl, "overridden", None) or {}
             for key in keys:

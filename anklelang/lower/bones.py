@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from anklelang import model as M
+from anklelang.kinds import value_of
 from anklelang.lower.convert import _mat, _span, _v
 from anklelang.resolve import FIBULA_LANDMARKS, PointRef
 
@@ -115,7 +116,7 @@ class _BonesMixin:
                     origin = bg.landmarks_world.get("centroid", np.zeros(3))
                 bg.origin_world = origin
                 bg.landmarks_world.setdefault("origin", origin)
-                density = b.density if b.density is not None else res.defaults.bone_density
+                density = value_of(b, "bone", "density", res.defaults)
                 try:
                     mass, com, inertia = mass_properties(world if tight else world.convex_hull, density)
                 except Exception as exc:  # an open or flat mesh may have no usable hull

@@ -6,9 +6,10 @@ import math
 import numpy as np
 
 from anklelang import model as M
-from anklelang.lower.blame import _GEOMETRY_KEYS
-from anklelang.lower.cache import _key, _memo
-from anklelang.lower.convert import _span, _v, _vecs
+from anklelang.lower.blame import _geometry_keys
+from anklelang.kinds import value_of
+from anklelang.lower.build import fiber_set, iom_fibers, spread_ends
+from anklelang.lower.convert import _span, _v
 
 
 class _FibersMixin:
@@ -68,14 +69,8 @@ class _FibersMixin:
         return t / n
 
     def spread(self, site: M.Site, n: int, span, owner=None):
-        from anklelang.geometry.sites import spread_site
-
-        world = self.geo[site.bone].world
-        c, d = np.asarray(site.center), np.asarray(site.direction)
-        d2 = None if site.direction2 is None else np.asarray(site.direction2)
         try:
-            return _memo(_key("spread", world, c, site.width, d, n, site.width2, d2),
-                         lambda: spread_site(world, c, site.width, d, n, site.width2, d2))
+            return spread_ends(self.geo[site.bone].world, site, n)
         except ValueError as exc:
             blame = [(owner, ("fibers",)), (self.res.sites.get(site.name), ("width", "width2", "along", "along2", "at"))]
             self.sink.error(f"site '{site.name}': cannot spread {n} fibers: {exc}", span,
@@ -96,8 +91,7 @@ class _FibersMixin:
                 if o is None or i is None:
                     continue
                 rest = np.linalg.norm(i - o, axis=1)
-                toe = l.toe.value if l.toe is not None else d.fiber_toe
-                k = l.stiffness.value if l.stiffness is not None else d.fiber_stiffness
+                toe, k = value_of(l, "ligament", "toe", d), value_of(l, "ligament", "stiffness", d)
                 if toe >= rest.min():
                     self.sink.error(f"ligament '{l.name}': toe {toe:g} mm is not shorter than its shortest fiber "
                                     f"({rest.min():.2f} mm)", l.toe.span if l.toe is not None else l.span,
@@ -106,8 +100,7 @@ class _FibersMixin:
                                         (self.res.sites.get(x), ("at", "width", "along")) for x in
                                         (l.origin, l.insertion) if self.res.sites.get(x) is not None])
                     continue
-                fs = M.FiberSet(origin_bone=so.bone, insertion_bone=si.bone, origin=_vecs(o), insertion=_vecs(i),
-                                rest_length=[float(x) for x in rest], toe=toe, stiffness=k)
+                fs = fiber_set(so.bone, si.bone, o, i, toe, k)
                 out.append(M.Ligament(name=l.name, group=l.group, origin_site=l.origin, insertion_site=l.insertion,
                                       n_fibers=n, toe=toe, stiffness=k, l0=float(rest.mean()), fibers=fs,
                                       source=l.source, span=_span(l.span)))
@@ -116,8 +109,6 @@ class _FibersMixin:
         return out
 
     def lower_iom(self) -> list[M.IOM]:
-        from anklelang.geometry.iom import place_iom
-
         d = self.res.defaults
         out = []
         for m in self.res.ioms.values():
@@ -144,21 +135,19 @@ class _FibersMixin:
                     continue
                 n = int(m.fibers.value)
                 try:
-                    tib, fib, pos = place_iom(self.geo[m.tibia].world, self.geo[m.fibula].world, ends[0], ends[1],
-                                              prox, n, m.skewness.value, m.first_spacing.value)
+                    tib, fib, pos = iom_fibers(self.geo[m.tibia].world, self.geo[m.fibula].world, ends[0], ends[1],
+                                               prox, n, m.skewness.value, m.first_spacing.value)
                 except ValueError as exc:
                     self.sink.error(f"iom '{m.name}': cannot place {n} fibers: {exc}", m.span)
                     continue
                 rest = np.linalg.norm(np.asarray(fib) - np.asarray(tib), axis=1)
-                toe = m.toe.value if m.toe is not None else d.fiber_toe
-                k = m.stiffness.value if m.stiffness is not None else d.fiber_stiffness
+                toe, k = value_of(m, "iom", "toe", d), value_of(m, "iom", "stiffness", d)
                 if toe >= rest.min():
                     self.sink.error(f"iom '{m.name}': toe {toe:g} mm is not shorter than its shortest fiber "
                                     f"({rest.min():.2f} mm)", m.toe.span if m.toe is not None else m.span,
-                                    blame=[(m, ("toe",) + _GEOMETRY_KEYS["iom"])])
+                                    blame=[(m, ("toe",) + _geometry_keys("iom"))])
                     continue
-                fs = M.FiberSet(origin_bone=m.tibia, insertion_bone=m.fibula, origin=_vecs(tib), insertion=_vecs(fib),
-                                rest_length=[float(x) for x in rest], toe=toe, stiffness=k)
+                fs = fiber_set(m.tibia, m.fibula, tib, fib, toe, k)
                 out.append(M.IOM(name=m.name, tibia=m.tibia, fibula=m.fibula, n_fibers=n, skewness=m.skewness.value,
                                  first_spacing=m.first_spacing.value, toe=toe, stiffness=k,
                                  positions=[float(x) for x in pos], fibers=fs, span=_span(m.span),

@@ -1,18 +1,15 @@
 """Lowering of cartilage layers and contacts."""
 from __future__ import annotations
 
-import numpy as np
-
 from anklelang import model as M
-from anklelang.lower.cache import _key, _memo
-from anklelang.lower.convert import _span, _vecs
+from anklelang.kinds import value_of
+from anklelang.lower.build import cartilage_layer, layer_fields
+from anklelang.lower.convert import _span
 
 
 class _JointsMixin:
     # -- cartilage & contacts ---------------------------------------------------------------
     def lower_cartilage(self) -> list[M.CartilageLayer]:
-        from anklelang.geometry.cartilage import build_layer
-
         out = []
         for c in self.res.cartilage.values():
             try:
@@ -21,16 +18,11 @@ class _JointsMixin:
                 th = None if c.thickness is None else c.thickness.value
                 opposite = next((o for o in self.res.cartilage.values()
                                  if o.bone == c.facing and o.facing == c.bone), None)
-                kw = {}
-                if opposite is None:
-                    kw["opposing_thickness"] = 0.0  # bare bone on the other side
-                elif opposite.thickness is not None:
-                    kw["opposing_thickness"] = opposite.thickness.value
+                # bare bone on the other side: 0; an auto layer there: None
+                opp_th = 0.0 if opposite is None else None if opposite.thickness is None else opposite.thickness.value
                 try:
-                    a, b = self.geo[c.bone].world, self.geo[c.facing].world
-                    lay = _memo(_key("layer", a, b, c.within, th, c.max_thickness, c.residual,
-                                     kw.get("opposing_thickness")),
-                                lambda: build_layer(a, b, c.within, th, c.max_thickness, residual=c.residual, **kw))
+                    lay = cartilage_layer(self.geo[c.bone].world, self.geo[c.facing].world, c.within, th,
+                                          c.max_thickness, c.residual, opp_th)
                 except ValueError as exc:
                     self.sink.error(f"cartilage '{c.name}': {exc}", c.span)
                     continue
@@ -38,7 +30,6 @@ class _JointsMixin:
                     self.sink.error(f"cartilage '{c.name}': no surface of '{c.bone}' lies within {c.within:g} mm of "
                                     f"'{c.facing}'", c.span, "increase 'within'")
                     continue
-                thick = np.broadcast_to(np.asarray(lay["thickness"], float), (len(lay["points"]),))
                 if float(lay["gap_after"]) < -0.05:
                     self.sink.warning(f"cartilage '{c.name}': the layers interpenetrate by {-lay['gap_after']:.2f} mm "
                                       f"at the tightest point of the joint", c.span,
@@ -46,10 +37,7 @@ class _JointsMixin:
                 out.append(M.CartilageLayer(
                     name=c.name, bone=c.bone, opposing=c.facing,
                     material=c.material or self.res.defaults.cartilage_material,
-                    points=_vecs(lay["points"]), normals=_vecs(lay["normals"]),
-                    areas=[float(a) for a in lay["areas"]], thickness=[float(t) for t in thick],
-                    auto_thickness=c.thickness is None, gap_before=float(lay["gap_before"]),
-                    gap_after=float(lay["gap_after"]), span=_span(c.span), **_layer_extra(c)))
+                    **layer_fields(lay, c.thickness is None), span=_span(c.span), **_layer_extra(c)))
             except Exception as exc:  # degenerate geometry must not become a traceback
                 self._failed("cartilage", c, exc)
         return out
@@ -63,9 +51,8 @@ class _JointsMixin:
             pair = {c.bones[0][0], c.bones[1][0]}
             names = [l.name for l in layers if {l.bone, l.opposing} == pair]
             out.append(M.Contact(name=c.name, bone_a=c.bones[0][0], bone_b=c.bones[1][0], layers=names,
-                                 friction=c.friction.value if c.friction is not None else d.friction,
-                                 bony_stiffness=c.bony_stiffness if c.bony_stiffness is not None
-                                 else d.bony_stiffness, span=_span(c.span)))
+                                 friction=value_of(c, "contact", "friction", d),
+                                 bony_stiffness=value_of(c, "contact", "bony_stiffness", d), span=_span(c.span)))
         return out
 
 

@@ -1,12 +1,12 @@
 """Lowering of studies (design variables and their bounds) and the model's parameter table."""
 from __future__ import annotations
 
-import numpy as np
 
 from anklelang import model as M
-from anklelang.lower.blame import _DECL_TABLES
+from anklelang import kinds as K
 from anklelang.lower.convert import _span
-from anklelang.params import NUMERIC, PathError, expand_path, field_dimension
+from anklelang.kinds import ir_value
+from anklelang.params import PathError, _declared_design, expand_path, param_attr
 from anklelang.resolve import Resolved
 from anklelang.schema import Bad, Terms
 
@@ -39,7 +39,7 @@ class _StudiesMixin:
     def _path_blame(self, path: str) -> list:
         """[(decl, (field,))] of a canonical parameter path (for _BlameSink), [] for a protocol force."""
         kind, name, fld = path.split(".")[0], path.split(".")[1], path.split(".")[-1]
-        table = dict(_DECL_TABLES).get(kind)
+        table = K.NAMED[kind].table if kind in K.NAMED else None
         decl = getattr(self.res, table, {}).get(name) if table and kind != "protocol" else None
         return [(decl, (fld,))] if decl is not None else []
 
@@ -48,27 +48,28 @@ class _StudiesMixin:
             return None  # its object failed to lower (already reported)
         default = params[path]
         kind, name, fld = path.split(".")[0], path.split(".")[1], path.split(".")[-1]
-        integer = fld == "fibers"
+        attr = param_attr(path)
+        integer = attr.integer
         if item.relative is not None:
             lo, hi = item.relative[0] * l0[f"{kind}.{name}"], item.relative[1] * l0[f"{kind}.{name}"]
         elif item.bounds_terms:
             t = Terms(item.bounds_terms, item.span, "vary")
             try:
-                (lo, hi), gsp = t.values(field_dimension(path), "bounds [lower, upper]", count=2)
+                (lo, hi), gsp = t.values(attr.dim, "bounds [lower, upper]", count=2)
                 t.end()
                 if lo >= hi:
                     raise Bad(f"lower bound {lo:g} must be less than upper bound {hi:g}", gsp)
                 if integer and (lo != int(lo) or hi != int(hi) or lo < 1):
                     raise Bad("fiber-count bounds must be positive integers", gsp)
-                least = _LEAST.get(fld)
-                if least is not None and (lo < 0 or (lo == 0 and least == ">")):
+                least = attr.sign
+                if least and (lo < 0 or (lo == 0 and least == ">")):
                     raise Bad(f"the lower bound of '{path}' must be {least} 0 (as every {fld} value)", gsp,
                               "a study samples the whole range, so both bounds must be valid values")
             except Bad as b:
                 self.sink.error(b.message, b.span, b.hint)
                 return None
         else:
-            d = _declared(self.res, path)
+            d = _declared_design(self.res, path)
             if d is None:
                 return None
             lo, hi = d.lower, d.upper
@@ -80,33 +81,14 @@ class _StudiesMixin:
         return M.DesignVariable(path=path, lower=float(lo), upper=float(hi), default=float(default), integer=integer)
 
 
-# the sign a study bound must have (as the value itself: resolve.py / params.apply_parameters)
-_LEAST = {"toe": ">=", "friction": ">=", "force": ">=", "stiffness": ">", "skewness": ">", "first_spacing": ">",
-          "thickness": ">", "density": ">", "bony_stiffness": ">"}
-
-
-def _declared(res, path):
-    from anklelang.params import _declared_design
-    return _declared_design(res, path)
-
-
-def parameters_of(res: Resolved, ligaments, ioms, layers, contacts, bones, protocols) -> dict[str, float]:
-    """Every addressable numeric path -> current value (IR units)."""
+def parameters_of(res: Resolved, lowered: dict[str, list], protocols) -> dict[str, float]:
+    """Every addressable numeric path -> current value (IR units): each lowered object's
+    parameter attributes (kinds.py), then every phase force of a phase with one load."""
     p: dict[str, float] = {}
-    for l in ligaments:
-        p[f"ligament.{l.name}.toe"] = l.toe
-        p[f"ligament.{l.name}.fibers"] = float(l.n_fibers)
-        p[f"ligament.{l.name}.stiffness"] = l.stiffness
-    for m in ioms:
-        for f in NUMERIC["iom"]:
-            p[f"iom.{m.name}.{f}"] = float(m.n_fibers if f == "fibers" else getattr(m, f))
-    for c in layers:
-        p[f"cartilage.{c.name}.thickness"] = float(np.mean(c.thickness))
-    for c in contacts:
-        p[f"contact.{c.name}.friction"] = c.friction
-        p[f"contact.{c.name}.bony_stiffness"] = c.bony_stiffness
-    for b in bones:
-        p[f"bone.{b.name}.density"] = b.density
+    for kind, objects in lowered.items():
+        for obj in objects:
+            for a in K.KINDS[kind].params:
+                p[f"{kind}.{obj.name}.{a.name}"] = ir_value(obj, a)
     for pr in protocols:
         decl = res.protocols[pr.name]
         for ph_decl, ph in zip(decl.phases, pr.phases):

@@ -5,7 +5,7 @@ from anklelang import ast as A
 from anklelang import units as U
 from anklelang.errors import did_you_mean
 from anklelang.resolve.decls import AUTO_LANDMARKS, LandmarkDecl
-from anklelang.resolve.readers import _design_pos, _direction, _fibers, _name, _path, _plausible, _point_ref, _q
+from anklelang.resolve.readers import _design_pos, _direction, _fibers, _name, _path, _point_ref
 from anklelang.schema import Bad
 
 
@@ -18,10 +18,6 @@ def _model_units(c, o, t, a):
         if not U.is_unit(w.text):
             raise Bad(f"unknown unit '{w.text}'", w.span, did_you_mean(w.text, U.UNIT_NAMES))
         o.units.append(w.text)
-
-
-def _defaults_material(c, o, t, a):
-    o.cartilage_material, o.cartilage_material_span = _name(t, "a material name")
 
 
 # material
@@ -74,13 +70,11 @@ def _bone_landmark(c, o, t, a):
     else:
         v, _ = t.vector(U.LENGTH, "'auto' or a point (x, y, z) mm")
         o.landmarks[name] = LandmarkDecl(name, sp, v)
-def _bone_exclude(c, o, t, a): o.exclude_above = t.quantity(U.LENGTH)[0]
 def _bone_ground(c, o, t, a): o.ground = True
 def _bone_offset(c, o, t, a): o.offset = t.vector(U.LENGTH)[0]
 
 
 # site
-def _site_bone(c, o, t, a): o.bone, o.bone_span = _name(t, "a bone name")
 def _site_at(c, o, t, a): o.at = _point_ref(t)
 def _site_along(c, o, t, a): o.along, o.along_span = _direction(t)
 def _site_along2(c, o, t, a): o.along2, o.along2_span = _direction(t)
@@ -88,36 +82,23 @@ def _site_along2(c, o, t, a): o.along2, o.along2_span = _direction(t)
 
 # ligament
 def _lig_group(c, o, t, a): o.group = t.word("a group name").text
-def _lig_origin(c, o, t, a): o.origin, o.origin_span = _name(t, "a site name")
-def _lig_insertion(c, o, t, a): o.insertion, o.insertion_span = _name(t, "a site name")
 def _lig_fibers(c, o, t, a): o.fibers = _fibers(t)
-def _lig_toe(c, o, t, a): o.toe = _design_pos(t, U.LENGTH, "toe length", True)
-def _lig_stiff(c, o, t, a):
-    o.stiffness = _design_pos(t, U.STIFFNESS, "fiber stiffness", False)
-    _plausible(c, o.stiffness.value, o.stiffness.span, "fiber stiffness", "stiffness")
 def _lig_source(c, o, t, a): o.source = t.string().value
 
 
 # iom
-def _iom_tibia(c, o, t, a): o.tibia, o.tibia_span = _name(t, "a bone name")
-def _iom_fibula(c, o, t, a): o.fibula, o.fibula_span = _name(t, "a bone name")
 def _iom_dt(c, o, t, a): o.distal_tibia, o.distal_tibia_span = t.vector(U.LENGTH)
 def _iom_df(c, o, t, a): o.distal_fibula, o.distal_fibula_span = t.vector(U.LENGTH)
 def _iom_prox(c, o, t, a): o.proximal, o.proximal_span = _direction(t)
-def _iom_skew(c, o, t, a): o.skewness = _design_pos(t, U.DIMENSIONLESS, "skewness", False)
-def _iom_spacing(c, o, t, a): o.first_spacing = _design_pos(t, U.LENGTH, "first_spacing", False)
 
 
 # cartilage
-def _cart_bone(c, o, t, a): o.bone, o.bone_span = _name(t, "a bone name")
-def _cart_facing(c, o, t, a): o.facing, o.facing_span = _name(t, "a bone name")
 def _cart_thickness(c, o, t, a):
     if t.peek_word("auto"):
         t.word()
         o.thickness = None
     else:
         o.thickness = _design_pos(t, U.LENGTH, "cartilage thickness", False)
-def _cart_material(c, o, t, a): o.material, o.material_span = _name(t, "a material name")
 
 
 # contact
@@ -126,7 +107,3 @@ def _contact_between(c, o, t, a):
     if len(parts) != 2 or any(len(p) != 1 or not isinstance(p[0], A.Word) for p in parts):
         raise Bad("'between' takes two bone names: between A, B", a.span)
     o.bones = [(p[0].text, p[0].span) for p in parts]
-def _contact_friction(c, o, t, a):
-    o.friction = _design_pos(t, U.DIMENSIONLESS, "friction", True)
-    _plausible(c, o.friction.value, o.friction.span, "friction", "friction")
-def _contact_bony(c, o, t, a): o.bony_stiffness = _q(U.PENALTY, "bony_stiffness")(t)

@@ -11,7 +11,7 @@ from anklelang.resolve.decls import (FIBULA_LANDMARKS, RATE_TARGETS, RESPONSE_QU
                                      Resolved)
 from anklelang.resolve.lookup import _check_landmark, _ref
 from anklelang.resolve.protocol_checks import _check_protocol
-from anklelang.resolve.schemas import _TABLE
+from anklelang.resolve.schemas import table_of
 
 
 def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
@@ -153,7 +153,7 @@ def _vary_diagnostic(res: Resolved, st, item, d, sink) -> None:
     old `design` range) is put at that override, naming the study."""
     import re
     m = re.match(r"'(\w+)\.(\w+)\.(\w+)' has no design range to vary over$", d.message)
-    table = _TABLE.get(m.group(1)) if m else None
+    table = table_of(m.group(1)) if m else None
     decl = getattr(res, table, {}).get(m.group(2)) if table else None
     lines = (getattr(decl, "overridden", None) or {}).get(m.group(3)) if decl is not None else None
     if not lines:

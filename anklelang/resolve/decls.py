@@ -1,4 +1,9 @@
-"""The resolver's output: typed declarations in IR units, one dataclass per block kind."""
+"""The resolver's output: typed declarations in IR units, one dataclass per block kind.
+
+The fields here are the ones a kind's own readers fill.  Numbers and references to other
+blocks are not repeated here: `kinds.new_decl` sets every attribute of the kind's table
+(`anklelang.kinds.KINDS`) to its table default, and the generic readers overwrite it.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -6,7 +11,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from anklelang import ast as A
-from anklelang.schema import Design
 
 DEFAULT_SITE_TOLERANCE = 3.0  # mm: insertion points must lie this close to their bone
 AUTO_LANDMARKS = ("medial_malleolus_apex", "plafond", "lateral_malleolus", "lateral_malleolus_apex", "centroid")
@@ -32,16 +36,8 @@ class ModelDecl:
     span: A.Span | None = None
 
 
-@dataclass
 class Defaults:
-    fiber_stiffness: float = 20.0
-    fiber_toe: float = 0.0
-    cartilage_material: str | None = None
-    cartilage_material_span: A.Span | None = None
-    friction: float = 0.05
-    bone_density: float = 1.9e-9
-    site_tolerance: float = DEFAULT_SITE_TOLERANCE
-    bony_stiffness: float = 2000.0
+    """The `defaults` block: every attribute and its default are in kinds.KINDS["defaults"]."""
 
 
 @dataclass
@@ -52,7 +48,6 @@ class MaterialDecl:
     source: str = ""
     strain: list[float] = field(default_factory=list)
     stress: list[float] = field(default_factory=list)
-    density: float = 1.0e-9
 
 
 @dataclass
@@ -68,12 +63,10 @@ class BoneDecl:
     span: A.Span
     mesh: str = ""
     mesh_span: A.Span | None = None
-    density: float | None = None
     frame: str = "centroid"  # tibia | centroid | landmark
     frame_landmark: str | None = None
     frame_span: A.Span | None = None
     landmarks: dict[str, LandmarkDecl] = field(default_factory=dict)
-    exclude_above: float | None = None
     ground: bool = False
     offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
@@ -92,16 +85,11 @@ class PointRef:
 class SiteDecl:
     name: str
     span: A.Span
-    bone: str = ""
-    bone_span: A.Span | None = None
     at: PointRef | None = None
-    width: float = 0.0
     along: np.ndarray | None = None
     along_span: A.Span | None = None
-    width2: float = 0.0
     along2: np.ndarray | None = None
     along2_span: A.Span | None = None
-    tolerance: float | None = None
 
 
 @dataclass
@@ -109,13 +97,6 @@ class LigamentDecl:
     name: str
     span: A.Span
     group: str = "other"
-    origin: str = ""
-    origin_span: A.Span | None = None
-    insertion: str = ""
-    insertion_span: A.Span | None = None
-    fibers: Design = Design(1, integer=True)
-    toe: Design | None = None
-    stiffness: Design | None = None
     source: str = ""
 
 
@@ -123,37 +104,18 @@ class LigamentDecl:
 class IomDecl:
     name: str
     span: A.Span
-    tibia: str = ""
-    tibia_span: A.Span | None = None
-    fibula: str = ""
-    fibula_span: A.Span | None = None
     distal_tibia: np.ndarray | None = None
     distal_tibia_span: A.Span | None = None
     distal_fibula: np.ndarray | None = None
     distal_fibula_span: A.Span | None = None
     proximal: np.ndarray | None = None
     proximal_span: A.Span | None = None
-    fibers: Design = Design(1, integer=True)
-    skewness: Design = Design(1.0)
-    first_spacing: Design = Design(1.0)
-    toe: Design | None = None
-    stiffness: Design | None = None
 
 
 @dataclass
 class CartilageDecl:
     name: str
     span: A.Span
-    bone: str = ""
-    bone_span: A.Span | None = None
-    facing: str = ""
-    facing_span: A.Span | None = None
-    within: float = 3.0
-    thickness: Design | None = None  # None = auto
-    max_thickness: float = 2.5
-    material: str | None = None
-    material_span: A.Span | None = None
-    residual: float = 0.1
 
 
 @dataclass
@@ -161,8 +123,6 @@ class ContactDecl:
     name: str
     span: A.Span
     bones: list[tuple[str, A.Span]] = field(default_factory=list)
-    friction: Design | None = None
-    bony_stiffness: float | None = None
 
 
 @dataclass
@@ -216,8 +176,6 @@ class ProtocolDecl:
     name: str
     span: A.Span
     phases: list[PhaseDecl] = field(default_factory=list)
-    driven: str | None = None
-    driven_span: A.Span | None = None
 
 
 @dataclass

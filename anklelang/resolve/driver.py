@@ -6,16 +6,17 @@ import os
 from anklelang import ast as A
 from anklelang.errors import DiagnosticSink, did_you_mean
 from anklelang.resolve.checks import _check_references
-from anklelang.resolve.decls import Defaults, ModelDecl, PhaseDecl, ProtocolDecl, Resolved
+from anklelang import kinds as K
+from anklelang.resolve.decls import ProtocolDecl, Resolved
 from anklelang.resolve.protocol_readers import _study_option
 from anklelang.resolve.readers import _Ctx
-from anklelang.resolve.schemas import _TABLE, NAMED, REPEATABLE, REQUIRED, SCHEMAS, TOP_KINDS
+from anklelang.resolve.schemas import repeatable, required, schema, table_of, top_kinds
 from anklelang.schema import Bad, Terms
 
 
 def resolve(items: list[A.Item], sink: DiagnosticSink) -> Resolved:
     """Read every block through its schema, then check cross-references."""
-    res = Resolved(ModelDecl(), Defaults())
+    res = Resolved(K.new_decl("model"), K.new_decl("defaults"))
     ctx = _Ctx(sink, res, os.getcwd())
     seen_model = None
     for item in items:
@@ -24,8 +25,8 @@ def resolve(items: list[A.Item], sink: DiagnosticSink) -> Resolved:
                 continue  # expanded by the compiler before resolution
             form = {"defaults": "defaults { ... }", "override": "override KIND NAME { ... }"}.get(
                 item.key, f"{item.key} NAME {{ ... }}")
-            hint = (f"'{item.key}' is a block: {form}" if item.key in TOP_KINDS else
-                    did_you_mean(item.key, TOP_KINDS) or "top-level statements are blocks: bone NAME { ... }")
+            hint = (f"'{item.key}' is a block: {form}" if item.key in top_kinds() else
+                    did_you_mean(item.key, top_kinds()) or "top-level statements are blocks: bone NAME { ... }")
             sink.error(f"unexpected attribute '{item.key}' at top level", item.span, hint)
             continue
         kind = item.kind
@@ -40,11 +41,11 @@ def resolve(items: list[A.Item], sink: DiagnosticSink) -> Resolved:
             _read_block(ctx, item, res.model, "model", needs_name=False)
         elif kind == "defaults":
             _read_block(ctx, item, res.defaults, "defaults", needs_name=False, no_name=True)
-        elif kind in NAMED:
+        elif kind in K.NAMED:
             if not item.name:
                 sink.error(f"'{kind}' block needs a name: {kind} NAME {{ ... }}", item.span)
                 continue
-            table = getattr(res, _TABLE[kind])
+            table = getattr(res, table_of(kind))
             if kind == "rate_dependence" and table:
                 first = next(iter(table.values())).span
                 sink.error("a spec has at most one 'rate_dependence' block", item.span,
@@ -56,13 +57,13 @@ def resolve(items: list[A.Item], sink: DiagnosticSink) -> Resolved:
                 sink.error(f"duplicate {kind} '{item.name}'", item.name_span,
                            f"first defined at {os.path.basename(first.file)}:{first.line}")
                 continue
-            obj = NAMED[kind](item.name, item.name_span)
+            obj = K.new_decl(kind, item.name, item.name_span)
             obj.overridden = getattr(item, "overridden", {}) or {}  # set by overrides.merge_block
             obj.defined_at = getattr(item, "defined_at", None)
             table[item.name] = obj
             _read_block(ctx, item, obj, kind)
         else:
-            hint = "a phase goes inside a protocol block" if kind == "phase" else did_you_mean(kind, TOP_KINDS)
+            hint = "a phase goes inside a protocol block" if kind == "phase" else did_you_mean(kind, top_kinds())
             if kind in ("include", "remove"):
                 hint = f"'{kind}' is a statement, not a block: write it without '{{ }}'"
             sink.error(f"unknown block kind '{kind}'" if kind != "phase" else "a 'phase' outside a protocol",
@@ -78,7 +79,7 @@ def _read_block(ctx: _Ctx, block: A.Block, obj, kind: str, needs_name=True, no_n
                    f"a block header is `{kind} NAME {{`")
     if no_name and block.name:
         sink.error(f"'{kind}' takes no name", block.name_span)
-    schema = SCHEMAS[kind]
+    readers = schema(kind)
     seen: dict[str, A.Span] = {}
     for item in block.items:
         if isinstance(item, A.Block):
@@ -88,19 +89,19 @@ def _read_block(ctx: _Ctx, block: A.Block, obj, kind: str, needs_name=True, no_n
                 sink.error(f"a '{item.kind}' block cannot appear inside '{kind}'", item.span,
                            "phases go inside protocols" if item.kind != "phase" else "")
             continue
-        reader = schema.get(item.key)
+        reader = readers.get(item.key)
         if reader is None:
-            allowed = tuple(schema)
+            allowed = tuple(readers)
             if kind == "study":
                 reader = _study_option
             else:
                 hint = did_you_mean(item.key, allowed) or f"allowed: {', '.join(allowed)}"
-                if kind == "protocol" and item.key in SCHEMAS["phase"]:
+                if kind == "protocol" and item.key in schema("phase"):
                     hint = f"'{item.key}' goes inside a phase: phase NAME {{ {item.key} ... }}"
                 sink.error(f"unknown attribute '{item.key}' in {kind}" + (f" '{block.name}'" if block.name else ""),
                            item.span, hint)
                 continue
-        if item.key in seen and (kind, item.key) not in REPEATABLE:
+        if item.key in seen and not repeatable(kind, item.key):
             sink.error(f"duplicate attribute '{item.key}' in {kind}" + (f" '{block.name}'" if block.name else ""),
                        item.span, f"first given at line {seen[item.key].line}")
             continue
@@ -111,7 +112,7 @@ def _read_block(ctx: _Ctx, block: A.Block, obj, kind: str, needs_name=True, no_n
             t.end()
         except Bad as b:
             sink.error(b.message, b.span, b.hint)
-    for req in REQUIRED.get(kind, ()):
+    for req in required(kind):
         if req not in seen:
             sink.error(f"{kind} '{block.name}' is missing '{req}'", block.name_span or block.span)
 
@@ -123,7 +124,7 @@ def _read_phase(ctx: _Ctx, proto: ProtocolDecl, block: A.Block) -> None:
     if any(p.name == block.name for p in proto.phases):
         ctx.sink.error(f"duplicate phase '{block.name}' in protocol '{proto.name}'", block.name_span)
         return
-    ph = PhaseDecl(block.name, block.name_span)
+    ph = K.new_decl("phase", block.name, block.name_span)
     proto.phases.append(ph)
     _read_block(ctx, block, ph, "phase")
 

@@ -115,9 +115,6 @@ def _phase_steps(c, o, t, a):
     o.steps = n
 
 
-def _protocol_driven(c, o, t, a): o.driven, o.driven_span = _name(t, "a bone name")
-
-
 # data
 def _data_file(c, o, t, a):
     s = t.string("a CSV file path in double quotes")

@@ -109,14 +109,6 @@ def _fibers(t: Terms) -> Design:
 
 
 # defaults
-def _set(attr: str, reader: Callable[[Terms], float], plausible: str | None = None):
-    def f(c, o, t, a):
-        setattr(o, attr, reader(t))
-        if plausible is not None and t.terms:
-            _plausible(c, getattr(o, attr), t.terms[0].span, attr, plausible)
-    return f
-
-
 def _q(dim, what, allow_zero=False):
     def r(t: Terms) -> float:
         v, sp = t.quantity(dim)
