@@ -262,11 +262,6 @@ def _mark_overridden(merged: A.Block, target: A.Block, by_key: dict[str, list[A.
     merged.defined_at = getattr(target, "defined_at", None) or target.name_span or target.span
 
 
-def overridden_of(block) -> tuple[dict[str, list[A.Attr]], A.Span | None]:
-    """(key -> the override lines that set it, span of the original block) of a merged block ({} , None if none)."""
-    return dict(getattr(block, "overridden", {}) or {}), getattr(block, "defined_at", None)
-
-
 # ---- one model ------------------------------------------------------------------------
 def _one_model(items: list[A.Item], sink: DiagnosticSink) -> list[A.Item]:
     """A second `model` block is an error that explains `override model` (the first is kept)."""

@@ -174,12 +174,6 @@ def parse_block(block_text: str, path: str = "<block>") -> A.Block:
     return blocks[0]
 
 
-def add_block(spec: A.Spec, block: A.Block | str) -> A.Spec:
-    """A new Spec with `block` appended (a Block or its text)."""
-    b = parse_block(block) if isinstance(block, str) else block
-    return A.Spec(spec.file, list(spec.items) + [b], spec.text)
-
-
 def append_block(text: str, block_text: str) -> str:
     """`text` with one more block appended, keeping the original text (and comments) intact.
 

@@ -199,9 +199,3 @@ class SurfaceIndex:
             sel = region == code
             n[sel] = self.edge_normals[self.face_edges[f[sel], edge]]
         return n
-
-
-def signed_distance(mesh: trimesh.Trimesh, points, k: int = 6):
-    """Signed distance of points to `mesh` (negative inside) and the closest points."""
-    closest, d, _, _ = SurfaceIndex.of(mesh).nearest(points, k=k)
-    return d, closest

@@ -96,11 +96,6 @@ def stop_on_signals(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) 
         _STOP.signum = None
 
 
-def stop_requested() -> int | None:
-    """The stop signal received inside `stop_on_signals`, if any."""
-    return _STOP.signum
-
-
 def _check_stop() -> None:
     if _STOP.signum is not None:
         raise StudyInterrupted(_STOP.signum)
