@@ -1,4 +1,8 @@
-"""Fuzzing: mutated specs produce clean diagnostics, never another exception."""
+"""Fuzzing: mutated specs produce clean diagnostics, never another exception.
+
+An internal error must surface as an exception (a bug report), never as a user diagnostic: the
+lowering reports only degenerate-geometry exceptions (lower/errors.py) as "geometry failed".
+"""
 import re
 from pathlib import Path
 
@@ -16,6 +20,7 @@ TOKENS = TOKEN.findall(BASE)
 SOLID = [i for i, t in enumerate(TOKENS) if not t.isspace()]
 NUMBERS = [i for i, t in enumerate(TOKENS) if re.fullmatch(r"[+-]?\d+\.?\d*(?:[eE][+-]?\d+)?", t)]
 UNITS = ["mm", "m", "N", "N/mm", "deg", "deg/s", "s", "kg/mm^3", "MPa", "rad", "kg", "", "furlong", "N*mm"]
+DISGUISED = re.compile(r"geometry failed \((?!ValueError|LinAlgError|QhullError)")
 UNIT_POS = [i for i, t in enumerate(TOKENS) if t in {"mm", "N", "N/mm", "deg", "deg/s", "s", "kg/mm^3"}]
 
 mutation = st.one_of(
@@ -49,6 +54,7 @@ def _assert_clean(text: str, geometry: bool) -> None:
     assert all(isinstance(d, Diagnostic) for d in diags)
     for d in diags:
         assert d.message and d.severity in ("error", "warning")
+        assert not DISGUISED.search(d.message), f"an internal error passed as a diagnostic: {d.message}"
         if d.file == HERE:
             assert d.line >= 1 and d.col >= 1
         d.render({HERE: text.splitlines()})

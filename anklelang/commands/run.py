@@ -135,12 +135,47 @@ def _finite(obj):
     return obj
 
 
-def _table(results, baseline, console) -> None:
+def summary_columns(model) -> list[tuple[str | None, str]]:
+    """(bone or ligament, quantity) columns of the end-of-run table, from the spec itself: its
+    study responses (BONE.QUANTITY, first appearance; protocol/angle qualifiers dropped, the
+    table shows end values), else yaw and pitch of every bone but the ground."""
+    from anklelang.studies.responses import ResponseKey
+
+    cols: list[tuple[str | None, str]] = []
+    for st in model.studies:
+        for text in st.responses:
+            try:
+                k = ResponseKey.parse(text)
+            except ValueError:
+                continue
+            if k.quantity != "moment" and (k.bone, k.quantity) not in cols:
+                cols.append((k.bone, k.quantity))
+    if not cols:
+        cols = [(b.name, q) for b in model.bones if b.name != model.ground for q in ("yaw", "pitch")]
+    return cols
+
+
+def _strongest_ligament(runs) -> str | None:
+    """The ligament (or IOM) with the largest end-of-protocol force over all runs."""
+    best, name = -math.inf, None
+    for r in runs:
+        last = r.last_step()
+        for row in r.ligaments:
+            if row["step"] == last and row["force_N"] > best:
+                best, name = row["force_N"], row["ligament"]
+    return name
+
+
+def _table(model, results, baseline, console) -> None:
     from rich.table import Table
 
+    cols = summary_columns(model)
+    runs = list(results.values()) + list((baseline or {}).values())
+    lig = _strongest_ligament(runs)
     t = Table(title="end of protocol")
-    for col in ("model", "protocol", "talus yaw", "talus pitch", "fibula yaw", "fibula dz",
-                "ATiF (N)", "moment (Nm)", "driver s"):
+    heads = ["model", "protocol"] + [f"{b} {q}" for b, q in cols] + ([f"{lig} (N)"] if lig else []) + \
+        ["moment (Nm)", "driver s"]
+    for col in heads:
         t.add_column(col, justify="right" if col not in ("model", "protocol") else "left")
 
     def cell(res, bone, q):
@@ -148,11 +183,10 @@ def _table(results, baseline, console) -> None:
             return f"{res.value(bone, q):.2f}"
         except KeyError:
             return "-"
-    for label, runs in (("refined", results), ("baseline", baseline or {})):
-        for name, r in runs.items():
-            t.add_row(label if baseline else "", name, cell(r, "talus", "yaw"), cell(r, "talus", "pitch"),
-                      cell(r, "fibula", "yaw"), cell(r, "fibula", "dz"), cell(r, "ATiF", "force"),
-                      cell(r, None, "moment"), f"{r.driver_seconds:.2f}")
+    for label, group in ((model.name, results), ("baseline", baseline or {})):
+        for name, r in group.items():
+            t.add_row(label if baseline else "", name, *(cell(r, b, q) for b, q in cols),
+                      *([cell(r, lig, "force")] if lig else []), cell(r, None, "moment"), f"{r.driver_seconds:.2f}")
     console.print(t)
 
 
@@ -201,7 +235,7 @@ def run(args) -> int:
     for r in list(results.values()) + list((baseline or {}).values()):
         for note in r.notes:
             console.print(f"[yellow]{r.protocol}:[/] {note}")
-    _table(results, baseline, console)
+    _table(model, results, baseline, console)
     if not args.no_figures:
         from anklelang.figures import write_figures
 

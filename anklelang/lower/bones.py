@@ -9,6 +9,7 @@ import numpy as np
 from anklelang import model as M
 from anklelang.kinds import value_of
 from anklelang.lower.convert import _mat, _span, _v
+from anklelang.lower.errors import GEOMETRY_ERRORS
 from anklelang.resolve import FIBULA_LANDMARKS, PointRef
 
 CAP_MARGIN = 0.5  # mm below `exclude_above` still counted as the artificial cap
@@ -119,7 +120,7 @@ class _BonesMixin:
                 density = value_of(b, "bone", "density", res.defaults)
                 try:
                     mass, com, inertia = mass_properties(world if tight else world.convex_hull, density)
-                except Exception as exc:  # an open or flat mesh may have no usable hull
+                except GEOMETRY_ERRORS as exc:  # an open or flat mesh may have no usable hull
                     first = (str(exc).strip().splitlines() or [""])[0]
                     sink.error(f"bone '{b.name}': cannot compute mass properties: {first}", b.mesh_span,
                                "the mesh must enclose a volume (a closed surface, or at least a 3-D convex hull)")
@@ -131,7 +132,7 @@ class _BonesMixin:
                     frame=M.Frame(origin=_v(origin), axes=_mat(np.eye(3))),
                     landmarks={k: _v(v) for k, v in bg.landmarks_world.items()}, offset=_v(b.offset),
                     span=_span(b.span)))
-            except Exception as exc:  # degenerate geometry must not become a traceback
+            except GEOMETRY_ERRORS as exc:  # degenerate input; anything else is a bug and propagates
                 self._failed("bone", b, exc)
         return True
 

@@ -10,6 +10,7 @@ from anklelang.lower.blame import _geometry_keys
 from anklelang.kinds import value_of
 from anklelang.lower.build import fiber_set, iom_fibers, spread_ends
 from anklelang.lower.convert import _span, _v
+from anklelang.lower.errors import GEOMETRY_ERRORS
 
 
 class _FibersMixin:
@@ -39,7 +40,7 @@ class _FibersMixin:
                 self.sites[s.name] = M.Site(name=s.name, bone=s.bone, center=_v(c), width=s.width,
                                             direction=_v(d1), width2=s.width2,
                                             direction2=None if d2 is None else _v(d2), span=_span(s.span))
-            except Exception as exc:  # degenerate geometry must not become a traceback
+            except GEOMETRY_ERRORS as exc:  # degenerate input; anything else is a bug and propagates
                 self._failed("site", s, exc)
 
     def _nearer_bone(self, s, p_world) -> None:
@@ -104,7 +105,7 @@ class _FibersMixin:
                 out.append(M.Ligament(name=l.name, group=l.group, origin_site=l.origin, insertion_site=l.insertion,
                                       n_fibers=n, toe=toe, stiffness=k, l0=float(rest.mean()), fibers=fs,
                                       source=l.source, span=_span(l.span)))
-            except Exception as exc:  # degenerate geometry must not become a traceback
+            except GEOMETRY_ERRORS as exc:  # degenerate input; anything else is a bug and propagates
                 self._failed("ligament", l, exc)
         return out
 
@@ -152,7 +153,7 @@ class _FibersMixin:
                                  first_spacing=m.first_spacing.value, toe=toe, stiffness=k,
                                  positions=[float(x) for x in pos], fibers=fs, span=_span(m.span),
                                  **_iom_extra(ends[0], ends[1], prox)))
-            except Exception as exc:  # degenerate geometry must not become a traceback
+            except GEOMETRY_ERRORS as exc:  # degenerate input; anything else is a bug and propagates
                 self._failed("iom", m, exc)
         return out
 

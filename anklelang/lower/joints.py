@@ -5,6 +5,7 @@ from anklelang import model as M
 from anklelang.kinds import value_of
 from anklelang.lower.build import cartilage_layer, layer_fields
 from anklelang.lower.convert import _span
+from anklelang.lower.errors import GEOMETRY_ERRORS
 
 
 class _JointsMixin:
@@ -38,7 +39,7 @@ class _JointsMixin:
                     name=c.name, bone=c.bone, opposing=c.facing,
                     material=c.material or self.res.defaults.cartilage_material,
                     **layer_fields(lay, c.thickness is None), span=_span(c.span), **_layer_extra(c)))
-            except Exception as exc:  # degenerate geometry must not become a traceback
+            except GEOMETRY_ERRORS as exc:  # degenerate input; anything else is a bug and propagates
                 self._failed("cartilage", c, exc)
         return out
 

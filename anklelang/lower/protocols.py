@@ -7,6 +7,7 @@ import numpy as np
 
 from anklelang import model as M
 from anklelang.lower.convert import _span, _v
+from anklelang.lower.errors import GEOMETRY_ERRORS
 from anklelang.resolve import rotation_dofs
 
 MAX_PIVOT_DISTANCE = 200.0  # mm: a rotation centre farther than this from the rotated bone is a typo
@@ -73,7 +74,7 @@ class _ProtocolsMixin:
                                           span=_span(ph.span)))
                 if ok:
                     out.append(M.Protocol(name=p.name, phases=phases, driven_bone=driven, span=_span(p.span)))
-            except Exception as exc:  # degenerate geometry must not become a traceback
+            except GEOMETRY_ERRORS as exc:  # degenerate input; anything else is a bug and propagates
                 self._failed("protocol", p, exc)
         return out
 
