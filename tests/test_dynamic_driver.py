@@ -173,7 +173,7 @@ def test_coulomb_friction_sticks_below_mu_n_and_slides_above():
 @pytest.fixture(scope="module")
 def synthetic_runs():
     model, factory = synthetic_ankle()
-    static = simulate(model, "ER", "static", force_model=ForceModel(model, sdf_factory=factory))
+    static = simulate(model, "ER", "static", friction=0.0, force_model=ForceModel(model, sdf_factory=factory))
     dynamic = simulate(model, "ER", "dynamic", friction=0.0, force_model=ForceModel(model, sdf_factory=factory))
     return model, factory, static, dynamic
 
@@ -226,7 +226,7 @@ def refined_er30():
 
     model = compile_file(REFINED)
     fm = ForceModel(model)
-    static = simulate(model, "ER30", "static", force_model=fm)
+    static = simulate(model, "ER30", "static", friction=0.0, force_model=fm)
     dynamic = simulate(model, "ER30", "dynamic", friction=0.0, force_model=fm)
     return model, static, dynamic
 

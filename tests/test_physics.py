@@ -76,17 +76,17 @@ def perturb(R, p, dq):
     return R2, p + dq[:, :3]
 
 
-def check_tangent(fm, R, p, h=1e-6, rtol=1e-5):
-    """Q = -dE/dq and H = -dQ/dq by central differences in the local chart."""
-    ev = fm.evaluate(R, p)
+def check_tangent(fm, R, p, h=1e-6, rtol=1e-5, friction=None):
+    """Q = -dE/dq and H = -dQ/dq by central differences in the local chart (friction: a lagged state)."""
+    ev = fm.evaluate(R, p, friction=friction)
     n = ev.H.shape[0]
     Hfd = np.zeros((n, n))
     gfd = np.zeros(n)
     for j in range(n):
         dq = np.zeros(n)
         dq[j] = h
-        ep = fm.evaluate(*perturb(R, p, dq))
-        em = fm.evaluate(*perturb(R, p, -dq))
+        ep = fm.evaluate(*perturb(R, p, dq), friction=friction)
+        em = fm.evaluate(*perturb(R, p, -dq), friction=friction)
         gfd[j] = (ep.E - em.E) / (2 * h)
         # d2E/dq_j dq_k = d/dq_j (-Q_k): second-order chart term makes only the symmetric part exact
         Hfd[:, j] = -(ep.Q.ravel() - em.Q.ravel()) / (2 * h)

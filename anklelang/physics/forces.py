@@ -51,6 +51,7 @@ class Evaluation:
     E: float
     H: np.ndarray | None
     force_scale: float  # sum of |force| of every fiber, contact point and load (N): residual scale
+    base: tuple | None = None  # (Q, E, H, scale) without friction, when friction was added (re-lagging)
 
 
 def _G(g: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -256,8 +257,12 @@ class ForceModel:
         v = xi - xo
         return xo, xi, v, np.sqrt(np.einsum("ij,ij->i", v, v))
 
-    def evaluate(self, R, p, tangent: bool = True, loads: bool = True) -> Evaluation:
-        """Generalized forces, potential energy and (if `tangent`) the analytic Hessian."""
+    def evaluate(self, R, p, tangent: bool = True, loads: bool = True, friction=None) -> Evaluation:
+        """Generalized forces, potential energy and (if `tangent`) the analytic Hessian.
+
+        `friction`: a `anklelang.physics.friction.Friction` state of the run (None: frictionless);
+        its incremental energy, forces and tangent are added.
+        """
         R = np.ascontiguousarray(R, dtype=float)
         p = np.ascontiguousarray(p, dtype=float)
         m = len(self.bones)
@@ -269,7 +274,8 @@ class ForceModel:
             from anklelang.physics.kernels import all_contacts
 
             e, s = all_contacts(*packed, CULL_SKIN, np.sqrt(3.0) * CULL_SKIN, R, p, Q,
-                                H if H is not None else _NO_H, H is not None)
+                                H if H is not None else _NO_H, H is not None, self._normal_out)
+            self._normal_pose = (R.copy(), p.copy())
             E += e
             scale += s
         else:
@@ -282,7 +288,30 @@ class ForceModel:
             e, s = self._loads(R, p, Q, H)
             E += e
             scale += s
-        return Evaluation(Q, float(E), H, float(scale))
+        ev = Evaluation(Q, float(E), H, float(scale))
+        return self.with_friction(ev, R, p, friction) if friction is not None else ev
+
+    def normal_forces(self, R, p):
+        """(area * pressure (n,), grad d in B's frame (n, 3)) of every contact sample (sides in order,
+        0 where not in contact) at this pose, or None if only the numpy path can say.
+
+        Free when the last evaluation was at this pose (the contact kernel leaves them behind)."""
+        packed = self._packed_sides() if self.kernels else None
+        if packed is None:
+            return None
+        pose = self._normal_pose
+        if pose is None or not (np.array_equal(pose[0], R) and np.array_equal(pose[1], p)):
+            self.evaluate(R, p, tangent=False, loads=False)
+        return self._normal_out[:, 0], self._normal_out[:, 1:]
+
+    def with_friction(self, ev: Evaluation, R, p, friction) -> Evaluation:
+        """`ev` (this pose's evaluation) with the friction of `friction`'s current lag added; the
+        frictionless part is kept, so re-lagging only re-adds the friction term."""
+        Q0, E0, H0, s0 = ev.base if ev.base is not None else (ev.Q, ev.E, ev.H, ev.force_scale)
+        Q = Q0.copy()
+        H = H0.copy() if H0 is not None else None
+        e, s = friction.add(np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(p, dtype=float), Q, H)
+        return Evaluation(Q, E0 + e, H, s0 + s, base=(Q0, E0, H0, s0))
 
     def _fibers(self, R, p, Q, H):
         if len(self.f_L0) == 0:
@@ -338,6 +367,8 @@ class ForceModel:
         n, k = len(static[1]), len(self.sides)
         self._packed = static + (np.zeros(n, np.int64), np.full(k, -1, np.int64), np.zeros((k, 3, 3)),
                                  np.zeros((k, 3)))  # this model's Verlet lists
+        self._normal_out = np.zeros((n, 4))  # per point (a p, grad d) of the last packed evaluation
+        self._normal_pose = None
         return self._packed
 
     def _fibers_kernel(self, R, p, Q, H):
@@ -372,7 +403,7 @@ class ForceModel:
                                     np.ascontiguousarray(R[side.bone_b]), side.bone_a, side.bone_b,
                                     f.values, f.lo, f.h, f.margin, side.law is None, e, st, segE,
                                     float(side.bony_stiffness), Q, H if H is not None else _NO_H,
-                                    H is not None)
+                                    H is not None, _NO_OUT)
         return float(E), float(s)
 
     def _side_force_gap(self, side: ContactSide, R, p):
@@ -389,14 +420,14 @@ class ForceModel:
                                          float(side.bony_stiffness))
         return R[side.bone_b] @ Fb, float(gap)
 
-    def _side_geometry(self, side: ContactSide, R, p):
+    def side_geometry(self, side: ContactSide, R, p):
         ia, ib = side.bone_a, side.bone_b
         x = side.local_points @ R[ia].T + p[ia]
         q = (x - p[ib]) @ R[ib]
         d, g = side.sdf.query(q)
         return x, np.asarray(d, float), np.asarray(g, float)
 
-    def _side_candidates(self, side: ContactSide, R, p):
+    def side_candidates(self, side: ContactSide, R, p):
         """(indices, world points, d, grad) of the points of a side that may be in contact.
 
         Used by the dynamic driver too; see `_side_candidates_full` for the rules.
@@ -427,7 +458,7 @@ class ForceModel:
                 f = side.sdf
                 gap = side_gaps(side.local_points, Rrel, prel, side.thickness, f.values, f.lo, f.h, f.margin)
             else:
-                _x, d, _g = self._side_geometry(side, R, p)
+                _x, d, _g = self.side_geometry(side, R, p)
                 gap = d - side.thickness
             idx = np.nonzero(gap <= np.sqrt(3.0) * CULL_SKIN)[0]
             self._cull[id(side)] = (Rrel, prel, idx)
@@ -480,6 +511,13 @@ class ForceModel:
         if H is not None:
             _add_block(H, ia, ib, h12)
         return E, float((area * pr).sum())
+
+    def load_forces(self, R, p) -> np.ndarray:
+        """(m, 6) generalized forces of the dead loads alone at this pose (world, about each origin)."""
+        Q = np.zeros((len(self.bones), 6))
+        if len(self.load_F):
+            self._loads(np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(p, dtype=float), Q, None)
+        return Q
 
     def _loads(self, R, p, Q, H):
         if self.kernels:
@@ -542,9 +580,9 @@ class ForceModel:
                     gap = min(gap, g_min)
                     F = sign * Fs + (0.0 if F is None else F)
                     continue
-                idx, x, d, g = self._side_candidates(side, R, p)
+                idx, x, d, g = self.side_candidates(side, R, p)
                 if len(idx) == 0:  # nothing near: the exact minimum needs every point
-                    x, d, g = self._side_geometry(side, R, p)
+                    x, d, g = self.side_geometry(side, R, p)
                     idx = np.arange(len(d))
                 T = side.thickness[idx]
                 gap = min(gap, float(np.min(d - T)))
@@ -564,6 +602,7 @@ class ForceModel:
 
 
 _NO_H = np.zeros((0, 0))  # the kernels' H argument when no tangent is wanted
+_NO_OUT = np.zeros((0, 4))  # contact_side's normal_out when the per-point normal forces are not kept
 
 
 def _kernel_field(sdf) -> bool:

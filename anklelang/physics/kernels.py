@@ -231,17 +231,20 @@ def contact_side_culled(P, idx, areas, thick, R, p, ia, ib, Rrel0, prel0, corner
     if corner_motion(corners, Rrel - Rrel0, prel - prel0) > skin:
         return 0.0, 0.0, False
     E, sc = contact_side(P, idx, areas, thick, Rrel, prel, np.ascontiguousarray(R[ib]), ia, ib, V, lo, h,
-                         margin, bony, e, s, segE, k, Q, H, tangent)
+                         margin, bony, e, s, segE, k, Q, H, tangent, np.zeros((0, 4)))
     return E, sc, True
 
 
 @njit(cache=True, fastmath=FAST)
 def contact_side(P, idx, areas, thick, Rrel, prel, Rb, ia, ib, V, lo, h, margin,
-                 bony, e, s, segE, k, Q, H, tangent):
+                 bony, e, s, segE, k, Q, H, tangent, normal_out):
     """Add one side's contact forces to Q (m, 6) and (if `tangent`) its Hessian to H (6m, 6m).
 
-    Only the candidate points `idx` are read.  Returns (energy, sum of |force|).
+    Only the candidate points `idx` are read.  Returns (energy, sum of |force|).  normal_out
+    (n, 4) or (0, 4): if given, each point in contact gets (area * pressure, grad d in B's
+    frame) there (the friction law's normal forces; the caller zeroes the others).
     """
+    want_out = normal_out.shape[0] > 0
     f = np.zeros(3)  # sum a p n (B frame)
     tau = np.zeros(3)  # sum a p q x n
     U = np.zeros((6, 6))  # sum a dp u u^T, u = (n, q x n)
@@ -268,6 +271,9 @@ def contact_side(P, idx, areas, thick, Rrel, prel, Rb, ia, ib, V, lo, h, margin,
         ap = a * p
         E += a * w
         scale += ap
+        if want_out:
+            normal_out[j, 0] = ap
+            normal_out[j, 1], normal_out[j, 2], normal_out[j, 3] = g[0], g[1], g[2]
         m0 = q[1] * g[2] - q[2] * g[1]
         m1 = q[2] * g[0] - q[0] * g[2]
         m2 = q[0] * g[1] - q[1] * g[0]
@@ -447,14 +453,16 @@ def fibers(R, p, fb_o, fb_i, fl_o, fl_i, L0, toe, kf, Q, H, tangent):
 @njit(cache=True, fastmath=FAST)
 def all_contacts(P, areas, thick, side_start, side_a, side_b, side_field, side_bony, side_k,
                  law_start, law_e, law_s, law_segE, corners, V_all, f_off, f_shape, f_lo, f_h, f_margin,
-                 cand, ncand, Rrel0, prel0, skin, cull_gap, R, p, Q, H, tangent):
+                 cand, ncand, Rrel0, prel0, skin, cull_gap, R, p, Q, H, tangent, normal_out):
     """Every contact side in one call (no per-side dispatch): Verlet culling, then contact_side.
 
     Side s owns points side_start[s]:side_start[s+1] of the packed arrays and reads field
     side_field[s] (flat V_all[f_off:...] of shape f_shape); its candidate list lives in
     cand[side_start[s]:side_start[s] + ncand[s]] (ncand < 0: none yet) and was made at the
-    relative pose (Rrel0[s], prel0[s]).  Returns (energy, sum of |force|).
+    relative pose (Rrel0[s], prel0[s]).  Returns (energy, sum of |force|).  normal_out (n, 4):
+    every point's (area * pressure, grad d in B's frame), zero where not in contact.
     """
+    normal_out[:, :] = 0.0
     E = 0.0
     scale = 0.0
     for s in range(side_start.shape[0] - 1):
@@ -482,7 +490,8 @@ def all_contacts(P, areas, thick, side_start, side_a, side_b, side_field, side_b
         l0, l1 = law_start[s], law_start[s + 1]
         e_s, sc = contact_side(Pk, cand[a0:a0 + n], areas[a0:a1], thick[a0:a1], Rrel, prel,
                                np.ascontiguousarray(R[ib]), ia, ib, V, lo, h, margin, side_bony[s],
-                               law_e[l0:l1], law_s[l0:l1], law_segE[l0:l1], side_k[s], Q, H, tangent)
+                               law_e[l0:l1], law_s[l0:l1], law_segE[l0:l1], side_k[s], Q, H, tangent,
+                               normal_out[a0:a1])
         E += e_s
         scale += sc
     return E, scale

@@ -185,7 +185,7 @@ class _DynamicRun:
                 k = side.areas * side.bony_stiffness
             else:
                 k = side.areas * side.law.evaluate(np.array([self.o.prior_strain]))[1][0] / side.thickness
-            x, _d, g = fm._side_geometry(side, self.R0, self.p0)
+            x, _d, g = fm.side_geometry(side, self.R0, self.p0)
             n = g @ self.R0[ib].T
             n /= np.maximum(np.linalg.norm(n, axis=1), 1e-12)[:, None]
             add(np.full(len(k), ia), x - self.p0[ia], n, k)
@@ -235,7 +235,7 @@ class _DynamicRun:
                 speed = np.linalg.norm(tw[ia, :3] - tw[ib, :3]) + w * (self._side_r[si] + np.linalg.norm(p[ia] - p[ib]))
                 if moved + 2.0 * self.o.dt * speed < 0.5 * self.o.prior_margin:
                     continue
-            x, d, g = self.fm._side_geometry(side, R, p)
+            x, d, g = self.fm.side_geometry(side, R, p)
             va = tw[ia, :3] + np.cross(tw[ia, 3:], x - p[ia])
             vb = tw[ib, :3] + np.cross(tw[ib, 3:], x - p[ib])
             near = d - side.thickness < self.o.prior_margin + 2.0 * self.o.dt * np.linalg.norm(va - vb, axis=1)
@@ -298,7 +298,7 @@ class _DynamicRun:
             mu = self.mu.get(side.contact, 0.0)
             if mu <= 0:
                 continue
-            idx, x, d, _g = self.fm._side_candidates(side, R, p)
+            idx, x, d, _g = self.fm.side_candidates(side, R, p)
             delta = side.thickness[idx] - d
             act = delta > 0.0
             if not act.any():
@@ -376,7 +376,7 @@ class _DynamicRun:
             if mu <= 0:
                 continue
             # the force model's own near-contact candidates (its Verlet-list culling)
-            idx, x, d, g = self.fm._side_candidates(side, R, p)
+            idx, x, d, g = self.fm.side_candidates(side, R, p)
             delta = side.thickness[idx] - d
             act = delta > 0.0
             if not act.any():

@@ -3,7 +3,9 @@
 For each phase and load step the prescribed motion is applied (the driven bone
 turns about the phase's axis and point by the step's angle increment, new loads
 ramp up), then the free DOFs are moved to the minimum of the potential energy
-(fibers + contact - work of the loads).  Newton with the analytic Hessian of
+(fibers + contact - work of the loads + the incremental friction potential of
+`anklelang.physics.friction`: Coulomb friction at every contact with its spec
+coefficient, the slip history carried from step to step).  Newton with the analytic Hessian of
 `ForceModel`, in a local chart per bone (translation + rotation vector, world
 axes, re-centred every iteration), with
 
@@ -11,7 +13,11 @@ axes, re-centred every iteration), with
   (slack tension-only fibers give zero stiffness at neutral),
 * a trust cap on the step and a backtracking line search on the energy
   (trials evaluate forces and energy only, not the tangent),
-* load-step halving when a step does not converge.
+* load-step halving when a step does not converge,
+* friction normal forces lagged: taken at the start pose and re-taken after every
+  accepted Newton step (the step and its line search see one fixed law, an energy),
+  converged when the residual and the change of the friction bounds are both small
+  (`friction_tol`); then the slip history is committed.
 
 Convergence: ||Q_free|| / (force scale + 1 N) <= tol, where Q_free are the
 residual generalized forces of the free DOFs (torques divided by `rot_length`
@@ -28,6 +34,7 @@ import numpy as np
 
 from anklelang.model import DOF_NAMES, Model, Phase, Protocol, Rotation
 from anklelang.physics.forces import ForceModel
+from anklelang.physics.friction import DEFAULT_SLIP, Friction
 from anklelang.physics.kinematics import axis_angle, relative_motion, rotvec_to_matrix
 from anklelang.results import RunResult, SimulationError
 
@@ -48,6 +55,11 @@ class StaticOptions:
     branch_rel: float = 0.5
     branch_abs: float = 0.25
     branch_refinements: int = 3
+    # friction: the slip (mm) at which a sticking sample reaches the Coulomb cone, and the change of
+    # the lagged friction bounds (sum |mu dN| over the last Newton step, relative to the force
+    # scale) below which the normal forces count as settled
+    friction_slip: float = DEFAULT_SLIP
+    friction_tol: float = 1e-5
 
 
 class _NoConvergence(Exception):
@@ -62,6 +74,7 @@ class StaticSolver:
     def __init__(self, fm: ForceModel, opts: StaticOptions):
         self.fm, self.opts = fm, opts
         self.trace: list | None = None  # set to a list to record (iteration, residual, mu, alpha, energy)
+        self.friction: Friction | None = None  # the run's friction state (None: frictionless)
         m = len(fm.bones)
         self.scale = np.tile(np.r_[np.ones(3), np.full(3, 1.0 / opts.rot_length)], m)  # dq = scale * y
 
@@ -72,7 +85,12 @@ class StaticSolver:
         """Move the DOFs `free` (flat indices into 6m) to equilibrium: (R, p, residual, iterations)."""
         o = self.opts
         fm = self.fm
+        fr = self.friction
         ev = fm.evaluate(R, p)
+        if fr is not None:  # the normal forces of the start pose
+            fr.lag(R, p)
+            ev = fm.with_friction(ev, R, p, fr)
+        settled = True  # the friction normal forces are those of this pose (to friction_tol)
         if len(free) == 0:
             return R, p, 0.0, 0, ev
         S = self.scale[free]
@@ -81,7 +99,7 @@ class StaticSolver:
             res = self.residual(ev, free)
             if self.trace is not None:
                 self.trace.append((it, res, mu, ev.E, self._bodies_of(free, ev.Q.ravel()[free] * S)))
-            if res <= o.tol:
+            if res <= o.tol and settled:
                 return R, p, res, it - 1, ev
             g = -(ev.Q.ravel()[free]) * S  # energy gradient in scaled coordinates
             Hs = ev.H[np.ix_(free, free)] * S[:, None] * S[None, :]
@@ -99,7 +117,7 @@ class StaticSolver:
                 alpha = 1.0
                 for _ls in range(10):
                     Rt, pt = _move(R, p, free, alpha * y * S)
-                    et = fm.evaluate(Rt, pt, tangent=alpha == 1.0)  # full steps are usually kept
+                    et = fm.evaluate(Rt, pt, tangent=alpha == 1.0, friction=fr)  # full steps are usually kept
                     roundoff = 1e-11 * (abs(ev.E) + ev.force_scale + 1.0)
                     if et.E <= ev.E + 1e-4 * alpha * slope + roundoff:
                         accepted = True
@@ -114,9 +132,12 @@ class StaticSolver:
             mu = mu * 0.1 if alpha == 1.0 else mu
             if mu < 1e-12 * hmax:
                 mu = 0.0
-            ev = et if et.H is not None else fm.evaluate(R, p)
+            ev = et if et.H is not None else fm.evaluate(R, p, friction=fr)
+            if fr is not None:  # re-take the normal forces at the new iterate
+                settled = fr.lag(R, p) <= o.friction_tol * (ev.force_scale + 1.0)
+                ev = fm.with_friction(ev, R, p, fr)
         res = self.residual(ev, free)
-        if res <= o.tol:
+        if res <= o.tol and settled:
             return R, p, res, o.max_iter, ev
         g = -(ev.Q.ravel()[free]) * S
         raise _NoConvergence(res, self._bodies_of(free, g), f"no convergence in {o.max_iter} iterations",
@@ -225,12 +246,14 @@ def _phase_steps(phase: Phase, opts: StaticOptions) -> int:
 
 
 def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = None,
-               dart_model=None, progress=None, **options) -> RunResult:
+               dart_model=None, progress=None, friction: float | None = None, **options) -> RunResult:
     """Run one protocol with the static driver; rows as in anklelang.results.
 
     `force_model`/`dart_model` may be shared between protocols of one model (the
     distance fields are the expensive part).  `progress(done, total)` is called
-    after every load step.  Options: the fields of StaticOptions.
+    after every load step.  friction: None = each contact's Contact.friction, a
+    number = that for every contact (0 = frictionless), as the dynamic driver.
+    Options: the fields of StaticOptions.
     """
     unknown = set(options) - set(StaticOptions.__dataclass_fields__)
     if unknown:
@@ -244,7 +267,7 @@ def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = 
         dart_model = build_world(model, meshes=False)
     fm.set_stiffness_scale(model.stiffness_factor(proto.name))  # rate dependence: this protocol's factor
     try:
-        result = _run(model, proto, fm, dart_model, opts, progress)
+        result = _run(model, proto, fm, dart_model, opts, progress, contact_friction(model, friction))
     finally:
         fm.set_stiffness_scale(1.0)  # a shared ForceModel never keeps one protocol's factor
     note = rate_note(model, proto.name)
@@ -264,11 +287,23 @@ def rate_note(model: Model, protocol: str) -> str | None:
             f"{np.rad2deg(rd.reference_rate):g} deg/s, stiffening {rd.stiffening:g})")
 
 
-def _run(model: Model, proto: Protocol, fm: ForceModel, dart_model, opts: StaticOptions, progress) -> RunResult:
+def contact_friction(model: Model, friction: float | None) -> dict[str, float]:
+    """Coefficient per contact: the spec's (`friction` None) or `friction` for every contact."""
+    if friction is not None and (not np.isfinite(friction) or friction < 0):
+        raise ValueError(f"friction must be a number >= 0, got {friction}")
+    return {c.name: (c.friction if friction is None else float(friction)) for c in model.contacts}
+
+
+def _run(model: Model, proto: Protocol, fm: ForceModel, dart_model, opts: StaticOptions, progress,
+         mu: dict[str, float]) -> RunResult:
     t0 = time.perf_counter()
     solver = StaticSolver(fm, opts)
     result = RunResult(protocol=proto.name, driver="static")
     R, p = fm.neutral()
+    fr = Friction(fm, mu, opts.friction_slip)
+    if fr.active:
+        fr.reset(R, p)
+        solver.friction = fr
     driven = proto.driven_bone
     rotations = [ph.rotation for ph in proto.phases if ph.rotation is not None]
     # the moment is read about the axis of the current (else the last, else the first) rotation
@@ -313,6 +348,10 @@ def _run(model: Model, proto: Protocol, fm: ForceModel, dart_model, opts: Static
             if progress is not None:
                 progress(done, total)
         prev_loads = list(phase.loads)
+    if fr.active:
+        used = sorted({f"{v:g}" for k, v in mu.items() if v > 0})
+        result.notes.append(f"friction: Coulomb mu {'/'.join(used)} at {int((fr.side_mu > 0).sum())} contact sides "
+                            f"(stick up to {opts.friction_slip:g} mm slip), {fr.dissipated:.4g} N*mm dissipated")
     result.driver_seconds = time.perf_counter() - t0
     return result
 
@@ -375,6 +414,8 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
             h *= 0.5
             continue
         memory["rate"] = moved / h
+        if solver.friction is not None:
+            solver.friction.commit(Rt, pt)
         R, p, frac_done = Rt, pt, f_new
     return R, p, res, iters, ev
 
@@ -449,9 +490,7 @@ def _reaction_moment(fm, R, p, driven, drive, ev) -> float:
     if driven is None or drive is None:
         return 0.0
     b = fm.index[driven]
-    Q_loads = np.zeros_like(ev.Q)
-    if len(fm.load_F):
-        fm._loads(R, p, Q_loads, None)
+    Q_loads = fm.load_forces(R, p)
     F, tau_o = ev.Q[b, :3] - Q_loads[b, :3], ev.Q[b, 3:] - Q_loads[b, 3:]
     axis, P = drive.axis_point(R, p)
     tau_P = tau_o + np.cross(p[b] - P, F)

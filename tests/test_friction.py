@@ -1,0 +1,136 @@
+"""Coulomb friction (anklelang.physics.friction) against physics.
+
+The law's shape, its exact tangent (finite differences), and the static driver on a
+block pressed on a plane and pushed along it: sticks below mu N (regularisation creep
+only), slides to the closed-form equilibrium above it, keeps its slip history when the
+push is released (path dependence), and only ever dissipates energy.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from anklelang.model import Load, Phase, Protocol
+from anklelang.physics.forces import ForceModel
+from anklelang.physics.friction import DEFAULT_SLIP, Friction, slip_law
+from backends.dart.static import run_static
+from test_physics import QuadraticSDF, cartilage_model, check_tangent, make_ligament, random_pose
+
+FIXED = ("fixed",) * 6
+TRANSLATE = ("free", "free", "free", "fixed", "fixed", "fixed")
+MU, NORMAL, K_LEASH = 0.2, 40.0, 2.0
+
+
+def test_slip_law_is_a_smoothed_coulomb_cone():
+    eps = 0.01
+    x = np.linspace(0.0, 3 * eps, 601)
+    f0, f1 = slip_law(x, eps)
+    assert f1[0] == 0.0 and np.all(np.diff(f1) >= -1e-15)  # monotone from 0 ...
+    assert np.all(f1[x >= eps] == 1.0) and np.all(f1 <= 1.0)  # ... to the cone at eps, never beyond
+    assert np.allclose(np.gradient(f0, x)[1:-1], f1[1:-1], atol=2e-3)  # f0' = f1 (energy consistent)
+    df1 = np.gradient(f1, x)
+    assert abs(df1[x < eps][-1] - df1[x > eps][0]) < 0.05 / eps  # C1 force: no kink at the cone
+
+
+def lagged_state(fm, R, p, shift):
+    """A friction state lagged at (R, p) whose anchors sit `shift` (B frame) behind the samples."""
+    fr = Friction(fm, {"tc": 0.3}, slip=0.02)
+    fr.reset(R, p)
+    fr.anchor -= np.asarray(shift, float)
+    fr.lag(R, p)
+    return fr
+
+
+@pytest.mark.parametrize("shift", [(0.004, -0.003, 0.0), (0.05, 0.02, 0.01)])  # stick / slip
+def test_friction_tangent_matches_finite_differences(shift):
+    model, _ = cartilage_model(both_sides=False)
+    field = QuadraticSDF(k=0.05, c=0.02)
+    fm = ForceModel(model, sdf_factory=lambda bone, body_from_mesh, **_: field)
+    R, p = fm.neutral()
+    rng = np.random.default_rng(11)
+    dR, dp = random_pose(rng, 2, scale_t=0.05, scale_w=0.01)
+    R = np.einsum("nij,njk->nik", dR, R)
+    p = p + dp + np.array([[0, 0, 0], [0.0, 0.0, -8.9]])
+    fr = lagged_state(fm, R, p, shift)
+    assert fr.n_engaged > 5
+    ev_plain = fm.evaluate(R, p, tangent=False)
+    ev = check_tangent(fm, R, p, h=1e-7, friction=fr)
+    assert ev.E > ev_plain.E  # the friction energy is there
+
+
+def block_model(pushes):
+    """A talus (translations free) pressed on a tibia plane by NORMAL N, then pushed along X by
+    each of `pushes` (N) in turn, held back along X by one soft leash (K_LEASH N/mm)."""
+    from test_dynamic_driver import synthetic_ankle
+
+    model, factory = synthetic_ankle(friction=MU)
+    leash = make_ligament("leash", "tibia", "talus", [(-30.0, 0.0, 10.0)], [(-10.0, 0.0, 10.0)], k=K_LEASH)
+    press = Load(bone="talus", force=NORMAL, direction=(0.0, 0.0, -1.0))
+    dofs = {"tibia": FIXED, "talus": TRANSLATE, "calcaneus": FIXED}
+    phases = [Phase(name="press", kind="preload", duration=0.5, steps=2, loads=[press], dofs=dofs)]
+    for k, T in enumerate(pushes):
+        loads = [press] + ([Load(bone="talus", force=T, direction=(1.0, 0.0, 0.0))] if T else [])
+        phases.append(Phase(name=f"push{k}", kind="preload", duration=1.0, steps=4, loads=loads, dofs=dofs))
+    model = model.model_copy(update={"ligaments": [leash], "cartilage": model.cartilage[:1],
+                                     "contacts": model.contacts[:1],
+                                     "protocols": [Protocol(name="S", phases=phases)]})
+    return model, factory
+
+
+def run_block(pushes, friction=None):
+    model, factory = block_model(pushes)
+    fm = ForceModel(model, sdf_factory=factory)
+    res = run_static(model, "S", force_model=fm, friction=friction)
+    normal = res.contacts[-1]["force_N"]  # the contact's resultant (normal) force at the end
+    return res, res.value("talus", "dx"), normal
+
+
+def dx_at(res, step):
+    return next(r["dx_mm"] for r in res.kinematics if r["bone"] == "talus" and r["step"] == step)
+
+
+def leash_force_x(dx):
+    """X-force of the leash (20 mm long, along X) when the talus has moved dx (the talus's dz is small)."""
+    return K_LEASH * dx
+
+
+def test_block_sticks_below_mu_n_with_only_the_regularisation_creep():
+    res, dx, normal = run_block([0.5 * MU * NORMAL])
+    # f1(|s|) = T / (mu N): the slip inside the regularisation, in closed form
+    r = 1.0 - np.sqrt(1.0 - 0.5 * MU * NORMAL / (MU * normal))
+    assert 0.0 < dx < DEFAULT_SLIP
+    assert dx == pytest.approx(r * DEFAULT_SLIP, rel=0.05)
+    frictionless = run_block([0.5 * MU * NORMAL], friction=0.0)[1]
+    assert frictionless == pytest.approx(0.5 * MU * NORMAL / K_LEASH, rel=0.02)  # slides to the leash
+
+
+def test_block_slides_above_mu_n_to_the_coulomb_equilibrium():
+    T = 2.0 * MU * NORMAL
+    res, dx, normal = run_block([T])
+    # T = leash + mu N (N: the contact's normal force, the leash tilts it a little)
+    assert leash_force_x(dx) == pytest.approx(T - MU * normal, rel=2e-3)
+    assert dx > 100 * DEFAULT_SLIP
+
+
+def test_released_block_keeps_its_slip_history():
+    """Push to 24 N, release: the leash (16 N) beats friction (8 N) and pulls the block back
+    until the leash is down to mu N: it stops at mu N / k, not at 0 (the path matters)."""
+    T = 3.0 * MU * NORMAL
+    res, dx, normal = run_block([T, 0.0])
+    pushed = dx_at(res, 6)
+    assert leash_force_x(pushed) == pytest.approx(T - MU * normal, rel=2e-3)
+    assert leash_force_x(dx) == pytest.approx(MU * normal, rel=2e-3)
+    assert dx > 100 * DEFAULT_SLIP  # without friction the leash (slack below 0) would pull it to 0
+
+
+def test_friction_only_dissipates_and_the_work_balances():
+    """Dissipation >= 0 at every commit, and the work the slide dissipates is mu N times the
+    plastic slip path (out and back)."""
+    T = 3.0 * MU * NORMAL
+    res, dx, normal = run_block([T, 0.0])
+    note = next(n for n in res.notes if n.startswith("friction:"))
+    dissipated = float(note.split(",")[-1].split("N*mm")[0])
+    pushed = dx_at(res, 6)
+    path = (pushed - DEFAULT_SLIP) + (pushed - dx - 2 * DEFAULT_SLIP)
+    assert dissipated > 0
+    assert dissipated == pytest.approx(MU * normal * path, rel=0.02)
