@@ -1,4 +1,9 @@
-"""Short labels for design-variable paths, as the thesis writes them: c(ATiF), n(PTaF)."""
+"""Short labels for design-variable paths, as the thesis writes them: c(ATiF), n(PTaF).
+
+These are display labels only, matching the thesis's Appendix-1 tables (its symbol for the toe
+region is c); in the spec, the IR and the code the toe region is `toe` and a fiber count is
+`fibers` (IR: `n_fibers`).
+"""
 from __future__ import annotations
 
 _KIND = {"toe": "c", "fibers": "n", "skewness": "skew", "stiffness": "k", "first_spacing": "d1"}

@@ -1,10 +1,11 @@
-"""The second optimizer: Levenberg-Marquardt-style trust-region least squares on the joint
-residual vector of all loading cases, with finite-difference sensitivities.
+"""The second optimizer (spec keyword `lm`): bounded trust-region least squares (scipy 'trf',
+not Levenberg-Marquardt proper, which cannot honour bounds) on the joint residual vector of all
+loading cases, with finite-difference sensitivities.
 
 The fast static driver makes one evaluation cheap and deterministic, so a forward
 difference per design variable gives a usable Jacobian; its columns are evaluated
-as one parallel batch.  Bounds are honoured by scipy's 'trf' method (a bounded
-variant of LM); a step that would leave the box is taken backwards.
+as one parallel batch.  Bounds are honoured by scipy's 'trf' (trust-region reflective)
+method; a step that would leave the box is taken backwards.
 """
 from __future__ import annotations
 

@@ -1,9 +1,9 @@
-"""The fit of model kinematics to recordings: targets, eq. [2] and the LM residual vector.
+"""The fit of model kinematics to recordings: targets, eq. [2] and the least-squares residual vector.
 
 Opt_error (eq. [2]) for one loading case:
     RMS(angle_model - angle_exp) / mean|angle_exp| + RMS(d_model - d_exp) / mean|d_exp|
 over the recorded angles (yaw/pitch/roll) and displacements (dx/dy/dz) of the case.
-The residual vector used by Levenberg-Marquardt is scaled so that, per case, its
+The residual vector used by the least-squares method (lm) is scaled so that, per case, its
 sum of squares is (RMS_angle/mean|angle|)^2 + (RMS_d/mean|d|)^2: both methods
 weigh the same errors the same way.
 """

@@ -4,7 +4,7 @@ Two methods on the same problem:
   ga  the thesis's scheme: one GA sub-optimization per single-rotation case (eq. [2]),
       inside an outer loop that fixes a variable once all sub-optimizations agree
       within 5 % of its range;
-  lm  bounded Levenberg-Marquardt (scipy 'trf') on the joint residual vector of all
+  lm  bounded trust-region least squares (scipy 'trf') on the joint residual vector of all
       cases, with parallel finite-difference sensitivities.
 `compare` runs both and writes DIR/comparison.md (evaluations, objective, wall time).
 `twin_data` makes recordings from a model with known toe regions, so recovery and
@@ -323,7 +323,7 @@ def _write_toe_table(path: Path, problem: FitProblem, results, truth) -> None:
 
 
 def comparison_markdown(problem: FitProblem, results: dict[str, MethodResult], truth) -> str:
-    lines = ["# Toe-region optimization: GA (thesis) vs Levenberg-Marquardt", "",
+    lines = ["# Toe-region optimization: GA (thesis) vs trust-region least squares (lm)", "",
              f"Cases: {', '.join(problem.targets)}; {len(problem.variables)} design variables.", "",
              "| method | evaluator calls | protocol runs | final objective (sum of eq. [2]) | wall time (s) |"
              + (" max toe error (mm) |" if truth else ""),
