@@ -1,6 +1,6 @@
 """Public API of the compiler: spec file -> checked, lowered `Model`.
 
-Pipeline: parse (parser.py) -> expand includes (here) -> `remove`/`override`
+Pipeline: parse (parser.py) -> expand includes (includes.py) -> `remove`/`override`
 (overrides.py) -> resolve (resolve.py:
 schemas, names, units, ranges) -> lower (lower.py: geometry) -> Model.
 Every stage adds to one list of diagnostics; errors raise a single SpecError.
@@ -12,6 +12,7 @@ import os
 
 from anklelang import ast as A
 from anklelang.errors import Diagnostic, DiagnosticSink, SpecError
+from anklelang.includes import load_items
 from anklelang.model import Model
 from anklelang.parser import parse_file as _parse_one
 from anklelang.parser import parse_text
@@ -22,61 +23,6 @@ __all__ = ["compile_file", "compile_text", "parse_file", "check_file", "check_te
 def parse_file(path: str | os.PathLike) -> A.Spec:
     """Parse one spec file into the generic AST (includes are not expanded)."""
     return _parse_one(path)
-
-
-def load_items(spec: A.Spec, sink: DiagnosticSink, sources: dict[str, list[str]],
-               stack: tuple[str, ...] = ()) -> tuple[list[A.Item], list[str]]:
-    """The spec's items with `include "file"` replaced by that file's items (recursively).
-
-    Returns (items, texts-in-order) for the source hash.  Missing files and cycles are errors.
-    """
-    sources.setdefault(spec.file, spec.text.splitlines())
-    items: list[A.Item] = []
-    texts = [spec.text]
-    here = os.path.abspath(spec.file) if os.path.isabs(spec.file) else spec.file
-    for item in spec.items:
-        if not (isinstance(item, A.Attr) and item.key == "include"):
-            items.append(item)
-            continue
-        if len(item.terms) != 1 or not isinstance(item.terms[0], A.String):
-            sink.error("'include' takes one file path in double quotes", item.span)
-            continue
-        rel = item.terms[0].value
-        base = os.path.dirname(here) if os.path.isabs(here) else os.getcwd()
-        target = os.path.normpath(rel if os.path.isabs(rel) else os.path.join(base, rel))
-        if target in stack + (here,):
-            chain = " -> ".join(os.path.basename(p) for p in stack + (here, target))
-            sink.error(f"include cycle: {chain}", item.terms[0].span)
-            continue
-        if not rel:
-            sink.error("'include' needs a file path, got an empty string", item.terms[0].span)
-            continue
-        if os.path.isdir(target):
-            sink.error(f"included path is a directory, not a spec file: {target}", item.terms[0].span,
-                       "include each .ankle file by name")
-            continue
-        if not os.path.isfile(target):
-            sink.error(f"included file not found: {target}", item.terms[0].span)
-            continue
-        if not target.endswith(".ankle"):
-            sink.error(f"included file is not a .ankle spec: {target}", item.terms[0].span,
-                       "only .ankle files can be included; meshes go in `bone NAME { mesh \"...\" }` "
-                       "and recordings in `data NAME { file \"...\" }`")
-            continue
-        try:
-            sub = _parse_one(target)
-        except SpecError as exc:
-            for d in exc.diagnostics:
-                if d.line == 0 and d.file == target:  # unreadable file: say so at the include statement
-                    d = Diagnostic(d.severity, f"{d.message.replace('spec file', 'included file')}: {target}",
-                                   spec.file, item.terms[0].span.line, item.terms[0].span.col, d.hint)
-                sink.items.append(d)
-            sources.update(exc.sources)
-            continue
-        sub_items, sub_texts = load_items(sub, sink, sources, stack + (here,))
-        items.extend(sub_items)
-        texts.extend(sub_texts)
-    return items, texts
 
 
 def _check_spec(spec: A.Spec, *, geometry: bool = True) -> tuple[Model | None, list[Diagnostic], dict]:

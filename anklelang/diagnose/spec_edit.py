@@ -2,7 +2,7 @@
 
 The diagnosis writes its conclusion as ordinary spec text.  Edits are made on
 the text, located through the parser's spans, never by printing a new spec:
-`flatten` inlines includes (so an edit can reach a protocol that lives in an
+`flatten` (includes.inline_text) inlines includes (so an edit can reach a protocol in an
 included file) and rewrites relative file paths for the folder the new spec
 will be written to.
 """
@@ -10,12 +10,9 @@ from __future__ import annotations
 
 import os
 import re
-from pathlib import Path
 
 from anklelang import ast as A
 from anklelang.parser import parse_text
-
-PATH_KEYS = ("mesh", "file")
 
 
 def _offsets(text: str) -> list[int]:
@@ -36,42 +33,11 @@ def _apply(text: str, edits: list[tuple[int, int, str]]) -> str:
     return text
 
 
-def flatten(path: str | os.PathLike, target_dir: str | os.PathLike, _seen: tuple = ()) -> str:
+def flatten(path: str | os.PathLike, target_dir: str | os.PathLike) -> str:
     """The spec at `path` with every include inlined and file paths relative to `target_dir`."""
-    path = os.path.abspath(os.fspath(path))
-    if path in _seen:
-        raise ValueError(f"include cycle through {path}")
-    text = Path(path).read_text(encoding="utf-8")
-    if not text.endswith("\n"):
-        text += "\n"
-    spec = parse_text(text, path)
-    starts = _offsets(text)
-    base = os.path.dirname(path)
-    edits: list[tuple[int, int, str]] = []
+    from anklelang.includes import inline_text
 
-    def visit(items):
-        for it in items:
-            if isinstance(it, A.Block):
-                visit(it.items)
-                continue
-            if not it.terms or not isinstance(it.terms[0], A.String):
-                continue
-            s = it.terms[0]
-            full = os.path.normpath(os.path.join(base, s.value))
-            if it.key == "include" and not isinstance(it, A.Block):
-                inner = flatten(full, target_dir, _seen + (path,))
-                start = _at(starts, it.span.line, it.span.col)
-                end = _at(starts, s.span.end_line, s.span.end_col)
-                edits.append((start, end, f"# ---- begin include {s.value} ----\n{inner}"
-                                          f"# ---- end include {s.value} ----"))
-            elif it.key in PATH_KEYS:
-                rel = os.path.relpath(full, os.path.abspath(os.fspath(target_dir)))
-                start = _at(starts, s.span.line, s.span.col)
-                end = _at(starts, s.span.end_line, s.span.end_col)
-                edits.append((start, end, '"' + rel.replace(os.sep, "/") + '"'))
-
-    visit(spec.items)
-    return _apply(text, edits)
+    return inline_text(path, target_dir)
 
 
 def _blocks(items, kind: str):
