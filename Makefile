@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[dev]'
 	touch $(STAMP)
 
-.PHONY: install demo test clean browser
+.PHONY: install demo test check clean browser
 install: $(STAMP)
 
 demo: $(STAMP)
@@ -21,6 +21,12 @@ demo: $(STAMP)
 
 test: $(STAMP) browser
 	$(BIN)/python -m pytest tests
+
+# The fast tier (< 2 min on 2 cores): the language front end, the IR and the geometry, no simulations.
+CHECK_TESTS := tests/test_language_parse.py tests/test_language_errors.py tests/test_language_overrides.py \
+  tests/test_language_roundtrip.py tests/test_language_fuzz.py tests/test_ir.py tests/test_geometry.py
+check: $(STAMP)
+	$(BIN)/python -m pytest $(CHECK_TESTS) -m "not slow" -x
 
 # The viewer test renders in Debian's chromium; install it when we can, else that test skips.
 browser:
