@@ -208,3 +208,13 @@ def ir_value(obj, attr: Attr) -> float:
     """A parameter's current value on a lowered IR object (a per-point list: its mean)."""
     v = getattr(obj, attr.ir_fields[0])
     return float(np.mean(v)) if isinstance(v, (list, tuple)) else float(v)
+
+
+def lowered(ir_class, decl, kind: str, defaults, **given):
+    """The IR object of a declaration: the fields the lowering computed (`given`) plus every
+    numeric table attribute whose IR field `ir_class` has and `given` does not set (value_of)."""
+    for a in KINDS[kind].attrs:
+        f = a.ir_fields[0]
+        if a.dim is not None and f not in given and f in ir_class.model_fields:
+            given[f] = value_of(decl, kind, a.name, defaults)
+    return ir_class(**given)

@@ -7,7 +7,7 @@ import numpy as np
 
 from anklelang import model as M
 from anklelang.lower.blame import _geometry_keys
-from anklelang.kinds import value_of
+from anklelang.kinds import lowered, value_of
 from anklelang.lower.build import fiber_set, iom_fibers, spread_ends
 from anklelang.lower.convert import _span, _v
 from anklelang.lower.errors import GEOMETRY_ERRORS
@@ -102,9 +102,9 @@ class _FibersMixin:
                                         (l.origin, l.insertion) if self.res.sites.get(x) is not None])
                     continue
                 fs = fiber_set(so.bone, si.bone, o, i, toe, k)
-                out.append(M.Ligament(name=l.name, group=l.group, origin_site=l.origin, insertion_site=l.insertion,
-                                      n_fibers=n, toe=toe, stiffness=k, l0=float(rest.mean()), fibers=fs,
-                                      source=l.source, span=_span(l.span)))
+                out.append(lowered(M.Ligament, l, "ligament", d, name=l.name, group=l.group, origin_site=l.origin,
+                                   insertion_site=l.insertion, n_fibers=n, toe=toe, stiffness=k,
+                                   l0=float(rest.mean()), fibers=fs, source=l.source, span=_span(l.span)))
             except GEOMETRY_ERRORS as exc:  # degenerate input; anything else is a bug and propagates
                 self._failed("ligament", l, exc)
         return out
@@ -149,10 +149,10 @@ class _FibersMixin:
                                     blame=[(m, ("toe",) + _geometry_keys("iom"))])
                     continue
                 fs = fiber_set(m.tibia, m.fibula, tib, fib, toe, k)
-                out.append(M.IOM(name=m.name, tibia=m.tibia, fibula=m.fibula, n_fibers=n, skewness=m.skewness.value,
-                                 first_spacing=m.first_spacing.value, toe=toe, stiffness=k,
-                                 positions=[float(x) for x in pos], fibers=fs, span=_span(m.span),
-                                 **_iom_extra(ends[0], ends[1], prox)))
+                out.append(lowered(M.IOM, m, "iom", d, name=m.name, tibia=m.tibia, fibula=m.fibula, n_fibers=n,
+                                   skewness=m.skewness.value, first_spacing=m.first_spacing.value, toe=toe,
+                                   stiffness=k, positions=[float(x) for x in pos], fibers=fs, span=_span(m.span),
+                                   **_iom_extra(ends[0], ends[1], prox)))
             except GEOMETRY_ERRORS as exc:  # degenerate input; anything else is a bug and propagates
                 self._failed("iom", m, exc)
         return out

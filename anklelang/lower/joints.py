@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from anklelang import model as M
-from anklelang.kinds import value_of
+from anklelang.kinds import lowered
 from anklelang.lower.build import cartilage_layer, layer_fields
 from anklelang.lower.convert import _span
 from anklelang.lower.errors import GEOMETRY_ERRORS
@@ -35,10 +35,9 @@ class _JointsMixin:
                     self.sink.warning(f"cartilage '{c.name}': the layers interpenetrate by {-lay['gap_after']:.2f} mm "
                                       f"at the tightest point of the joint", c.span,
                                       "the bones nearly touch there; a thinner minimum thickness or an offset helps")
-                out.append(M.CartilageLayer(
-                    name=c.name, bone=c.bone, opposing=c.facing,
-                    material=c.material or self.res.defaults.cartilage_material,
-                    **layer_fields(lay, c.thickness is None), span=_span(c.span), **_layer_extra(c)))
+                out.append(lowered(M.CartilageLayer, c, "cartilage", self.res.defaults, name=c.name, bone=c.bone,
+                                   opposing=c.facing, material=c.material or self.res.defaults.cartilage_material,
+                                   **layer_fields(lay, c.thickness is None), span=_span(c.span)))
             except GEOMETRY_ERRORS as exc:  # degenerate input; anything else is a bug and propagates
                 self._failed("cartilage", c, exc)
         return out
@@ -51,13 +50,6 @@ class _JointsMixin:
                 continue
             pair = {c.bones[0][0], c.bones[1][0]}
             names = [l.name for l in layers if {l.bone, l.opposing} == pair]
-            out.append(M.Contact(name=c.name, bone_a=c.bones[0][0], bone_b=c.bones[1][0], layers=names,
-                                 friction=value_of(c, "contact", "friction", d),
-                                 bony_stiffness=value_of(c, "contact", "bony_stiffness", d), span=_span(c.span)))
+            out.append(lowered(M.Contact, c, "contact", d, name=c.name, bone_a=c.bones[0][0], bone_b=c.bones[1][0],
+                               layers=names, span=_span(c.span)))
         return out
-
-
-def _layer_extra(c) -> dict:
-    fields = M.CartilageLayer.model_fields
-    extra = {"within": c.within, "max_thickness": c.max_thickness, "residual": c.residual}
-    return {k: v for k, v in extra.items() if k in fields}
