@@ -246,13 +246,13 @@ def test_objective_recorded_moment_is_a_third_term():
     recs = [_rec("ER", "talus", "yaw", 10.0), _rec("ER", "calcaneus", "moment", 20.0, unit="Nm")]
     t = kinematic_targets(recs, {"ER": "ER21"})["ER"]
     assert sorted(x.group for x in t) == ["angle", "moment"]
-    model = {"ER21/talus.yaw@21": 12.0, "ER21/calcaneus.moment@21": 15.0}
+    model = {"ER21/talus.yaw@21": 12.0, "ER21/calcaneus.moment": 15.0}
     assert opt_error(t, model) == pytest.approx(2.0 / 10.0 + 5.0 / 20.0)
     r = residuals(t, model)
     assert float(np.sum(r ** 2)) == pytest.approx((2.0 / 10.0) ** 2 + (5.0 / 20.0) ** 2)
     # a moment-only case (743L EV11_ER21) is a valid case on its own
     only = kinematic_targets([_rec("EV", "calcaneus", "moment", 29.6, unit="Nm")], {"EV": "EV11_ER21"})["EV"]
-    assert opt_error(only, {"EV11_ER21/calcaneus.moment@21": 29.6}) == pytest.approx(0.0)
+    assert opt_error(only, {"EV11_ER21/calcaneus.moment": 29.6}) == pytest.approx(0.0)
 
 
 LIGS = ["ATaT", "PTaT", "CT", "TiN", "ATaF", "PTaF", "CF", "ATiF", "PTiF"]

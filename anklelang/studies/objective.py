@@ -4,7 +4,8 @@ Opt_error (eq. [2]) for one loading case:
     RMS(angle_model - angle_exp) / mean|angle_exp| + RMS(d_model - d_exp) / mean|d_exp|
 over the recorded angles (yaw/pitch/roll) and displacements (dx/dy/dz) of the case.
 A recorded gross moment (quantity `moment`, Nm) adds a third term of the same form,
-RMS(M_model - M_exp) / mean|M_exp|: the thesis fitted kinematics only and checked the
+RMS(M_model - M_exp) / mean|M_exp| with M_model the run's peak |moment| (signed), as thesis 3.3.3
+compares peak moments: the thesis fitted kinematics only and checked the
 moment afterwards (Table 11), but a calibration against a published moment needs it.
 The residual vector used by the least-squares method (lm) is scaled so that, per case, its
 sum of squares is (RMS_angle/mean|angle|)^2 + (RMS_d/mean|d|)^2: both methods
@@ -30,6 +31,8 @@ class Target:
     def key(self) -> str:
         """The evaluator response that is compared with this record."""
         r = self.record
+        if r.quantity == "moment":  # thesis 3.3.3 compares peak moments: the run's largest |moment|
+            return f"{self.protocol}/{r.bone}.moment"
         return f"{self.protocol}/{r.bone}.{r.quantity}@{r.input_angle_deg:g}"
 
     @property
