@@ -13,8 +13,8 @@ import trimesh
 
 from anklelang.model import (Bone, CartilageLayer, Contact, FiberSet, Frame, Ligament, Load,
                              MaterialCurve, Model, Phase, Protocol, Rotation)
-from backends.lsdyna import curves
-from backends.lsdyna.cartilage_mesh import hexa_volumes
+from backends.fe import curves
+from backends.fe.cartilage_mesh import hexa_volumes
 from backends.lsdyna.check import check_deck, parse_blocks
 from backends.lsdyna.export import export_deck
 
@@ -420,7 +420,7 @@ def test_changing_one_toe_changes_only_that_ligament_curve(model, decks, tmp_pat
 
 
 def ids_fiber_part(model, owner):
-    from backends.lsdyna.ids import fiber_part
+    from backends.fe.ids import fiber_part
 
     return fiber_part(model, owner)
 
@@ -441,7 +441,7 @@ def test_fields_fit_their_columns_or_raise():
 
 
 def test_wedge_in_lsdyna_order_has_its_true_volume():
-    from backends.lsdyna.cartilage_mesh import wedge_nodes
+    from backends.fe.cartilage_mesh import wedge_nodes
 
     tri = np.array([[0.0, 0, 0], [2, 0, 0], [0, 1, 0]])
     nodes = np.vstack([tri, tri + [0, 0, 0.5]])

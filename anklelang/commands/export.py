@@ -1,4 +1,4 @@
-"""`anklec export SPEC --format lsdyna [--protocol NAME] -o DECK.k`: write an LS-DYNA deck."""
+"""`anklec export SPEC --format lsdyna|calculix [--protocol NAME] -o DECK`: write an LS-DYNA or CalculiX deck."""
 from __future__ import annotations
 
 import sys
@@ -7,16 +7,16 @@ from pathlib import Path
 
 def add_arguments(p) -> None:
     p.add_argument("spec", help="the .ankle file (or a compiled model .json)")
-    p.add_argument("--format", choices=["lsdyna"], default="lsdyna", help="deck format (lsdyna)")
+    p.add_argument("--format", choices=["lsdyna", "calculix"], default="lsdyna",
+                   help="deck format: lsdyna (keyword .k) or calculix (ccx .inp)")
     p.add_argument("--protocol", help="protocol to export (default: the model's first protocol)")
-    p.add_argument("-o", "--output", required=True, help="the keyword deck to write (e.g. deck.k)")
+    p.add_argument("-o", "--output", required=True, help="the deck to write (e.g. deck.k, deck.inp)")
 
 
 def run(args) -> int:
     from anklelang.cli import UserError, check_output_file
-    from backends.lsdyna.export import export_deck
 
-    check_output_file(args.output, example="deck.k")
+    check_output_file(args.output, example="deck.inp" if args.format == "calculix" else "deck.k")
     model = _load_model(args.spec)
     if not model.protocols:
         raise UserError(f"{args.spec}: the model has no protocol to export")
@@ -29,12 +29,22 @@ def run(args) -> int:
         raise UserError(f"no protocol named '{protocol}' in {args.spec} (has: {', '.join(names)})"
                         + (f"; {hint}" if hint else ""))
     out = Path(args.output)
-    info = export_deck(model, protocol, out)
+    if args.format == "calculix":
+        from backends.calculix.deck import export_deck as export_inp
+
+        info = export_inp(model, protocol, out)
+        summary = (f"{len(info.steps)} steps, {info.n_nodes} nodes, {info.n_wedges} rigid wedges "
+                   f"(cartilage and bony-contact patches), {info.n_springs} fiber springs, "
+                   f"{info.n_contact_pairs} contact pairs; run it with `ccx -i {out.with_suffix('').name}`")
+    else:
+        from backends.lsdyna.export import export_deck
+
+        info = export_deck(model, protocol, out)
+        summary = (f"{info.end_time:g} s, {info.n_nodes} nodes, {info.n_shells} bone shells, "
+                   f"{info.n_solids} cartilage solids, {info.n_discrete} fiber springs")
     for w in info.warnings:
         print(f"anklec: warning: {w}", file=sys.stderr)
-    print(f"wrote {out}: protocol {protocol}, {info.end_time:g} s, {info.n_nodes} nodes, "
-          f"{info.n_shells} bone shells, {info.n_solids} cartilage solids, "
-          f"{info.n_discrete} fiber springs", file=sys.stderr)
+    print(f"wrote {out}: protocol {protocol}, {summary}", file=sys.stderr)
     return 0
 
 

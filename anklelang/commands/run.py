@@ -24,8 +24,9 @@ def add_arguments(p) -> None:
     p.add_argument("spec", metavar="SPEC", help=".ankle model to simulate")
     p.add_argument("--protocol", "-p", action="append", default=None, metavar="NAME",
                    help="protocol to run (repeatable; default: every protocol of the spec)")
-    p.add_argument("--driver", choices=("static", "dynamic"), default="static",
-                   help="static equilibrium per load step (default) or explicit dynamics")
+    p.add_argument("--driver", choices=("static", "dynamic", "calculix"), default="static",
+                   help="static equilibrium per load step (default), explicit dynamics, or the CalculiX "
+                        "deck solved by ccx (deck and ccx files in DIR/calculix/)")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
     p.add_argument("--compare", metavar="BASELINE_SPEC", help="also run this (baseline) model and overlay it")
     p.add_argument("--step-deg", type=positive_float, default=None, metavar="DEG",
@@ -79,8 +80,19 @@ def _check_step_count(model, protocols, step_deg) -> None:
                                     f"(limit {MAX_STEPS}); use a larger step, e.g. --step-deg 1")
 
 
-def simulate_all(model, protocols, driver, step_deg, progress, task, label) -> dict:
-    """Run the protocols of one model, sharing its force model (distance fields)."""
+def simulate_all(model, protocols, driver, step_deg, progress, task, label, workdir=None) -> dict:
+    """Run the protocols of one model, sharing its force model (distance fields).
+
+    driver "calculix" writes each protocol's deck and ccx's files to `workdir`."""
+    if driver == "calculix":
+        from backends.calculix.solve import run_calculix
+
+        results = {}
+        for name in protocols:
+            progress.update(task, description=f"{label} {name} (ccx)", completed=0, total=None)
+            results[name] = run_calculix(model, name, workdir=workdir, step_deg=step_deg)
+            progress.update(task, completed=1, total=1)
+        return results
     from anklelang.physics.forces import ForceModel
     from backends.dart import simulate
 
@@ -218,12 +230,13 @@ def run(args) -> int:
     with Progress(*columns, console=console, transient=True, disable=not console.is_terminal) as progress:
         task = progress.add_task("setup", total=None)
         t0 = time.perf_counter()
-        results = simulate_all(model, protocols, args.driver, args.step_deg, progress, task, model.name)
+        results = simulate_all(model, protocols, args.driver, args.step_deg, progress, task, model.name,
+                               workdir=out / "calculix")
         setup = time.perf_counter() - t0 - sum(r.driver_seconds for r in results.values())
         baseline = None
         if baseline_model is not None and base_protocols:
             baseline = simulate_all(baseline_model, base_protocols, args.driver, args.step_deg, progress,
-                                    task, baseline_model.name)
+                                    task, baseline_model.name, workdir=out / "baseline" / "calculix")
     for i, r in enumerate(results.values()):
         r.write_csv(out, append=i > 0)
     summary = _summary(model, args.spec, args.driver, results, setup)

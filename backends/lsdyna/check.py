@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from backends.lsdyna.cartilage_mesh import hexa_volumes
+from backends.fe.cartilage_mesh import hexa_volumes
 
 MAX_COLUMNS = 80
 OPTION_SUFFIXES = ("_ID", "_TITLE")

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import jinja2
 import numpy as np
-import trimesh
 
 from anklelang.model import Model
-from backends.lsdyna import cartilage_mesh, curves, fmt, ids
+from backends.fe import cartilage_mesh, curves, ids
+from backends.lsdyna import fmt
 from backends.lsdyna.schedule import build_schedule, mat_rigid_constraints
 
 SHELL_THICKNESS = 0.1  # mm: rigid bone shells; contact sees +-0.05 mm
@@ -51,7 +51,7 @@ def export_deck(model: Model, protocol: str, path) -> DeckInfo:
     """Render the deck for `protocol` to `path` and return a summary of its contents."""
     proto = model.protocol(protocol)
     sched = build_schedule(model, proto)
-    world_meshes = {b.name: _world_mesh(b) for b in model.bones}
+    world_meshes = {b.name: cartilage_mesh.world_mesh(b) for b in model.bones}
     extra_nodes: dict[str, list[int]] = {b.name: [] for b in model.bones}
     layers, foams, warnings = _cartilage(model, world_meshes, extra_nodes)
     fibers = _fibers(model, extra_nodes)
@@ -142,12 +142,6 @@ def _cut_comment(line: str) -> str:
     return line[:80].rstrip() if line.startswith("$") else line.rstrip()
 
 
-def _world_mesh(bone) -> trimesh.Trimesh:
-    mesh = trimesh.load(bone.mesh_file, force="mesh", process=True)
-    mesh.apply_transform(bone.T)
-    return mesh
-
-
 def _bones(model, sched, meshes, extra_nodes):
     out = []
     for bone in model.bones:
@@ -167,23 +161,11 @@ def _bones(model, sched, meshes, extra_nodes):
 
 
 def _cartilage(model, meshes, extra_nodes):
-    layers, warnings = [], []
+    layers = []
     used_materials = []
-    for layer in model.cartilage:
+    meshed, warnings = cartilage_mesh.mesh_layers(model, meshes)
+    for layer, lm in meshed:
         pid = ids.cartilage_part(model, layer.name)
-        pts, nrm, _, thick = layer.arrays()
-        mesh = meshes[layer.bone]
-        try:
-            lm = cartilage_mesh.layer_mesh(pts, nrm, thick, np.asarray(mesh.vertices), np.asarray(mesh.faces))
-        except ValueError as exc:
-            raise ValueError(f"cartilage {layer.name} on {layer.bone}: {exc}") from None
-        if lm.n_thickened:
-            warnings.append(f"cartilage {layer.name}: {lm.n_thickened} nodes thinner than "
-                            f"{cartilage_mesh.MIN_THICKNESS} mm were thickened to it")
-        if lm.n_dropped:
-            warnings.append(f"cartilage {layer.name}: {lm.n_dropped} of "
-                            f"{lm.n_dropped + len(lm.triangles)} wedges would be inside out "
-                            "(sharp crease) and were left out")
         n = len(lm.inner)
         node_ids = [ids.entity(pid, k + 1) for k in range(2 * n)]
         xyz = np.vstack([lm.inner, lm.outer])

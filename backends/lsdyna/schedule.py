@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from anklelang.model import DOF_NAMES, Model, Protocol
-from backends.lsdyna import curves, ids
+from backends.fe import curves, ids
+from backends.fe.phases import dof_states, phase_windows
 
 AXIS_TOL = 1e-9  # |axis . e_i| above 1 - AXIS_TOL counts as the global axis e_i
 OFF_AXIS_TOL = 1e-6  # mm: a rotation axis this close to the centre of mass passes through it
@@ -70,15 +71,9 @@ class Schedule:
 
 def build_schedule(model: Model, protocol: Protocol) -> Schedule:
     """Time windows and cards for `protocol` on `model` (bone part IDs from ids.bone_part)."""
-    windows, t = [], 0.0
-    for ph in protocol.phases:
-        duration = ph.duration
-        if duration <= 0 and ph.rotation is not None:
-            duration = abs(ph.rotation.angle) / ph.rotation.rate
-        windows.append((ph.name, t, t + duration))
-        t += duration
-    sched = Schedule(end_time=t, windows=windows)
-    states = _dof_states(model, protocol)
+    windows = phase_windows(protocol)
+    sched = Schedule(end_time=windows[-1][2] if windows else 0.0, windows=windows)
+    states = dof_states(model, protocol)
     for bone in model.bones:
         always = tuple(all(states[bone.name][k][d] == "fixed" for k in range(len(windows)))
                        for d in range(6))
@@ -89,13 +84,6 @@ def build_schedule(model: Model, protocol: Protocol) -> Schedule:
     _add_loads(model, protocol, sched)
     _add_rotations_and_holds(model, protocol, states, sched)
     return sched
-
-
-def _dof_states(model, protocol) -> dict[str, list[tuple[str, ...]]]:
-    out = {}
-    for b in model.bones:
-        out[b.name] = [tuple(ph.dofs.get(b.name, ("free",) * 6)) for ph in protocol.phases]
-    return out
 
 
 def _add_loads(model, protocol, sched):

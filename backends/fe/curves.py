@@ -9,21 +9,23 @@ COMPRESSION_REACH = 20.0  # mm of shortening covered by the tension-only curve (
 TENSION_REACH = 50.0  # mm of stretch past the toe covered by the linear branch
 
 
-def fiber_force_curve(toe: float, stiffness: float) -> tuple[list[float], list[float]]:
+def fiber_force_curve(toe: float, stiffness: float, compression_reach: float = COMPRESSION_REACH,
+                      tension_reach: float = TENSION_REACH) -> tuple[list[float], list[float]]:
     """Force (N) vs elongation (mm) of one fiber: 0 for compression and the toe, then k per mm.
 
     Negative points come first and the curve passes through (0, 0), as
-    *MAT_SPRING_NONLINEAR_ELASTIC requires.
+    *MAT_SPRING_NONLINEAR_ELASTIC requires.  The reaches set how far the curve
+    extends (CalculiX holds a curve constant past its ends, so its deck asks for more).
     """
     if toe < 0:
         raise ValueError(f"negative toe region {toe} mm")
-    xs = [-COMPRESSION_REACH, 0.0]
+    xs = [-compression_reach, 0.0]
     ys = [0.0, 0.0]
     if toe > 0:
         xs.append(toe)
         ys.append(0.0)
-    xs.append(toe + TENSION_REACH)
-    ys.append(stiffness * TENSION_REACH)
+    xs.append(toe + tension_reach)
+    ys.append(stiffness * tension_reach)
     return xs, ys
 
 

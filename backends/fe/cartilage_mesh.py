@@ -122,3 +122,35 @@ def hexa_volumes(xyz: np.ndarray) -> np.ndarray:
     jac = np.einsum("eni,gnj->egij", np.asarray(xyz, float), _DN)  # (m, 8 gauss, 3, 3)
     return np.linalg.det(jac).sum(axis=1)
 
+
+
+def world_mesh(bone) -> trimesh.Trimesh:
+    """The bone's mesh in world coordinates (mesh_to_world applied)."""
+    mesh = trimesh.load(bone.mesh_file, force="mesh", process=True)
+    mesh.apply_transform(bone.T)
+    return mesh
+
+
+def mesh_layers(model, meshes) -> tuple[list[tuple[object, LayerMesh]], list[str]]:
+    """Every cartilage layer of `model` as a wedge mesh on its bone's world mesh (`meshes[bone]`).
+
+    Returns [(layer, LayerMesh)] in model order and the warnings both decks print
+    (nodes thickened to MIN_THICKNESS, wedges left out at sharp creases).
+    """
+    out, warnings = [], []
+    for layer in model.cartilage:
+        pts, nrm, _, thick = layer.arrays()
+        mesh = meshes[layer.bone]
+        try:
+            lm = layer_mesh(pts, nrm, thick, np.asarray(mesh.vertices), np.asarray(mesh.faces))
+        except ValueError as exc:
+            raise ValueError(f"cartilage {layer.name} on {layer.bone}: {exc}") from None
+        if lm.n_thickened:
+            warnings.append(f"cartilage {layer.name}: {lm.n_thickened} nodes thinner than "
+                            f"{MIN_THICKNESS} mm were thickened to it")
+        if lm.n_dropped:
+            warnings.append(f"cartilage {layer.name}: {lm.n_dropped} of "
+                            f"{lm.n_dropped + len(lm.triangles)} wedges would be inside out "
+                            "(sharp crease) and were left out")
+        out.append((layer, lm))
+    return out, warnings

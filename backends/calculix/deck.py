@@ -1,0 +1,527 @@
+"""Write a Model + protocol as a CalculiX (ccx 2.20) input deck (mm, tonne, s, N).
+
+The mapping (docs/lsdyna.md, "CalculiX deck"): every bone is a *RIGID BODY whose
+nodes are its cartilage wedges, its bony-contact patch, its fiber ends and three
+pose markers; each fiber is a SPRINGA with the fiber's toe-then-linear
+*SPRING, NONLINEAR curve; each contact is a node-to-surface *CONTACT PAIR whose
+pressure-overclosure table is the IR's elastic-foundation law (the cartilage
+material at strain overlap / combined thickness, then the bony backstop); each
+phase is one nonlinear *STATIC step (loads ramp in the step that first applies
+them, prescribed rotations are total rotation-node values).
+
+Slack fibers have zero stiffness, so with every fiber in its toe and every
+contact open the tangent matrix is singular and ccx's SPOOLES solve returns NaN.
+Each free DOF of each free bone is therefore grounded by a SPRING1 of
+GROUND_FRACTION x the summed stiffness of the bone's fibers (rotations: times
+ROT_LENGTH^2), the analogue of the static driver's Levenberg-Marquardt term scaled
+to the tangent; their forces are the part of the load the model itself does not
+carry and are reported as the residual.  ccx has no line search or trust region,
+so a bone pivoting on a first contact point is held back by these springs only:
+weaker ones (1e-5 of the fiber stiffness) let Newton throw bones tens of mm
+into the backstop and the increments diverge.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from anklelang.model import Model
+from anklelang.physics.cartilage import PiecewiseLinearPressure
+from anklelang.physics.forces import BONY_SAMPLE_MARGIN
+from backends.fe import cartilage_mesh, curves, ids
+from backends.fe.phases import dof_states, phase_windows
+
+GROUND_FRACTION = 1.0e-3  # grounding stiffness / summed fiber stiffness of the bone (module docstring)
+GROUND_MIN = 0.01  # N/mm: the grounding of a bone without fibers
+ROT_LENGTH = 30.0  # mm: rotations are grounded at (translation stiffness) * ROT_LENGTH^2 N*mm/rad
+FIBER_REACH = 1.0e4  # mm: ccx holds a curve constant past its ends; Newton trial states stay inside
+MARKER_ARM = 10.0  # mm: pose markers at the frame origin and 10 mm along its X and Y axes
+BONY_PATCH_REACH = BONY_SAMPLE_MARGIN  # mm: bony-contact faces = bone faces this near the other bone (as
+# the static driver samples them; a pair with none is left out by both)
+BONY_PATCH_DEPTH = 1.0  # mm: the rigid patch wedges reach this far into the bone
+THICKNESS_BINS = 8  # a cartilage contact's slave faces are split into this many thickness classes
+STICK_SLOPE = 100.0  # N/mm^3: tangential stiffness before slip (ccx *FRICTION second value)
+RIGID_E, RIGID_NU = 17000.0, 0.3  # MPa: rigid-body elements need a material; it does not act
+FIRST_INCREMENT = 1.0e-2  # of the first step: the first Newton move is about load / grounding stiffness
+OVERCLOSURE_REACH = 10.0  # mm past the combined thickness covered by the pressure table
+
+
+@dataclass
+class BoneNodes:
+    name: str
+    pid: int
+    ref: int
+    rot: int
+    ref_xyz: np.ndarray
+    markers: list[int]  # origin, +X arm, +Y arm
+    grounded: tuple[bool, ...]  # 6 flags: DOF carries a grounding spring
+    ground_k: float = 0.0  # N/mm on translations (rotations: x ROT_LENGTH^2 N*mm/rad)
+
+
+@dataclass
+class DeckInfo:
+    """What was written, and what results.py needs to read the run back."""
+
+    path: Path
+    protocol: str
+    n_nodes: int
+    n_wedges: int
+    n_springs: int
+    n_contact_pairs: int
+    bones: dict[str, BoneNodes] = field(default_factory=dict)
+    fibers: list[tuple[str, int, int, float, float, float, float]] = field(default_factory=list)
+    # (owner, origin node, insertion node, rest length, initial length, toe, stiffness)
+    steps: list[tuple[str, float]] = field(default_factory=list)  # phase name, rotation angle deg
+    driven: str | None = None
+    drive_dof: list[tuple[str, int, float]] = field(default_factory=list)  # per step: bone, rot DOF, sign
+    coordinates: dict[int, np.ndarray] = field(default_factory=dict)  # marker + fiber node -> xyz
+    warnings: list[str] = field(default_factory=list)
+
+
+def export_deck(model: Model, protocol: str, path, friction: float | None = None,
+                step_deg: float | None = None, ground_fraction: float = GROUND_FRACTION) -> DeckInfo:
+    """Write the deck for `protocol` to `path`.  friction: None = each contact's own, else that value.
+    step_deg: largest rotation increment (deg) of a rotate phase (default: its angle / its steps).
+    ground_fraction: the regularisation (module docstring); the residual column reports its force."""
+    proto = model.protocol(protocol)
+    out = Path(path)
+    w = _Writer()
+    warnings: list[str] = []
+    states = dof_states(model, proto)
+    needed = {l.bone for l in model.cartilage} | {b for c in model.contacts for b in (c.bone_a, c.bone_b)}
+    meshes = {b.name: cartilage_mesh.world_mesh(b) for b in model.bones if b.name in needed}
+    layers, layer_warnings = cartilage_mesh.mesh_layers(model, meshes)
+    warnings += layer_warnings
+    body_nodes: dict[str, list[int]] = {b.name: [] for b in model.bones}
+    info = DeckInfo(path=out, protocol=proto.name, n_nodes=0, n_wedges=0, n_springs=0, n_contact_pairs=0)
+    w.comment(f"anklelang CalculiX deck: model {model.name}, protocol {proto.name}",
+              f"source {model.source_file or '(built in memory)'} sha256 {model.source_hash[:16] or '-'}",
+              "units mm, tonne, s, N (MPa, N/mm, rad); world = tibia frame, +Z distal, +Y medial")
+    w.line("*HEADING", f"{model.name} protocol {proto.name}")
+    layer_faces = _write_layers(w, model, layers, body_nodes, info, warnings)
+    _write_fibers(w, model, model.stiffness_factor(proto.name), body_nodes, info)
+    _write_bones(w, model, proto, states, body_nodes, info, ground_fraction)
+    _write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings)
+    _write_rigid_bodies(w, model, body_nodes, info)
+    _write_steps(w, model, proto, states, info, warnings, step_deg)
+    _unsupported(model, proto, warnings)
+    out.write_text(w.text(), encoding="ascii")
+    info.warnings = warnings
+    return info
+
+
+def _real(x: float) -> str:
+    """A real number ccx reads as one (it takes an entry without a decimal point as an integer/DOF)."""
+    text = f"{float(x):.10g}"
+    return text if any(c in text for c in ".eEn") else text + "."
+
+
+class _Writer:
+    """Deck text plus node and element numbers.
+
+    ccx sizes its arrays by the largest node number, so the LS-DYNA scheme's
+    part_id * 100000 + k numbers (up to 3e7) would cost gigabytes: nodes and
+    elements are numbered 1, 2, ... in writing order, and each block's comment
+    names its part (ids.*_part, shared with the LS-DYNA deck) and number range.
+    """
+
+    def __init__(self):
+        self.lines: list[str] = []
+        self._next_node = self._next_elem = 1
+
+    def new_nodes(self, n: int) -> list[int]:
+        out = list(range(self._next_node, self._next_node + n))
+        self._next_node += n
+        return out
+
+    def new_elements(self, n: int) -> list[int]:
+        out = list(range(self._next_elem, self._next_elem + n))
+        self._next_elem += n
+        return out
+
+    def line(self, *lines: str) -> None:
+        self.lines.extend(lines)
+
+    def comment(self, *lines: str) -> None:
+        self.lines.extend(f"** {ln}" for ln in lines)
+
+    def nodes(self, rows) -> None:
+        self.line("*NODE")
+        self.lines.extend(f"{n}, {_real(x)}, {_real(y)}, {_real(z)}" for n, x, y, z in rows)
+
+    def id_list(self, ids_) -> None:
+        ids_ = list(ids_)
+        for i in range(0, len(ids_), 8):
+            self.lines.append(", ".join(str(k) for k in ids_[i:i + 8]))
+
+    def text(self) -> str:
+        return "\n".join(self.lines) + "\n"
+
+
+def corner_jacobians(bottom: np.ndarray, top: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """(m, 6) Jacobian determinants of C3D6 wedges (bottom a b c, top a' b' c') at their six corners.
+
+    ccx stops at any element with a non-positive Jacobian, even a rigid one, while
+    LS-DYNA's check (cartilage_mesh.hexa_volumes) only asks for a positive volume.
+    """
+    out = []
+    for lo, hi, sign in ((bottom, top, 1.0), (top, bottom, -1.0)):
+        for k in range(3):
+            a, b, c = (lo[tris[:, (k + j) % 3]] for j in range(3))
+            up = hi[tris[:, k]] - a
+            out.append(sign * np.einsum("ij,ij->i", np.cross(b - a, c - a), up))
+    return np.column_stack(out)
+
+
+def _write_layers(w, model, layers, body_nodes, info, warnings):
+    """Cartilage layers as rigid C3D6 wedges (inner face on the bone, outer face = contact face S2)."""
+    faces = {}
+    w.line("*MATERIAL, NAME=RIGID", "*ELASTIC", f"{RIGID_E:g}, {RIGID_NU:g}")
+    for layer, lm in layers:
+        pid = ids.cartilage_part(model, layer.name)
+        n = len(lm.inner)
+        good = (corner_jacobians(lm.inner, lm.outer, lm.triangles) > 0).all(axis=1)
+        if not good.all():
+            warnings.append(f"cartilage {layer.name}: {int((~good).sum())} of {len(good)} wedges are distorted "
+                            "(a non-positive corner Jacobian, which ccx refuses) and are left out of the CalculiX deck")
+            lm = replace(lm, triangles=lm.triangles[good])
+        xyz = np.vstack([lm.inner, lm.outer])
+        node_ids = w.new_nodes(2 * n)
+        elem_ids = w.new_elements(len(lm.triangles))
+        w.comment(f"cartilage {layer.name} on {layer.bone} (part {pid}): {len(lm.triangles)} rigid wedges, "
+                  f"nodes {node_ids[0]}-{node_ids[-1]} (inner, then outer), elements {elem_ids[0]}-{elem_ids[-1]}")
+        w.nodes((node_ids[k], *xyz[k]) for k in range(2 * n))
+        elset = f"CART{pid}"
+        w.line(f"*ELEMENT, TYPE=C3D6, ELSET={elset}")
+        elems = []
+        for k, (a, b, c) in enumerate(lm.triangles):
+            e = elem_ids[k]
+            elems.append(e)
+            w.line(f"{e}, {node_ids[a]}, {node_ids[b]}, {node_ids[c]}, "
+                   f"{node_ids[a + n]}, {node_ids[b + n]}, {node_ids[c + n]}")
+        w.line(f"*SOLID SECTION, ELSET={elset}, MATERIAL=RIGID")
+        body_nodes[layer.bone].extend(node_ids)
+        thick = lm.thickness[lm.triangles].mean(axis=1)
+        centre = lm.outer[lm.triangles].mean(axis=1)
+        faces[layer.name] = (layer.bone, np.array(elems), centre, thick, lm.outer, lm.thickness)
+        info.n_wedges += len(elems)
+        info.n_nodes += 2 * n
+    return faces
+
+
+def _write_fibers(w, model, factor, body_nodes, info):
+    """One SPRINGA per fiber; fibers of a ligament with the same initial stretch share a curve.
+
+    `factor`: the protocol's rate-dependence stiffness factor (1 without rate_dependence),
+    applied as `anklec run` applies it, so the deck is the model that run simulates.
+    """
+    if factor != 1.0:
+        w.comment(f"rate_dependence: every fiber stiffness x {factor:.6g} for this protocol's rate")
+    for owner, fs in model.fiber_sets():
+        k_fiber = fs.stiffness * factor
+        pid = ids.fiber_part(model, owner)
+        origin, insertion, rest = fs.arrays()
+        init = np.linalg.norm(insertion - origin, axis=1)
+        w.comment(f"ligament {owner}: {fs.n} fibers {fs.origin_bone} -> {fs.insertion_bone}, toe {fs.toe:.4g} mm, "
+                  f"{fs.stiffness:.4g} N/mm per fiber")
+        rows, groups = [], {}
+        node_ids, elem_ids = w.new_nodes(2 * fs.n), w.new_elements(fs.n)
+        w.comment(f"  part {pid}: fiber j = element {elem_ids[0]} + j between nodes {node_ids[0]} + 2j (origin) "
+                  "and the next (insertion)")
+        for j in range(fs.n):
+            a, b = node_ids[2 * j], node_ids[2 * j + 1]
+            rows += [(a, *origin[j]), (b, *insertion[j])]
+            info.coordinates[a], info.coordinates[b] = origin[j], insertion[j]
+            body_nodes[fs.origin_bone].append(a)
+            body_nodes[fs.insertion_bone].append(b)
+            # ccx's elongation is L - L(initial); the IR's is L - rest length: shift the curve
+            offset = round(float(init[j] - rest[j]), 9)
+            groups.setdefault(offset, []).append((elem_ids[j], a, b))
+            info.fibers.append((owner, a, b, float(rest[j]), float(init[j]), fs.toe, k_fiber))
+        w.nodes(rows)
+        for g, (offset, elems) in enumerate(groups.items()):
+            elset = f"FIB{pid}_{g + 1}"
+            w.line(f"*ELEMENT, TYPE=SPRINGA, ELSET={elset}")
+            w.lines.extend(f"{e}, {a}, {b}" for e, a, b in elems)
+            xs, ys = curves.fiber_force_curve(fs.toe, k_fiber, FIBER_REACH, FIBER_REACH)
+            w.line(f"*SPRING, ELSET={elset}, NONLINEAR")
+            if offset:
+                w.comment(f"initial length - rest length = {offset:.6g} mm: curve shifted by it")
+            w.lines.extend(f"{_real(y)}, {_real(x - offset)}" for x, y in zip(xs, ys))
+        info.n_springs += fs.n
+        info.n_nodes += 2 * fs.n
+
+
+def _ref_point(model, proto, bone):
+    """Where the bone's reference node sits: its first rotation's point, else its frame origin."""
+    for ph in proto.phases:
+        if ph.rotation is not None and ph.rotation.bone == bone.name:
+            return np.asarray(ph.rotation.point, float)
+    return np.asarray(bone.frame.origin, float)
+
+
+def _write_bones(w, model, proto, states, body_nodes, info, ground_fraction):
+    fiber_k = {b.name: 0.0 for b in model.bones}
+    for _, fs in model.fiber_sets():
+        fiber_k[fs.origin_bone] += fs.n * fs.stiffness
+        fiber_k[fs.insertion_bone] += fs.n * fs.stiffness
+    for bone in model.bones:
+        pid = ids.bone_part(model, bone.name)
+        ref_xyz = _ref_point(model, proto, bone)
+        R = bone.frame.R
+        origin = np.asarray(bone.frame.origin, float)
+        ref, rot, *markers = w.new_nodes(5)
+        mxyz = [origin, origin + MARKER_ARM * R[:, 0], origin + MARKER_ARM * R[:, 1]]
+        w.comment(f"bone {bone.name} (part {pid}): reference node {ref} at "
+                  f"({ref_xyz[0]:.3f}, {ref_xyz[1]:.3f}, {ref_xyz[2]:.3f}), rotation node {rot}, "
+                  f"pose markers {markers[0]}-{markers[-1]}")
+        w.nodes([(ref, *ref_xyz), (rot, *ref_xyz)] + [(m, *x) for m, x in zip(markers, mxyz)])
+        for m, x in zip(markers, mxyz):
+            info.coordinates[m] = x
+        body_nodes[bone.name].extend(markers)
+        ground = bone.name == model.ground
+        free_somewhere = tuple(not ground and any(st[d] == "free" for st in states[bone.name]) for d in range(6))
+        ground_k = max(ground_fraction * fiber_k[bone.name], GROUND_MIN)
+        if any(free_somewhere):
+            w.comment(f"  grounding springs of {bone.name} on its free DOFs (the regularisation): {ground_k:.4g} N/mm, "
+                      f"{ground_k * ROT_LENGTH ** 2:.4g} N*mm/rad")
+            for d in range(6):
+                if free_somewhere[d]:
+                    # one element set per DOF: a SPRING1's DOF belongs to its *SPRING card
+                    e = w.new_elements(1)[0]
+                    w.line(f"*ELEMENT, TYPE=SPRING1, ELSET=G{pid}_{d + 1}", f"{e}, {ref if d < 3 else rot}")
+                    k = ground_k * (1.0 if d < 3 else ROT_LENGTH ** 2)
+                    w.line(f"*SPRING, ELSET=G{pid}_{d + 1}", str(d % 3 + 1), _real(k))
+        info.bones[bone.name] = BoneNodes(bone.name, pid, ref, rot, ref_xyz, markers, free_somewhere, ground_k)
+        info.n_nodes += 5
+
+
+def _write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings):
+    layer_names = {l.name for l, _ in layers}
+    for ci, contact in enumerate(model.contacts):
+        sides = []
+        for bone in (contact.bone_a, contact.bone_b):
+            mine = [n for n in contact.layers if n in layer_names and layer_faces[n][0] == bone]
+            sides.append(mine)
+        mu = contact.friction if friction is None else friction
+        tag = f"C{ci + 1}"
+        if not sides[0] and sides[1]:  # the slave side carries the layer
+            slave_bone, master_bone, slave_layers, master_layers = contact.bone_b, contact.bone_a, sides[1], sides[0]
+        else:
+            slave_bone, master_bone, slave_layers, master_layers = contact.bone_a, contact.bone_b, sides[0], sides[1]
+        w.comment(f"contact {contact.name}: {slave_bone} ({', '.join(slave_layers) or 'bone'}) slave, "
+                  f"{master_bone} ({', '.join(master_layers) or 'bone'}) master, friction {mu:g}")
+        if master_layers:
+            master = f"{tag}M"
+            w.line(f"*SURFACE, NAME={master}, TYPE=ELEMENT")
+            w.lines.extend(f"CART{ids.cartilage_part(model, n)}, S2" for n in master_layers)
+        else:
+            master = _bony_patch(w, model, meshes, master_bone, slave_bone, body_nodes, info, tag + "M")
+        if not slave_layers:
+            slave = _bony_patch(w, model, meshes, slave_bone, master_bone, body_nodes, info, tag + "S")
+        if master is None or (not slave_layers and slave is None):
+            warnings.append(f"contact {contact.name}: no face of {master_bone if master is None else slave_bone} lies "
+                            f"within {BONY_PATCH_REACH:g} mm of the other bone at neutral, so the pair is left out "
+                            "(the static driver samples none there either)")
+            continue
+        if not slave_layers:
+            _contact_pair(w, f"{tag}", slave, master, _bony_table(contact.bony_stiffness), mu)
+            info.n_contact_pairs += 1
+            continue
+        elems = np.concatenate([layer_faces[n][1] for n in slave_layers])
+        centre = np.concatenate([layer_faces[n][2] for n in slave_layers])
+        thick = np.concatenate([layer_faces[n][3] for n in slave_layers])
+        if master_layers:
+            opp_xyz = np.concatenate([layer_faces[n][4] for n in master_layers])
+            opp_t = np.concatenate([layer_faces[n][5] for n in master_layers])
+            thick = thick + opp_t[cKDTree(opp_xyz).query(centre)[1]]
+        law = PiecewiseLinearPressure.from_curve(model.material(model.layer(slave_layers[0]).material))
+        edges = np.quantile(thick, np.linspace(0.0, 1.0, THICKNESS_BINS + 1))
+        which = np.clip(np.searchsorted(edges, thick, side="right") - 1, 0, THICKNESS_BINS - 1)
+        for k in range(THICKNESS_BINS):
+            sel = which == k
+            if not sel.any():
+                continue
+            T = float(thick[sel].mean())
+            name = f"{tag}S{k + 1}"
+            w.comment(f"  slave faces with combined thickness {thick[sel].min():.3f}-{thick[sel].max():.3f} mm: "
+                      f"law at T = {T:.4f} mm")
+            w.line(f"*ELSET, ELSET={name}E")
+            w.id_list(elems[sel])
+            w.line(f"*SURFACE, NAME={name}, TYPE=ELEMENT", f"{name}E, S2")
+            _contact_pair(w, name, name, master, _cartilage_table(law, T, contact.bony_stiffness), mu)
+            info.n_contact_pairs += 1
+
+
+def _contact_pair(w, name, slave, master, table, mu):
+    w.line(f"*SURFACE INTERACTION, NAME=I{name}", "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=TABULAR")
+    w.lines.extend(f"{_real(p)}, {_real(d)}" for d, p in table)
+    if mu > 0:
+        w.line("*FRICTION", f"{_real(mu)}, {_real(STICK_SLOPE)}")
+    w.line(f"*CONTACT PAIR, INTERACTION=I{name}, TYPE=NODE TO SURFACE", f"{slave}, {master}")
+
+
+def cartilage_table(law: PiecewiseLinearPressure, T: float, bony_stiffness: float) -> list[tuple[float, float]]:
+    """(overclosure mm, pressure MPa) of the elastic-foundation law for combined thickness T.
+
+    Pressure = material stress at strain overclosure / T up to strain 1 (last slope
+    extrapolated, as the static driver does), then the bony backstop on the excess.
+    """
+    strains = [float(e) for e in law.strain if 0.0 < e < 1.0] + [1.0]
+    p, _, _ = law.evaluate(np.asarray(strains))
+    table = [(0.0, 0.0)] + [(e * T, float(v)) for e, v in zip(strains, p)]
+    table.append((T + OVERCLOSURE_REACH, float(p[-1]) + bony_stiffness * OVERCLOSURE_REACH))
+    return table
+
+
+_cartilage_table = cartilage_table
+
+
+def _bony_table(stiffness: float) -> list[tuple[float, float]]:
+    return [(0.0, 0.0), (OVERCLOSURE_REACH, stiffness * OVERCLOSURE_REACH)]
+
+
+def _bony_patch(w, model, meshes, bone, other, body_nodes, info, name):
+    """The faces of `bone` within BONY_PATCH_REACH of `other`, as rigid wedges reaching into the bone."""
+    mesh = meshes[bone]
+    tree = cKDTree(np.asarray(meshes[other].vertices))
+    centroids = mesh.triangles_center
+    near = tree.query(centroids, distance_upper_bound=BONY_PATCH_REACH)[0] < np.inf
+    if not near.any():
+        return None
+    faces = np.asarray(mesh.faces)[near]
+    used, inverse = np.unique(faces, return_inverse=True)
+    tris = inverse.reshape(-1, 3)
+    top = np.asarray(mesh.vertices)[used]
+    bottom = top - BONY_PATCH_DEPTH * np.asarray(mesh.vertex_normals)[used]
+    tris = tris[(corner_jacobians(bottom, top, tris) > 0).all(axis=1)]
+    n = len(top)
+    node_ids, elem_ids = w.new_nodes(2 * n), w.new_elements(len(tris))
+    w.comment(f"bony contact patch {name} of {bone} facing {other}: {len(tris)} rigid wedges, nodes "
+              f"{node_ids[0]}-{node_ids[-1]}, elements {elem_ids[0]}-{elem_ids[-1]}")
+    w.nodes((node_ids[k], *xyz) for k, xyz in enumerate(np.vstack([bottom, top])))
+    elset = f"{name}E"
+    w.line(f"*ELEMENT, TYPE=C3D6, ELSET={elset}")
+    for k, (a, b, c) in enumerate(tris):
+        w.line(f"{elem_ids[k]}, {node_ids[a]}, {node_ids[b]}, {node_ids[c]}, "
+               f"{node_ids[a + n]}, {node_ids[b + n]}, {node_ids[c + n]}")
+    w.line(f"*SOLID SECTION, ELSET={elset}, MATERIAL=RIGID", f"*SURFACE, NAME={name}, TYPE=ELEMENT", f"{elset}, S2")
+    body_nodes[bone].extend(node_ids)
+    info.n_wedges += len(tris)
+    info.n_nodes += 2 * n
+    return name
+
+
+def _write_rigid_bodies(w, model, body_nodes, info):
+    for bone in model.bones:
+        b = info.bones[bone.name]
+        nodes = sorted(set(body_nodes[bone.name]))
+        w.line(f"*NSET, NSET=BONE{b.pid}")
+        w.id_list(nodes)
+        w.line(f"*RIGID BODY, NSET=BONE{b.pid}, REF NODE={b.ref}, ROT NODE={b.rot}")
+    w.line("*NSET, NSET=POSE")
+    w.id_list([m for b in info.bones.values() for m in b.markers])
+    w.line("*NSET, NSET=REFROT")
+    w.id_list([k for b in info.bones.values() for k in (b.ref, b.rot)])
+    w.line("*NSET, NSET=FIBERENDS")
+    w.id_list(sorted({n for f in info.fibers for n in f[1:3]}))
+
+
+def _write_steps(w, model, proto, states, info, warnings, step_deg):
+    windows = phase_windows(proto)
+    angle_total = {b.name: np.zeros(3) for b in model.bones}  # rotation-node values so far (rad)
+    moved_axes: dict[str, set[int]] = {b.name: set() for b in model.bones}
+    loads_on: list = []
+    steps_taken = 0
+    for k, ph in enumerate(proto.phases):
+        n_steps = max(1, ph.steps)
+        if step_deg and ph.kind == "rotate" and ph.rotation is not None:
+            n_steps = max(1, int(np.ceil(abs(np.degrees(ph.rotation.angle)) / step_deg - 1e-9)))
+        first = k == 0
+        w.comment(f"phase {ph.name} ({ph.kind}, {windows[k][2] - windows[k][1]:g} s of the protocol)")
+        w.line("*STEP, NLGEOM, INC=100000", "*STATIC")
+        inc = FIRST_INCREMENT if first else 1.0 / n_steps
+        w.line(f"{_real(inc)}, 1., {_real(min(inc, 1e-9))}, {_real(1.0 / n_steps)}")
+        drive_bone, drive_dof, sign = None, -1, 1.0
+        if ph.rotation is not None:
+            rot = ph.rotation
+            axis = np.asarray(rot.axis, float) / np.linalg.norm(rot.axis)
+            drive_bone = rot.bone
+            g = int(np.argmax(np.abs(axis)))
+            if abs(abs(axis[g]) - 1.0) < 1e-9:
+                drive_dof, sign = g, float(np.sign(axis[g]))
+            else:
+                warnings.append(f"phase {ph.name}: rotation axis ({axis[0]:.4f}, {axis[1]:.4f}, {axis[2]:.4f}) is not a "
+                                "global axis; the deck prescribes its rotation vector on the rotation node, exact only "
+                                "from the neutral orientation")
+            if moved_axes[rot.bone] - ({drive_dof} if drive_dof >= 0 else set()):
+                warnings.append(f"phase {ph.name}: {rot.bone} has turned about another axis before; ccx's rotation node "
+                                "adds rotation vectors, so the rotations compose approximately, not in sequence")
+            if rot.frame == "body":
+                warnings.append(f"phase {ph.name}: frame body rotation exported about the world axis it has at neutral")
+            if np.linalg.norm(np.asarray(rot.point) - info.bones[rot.bone].ref_xyz) > 1e-6 and \
+                    "fixed" in states[rot.bone][k][:3]:
+                warnings.append(f"phase {ph.name}: {rot.bone} turns about its reference node (the first rotation's "
+                                "point), not this phase's point, while a translation is held")
+            angle_total[rot.bone] = angle_total[rot.bone] + axis * rot.angle
+            moved_axes[rot.bone] |= {d for d in range(3) if abs(axis[d]) > 1e-9}
+            info.driven = info.driven or rot.bone
+        w.line("*BOUNDARY, OP=NEW")
+        hold_previous = []
+        for bone in model.bones:
+            b = info.bones[bone.name]
+            for d in range(6):
+                node = b.ref if d < 3 else b.rot
+                is_fixed = bone.name == model.ground or states[bone.name][k][d] == "fixed"
+                driven_here = drive_bone == bone.name and d >= 3
+                if driven_here and (drive_dof < 0 or d - 3 == drive_dof or states[bone.name][k][d] == "fixed"):
+                    w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, {_real(angle_total[bone.name][d - 3])}")
+                    continue
+                if not is_fixed:
+                    continue
+                ever_free = any(states[bone.name][j][d] == "free" for j in range(k))
+                if d >= 3 and (d - 3) in moved_axes[bone.name]:
+                    w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, {_real(angle_total[bone.name][d - 3])}")
+                elif ever_free:
+                    hold_previous.append((node, d % 3 + 1))
+                else:
+                    w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, 0.")
+        if hold_previous:
+            w.line("*BOUNDARY, FIXED")
+            w.lines.extend(f"{n}, {d}, {d}" for n, d in hold_previous)
+        new_loads = [l for l in ph.loads if l not in loads_on]
+        if any(l not in ph.loads for l in loads_on) or new_loads:
+            w.line("*CLOAD, OP=NEW")
+            for load in ph.loads:
+                b = info.bones[load.bone]
+                bone = model.bone(load.bone)
+                F = load.force * np.asarray(load.direction, float)
+                at = np.asarray(load.point if load.point is not None else bone.frame.origin, float)
+                M = np.cross(at - b.ref_xyz, F)
+                for d in range(3):
+                    if abs(F[d]) > 0:
+                        w.line(f"{b.ref}, {d + 1}, {_real(F[d])}")
+                    if abs(M[d]) > 1e-9:
+                        w.line(f"{b.rot}, {d + 1}, {_real(M[d])}")
+            loads_on = list(ph.loads)
+        w.line("*NODE PRINT, NSET=POSE", "U", "*NODE PRINT, NSET=REFROT", "U, RF",
+               "*NODE PRINT, NSET=FIBERENDS", "U", "*END STEP")
+        info.steps.append((ph.name, float(np.degrees(ph.rotation.angle)) if ph.rotation is not None else 0.0))
+        info.drive_dof.append((drive_bone or "", drive_dof, sign))
+        steps_taken += n_steps
+
+
+def _unsupported(model, proto, warnings):
+    """Spec attributes this deck represents only approximately, named (never silently dropped)."""
+    for ph in proto.phases:
+        for load in ph.loads:
+            if load.point is not None:
+                warnings.append(f"phase {ph.name}: the load on {load.bone} at a point is a force plus a moment fixed in "
+                                "the world; the static driver's point moves with the bone")
+                break
+    if any(not c.layers for c in model.contacts):
+        warnings.append("bony contacts: linear penalty from zero overlap (the static driver rounds its onset over "
+                        "0.05 mm)")

@@ -1,0 +1,152 @@
+"""Read a ccx run (.dat node prints, .sta increments) back into the tables of the DART drivers.
+
+Bone poses come from the three pose markers of each rigid body (frame origin and
+10 mm along its X and Y axes), so they do not depend on how ccx parameterises its
+rotation nodes; kinematics are then read out exactly as the static driver does
+(anklelang.physics.kinematics.relative_motion).  Fiber forces are the deck's own
+curve (the IR law) at the fiber lengths ccx's node positions give.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from anklelang.model import Model
+from anklelang.physics.fiber import fiber_force
+from anklelang.physics.kinematics import relative_motion
+from anklelang.results import RunResult
+from backends.calculix.deck import ROT_LENGTH, DeckInfo
+
+_HEADER = re.compile(r"^\s*(displacements|forces) \(.*\) for set (\S+) and time\s+(\S+)")
+
+
+@dataclass
+class Increment:
+    time: float  # ccx total time: step k (0-based) runs from k to k + 1
+    u: dict[int, np.ndarray] = field(default_factory=dict)  # node -> displacement (rot node: rotation)
+    rf: dict[int, np.ndarray] = field(default_factory=dict)  # node -> reaction (rot node: moment)
+
+
+def read_dat(path) -> list[Increment]:
+    """Every converged increment's node prints, in file order."""
+    incs: dict[float, Increment] = {}
+    kind = None
+    target: dict | None = None
+    for line in Path(path).read_text(errors="replace").splitlines():
+        m = _HEADER.match(line)
+        if m:
+            kind, t = m.group(1), float(m.group(3))
+            inc = incs.setdefault(t, Increment(t))
+            target = inc.u if kind == "displacements" else inc.rf
+            continue
+        parts = line.split()
+        if target is not None and len(parts) == 4:
+            try:
+                target[int(parts[0])] = np.array([float(x) for x in parts[1:]])
+            except ValueError:
+                target = None
+        elif parts:
+            target = None
+    return [incs[t] for t in sorted(incs)]
+
+
+def read_iterations(path) -> dict[float, int]:
+    """Total time -> Newton iterations of that increment, from the .sta file."""
+    out = {}
+    p = Path(path)
+    if not p.exists():
+        return out
+    for line in p.read_text(errors="replace").splitlines():
+        parts = line.split()
+        if len(parts) >= 6 and parts[0].isdigit():
+            try:
+                out[round(float(parts[4]), 9)] = int(parts[3])
+            except ValueError:
+                continue
+    return out
+
+
+def pose(info: DeckInfo, bone: str, inc: Increment) -> tuple[np.ndarray, np.ndarray]:
+    """(R, origin) of the bone's anatomical frame from its three markers."""
+    m = info.bones[bone].markers
+    x = [info.coordinates[k] + inc.u.get(k, np.zeros(3)) for k in m]
+    ex = x[1] - x[0]
+    ex /= np.linalg.norm(ex)
+    ey = x[2] - x[0]
+    ey -= ex * (ex @ ey)
+    ey /= np.linalg.norm(ey)
+    return np.column_stack([ex, ey, np.cross(ex, ey)]), x[0]
+
+
+def to_run_result(model: Model, info: DeckInfo, incs: list[Increment], iterations: dict[float, int],
+                  seconds: float) -> RunResult:
+    proto = model.protocol(info.protocol)
+    result = RunResult(protocol=info.protocol, driver="calculix", driver_seconds=seconds)
+    R0 = {b.name: b.frame.R for b in model.bones}
+    p0 = {b.name: np.asarray(b.frame.origin, float) for b in model.bones}
+    loads_F = []
+    input_deg = 0.0
+    moment_from = None
+    for step, inc in enumerate(incs, start=1):
+        k = min(int(np.ceil(inc.time - 1e-9)) - 1, len(info.steps) - 1)
+        phase_name, angle_deg = info.steps[k]
+        frac = inc.time - k
+        bone, dof, sign = info.drive_dof[k]
+        if bone:
+            input_deg = round(angle_deg * frac, 9)
+            if dof >= 0:
+                moment_from = (bone, dof, sign)
+        for b in model.bones:
+            if b.name == model.ground:
+                continue
+            R, x = pose(info, b.name, inc)
+            yaw, pitch, roll, d = relative_motion(R, x, R0[b.name], p0[b.name])
+            result.kinematics.append(dict(protocol=info.protocol, step=step, input_deg=input_deg, bone=b.name,
+                                          yaw_deg=float(np.degrees(yaw)), pitch_deg=float(np.degrees(pitch)),
+                                          roll_deg=float(np.degrees(roll)), dx_mm=float(d[0]), dy_mm=float(d[1]),
+                                          dz_mm=float(d[2])))
+        forces = _ligaments(info, inc)
+        for owner, (f, e) in forces.items():
+            result.ligaments.append(dict(protocol=info.protocol, step=step, input_deg=input_deg, ligament=owner,
+                                         force_N=f, elongation_mm=e))
+        loads_F = [l.force for l in proto.phases[k].loads]
+        scale = sum(f for f, _ in forces.values()) + sum(abs(x) for x in loads_F) + 1.0
+        moment = 0.0
+        if moment_from is not None and bone:
+            b_nodes = info.bones[moment_from[0]]
+            moment = float(moment_from[2] * inc.rf.get(b_nodes.rot, np.zeros(3))[moment_from[1]] / 1000.0)
+        result.loads.append(dict(protocol=info.protocol, step=step, input_deg=input_deg, phase=phase_name,
+                                 moment_Nm=moment, residual=grounding_residual(info, inc) / scale,
+                                 iterations=iterations.get(round(inc.time, 9), 0)))
+    return result
+
+
+def _ligaments(info: DeckInfo, inc: Increment) -> dict[str, tuple[float, float]]:
+    """Per ligament: (total fiber force N, mean elongation L - rest length mm)."""
+    out: dict[str, list[float]] = {}
+    for owner, a, b, rest, _init, toe, k in info.fibers:
+        xa = info.coordinates[a] + inc.u.get(a, np.zeros(3))
+        xb = info.coordinates[b] + inc.u.get(b, np.zeros(3))
+        L = float(np.linalg.norm(xb - xa))
+        acc = out.setdefault(owner, [0.0, 0.0, 0])
+        acc[0] += float(fiber_force(L, rest, toe, k))
+        acc[1] += L - rest
+        acc[2] += 1
+    return {o: (f, e / n) for o, (f, e, n) in out.items()}
+
+
+def grounding_residual(info: DeckInfo, inc: Increment) -> float:
+    """|force| (N) carried by the grounding springs: translations plus moments / ROT_LENGTH."""
+    total = 0.0
+    for b in info.bones.values():
+        for d in range(6):
+            if not b.grounded[d]:
+                continue
+            node = b.ref if d < 3 else b.rot
+            u = inc.u.get(node, np.zeros(3))[d % 3]
+            f = b.ground_k * u * (1.0 if d < 3 else ROT_LENGTH ** 2 / ROT_LENGTH)  # moment / ROT_LENGTH
+            total += f * f
+    return float(np.sqrt(total))

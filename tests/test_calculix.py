@@ -1,0 +1,166 @@
+"""The CalculiX deck run by ccx against closed-form answers (skipped when ccx is not installed).
+
+Each solver test runs in well under a few seconds: one fiber toe-then-linear, a fan
+of many fibers, a prescribed rotation with its reaction moment, and a rigid contact
+pair through two cartilage layers.  The deck-only tests need no solver.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from anklelang.model import CartilageLayer, Contact, MaterialCurve, Model
+from anklelang.physics.cartilage import PiecewiseLinearPressure
+from backends.calculix.deck import cartilage_table, export_deck
+from backends.calculix.solve import INSTALL_HINT, ccx_path
+from test_physics import make_bone, make_ligament
+from test_static_driver import FIXED, fiber_pull_model, preload_protocol, rotation_model
+
+def ground_k(fiber_stiffness: float) -> float:
+    """The deck's grounding stiffness (N/mm) of a bone whose fibers sum to `fiber_stiffness`."""
+    from backends.calculix.deck import GROUND_FRACTION, GROUND_MIN
+
+    return max(GROUND_FRACTION * fiber_stiffness, GROUND_MIN)
+
+
+needs_ccx = pytest.mark.skipif(ccx_path() is None, reason=f"CalculiX ccx not installed; {INSTALL_HINT}")
+TZ_ONLY = ("fixed", "fixed", "free", "fixed", "fixed", "fixed")
+
+
+def run(model, protocol, tmp_path, **kw):
+    from backends.calculix.solve import run_calculix
+
+    return run_calculix(model, protocol, workdir=tmp_path, **kw)
+
+
+@needs_ccx
+def test_one_fiber_toe_then_linear(tmp_path):
+    """30 N on a bone held by one 20 N/mm fiber with a 1.5 mm toe: dz = 1.5 + 30/20 mm, every increment."""
+    F, c, k = 30.0, 1.5, 20.0
+    res = run(fiber_pull_model(1, c, F), "P", tmp_path)
+    eta = ground_k(k)
+    dz = res.value("talus", "dz")
+    # exact for the deck (fiber + grounding spring share F), and within 1 % of the model's closed form
+    assert dz == pytest.approx((F + k * c) / (k + eta), rel=1e-5)
+    assert dz == pytest.approx(c + F / k, rel=1e-2)
+    assert res.value("L", "force") == pytest.approx(F - eta * dz, rel=1e-5)
+    assert res.value("L", "force") == pytest.approx(F, rel=1e-2)
+    assert res.value("L", "elongation") == pytest.approx(dz, rel=1e-6)
+    assert res.loads[-1]["residual"] == pytest.approx(eta * dz / (2 * F + 1.0 - eta * dz), rel=1e-3)
+    for q in ("yaw", "pitch", "roll", "dx", "dy"):
+        assert abs(res.value("talus", q)) < 1e-9
+
+
+@needs_ccx
+def test_many_fiber_fan_matches_the_one_dimensional_equilibrium(tmp_path):
+    """A fan of 15 fibers of different lengths and slopes: sum of k*max(0, L - L0 - c)*dL/dz = F."""
+    F, c, k = 60.0, 0.4, 20.0
+    xs = np.linspace(-6.0, 6.0, 15)
+    o = [(x, 0.5 * x, 0.0) for x in xs]
+    i = [(0.3 * x, 0.0, 15.0 + 0.2 * x) for x in xs]
+    lig = make_ligament("L", "tibia", "talus", o, i, toe=c, k=k)
+    proto = preload_protocol("talus", F, (0.0, 0.0, 1.0), {"tibia": FIXED, "talus": TZ_ONLY})
+    model = Model(name="fan", bones=[make_bone("tibia"), make_bone("talus", origin=(0.0, 0.0, 15.0))],
+                  ligaments=[lig], protocols=[proto])
+    oa, ia = np.asarray(o), np.asarray(i)
+    L0 = np.linalg.norm(ia - oa, axis=1)
+
+    def net(dz, eta=0.0):
+        v = ia + [0.0, 0.0, dz] - oa
+        L = np.linalg.norm(v, axis=1)
+        return float(np.sum(k * np.maximum(L - L0 - c, 0.0) * v[:, 2] / L)) + eta * dz - F
+
+    dz = brentq(net, 0.0, 10.0, xtol=1e-12)
+    dz_deck = brentq(net, 0.0, 10.0, xtol=1e-12, args=(ground_k(15 * k),))
+    res = run(model, "P", tmp_path)
+    assert res.value("talus", "dz") == pytest.approx(dz_deck, rel=1e-5)
+    assert res.value("talus", "dz") == pytest.approx(dz, rel=1e-2)
+    v = ia + [0.0, 0.0, dz] - oa
+    L = np.linalg.norm(v, axis=1)
+    assert res.value("L", "force") == pytest.approx(float(np.sum(k * np.maximum(L - L0 - c, 0))), rel=1e-2)
+    assert res.loads[-1]["residual"] < 1e-2  # the grounding springs carry < 1 % of the forces
+
+
+@needs_ccx
+def test_prescribed_rotation_moment_and_fiber_force(tmp_path):
+    """A bone turned -20 deg about Z pulls one fiber through its toe: force and reaction moment."""
+    toe, k = 1.0, 20.0
+    res = run(rotation_model(toe, -20.0, 10), "R", tmp_path)
+    ang, mom = (np.asarray(x) for x in res.series(None, "moment"))
+    th = np.deg2rad(ang)
+    xi = np.c_[10 * np.cos(th), 10 * np.sin(th), np.zeros_like(th)]
+    v = xi - np.array([0.0, 10.0, 0.0])
+    L = np.linalg.norm(v, axis=1)
+    f = k * np.maximum(L - np.sqrt(200.0) - toe, 0.0)
+    tau_z = np.cross(xi, -(f / L)[:, None] * v)[:, 2]
+    np.testing.assert_allclose(np.asarray(res.series("F", "force")[1]), f, rtol=1e-4, atol=1e-4)  # .dat: 7 digits
+    np.testing.assert_allclose(mom, -tau_z / 1000.0, rtol=1e-3, atol=1e-6)
+    np.testing.assert_allclose(res.series("cal", "yaw")[1], ang, atol=1e-5)
+    assert ang[-1] == pytest.approx(-20.0) and f[-1] > 0.0 and f[0] == 0.0
+
+
+def box_contact_model(tmp_path, force=50.0):
+    """A 10 x 10 mm block above a fixed block, 1 mm cartilage on each face, 0.1 mm apart."""
+    import trimesh
+
+    for name, z in (("tibia", -5.0), ("talus", 7.1)):
+        box = trimesh.creation.box(extents=(10.0, 10.0, 10.0))
+        box.apply_translation((0.0, 0.0, z))
+        box.export(tmp_path / f"{name}.stl")
+    g = np.linspace(-4.75, 4.75, 20)
+    grid = [(x, y) for x in g for y in g]
+
+    def layer(name, bone, other, z, nz):
+        return CartilageLayer(name=name, bone=bone, opposing=other, material="m",
+                              points=[(x, y, z) for x, y in grid], normals=[(0.0, 0.0, nz)] * len(grid),
+                              areas=[0.25] * len(grid), thickness=[1.0] * len(grid), auto_thickness=False,
+                              gap_before=2.1, gap_after=0.1)
+
+    mat = MaterialCurve(name="m", strain=[0, 0.05, 0.1, 0.2, 0.3], stress=[0, 0.05, 0.15, 0.7, 2.0])
+    bones = []
+    for name, origin in (("tibia", (0.0, 0.0, -5.0)), ("talus", (0.0, 0.0, 7.1))):
+        b = make_bone(name, origin=origin)
+        bones.append(b.model_copy(update={"mesh_file": str(tmp_path / f"{name}.stl")}))
+    proto = preload_protocol("talus", force, (0.0, 0.0, -1.0), {"tibia": FIXED, "talus": TZ_ONLY})
+    return Model(name="pair", bones=bones, materials=[mat],
+                 cartilage=[layer("plafond", "tibia", "talus", 0.0, 1.0), layer("dome", "talus", "tibia", 2.1, -1.0)],
+                 contacts=[Contact(name="tc", bone_a="talus", bone_b="tibia", layers=["dome", "plafond"],
+                                   friction=0.0)],
+                 protocols=[proto])
+
+
+@needs_ccx
+def test_rigid_contact_pair_through_two_layers(tmp_path):
+    """50 N over 100 mm^2: p = 0.5 MPa at strain 0.1636 of the 2 mm combined layers, after the 0.1 mm gap."""
+    model = box_contact_model(tmp_path)
+    res = run(model, "P", tmp_path)
+    law = PiecewiseLinearPressure.from_curve(model.materials[0])
+    strain = brentq(lambda e: float(law.evaluate(np.array([e]))[0][0]) - 0.5, 0.0, 0.3)
+    assert res.value("talus", "dz") == pytest.approx(-(0.1 + 2.0 * strain), rel=1e-2)
+    assert res.loads[-1]["residual"] < 1e-2  # the grounding springs carry < 1 % of the forces
+
+
+def test_pressure_table_is_the_foundation_law_then_the_backstop():
+    law = PiecewiseLinearPressure(np.array([0.0, 0.1, 0.4]), np.array([0.0, 0.2, 2.0]))
+    table = cartilage_table(law, 2.0, 1000.0)
+    d, p = np.array(table).T
+    assert d[0] == 0.0 and p[0] == 0.0 and np.all(np.diff(d) > 0)
+    # pressure at strain overlap / T, the last slope (6 MPa per unit strain) extrapolated to strain 1
+    np.testing.assert_allclose(np.interp([0.2, 0.8, 2.0], d, p), [0.2, 2.0, 2.0 + 6.0 * 0.6])
+    assert np.interp(3.0, d, p) == pytest.approx(2.0 + 6.0 * 0.6 + 1000.0 * 1.0)  # bony past T
+
+
+def test_deck_numbers_nodes_compactly_and_grounds_only_free_dofs(tmp_path):
+    info = export_deck(fiber_pull_model(3, 1.5, 30.0), "P", tmp_path / "d.inp")
+    lines = (tmp_path / "d.inp").read_text().splitlines()
+    numbers, in_nodes = [], False
+    for ln in lines:
+        if ln.startswith("*"):
+            in_nodes = ln.startswith("*NODE") and not ln.startswith("*NODE PRINT")
+        elif in_nodes and not ln.startswith("**"):
+            numbers.append(int(ln.split(",")[0]))
+    assert sorted(numbers) == list(range(1, len(numbers) + 1))  # ccx sizes its arrays by the largest number
+    assert info.bones["talus"].grounded == (True, True, True, False, False, False)  # TRANSLATE: tx ty tz free
+    assert not any(info.bones["tibia"].grounded)
+    assert sum(ln.startswith("*ELEMENT, TYPE=SPRING1") for ln in lines) == 3
