@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[dev]'
 	touch $(STAMP)
 
-.PHONY: install demo test check clean browser
+.PHONY: install demo test check clean browser calculix
 install: $(STAMP)
 
 demo: $(STAMP)
@@ -19,7 +19,7 @@ demo: $(STAMP)
 	$(BIN)/anklec run specs/refined.ankle -o out/demo
 	$(BIN)/anklec view specs/refined.ankle --protocol ER30 --results out/demo -o out/demo/model.html
 
-test: $(STAMP) browser
+test: $(STAMP) browser calculix
 	$(BIN)/python -m pytest tests
 
 # The fast tier (< 2 min on 2 cores): the language front end, the IR and the geometry, no simulations.
@@ -33,6 +33,12 @@ browser:
 	@command -v chromium >/dev/null 2>&1 || { command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ] && \
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) || \
 	  echo "note: chromium not installed; the viewer browser test will be skipped"; }
+
+# The CalculiX tests run Debian's ccx (calculix-ccx 2.20); install it when we can, else they skip.
+calculix:
+	@command -v ccx >/dev/null 2>&1 || { command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ] && \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq calculix-ccx >/dev/null) || \
+	  echo "note: calculix-ccx not installed; the CalculiX solver tests will be skipped"; }
 
 clean:
 	rm -rf $(VENV) out

@@ -385,11 +385,13 @@ def _bony_table(stiffness: float) -> list[tuple[float, float]]:
 
 
 def _bony_patch(w, model, meshes, bone, other, body_nodes, info, name):
-    """The faces of `bone` within BONY_PATCH_REACH of `other`, as rigid wedges reaching into the bone."""
+    """The faces of `bone` with a vertex within BONY_PATCH_REACH of `other`'s surface (the static
+    driver's bony samples are those vertices), as rigid wedges reaching into the bone."""
+    from anklelang.geometry.closest import SurfaceIndex
+
     mesh = meshes[bone]
-    tree = cKDTree(np.asarray(meshes[other].vertices))
-    centroids = mesh.triangles_center
-    near = tree.query(centroids, distance_upper_bound=BONY_PATCH_REACH)[0] < np.inf
+    dist = SurfaceIndex.of(meshes[other]).nearest(np.asarray(mesh.vertices), signed=False)[1]
+    near = (dist[np.asarray(mesh.faces)] < BONY_PATCH_REACH).any(axis=1)
     if not near.any():
         return None
     faces = np.asarray(mesh.faces)[near]
@@ -442,7 +444,11 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg):
             n_steps = max(1, int(np.ceil(abs(np.degrees(ph.rotation.angle)) / step_deg - 1e-9)))
         first = k == 0
         w.comment(f"phase {ph.name} ({ph.kind}, {windows[k][2] - windows[k][1]:g} s of the protocol)")
-        w.line("*STEP, NLGEOM, INC=100000", "*STATIC")
+        w.line("*STEP, NLGEOM, INC=100000")
+        # ccx grows an increment only after <= 4 iterations (I_G) and cuts it after 10 (I_L); contact
+        # on rigid bodies takes 6-10 here, so without this the preload crawls at its first increment
+        w.line("*CONTROLS, PARAMETERS=TIME INCREMENTATION", "4, 8, 9, 40, 30, 12, , 8")
+        w.line("*STATIC")
         inc = FIRST_INCREMENT if first else 1.0 / n_steps
         w.line(f"{_real(inc)}, 1., {_real(min(inc, 1e-9))}, {_real(1.0 / n_steps)}")
         drive_bone, drive_dof, sign = None, -1, 1.0
