@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from anklelang.model import CartilageLayer, Contact, MaterialCurve, Model
+from anklelang.model import CartilageLayer, Contact, Load, MaterialCurve, Model
 from anklelang.physics.cartilage import PiecewiseLinearPressure
 from backends.calculix.deck import cartilage_table, export_deck
 from backends.calculix.solve import INSTALL_HINT, ccx_path
@@ -164,3 +164,38 @@ def test_deck_numbers_nodes_compactly_and_grounds_only_free_dofs(tmp_path):
     assert info.bones["talus"].grounded == (True, True, True, False, False, False)  # TRANSLATE: tx ty tz free
     assert not any(info.bones["tibia"].grounded)
     assert sum(ln.startswith("*ELEMENT, TYPE=SPRING1") for ln in lines) == 3
+
+
+def test_what_the_deck_only_approximates_is_a_named_warning(tmp_path):
+    model = rotation_model(1.0, 10.0, 4)
+    proto = model.protocols[0]
+    ph = proto.phases[0]
+    skew = ph.rotation.model_copy(update={"axis": (0.0, 0.6, 0.8), "frame": "body"})
+    loaded = ph.model_copy(update={"rotation": skew,
+                                   "loads": [Load(bone="cal", force=5.0, direction=(1.0, 0.0, 0.0),
+                                                  point=(0.0, 5.0, 0.0))]})
+    model = model.model_copy(update={"protocols": [proto.model_copy(update={"phases": [loaded]})]})
+    warnings = export_deck(model, "R", tmp_path / "d.inp").warnings
+    assert any("not a global axis" in w for w in warnings)
+    assert any("frame body" in w for w in warnings)
+    assert any("load on cal at a point" in w for w in warnings)
+
+
+@needs_ccx
+def test_cli_export_and_run_write_the_dart_tables(tiny_spec_files, tmp_path):
+    import json
+
+    from anklelang.cli import main
+
+    spec = tiny_spec_files(tmp_path)
+    assert main(["export", str(spec), "--format", "calculix", "--protocol", "pull", "-o", str(tmp_path / "p.inp")]) == 0
+    assert "*RIGID BODY" in (tmp_path / "p.inp").read_text()
+    out = tmp_path / "run"
+    assert main(["run", str(spec), "-p", "pull", "--driver", "calculix", "-o", str(out), "--no-figures"]) == 0
+    for name in ("kinematics.csv", "ligaments.csv", "loads.csv", "summary.json", "calculix/pull.inp"):
+        assert (out / name).is_file()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["driver"] == "calculix"
+    end = summary["protocols"]["pull"]
+    # 20 N up on the block, shared by ligaments A and B (4 fibers each, 20 N/mm, toe 0.5 mm)
+    assert end["ligaments"]["A"]["force_N"] + end["ligaments"]["B"]["force_N"] == pytest.approx(20.0, rel=0.05)
