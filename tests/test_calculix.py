@@ -15,7 +15,7 @@ from anklelang.physics.cartilage import PiecewiseLinearPressure
 from backends.calculix.deck import cartilage_table, export_deck
 from backends.calculix.solve import INSTALL_HINT, ccx_path
 from test_physics import make_bone, make_ligament
-from test_static_driver import FIXED, fiber_pull_model, preload_protocol, rotation_model
+from test_static_driver import FIXED, fiber_pull_model, preload_protocol, rotation_model, three_bone_model
 
 def ground_k(fiber_stiffness: float) -> float:
     """The deck's grounding stiffness (N/mm) of a bone whose fibers sum to `fiber_stiffness`."""
@@ -199,3 +199,19 @@ def test_cli_export_and_run_write_the_dart_tables(tiny_spec_files, tmp_path):
     end = summary["protocols"]["pull"]
     # 20 N up on the block, shared by ligaments A and B (4 fibers each, 20 N/mm, toe 0.5 mm)
     assert end["ligaments"]["A"]["force_N"] + end["ligaments"]["B"]["force_N"] == pytest.approx(20.0, rel=0.05)
+
+
+@needs_ccx
+def test_three_bone_protocol_agrees_with_the_static_driver(tmp_path):
+    """Preload, 8 deg turn, hold; a free middle bone on 24 fibers: ccx vs the static driver."""
+    from backends.dart import simulate
+
+    model = three_bone_model()
+    fe, st = run(model, "ER", tmp_path), simulate(model, "ER")
+    for bone in ("mid", "cal"):
+        for q, tol in (("yaw", 0.05), ("pitch", 0.05), ("roll", 0.05), ("dx", 0.01), ("dy", 0.01), ("dz", 0.01)):
+            assert fe.value(bone, q) == pytest.approx(st.value(bone, q), abs=tol), (bone, q)
+    for lig in ("L0", "L1"):
+        assert fe.value(lig, "force") == pytest.approx(st.value(lig, "force"), rel=0.01)
+    assert fe.value(None, "moment") == pytest.approx(st.value(None, "moment"), rel=0.02)
+    assert [r["phase"] for r in fe.loads][-1] == "hold"

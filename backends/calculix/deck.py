@@ -34,9 +34,10 @@ from anklelang.physics.forces import BONY_SAMPLE_MARGIN
 from backends.fe import cartilage_mesh, curves, ids
 from backends.fe.phases import dof_states, phase_windows
 
-GROUND_FRACTION = 1.0e-3  # grounding stiffness / summed fiber stiffness of the bone (module docstring)
+GROUND_FRACTION = 1.0e-4  # grounding stiffness / summed fiber stiffness of the bone (module docstring)
 GROUND_MIN = 0.01  # N/mm: the grounding of a bone without fibers
-ROT_LENGTH = 30.0  # mm: rotations are grounded at (translation stiffness) * ROT_LENGTH^2 N*mm/rad
+GROUND_ARM = 3.0  # mm: rotations are grounded at (translation stiffness) * GROUND_ARM^2 N*mm/rad
+ROT_LENGTH = 30.0  # mm: the residual reports grounding moments / ROT_LENGTH (the static driver's rot_length)
 FIBER_REACH = 1.0e4  # mm: ccx holds a curve constant past its ends; Newton trial states stay inside
 MARKER_ARM = 10.0  # mm: pose markers at the frame origin and 10 mm along its X and Y axes
 BONY_PATCH_REACH = BONY_SAMPLE_MARGIN  # mm: bony-contact faces = bone faces this near the other bone (as
@@ -58,7 +59,8 @@ class BoneNodes:
     ref_xyz: np.ndarray
     markers: list[int]  # origin, +X arm, +Y arm
     grounded: tuple[bool, ...]  # 6 flags: DOF carries a grounding spring
-    ground_k: float = 0.0  # N/mm on translations (rotations: x ROT_LENGTH^2 N*mm/rad)
+    ground_k: float = 0.0  # N/mm on translations
+    ground_kr: float = 0.0  # N*mm/rad on rotations
 
 
 @dataclass
@@ -82,7 +84,8 @@ class DeckInfo:
 
 
 def export_deck(model: Model, protocol: str, path, friction: float | None = None,
-                step_deg: float | None = None, ground_fraction: float = GROUND_FRACTION) -> DeckInfo:
+                step_deg: float | None = None, ground_fraction: float = GROUND_FRACTION,
+                ground_arm: float = GROUND_ARM) -> DeckInfo:
     """Write the deck for `protocol` to `path`.  friction: None = each contact's own, else that value.
     step_deg: largest rotation increment (deg) of a rotate phase (default: its angle / its steps).
     ground_fraction: the regularisation (module docstring); the residual column reports its force."""
@@ -103,7 +106,7 @@ def export_deck(model: Model, protocol: str, path, friction: float | None = None
     w.line("*HEADING", f"{model.name} protocol {proto.name}")
     layer_faces = _write_layers(w, model, layers, body_nodes, info, warnings)
     _write_fibers(w, model, model.stiffness_factor(proto.name), body_nodes, info)
-    _write_bones(w, model, proto, states, body_nodes, info, ground_fraction)
+    _write_bones(w, model, proto, states, body_nodes, info, ground_fraction, ground_arm)
     _write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings)
     _write_rigid_bodies(w, model, body_nodes, info)
     _write_steps(w, model, proto, states, info, warnings, step_deg)
@@ -263,7 +266,7 @@ def _ref_point(model, proto, bone):
     return np.asarray(bone.frame.origin, float)
 
 
-def _write_bones(w, model, proto, states, body_nodes, info, ground_fraction):
+def _write_bones(w, model, proto, states, body_nodes, info, ground_fraction, ground_arm):
     fiber_k = {b.name: 0.0 for b in model.bones}
     for _, fs in model.fiber_sets():
         fiber_k[fs.origin_bone] += fs.n * fs.stiffness
@@ -285,17 +288,18 @@ def _write_bones(w, model, proto, states, body_nodes, info, ground_fraction):
         ground = bone.name == model.ground
         free_somewhere = tuple(not ground and any(st[d] == "free" for st in states[bone.name]) for d in range(6))
         ground_k = max(ground_fraction * fiber_k[bone.name], GROUND_MIN)
+        ground_kr = ground_k * ground_arm ** 2
         if any(free_somewhere):
             w.comment(f"  grounding springs of {bone.name} on its free DOFs (the regularisation): {ground_k:.4g} N/mm, "
-                      f"{ground_k * ROT_LENGTH ** 2:.4g} N*mm/rad")
+                      f"{ground_kr:.4g} N*mm/rad")
             for d in range(6):
                 if free_somewhere[d]:
                     # one element set per DOF: a SPRING1's DOF belongs to its *SPRING card
                     e = w.new_elements(1)[0]
                     w.line(f"*ELEMENT, TYPE=SPRING1, ELSET=G{pid}_{d + 1}", f"{e}, {ref if d < 3 else rot}")
-                    k = ground_k * (1.0 if d < 3 else ROT_LENGTH ** 2)
+                    k = ground_k if d < 3 else ground_kr
                     w.line(f"*SPRING, ELSET=G{pid}_{d + 1}", str(d % 3 + 1), _real(k))
-        info.bones[bone.name] = BoneNodes(bone.name, pid, ref, rot, ref_xyz, markers, free_somewhere, ground_k)
+        info.bones[bone.name] = BoneNodes(bone.name, pid, ref, rot, ref_xyz, markers, free_somewhere, ground_k, ground_kr)
         info.n_nodes += 5
 
 
@@ -481,9 +485,10 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg):
             b = info.bones[bone.name]
             for d in range(6):
                 node = b.ref if d < 3 else b.rot
-                is_fixed = bone.name == model.ground or states[bone.name][k][d] == "fixed"
+                # 'prescribed' outside its own rotation phase holds the DOF where the rotation left it
+                is_fixed = bone.name == model.ground or states[bone.name][k][d] in ("fixed", "prescribed")
                 driven_here = drive_bone == bone.name and d >= 3
-                if driven_here and (drive_dof < 0 or d - 3 == drive_dof or states[bone.name][k][d] == "fixed"):
+                if driven_here and (drive_dof < 0 or d - 3 == drive_dof or states[bone.name][k][d] != "free"):
                     w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, {_real(angle_total[bone.name][d - 3])}")
                     continue
                 if not is_fixed:

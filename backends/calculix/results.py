@@ -115,7 +115,7 @@ def to_run_result(model: Model, info: DeckInfo, incs: list[Increment], iteration
         loads_F = [l.force for l in proto.phases[k].loads]
         scale = sum(f for f, _ in forces.values()) + sum(abs(x) for x in loads_F) + 1.0
         moment = 0.0
-        if moment_from is not None and bone:
+        if moment_from is not None:  # about the current, else the last rotation (as the static driver)
             b_nodes = info.bones[moment_from[0]]
             moment = float(moment_from[2] * inc.rf.get(b_nodes.rot, np.zeros(3))[moment_from[1]] / 1000.0)
         result.loads.append(dict(protocol=info.protocol, step=step, input_deg=input_deg, phase=phase_name,
@@ -147,6 +147,6 @@ def grounding_residual(info: DeckInfo, inc: Increment) -> float:
                 continue
             node = b.ref if d < 3 else b.rot
             u = inc.u.get(node, np.zeros(3))[d % 3]
-            f = b.ground_k * u * (1.0 if d < 3 else ROT_LENGTH ** 2 / ROT_LENGTH)  # moment / ROT_LENGTH
+            f = b.ground_k * u if d < 3 else b.ground_kr * u / ROT_LENGTH
             total += f * f
     return float(np.sqrt(total))
