@@ -30,8 +30,30 @@ def run(spec: str, protocol: str, driver: str, out: Path, extra: list[str]) -> f
     return time.perf_counter() - t0
 
 
-def end(folder: Path, protocol: str) -> dict:
-    return json.loads((folder / "summary.json").read_text())["protocols"][protocol]
+def end(folder: Path, protocol: str, spec: str, step_deg) -> dict:
+    """End-of-protocol values of a finished run; for a ccx run that did not finish (no summary.json),
+    the last converged increment of its .dat (the deck is re-exported to read it)."""
+    summary = folder / "summary.json"
+    if summary.exists():
+        return json.loads(summary.read_text())["protocols"][protocol]
+    sys.path.insert(0, str(ROOT))
+    import tempfile
+
+    from anklelang.commands.run import end_values
+    from anklelang.compiler import compile_file
+    from backends.calculix.deck import export_deck
+    from backends.calculix.results import read_dat, read_iterations, to_run_result
+
+    model = compile_file(spec)
+    work = folder / "calculix"
+    with tempfile.TemporaryDirectory() as tmp:
+        info = export_deck(model, protocol, Path(tmp) / "d.inp", step_deg=float(step_deg) if step_deg else None)
+    res = to_run_result(model, info, read_dat(work / f"{protocol}.dat"), read_iterations(work / f"{protocol}.sta"),
+                        float("nan"))
+    last = [r for r in res.loads if r["step"] == res.last_step()][0]
+    print(f"partial ccx run: last converged increment in phase {last['phase']} at {last['input_deg']} deg",
+          file=sys.stderr)
+    return {"driver_seconds": float("nan"), **end_values(res)}
 
 
 def table(s: dict, c: dict) -> tuple[list[str], bool]:
@@ -77,7 +99,7 @@ def main(argv=None) -> int:
             given = args.out / driver
             print(f"{driver}: {run(args.spec, args.protocol, driver, given, extra):.1f} s", file=sys.stderr)
         folders[driver] = given
-    rows, ok = table(end(folders["static"], args.protocol), end(folders["calculix"], args.protocol))
+    rows, ok = table(*(end(folders[d], args.protocol, args.spec, args.step_deg) for d in ("static", "calculix")))
     print("\n".join(rows))
     print(f"\nall within the tolerances: {'yes' if ok else 'no'}")
     return 0

@@ -163,7 +163,7 @@ def test_deck_numbers_nodes_compactly_and_grounds_only_free_dofs(tmp_path):
     assert sorted(numbers) == list(range(1, len(numbers) + 1))  # ccx sizes its arrays by the largest number
     assert info.bones["talus"].grounded == (True, True, True, False, False, False)  # TRANSLATE: tx ty tz free
     assert not any(info.bones["tibia"].grounded)
-    assert sum(ln.startswith("*ELEMENT, TYPE=SPRING1") for ln in lines) == 3
+    assert sum(ln.startswith("*ELEMENT, TYPE=SPRING1") for ln in lines) == 6  # weak + seating, tx ty tz
 
 
 def test_what_the_deck_only_approximates_is_a_named_warning(tmp_path):

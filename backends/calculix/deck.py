@@ -37,6 +37,7 @@ from backends.fe.phases import dof_states, phase_windows
 GROUND_FRACTION = 1.0e-4  # grounding stiffness / summed fiber stiffness of the bone (module docstring)
 GROUND_MIN = 0.01  # N/mm: the grounding of a bone without fibers
 GROUND_ARM = 3.0  # mm: rotations are grounded at (translation stiffness) * GROUND_ARM^2 N*mm/rad
+SEAT_FRACTION, SEAT_ARM = 1.0e-3, 30.0  # stiffer grounding of the first phase only (module docstring)
 ROT_LENGTH = 30.0  # mm: the residual reports grounding moments / ROT_LENGTH (the static driver's rot_length)
 FIBER_REACH = 1.0e4  # mm: ccx holds a curve constant past its ends; Newton trial states stay inside
 MARKER_ARM = 10.0  # mm: pose markers at the frame origin and 10 mm along its X and Y axes
@@ -61,6 +62,8 @@ class BoneNodes:
     grounded: tuple[bool, ...]  # 6 flags: DOF carries a grounding spring
     ground_k: float = 0.0  # N/mm on translations
     ground_kr: float = 0.0  # N*mm/rad on rotations
+    seat_k: float = 0.0  # N/mm: the extra grounding of the first phase (removed after it)
+    seat_kr: float = 0.0  # N*mm/rad
 
 
 @dataclass
@@ -76,10 +79,11 @@ class DeckInfo:
     bones: dict[str, BoneNodes] = field(default_factory=dict)
     fibers: list[tuple[str, int, int, float, float, float, float]] = field(default_factory=list)
     # (owner, origin node, insertion node, rest length, initial length, toe, stiffness)
-    steps: list[tuple[str, float]] = field(default_factory=list)  # phase name, rotation angle deg
+    steps: list[tuple[str, float, bool]] = field(default_factory=list)  # phase, rotation deg, release step
     driven: str | None = None
     drive_dof: list[tuple[str, int, float]] = field(default_factory=list)  # per step: bone, rot DOF, sign
     coordinates: dict[int, np.ndarray] = field(default_factory=dict)  # marker + fiber node -> xyz
+    seat_sets: list[str] = field(default_factory=list)  # element sets of the seating springs
     warnings: list[str] = field(default_factory=list)
 
 
@@ -292,14 +296,21 @@ def _write_bones(w, model, proto, states, body_nodes, info, ground_fraction, gro
         if any(free_somewhere):
             w.comment(f"  grounding springs of {bone.name} on its free DOFs (the regularisation): {ground_k:.4g} N/mm, "
                       f"{ground_kr:.4g} N*mm/rad")
+            seat_k = max(SEAT_FRACTION * fiber_k[bone.name], GROUND_MIN)
+            seat_kr = seat_k * SEAT_ARM ** 2
+            w.comment(f"  seating springs (first phase only, then removed): {seat_k:.4g} N/mm, {seat_kr:.4g} N*mm/rad")
             for d in range(6):
                 if free_somewhere[d]:
                     # one element set per DOF: a SPRING1's DOF belongs to its *SPRING card
-                    e = w.new_elements(1)[0]
-                    w.line(f"*ELEMENT, TYPE=SPRING1, ELSET=G{pid}_{d + 1}", f"{e}, {ref if d < 3 else rot}")
-                    k = ground_k if d < 3 else ground_kr
-                    w.line(f"*SPRING, ELSET=G{pid}_{d + 1}", str(d % 3 + 1), _real(k))
-        info.bones[bone.name] = BoneNodes(bone.name, pid, ref, rot, ref_xyz, markers, free_somewhere, ground_k, ground_kr)
+                    for tag, k in (("G", ground_k if d < 3 else ground_kr), ("GS", seat_k if d < 3 else seat_kr)):
+                        e = w.new_elements(1)[0]
+                        w.line(f"*ELEMENT, TYPE=SPRING1, ELSET={tag}{pid}_{d + 1}", f"{e}, {ref if d < 3 else rot}",
+                               f"*SPRING, ELSET={tag}{pid}_{d + 1}", str(d % 3 + 1), _real(k))
+                    info.seat_sets.append(f"GS{pid}_{d + 1}")
+        else:
+            seat_k = seat_kr = 0.0
+        info.bones[bone.name] = BoneNodes(bone.name, pid, ref, rot, ref_xyz, markers, free_somewhere, ground_k, ground_kr,
+                                          seat_k, seat_kr)
         info.n_nodes += 5
 
 
@@ -518,11 +529,25 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg):
                     if abs(M[d]) > 1e-9:
                         w.line(f"{b.rot}, {d + 1}, {_real(M[d])}")
             loads_on = list(ph.loads)
-        w.line("*NODE PRINT, NSET=POSE", "U", "*NODE PRINT, NSET=REFROT", "U, RF",
-               "*NODE PRINT, NSET=FIBERENDS", "U", "*END STEP")
-        info.steps.append((ph.name, float(np.degrees(ph.rotation.angle)) if ph.rotation is not None else 0.0))
+        _prints(w)
+        angle_deg = float(np.degrees(ph.rotation.angle)) if ph.rotation is not None else 0.0
+        info.steps.append((ph.name, angle_deg, False))
         info.drive_dof.append((drive_bone or "", drive_dof, sign))
+        if first and info.seat_sets:
+            w.comment(f"phase {ph.name}, release: the seating springs are removed, the bones settle on the weak ones")
+            w.line("*STEP, NLGEOM, INC=100000", "*CONTROLS, PARAMETERS=TIME INCREMENTATION",
+                   "4, 8, 9, 40, 30, 12, , 8", "*STATIC", "0.1, 1., 1e-09, 0.25",
+                   "*MODEL CHANGE, TYPE=ELEMENT, REMOVE")
+            w.id_list(info.seat_sets)
+            _prints(w)
+            info.steps.append((ph.name, angle_deg, True))
+            info.drive_dof.append((drive_bone or "", drive_dof, sign))
         steps_taken += n_steps
+
+
+def _prints(w):
+    w.line("*NODE PRINT, NSET=POSE", "U", "*NODE PRINT, NSET=REFROT", "U, RF",
+           "*NODE PRINT, NSET=FIBERENDS", "U", "*END STEP")
 
 
 def _unsupported(model, proto, warnings):

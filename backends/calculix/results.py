@@ -87,13 +87,13 @@ def to_run_result(model: Model, info: DeckInfo, incs: list[Increment], iteration
     result = RunResult(protocol=info.protocol, driver="calculix", driver_seconds=seconds)
     R0 = {b.name: b.frame.R for b in model.bones}
     p0 = {b.name: np.asarray(b.frame.origin, float) for b in model.bones}
-    loads_F = []
+    phases = {ph.name: ph for ph in proto.phases}
     input_deg = 0.0
     moment_from = None
     for step, inc in enumerate(incs, start=1):
         k = min(int(np.ceil(inc.time - 1e-9)) - 1, len(info.steps) - 1)
-        phase_name, angle_deg = info.steps[k]
-        frac = inc.time - k
+        phase_name, angle_deg, release = info.steps[k]
+        frac = 1.0 if release else inc.time - k
         bone, dof, sign = info.drive_dof[k]
         if bone:
             input_deg = round(angle_deg * frac, 9)
@@ -112,14 +112,14 @@ def to_run_result(model: Model, info: DeckInfo, incs: list[Increment], iteration
         for owner, (f, e) in forces.items():
             result.ligaments.append(dict(protocol=info.protocol, step=step, input_deg=input_deg, ligament=owner,
                                          force_N=f, elongation_mm=e))
-        loads_F = [l.force for l in proto.phases[k].loads]
+        loads_F = [l.force for l in phases[phase_name].loads]
         scale = sum(f for f, _ in forces.values()) + sum(abs(x) for x in loads_F) + 1.0
         moment = 0.0
         if moment_from is not None:  # about the current, else the last rotation (as the static driver)
             b_nodes = info.bones[moment_from[0]]
             moment = float(moment_from[2] * inc.rf.get(b_nodes.rot, np.zeros(3))[moment_from[1]] / 1000.0)
         result.loads.append(dict(protocol=info.protocol, step=step, input_deg=input_deg, phase=phase_name,
-                                 moment_Nm=moment, residual=grounding_residual(info, inc) / scale,
+                                 moment_Nm=moment, residual=grounding_residual(info, inc, seated=k == 0) / scale,
                                  iterations=iterations.get(round(inc.time, 9), 0)))
     return result
 
@@ -138,8 +138,9 @@ def _ligaments(info: DeckInfo, inc: Increment) -> dict[str, tuple[float, float]]
     return {o: (f, e / n) for o, (f, e, n) in out.items()}
 
 
-def grounding_residual(info: DeckInfo, inc: Increment) -> float:
-    """|force| (N) carried by the grounding springs: translations plus moments / ROT_LENGTH."""
+def grounding_residual(info: DeckInfo, inc: Increment, seated: bool = False) -> float:
+    """|force| (N) carried by the grounding springs (plus the seating springs in the first step):
+    translations plus moments / ROT_LENGTH."""
     total = 0.0
     for b in info.bones.values():
         for d in range(6):
@@ -147,6 +148,8 @@ def grounding_residual(info: DeckInfo, inc: Increment) -> float:
                 continue
             node = b.ref if d < 3 else b.rot
             u = inc.u.get(node, np.zeros(3))[d % 3]
-            f = b.ground_k * u if d < 3 else b.ground_kr * u / ROT_LENGTH
+            k = (b.ground_k + (b.seat_k if seated else 0.0)) if d < 3 else \
+                (b.ground_kr + (b.seat_kr if seated else 0.0)) / ROT_LENGTH
+            f = k * u
             total += f * f
     return float(np.sqrt(total))
