@@ -165,6 +165,7 @@ class MaterialCurve(Frozen):
     strain: list[float]
     stress: list[float]  # MPa
     density: float = 1.0e-9  # t/mm^3 (1000 kg/m^3)
+    span: Span | None = None
 
     def pressure(self, strain: np.ndarray) -> np.ndarray:
         """Piecewise-linear interpolation, linear extrapolation of the last segment."""

@@ -15,6 +15,7 @@ import pytest
 from anklelang.model import (CartilageLayer, Contact, Load, MaterialCurve, Model, Phase, Protocol,
                              Rotation)
 from anklelang.physics.forces import ForceModel
+from anklelang.physics.friction import DEFAULT_SLIP
 from anklelang.results import SimulationError
 from backends.dart import simulate
 from backends.dart.dynamic import run_dynamic
@@ -153,20 +154,21 @@ def test_world_pose_round_trip_and_dof_states():
 
 # -- friction -----------------------------------------------------------------------------------
 def test_coulomb_friction_sticks_below_mu_n_and_slides_above():
+    """The static driver's friction law, integrated in time: a stuck block creeps only inside the
+    regularisation slip (the velocity-regularised law this replaced crept 0.012 mm here, and
+    without bound over a longer hold), a pushed one slides to the static driver's equilibrium."""
     mu, N = 0.2, 40.0
 
-    def slide(T):
+    def slide(T, driver, friction=None):
         model, factory = sliding_model(N, T, mu)
-        res = run_dynamic(model, "S", force_model=ForceModel(model, sdf_factory=factory))
-        return abs(res.value("talus", "dx"))
+        res = simulate(model, "S", driver, friction=friction, force_model=ForceModel(model, sdf_factory=factory))
+        return res.value("talus", "dx")
 
-    stick, slip = slide(0.5 * mu * N), slide(2.0 * mu * N)
-    frictionless_model, factory = sliding_model(N, 0.5 * mu * N, mu)
-    free = run_dynamic(frictionless_model, "S", friction=0.0,
-                       force_model=ForceModel(frictionless_model, sdf_factory=factory))
-    assert stick < 0.15  # creep of the regularised law only
-    assert slip > 10 * stick
-    assert abs(free.value("talus", "dx")) > 10 * stick  # the same push slides without friction
+    stick, slip = abs(slide(0.5 * mu * N, "dynamic")), slide(2.0 * mu * N, "dynamic")
+    assert stick < DEFAULT_SLIP
+    assert slip == pytest.approx(slide(2.0 * mu * N, "static"), abs=0.02)  # (T - mu N) / k = 4 mm
+    assert slip > 100 * stick
+    assert abs(slide(0.5 * mu * N, "dynamic", friction=0.0)) > 100 * stick  # without friction it slides
 
 
 # -- quasi-static quality and failure reports ------------------------------------------------------

@@ -61,7 +61,8 @@ def lower(res: Resolved, sink: DiagnosticSink, source_file: str = "", source_has
     studies = lw.lower_studies(params, l0)
     if sink.has_errors:
         return None
-    materials = [M.MaterialCurve(name=m.name, strain=m.strain, stress=m.stress, density=m.density)
+    materials = [M.MaterialCurve(name=m.name, strain=m.strain, stress=m.stress, density=m.density,
+                                 span=_span(m.span))
                  for m in res.materials.values()]
     rate = _rate_dependence(res, protocols, lw.sink)
     return M.Model(rate_dependence=rate, name=res.model.name, title=res.model.title, side=res.model.side, source_file=source_file,

@@ -38,6 +38,14 @@ import numpy as np
 DEFAULT_SLIP = 0.01  # mm: slip at which a sticking sample reaches the Coulomb cone (regularisation)
 
 
+def friction_coefficients(model, friction: float | None = None) -> dict[str, float]:
+    """Coefficient per contact: the spec's (`friction` None) or `friction` for every contact
+    (0 = frictionless); the drivers' `friction` option."""
+    if friction is not None and (not np.isfinite(friction) or friction < 0):
+        raise ValueError(f"friction must be a number >= 0, got {friction}")
+    return {c.name: (c.friction if friction is None else float(friction)) for c in model.contacts}
+
+
 def slip_law(x, eps: float):
     """(f0, f1) of the smoothed Coulomb law at slip magnitudes x >= 0 (numpy reference)."""
     x = np.asarray(x, float)
@@ -74,6 +82,7 @@ class Friction:
         self.muN = np.zeros(n)  # lagged mu * N per sample (0: not engaged)
         self.nrm = np.zeros((n, 3))  # lagged unit normal of B's field, B's body frame
         self._mu_point = self.side_mu[self.point_side]
+        self.stiffness = 0.0  # sum of the samples' largest tangential stiffness at the last `add` (N/mm)
         self.dissipated = 0.0  # N*mm, summed over commits
 
     @property
@@ -134,7 +143,8 @@ class Friction:
         """Friction energy (N*mm) and sum of friction force magnitudes (N); adds to Q and H."""
         from anklelang.physics.friction_kernel import friction
 
-        E, s = friction(R, p, *self._args(), Q, H if H is not None else np.zeros((0, 0)), H is not None)
+        E, s, k = friction(R, p, *self._args(), Q, H if H is not None else np.zeros((0, 0)), H is not None)
+        self.stiffness = float(k)
         return float(E), float(s)
 
     def commit(self, R, p) -> float:

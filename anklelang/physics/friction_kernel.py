@@ -38,12 +38,13 @@ def _skew3(v0, v1, v2, S):
 @njit(cache=True)
 def friction(R, p, ia, ib, P, anchor, nrm, muN, eps, Q, H, tangent):
     """Add every engaged sample's (muN > 0) friction to Q (m, 6) and its tangent to H;
-    returns (energy, sum |force|).
+    returns (energy, sum |force|, sum of each sample's largest tangential stiffness muN f1/x).
 
     Samples of one bone pair are consecutive; each run is reduced in B's frame (q = R_rel P +
     p_rel) into a few 3x3 sums and assembled once (see _flush)."""
     E = 0.0
     scale = 0.0
+    stiff = 0.0
     Gs = np.zeros(3)  # sum G (B frame)
     Ts = np.zeros(3)  # sum q x G
     S0 = np.zeros((3, 3))  # sum Kq
@@ -94,6 +95,7 @@ def friction(R, p, ia, ib, P, anchor, nrm, muN, eps, Q, H, tangent):
             E += m * f0
             scale += m * f1
             c = m * f1x
+            stiff += c
             g0, g1, g2 = c * s0, c * s1, c * s2  # G = dE/dq (B frame)
             Gs[0] += g0
             Gs[1] += g1
@@ -125,7 +127,7 @@ def friction(R, p, ia, ib, P, anchor, nrm, muN, eps, Q, H, tangent):
                     S2[r, cc] += Sk[0, r] * KS[0, cc] + Sk[1, r] * KS[1, cc] + Sk[2, r] * KS[2, cc]
         _flush(Rb, p, a, b, Gs, Ts, S0, S1, S2, Sq, Q, H, tangent)
         j0 = j1
-    return E, scale
+    return E, scale, stiff
 
 
 @njit(cache=True)

@@ -2,8 +2,8 @@
 
 What it is for: the thesis ran LS-DYNA explicitly and called a run quasi-static when
 kinetic energy stayed below 2.5 % of internal energy.  This driver does the same in
-DART, so it can check the static driver and carry what a static solve cannot:
-cartilage friction (regularised Coulomb) and path dependence.
+DART, so it can check the static driver (inertia, rate, path), with the same
+forces: the same ForceModel and the same friction law.
 
 How it stays fast and quasi-static (all in protocol time, mm-t-s-N, gravity off):
 
@@ -23,18 +23,24 @@ How it stays fast and quasi-static (all in protocol time, mm-t-s-N, gravity off)
   never lowered) is kept for comparison.
 * Damping: Rayleigh ``alpha (M + A) + beta K+``; alpha critically damps modes at
   `soft_fraction` of the stiffest frequency, beta damps the stiffest at
-  `stiffness_zeta`.  In selective mode it and the friction viscosity are taken linearly
-  implicit in the step (see selective_mass); in per-DOF mode alpha*M is DART's implicit
-  joint damping and beta*K an explicit wrench.
+  `stiffness_zeta`.  In selective mode it is taken linearly implicit in the step (see
+  selective_mass); in per-DOF mode alpha*M is DART's implicit joint damping and beta*K an
+  explicit wrench.
 * The driven bone's free translations are carried along its turn about the axis point
   (a slide on the turning rig), as the static driver's turn-then-equilibrate does.
 * Loads new in a phase ramp linearly over `ramp_fraction` of it, then hold; prescribed
   rotations run at the protocol's rate; DART actuator types switch per phase
   (fixed = LOCKED, prescribed = VELOCITY, free = FORCE).
 
-Forces: `anklelang.physics.forces.ForceModel` (fibers, normal contact, loads) and,
-here only, friction mu*N at every active contact point against the sliding velocity,
-``-mu N v_t / sqrt(|v_t|^2 + v_eps^2)``.
+Forces: `anklelang.physics.forces.ForceModel` (fibers, normal contact, loads) and the
+incremental Coulomb friction of `anklelang.physics.friction` (the static driver's law):
+every step the normal forces are taken at the pose, each engaged sample's friction is its
+stick spring (stiffness 2 mu N / `friction_slip`) capped at mu N, and the anchors are
+committed (the explicit return map).  Its stick stiffness is part of the tangent that
+sets the selective mass, so it never limits the step.  (Before, friction here was
+``-mu N v_t / sqrt(|v_t|^2 + v_eps^2)``, regularised by a velocity: a stuck contact crept
+at up to v_eps under any tangential load below mu N, so the answer depended on the
+protocol's duration; docs/validation.md "Static vs dynamic".)
 
 Energies: internal = fiber + contact strain energy from the force model; kinetic from
 DART with the scaled masses plus 1/2 v^T A v of the selective added mass (what was
@@ -50,7 +56,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from anklelang.ir_audit import unhonoured
 from anklelang.model import DOF_NAMES, Load, Model, Phase, Protocol
+from anklelang.physics.friction import DEFAULT_SLIP, Friction, friction_coefficients
 from anklelang.physics.kinematics import axis_angle, relative_motion
 from anklelang.results import RunResult, SimulationError
 from backends.dart.selective_mass import SelectiveMass
@@ -70,7 +78,7 @@ class DynamicOptions:
     omega_dt: float = 0.5  # target omega_max * dt after mass scaling
     stiffness_every: int = 10  # steps between tangent-stiffness checks
     ramp_fraction: float = 0.6  # of a phase, for loads new in that phase
-    friction_velocity: float = 0.05  # mm/s, regularisation of Coulomb friction
+    friction_slip: float = DEFAULT_SLIP  # mm: slip at which a sticking sample reaches mu N (as static)
     energy_floor: float = 0.05  # IE fraction of the peak below which KE/IE is not judged
     max_energy_ratio: float = 10.0  # KE above this x (peak IE, load work) at a sample = blow-up
     max_translation: float = 50.0  # mm from neutral: blow-up
@@ -117,6 +125,7 @@ def run_dynamic(model: Model, protocol: Protocol | str, friction: float | None =
     note = rate_note(model, proto.name)
     if note:
         result.notes.append(note)
+    result.notes += unhonoured(model, "dynamic")
     result.driver_seconds = time.perf_counter() - t0
     return result
 
@@ -133,8 +142,11 @@ class _DynamicRun:
         self.dm: DartModel = build_world(model, proto, dt=o.dt, meshes=False, translation_order=order)
         if self.dm.names != self.names:
             raise SimulationError("force model and DART world disagree on the bones", protocol=proto.name)
-        mu = {c.name: (c.friction if friction is None else float(friction)) for c in model.contacts}
-        self.mu = mu
+        self.mu = friction_coefficients(model, friction)
+        self.friction = Friction(fm, self.mu, o.friction_slip)
+        self.friction.reset(self.R0, self.p0)
+        self._no_visc = np.zeros((len(self.names), 6))  # the selective step's friction viscosity: none
+        self._stiff_built = 0.0  # friction stiffness (Friction.stiffness) the mass scaling last saw
         self.ever_free = {n: np.zeros(6, bool) for n in self.names}  # DOFs free in some phase
         for ph in proto.phases:
             for n in self.names:
@@ -148,7 +160,7 @@ class _DynamicRun:
                                   protocol=proto.name)
         self.selective = o.mass_scaling == "selective"
         self.sel = None  # SelectiveMass of the current DOF states (selective mode)
-        self._standing, self._prior_K, self._H, self._visc = None, None, None, None
+        self._standing, self._prior_K, self._H = None, None, None
         self._near: dict[int, tuple] = {}  # contact side -> (near mask, its prior (2, 6, 6), Rrel, prel)
         self.result = RunResult(protocol=proto.name, driver=DRIVER)
         self.ke, self.ie = [], []
@@ -268,52 +280,30 @@ class _DynamicRun:
     def refresh_selective_prior(self, R, p, tw) -> None:
         """Every step: rebuild the selective mass (same tangent) if contact samples came near."""
         if self.selective_prior(R, p, tw, only_moved=True):
-            self.sel = SelectiveMass.build(self.dm, self.names, self._H, self._visc, self.o, self.alpha,
+            self.sel = SelectiveMass.build(self.dm, self.names, self._H, self._no_visc, self.o, self.alpha,
                                            self.beta, K_prior=self._prior_K)
 
     def update_mass_scaling(self, R, p, tw) -> None:
         """Raise masses (never lower) so every free DOF of each bone, under the force
         model's tangent at this pose, meets omega*dt <= omega_dt."""
-        H = self.fm.evaluate(R, p, tangent=True, loads=True).H
-        visc = self.friction_viscosity(R, p)
+        fr = self.friction if self.friction.active else None
+        H = self.fm.evaluate(R, p, tangent=True, loads=True, friction=fr).H  # friction: its present state
+        self._stiff_built = self.friction.stiffness
         if self.selective:
             self.selective_prior(R, p, tw)
-            self._H, self._visc = H, visc
-            self.sel = SelectiveMass.build(self.dm, self.names, H, visc, self.o, self.alpha, self.beta,
-                                           K_prior=self._prior_K)
+            self._H = H
+            self.sel = SelectiveMass.build(self.dm, self.names, H, self._no_visc, self.o, self.alpha,
+                                           self.beta, K_prior=self._prior_K)
             return
         self.set_stiffness_damping(H)
         for i, n in enumerate(self.names):
             free = np.array([s == "free" for s in self.dm.bodies[n].states])
             K = H[6 * i:6 * i + 6, 6 * i:6 * i + 6]
             if free.any():
-                self._enforce_stability(n, K, free, rotated=True, viscosity=visc[i])
-
-    def friction_viscosity(self, R, p) -> np.ndarray:
-        """(m, 6) viscosity mu*N/v_eps that the regularised friction puts on each DOF
-        (rotations: times the squared lever arm): explicit friction is stable only if
-        c dt / M < 2, so it takes part in the mass scaling."""
-        C = np.zeros((len(self.names), 6))
-        for side in self.fm.sides:
-            mu = self.mu.get(side.contact, 0.0)
-            if mu <= 0:
-                continue
-            idx, x, d, _g = self.fm.side_candidates(side, R, p)
-            delta = side.thickness[idx] - d
-            act = delta > 0.0
-            if not act.any():
-                continue
-            pts = idx[act]
-            N = side.areas[pts] * side.pressure(delta[act], side.thickness[pts])[0]
-            c = mu * N / self.o.friction_velocity
-            for b in (side.bone_a, side.bone_b):
-                r = x[act] - p[b]
-                C[b, :3] += c.sum()
-                C[b, 3:] += (c[:, None] * (np.einsum("ij,ij->i", r, r)[:, None] - r * r)).sum(0)
-        return C
+                self._enforce_stability(n, K, free, rotated=True)
 
     def _enforce_stability(self, name: str, K_tw: np.ndarray, free: np.ndarray, rotated: bool,
-                           viscosity: np.ndarray | None = None) -> None:
+                           ) -> None:
         """Raise the generalized masses D_i of the free DOFs, each only as far as it needs.
 
         First per DOF, D_i >= K_ii / lim (lim = (omega_dt/dt)^2), so a DOF that meets no
@@ -329,8 +319,6 @@ class _DynamicRun:
         lim = (self.o.omega_dt / self.o.dt) ** 2
         D0 = np.diag(self.dm.mass_matrix(name))[free]
         D = np.maximum(D0, np.maximum(np.diag(K), 0.0) / lim)
-        if viscosity is not None:  # explicit friction: c dt / D <= 1
-            D = np.maximum(D, viscosity[free] * self.o.dt)
         changed = np.any(D > D0 * (1.0 + 1e-9))
         if changed:
             self._raise_dof_masses(name, free, D - D0)
@@ -365,56 +353,29 @@ class _DynamicRun:
         return -(self.C_stiff @ tw.ravel()).reshape(-1, 6)
 
     # -- forces -------------------------------------------------------------------------
-    def friction_wrenches(self, R, p, vel) -> np.ndarray:
-        """(m, 6) friction force and torque about each bone origin, world.  Also keeps
-        `self.friction_visc` (m, 6), the viscosity mu N / v_eps of this pose (as
-        `friction_viscosity`), which the selective step takes implicitly."""
-        W = np.zeros((len(self.names), 6))
-        self.friction_visc = C = np.zeros((len(self.names), 6))
-        for side in self.fm.sides:
-            mu = self.mu.get(side.contact, 0.0)
-            if mu <= 0:
-                continue
-            # the force model's own near-contact candidates (its Verlet-list culling)
-            idx, x, d, g = self.fm.side_candidates(side, R, p)
-            delta = side.thickness[idx] - d
-            act = delta > 0.0
-            if not act.any():
-                continue
-            ia, ib = side.bone_a, side.bone_b
-            pts = idx[act]
-            pr = side.pressure(delta[act], side.thickness[pts])[0]
-            N = side.areas[pts] * pr
-            n = g[act] @ R[ib].T
-            n /= np.maximum(np.linalg.norm(n, axis=1), 1e-12)[:, None]
-            xa = x[act]
-            va = vel[ia, :3] + np.cross(vel[ia, 3:], xa - p[ia])
-            vb = vel[ib, :3] + np.cross(vel[ib, 3:], xa - p[ib])
-            vr = va - vb
-            vt = vr - np.einsum("ij,ij->i", vr, n)[:, None] * n
-            veps = self._friction_velocity(mu * N.sum(), ia, ib)
-            F = -(mu * N / np.sqrt(np.einsum("ij,ij->i", vt, vt) + veps ** 2))[:, None] * vt
-            c = mu * N / veps
-            for b in (ia, ib):
-                r = xa - p[b]
-                C[b, :3] += c.sum()
-                C[b, 3:] += (c[:, None] * (np.einsum("ij,ij->i", r, r)[:, None] - r * r)).sum(0)
-            W[ia, :3] += F.sum(0)
-            W[ia, 3:] += np.cross(xa - p[ia], F).sum(0)
-            W[ib, :3] -= F.sum(0)
-            W[ib, 3:] -= np.cross(xa - p[ib], F).sum(0)
-        return W
+    def friction_grew(self) -> bool:
+        """The friction stiffness grew by a quarter since the mass scaling last saw it (a bone
+        landing on cartilage, sliding samples sticking again): it must be in the mass before
+        the next regular check, or the stick spring could outrun the step."""
+        fr = self.friction
+        return fr.active and fr.stiffness > 1.25 * self._stiff_built + 1e-9
 
-    def _friction_velocity(self, mu_n: float, ia: int, ib: int) -> float:
-        """Regularisation speed: the option, or larger if the explicit friction 'viscosity'
-        mu*N/v_eps would exceed the stable rate for the lighter bone."""
-        masses = [self._dof_masses(self.names[i])[0] for i in (ia, ib)
-                  if "free" in self.dm.bodies[self.names[i]].states]
-        if not masses or self.selective:  # selective: the viscosity is integrated implicitly
-            return self.o.friction_velocity
-        m = min(masses) / len(masses)  # the reduced mass is at least this
-        # explicit viscosity c = mu N / v_eps is stable for c dt / m < 2; keep a factor 2
-        return max(self.o.friction_velocity, mu_n * self.o.dt / max(m, 1e-300))
+    def friction_wrenches(self, R, p, commit: bool = True) -> np.ndarray:
+        """(m, 6) friction force and torque about each bone origin (world) at this pose: the
+        normal forces taken here (free: the step's evaluation just computed them), each
+        engaged sample's trial stick force capped at mu N; `commit` then moves the anchors
+        (the explicit return map), so the next step starts from the capped slip."""
+        fr = self.friction
+        W = np.zeros((len(self.names), 6))
+        if not fr.active:
+            return W
+        R = np.ascontiguousarray(R, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        fr.lag(R, p)
+        fr.add(R, p, W, None)
+        if commit:
+            fr.commit(R, p)
+        return W
 
     def _load_point_velocities(self, R, tw) -> np.ndarray:
         fm = self.fm
@@ -483,14 +444,14 @@ class _DynamicRun:
                 joints = self.dm.bodies[n].joints
                 for j in js:
                     joints[DOF_NAMES[j]].setCommand(0, (target[j] - q[i, j]) / o.dt)
-            if s % o.stiffness_every == 0:
+            if s % o.stiffness_every == 0 or self.friction_grew():
                 self.update_mass_scaling(R, p, tw)
             elif self.selective:
                 self.refresh_selective_prior(R, p, tw)
             ev = fm.evaluate(R, p, tangent=False, loads=False)
-            W = ev.Q + self.load_wrenches(R, p) + self.friction_wrenches(R, p, tw)
+            W = ev.Q + self.load_wrenches(R, p) + self.friction_wrenches(R, p)
             if self.selective:
-                self.sel.apply(W, qd, self.friction_visc)
+                self.sel.apply(W, qd)
             else:
                 W = W + self.damping_wrenches(tw)
                 for i, n in enumerate(self.names):
@@ -513,7 +474,7 @@ class _DynamicRun:
             if s in sample_at:
                 self.check_energy(phase, ke, qd)
                 ev = fm.evaluate(R, p, tangent=False, loads=False)
-                tissue = ev.Q + self.friction_wrenches(R, p, tw)
+                tissue = ev.Q + self.friction_wrenches(R, p, commit=False)
                 self.sample(phase, R, p, tissue, s - last_sample_step, ke, ev.E)
                 last_sample_step = s
 

@@ -32,9 +32,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from anklelang.ir_audit import unhonoured
 from anklelang.model import DOF_NAMES, Model, Phase, Protocol, Rotation
 from anklelang.physics.forces import ForceModel
-from anklelang.physics.friction import DEFAULT_SLIP, Friction
+from anklelang.physics.friction import DEFAULT_SLIP, Friction, friction_coefficients
 from anklelang.physics.kinematics import axis_angle, relative_motion, rotvec_to_matrix
 from anklelang.results import RunResult, SimulationError
 
@@ -267,12 +268,13 @@ def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = 
         dart_model = build_world(model, meshes=False)
     fm.set_stiffness_scale(model.stiffness_factor(proto.name))  # rate dependence: this protocol's factor
     try:
-        result = _run(model, proto, fm, dart_model, opts, progress, contact_friction(model, friction))
+        result = _run(model, proto, fm, dart_model, opts, progress, friction_coefficients(model, friction))
     finally:
         fm.set_stiffness_scale(1.0)  # a shared ForceModel never keeps one protocol's factor
     note = rate_note(model, proto.name)
     if note:
         result.notes.append(note)
+    result.notes += unhonoured(model, "static")
     return result
 
 
@@ -285,13 +287,6 @@ def rate_note(model: Model, protocol: str) -> str | None:
     at = f"{np.rad2deg(rate):g} deg/s" if rate is not None else "no rotation"
     return (f"rate dependence: fiber stiffness x {model.stiffness_factor(protocol):.6g} ({at}; reference "
             f"{np.rad2deg(rd.reference_rate):g} deg/s, stiffening {rd.stiffening:g})")
-
-
-def contact_friction(model: Model, friction: float | None) -> dict[str, float]:
-    """Coefficient per contact: the spec's (`friction` None) or `friction` for every contact."""
-    if friction is not None and (not np.isfinite(friction) or friction < 0):
-        raise ValueError(f"friction must be a number >= 0, got {friction}")
-    return {c.name: (c.friction if friction is None else float(friction)) for c in model.contacts}
 
 
 def _run(model: Model, proto: Protocol, fm: ForceModel, dart_model, opts: StaticOptions, progress,

@@ -14,6 +14,7 @@ from pathlib import Path
 import jinja2
 import numpy as np
 
+from anklelang.ir_audit import unhonoured
 from anklelang.model import Model
 from backends.fe import cartilage_mesh, curves, ids
 from backends.lsdyna import fmt
@@ -88,7 +89,7 @@ def export_deck(model: Model, protocol: str, path) -> DeckInfo:
         fiber_curves={f["name"]: f["pid"] for f in fibers},
         rotation_curves=list(sched.rotation_curves),
         load_curves=sorted({l.curve for l in sched.loads}),
-        warnings=warnings + sched.warnings + ([rate_warning] if rate_warning else []),
+        warnings=warnings + sched.warnings + ([rate_warning] if rate_warning else []) + unhonoured(model, "lsdyna"),
     )
 
 
