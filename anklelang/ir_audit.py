@@ -16,6 +16,8 @@ notes, the LS-DYNA export into its warnings.
 """
 from __future__ import annotations
 
+import math
+
 CONSUMERS = ("static", "dynamic", "lsdyna", "viewer", "diagnosis")
 
 _ID = "IIIII"
@@ -118,11 +120,17 @@ def unhonoured(model, consumer: str) -> list[str]:
             continue
         cls, attr = field.split(".")
         for obj, span, label in _instances(model, cls):
-            default = type(obj).model_fields[attr].default
-            if getattr(obj, attr) != default:
+            if not _is_default(getattr(obj, attr), type(obj).model_fields[attr].default):
                 out.append(f"{_where(span)}warning: {label}: attribute `{attr}` "
                            f"({getattr(obj, attr)!r}) is not honoured by the {consumer} backend: {why}")
     return out
+
+
+def _is_default(value, default) -> bool:
+    """Equal to the default (numbers to rounding: 1000 kg/m^3 in a spec is the default 1e-9 t/mm^3)."""
+    if isinstance(value, float) and isinstance(default, float):
+        return math.isclose(value, default, rel_tol=1e-9, abs_tol=0.0)
+    return value == default
 
 
 def _instances(model, cls: str):

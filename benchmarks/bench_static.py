@@ -1,7 +1,7 @@
 """Benchmark: the static driver on one protocol of a spec (default: ER30 of specs/refined.ankle).
 
     .venv/bin/python benchmarks/bench_static.py [--spec S] [--protocol P] [--step-deg 0.5]
-                                                 [--repeats 7] [--profile]
+                                                 [--friction MU] [--repeats 7] [--profile]
 
 Runs on one core (BLAS threads = 1, CPU affinity pinned).  The force model
 (distance fields, cached on disk) and the DART world are built once and not
@@ -21,6 +21,8 @@ import _timing  # noqa: E402  (first: BLAS threads = 1 before numpy is imported)
 def main(argv=None) -> int:
     ap = _timing.parser(__doc__, repeats=7)
     ap.add_argument("--step-deg", type=float, default=0.5)
+    ap.add_argument("--friction", type=float, default=None,
+                    help="friction for every contact (default: each contact's own, as anklec run)")
     args = ap.parse_args(argv)
     _timing.pin_one_core()
 
@@ -33,7 +35,7 @@ def main(argv=None) -> int:
 
     def once():
         return run_static(s.model, args.protocol, force_model=s.force_model, dart_model=s.dart_model,
-                          step_deg=args.step_deg)
+                          step_deg=args.step_deg, friction=args.friction)
 
     once()  # warm-up (imports, caches)
     t = _timing.time_runs(once, args.repeats)

@@ -109,7 +109,7 @@ def test_block_slides_above_mu_n_to_the_coulomb_equilibrium():
     res, dx, normal = run_block([T])
     # T = leash + mu N (N: the contact's normal force, the leash tilts it a little)
     assert leash_force_x(dx) == pytest.approx(T - MU * normal, rel=2e-3)
-    assert dx > 100 * DEFAULT_SLIP
+    assert dx > 50 * DEFAULT_SLIP
 
 
 def test_released_block_keeps_its_slip_history():
@@ -120,7 +120,7 @@ def test_released_block_keeps_its_slip_history():
     pushed = dx_at(res, 6)
     assert leash_force_x(pushed) == pytest.approx(T - MU * normal, rel=2e-3)
     assert leash_force_x(dx) == pytest.approx(MU * normal, rel=2e-3)
-    assert dx > 100 * DEFAULT_SLIP  # without friction the leash (slack below 0) would pull it to 0
+    assert dx > 50 * DEFAULT_SLIP  # without friction the leash (slack below 0) would pull it to 0
 
 
 def test_friction_only_dissipates_and_the_work_balances():

@@ -35,7 +35,12 @@ from __future__ import annotations
 
 import numpy as np
 
-DEFAULT_SLIP = 0.01  # mm: slip at which a sticking sample reaches the Coulomb cone (regularisation)
+# mm: slip at which a sticking sample reaches the Coulomb cone (regularisation).  About the shear
+# compliance of the cartilage itself (1-2 mm layers, shear modulus ~0.5 MPa: mu p / G x thickness is
+# 0.05-0.2 mm at 1-2 MPa), so the regularisation is not stiffer than the tissue; the static answer of
+# refined ER30 moves < 0.01 mm / 0.01 deg between 0.01 and 0.05 mm, while the dynamic driver's
+# mass-scaled step tracks the quasi-static path far better at 0.05 (docs/validation.md)
+DEFAULT_SLIP = 0.05
 
 
 def friction_coefficients(model, friction: float | None = None) -> dict[str, float]:
