@@ -236,7 +236,7 @@ def test_figure_curves_use_the_last_rotation_only():
 def test_with_params_variants_share_the_contact_geometry(tiny_spec):
     """Studies: a variant of ligament parameters reuses the distance fields and sample sets, same results."""
     from anklelang.compiler import compile_file
-    from anklelang.physics import forces
+    from anklelang.physics import contact_geometry, forces
 
     model = compile_file(tiny_spec)
     toe = next(k for k in model.parameters if k.endswith(".toe"))
@@ -244,7 +244,7 @@ def test_with_params_variants_share_the_contact_geometry(tiny_spec):
     base = forces.ForceModel(model)
     shared = forces.ForceModel(variant)
     assert base.sides and all(a is b for a, b in zip(base.sides, shared.sides))
-    forces._GEOMETRY_CACHE.clear()
+    contact_geometry.clear_cache()
     fresh = forces.ForceModel(variant)
     assert fresh.sides[0] is not shared.sides[0]
     r1 = simulate(variant, "push", force_model=shared)

@@ -27,9 +27,9 @@ class _SdfCache:
     """sdf_factory for ForceModel that reuses a field for the same mesh, body frame and region."""
 
     def __init__(self):
-        from anklelang.physics import forces
+        from anklelang.physics import contact_geometry as cg
 
-        self._build = forces._default_sdf_factory(forces.DEFAULT_SDF_SPACING)
+        self._build = cg.default_sdf_factory(cg.DEFAULT_SDF_SPACING)
         self.fields: dict = {}
 
     def __call__(self, bone, body_from_mesh, *args, **kwargs):

@@ -29,7 +29,7 @@ quadratically between cell crossings.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -92,17 +92,19 @@ class ContactSide:
     sdf: object  # B's SignedDistanceGrid, in B's body frame
     law: PiecewiseLinearPressure | None  # None: bony penalty
     bony_stiffness: float = 0.0  # N/mm^3
+    box_corners: np.ndarray = field(init=False)  # the 8 corners of the points' box (A's frame): bound rigid motion
+    law_knots: tuple = field(init=False)  # (strain, stress, energy at each knot) for the compiled kernel
 
-    @property
-    def box_corners(self) -> np.ndarray:
-        """The 8 corners of the points' bounding box (A's frame): bound rigid displacements."""
-        c = self.__dict__.get("_corners")
-        if c is None:
-            lo, hi = self.local_points.min(0), self.local_points.max(0)
-            c = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]]
-                          for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-            self.__dict__["_corners"] = c
-        return c
+    def __post_init__(self):
+        lo, hi = self.local_points.min(0), self.local_points.max(0)
+        self.box_corners = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]]
+                                     for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+        if self.law is None:
+            self.law_knots = (np.zeros(2), np.zeros(2), np.zeros(2))
+        else:
+            e = np.ascontiguousarray(self.law.strain, float)
+            st = np.ascontiguousarray(self.law.stress, float)
+            self.law_knots = (e, st, np.r_[0.0, np.cumsum(0.5 * (st[1:] + st[:-1]) * np.diff(e))])
 
     def pressure(self, delta: np.ndarray, T: np.ndarray):
         """(p, dp/d delta, w) for overlaps delta (only called on active points).

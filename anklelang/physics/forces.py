@@ -1,9 +1,18 @@
 """All the forces of a model at a set of bone poses: fibers, contact and applied loads.
 
-`ForceModel` turns the IR into flat body-fixed arrays once, so evaluating a pose is
-a handful of vectorised numpy passes over every fiber and contact sample point.
-Both drivers use it: the static driver through `evaluate` (generalized forces,
-potential energy and its analytic Hessian), the dynamic driver through `wrenches`.
+Build, then evaluate.  The pose-independent contact geometry (sample sets, distance
+fields, the compiled kernel's packed arrays) is built by
+`anklelang.physics.contact_geometry` and kept in one cache keyed on its content;
+`ForceModel` adds the fibers' body-fixed arrays and the loads, and evaluates poses
+with the compiled kernels (or the numpy reference, `kernels=False`).
+
+Its public API, what the drivers, the diagnosis and the benchmarks use:
+`evaluate` (generalized forces, energy, analytic Hessian; `friction=` a
+`anklelang.physics.friction.Friction` state), `with_friction`, `normal_forces`,
+`set_loads` / `load_forces`, `set_stiffness_scale`, the read-outs `fiber_lengths`,
+`ligament_state`, `contact_state`, `wrenches`, the contact queries
+`side_candidates` / `side_geometry` / `sdf`, and `neutral`, `bones`, `index`,
+`sides`, `R0`, `p0`.  Everything with a leading underscore is internal.
 
 Poses: ``R`` (m, 3, 3) orientations of the bones' anatomical frames and ``p``
 (m, 3) positions of their origins, world, in ``ForceModel.bones`` order.  The
@@ -17,30 +26,18 @@ stiffness is the Hessian d2E/d(t, w)2 at (t, w) = 0, symmetric.
 """
 from __future__ import annotations
 
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
 from anklelang.model import Load, Model
-from anklelang.physics.cartilage import (ContactSide, PiecewiseLinearPressure, cluster_samples,
-                                        contact_side_terms, distance_hessian)
+from anklelang.physics.cartilage import ContactSide, contact_side_terms, distance_hessian
+from anklelang.physics.contact_geometry import (CONTACT_RESOLUTION, DEFAULT_SDF_SPACING, contact_geometry,
+                                               is_grid_field, pack_sides)
 from anklelang.physics.fiber import fiber_energy, fiber_force
-from anklelang.physics.field import SmoothDistanceField
 from anklelang.physics.kinematics import skew
 
-DEFAULT_SDF_SPACING = 0.5  # mm
-BONY_SAMPLE_MARGIN = 3.0  # mm: bone vertices farther than this from the other bone at neutral are not sampled
-REACH = 12.0  # mm: how far contact samples may move relative to the other bone (distance-field region)
-SDF_MIN_MARGIN = 4.0  # mm
 CULL_SKIN = 0.5  # mm: relative motion allowed before a side's candidate list is rebuilt
-CONTACT_RESOLUTION = 1.5  # mm: contact samples are merged into cells this size (None: keep every sample);
-# ER30 of refined.ankle moves < 0.1 deg / 0.1 N / 0.01 Nm between 0.5 and 1.5 mm (docs/performance.md)
-
-
-GEOMETRY_CACHE_SIZE = 4  # models whose contact geometry is kept in memory (studies: one base model)
-_GEOMETRY_CACHE: "OrderedDict[tuple, tuple]" = OrderedDict()
-_PACKED_CACHE: "OrderedDict[tuple, tuple]" = OrderedDict()  # static packed side arrays, by side ids
 
 
 @dataclass
@@ -82,28 +79,12 @@ class ForceModel:
         self.R0 = np.array([b.frame.R for b in model.bones]).reshape(-1, 3, 3)
         self.p0 = np.array([b.frame.origin for b in model.bones], float).reshape(-1, 3)
         self._build_fibers()
-        self._sdf_factory = sdf_factory or _default_sdf_factory(sdf_spacing)
-        self._sdfs: dict[str, object] = {}
-        self.sides: list[ContactSide] = []
-        if contacts:
-            # studies build one ForceModel per with_params variant; the contact geometry (distance
-            # fields, sample sets) depends only on the bones, layers, contacts and materials, which
-            # a variant of ligament parameters shares (same objects), so it is built once
-            key = None if sdf_factory is not None else (
-                sdf_spacing, contact_resolution,
-                *(tuple(id(x) for x in xs) for xs in (model.bones, model.contacts, model.cartilage,
-                                                       model.materials)))
-            hit = _GEOMETRY_CACHE.get(key) if key is not None else None
-            if hit is not None:
-                _GEOMETRY_CACHE.move_to_end(key)
-                self.sides, self._sdfs = list(hit[1]), dict(hit[2])
-            else:
-                self.sides = self._build_contacts()
-                if key is not None:
-                    keep = (model.bones, model.contacts, model.cartilage, model.materials)  # ids stay valid
-                    _GEOMETRY_CACHE[key] = (keep, list(self.sides), dict(self._sdfs))
-                    while len(_GEOMETRY_CACHE) > GEOMETRY_CACHE_SIZE:
-                        _GEOMETRY_CACHE.popitem(last=False)
+        geo = contact_geometry(model, sdf_factory=sdf_factory, sdf_spacing=sdf_spacing,
+                               contact_resolution=contact_resolution) if contacts else None
+        self.sides: list[ContactSide] = list(geo.sides) if geo else []
+        self._sdfs: dict[str, object] = dict(geo.fields) if geo else {}
+        self._packed_static = geo.packed if geo else None
+        self._geometry_key = tuple(id(s) for s in self.sides)
         self._cull: dict[int, tuple] = {}  # id(side) -> (R_rel, p_rel, candidate indices)
         self.contact_names = [c.name for c in model.contacts] if contacts else []
         self.set_loads([])
@@ -160,80 +141,8 @@ class ForceModel:
         self.f_k = self._f_k_ref if factor == 1.0 else self._f_k_ref * factor
 
     def sdf(self, bone: str):
-        """Bone's signed-distance field in its body frame (built by _build_contacts)."""
+        """Bone's signed-distance field in its body frame (built by anklelang.physics.contact_geometry)."""
         return self._sdfs[bone]
-
-    def _body_from_mesh(self, bone: str) -> np.ndarray:
-        i = self.index[bone]
-        body_to_world = np.eye(4)
-        body_to_world[:3, :3], body_to_world[:3, 3] = self.R0[i], self.p0[i]
-        return np.linalg.inv(body_to_world) @ self.model.bone(bone).T
-
-    def _build_contacts(self) -> list[ContactSide]:
-        """Sample sets of every contact, then one distance field per tested bone.
-
-        Each field covers only the region its sample points can reach (their
-        neutral bounding box in B's frame + REACH mm), and its margin exceeds the
-        thickest layer, so clamped far values never read as overlap.
-        """
-        from anklelang.geometry.meshes import load_mesh, transformed
-        from scipy.spatial import cKDTree
-
-        specs = []  # (contact, A, B, world points (n,3), areas, T, law, bony_k)
-        for c in self.model.contacts:
-            layers = [self.model.layer(n) for n in c.layers]
-            if not layers:
-                for a, b in ((c.bone_a, c.bone_b), (c.bone_b, c.bone_a)):
-                    mesh = transformed(load_mesh(self.model.bone(a).mesh_file), self.model.bone(a).T)
-                    verts = np.asarray(mesh.vertices, float)
-                    vert_area = np.zeros(len(verts))
-                    np.add.at(vert_area, np.asarray(mesh.faces).ravel(), np.repeat(mesh.area_faces / 3.0, 3))
-                    specs.append((c.name, a, b, verts, 0.5 * vert_area, np.zeros(len(verts)), None,
-                                  c.bony_stiffness))
-                continue
-            by_bone = {c.bone_a: [l for l in layers if l.bone == c.bone_a and len(l.points)],
-                       c.bone_b: [l for l in layers if l.bone == c.bone_b and len(l.points)]}
-            with_pts = [b for b, ls in by_bone.items() if ls]
-            weight = 1.0 / max(len(with_pts), 1)
-            for bone in with_pts:
-                other = c.bone_b if bone == c.bone_a else c.bone_a
-                opp = by_bone[other]
-                if opp:
-                    tree = cKDTree(np.concatenate([l.arrays()[0] for l in opp]))
-                    opp_t = np.concatenate([l.arrays()[3] for l in opp])
-                for layer in by_bone[bone]:
-                    pts, _nrm, area, thick = layer.arrays()
-                    t_b = opp_t[tree.query(pts)[1]] if opp else np.zeros(len(pts))
-                    law = PiecewiseLinearPressure.from_curve(self.model.material(layer.material))
-                    specs.append((c.name, bone, other, pts, area * weight, np.maximum(thick + t_b, 1e-6),
-                                  law, c.bony_stiffness))  # backstop past zero thickness
-        # one field per tested bone, over the union of the regions its samples can reach
-        need: dict[str, list] = {}
-        for _c, _a, b, pts, _ar, T, _law, _k in specs:
-            ib = self.index[b]
-            q = (pts - self.p0[ib]) @ self.R0[ib]
-            need.setdefault(b, []).append((q.min(0), q.max(0), float(T.max()) if len(T) else 0.0))
-        for b, boxes in need.items():
-            lo = np.min([bx[0] for bx in boxes], axis=0) - REACH
-            hi = np.max([bx[1] for bx in boxes], axis=0) + REACH
-            margin = max(SDF_MIN_MARGIN, max(bx[2] for bx in boxes) + 2.0)
-            self._sdfs[b] = self._sdf_factory(self.model.bone(b), self._body_from_mesh(b),
-                                              region=(lo, hi), margin=margin)
-        sides = []
-        for name, a, b, pts, area, T, law, k in specs:
-            ia, ib = self.index[a], self.index[b]
-            if law is None:  # bony: keep the vertices near the other bone at neutral
-                d, _ = self._sdfs[b].query((pts - self.p0[ib]) @ self.R0[ib])
-                near = d < BONY_SAMPLE_MARGIN
-                if not near.any():
-                    continue
-                pts, area, T = pts[near], area[near], T[near]
-            pts, area, T = cluster_samples(pts, area, T, self.contact_resolution)
-            sides.append(ContactSide(contact=name, bone_a=ia, bone_b=ib,
-                                     local_points=self._local(np.full(len(pts), ia), pts),
-                                     areas=area, thickness=T, sdf=self._sdfs[b], law=law,
-                                     bony_stiffness=k))
-        return sides
 
     # -- loads -----------------------------------------------------------------------
     def set_loads(self, loads: list[Load], factors=None) -> None:
@@ -280,7 +189,7 @@ class ForceModel:
             scale += s
         else:
             for side in self.sides:
-                e, s = (self._side_kernel if self.kernels and _kernel_field(side.sdf) else self._side)(
+                e, s = (self._side_kernel if self.kernels and is_grid_field(side.sdf) else self._side)(
                     side, R, p, Q, H)
                 E += e
                 scale += s
@@ -347,26 +256,20 @@ class ForceModel:
         return E, float(f.sum())
 
     def _packed_sides(self):
-        """Every side's arrays concatenated for kernels.all_contacts (None: a side is not a grid field).
-
-        Built once; holds the packed Verlet lists too (separate from `_cull`, same rule).
-        """
+        """kernels.all_contacts' arguments: the packed side arrays plus this model's Verlet lists
+        (separate from `_cull`, same rule); None when a side's field is not a grid.  The geometry's
+        packing is used while `sides` is the geometry's own; a changed list is packed anew."""
         key = tuple(id(s) for s in self.sides)
         if getattr(self, "_packed_key", None) == key:
             return self._packed
         self._packed_key, self._packed = key, None
-        if not self.sides or not all(_kernel_field(s.sdf) for s in self.sides):
+        static = self._packed_static if key == self._geometry_key else (
+            pack_sides(self.sides) if self.sides and all(is_grid_field(s.sdf) for s in self.sides) else None)
+        if static is None:
             return None
-        hit = _PACKED_CACHE.get(key)
-        if hit is None:
-            hit = (list(self.sides), _pack_static(self.sides))  # the side refs keep the ids valid
-            _PACKED_CACHE[key] = hit
-            while len(_PACKED_CACHE) > GEOMETRY_CACHE_SIZE:
-                _PACKED_CACHE.popitem(last=False)
-        static = hit[1]
         n, k = len(static[1]), len(self.sides)
         self._packed = static + (np.zeros(n, np.int64), np.full(k, -1, np.int64), np.zeros((k, 3, 3)),
-                                 np.zeros((k, 3)))  # this model's Verlet lists
+                                 np.zeros((k, 3)))
         self._normal_out = np.zeros((n, 4))  # per point (a p, grad d) of the last packed evaluation
         self._normal_pose = None
         return self._packed
@@ -386,7 +289,7 @@ class ForceModel:
         from anklelang.physics import kernels
 
         f = side.sdf
-        e, st, segE = _law_arrays(side)
+        e, st, segE = side.law_knots
         cache = self._cull.get(id(side))
         Hk = H if H is not None else _NO_H
         if cache is not None:  # the common case: the candidate list is still valid, one compiled call
@@ -414,7 +317,7 @@ class ForceModel:
         if len(idx) == 0:  # nothing near: the exact minimum needs every point
             idx = np.arange(len(side.areas))
         f = side.sdf
-        e, st, segE = _law_arrays(side)
+        e, st, segE = side.law_knots
         Fb, gap = kernels.side_force_gap(side.local_points, idx, side.areas, side.thickness, Rrel, prel,
                                          f.values, f.lo, f.h, f.margin, side.law is None, e, st, segE,
                                          float(side.bony_stiffness))
@@ -440,7 +343,7 @@ class ForceModel:
         Rrel = np.ascontiguousarray(R[ib].T @ R[ia])
         prel = np.ascontiguousarray(R[ib].T @ (p[ia] - p[ib]))
         cache = self._cull.get(id(side))
-        fast = self.kernels and _kernel_field(side.sdf)
+        fast = self.kernels and is_grid_field(side.sdf)
         if cache is not None:
             c = side.box_corners
             if fast:
@@ -575,7 +478,7 @@ class ForceModel:
             for side in (s for s in self.sides if s.contact == name):
                 first = self.model.contacts[self.contact_names.index(name)].bone_a
                 sign = 1.0 if self.bones[side.bone_a] == first else -1.0
-                if self.kernels and _kernel_field(side.sdf):
+                if self.kernels and is_grid_field(side.sdf):
                     Fs, g_min = self._side_force_gap(side, R, p)
                     gap = min(gap, g_min)
                     F = sign * Fs + (0.0 if F is None else F)
@@ -605,49 +508,6 @@ _NO_H = np.zeros((0, 0))  # the kernels' H argument when no tangent is wanted
 _NO_OUT = np.zeros((0, 4))  # contact_side's normal_out when the per-point normal forces are not kept
 
 
-def _kernel_field(sdf) -> bool:
-    """Fields the contact kernel reads directly (the B-spline grid); others go through numpy."""
-    return isinstance(sdf, SmoothDistanceField)
-
-
-def _pack_static(sides):
-    """The geometry part of kernels.all_contacts' arguments: sides' points, laws and fields, concatenated."""
-    fields, f_index = [], {}
-    for sd in sides:
-        if id(sd.sdf) not in f_index:
-            f_index[id(sd.sdf)] = len(fields)
-            fields.append(sd.sdf)
-    sizes = [f.values.size for f in fields]
-    laws = [_law_arrays(sd) for sd in sides]
-    lens = np.array([len(sd.areas) for sd in sides])
-    n = int(lens.sum())
-    cat = (lambda xs: np.ascontiguousarray(np.concatenate(xs)))
-    return (cat([sd.local_points for sd in sides]).reshape(n, 3), cat([sd.areas for sd in sides]),
-            cat([sd.thickness for sd in sides]), np.r_[0, np.cumsum(lens)].astype(np.int64),
-            np.array([sd.bone_a for sd in sides], np.int64), np.array([sd.bone_b for sd in sides], np.int64),
-            np.array([f_index[id(sd.sdf)] for sd in sides], np.int64),
-            np.array([sd.law is None for sd in sides]), np.array([float(sd.bony_stiffness) for sd in sides]),
-            np.r_[0, np.cumsum([len(l[0]) for l in laws])].astype(np.int64),
-            cat([l[0] for l in laws]), cat([l[1] for l in laws]), cat([l[2] for l in laws]),
-            np.ascontiguousarray(np.array([sd.box_corners for sd in sides], float)),
-            cat([f.values.ravel() for f in fields]), np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int64),
-            np.array([f.values.shape for f in fields], np.int64), np.array([f.lo for f in fields], float),
-            np.array([f.h for f in fields], float), np.array([f.margin for f in fields], float))
-
-
-def _law_arrays(side: ContactSide):
-    """(strain knots, stress knots, energy at each knot) of a side's law, cached on the side."""
-    arr = side.__dict__.get("_law_arrays")
-    if arr is None:
-        if side.law is None:
-            arr = (np.zeros(2), np.zeros(2), np.zeros(2))
-        else:
-            e, st = np.ascontiguousarray(side.law.strain, float), np.ascontiguousarray(side.law.stress, float)
-            arr = (e, st, np.r_[0.0, np.cumsum(0.5 * (st[1:] + st[:-1]) * np.diff(e))])
-        side.__dict__["_law_arrays"] = arr
-    return arr
-
-
 def _scatter_q(Q, bones, F, T):
     np.add.at(Q[:, :3], bones, F)
     np.add.at(Q[:, 3:], bones, T)
@@ -667,15 +527,3 @@ def _scatter_pairs(H, pair, bo, bi, B):
     sums = np.add.reduceat(B, starts, axis=0)
     for s, blk in zip(starts, sums):
         _add_block(H, int(bo[s]), int(bi[s]), blk)
-
-
-def _default_sdf_factory(spacing: float):
-    def build(bone, body_from_mesh, region=None, margin=SDF_MIN_MARGIN):
-        from anklelang.geometry.meshes import load_mesh, transformed
-        from anklelang.geometry.sdf import SignedDistanceGrid
-
-        from anklelang.physics.field import SmoothDistanceField
-
-        mesh = transformed(load_mesh(bone.mesh_file), body_from_mesh)
-        return SmoothDistanceField(SignedDistanceGrid.build(mesh, spacing, margin, region=region))
-    return build
