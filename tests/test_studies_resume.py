@@ -265,3 +265,50 @@ def test_a_stop_signal_ends_the_workers_keeps_the_store_and_prints_the_resume_co
                  "--evaluator", "anklelang.studies.synthetic:study_linear"]) == 0
     for name in ("samples.csv", "sensitivity.csv", "mr2.csv", "tables.md"):
         assert (out / name).read_text() == (clean / name).read_text(), name
+
+
+# -- SIGKILL of the study process: its workers must not outlive it -----------------------------------
+@pytest.mark.slow
+def test_workers_exit_when_the_study_process_is_killed(tmp_path, tiny_spec_files):
+    (tmp_path / "slow_eval.py").write_text(SLOW_EVALUATOR)
+    (tmp_path / "spec").mkdir()
+    spec = tiny_spec_files(tmp_path / "spec", extra=STUDY_BLOCK)
+    out = tmp_path / "killed"
+    env = dict(os.environ, ANKLELANG_CACHE=str(tmp_path / "cache"),
+               PYTHONPATH=os.pathsep.join([str(tmp_path), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    argv = [sys.executable, "-m", "anklelang.cli", "study", str(spec), "sens", "-o", str(out),
+            "--workers", "2", "--quiet", "--no-figures", "--evaluator", "slow_eval:slow_linear"]
+    proc = subprocess.Popen(argv, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    workers: set[int] = set()
+    try:
+        deadline = time.time() + 45
+        while time.time() < deadline:
+            if (out / "samples.jsonl").exists() and len(_sample_lines(out)) >= 6:
+                break
+            if proc.poll() is not None:
+                pytest.fail("study ended before the kill")
+            time.sleep(0.02)
+        else:
+            pytest.fail("the study did not record 6 samples within 45 s")
+        workers = _descendants(proc.pid)
+        assert len(workers) >= 2, "the study should run a pool of 2 worker processes"
+        os.kill(proc.pid, signal.SIGKILL)  # the parent only, as the OOM killer does: no clean-up runs
+        proc.wait()
+        assert len(_sample_lines(out)) < 60, "the kill must land mid-run"
+        deadline = time.time() + 5  # a worker notices within 0.5 s; allow for a loaded machine
+        while True:
+            survivors = sorted(p for p in _processes() if p in workers)
+            if not survivors or time.time() > deadline:
+                break
+            time.sleep(0.1)
+        assert survivors == [], f"worker processes {survivors} outlived their killed study by 5 s"
+    finally:
+        for pid in workers:  # whatever is left, also when the test failed
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

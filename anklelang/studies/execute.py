@@ -18,7 +18,9 @@ noted and acted on at a safe point (never in the middle of writing a result):
 the results already finished are handed to ``on_result`` first, then the runner
 raises, and leaving the `Runner` terminates its worker processes instead of
 waiting for the samples in flight.  Pool workers ignore SIGINT (a Ctrl-C reaches
-the whole process group; the main process stops them).
+the whole process group; the main process stops them).  A parent killed outright
+(SIGKILL) cannot stop them: each worker watches its parent and exits within
+half a second of its death (`anklelang.studies.orphans`).
 """
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator
 
 from anklelang.studies.evaluator import EvaluatorRef
+from anklelang.studies.orphans import exit_with_parent
 from anklelang.studies.store import SampleRecord
 
 _REFS: dict[str, EvaluatorRef] = {}
@@ -133,6 +136,7 @@ def evaluate_task(ref: EvaluatorRef, task: Task) -> SampleRecord:
 def _pool_init(refs: dict[str, EvaluatorRef]) -> None:
     # a Ctrl-C goes to the whole process group: the main process stops the workers (no traceback here)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    exit_with_parent()  # a parent killed with SIGKILL leaves no worker computing or sleeping on
     _REFS.update(refs)
 
 
