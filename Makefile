@@ -9,10 +9,15 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[dev]'
+	$(BIN)/python -m anklelang.kernel_cache  # compile the numba kernels now, with a message, not in the first run
 	touch $(STAMP)
 
-.PHONY: install demo test check clean browser calculix
+.PHONY: install demo test check clean browser calculix kernels
 install: $(STAMP)
+
+# after editing anklelang/physics/kernels.py: compile the kernels again now (a run would do it too, saying so)
+kernels: $(STAMP)
+	$(BIN)/python -m anklelang.kernel_cache
 
 demo: $(STAMP)
 	$(BIN)/anklec check specs/refined.ankle

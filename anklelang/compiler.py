@@ -26,13 +26,19 @@ def parse_file(path: str | os.PathLike) -> A.Spec:
 
 
 def _check_spec(spec: A.Spec, *, geometry: bool = True) -> tuple[Model | None, list[Diagnostic], dict]:
-    from anklelang.lower import lower
-    from anklelang.overrides import apply_edits
-    from anklelang.resolve import resolve
+    from anklelang import ir_cache
 
     sink = DiagnosticSink()
     sources: dict[str, list[str]] = {}
     items, texts = load_items(spec, sink, sources)
+    cache_key = ir_cache.key(spec.file, texts) if geometry and not sink.has_errors else None
+    hit = ir_cache.load(cache_key) if cache_key else None
+    if hit is not None:  # the same texts, compiler and meshes/data compiled before: its IR and warnings
+        return hit[0], hit[1], sources
+    from anklelang.lower import lower
+    from anklelang.overrides import apply_edits
+    from anklelang.resolve import resolve
+
     items = apply_edits(items, sink)
     res = resolve(items, sink)
     if not res.bones and not sink.has_errors:
@@ -44,6 +50,8 @@ def _check_spec(spec: A.Spec, *, geometry: bool = True) -> tuple[Model | None, l
         digest = hashlib.sha256("\0".join(texts).encode()).hexdigest()
         model = lower(res, sink, source_file=spec.file, source_hash=digest)
     diags = sorted(sink.items, key=lambda d: (d.file != spec.file, d.file, d.line, d.col))
+    if cache_key and model is not None and not any(d.is_error for d in diags):
+        ir_cache.store(cache_key, model, diags)
     return model, diags, sources
 
 

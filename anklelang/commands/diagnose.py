@@ -74,6 +74,9 @@ def run(args) -> int:
         else:
             print(f"{stage}: {done}/{total}", file=sys.stderr, flush=True)
 
+    from anklelang.kernel_cache import warm
+
+    warm()  # cold numba cache: compile once here (said so), before the workers fork
     try:
         d = run_diagnosis(args.spec, args.data, args.out, opts, progress=progress)
     except (DiagnoseError, RecordingError) as exc:

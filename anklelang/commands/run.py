@@ -80,7 +80,7 @@ def _check_step_count(model, protocols, step_deg) -> None:
                                     f"(limit {MAX_STEPS}); use a larger step, e.g. --step-deg 1")
 
 
-def simulate_all(model, protocols, driver, step_deg, progress, task, label, workdir=None) -> dict:
+def simulate_all(model, protocols, driver, step_deg, progress, task, label, workdir=None, clock=None) -> dict:
     """Run the protocols of one model, sharing its force model (distance fields).
 
     driver "calculix" writes each protocol's deck and ccx's files to `workdir`."""
@@ -92,11 +92,15 @@ def simulate_all(model, protocols, driver, step_deg, progress, task, label, work
             progress.update(task, description=f"{label} {name} (ccx)", completed=0, total=None)
             results[name] = run_calculix(model, name, workdir=workdir, step_deg=step_deg)
             progress.update(task, completed=1, total=1)
+        if clock is not None:
+            clock.lap("driver")
         return results
     from anklelang.physics.forces import ForceModel
     from backends.dart import simulate
 
     fm = ForceModel(model)
+    if clock is not None:
+        clock.lap("setup")  # imports of the drivers, force model (distance fields, contact samples)
     results = {}
     for name in protocols:
         opts = {"force_model": fm}
@@ -108,6 +112,8 @@ def simulate_all(model, protocols, driver, step_deg, progress, task, label, work
         results[name] = simulate(model, name, driver=driver, **opts)
         if driver != "static":
             progress.update(task, completed=1, total=1)
+        if clock is not None:
+            clock.lap("driver")  # the driver's own clock is RunResult.driver_seconds (wall, a part of this)
     return results
 
 
@@ -125,6 +131,44 @@ def end_values(res) -> dict:
             "moment_Nm": load[0]["moment_Nm"] if load else None,
             "max_residual": max((r["residual"] for r in res.loads), default=None),
             "kinematics": kin, "ligaments": lig, "contacts": con}
+
+
+class _Clock:
+    """Where a run's time went: wall and CPU seconds of named parts, in order.  Numba compilation
+    (`anklelang.kernel_cache` counter, once watched) is booked apart from the part it happened in."""
+
+    def __init__(self):
+        self.parts: dict[str, tuple[float, float]] = {}
+        self._t, self._c = time.perf_counter(), time.process_time()
+        self._compile, self._seen = None, (0.0, 0.0)
+
+    def watch(self, counter) -> None:
+        self._compile, self._seen = counter, (counter.seconds, counter.cpu_seconds)
+
+    def _add(self, name: str, wall: float, cpu: float) -> None:
+        w0, c0 = self.parts.get(name, (0.0, 0.0))
+        self.parts[name] = (w0 + wall, c0 + cpu)
+
+    def lap(self, name: str) -> None:
+        t, c = time.perf_counter(), time.process_time()
+        wall, cpu = t - self._t, c - self._c
+        if self._compile is not None:
+            now = (self._compile.seconds, self._compile.cpu_seconds)
+            cw, cc = now[0] - self._seen[0], now[1] - self._seen[1]
+            self._seen = now
+            if cw > 0:
+                self._add("kernel compile", cw, cc)
+                wall, cpu = wall - cw, cpu - cc
+        self._add(name, wall, cpu)
+        self._t, self._c = t, c
+
+    def as_dict(self) -> dict:
+        return {k: {"wall_s": round(w, 3), "cpu_s": round(c, 3)} for k, (w, c) in self.parts.items()}
+
+    def line(self) -> str:
+        total = sum(w for w, _ in self.parts.values())
+        items = ", ".join(f"{k} {w:.1f}" for k, (w, _c) in self.parts.items() if w >= 0.05 or k == "driver")
+        return f"time {total:.1f} s: {items} (wall s; CPU in summary.json)"
 
 
 def _summary(model, spec, driver, results, setup_seconds) -> dict:
@@ -203,6 +247,7 @@ def _table(model, results, baseline, console) -> None:
 
 
 def run(args) -> int:
+    clock = _Clock()  # from here: start-up (the interpreter and imports before it are not counted)
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -214,6 +259,7 @@ def run(args) -> int:
 
     check_output_dir(args.output)  # before any work: not after minutes of simulation
     out = Path(args.output)
+    clock.lap("start-up")
     model = compile_file(args.spec)
     protocols = _select(model, args.protocol, f"spec {args.spec}")
     _check_step_count(model, protocols, args.step_deg)
@@ -225,18 +271,23 @@ def run(args) -> int:
         missing = [p for p in protocols if p not in have]
         if missing:
             console.print(f"[yellow]warning:[/] baseline {args.compare} lacks protocol(s) {', '.join(missing)}")
+    clock.lap("spec")  # parse, resolve, lower (geometry: sites, cartilage layers)
+    from anklelang.kernel_cache import announce_compilation
+
+    clock.watch(announce_compilation())  # a first run says so when the numba kernels compile
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     # no bar when stderr is not a terminal (logs, pipes): it would only leave a blank line
     with Progress(*columns, console=console, transient=True, disable=not console.is_terminal) as progress:
         task = progress.add_task("setup", total=None)
         t0 = time.perf_counter()
         results = simulate_all(model, protocols, args.driver, args.step_deg, progress, task, model.name,
-                               workdir=out / "calculix")
+                               workdir=out / "calculix", clock=clock)
         setup = time.perf_counter() - t0 - sum(r.driver_seconds for r in results.values())
         baseline = None
         if baseline_model is not None and base_protocols:
             baseline = simulate_all(baseline_model, base_protocols, args.driver, args.step_deg, progress,
-                                    task, baseline_model.name, workdir=out / "baseline" / "calculix")
+                                    task, baseline_model.name, workdir=out / "baseline" / "calculix",
+                                    clock=clock)
     for i, r in enumerate(results.values()):
         r.write_csv(out, append=i > 0)
     summary = _summary(model, args.spec, args.driver, results, setup)
@@ -249,16 +300,22 @@ def run(args) -> int:
         for note in r.notes:
             console.print(f"[yellow]{r.protocol}:[/] {note}")
     _table(model, results, baseline, console)
+    clock.lap("tables")
     if not args.no_figures:
         from anklelang.figures import write_figures
 
         paths = write_figures(out, results, baseline)
         console.print(f"{len(paths)} figure(s) in {out}")
+        clock.lap("figures")
     try:  # report.html (engineer H): a convenience, so a failure here never hides the results above
         from anklelang.run_report import write_run_report
 
         write_run_report(out, model, results, baseline, baseline_model)
     except Exception as exc:  # noqa: BLE001
         console.print(f"[yellow]warning:[/] report.html not written: {exc}")
+    clock.lap("report")
+    summary["time"] = clock.as_dict()
+    (out / "summary.json").write_text(json.dumps(_finite(summary), indent=1, default=float))
+    console.print(clock.line())
     print(f"results written to {out}", file=sys.stdout)
     return 0

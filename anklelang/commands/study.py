@@ -120,6 +120,10 @@ def _run(args) -> int:
     if args.workers is not None and args.workers < 0:
         raise UserError("--workers must be >= 0 (0 = evaluate in this process)")
     out = Path(args.output)
+    if not args.evaluator and not args.report_only:
+        from anklelang.kernel_cache import warm
+
+        warm()  # cold numba cache: compile here, once and said so, not in every worker side by side
     try:
         from anklelang.study_report import finish  # report.html (engineer H), guarded
 

@@ -11,8 +11,10 @@ from anklelang.studies.responses import ResponseKey
 def model_evaluator(model_json: str, responses: list[str], protocols: list[str] | None = None,
                     driver: str = "static"):
     """evaluate(params) -> {response: value}; a protocol runs once per sample for all its responses."""
+    from anklelang.kernel_cache import announce_compilation
     from anklelang.model import Model
 
+    announce_compilation()  # a worker that has to compile the kernels says so
     model = Model.model_validate_json(model_json)
     keys = [ResponseKey.parse(r) for r in responses]
     default = protocols[0] if protocols else None

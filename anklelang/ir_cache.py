@@ -1,0 +1,117 @@
+"""On-disk cache of compiled models, so a warm `anklec run` does not redo the geometry of lowering.
+
+Lowering the refined spec (site projection, cartilage layers on the meshes) costs
+~4 s of CPU; loading its pickled IR costs ~0.03 s.  An entry is found by the spec
+path, the text of the spec and its includes, and a fingerprint of the compiler
+(every anklelang source file, and the versions of the libraries the geometry
+uses); it is valid only while every other file the compilation read (meshes,
+data files) still has the content it had, checked by sha256 on each load.  Only
+successful compilations are stored, with their warnings.
+
+The other files are the model's meshes and data files (`inputs`: a new kind of
+input file must be added there).  $ANKLELANG_CACHE/ir (default
+~/.cache/anklelang/ir); ANKLELANG_IR_CACHE=0 turns the cache off.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+import sys
+import tempfile
+from pathlib import Path
+
+FORMAT = 1  # bump when the entry layout changes
+_LIBRARIES = ("numpy", "scipy", "trimesh", "rtree", "pydantic", "lark")
+
+_fingerprint: str | None = None
+
+
+def enabled() -> bool:
+    return os.environ.get("ANKLELANG_IR_CACHE", "1") not in ("0", "", "no", "off")
+
+
+def cache_dir() -> Path:
+    # the base directory of anklelang.geometry.sdf.cache_dir, without importing trimesh with it
+    root = os.environ.get("ANKLELANG_CACHE")
+    return (Path(root) if root else Path.home() / ".cache" / "anklelang") / "ir"
+
+
+def _code_fingerprint() -> str:
+    """sha256 of every anklelang source file and the versions of the geometry libraries."""
+    global _fingerprint
+    if _fingerprint is None:
+        import importlib.metadata as md
+
+        h = hashlib.sha256(f"format {FORMAT} python {sys.version}".encode())
+        root = Path(__file__).resolve().parent
+        for p in sorted(root.rglob("*")):
+            if p.suffix in (".py", ".lark") and "__pycache__" not in p.parts:
+                h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes() + b"\0")
+        for lib in _LIBRARIES:
+            try:
+                h.update(f"{lib} {md.version(lib)}".encode())
+            except md.PackageNotFoundError:
+                h.update(f"{lib} -".encode())
+        _fingerprint = h.hexdigest()
+    return _fingerprint
+
+
+def inputs(model) -> set[str]:
+    """The files besides the spec texts that a compiled model depends on: meshes and data files."""
+    files = {b.mesh_file for b in model.bones} | {d.file for d in model.datasets}
+    return {os.path.abspath(f) for f in files if f}
+
+
+def key(spec_file: str, texts: list[str]) -> str:
+    h = hashlib.sha256(_code_fingerprint().encode())
+    h.update(os.path.abspath(spec_file).encode() + b"\0")
+    for t in texts:
+        h.update(t.encode() + b"\0")
+    return h.hexdigest()
+
+
+def _sha(path: str) -> str | None:
+    try:
+        with open(path, "rb") as fh:
+            return hashlib.file_digest(fh, "sha256").hexdigest()
+    except OSError:
+        return None
+
+
+def load(k: str):
+    """(model, diagnostics) stored under `k` if every file it read is unchanged, else None."""
+    if not enabled():
+        return None
+    path = cache_dir() / f"{k}.pkl"
+    try:
+        with open(path, "rb") as fh:
+            entry = pickle.load(fh)
+        if entry.get("format") != FORMAT:
+            return None
+        if any(_sha(p) != digest for p, digest in entry["files"].items()):
+            return None
+        return entry["model"], entry["diagnostics"]
+    except Exception:  # missing, truncated, from another version: compile afresh
+        return None
+
+
+def store(k: str, model, diagnostics) -> None:
+    """Write an entry (atomically); a cache that cannot be written is not an error."""
+    if not enabled():
+        return
+    digests = {}
+    for p in sorted(inputs(model)):
+        digests[p] = _sha(p)
+        if digests[p] is None:  # not a readable file: do not cache what cannot be checked
+            return
+    entry = {"format": FORMAT, "files": digests, "model": model, "diagnostics": list(diagnostics)}
+    try:
+        d = cache_dir()
+        d.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
+        with os.fdopen(fd, "wb") as fh:
+            pickle.dump(entry, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, d / f"{k}.pkl")
+    except OSError:
+        pass

@@ -1,0 +1,164 @@
+"""The numba force kernels' disk cache: say when they compile, and compile them once up front.
+
+The kernels of `anklelang.physics.kernels` are compiled on their first call and
+cached on disk (``cache=True``, in ``anklelang/physics/__pycache__`` or
+$NUMBA_CACHE_DIR); later processes load them in well under a second.  The
+compilation itself takes ~35-45 s of CPU, so:
+
+* `announce_compilation()` prints one line when a compilation starts (otherwise a
+  first run sits silent for most of a minute) and counts its seconds;
+* `warm()` compiles every kernel the drivers use by running a tiny generated
+  model (a cylinder and a block, one ligament, one contact) through the static and the
+  dynamic driver; `make install` runs it (``python -m anklelang.kernel_cache``),
+  and `anklec study` runs it in the parent before starting workers, so two
+  workers never compile the same kernels side by side.
+"""
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+# entry points the drivers call from Python (the other kernels are inlined into these)
+ENTRY_POINTS = ("all_contacts", "fibers", "dead_loads", "side_force_gap", "field_evaluate", "side_gaps",
+                "corner_motion", "relative_pose")
+
+MESSAGE = ("compiling the numba force kernels (once after installation or a change of "
+           "anklelang/physics/kernels.py; about 40 s of CPU, cached on disk afterwards) ...")
+
+
+class _Counter:
+    """State of the compile announcer: one line at the first compilation, seconds at depth 0."""
+
+    def __init__(self, stream):
+        self.stream, self.depth, self.announced = stream, 0, False
+        self.seconds = self.cpu_seconds = 0.0  # wall and CPU (this process) spent compiling
+        self._t0 = self._c0 = 0.0
+
+    def start(self) -> None:
+        if self.depth == 0:
+            if not self.announced:
+                self.announced = True
+                print(MESSAGE, file=self.stream or sys.stderr, flush=True)  # stderr as it is now
+            self._t0, self._c0 = time.perf_counter(), time.process_time()
+        self.depth += 1
+
+    def end(self) -> None:
+        self.depth -= 1
+        if self.depth == 0:
+            self.seconds += time.perf_counter() - self._t0
+            self.cpu_seconds += time.process_time() - self._c0
+
+
+_ANNOUNCER: _Counter | None = None
+
+
+def announce_compilation(stream=None) -> _Counter:
+    """From now on, say on `stream` (default: stderr) when numba starts compiling; once per process."""
+    global _ANNOUNCER
+    if _ANNOUNCER is None:
+        from numba.core import event
+
+        counter = _Counter(stream)
+
+        class Listener(event.Listener):
+            def on_start(self, ev):
+                counter.start()
+
+            def on_end(self, ev):
+                counter.end()
+
+        event.register("numba:compile", Listener())
+        _ANNOUNCER = counter
+    return _ANNOUNCER
+
+
+def compile_seconds() -> float:
+    """Wall seconds this process spent compiling numba functions since `announce_compilation`."""
+    return _ANNOUNCER.seconds if _ANNOUNCER is not None else 0.0
+
+
+def is_warm() -> bool:
+    """True if every entry point has a fresh on-disk cache entry (no compilation on first call)."""
+    from anklelang.physics import kernels
+
+    for name in ENTRY_POINTS:
+        disp = getattr(kernels, name, None)
+        if disp is None:  # renamed or removed: nothing to check
+            continue
+        try:
+            if not disp._cache._cache_file._load_index():  # numba internals: {} = missing or stale
+                return False
+        except (AttributeError, OSError, EOFError, ValueError):
+            return False
+    return True
+
+
+TINY_SPEC = """
+model warmup {
+  title "a cylinder and a block, one ligament, one contact: compiles the force kernels"
+  units mm N s deg
+  side right
+}
+bone tibia { mesh "upper.stl"; frame tibia; ground }
+bone talus { mesh "lower.stl"; frame centroid }
+site s1 { bone tibia; at (6, 6, 21) mm; width 4 mm; along (1, 0, 0) }
+site s2 { bone talus; at (6, 6, 18) mm; width 4 mm; along (1, 0, 0) }
+ligament L { group other; origin s1; insertion s2; fibers 3; toe 0.5 mm; stiffness 20 N/mm }
+contact block { between talus, tibia }
+protocol press {
+  phase preload {
+    fix tibia
+    free talus tz
+    fix talus tx ty rx ry rz
+    load talus 20 N direction (0, 0, -1)
+    duration 1 s
+    steps 2
+  }
+}
+"""
+
+
+def warm(stream=None, force: bool = False) -> float:
+    """Compile the kernels now (unless cached and not `force`); returns the seconds spent compiling."""
+    stream = stream or sys.stderr
+    if not force and is_warm():
+        return 0.0
+    import trimesh
+
+    from anklelang.compiler import compile_text
+    from backends.dart import simulate
+
+    ann = announce_compilation(stream)
+    before, cpu_before = ann.seconds, ann.cpu_seconds
+    with tempfile.TemporaryDirectory(prefix="anklelang-warmup-") as tmp:
+        d = Path(tmp)
+        upper = trimesh.creation.cylinder(radius=12, height=60, sections=24)  # long: a tibia frame
+        upper.apply_translation((0, 0, 50))
+        upper.export(d / "upper.stl")
+        lower = trimesh.creation.box(extents=(20, 20, 20))
+        lower.apply_translation((0, 0, 8))
+        lower.export(d / "lower.stl")
+        model = compile_text(TINY_SPEC, str(d / "warmup.ankle"))
+        for driver in ("static", "dynamic"):
+            simulate(model, "press", driver=driver)
+    spent = ann.seconds - before
+    if spent:
+        print(f"numba force kernels compiled in {spent:.0f} s ({ann.cpu_seconds - cpu_before:.0f} s CPU) "
+              "and cached", file=stream, flush=True)
+    return spent
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    force = "--force" in args
+    if not force and is_warm():
+        print("numba force kernels: already compiled and cached", file=sys.stderr)
+        return 0
+    warm(force=force)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

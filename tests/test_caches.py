@@ -1,0 +1,104 @@
+"""The caches behind a fast warm start: compiled models (IR) on disk, numba kernels compiled once."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from anklelang import ir_cache
+from anklelang.compiler import check_file, compile_file
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("ANKLELANG_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("ANKLELANG_IR_CACHE", "1")
+    return tmp_path / "cache" / "ir"
+
+
+NEAR_SITE = "site s5 { bone talus; at (0, 0, 19.5) mm; width 4 mm; along (1, 0, 0) }\n"
+
+
+def _lowering_must_not_run(monkeypatch):
+    import anklelang.lower
+
+    def fail(*a, **k):
+        raise AssertionError("lowered again although the cache holds this model")
+
+    monkeypatch.setattr(anklelang.lower, "lower", fail)
+
+
+def test_a_second_compile_reads_the_cached_model_with_its_warnings(cache, tmp_path, tiny_spec_files,
+                                                                   monkeypatch):
+    (tmp_path / "spec").mkdir()
+    # a site nearer the other bone: a lowering warning, which the cache must give back as well
+    spec = tiny_spec_files(tmp_path / "spec", extra=NEAR_SITE)
+    first, diags = check_file(spec)
+    assert first is not None and len(list(cache.glob("*.pkl"))) == 1
+    assert [d.severity for d in diags] == ["warning"] and "nearer bone 'tibia'" in diags[0].message
+    with monkeypatch.context() as m:
+        _lowering_must_not_run(m)
+        again, diags2 = check_file(spec)
+        assert compile_file(spec) == first
+    assert again == first and diags2 == diags
+
+
+def test_a_changed_mesh_or_spec_text_is_compiled_afresh(cache, tmp_path, tiny_spec_files, monkeypatch):
+    import trimesh
+
+    (tmp_path / "spec").mkdir()
+    spec = tiny_spec_files(tmp_path / "spec")
+    first = compile_file(spec)
+    block = trimesh.creation.box(extents=(20, 20, 24))  # the talus block 4 mm longer downwards
+    block.apply_translation((0, 0, 6))
+    block.export(tmp_path / "spec" / "lower.stl")
+    moved = compile_file(spec)
+    assert moved != first and moved.bone("talus").frame.origin != first.bone("talus").frame.origin
+    spec.write_text(spec.read_text().replace("stiffness 20 N/mm", "stiffness 25 N/mm", 1))
+    stiffer = compile_file(spec)
+    assert stiffer.ligaments[0].stiffness != moved.ligaments[0].stiffness
+    assert len(list(cache.glob("*.pkl"))) == 2  # one per spec text; the new mesh replaced the stale entry
+
+
+def test_the_cache_can_be_turned_off(cache, tmp_path, tiny_spec_files, monkeypatch):
+    monkeypatch.setenv("ANKLELANG_IR_CACHE", "0")
+    (tmp_path / "spec").mkdir()
+    compile_file(tiny_spec_files(tmp_path / "spec"))
+    assert not cache.exists()
+
+
+def test_a_damaged_cache_entry_is_ignored(cache, tmp_path, tiny_spec_files):
+    (tmp_path / "spec").mkdir()
+    spec = tiny_spec_files(tmp_path / "spec")
+    first = compile_file(spec)
+    entry, = cache.glob("*.pkl")
+    entry.write_bytes(entry.read_bytes()[:100])
+    assert compile_file(spec) == first
+
+
+def test_compilation_is_announced_and_timed():
+    code = """
+import io
+from numba import njit
+from anklelang.kernel_cache import MESSAGE, announce_compilation
+buf = io.StringIO()
+counter = announce_compilation(buf)
+@njit
+def f(x):
+    return x + 1
+f(1); f(2.0)
+print(buf.getvalue().count(MESSAGE), counter.seconds > 0, counter.depth)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["1", "True", "0"]  # one line for two compilations, both timed
+
+
+def test_an_empty_kernel_cache_is_not_warm(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    code = "from anklelang.kernel_cache import is_warm; print(is_warm())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
