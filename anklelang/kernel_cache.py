@@ -20,12 +20,15 @@ import tempfile
 import time
 from pathlib import Path
 
-# entry points the drivers call from Python (the other kernels are inlined into these)
-ENTRY_POINTS = ("all_contacts", "fibers", "dead_loads", "side_force_gap", "field_evaluate", "side_gaps",
-                "corner_motion", "relative_pose")
+# entry points the drivers call from Python, by module (the other kernels are compiled into these)
+ENTRY_POINTS = {
+    "anklelang.physics.kernels": ("all_contacts", "fibers", "dead_loads", "side_force_gap", "field_evaluate",
+                                  "side_gaps", "corner_motion"),
+    "anklelang.physics.friction_kernel": ("friction", "commit"),
+}
 
 MESSAGE = ("compiling the numba force kernels (once after installation or a change of "
-           "anklelang/physics/kernels.py; about 40 s of CPU, cached on disk afterwards) ...")
+           "anklelang/physics/*kernel*.py; about 40 s of CPU, cached on disk afterwards) ...")
 
 
 class _Counter:
@@ -81,17 +84,22 @@ def compile_seconds() -> float:
 
 def is_warm() -> bool:
     """True if every entry point has a fresh on-disk cache entry (no compilation on first call)."""
-    from anklelang.physics import kernels
+    import importlib
 
-    for name in ENTRY_POINTS:
-        disp = getattr(kernels, name, None)
-        if disp is None:  # renamed or removed: nothing to check
-            continue
+    for module, names in ENTRY_POINTS.items():
         try:
-            if not disp._cache._cache_file._load_index():  # numba internals: {} = missing or stale
+            mod = importlib.import_module(module)
+        except ImportError:  # renamed or removed: nothing to check
+            continue
+        for name in names:
+            disp = getattr(mod, name, None)
+            if disp is None:
+                continue
+            try:
+                if not disp._cache._cache_file._load_index():  # numba internals: {} = missing or stale
+                    return False
+            except (AttributeError, OSError, EOFError, ValueError):
                 return False
-        except (AttributeError, OSError, EOFError, ValueError):
-            return False
     return True
 
 

@@ -181,23 +181,29 @@ def _descendants(pid: int) -> set[int]:
     return found
 
 
+def _slow_study(tmp_path: Path, tiny_spec_files, out: Path) -> tuple[dict, list[str], Path]:
+    """(environment, `anklec study` arguments, spec) of a 60-sample study on 2 workers, 0.1 s a sample."""
+    (tmp_path / "slow_eval.py").write_text(SLOW_EVALUATOR)
+    (tmp_path / "spec").mkdir()
+    spec = tiny_spec_files(tmp_path / "spec", extra=STUDY_BLOCK)
+    env = dict(os.environ, ANKLELANG_CACHE=str(tmp_path / "cache"),
+               PYTHONPATH=os.pathsep.join([str(tmp_path), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    argv = ["study", str(spec), "sens", "-o", str(out), "--workers", "2", "--quiet", "--no-figures",
+            "--evaluator", "slow_eval:slow_linear"]
+    return env, argv, spec
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("signame, code", [("SIGTERM", 143), ("SIGINT", 130)])
 def test_a_stop_signal_ends_the_workers_keeps_the_store_and_prints_the_resume_command(
         signame, code, tmp_path, tiny_spec_files, monkeypatch):
     from anklelang.cli import build_parser, main
 
-    (tmp_path / "slow_eval.py").write_text(SLOW_EVALUATOR)
-    (tmp_path / "spec").mkdir()
-    spec = tiny_spec_files(tmp_path / "spec", extra=STUDY_BLOCK)
     out = tmp_path / "stopped"
-    env = dict(os.environ, ANKLELANG_CACHE=str(tmp_path / "cache"),
-               PYTHONPATH=os.pathsep.join([str(tmp_path), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    env, argv, spec = _slow_study(tmp_path, tiny_spec_files, out)
     cli = [sys.executable, "-m", "anklelang.cli"]
     # SIGINT starts ignored, as for a background job of a non-interactive shell (`anklec study ... &`)
     ignore_int = ["sh", "-c", 'trap "" INT; exec "$0" "$@"'] if signame == "SIGINT" else []
-    argv = ["study", str(spec), "sens", "-o", str(out), "--workers", "2", "--quiet", "--no-figures",
-            "--evaluator", "slow_eval:slow_linear"]
     log = tmp_path / "stderr.txt"  # a file, not a pipe: a surviving worker must not hold up the wait
     with open(log, "w") as fh:
         proc = subprocess.Popen(ignore_int + cli + argv, env=env, start_new_session=True,
@@ -270,15 +276,9 @@ def test_a_stop_signal_ends_the_workers_keeps_the_store_and_prints_the_resume_co
 # -- SIGKILL of the study process: its workers must not outlive it -----------------------------------
 @pytest.mark.slow
 def test_workers_exit_when_the_study_process_is_killed(tmp_path, tiny_spec_files):
-    (tmp_path / "slow_eval.py").write_text(SLOW_EVALUATOR)
-    (tmp_path / "spec").mkdir()
-    spec = tiny_spec_files(tmp_path / "spec", extra=STUDY_BLOCK)
     out = tmp_path / "killed"
-    env = dict(os.environ, ANKLELANG_CACHE=str(tmp_path / "cache"),
-               PYTHONPATH=os.pathsep.join([str(tmp_path), *filter(None, [os.environ.get("PYTHONPATH")])]))
-    argv = [sys.executable, "-m", "anklelang.cli", "study", str(spec), "sens", "-o", str(out),
-            "--workers", "2", "--quiet", "--no-figures", "--evaluator", "slow_eval:slow_linear"]
-    proc = subprocess.Popen(argv, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
+    env, argv, _spec = _slow_study(tmp_path, tiny_spec_files, out)
+    proc = subprocess.Popen([sys.executable, "-m", "anklelang.cli", *argv], env=env, start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     workers: set[int] = set()
     try:

@@ -1,0 +1,163 @@
+"""Benchmark: the targets of issue 16, each measured now beside its baseline, in one run.
+
+    .venv/bin/python benchmarks/bench_targets.py [--samples 6] [--skip-compile] [--rows run,static,...]
+
+Rows (baseline = the issue's measurement before the work, 2-core machine):
+
+  run      warm `anklec run specs/refined.ankle -p ER30` (a subprocess, after one untimed run that
+           fills the caches); where the time went, from the run's summary.json
+  compile  the first run's kernel compilation: `python -m anklelang.kernel_cache --force` into an
+           empty NUMBA_CACHE_DIR (what `make install` now does, with a message)
+  static   the static driver on ER30 (in this process, force model built once), median CPU of 3
+  sample   sensitivity samples of specs/refined.ankle's `sensitivity` study (its design rows, one
+           process, warm), CPU per sample beside one solve of its protocol (ER30_sens); the
+           1000-sample wall on 2 idle cores is projected from its CPU (not run: ~20 min)
+
+Wall seconds depend on the other processes on the machine; CPU seconds (this process and its
+waited children) much less: the load average is printed with every row.  The diagnosis, dynamic
+and test-suite rows have their own tools (benchmarks/bench_diagnose.py, bench_dynamic.py,
+`make test`); docs/performance.md lists their commands.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _timing  # noqa: E402  (first: BLAS threads = 1 before numpy is imported)
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import os  # noqa: E402
+import resource  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+
+ROOT = _timing.ROOT
+SPEC = str(ROOT / "specs" / "refined.ankle")
+BIN = Path(sys.executable).parent
+
+# (what, baseline text, baseline seconds, target seconds, unit) from the issue
+BASELINES = {
+    "run": ("warm `anklec run SPEC -p ER30`", 6.0, 2.5, "s wall"),
+    "compile": ("first run's kernel compilation", 45.0, 10.0, "s CPU (or at install)"),
+    "static": ("static ER30 driver", 0.36, 0.15, "s CPU (moonshot)"),
+    "sample": ("CPU per sensitivity sample", 2.37, None, "s CPU (target <= 1.5 x one solve)"),
+}
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _timed_subprocess(cmd: list[str], env=None) -> tuple[float, float, subprocess.CompletedProcess]:
+    c0, t0 = _children_cpu(), time.perf_counter()
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed:\n{proc.stderr[-3000:]}")
+    return wall, cpu, proc
+
+
+def row_run(args) -> dict:
+    out = Path(tempfile.mkdtemp(prefix="bench-run-"))
+    cmd = [str(BIN / "anklec"), "run", SPEC, "-p", "ER30", "-o", str(out)]
+    _timed_subprocess(cmd)  # fills the IR, distance-field and kernel caches
+    walls, cpus, parts = [], [], None
+    for _ in range(args.repeats):
+        wall, cpu, _p = _timed_subprocess(cmd)
+        walls.append(wall)
+        cpus.append(cpu)
+        parts = json.loads((out / "summary.json").read_text()).get("time", {})
+    split = ", ".join(f"{k} {v['wall_s']:.2f}/{v['cpu_s']:.2f}" for k, v in parts.items())
+    return {"wall": statistics.median(walls), "cpu": statistics.median(cpus),
+            "note": f"median of {args.repeats}; parts wall/CPU s: {split}"}
+
+
+def row_compile(args) -> dict:
+    with tempfile.TemporaryDirectory(prefix="bench-numba-") as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        wall, cpu, proc = _timed_subprocess([sys.executable, "-m", "anklelang.kernel_cache", "--force"], env)
+    last = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else ""
+    return {"wall": wall, "cpu": cpu, "value": cpu, "note": f"at install / `make kernels`; {last}"}
+
+
+def row_static(args) -> dict:
+    from backends.dart.static import run_static
+
+    s = _timing.build(SPEC, world=True)
+
+    def once():
+        return run_static(s.model, "ER30", force_model=s.force_model, dart_model=s.dart_model)
+
+    once()
+    t = _timing.time_runs(once, 3)
+    return {"wall": t.wall_median, "cpu": t.cpu_median, "value": t.cpu_median,
+            "note": f"{len(t.last.loads)} load steps, {sum(r['iterations'] for r in t.last.loads)} Newton iterations"}
+
+
+def row_sample(args) -> dict:
+    from anklelang.compiler import compile_file
+    from anklelang.studies.doe import maximin_lhs
+    from anklelang.studies.evaluator import EvaluatorRef
+    from anklelang.studies.execute import Task, evaluate_task
+    from anklelang.studies.sensitivity import study_variables
+    from backends.dart import simulate
+
+    model = compile_file(SPEC)
+    study = model.study("sensitivity")
+    proto = study.protocols[0]
+    ref = EvaluatorRef("anklelang.studies.model_eval:model_evaluator",
+                       {"model_json": model.to_json(), "responses": list(study.responses),
+                        "protocols": list(study.protocols), "driver": "static"})
+    design = maximin_lhs(max(args.samples, 2), study_variables(study), int(study.options.get("seed", 0)),
+                         iterations=200)
+    rows = design.rows()
+    evaluate_task(ref, Task(0, rows[0]))  # warm: evaluator built, kernels loaded
+    walls, cpus, failed = [], [], 0
+    for i, p in enumerate(rows[:args.samples]):
+        rec, cpu = _timing.cpu_timed(lambda: evaluate_task(ref, Task(i, p)))
+        walls.append(rec.seconds)
+        cpus.append(cpu)
+        failed += rec.status != "ok"
+    simulate(model, proto)  # warm
+    solve, solve_cpu = _timing.cpu_timed(lambda: simulate(model, proto))
+    per = statistics.mean(cpus)
+    return {"wall": statistics.mean(walls), "cpu": per, "value": per,
+            "note": (f"{args.samples} samples ({failed} failed); one {proto} solve of the spec itself: "
+                     f"{solve_cpu:.2f} s CPU -> ratio {per / solve_cpu:.2f}; 1000 samples on 2 idle cores "
+                     f"~{1000 * per / 2:.0f} s projected from the CPU")}
+
+
+ROWS = {"run": row_run, "compile": row_compile, "static": row_static, "sample": row_sample}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rows", default=",".join(ROWS), help=f"comma-separated subset of {', '.join(ROWS)}")
+    ap.add_argument("--samples", type=int, default=6, help="sensitivity samples timed (row 'sample')")
+    ap.add_argument("--repeats", type=int, default=3, help="timed warm runs (row 'run')")
+    ap.add_argument("--skip-compile", action="store_true", help="leave out the ~1 min compile row")
+    args = ap.parse_args(argv)
+    names = [r.strip() for r in args.rows.split(",") if r.strip()]
+    if args.skip_compile and "compile" in names:
+        names.remove("compile")
+    print(_timing.machine_line())
+    print(f"{'row':8} {'baseline':>9} {'target':>7} {'now wall':>9} {'now CPU':>8} {'ratio':>6} {'load':>5}  what")
+    for name in names:
+        what, base, target, unit = BASELINES[name]
+        r = ROWS[name](args)
+        value = r.get("value", r["wall"])
+        ratio = base / value if value else float("nan")
+        tgt = f"{target:g}" if target is not None else "-"
+        print(f"{name:8} {base:9.2f} {tgt:>7} {r['wall']:9.2f} {r['cpu']:8.2f} {ratio:5.1f}x "
+              f"{os.getloadavg()[0]:5.1f}  {what} [{unit}]; {r['note']}", flush=True)
+    print("ratio = baseline / now (now = wall for 'run', CPU for the others)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
