@@ -12,64 +12,64 @@ Every field of every anklelang.model class has one letter per consumer (CONSUMER
 
 tests/test_ir_audit.py walks the IR classes and fails on a field without a declaration, so a
 new IR field cannot reach a backend unnoticed.  The drivers put `unhonoured` into their run
-notes, the LS-DYNA export into its warnings.
+notes, the LS-DYNA and CalculiX exports into their warnings.
 """
 from __future__ import annotations
 
 import math
 
-CONSUMERS = ("static", "dynamic", "lsdyna", "viewer", "diagnosis")
+CONSUMERS = ("static", "dynamic", "lsdyna", "viewer", "diagnosis", "calculix")
 
-_ID = "IIIII"
-_PHYS = "UUUNU"  # forces and kinematics: both drivers, the deck and the diagnosis (through the static driver)
-_ALL = "UUUUU"
-_COMPILED = "CCCCC"
-_INERTIA = "NUUNN"  # quasi-static solves have no inertia (the diagnosis runs the static driver)
-_TIME = "NUUNN"  # durations and rates: only rate_dependence makes a quasi-static answer depend on them
-_STUDY = "NNNNU"  # read by studies and the diagnosis, not by a driver, the deck or the viewer
+_ID = "IIIIII"
+_PHYS = "UUUNUU"  # forces and kinematics: both drivers, the deck and the diagnosis (through the static driver)
+_ALL = "UUUUUU"
+_COMPILED = "CCCCCC"
+_INERTIA = "NUUNNN"  # quasi-static solves have no inertia (the diagnosis runs the static driver)
+_TIME = "NUUNNN"  # durations and rates: only rate_dependence makes a quasi-static answer depend on them
+_STUDY = "NNNNUN"  # read by studies and the diagnosis, not by a driver, the deck or the viewer
 
 HANDLING: dict[str, str] = {
     # Span, Frame
     "Span.file": _ID, "Span.line": _ID, "Span.column": _ID,
     "Frame.origin": _ALL, "Frame.axes": _ALL,
     # Bone
-    "Bone.name": _ID, "Bone.mesh_file": _ALL, "Bone.mesh_sha256": _ID, "Bone.mesh_to_world": _ALL,
-    "Bone.watertight": _COMPILED, "Bone.density": "NCUNN", "Bone.mass": _INERTIA, "Bone.com": "NUUNN",
-    "Bone.inertia": _INERTIA, "Bone.frame": _ALL, "Bone.landmarks": "CCCUC", "Bone.offset": _COMPILED,
+    "Bone.name": _ID, "Bone.mesh_file": "UUUUUU", "Bone.mesh_sha256": _ID, "Bone.mesh_to_world": "UUUUUU",
+    "Bone.watertight": _COMPILED, "Bone.density": "NCUNNN", "Bone.mass": _INERTIA, "Bone.com": "NUUNNN",
+    "Bone.inertia": _INERTIA, "Bone.frame": _ALL, "Bone.landmarks": "CCCUCC", "Bone.offset": _COMPILED,
     "Bone.span": _ID,
     # Site (fiber geometry is lowered into FiberSet)
-    "Site.name": _ID, "Site.bone": "CCCUC", "Site.center": "CCCUC", "Site.width": "CCCUC",
-    "Site.direction": "CCCUC", "Site.width2": "CCCUC", "Site.direction2": "CCCUC", "Site.span": _ID,
+    "Site.name": _ID, "Site.bone": "CCCUCC", "Site.center": "CCCUCC", "Site.width": "CCCUCC",
+    "Site.direction": "CCCUCC", "Site.width2": "CCCUCC", "Site.direction2": "CCCUCC", "Site.span": _ID,
     # FiberSet: what the force model reads
     "FiberSet.origin_bone": _ALL, "FiberSet.insertion_bone": _ALL, "FiberSet.origin": _ALL,
     "FiberSet.insertion": _ALL, "FiberSet.rest_length": _PHYS, "FiberSet.toe": _PHYS,
     "FiberSet.stiffness": _PHYS,
     # Ligament / IOM: the declared values (the physics reads the FiberSet built from them)
-    "Ligament.name": _ID, "Ligament.group": "NNNUU", "Ligament.origin_site": "CCCUU",
-    "Ligament.insertion_site": "CCCUU", "Ligament.n_fibers": "CCCCU", "Ligament.toe": "CCCCU",
-    "Ligament.stiffness": "CCCCU", "Ligament.l0": "CCCCU", "Ligament.fibers": _ALL, "Ligament.source": _ID,
+    "Ligament.name": _ID, "Ligament.group": "NNNUUN", "Ligament.origin_site": "CCCUUC",
+    "Ligament.insertion_site": "CCCUUC", "Ligament.n_fibers": "CCCCUC", "Ligament.toe": "CCCCUC",
+    "Ligament.stiffness": "CCCCUC", "Ligament.l0": "CCCCUC", "Ligament.fibers": _ALL, "Ligament.source": _ID,
     "Ligament.span": _ID,
-    "IOM.name": _ID, "IOM.tibia": "CCCUU", "IOM.fibula": "CCCUU", "IOM.n_fibers": "CCCCU",
-    "IOM.skewness": "CCCCU", "IOM.first_spacing": "CCCCU", "IOM.toe": "CCCCU", "IOM.stiffness": "CCCCU",
-    "IOM.positions": "CCCUC", "IOM.fibers": _ALL, "IOM.distal_tibia": "CCCUC", "IOM.distal_fibula": "CCCUC",
-    "IOM.proximal": "CCCUU", "IOM.span": _ID,
+    "IOM.name": _ID, "IOM.tibia": "CCCUUC", "IOM.fibula": "CCCUUC", "IOM.n_fibers": "CCCCUC",
+    "IOM.skewness": "CCCCUC", "IOM.first_spacing": "CCCCUC", "IOM.toe": "CCCCUC", "IOM.stiffness": "CCCCUC",
+    "IOM.positions": "CCCUCC", "IOM.fibers": _ALL, "IOM.distal_tibia": "CCCUCC", "IOM.distal_fibula": "CCCUCC",
+    "IOM.proximal": "CCCUUC", "IOM.span": _ID,
     # materials, cartilage, contacts
     "MaterialCurve.name": _ID, "MaterialCurve.strain": _PHYS, "MaterialCurve.stress": _PHYS,
-    "MaterialCurve.density": "NWUNN", "MaterialCurve.span": _ID,
-    "CartilageLayer.name": _ID, "CartilageLayer.bone": _ALL, "CartilageLayer.opposing": "CCUUC",
-    "CartilageLayer.material": _PHYS, "CartilageLayer.points": _ALL, "CartilageLayer.normals": "CCUUC",
-    "CartilageLayer.areas": _PHYS, "CartilageLayer.thickness": _ALL, "CartilageLayer.auto_thickness": _COMPILED,
-    "CartilageLayer.gap_before": "IIIII", "CartilageLayer.gap_after": "IIIII",  # compiler's read-outs
+    "MaterialCurve.density": "NWUNNN", "MaterialCurve.span": _ID,
+    "CartilageLayer.name": _ID, "CartilageLayer.bone": _ALL, "CartilageLayer.opposing": "CCUUCC",
+    "CartilageLayer.material": _PHYS, "CartilageLayer.points": _ALL, "CartilageLayer.normals": "CCUUCU",
+    "CartilageLayer.areas": "UUUNUC", "CartilageLayer.thickness": _ALL, "CartilageLayer.auto_thickness": _COMPILED,
+    "CartilageLayer.gap_before": "IIIIII", "CartilageLayer.gap_after": "IIIIII",  # compiler's read-outs
     "CartilageLayer.within": _COMPILED, "CartilageLayer.max_thickness": _COMPILED,
     "CartilageLayer.residual": _COMPILED, "CartilageLayer.span": _ID,
     "Contact.name": _ID, "Contact.bone_a": _PHYS, "Contact.bone_b": _PHYS, "Contact.layers": _PHYS,
     "Contact.friction": _PHYS, "Contact.bony_stiffness": _PHYS, "Contact.span": _ID,
     # protocols
-    "Load.bone": _PHYS, "Load.force": _PHYS, "Load.direction": _PHYS, "Load.point": _PHYS,
+    "Load.bone": _PHYS, "Load.force": _PHYS, "Load.direction": _PHYS, "Load.point": "UUUNUX",
     "Rotation.bone": _PHYS, "Rotation.axis": _PHYS, "Rotation.point": _PHYS, "Rotation.angle": _PHYS,
-    "Rotation.rate": "UUUNU",  # static: through rate_dependence only (a quasi-static answer has no time)
-    "Rotation.frame": "UUWNU",  # the deck turns about a fixed (global or VID) axis
-    "Phase.name": _ID, "Phase.kind": _PHYS, "Phase.duration": _TIME, "Phase.steps": "UUNNU",
+    "Rotation.rate": "UUUNUU",  # static: through rate_dependence only (a quasi-static answer has no time)
+    "Rotation.frame": "UUWNUX",  # the deck turns about a fixed (global or VID) axis
+    "Phase.name": _ID, "Phase.kind": _PHYS, "Phase.duration": _TIME, "Phase.steps": "UUNNUU",
     "Phase.loads": _PHYS, "Phase.rotation": _PHYS, "Phase.dofs": _PHYS, "Phase.span": _ID,
     "Protocol.name": _ID, "Protocol.phases": _PHYS, "Protocol.driven_bone": _PHYS, "Protocol.span": _ID,
     # data, studies
@@ -80,14 +80,14 @@ HANDLING: dict[str, str] = {
     "DesignVariable.default": _STUDY, "DesignVariable.integer": _STUDY,
     "Study.name": _ID, "Study.kind": _STUDY, "Study.variables": _STUDY, "Study.protocols": _STUDY,
     "Study.data": _STUDY, "Study.responses": _STUDY, "Study.options": _STUDY, "Study.span": _ID,
-    "RateDependence.name": _ID, "RateDependence.reference_rate": "UUXNU", "RateDependence.stiffening": "UUXNU",
+    "RateDependence.name": _ID, "RateDependence.reference_rate": "UUXNUU", "RateDependence.stiffening": "UUXNUU",
     "RateDependence.source": _ID, "RateDependence.span": _ID,
     # the model
     "Model.name": _ID, "Model.title": _ID, "Model.side": _COMPILED, "Model.source_file": _ID,
-    "Model.source_hash": _ID, "Model.bones": _ALL, "Model.ground": _ALL, "Model.sites": "CCCUC",
+    "Model.source_hash": _ID, "Model.bones": _ALL, "Model.ground": _ALL, "Model.sites": "CCCUCC",
     "Model.ligaments": _ALL, "Model.iom": _ALL, "Model.materials": _PHYS, "Model.cartilage": _ALL,
     "Model.contacts": _PHYS, "Model.protocols": _PHYS, "Model.datasets": _STUDY, "Model.studies": _STUDY,
-    "Model.parameters": "NNNNU", "Model.rate_dependence": "UUXNU",
+    "Model.parameters": "NNNNUN", "Model.rate_dependence": "UUXNUU",
 }
 
 # why a W or X field cannot be honoured (the W text is the warning)
@@ -99,6 +99,10 @@ NOTES = {
     ("RateDependence.reference_rate", "lsdyna"): "backends.lsdyna.export._rate_dependence warns with the factor",
     ("RateDependence.stiffening", "lsdyna"): "backends.lsdyna.export._rate_dependence warns with the factor",
     ("Model.rate_dependence", "lsdyna"): "backends.lsdyna.export._rate_dependence warns with the factor",
+    ("Load.point", "calculix"): "a load at a point is a force plus a fixed moment on the rotation node; "
+                                "backends.calculix.deck._unsupported warns",
+    ("Rotation.frame", "calculix"): "the rotation node turns about a world axis; backends.calculix.deck "
+                                    "warns for a body-frame rotation",
 }
 
 

@@ -28,9 +28,10 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
+from anklelang import ir_audit
 from anklelang.model import Model
 from anklelang.physics.cartilage import PiecewiseLinearPressure
-from anklelang.physics.forces import BONY_SAMPLE_MARGIN
+from anklelang.physics.contact_geometry import BONY_SAMPLE_MARGIN
 from backends.fe import cartilage_mesh, curves, ids
 from backends.fe.phases import dof_states, phase_windows
 
@@ -115,6 +116,7 @@ def export_deck(model: Model, protocol: str, path, friction: float | None = None
     _write_rigid_bodies(w, model, body_nodes, info)
     _write_steps(w, model, proto, states, info, warnings, step_deg)
     _unsupported(model, proto, warnings)
+    warnings += ir_audit.unhonoured(model, "calculix")
     out.write_text(w.text(), encoding="ascii")
     info.warnings = warnings
     return info
