@@ -20,9 +20,9 @@ kernels: $(STAMP)
 	$(BIN)/python -m anklelang.kernel_cache
 
 demo: $(STAMP)
-	$(BIN)/anklec check specs/refined.ankle
-	$(BIN)/anklec run specs/refined.ankle -o out/demo
-	$(BIN)/anklec view specs/refined.ankle --protocol ER30 --results out/demo -o out/demo/model.html
+	$(BIN)/anklec check specs/optimized.ankle
+	$(BIN)/anklec run specs/optimized.ankle -o out/demo
+	$(BIN)/anklec view specs/optimized.ankle --protocol ER30 --results out/demo -o out/demo/model.html
 
 test: $(STAMP) browser calculix
 	$(BIN)/python -m pytest tests

@@ -1,0 +1,149 @@
+"""The ablation table of docs/validation.md, "Reference ankle": what each change bought.
+
+    nice .venv/bin/python benchmarks/reference_ankle.py -o out/reference      # runs every row
+    .venv/bin/python benchmarks/reference_ankle.py -o out/reference --reuse   # tables from the runs
+
+Each row is a cumulative variant, built as a spec that includes the shipped files:
+  0  specs/refined.ankle as shipped (the nominal chapter-2 model and protocols)
+  1  + the jig boundary conditions (common/mait_jig.ankle)
+  2  + the talocalcaneal ligaments at their nominal counts (common/subtalar.ankle)
+  3  + their calibrated counts (x2)                     = optimized.ankle without its toe values
+  4  specs/optimized.ankle (+ calibrated toe regions)
+  5  specs/optimized.ankle with friction 0 at every contact (what friction changes)
+Every row runs the same protocols with `anklec run --step-deg 2.5` (static driver; the end states
+equal the spec's 0.5 deg steps to 0.1 deg / 0.5 Nm) and the table compares the published numbers:
+Button et al. 2015 (talus yaw at ER20, EV20+ER20), specimen 743L (EV11_ER21 peak moment), the
+thesis's DF17_ER23 margin, Wei et al. 2012 (DF20+ER30, DF20+EV20+ER30; potted fibula, 1500 N),
+the thesis model's ATiF forces and order (Table 13) and its DF20/EV20 states (4.4).  Nothing is
+fitted here.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from validation_table13 import load_runs  # noqa: E402
+
+PROTOCOLS = ("ER30", "EV20_ER30", "EV11_ER21", "DF17_ER23", "DF20_ER30", "DF20_EV20_ER30")
+CASES = ("ER30", "DF20_ER30", "EV20_ER30", "DF20_EV20_ER30")
+SPECS = ROOT / "specs"
+ALL_TOES = ("ATaT", "PTaT", "CT", "TiN", "ATaF", "PTaF", "CF", "ATiF", "PTiF")
+
+
+def _subtalar_nominal() -> str:
+    return f'include "{SPECS}/refined.ankle"\ninclude "{SPECS}/common/mait_jig.ankle"\ninclude "{SPECS}/common/subtalar.ankle"\n'
+
+
+ROWS = [
+    ("refined.ankle as shipped", f'include "{SPECS}/refined.ankle"\n'),
+    ("+ jig boundary conditions", f'include "{SPECS}/refined.ankle"\ninclude "{SPECS}/common/mait_jig.ankle"\n'),
+    ("+ talocalcaneal ligaments (nominal 20/10 fibers)", _subtalar_nominal()),
+    ("+ their calibrated counts (40/20)", _subtalar_nominal()
+     + "override ligament ITCL { fibers 40 design [10, 40] }\noverride ligament CL { fibers 20 design [5, 20] }\n"),
+    ("+ calibrated toe regions = optimized.ankle", f'include "{SPECS}/optimized.ankle"\n'),
+    ("optimized.ankle, friction 0", f'include "{SPECS}/optimized.ankle"\n'
+     + "".join(f"override contact {c} {{ friction 0 }}\n"
+               for c in ("talocrural", "talofibular", "subtalar", "talonavicular", "tibiofibular", "subfibular"))),
+]
+
+
+def run_row(i: int, text: str, out: Path) -> Path:
+    folder = out / f"row{i}"
+    spec = out / f"row{i}.ankle"
+    spec.write_text(text)
+    cmd = [str(ROOT / ".venv/bin/anklec"), "run", str(spec), "--step-deg", "2.5", "--no-figures", "-o", str(folder)]
+    for p in PROTOCOLS:
+        cmd += ["-p", p]
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return folder
+
+
+def phase_end(res, phase: str, bone: str, col: str) -> float:
+    """The value at the last step of a named phase (the pre-rotation states of thesis 4.4)."""
+    steps = [r["step"] for r in res.loads if r["phase"] == phase]
+    last = max(steps)
+    table = res.ligaments if bone in ("ATiF", "CF") else res.kinematics
+    key = "ligament" if table is res.ligaments else "bone"
+    return next(float(r[col]) for r in table if r["step"] == last and r[key] == bone)
+
+
+def measures(folder: Path) -> dict[str, float | str]:
+    runs = load_runs(folder)
+    conv = json.loads((folder / "summary.json").read_text())["protocols"]
+    peak = {p: max((r["moment_Nm"] for r in runs[p].loads), key=abs) for p in runs}
+    atif = {c: max(r["force_N"] for r in runs[c].ligaments if r["ligament"] == "ATiF") for c in CASES}
+    order = " > ".join(sorted(CASES, key=lambda c: -atif[c]))
+    df, ev = runs["DF20_ER30"], runs["EV20_ER30"]
+    return {
+        "ER20": runs["ER30"].value("talus", "yaw", 20), "EVER20": runs["EV20_ER30"].value("talus", "yaw", 20),
+        "ER30": runs["ER30"].value("talus", "yaw", 30),
+        "M_EV11_ER21": peak["EV11_ER21"], "M_DF17_ER23": peak["DF17_ER23"],
+        "Wei_DF20_ER30": df.value("talus", "yaw", 30), "Wei_DF20_EV20_ER30": runs["DF20_EV20_ER30"].value("talus", "yaw", 30),
+        **{f"ATiF_{c}": atif[c] for c in CASES}, "order": order,
+        "DF20_talus_yaw": phase_end(df, "dorsiflex", "talus", "yaw_deg"),
+        "DF20_talus_pitch": phase_end(df, "dorsiflex", "talus", "pitch_deg"),
+        "DF20_fibula_yaw": phase_end(df, "dorsiflex", "fibula", "yaw_deg"),
+        "DF20_fibula_dz": phase_end(df, "dorsiflex", "fibula", "dz_mm"),
+        "DF20_CF": phase_end(df, "dorsiflex", "CF", "force_N"),
+        "EV20_talus_yaw": phase_end(ev, "evert", "talus", "yaw_deg"),
+        "EV20_talus_pitch": phase_end(ev, "evert", "talus", "pitch_deg"),
+        "EV20_fibula_yaw": phase_end(ev, "evert", "fibula", "yaw_deg"),
+        "EV20_fibula_dz": phase_end(ev, "evert", "fibula", "dz_mm"),
+        "converged": "yes" if all(v["converged"] for v in conv.values()) else "NO",
+    }
+
+
+HEAD = ("| variant | ER20 talus yaw | EV20+ER20 | ER30 | EV11_ER21 peak M | DF17_ER23 peak M | "
+        "Wei DF20+ER30 | Wei DF20+EV20+ER30 | converged |")
+PUBLISHED = ("| **published** | **13.3 ± 2.1** (Button) | **10.5 ± 2.8** (Button) | 17.0 (thesis model) | "
+             "**29.6 ± 5** (743L) | **≤ 35.6** (thesis) | 18.3 ± 1.8 (Wei) | 26.8 ± 1.4 (Wei) | |")
+
+
+def markdown(rows: list[tuple[str, dict]]) -> str:
+    lines = [HEAD, "|---|---|---|---|---|---|---|---|---|", PUBLISHED]
+    for name, m in rows:
+        lines.append(f"| {name} | {m['ER20']:.1f} | {m['EVER20']:.1f} | {m['ER30']:.1f} | {m['M_EV11_ER21']:.1f} | "
+                     f"{m['M_DF17_ER23']:.1f} | {m['Wei_DF20_ER30']:.1f} | {m['Wei_DF20_EV20_ER30']:.1f} | {m['converged']} |")
+    lines += ["", "| variant | ATiF peak ER30 / DF20+ER30 / EV20+ER30 / DF20+EV20+ER30 (N) | order by peak ATiF |",
+              "|---|---|---|",
+              "| **thesis model** (Table 13) | 1321 / 2049 / 912 / 1282 | DF20_ER30 > ER30 > DF20_EV20_ER30 > EV20_ER30 |"]
+    for name, m in rows:
+        lines.append(f"| {name} | " + " / ".join(f"{m['ATiF_' + c]:.0f}" for c in CASES) + f" | {m['order']} |")
+    lines += ["", "| variant | DF20: talus yaw / pitch, fibula yaw / dz, CF | EV20: talus yaw / pitch, fibula yaw / dz |",
+              "|---|---|---|",
+              "| **thesis model** (4.4, our signs) | +6 / -11, +3 / +2.7 mm, 807 N | -4 / -2, -3 / -0.4 mm |"]
+    for name, m in rows:
+        lines.append(f"| {name} | {m['DF20_talus_yaw']:+.1f} / {m['DF20_talus_pitch']:+.1f}, {m['DF20_fibula_yaw']:+.1f} / "
+                     f"{m['DF20_fibula_dz']:+.2f} mm, {m['DF20_CF']:.0f} N | {m['EV20_talus_yaw']:+.1f} / "
+                     f"{m['EV20_talus_pitch']:+.1f}, {m['EV20_fibula_yaw']:+.1f} / {m['EV20_fibula_dz']:+.2f} mm |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-o", "--out", type=Path, default=ROOT / "out" / "reference")
+    ap.add_argument("--reuse", action="store_true", help="read the rows' runs instead of running them")
+    ap.add_argument("--rows", default=",".join(str(i) for i in range(len(ROWS))), help="comma list of row numbers")
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for i in (int(x) for x in args.rows.split(",")):
+        name, text = ROWS[i]
+        folder = args.out / f"row{i}" if args.reuse else run_row(i, text, args.out)
+        rows.append((name, measures(folder)))
+        print(f"row {i} done: {name}", file=sys.stderr)
+    md = markdown(rows)
+    (args.out / "ablation.md").write_text(md)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

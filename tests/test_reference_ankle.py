@@ -1,0 +1,64 @@
+"""Physics regression: the shipped reference ankle (specs/optimized.ankle) behaves like a cadaver
+ankle in the cases issue 11 names (static driver, the spec's own friction).
+
+Bands: Button et al. 2015 talus yaw at 20 deg of external rotation (13.3 +- 2.1 deg) and after
+20 deg of eversion (10.5 +- 2.8 deg); specimen 743L peak moment in eversion + external rotation
+(29.6 Nm, within 5 Nm); the dorsiflexion + external rotation peak no more than the thesis model's
+3.7 Nm above the 743L range (<= 35.6 Nm, thesis 3.3.3).  The rotations run in 2.5 deg steps:
+docs/validation.md ("Reference ankle") shows the end states equal the spec's steps to 0.1 deg
+and 0.5 Nm.  These numbers come from the simulator; nothing here is fitted.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+OPTIMIZED = ROOT / "specs" / "optimized.ankle"
+PROTOCOLS = ("ER30", "EV20_ER30", "EV11_ER21", "DF17_ER23")
+STEP_DEG = 2.5
+
+
+@pytest.fixture(scope="module")
+def runs():
+    from anklelang.compiler import compile_file
+    from anklelang.physics.forces import ForceModel
+    from backends.dart import simulate
+
+    model = compile_file(OPTIMIZED)
+    fm = ForceModel(model)
+    return {p: simulate(model, p, "static", force_model=fm, step_deg=STEP_DEG) for p in PROTOCOLS}
+
+
+def _peak_moment(res) -> float:
+    return max((r["moment_Nm"] for r in res.loads), key=abs)
+
+
+def test_every_protocol_converges(runs):
+    assert all(r.converged for r in runs.values()), {p: r.converged for p, r in runs.items()}
+
+
+def test_talus_yaw_at_er20_is_buttons(runs):
+    yaw = runs["ER30"].value("talus", "yaw", 20.0)
+    assert 13.3 - 2.1 <= yaw <= 13.3 + 2.1, yaw
+
+
+def test_talus_yaw_at_er20_after_eversion_is_buttons(runs):
+    yaw = runs["EV20_ER30"].value("talus", "yaw", 20.0)
+    assert 10.5 - 2.8 <= yaw <= 10.5 + 2.8, yaw
+
+
+def test_eversion_lowers_talus_yaw_as_in_the_cadavers(runs):
+    """Button et al. 2015: eversion 'unlocks' the subtalar joint, so EV20+ER20 < ER20."""
+    assert runs["EV20_ER30"].value("talus", "yaw", 20.0) < runs["ER30"].value("talus", "yaw", 20.0)
+
+
+def test_ev11_er21_peak_moment_is_743Ls(runs):
+    m = _peak_moment(runs["EV11_ER21"])
+    assert abs(m - 29.6) <= 5.0, m
+
+
+def test_df17_er23_peak_moment_within_the_thesis_margin(runs):
+    m = abs(_peak_moment(runs["DF17_ER23"]))
+    assert m <= 35.6, m
