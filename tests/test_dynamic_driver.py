@@ -248,6 +248,48 @@ def test_refined_er30_static_and_dynamic_agree_at_the_end(refined_er30):
     assert any("selective" in n for n in dynamic.notes)
 
 
+@pytest.fixture(scope="module")
+def refined_er30_friction():
+    """ER30 of the shipped spec as shipped (friction 0.05 at every contact), both drivers."""
+    if not REFINED.exists():
+        pytest.skip("specs/refined.ankle is not in the tree")
+    from anklelang.compiler import compile_file
+
+    model = compile_file(REFINED)
+    fm = ForceModel(model)
+    return model, simulate(model, "ER30", "static", force_model=fm), simulate(model, "ER30", "dynamic",
+                                                                             force_model=fm)
+
+
+def _end_gaps(model, static, dynamic):
+    bones = [b.name for b in model.bones if b.name != model.ground]
+    return {(b, q): abs(dynamic.value(b, q) - static.value(b, q)) for b in bones for q in QUANTITIES}
+
+
+@pytest.mark.slow
+def test_refined_er30_with_friction_agrees_in_every_angle(refined_er30_friction):
+    """One answer per spec: with the spec's friction both drivers end ER30 within 0.5 deg for every
+    bone (measured worst 0.46 deg, navicular yaw) and within 0.2 mm for fibula and talus."""
+    model, static, dynamic = refined_er30_friction
+    assert any(n.startswith("friction: Coulomb mu 0.05") for n in static.notes)
+    gaps = _end_gaps(model, static, dynamic)
+    for (bone, q), gap in gaps.items():
+        if q in ("yaw", "pitch", "roll"):
+            assert gap < 0.5, (bone, q, gap)
+        elif bone in ("fibula", "talus"):
+            assert gap < 0.2, (bone, q, gap)
+    assert dynamic.energy_ratio_max < 0.025
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known gap: the static path slips at 29.8 deg (calcaneus and navicular "
+                                       "jump ~0.35 mm), the dynamic run does not; docs/validation.md")
+def test_refined_er30_with_friction_agrees_in_every_translation(refined_er30_friction):
+    model, static, dynamic = refined_er30_friction
+    gaps = _end_gaps(model, static, dynamic)
+    assert max(g for (b, q), g in gaps.items() if q in ("dx", "dy", "dz")) < 0.2
+
+
 # -- selective mass scaling -------------------------------------------------------------------
 def test_selective_mass_bounds_every_mode_and_leaves_soft_modes_light():
     """K q = lambda (M + A) q has lambda <= (omega_dt/dt)^2 for every mode, and a mode 1e6

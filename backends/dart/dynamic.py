@@ -399,6 +399,7 @@ class _DynamicRun:
         prev_loads: list[Load] = []
         for k, phase in enumerate(self.proto.phases):
             self.dm.apply_phase(phase)
+            self._prescribe_the_turn(phase)
             _q, _qd, R, p, tw = self.dm.state()
             self.update_mass_scaling(R, p, tw)
             for n in self.names:
@@ -413,6 +414,21 @@ class _DynamicRun:
                                                    "duration": self.o.settle, "steps": 1}), prev_loads)
         self.finish()
         return self.result
+
+    def _prescribe_the_turn(self, phase: Phase) -> None:
+        """The driven bone of a rotate phase follows the exact turn in every DOF it does not leave
+        free: its fixed DOFs become prescribed (commanded to the turned pose).  A turn about a
+        tibia axis changes all three joint angles (R = Rz Ry Rx R0) once the bone has turned about
+        another axis (evert after dorsiflex), and the static driver applies the exact rotation;
+        commanding only the rotation's own joint turned the calcaneus 7 deg elsewhere on
+        DF20_EV20_ER30."""
+        rot = phase.rotation
+        if rot is None:
+            return
+        b = self.dm.bodies[rot.bone]
+        states = tuple("prescribed" if s == "fixed" else s for s in b.states)
+        if states != b.states:
+            self.dm.apply_dof_states(rot.bone, states)
 
     def run_phase(self, phase: Phase, prev_loads: list[Load]) -> None:
         o, fm = self.o, self.fm
