@@ -220,17 +220,21 @@ def test_unstable_time_step_raises_simulation_error_naming_phase_and_bodies():
 
 
 # -- the refined model --------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def refined_er30():
+def _refined_er30(friction):
+    """(model, static, dynamic) of ER30 of specs/refined.ankle; friction None = the spec's own."""
     if not REFINED.exists():
         pytest.skip("specs/refined.ankle is not in the tree")
     from anklelang.compiler import compile_file
 
     model = compile_file(REFINED)
     fm = ForceModel(model)
-    static = simulate(model, "ER30", "static", friction=0.0, force_model=fm)
-    dynamic = simulate(model, "ER30", "dynamic", friction=0.0, force_model=fm)
-    return model, static, dynamic
+    return (model, simulate(model, "ER30", "static", friction=friction, force_model=fm),
+            simulate(model, "ER30", "dynamic", friction=friction, force_model=fm))
+
+
+@pytest.fixture(scope="module")
+def refined_er30():
+    return _refined_er30(0.0)
 
 
 @pytest.mark.slow
@@ -251,14 +255,7 @@ def test_refined_er30_static_and_dynamic_agree_at_the_end(refined_er30):
 @pytest.fixture(scope="module")
 def refined_er30_friction():
     """ER30 of the shipped spec as shipped (friction 0.05 at every contact), both drivers."""
-    if not REFINED.exists():
-        pytest.skip("specs/refined.ankle is not in the tree")
-    from anklelang.compiler import compile_file
-
-    model = compile_file(REFINED)
-    fm = ForceModel(model)
-    return model, simulate(model, "ER30", "static", force_model=fm), simulate(model, "ER30", "dynamic",
-                                                                             force_model=fm)
+    return _refined_er30(None)
 
 
 def _end_gaps(model, static, dynamic):
