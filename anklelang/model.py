@@ -283,6 +283,7 @@ class DataSet(Frozen):
     cases: dict[str, str]  # data case -> protocol name
     span: Span | None = None
     marker_offsets: list[MarkerOffset] = Field(default_factory=list)  # additive (diagnosis)
+    zero_at: str | None = None  # recordings zeroed at the end of this phase (or "last_phase_start")
 
 
 class DesignVariable(Frozen):

@@ -64,7 +64,8 @@ def test_information_criteria_and_evidence_rule():
     weak = stats.evidence(60.0, 52.0, 60, 2, 5)
     assert not weak.passes_lr and not weak.significant
     no_hold = stats.evidence(200.0, 50.0, 60, 2, 5, heldout_before=4.0, heldout_after=3.9)
-    assert not no_hold.passes_heldout and not no_hold.significant
+    # evidence is judged on the fitted cases; the held-out cases confirm (choose.py) but do not decide
+    assert not no_hold.passes_heldout and no_hold.significant
 
 
 def test_marker_offset_crosstalk_and_identity():
@@ -224,69 +225,106 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REFINED = os.path.join(ROOT, "specs", "refined.ankle")
 STEP_DEG = 10.0  # coarse load steps: recordings at 10, 20, 30 deg lie on steps
 CONTACT_RES = 3.0  # mm: coarse contact sampling, used for the truth and the diagnosis alike
+# the issue's set-up: four Table 12 cases, the combined DF20_EV20_ER30 held out
 CASES = {"ER30": ("ER30", [10, 20, 30]), "EV20_ER30": ("EV20_ER30", [10, 20, 30]),
-         "DF20_ER30": ("DF20_ER30", [10, 20, 30])}
-HOLDOUT = ["DF20_ER30"]
+         "DF20_ER30": ("DF20_ER30", [10, 20, 30]), "DF20_EV20_ER30": ("DF20_EV20_ER30", [10, 20, 30])}
+HOLDOUT = ["DF20_EV20_ER30"]
 CHANNELS = ([("talus", q) for q in ("yaw", "pitch", "roll", "dx", "dy", "dz")]
             + [("fibula", "yaw"), ("fibula", "dz"), ("calcaneus", "dx"), ("calcaneus", "dy")])
 
-# Truth effects: each is the refined spec plus ONE construct the diagnosed spec lacks.  They are
-# written here only; the diagnosis sees refined.ankle and the recordings.
-TC_LIGAMENT = """
-site TRUTH_ITC_talus {
-  bone talus
-  at (-77.3, -74.6, 45.1) mm
+
+def _band(tag: str, a: str, pa, b: str, pb, along, stiffness: float, toe: float) -> str:
+    return f"""
+site TRUTH_{tag}_a {{
+  bone {a}
+  at ({pa[0]}, {pa[1]}, {pa[2]}) mm
   width 6 mm
-  along (0, -0.88, -0.48)
-}
-site TRUTH_ITC_calc {
-  bone calcaneus
-  at (-77.3, -71.3, 39.2) mm
+  along ({along[0]}, {along[1]}, {along[2]})
+}}
+site TRUTH_{tag}_b {{
+  bone {b}
+  at ({pb[0]}, {pb[1]}, {pb[2]}) mm
   width 6 mm
-  along (0, -0.88, -0.48)
-}
-ligament TRUTH_ITC {
+  along ({along[0]}, {along[1]}, {along[2]})
+}}
+ligament TRUTH_{tag} {{
   group other
-  origin TRUTH_ITC_talus
-  insertion TRUTH_ITC_calc
+  origin TRUTH_{tag}_a
+  insertion TRUTH_{tag}_b
   fibers 10
-  toe 0.5 mm
-  stiffness 40 N/mm
-}
+  toe {toe} mm
+  stiffness {stiffness} N/mm
+}}
 """
+
+
+# Truth effects: each is the refined spec plus ONE construct the diagnosed spec lacks, placed between
+# the library's candidates (sites ~5 mm from the screened ones, magnitudes and directions that are no
+# library value).  They are written here only; the diagnosis sees refined.ankle and the recordings.
+# Their physical values, for the comparison of fitted against true values:
+TRUTH = {
+    # interosseous talocalcaneal ligament in the tarsal canal, ~5 mm from the screened site
+    "tc_canal": {"stiffness": 30.0, "toe": 0.8},
+    # proximal fibula held against translation (it may still rotate)
+    "fibula_translation": {},
+    # axial load of 1200 N instead of 136.1 N (the old library stopped at 800 N of Achilles load)
+    "axial_load": {"total_N": 1200.0, "total_tilt_deg": 0.0},
+    # Achilles pull of 350 N tilted 25 deg from the tibia axis toward posterior, 10 deg medially
+    "achilles": {"force_N": 350.0},
+    # recordings zeroed after the preload (reference pose not the model's)
+    "zeroed_after_preload": {},
+    # heel-lock taping band calcaneus -> tibia, ~6 mm from the screened site, 25 N/mm per fiber
+    "heel_lock": {"stiffness": 25.0, "toe": 1.0},
+    # talus marker frame turned (4, -7, 3) deg, origin (6, -9, 4) mm off
+    "marker": {"rot_x": 4.0, "rot_y": -7.0, "rot_z": 3.0, "trans_x": 6.0, "trans_y": -9.0, "trans_z": 4.0},
+    # cartilage 0.4 x the Mow & Mansour curve
+    "soft_cartilage": {"scale": 0.4},
+}
+TC_CANAL = _band("ITC", "talus", (-75.7, -69.5, 45.8), "calcaneus", (-74.8, -67.5, 40.6), (0, -0.88, -0.48),
+                 30, 0.8)
+HEEL_LOCK = _band("HL", "calcaneus", (-88.0, -62.0, 36.0), "tibia", (-86.5, -49.0, 68.0), (0, 0.6, -0.8), 25, 1.0)
+# toe regions changed within their recalibration bounds (what a re-fit alone can absorb): a null
+TOE_NULL = """
+override ligament ATaF { toe 0.9 mm }
+override ligament CF { toe 1.3 mm }
+override ligament ATiF { toe 0.8 mm }
+"""
+MARKER = {"bone": "talus", "rotation": (4.0, -7.0, 3.0), "translation": (6.0, -9.0, 4.0)}
+
+
+def _achilles_vector(force: float = 350.0, tilt: float = 25.0, medial: float = 10.0):
+    from anklelang.compiler import compile_file
+    from anklelang.diagnose.geometry import posterior_world
+
+    post = posterior_world(compile_file(REFINED))
+    up = np.array([0.0, 0.0, -1.0])  # proximal
+    side = np.cross(up, post)
+    t, m = math.radians(tilt), math.radians(medial)
+    d = math.cos(t) * up + math.sin(t) * (math.cos(m) * post + math.sin(m) * side)
+    return force * d / np.linalg.norm(d)
 
 
 def _truth_text(kind: str) -> str:
     flat = spec_edit.flatten(REFINED, os.path.dirname(REFINED))
-    if kind == "none":
-        return flat
-    if kind == "tc_ligament":
-        return spec_edit.append_blocks(flat, TC_LIGAMENT, "truth")
-    if kind == "potted_fibula":
-        return spec_edit.append_to_phases(flat, ["fix fibula"])
+    if kind in ("none", "marker", "zeroed_after_preload"):
+        return flat  # the physics is unchanged (for the last two, so is the model: only the recording)
+    if kind == "toe_null":
+        return spec_edit.append_blocks(flat, TOE_NULL, "truth")
+    if kind == "tc_canal":
+        return spec_edit.append_blocks(flat, TC_CANAL, "truth")
+    if kind == "heel_lock":
+        return spec_edit.append_blocks(flat, HEEL_LOCK, "truth")
+    if kind == "fibula_translation":
+        return spec_edit.append_to_phases(flat, ["fix fibula tx ty tz"])
+    if kind == "axial_load":
+        return spec_edit.scale_load_forces(flat, "calcaneus", 1200.0 / 136.1)
     if kind == "achilles":
-        d = (math.sin(math.radians(25.0)) * 0.917, -math.sin(math.radians(25.0)) * 0.383,
-             -math.cos(math.radians(25.0)))
-        return spec_edit.add_force_to_loads(flat, "calcaneus", 200.0, d, "", "truth Achilles 200 N")[0]
-    if kind == "preload":
-        return spec_edit.scale_load_forces(flat, "calcaneus", 3.0)  # 408 N instead of 136.1 N
-    if kind == "marker":
-        return flat  # the physics is unchanged; the recording frame is not
-    if kind == "soft_cartilage":  # degenerated / softer cartilage than the Mow & Mansour curve
-        return spec_edit.scale_material(flat, "mow_mansour", 0.25)
-    if kind == "fibula_load":  # load applied from the tibia+fibula side: 200 N on the fibula, 8 deg off its axis
-        t = math.radians(8.0)
-        return spec_edit.insert_in_first_phase(
-            flat, [f"load fibula 200 N direction ({math.sin(t):.4f}, 0, {math.cos(t):.4f})"])
-    if kind == "tc_between_sites":  # the ligament 2.5 mm / 2 mm away from every candidate site
-        lig = TC_LIGAMENT.replace("(-77.3, -74.6, 45.1)", "(-77.3, -77.1, 47.1)").replace(
-            "(-77.3, -71.3, 39.2)", "(-77.3, -73.8, 41.2)")
-        return spec_edit.append_blocks(flat, lig, "truth")
+        v = _achilles_vector()
+        f = float(np.linalg.norm(v))
+        return spec_edit.add_force_to_loads(flat, "calcaneus", f, tuple(v / f), "", "truth Achilles")[0]
+    if kind == "soft_cartilage":
+        return spec_edit.scale_material(flat, "mow_mansour", 0.4)
     raise ValueError(kind)
-
-
-# a registration error of the talus marker cluster: axes turned and the origin 11 mm off
-MARKER = {"bone": "talus", "rotation": (6.0, -8.0, 0.0), "translation": (8.0, -6.0, 5.0)}
 
 
 def _diagnose(kind: str, tmp_path, holdout=HOLDOUT, sites=1):
@@ -297,24 +335,25 @@ def _diagnose(kind: str, tmp_path, holdout=HOLDOUT, sites=1):
 
     truth = compile_text(_truth_text(kind), REFINED)
     rows = recordings_from_model(truth, CASES, CHANNELS, seed=11, step_deg=STEP_DEG,
-                                 marker=MARKER if kind == "marker" else None, contact_resolution=CONTACT_RES)
+                                 marker=MARKER if kind == "marker" else None, contact_resolution=CONTACT_RES,
+                                 zero_at="preload" if kind == "zeroed_after_preload" else None)
     rec = write_csv(rows, tmp_path / "recordings.csv")
     out = tmp_path / "out"
     d = run_diagnosis(REFINED, str(rec), str(out),
                       Options(holdout=list(holdout), step_deg=STEP_DEG, contact_resolution=CONTACT_RES,
-                              sites_per_pair=sites, n_refit=3))
+                              sites_per_pair=sites))
     js = write(d, out)
     (tmp_path / "summary.json").write_text(json.dumps({"kind": kind, **{k: js[k] for k in (
         "verdict", "mechanism", "bones", "parameters", "rms")}}, indent=1))
     return js, out
 
 
-def _assert_found(js, key_prefix: str, bones: set[str]):
-    assert js["verdict"] == "missing_physics", js["location"]["before"]
+def _assert_found(js, key_prefix: str, bones: set[str], heldout_drop: float = 0.5):
+    assert js["verdict"] == "missing_physics", (js["location"]["before"], js["notes"])
     assert js["mechanism_key"].startswith(key_prefix), js["mechanism_key"]
     assert set(js["bones"]) == bones
     r = js["rms"]["heldout"]
-    assert r["after"] <= 0.5 * r["before"], r
+    assert r["after"] <= (1.0 - heldout_drop) * r["before"], r
 
 
 needs_refined = pytest.mark.skipif(not os.path.isfile(REFINED), reason="specs/refined.ankle missing")
@@ -322,108 +361,48 @@ needs_refined = pytest.mark.skipif(not os.path.isfile(REFINED), reason="specs/re
 
 @needs_refined
 @pytest.mark.slow
-def test_concealed_talocalcaneal_ligament(tmp_path):
-    # An experimenter tests a subtalar ligament on a case that loads the subtalar joint: the
-    # neutral ER30 case carries the effect (calcaneus dy, talus yaw), so it is the one held out;
-    # three candidate sites per bone pair, so one can land near the tarsal sinus.
-    js, out = _diagnose("tc_ligament", tmp_path, holdout=["ER30"], sites=3)
+def test_concealed_talocalcaneal_ligament_between_sites(tmp_path):
+    """A ligament ~5 mm from the screened site: the refit moves the band and recovers it."""
+    js, out = _diagnose("tc_canal", tmp_path)
     _assert_found(js, "restraint:talus-calcaneus", {"talus", "calcaneus"})
-    k = js["parameters"]["stiffness"]
-    assert 10.0 <= k <= 150.0  # truth 40 N/mm per fiber at a nearby (not identical) site
     from anklelang.compiler import compile_file
 
-    m = compile_file(out / "diagnosed.ankle")  # the written spec compiles
+    m = compile_file(out / "diagnosed.ankle")  # the written spec compiles, with the fitted site
     assert any(l.name.startswith("DX_") for l in m.ligaments)
+    assert not js["on_bounds"], js["on_bounds"]
 
 
 @needs_refined
 @pytest.mark.slow
-def test_concealed_potted_fibula(tmp_path):
-    js, _ = _diagnose("potted_fibula", tmp_path)
-    _assert_found(js, "boundary:fix-fibula", {"fibula"})
-    assert js["mechanism_key"] == "boundary:fix-fibula"
+def test_concealed_axial_load_beyond_the_old_bounds(tmp_path):
+    """1200 N on the calcaneus: fitted as a force vector, named an axial load, magnitude recovered."""
+    js, _ = _diagnose("axial_load", tmp_path)
+    _assert_found(js, "force:calcaneus", {"calcaneus"})
+    assert js["parameters"]["total_N"] == pytest.approx(1200.0, rel=0.15)
+    assert js["parameters"]["total_tilt_deg"] < 10.0
+    assert "axial load" in js["interpretation"]
+    assert js["equivalents"]  # Achilles / jig shear: the same model change, listed as indistinguishable
 
 
 @needs_refined
 @pytest.mark.slow
-def test_concealed_larger_preload(tmp_path):
-    js, _ = _diagnose("preload", tmp_path)
-    _assert_found(js, "load:scale-calcaneus", {"calcaneus"})
-    assert js["parameters"]["force_N"] == pytest.approx(408.3, rel=0.25)
-    _assert_near_truth(js, {"force_N": 408.3})
+def test_concealed_reference_pose(tmp_path):
+    """Recordings zeroed after the preload: found as a zero pose, written into the data block."""
+    js, out = _diagnose("zeroed_after_preload", tmp_path)
+    _assert_found(js, "reference:preload", set())
+    from anklelang.compiler import compile_file
+
+    m = compile_file(out / "diagnosed.ankle")
+    assert [ds.zero_at for ds in m.datasets if ds.zero_at] == ["preload"]
+    assert js["rms"]["fitted"]["after"] < 1.5  # the written spec reproduces the recordings to noise
 
 
 @needs_refined
 @pytest.mark.slow
-def test_concealed_achilles_load(tmp_path):
-    js, _ = _diagnose("achilles", tmp_path)
-    _assert_found(js, "tendon:achilles", {"calcaneus"})
-    assert js["parameters"]["force"] == pytest.approx(200.0, rel=0.4)
-
-
-def _assert_near_truth(js, truth: dict[str, float], n_se: float = 3.0):
-    """Each fitted parameter within n_se standard errors of the truth (and its SE is defined)."""
-    p, se = js["parameters"], js["parameters_se"]
-    for k, v in truth.items():
-        assert se[k] is not None, (k, p[k])
-        assert abs(p[k] - v) <= n_se * se[k], (k, p[k], se[k], v)
-
-
-@needs_refined
-@pytest.mark.slow
-def test_concealed_misregistered_talus_frame(tmp_path):
-    js, _ = _diagnose("marker", tmp_path)
-    _assert_found(js, "marker:talus", {"talus"})
-    p, se = js["parameters"], js["parameters_se"]
-    truth = dict(zip(("rot_x", "rot_y", "rot_z"), MARKER["rotation"]))
-    truth.update(zip(("trans_x", "trans_y", "trans_z"), MARKER["translation"]))
-    _assert_near_truth(js, truth)
-    # the origin offset is well identified (lever arm on the talus displacements) ...
-    assert all(abs(p[k] - truth[k]) <= 1.5 and se[k] <= 1.5 for k in ("trans_x", "trans_y", "trans_z"))
-    # ... the axis rotation less so: the talus turns ~5 deg here, so the crosstalk is ~1 deg
-    assert all(se[k] <= 3.0 for k in ("rot_x", "rot_y", "rot_z"))
-
-
-@needs_refined
-@pytest.mark.slow
-def test_concealed_softer_cartilage(tmp_path):
-    js, _ = _diagnose("soft_cartilage", tmp_path)
-    assert js["mechanism_key"] == "cartilage:scale-mow_mansour", js["mechanism_key"]
-    _assert_found(js, "cartilage:scale-mow_mansour", set(js["bones"]))
-    assert {"talus", "tibia", "calcaneus"} <= set(js["bones"])
-    assert js["parameters"]["scale"] == pytest.approx(0.25, rel=0.3)
-    _assert_near_truth(js, {"scale": 0.25})
-
-
-@needs_refined
-@pytest.mark.slow
-def test_concealed_fibula_load_path(tmp_path):
-    js, _ = _diagnose("fibula_load", tmp_path)
-    _assert_found(js, "load:fibula-share", {"fibula"})
-    assert js["parameters"]["force"] == pytest.approx(200.0, rel=0.3)  # truth 200 N, 8 deg off the library axis
-    _assert_near_truth(js, {"force": 200.0 * math.cos(math.radians(8.0))})  # its component along the axis
-
-
-@needs_refined
-@pytest.mark.slow
-def test_concealed_talocalcaneal_ligament_between_candidate_sites(tmp_path):
-    # Robustness of the location: the truth ligament lies 2-3 mm from every candidate site.  Its
-    # effect shows in ER30 and EV20_ER30 only, so DF20_ER30 (held out) cannot show an improvement;
-    # the verdict must still name the pair and must not make the held-out case worse.
-    js, _ = _diagnose("tc_between_sites", tmp_path, holdout=["DF20_ER30"], sites=3)
-    assert js["verdict"] == "missing_physics", js["location"]["before"]
-    assert js["mechanism_key"].startswith("restraint:talus-calcaneus"), js["mechanism_key"]
-    assert set(js["bones"]) == {"talus", "calcaneus"}
-    assert js["rms"]["fitted"]["after"] <= 0.5 * js["rms"]["fitted"]["before"]
-    assert js["rms"]["heldout"]["after"] <= 1.1 * js["rms"]["heldout"]["before"]
-
-
-@needs_refined
-@pytest.mark.slow
-def test_no_false_discovery_on_the_spec_itself(tmp_path):
-    js, _ = _diagnose("none", tmp_path)
-    assert js["verdict"] == "no_evidence", js["mechanism"]
-    assert js["rms"]["fitted"]["before"] < 1.5  # the recordings are the spec plus noise
+def test_no_false_discovery_with_changed_toe_regions(tmp_path):
+    """Toe regions changed within their bounds are what recalibration absorbs: no missing physics."""
+    js, _ = _diagnose("toe_null", tmp_path)
+    assert js["verdict"] == "no_evidence", (js["mechanism"], js["parameters"])
 
 
 def test_cli_reports_user_mistakes_without_traceback(tmp_path, capsys):

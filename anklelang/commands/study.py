@@ -197,6 +197,9 @@ def _cases(model, study):
     ds = next((d for d in model.datasets if d.name == study.data), None)
     if ds is None:
         raise StudyError(f"study {study.name!r}: no data set named {study.data!r}")
+    if ds.marker_offsets or ds.zero_at:
+        print(f"warning: study {study.name!r} compares the raw simulation with data set {ds.name!r}; its "
+              "marker_offset / zero_at (read by anklec diagnose) are not applied here", file=sys.stderr)
     records = load_recordings(ds.file)
     by_proto = {p: c for c, p in ds.cases.items()}
     missing = [p for p in study.protocols if p not in by_proto]

@@ -1,8 +1,7 @@
 """Simulated values at the recorded points, for a candidate mechanism and its parameters.
 
-One `Evaluator` per diagnosis: it compiles the spec once (plus once per
-structural candidate, e.g. an added ligament's sites), changes parameters on
-the compiled model, runs the static driver for each recorded protocol and
+One `Evaluator` per diagnosis: it compiles the spec once, lets each
+candidate change the compiled model, runs the static driver for each recorded protocol and
 reads the values where the recordings are.  Signed-distance fields are shared
 between all models of a diagnosis (bones never change shape), which is most of
 what makes hundreds of runs affordable.
@@ -14,13 +13,17 @@ import time
 import numpy as np
 
 from anklelang.compiler import compile_text
+from anklelang.diagnose import readout
 from anklelang.diagnose.mechanisms import Candidate
 from anklelang.diagnose.observations import Observations
 from anklelang.model import Model
 from anklelang.results import RunResult, SimulationError
 
 TOE_RELATIVE_MAX = 0.2  # toe upper bound as a fraction of l0 (thesis section 3.3)
-KIN = ("yaw", "pitch", "roll", "dx", "dy", "dz")
+KIN = readout.KIN
+
+
+_FIELDS: dict = {}  # distance fields by (mesh, body frame, region): shared by every diagnosis of a process
 
 
 class _SdfCache:
@@ -30,7 +33,7 @@ class _SdfCache:
         from anklelang.physics import contact_geometry as cg
 
         self._build = cg.default_sdf_factory(cg.DEFAULT_SDF_SPACING)
-        self.fields: dict = {}
+        self.fields = _FIELDS
 
     def __call__(self, bone, body_from_mesh, *args, **kwargs):
         key = (bone.mesh_file, _key(body_from_mesh), tuple(_key(a) for a in args),
@@ -61,30 +64,23 @@ def _job(args):
 
 class Evaluator:
     def __init__(self, text: str, path: str, step_deg: float | None = None, workers: int = 1,
-                 contact_resolution: float | None = None, recal_groups: tuple[str, ...] | None = None):
+                 contact_resolution: float | None = None, recal_groups: tuple[str, ...] | None = None,
+                 data_path: str | None = None):
         self.text, self.path, self.step_deg = text, path, step_deg
+        self.data_path = data_path
         self.contact_resolution = contact_resolution
         self.recal_groups = recal_groups
         self.workers = max(1, int(workers))
         self._pool = None
         self.base: Model = compile_text(text, path)
-        self._structural: dict[str, Model] = {}
         self._sdf = _SdfCache()
         self._runs: dict = {}
         self.n_runs = 0
         self.run_seconds = 0.0
 
     # -- models ---------------------------------------------------------------------------
-    def structural(self, cand: Candidate | None) -> Model:
-        if cand is None:
-            return self.base
-        if cand.key not in self._structural:
-            t = cand.structural_text(self.text)
-            self._structural[cand.key] = self.base if t is None else compile_text(t, self.path)
-        return self._structural[cand.key]
-
     def model(self, cand: Candidate | None, x=None, recal: dict | None = None) -> Model:
-        m = self.structural(cand)
+        m = self.base
         if cand is not None:
             m = cand.apply(m, np.asarray([] if x is None else x, float))
         if recal:
@@ -132,7 +128,9 @@ class Evaluator:
 
     def predict(self, cand: Candidate | None, x, obs: Observations, recal: dict | None = None,
                 model_override: Model | None = None) -> np.ndarray:
-        """Simulated values at `obs` (NaN where a run failed or an angle was not reached)."""
+        """Simulated values at `obs` as the laboratory recorded them (NaN where a run failed or an
+        angle was not reached): through the data set's marker frames and zero pose, or the ones a
+        candidate proposes (readout.py)."""
         x = np.atleast_1d(np.asarray([] if x is None else x, float))
         physics = cand is not None and cand.changes_physics
         key = (cand.key if physics else None, tuple(np.round(x, 9)) if physics else (),
@@ -155,18 +153,43 @@ class Evaluator:
         out = np.full(len(obs), np.nan)
         if runs is None:
             return out
+        marks, zero = readout.dataset_view(model_override or self.base, self.data_path)
+        change = cand.view(x) if cand is not None and model_override is None else {}
+        marks = {**marks, **change.get("markers", {})}
+        zero = change["zero"][0] if "zero" in change else zero
         for i in range(len(obs)):
             run = runs[obs.protocol[i]]
-            bone, q, xin = obs.bone[i], obs.quantity[i], obs.input_deg[i]
+            xin = obs.input_deg[i]
             xin = None if not np.isfinite(xin) else float(xin)
             try:
-                if cand is not None and cand.observed(bone) and q in KIN:
-                    kin = {qq: run.value(bone, qq, xin) for qq in KIN}
-                    out[i] = cand.observe(bone, kin, x)[q]
-                else:
-                    out[i] = run.value(bone, q, xin)
+                out[i] = readout.as_recorded(run, obs.bone[i], obs.quantity[i], xin, marks.get(obs.bone[i]), zero)
             except KeyError:
                 out[i] = np.nan
+        return out
+
+    def unrecorded(self, cand: Candidate | None, x, obs: Observations, recal: dict | None = None) -> dict:
+        """Every kinematic channel of every bone at the recorded cases and angles, for this candidate
+        (what *another* measurement would show); {(case, bone, quantity, angle): value}."""
+        x = np.atleast_1d(np.asarray([] if x is None else x, float))
+        physics = cand is not None and cand.changes_physics
+        key = (cand.key if physics else None, tuple(np.round(x, 9)) if physics else (),
+               tuple(sorted((recal or {}).items())), None)
+        protos = obs.protocols()
+        runs = self.runs(self.model(cand if physics else None, x, recal), protos, key)
+        if runs is None:
+            return {}
+        out = {}
+        seen = set()
+        for c, p, a in zip(obs.case, obs.protocol, obs.input_deg):
+            if (c, a) in seen or not np.isfinite(a):
+                continue
+            seen.add((c, a))
+            for bone in [b.name for b in self.base.bones if b.name != self.base.ground]:
+                for q in KIN:
+                    try:
+                        out[(c, bone, q, float(a))] = readout.as_recorded(runs[p], bone, q, float(a))
+                    except KeyError:
+                        pass
         return out
 
     def z_batch(self, jobs: list[tuple]) -> list[np.ndarray]:

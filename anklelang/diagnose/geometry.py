@@ -53,9 +53,10 @@ def candidate_sites(model: Model, a: str, b: str, window: tuple[float, float], k
         e = np.eye(3)[int(np.argmin(np.abs(fiber)))]
         along = np.cross(fiber, e)
         along /= np.linalg.norm(along)
+        spread = np.sqrt(np.mean(np.sum((pts[members] - centres[c]) ** 2, axis=1)))
         out.append({"point_a": tuple(float(x) for x in pa), "point_b": tuple(float(x) for x in pb),
                     "along": tuple(float(x) for x in along), "gap": float(dist[ia]),
-                    "zone_size": int(members.size)})
+                    "zone_size": int(members.size), "zone_radius": float(spread)})
     out.sort(key=lambda s: -s["zone_size"])
     return out
 

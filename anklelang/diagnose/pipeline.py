@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from anklelang.compiler import compile_file, compile_text
-from anklelang.diagnose import mechanisms, spec_edit
+from anklelang.diagnose import mechanisms, readout, spec_edit
 from anklelang.diagnose.evaluate import Evaluator
 from anklelang.diagnose.locate import Location, locate
 from anklelang.diagnose.observations import Observations, default_holdout, rms
@@ -30,7 +30,7 @@ class DiagnoseError(Exception):
 class Options:
     holdout: list[str] | None = None  # None: default (last case when >= 3 cases)
     step_deg: float | None = None  # static-driver step for rotate phases (None: the spec's steps)
-    n_refit: int = 4
+    n_refit: int = 2  # refitted beyond the best candidate of every family the screen finds
     sites_per_pair: int = 2
     families: list[str] | None = None  # restrict the library (None: all)
     workers: int = 2  # forked processes for independent runs (this machine has 2 cores)
@@ -112,7 +112,8 @@ def run_diagnosis(spec_path: str, data_path: str, out_dir: str, opts: Options | 
 
     text = spec_edit.flatten(spec_path, os.path.dirname(spec_path))
     ev = Evaluator(text, spec_path, step_deg=opts.step_deg, workers=opts.workers,
-                   contact_resolution=opts.contact_resolution, recal_groups=opts.recal_groups)
+                   contact_resolution=opts.contact_resolution, recal_groups=opts.recal_groups,
+                   data_path=os.path.abspath(data_path))
     try:
         return _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold, holdout, dataset, t0)
     finally:
@@ -121,8 +122,9 @@ def run_diagnosis(spec_path: str, data_path: str, out_dir: str, opts: Options | 
 
 def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold, holdout, dataset, t0):
     bones = list(dict.fromkeys(obs.bone.tolist()))
+    _marks, zero_at = readout.dataset_view(ev.base, os.path.abspath(data_path))
     cands = mechanisms.library(ev.base, obs.protocols(), [b for b in bones if b != ev.base.ground],
-                               dataset, opts.sites_per_pair, os.path.abspath(data_path))
+                               dataset, opts.sites_per_pair, os.path.abspath(data_path), zero_at)
     if opts.families:
         cands = [c for c in cands if c.family in opts.families]
     testable, why = mechanisms.rate_status(ev.base, obs.protocols())
@@ -135,7 +137,7 @@ def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold,
     os.makedirs(out_dir, exist_ok=True)
     target = os.path.join(out_dir, "diagnosed.ankle")
     flat_out = spec_edit.flatten(spec_path, out_dir)
-    notes = []
+    notes = list(ranking.notes)
     pred_after, loc_after = None, None
     chosen = ranking.chosen
     if chosen is not None:
@@ -146,14 +148,8 @@ def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold,
                   + (f" ({values})" if values else "") + ".\n")
         new_text = header + new_text
         if chosen.cand.expressible:
-            final = compile_text(new_text, target)
-            x_after = chosen.x
-            if not chosen.cand.changes_physics:  # read the offsets back from the compiled spec
-                mos = [mo for ds in final.datasets for mo in ds.marker_offsets if mo.bone == chosen.cand.bones[0]]
-                if mos:
-                    x_after = np.r_[np.degrees(mos[-1].rotation), mos[-1].translation]
-            pred_after = ev.predict(chosen.cand if not chosen.cand.changes_physics else None,
-                                    x_after, obs, model_override=final)
+            # the compiled text, its data block included (marker frames, zero pose), is what is reported
+            pred_after = ev.predict(None, None, obs, model_override=compile_text(new_text, target))
         else:
             pred_after = ev.predict(chosen.cand, chosen.x, obs)
             notes.append("the chosen mechanism cannot be written in the language; diagnosed.ankle "

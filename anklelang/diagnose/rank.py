@@ -1,15 +1,16 @@
-"""Rank the mechanisms by what their sensitivity signature explains, refit the best, decide.
+"""Rank the mechanisms by what their sensitivity signature explains, refit, choose on prediction.
 
 1. Recalibration subspace: the Jacobian of the normalised residual with respect
    to the existing model's toe regions (what re-fitting alone could fix).
 2. Screening: for each candidate, finite-difference columns around a small
    value of its parameters; the bounded least-squares projection of the
    residual onto [recalibration | candidate] says how much the candidate
-   explains *beyond* recalibration; candidates are ordered by the predicted
-   BIC gain.
-3. Refit: the best few are fitted with bounded nonlinear least squares; the
-   evidence (likelihood ratio, ΔBIC, held-out cases) is computed against the
-   recalibrated model, both verified by simulation.
+   explains *beyond* recalibration (the predicted BIC gain).
+3. Refit the best candidate of every family the screen finds (plus the best
+   few overall, and every DOF set of a named boundary bone) with bounded
+   nonlinear least squares over all their parameters (crossvalidate.py then
+   scores each by leave-one-case-out prediction).
+4. Choose (choose.py) on the fitted cases only; the held-out cases confirm.
 """
 from __future__ import annotations
 
@@ -70,6 +71,11 @@ class Fit:
     evaluations: int
     note: str = ""
     se: np.ndarray | None = None  # standard error per parameter (NaN on a bound)
+    J: np.ndarray | None = None  # Jacobian of z in the parameters at the fit (fitted cases)
+    z_mech_recal: np.ndarray | None = None  # z with the mechanism and its recalibration
+    cv: dict | None = None  # leave-one-case-out prediction (crossvalidate.py)
+    on_bounds: list[str] = field(default_factory=list)  # parameters that ended on a bound (sentences)
+    alternatives: list[dict] = field(default_factory=list)  # fits the data cannot separate from this one
 
     def describe_with_se(self) -> dict[str, tuple[float, float]]:
         """Reported parameters (cand.describe) with SEs propagated through describe() linearly."""
@@ -104,6 +110,9 @@ class Ranking:
     z_hold_recal: np.ndarray | None
     chosen: Fit | None
     untestable: list[tuple[str, str]] = field(default_factory=list)
+    cv_recal: dict | None = None  # leave-one-case-out prediction of the recalibrated model
+    best: Fit | None = None  # the choice on the fitted cases (chosen only if the held-out cases confirm it)
+    notes: list[str] = field(default_factory=list)
 
 
 def recalibration(ev, obs: Observations, z0: np.ndarray) -> Recalibration:
@@ -200,7 +209,10 @@ def screen(ev, cand: Candidate, obs: Observations, z0: np.ndarray, rc: Recalibra
     return screen_all(ev, [cand], obs, z0, rc)[0]
 
 
-REFIT_ITERATIONS = 6  # Jacobian evaluations per refit (each costs k runs per protocol, in parallel)
+REFIT_ITERATIONS = 8  # Jacobian evaluations per refit (each costs k runs per protocol, in parallel)
+# starts along the linear screen's estimate: the response of a load or a tension-only band is not linear,
+# so the projection may undershoot (seating stiffens with load) or overshoot (slack fibers)
+START_FRACTIONS = (0.25, 0.5, 1.0, 2.0, 4.0)
 REFIT_STEP = 0.01  # finite-difference step as a fraction of each parameter's range
 
 
@@ -270,16 +282,15 @@ def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observatio
     cand = sc.cand
     count = [0]
     if cand.k == 0:
-        x, se = np.zeros(0), np.zeros(0)
+        x, se, J = np.zeros(0), np.zeros(0), np.zeros((len(obs), 0))
         z = ev.z(cand, None, obs)
         count[0] = 1
     else:
         lo, hi = cand.bounds()
         off = cand.x_off()
-        # the linear projection may overshoot a nonlinear (tension-only, toe) response: try a few
-        # fractions of it in one parallel batch and start from the best
+        # try a few multiples of the linear projection in one parallel batch and start from the best
         starts = []
-        for frac in (0.25, 0.5, 1.0):
+        for frac in START_FRACTIONS:
             x0 = np.clip(off + frac * (sc.x_lin - off), lo, hi)
             for j, p in enumerate(cand.params):
                 if not p.screened and x0[j] == p.off and p.screen != p.off:
@@ -291,24 +302,54 @@ def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observatio
         x = _least_squares(ev, cand, obs, starts[best], count)
         z = ev.z(cand, x, obs)
         count[0] += len(x)
-        se = standard_errors(cand, x, z, _fd_jacobian(ev, cand, obs, x, z))
+        J = _fd_jacobian(ev, cand, obs, x, z)
+        se = standard_errors(cand, x, z, J)
     chi_fit = float(z @ z)
     # give the mechanism the same recalibration chance as the model without it (verified)
     d = rc.solve(z)
     recal = rc.values(d) if d.size else {}
-    chi_mr = chi_fit
+    chi_mr, z_mr = chi_fit, z
     if recal:
-        z_mr = ev.z(cand, x, obs, recal=recal)
-        chi_mr = min(chi_fit, float(z_mr @ z_mr))
+        z_r = ev.z(cand, x, obs, recal=recal)
+        if float(z_r @ z_r) < chi_fit:
+            chi_mr, z_mr = float(z_r @ z_r), z_r
+        else:
+            recal = {}
     z_hold = ev.z(cand, x, hold) if hold is not None and len(hold) else None
     ev_ = stats.evidence(chi2_recal, chi_mr, len(z), max(cand.k, 1), len(rc.paths),
                          rms(z_hold_ref) if z_hold is not None else None,
                          rms(z_hold) if z_hold is not None else None)
-    return Fit(cand, x, z, chi_fit, chi_mr, recal, z_hold, ev_, count[0], se=se)
+    return Fit(cand, x, z, chi_fit, chi_mr, recal, z_hold, ev_, count[0], se=se, J=J, z_mech_recal=z_mr,
+               on_bounds=cand.on_bounds(x))
+
+
+SCREEN_FINDS = 0.02  # a family is "found" by the screen when it explains >= 2 % beyond recalibration
+
+
+def refit_set(screens: list[Screen], n_top: int) -> list[Screen]:
+    """The best candidate of every family the screen finds, the n_top best overall, and every other
+    zero-parameter choice of a chosen boundary bone (which DOFs: they cost one run set each)."""
+    ok = [s for s in screens if np.isfinite(s.score)]
+    out: dict[str, Screen] = {}
+    for s in ok[:n_top]:
+        out[s.cand.key] = s
+    seen = set()
+    for s in ok:
+        if s.cand.family not in seen and (s.explained_beyond_recal >= SCREEN_FINDS or s.score > 0):
+            seen.add(s.cand.family)
+            out.setdefault(s.cand.key, s)
+    groups = {s.cand.struct.get("group") for s in out.values() if s.cand.k == 0} - {None}
+    for s in ok:
+        if s.cand.k == 0 and s.cand.struct.get("group") in groups:
+            out.setdefault(s.cand.key, s)
+    return sorted(out.values(), key=lambda s: -s.score)
 
 
 def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs: Observations | None,
-         n_refit: int = 4, progress=None) -> Ranking:
+         n_refit: int = 2, progress=None) -> Ranking:
+    from anklelang.diagnose.choose import choose
+    from anklelang.diagnose.crossvalidate import cross_validate, cross_validate_recal
+
     z0 = ev.z(None, None, fit_obs)
     chi0 = float(z0 @ z0)
     rc = recalibration(ev, fit_obs, z0)
@@ -330,12 +371,15 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
         progress("screen", len(cands), len(cands))
     screens.sort(key=lambda s: -s.score)
     fits = []
-    top = [s for s in screens if np.isfinite(s.score)][:n_refit]
+    top = refit_set(screens, n_refit)
     for i, s in enumerate(top):
         fits.append(refit(ev, s, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref))
         if progress:
             progress("refit", i + 1, len(top))
-    fits.sort(key=lambda f: -f.evidence.delta_bic)
-    passing = [f for f in fits if f.evidence.significant]
-    return Ranking(screens, fits, chi0, chi_recal, recal_values, z0, z_recal, z_hold_base, z_hold_recal,
-                   passing[0] if passing else None)
+    cv_recal = cross_validate_recal(ev, fit_obs, rc, z_recal, recal_values)
+    for f in fits:
+        f.cv = cross_validate(ev, f, fit_obs, rc)
+    rk = Ranking(screens, fits, chi0, chi_recal, recal_values, z0, z_recal, z_hold_base, z_hold_recal, None,
+                 cv_recal=cv_recal)
+    choose(ev, rk, fit_obs)
+    return rk

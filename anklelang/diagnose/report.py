@@ -75,6 +75,10 @@ def _screen_dict(s: Screen, fit: Fit | None) -> dict:
         d["chi2_fit"] = _f(fit.chi2_fit, 2)
         d["evidence"] = {k: (_f(v, 3) if isinstance(v, float) else v) for k, v in fit.evidence.to_dict().items()}
         d["evaluations"] = fit.evaluations
+        d["on_bounds"] = fit.on_bounds
+        if fit.cv:
+            d["cross_validation"] = {k: (_f(v, 2) if isinstance(v, float) else
+                                         {c: _f(x, 2) for c, x in v.items()}) for k, v in fit.cv.items()}
     return d
 
 
@@ -97,6 +101,15 @@ def diagnosis_dict(d: Diagnosis) -> dict:
         "parameters": {k: _f(v, 4) for k, v in ch.cand.describe(ch.x).items()} if ch else {},
         "parameters_se": _se_dict(ch) if ch else {},
         "explanation": ch.cand.explanation if ch else None,
+        "interpretation": ch.cand.interpret(ch.x) if ch else None,
+        "on_bounds": ch.on_bounds if ch else [],
+        "equivalents": ch.cand.equivalents if ch else [],
+        "separated_by": ch.cand.separated_by if ch else None,
+        "alternatives": ch.alternatives if ch else [],
+        "best_unconfirmed": (rk.best.cand.key if rk.best is not None and ch is None else None),
+        "cross_validation": {"recalibrated": _f(rk.cv_recal["chi2"], 2) if rk.cv_recal else None,
+                             "chosen": _f(ch.evidence.cv_mech, 2) if ch else None,
+                             "rule": "leave-one-fitted-case-out chi-square; the mechanism's with + k ln n"},
         "rms": _rms_block(d),
         "chi2": {"as_specified": _f(rk.chi2_base, 2), "recalibrated": _f(rk.chi2_recal, 2),
                  "n_fitted": int(len(rk.z_base))},
@@ -177,12 +190,13 @@ def _rank_rows(js):
         e = r.get("evidence", {})
         rows.append([r.get("mechanism"), ", ".join(r.get("bones", [])), r.get("k", "—"),
                      r.get("explained"), r.get("explained_beyond_recalibration"),
-                     e.get("delta_chi2"), e.get("delta_bic"), e.get("heldout_gain"),
+                     e.get("delta_chi2"), e.get("delta_bic"), e.get("delta_cv"), e.get("heldout_gain"),
                      ("yes" if e.get("significant") else "no") if e else r.get("status", "screened only")])
     return rows
 
 
-RANK_COLS = ["mechanism", "bones", "k", "explained", "beyond recal.", "Δχ²", "ΔBIC", "held-out gain", "evidence"]
+RANK_COLS = ["mechanism", "bones", "k", "explained", "beyond recal.", "Δχ²", "ΔBIC", "CV gain", "held-out gain",
+             "evidence"]
 
 
 def markdown(js: dict, figs: list[str]) -> str:
@@ -194,7 +208,18 @@ def markdown(js: dict, figs: list[str]) -> str:
              verdict, "", "## Where the misfit is", "", js["location"]["before"], "",
              "![residuals before](residuals_before.png)", ""]
     if js["verdict"] == "missing_physics":
-        lines += ["## What was left out", "", js["explanation"], "",
+        lines += ["## What was left out", "", js["explanation"], ""]
+        if js.get("interpretation"):
+            lines += ["Fitted: " + js["interpretation"] + ".", ""]
+        for b in js.get("on_bounds", []):
+            lines += [f"**On a bound:** {b}.", ""]
+        if js.get("equivalents"):
+            lines += ["Equivalent readings (the same change of the model; these data cannot tell them apart): "
+                      + "; ".join(js["equivalents"]) + ". What would: " + (js.get("separated_by") or "") + ".", ""]
+        for alt in js.get("alternatives", []):
+            lines += [f"Alternative the data cannot separate (penalised CV χ² {alt['score_difference']:+g}): "
+                      f"{alt['mechanism']}. {alt['separated_by']}.", ""]
+        lines += [
                   "Fitted parameters (± asymptotic standard error; none given for a parameter on its bound): "
                   + ", ".join(f"{k} = {_with_se(v, js['parameters_se'].get(k))}" for k, v in js["parameters"].items()),
                   "",
@@ -207,9 +232,11 @@ def markdown(js: dict, figs: list[str]) -> str:
                           r["recalibration_only"]["heldout"], r["heldout"]["after"]]]), "",
               "## Ranking of hypotheses", "",
               "Screened by the fraction of the normalised residual their sensitivity signature explains "
-              "(alone, and beyond what recalibrating the toe regions explains); the best were refitted. "
-              "Evidence requires Δχ² above the likelihood-ratio threshold (α = 0.001), ΔBIC > 10 against the "
-              "recalibrated model, and a lower held-out RMS.", "",
+              "(alone, and beyond what recalibrating the toe regions explains); the best of every family was "
+              "refitted. Evidence requires Δχ² above the likelihood-ratio threshold (α = 0.001), ΔBIC > 10 against "
+              "the recalibrated model and a better leave-one-case-out prediction than recalibration after the "
+              "k ln n penalty (CV gain > 0); the choice is the best penalised prediction, and the held-out cases "
+              "confirm it.", "",
               _md_table(RANK_COLS, _rank_rows(js)), "", "## Fits per case", ""]
     lines += [f"![{f}]({f})" for f in figs if f.startswith("fit_")]
     lines += ["", f"{js['runs']} static runs, {js['seconds']} s."]

@@ -59,10 +59,17 @@ class Evidence:
     passes_lr: bool
     passes_bic: bool
     passes_heldout: bool
+    # leave-one-case-out prediction (choose.py): chi-square of the left-out fitted cases, the mechanism's
+    # with the k ln n penalty; passes when the mechanism predicts better than recalibration alone
+    cv_recal: float | None = None
+    cv_mech: float | None = None
+    delta_cv: float | None = None
+    passes_cv: bool = True
 
     @property
     def significant(self) -> bool:
-        return self.passes_lr and self.passes_bic and self.passes_heldout
+        """Evidence on the fitted cases (the held-out cases only confirm: `passes_heldout`)."""
+        return self.passes_lr and self.passes_bic and self.passes_cv
 
     def to_dict(self) -> dict:
         d = asdict(self)

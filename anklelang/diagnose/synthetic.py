@@ -18,13 +18,15 @@ NOISE = {"deg": 0.5, "mm": 0.2}  # measurement noise SD (the issue's 0.5 deg, 0.
 
 def recordings_from_model(model, cases: dict[str, tuple[str, list[float]]], channels: list[tuple[str, str]],
                           seed: int = 0, noise: dict[str, float] | None = None, step_deg: float | None = None,
-                          marker: dict | None = None, contact_resolution: float | None = None) -> list[dict]:
+                          marker: dict | None = None, contact_resolution: float | None = None,
+                          zero_at: str | None = None) -> list[dict]:
     """Rows (data.COLUMNS) for each case -> (protocol, input angles) and (bone, quantity) channel.
 
     `marker` = {"bone": B, "rotation": (..) deg, "translation": (..) mm} records B through a
-    misregistered frame (the concealed marker effect).
+    misregistered frame; `zero_at` = a phase name (or last_phase_start) zeroes every channel at
+    that pose (the concealed observation effects; see readout.py).
     """
-    from anklelang.diagnose import markers
+    from anklelang.diagnose import readout
     from backends.dart import simulate
     from anklelang.physics.forces import ForceModel
 
@@ -37,11 +39,10 @@ def recordings_from_model(model, cases: dict[str, tuple[str, list[float]]], chan
         run = simulate(model, protocol, driver="static", force_model=fm, **opts)
         for a in angles:
             for bone, q in channels:
+                mk = None
                 if marker is not None and bone == marker["bone"]:
-                    kin = {k: run.value(bone, k, a) for k in ("yaw", "pitch", "roll", "dx", "dy", "dz")}
-                    v = markers.as_recorded(kin, marker["rotation"], marker.get("translation", (0, 0, 0)))[q]
-                else:
-                    v = run.value(bone, q, a)
+                    mk = (marker["rotation"], marker.get("translation", (0, 0, 0)))
+                v = readout.as_recorded(run, bone, q, a, mk, zero_at)
                 unit = unit_of(q)
                 sd = noise[unit]
                 rows.append({"case": case, "input_angle_deg": a, "bone": bone, "quantity": q,

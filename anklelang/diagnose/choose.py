@@ -1,0 +1,87 @@
+"""Choose among the refitted mechanisms on prediction, and say what the data cannot separate.
+
+Every refit is scored by its leave-one-case-out chi-square plus k ln n (the
+parameter-count penalty).  A mechanism is eligible when it passes the
+likelihood-ratio and BIC tests against recalibration and predicts the left-out
+cases better than recalibration does after the penalty.  Eligible mechanisms
+whose scores differ by less than INDISTINGUISHABLE are one answer for these
+data: among them the one with no parameter on a bound, then the one with fewer
+parameters, is chosen, and the others are listed with the unrecorded channel
+that differs most between them (the measurement that would separate them).
+The held-out cases only confirm the choice.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from anklelang.diagnose.observations import unit_of
+
+INDISTINGUISHABLE = 10.0  # penalised CV chi-square difference below which the data cannot separate two
+NOISE = {"deg": 0.5, "mm": 0.2}  # typical recording noise, to say how measurable a difference is
+
+
+def penalised_cv(fit, n: int) -> float:
+    if fit.cv is None:
+        return fit.chi2_mech_recal + fit.cand.k * math.log(max(n, 2))
+    return fit.cv["chi2"] + fit.cand.k * math.log(max(n, 2))
+
+
+def choose(ev, rk, obs) -> None:
+    n = len(rk.z_base)
+    cv_recal = rk.cv_recal["chi2"] if rk.cv_recal else rk.chi2_recal
+    for f in rk.fits:
+        e = f.evidence
+        e.cv_recal = cv_recal
+        e.cv_mech = penalised_cv(f, n)
+        e.delta_cv = cv_recal - e.cv_mech
+        e.passes_cv = bool(e.delta_cv > 0)
+    eligible = sorted([f for f in rk.fits if f.evidence.significant], key=lambda f: f.evidence.cv_mech)
+    rk.fits.sort(key=lambda f: (not f.evidence.significant, f.evidence.cv_mech))
+    if not eligible:
+        return
+    top = eligible[0].evidence.cv_mech
+    group = [f for f in eligible if f.evidence.cv_mech - top < INDISTINGUISHABLE]
+    best = min(group, key=lambda f: (bool(f.on_bounds), f.cand.k, f.evidence.cv_mech))
+    seen = {(best.cand.family, tuple(best.cand.bones))}
+    for f in group:
+        sig = (f.cand.family, tuple(f.cand.bones))
+        if f is best or sig in seen:
+            continue
+        seen.add(sig)
+        best.alternatives.append({"key": f.cand.key, "mechanism": f.cand.label,
+                                  "score_difference": round(f.evidence.cv_mech - best.evidence.cv_mech, 2),
+                                  "separated_by": separating_measurement(ev, best, f, obs)})
+    rk.best = best
+    if best.evidence.passes_heldout:
+        rk.chosen = best
+    else:
+        h = best.evidence
+        rk.notes.append(
+            f"the best explanation of the fitted cases, {best.cand.label}, did not predict the held-out case(s) "
+            f"(normalised RMS {h.heldout_rms_before:.2f} -> {h.heldout_rms_after:.2f}): it is not confirmed, "
+            "so no missing physics is claimed")
+
+
+def separating_measurement(ev, a, b, obs) -> str:
+    """The unrecorded channel (case, bone, quantity, angle) where two fitted explanations differ most."""
+    if not hasattr(ev, "unrecorded"):
+        return ""
+    pa = ev.unrecorded(a.cand, a.x, obs, a.recal_values or None)
+    pb = ev.unrecorded(b.cand, b.x, obs, b.recal_values or None)
+    recorded = set(zip(obs.bone.tolist(), obs.quantity.tolist()))
+    best, where = 0.0, None
+    for key, va in pa.items():
+        c, bone, q, ang = key
+        if (bone, q) in recorded or key not in pb:
+            continue
+        diff = abs(va - pb[key]) / NOISE[unit_of(q)]
+        if diff > best:
+            best, where = diff, (c, bone, q, ang, va - pb[key])
+    if where is None or best < 2.0:
+        return ("no kinematic channel of these cases separates them by more than twice the recording noise: "
+                "a force measurement or another protocol is needed")
+    c, bone, q, ang, d = where
+    return (f"record {bone} {q} in case {c}: at {ang:g}° the two differ by {abs(d):.2g} {unit_of(q)} "
+            f"({best:.0f}× the recording noise)")

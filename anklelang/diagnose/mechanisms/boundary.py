@@ -1,0 +1,84 @@
+"""Boundary conditions the experiment may have had: a bone fixed or freed in some DOFs.
+
+Refinement is over which DOFs: the fibula potted (all six), held against
+translation only, against axial sliding only, or against rotation only; a
+calcaneus translation fixed or freed by the jig.  Each choice has no
+parameter; the ranker compares every DOF set of the bone it names.
+"""
+from __future__ import annotations
+
+
+from anklelang.diagnose import spec_edit
+from anklelang.diagnose.mechanisms.base import Candidate, last_phase_states, map_phases
+from anklelang.model import DOF_NAMES, Model
+
+FIBULA_SETS = (  # key suffix, DOFs, label, explanation
+    ("", tuple(DOF_NAMES), "proximal fibula potted (fibula fixed)",
+     "The experiment may have potted the proximal fibula with the tibia, so the fibula cannot translate or "
+     "rotate; the model lets it move, held only by the IOM and syndesmotic ligaments."),
+    ("-translations", ("tx", "ty", "tz"), "fibula held against translation",
+     "A fixture (or the proximal tibiofibular joint) may stop the fibula from translating while it can still "
+     "rotate about its own axis."),
+    ("-tz", ("tz",), "fibula axial translation blocked",
+     "A fixture or the proximal tibiofibular joint may stop the fibula from sliding along its axis (dz), which "
+     "removes the dorsiflexion-driven fibula descent."),
+    ("-rotations", ("rx", "ry", "rz"), "fibula rotation blocked",
+     "A fixture may stop the fibula from rotating while it can still translate."),
+)
+
+
+class Boundary(Candidate):
+    """Discrete: no parameter; the DOF change holds in every phase of every protocol."""
+
+    def apply(self, model, x):
+        s = self.struct
+        state = "fixed" if s["state"] == "fix" else "free"
+        idx = [DOF_NAMES.index(d) for d in s["dofs"]]
+
+        def change(ph):
+            dofs = dict(ph.dofs)
+            cur = list(dofs.get(s["bone"], ("free",) * 6))
+            for i in idx:
+                if cur[i] != "prescribed":
+                    cur[i] = state
+            dofs[s["bone"]] = tuple(cur)
+            return ph.model_copy(update={"dofs": dofs})
+        return map_phases(model, change)
+
+    def spec_text(self, text, x):
+        # the phase's own fix/free of these DOFs is taken out, then the change holds in every phase
+        s = self.struct
+        return spec_edit.set_dof_state(text, s["bone"], list(s["dofs"]), s["state"], s.get("protocols"))
+
+
+def boundary_candidates(model: Model, protocols: list[str]) -> list[Candidate]:
+    states = last_phase_states(model, protocols)
+    out = []
+    names = {b.name for b in model.bones}
+    if "fibula" in names and "fibula" in states:
+        fs = states["fibula"]
+        for suffix, dofs, label, why in FIBULA_SETS:
+            if all(fs[DOF_NAMES.index(d)] == "fixed" for d in dofs):
+                continue
+            out.append(Boundary(
+                key=f"boundary:fix-fibula{suffix}", family="boundary", label=label, bones=["fibula"], params=[],
+                struct={"state": "fix", "bone": "fibula", "dofs": list(dofs), "group": "boundary:fibula"},
+                explanation=why + " Fixing it changes how the talus is guided by the mortise."))
+    if "calcaneus" in states:
+        cs = states["calcaneus"]
+        for dof in ("tx", "ty", "tz"):
+            i = DOF_NAMES.index(dof)
+            if cs[i] == "prescribed":
+                continue
+            new = "free" if cs[i] == "fixed" else "fix"
+            out.append(Boundary(
+                key=f"boundary:{new}-calcaneus-{dof}", family="boundary",
+                label=f"calcaneus {dof} {'freed' if new == 'free' else 'fixed'} by the jig",
+                bones=["calcaneus"], params=[],
+                struct={"state": new, "bone": "calcaneus", "dofs": [dof], "group": "boundary:calcaneus"},
+                explanation=(f"The calcaneus jig may have {'allowed' if new == 'free' else 'blocked'} "
+                             f"translation {dof} where the model {'blocks' if new == 'free' else 'allows'} it; "
+                             "the talus is then guided differently by the subtalar joint.")))
+    return out
+
+
