@@ -440,3 +440,48 @@ def test_cli_reports_user_mistakes_without_traceback(tmp_path, capsys):
     assert "recordings file not found" in capsys.readouterr().err
     assert main(["diagnose", str(spec), "--data", str(rec), "--only", "magic", "-o", str(tmp_path)]) == 1
     assert "unknown family magic" in capsys.readouterr().err
+
+
+def test_zero_at_is_read_checked_and_applied(tmp_path):
+    """`zero_at` in a data block: compiled into the IR, a phase not in every protocol is an error, and
+    the readout subtracts the pose at the end of that phase."""
+    from anklelang.compiler import compile_text
+    from anklelang.diagnose import readout
+    from anklelang.errors import SpecError
+    from anklelang.results import RunResult
+
+    rec = tmp_path / "rec.csv"
+    rec.write_text("case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\nP,10,talus,yaw,1.0,0.5,,,deg\n")
+    spec = textwrap.dedent(f"""\
+        model tiny {{ side right }}
+        bone tibia {{
+          mesh "{ROOT}/meshes/tibia.stl"
+          frame tibia
+          landmark medial_malleolus_apex auto
+          landmark plafond auto
+          exclude_above 179 mm
+          ground
+        }}
+        bone talus {{ mesh "{ROOT}/meshes/talus.stl"; frame centroid }}
+        protocol P {{
+          phase preload {{
+            fix tibia
+            load talus 10 N direction (0, 0, -1)
+          }}
+          phase turn {{ hold 1 s }}
+        }}
+        data d {{ file "{rec}"; case P -> P; zero_at ZERO }}
+        """)
+    m = compile_text(spec.replace("ZERO", "preload"), str(tmp_path / "t.ankle"))
+    assert m.datasets[0].zero_at == "preload"
+    with pytest.raises(SpecError) as err:
+        compile_text(spec.replace("ZERO", "turn"), str(tmp_path / "t.ankle"))
+    assert "has no phase 'turn' before its last" in str(err.value)
+    kin = [{"step": s, "bone": "talus", "input_deg": a, "yaw_deg": y, "pitch_deg": 0.0, "roll_deg": 0.0,
+            "dx_mm": dx, "dy_mm": 0.0, "dz_mm": 0.0} for s, a, y, dx in ((1, 0, 0.5, 0.1), (2, 0, 1.0, 0.3),
+                                                                        (3, 10, 6.0, 0.8), (4, 20, 11.0, 1.3))]
+    loads = [{"step": s, "phase": p} for s, p in ((1, "preload"), (2, "preload"), (3, "turn"), (4, "turn"))]
+    run = RunResult("P", "static", kinematics=kin, loads=loads)
+    assert readout.as_recorded(run, "talus", "yaw", 20.0) == pytest.approx(11.0)
+    assert readout.as_recorded(run, "talus", "yaw", 20.0, zero="preload") == pytest.approx(10.0)
+    assert readout.as_recorded(run, "talus", "dx", 10.0, zero=readout.LAST_PHASE_START) == pytest.approx(0.5)

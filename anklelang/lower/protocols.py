@@ -88,5 +88,6 @@ class _ProtocolsMixin:
                     self.sink.error(f"data '{ds.name}': duplicate case '{case}'", sp)
                 cases[case] = proto
             markers = [M.MarkerOffset(bone=b, rotation=_v(r), translation=_v(t)) for b, _sp, r, t in ds.marker_offsets]
-            out.append(M.DataSet(name=ds.name, file=ds.file, cases=cases, span=_span(ds.span), marker_offsets=markers))
+            out.append(M.DataSet(name=ds.name, file=ds.file, cases=cases, span=_span(ds.span), marker_offsets=markers,
+                                  zero_at=ds.zero_at))
         return out

@@ -119,6 +119,13 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
             _ref(sink, res.protocols, proto, sp, "protocol")
         for bone, bsp, _r, _t in ds.marker_offsets:
             _ref(sink, res.bones, bone, bsp, "bone")
+        if ds.zero_at is not None and ds.zero_at != "last_phase_start":
+            for case, proto, _sp in ds.cases:
+                p = res.protocols.get(proto)
+                if p is not None and ds.zero_at not in [ph.name for ph in p.phases[:-1]]:
+                    sink.error(f"zero_at {ds.zero_at}: protocol {proto!r} (case {case}) has no phase "
+                               f"{ds.zero_at!r} before its last", ds.zero_span,
+                               "name a phase every mapped protocol passes through, or use last_phase_start")
     for st in res.studies.values():
         for name, sp in st.protocols:
             _ref(sink, res.protocols, name, sp, "protocol")

@@ -186,6 +186,8 @@ class DataDecl:
     file_span: A.Span | None = None
     cases: list[tuple[str, str, A.Span]] = field(default_factory=list)
     marker_offsets: list[tuple] = field(default_factory=list)  # (bone, span, rotation rad, translation mm)
+    zero_at: str | None = None  # phase at whose end the recordings were zeroed (or last_phase_start)
+    zero_span: A.Span | None = None
 
 
 @dataclass

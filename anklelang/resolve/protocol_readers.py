@@ -146,6 +146,11 @@ def _data_marker(c, o, t, a):
     o.marker_offsets.append((bone, bsp, rot, tr))
 
 
+def _data_zero(c, o, t, a):
+    """`zero_at PHASE | last_phase_start`: the pose at which the laboratory zeroed its channels."""
+    o.zero_at, o.zero_span = _name(t, "a phase name (the recordings were zeroed at its end) or last_phase_start")
+
+
 # rate_dependence
 def _rate_reference(c, o, t, a):
     v, sp = t.quantity(U.ANGULAR_VELOCITY, "a rate, e.g. 10 deg/s")
