@@ -123,8 +123,11 @@ def run_diagnosis(spec_path: str, data_path: str, out_dir: str, opts: Options | 
 def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold, holdout, dataset, t0):
     bones = list(dict.fromkeys(obs.bone.tolist()))
     _marks, zero_at = readout.dataset_view(ev.base, os.path.abspath(data_path))
+    # what is learnt about the recordings goes into the data block that reads *this* file
+    own = next((ds.name for ds in ev.base.datasets if os.path.abspath(ds.file) == os.path.abspath(data_path)), None)
+    cases = dict(zip(obs.case.tolist(), obs.protocol.tolist()))
     cands = mechanisms.library(ev.base, obs.protocols(), [b for b in bones if b != ev.base.ground],
-                               dataset, opts.sites_per_pair, os.path.abspath(data_path), zero_at)
+                               own, opts.sites_per_pair, os.path.abspath(data_path), zero_at, cases)
     if opts.families:
         cands = [c for c in cands if c.family in opts.families]
     testable, why = mechanisms.rate_status(ev.base, obs.protocols())

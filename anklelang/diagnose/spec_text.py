@@ -38,6 +38,10 @@ def number(v: float, digits: int = DIGITS) -> A.Number:
     return A.Number(float(text), text, _SPAN)
 
 
+def symbol(text: str) -> A.Symbol:
+    return A.Symbol(text, _SPAN)
+
+
 def attr(key: str, *terms) -> A.Attr:
     """`key term term ...`; a str is a word, Quoted a string, a tuple a vector, a number a number."""
     return A.Attr(key, [_term(t) for t in terms], _SPAN)

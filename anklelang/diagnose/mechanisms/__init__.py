@@ -22,9 +22,13 @@ __all__ = ["Candidate", "Param", "library", "rate_status", "boundary_candidates"
 
 
 def library(model: Model, protocols: list[str], recorded_bones: list[str], dataset: str | None,
-            sites_per_pair: int = 2, data_file: str = "", zero_at: str | None = None) -> list[Candidate]:
-    """Every candidate for this model and these recordings."""
+            sites_per_pair: int = 2, data_file: str = "", zero_at: str | None = None,
+            cases: dict | None = None) -> list[Candidate]:
+    """Every candidate for this model and these recordings.
+
+    `dataset` names the data block that reads `data_file` (None: the recording candidates write a new
+    one, with the `cases` mapping); `zero_at` is that block's current zero pose."""
     return (restraint_candidates(model, sites_per_pair) + boundary_candidates(model, protocols)
             + force_candidates(model, protocols) + cartilage_candidates(model)
-            + rate_candidates(model, protocols) + marker_candidates(recorded_bones, dataset, data_file)
-            + reference_candidates(model, protocols, dataset, data_file, zero_at))
+            + rate_candidates(model, protocols) + marker_candidates(recorded_bones, dataset, data_file, cases)
+            + reference_candidates(model, protocols, dataset, data_file, zero_at, cases))

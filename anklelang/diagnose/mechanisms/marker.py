@@ -25,19 +25,21 @@ def data_block_edit(text: str, struct: dict, line: str, label: str) -> str:
         return spec_edit.add_to_block(text, "data", struct["dataset"], [line])
     from anklelang.printer import parse_block
 
-    block = S.block("data", "recordings_frames", [S.attr("file", S.Quoted(struct["data_file"])),
+    cases = [S.attr("case", c, S.symbol("->"), p) for c, p in struct.get("cases", {}).items()]
+    block = S.block("data", "recordings_frames", [S.attr("file", S.Quoted(struct["data_file"])), *cases,
                                                  *parse_block("x {\n" + line + "\n}").attrs()])
     return spec_edit.append_blocks(text, S.text(block), label)
 
 
-def marker_candidates(bones: list[str], dataset: str | None, data_file: str = "") -> list[Candidate]:
+def marker_candidates(bones: list[str], dataset: str | None, data_file: str = "",
+                      cases: dict | None = None) -> list[Candidate]:
     out = []
     for b in bones:
         params = [Param(f"rot_{a}", "deg", -20.0, 20.0, 0.0, 0.0, 2.0) for a in "xyz"]
         params += [Param(f"trans_{a}", "mm", -15.0, 15.0, 0.0, 0.0, 2.0) for a in "xyz"]
         out.append(MarkerOffset(
             key=f"marker:{b}", family="marker", label=f"misregistered {b} marker frame", bones=[b],
-            params=params, struct={"bone": b, "dataset": dataset, "data_file": data_file},
+            params=params, struct={"bone": b, "dataset": dataset, "data_file": data_file, "cases": cases or {}},
             changes_physics=False,
             explanation=(f"The {b}'s anatomical frame is registered to its marker cube once; a registration "
                          "error (a constant rotation of the axes and an offset of the origin) mixes yaw into "

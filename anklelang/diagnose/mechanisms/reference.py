@@ -25,7 +25,7 @@ class ReferencePose(Candidate):
 
 
 def reference_candidates(model: Model, protocols: list[str], dataset: str | None, data_file: str = "",
-                         current: str | None = None) -> list[Candidate]:
+                         current: str | None = None, cases: dict | None = None) -> list[Candidate]:
     """One candidate per pose every recorded protocol passes through (a named phase before its last)."""
     if current is not None:  # the spec already says where the recordings were zeroed
         return []
@@ -44,7 +44,7 @@ def reference_candidates(model: Model, protocols: list[str], dataset: str | None
         out.append(ReferencePose(
             key=f"reference:{pose}", family="reference", label=f"recordings zeroed at {what}", bones=[],
             params=[], changes_physics=False,
-            struct={"pose": pose, "dataset": dataset, "data_file": data_file},
+            struct={"pose": pose, "dataset": dataset, "data_file": data_file, "cases": cases or {}},
             explanation=(f"The laboratory may have zeroed (tared) its channels at {what}, so every recorded "
                          "value is motion from that pose while the model reports motion from its neutral "
                          "pose. Nothing physical is missing; the comparison is offset by the pose at the tare.")))
