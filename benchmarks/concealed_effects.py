@@ -36,6 +36,28 @@ def _fitted_vs_truth(js: dict, truth: dict) -> str:
     return ", ".join(out) or "—"
 
 
+def _site_errors(T, kind: str, out: Path) -> str:
+    """For a concealed band: how far the fitted sites are from the truth's (world frame, mm)."""
+    import numpy as np
+
+    from anklelang.compiler import compile_file, compile_text
+
+    diag = out / "out" / "diagnosed.ankle"
+    if not diag.exists():
+        return ""
+    truth = {s.name: s for s in compile_text(T._truth_text(kind), T.REFINED).sites if s.name.startswith("TRUTH_")}
+    fitted = {s.name: s for s in compile_file(diag).sites if s.name.startswith("DX_")}
+    ta = [s for n, s in truth.items() if n.endswith("_a")]
+    fa = [s for n, s in fitted.items() if n.endswith("_a")]
+    tb = [s for n, s in truth.items() if n.endswith("_b")]
+    fb = [s for n, s in fitted.items() if n.endswith("_b")]
+    if not (ta and fa and tb and fb):
+        return ""
+    da = np.linalg.norm(np.subtract(ta[0].center, fa[0].center))
+    db = np.linalg.norm(np.subtract(tb[0].center, fb[0].center))
+    return f"; fitted sites {da:.1f} / {db:.1f} mm from the truth's"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("cases", nargs="*", default=list(CASES))
@@ -55,7 +77,8 @@ def main() -> int:
         h0, h1 = r["heldout"]["before"], r["heldout"]["after"]
         change = f"{100 * (h1 / h0 - 1):+.0f} %" if h0 else "—"
         named = (js["mechanism_key"] or "—") + (f" ({js['interpretation']})" if js.get("interpretation") else "")
-        rows.append(f"| {kind} | {js['verdict']} | {named} | {_fitted_vs_truth(js, T.TRUTH.get(kind, {}))} | "
+        sites = _site_errors(T, kind, out) if kind in ("tc_canal", "heel_lock") else ""
+        rows.append(f"| {kind} | {js['verdict']} | {named} | {_fitted_vs_truth(js, T.TRUTH.get(kind, {}))}{sites} | "
                     f"{'yes' if js.get('on_bounds') else 'no'} | {r['fitted']['before']} → {r['fitted']['after']} | "
                     f"{h0} → {h1} ({change}) | {wall:.0f} | {js['runs']} |")
         print(rows[-1], flush=True)

@@ -10,7 +10,8 @@ from __future__ import annotations
 import os
 import sys
 
-FAMILIES = ("restraint", "boundary", "load", "tendon", "cartilage", "rate", "marker")
+FAMILIES = ("restraint", "boundary", "force", "cartilage", "rate", "marker", "reference")
+ALIASES = {"load": "force", "tendon": "force"}  # earlier family names: a load and a tendon are one force now
 
 
 def add_arguments(p) -> None:
@@ -31,7 +32,8 @@ def add_arguments(p) -> None:
                    help="ligament groups whose toe regions may be re-fitted alongside each mechanism "
                         "(default: the thesis's nine ankle ligaments)")
     p.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
-    p.add_argument("--refit", type=int, default=4, help="how many screened mechanisms to refit (default 4)")
+    p.add_argument("--refit", type=int, default=2,
+                   help="refit this many best-screened mechanisms besides the best of every family (default 2)")
     p.add_argument("--sites", type=int, default=2, help="candidate sites per bone pair for restraints")
     p.add_argument("--only", default=None, metavar="FAMILY,...",
                    help="restrict the library to these families: " + ", ".join(FAMILIES))
@@ -53,7 +55,7 @@ def run(args) -> int:
             [c.strip() for c in args.holdout.split(",") if c.strip()]
     families = None
     if args.only:
-        families = [f.strip() for f in args.only.split(",") if f.strip()]
+        families = [ALIASES.get(f.strip(), f.strip()) for f in args.only.split(",") if f.strip()]
         bad = [f for f in families if f not in FAMILIES]
         if bad:
             raise UserError(f"--only: unknown famil{'y' if len(bad) == 1 else 'ies'} {', '.join(bad)} "
@@ -62,7 +64,7 @@ def run(args) -> int:
         raise UserError("--step-deg must be positive")
     groups = None if args.recalibrate.strip().lower() == "all" else tuple(
         g.strip() for g in args.recalibrate.split(",") if g.strip() and g.strip().lower() != "none")
-    opts = Options(holdout=holdout, step_deg=args.step_deg, n_refit=max(1, args.refit),
+    opts = Options(holdout=holdout, step_deg=args.step_deg, n_refit=max(0, args.refit),
                    sites_per_pair=max(1, args.sites), families=families, workers=max(1, args.workers),
                    contact_resolution=args.contact_resolution, recal_groups=groups)
 

@@ -11,14 +11,14 @@ from anklelang.diagnose.mechanisms.boundary import boundary_candidates
 from anklelang.diagnose.mechanisms.force import force_candidates
 from anklelang.diagnose.mechanisms.marker import marker_candidates
 from anklelang.diagnose.mechanisms.material import cartilage_candidates
-from anklelang.diagnose.mechanisms.rate import rate_candidates, rate_status
+from anklelang.diagnose.mechanisms.rate import RateStiffening, rate_candidates, rate_status
 from anklelang.diagnose.mechanisms.reference import reference_candidates
 from anklelang.diagnose.mechanisms.restraint import restraint_candidates
 from anklelang.model import Model
 
 __all__ = ["Candidate", "Param", "library", "rate_status", "boundary_candidates", "force_candidates",
            "restraint_candidates", "cartilage_candidates", "marker_candidates", "reference_candidates",
-           "rate_candidates"]
+           "rate_candidates", "RateStiffening"]
 
 
 def library(model: Model, protocols: list[str], recorded_bones: list[str], dataset: str | None,

@@ -97,9 +97,8 @@ class AddedForce(Candidate):
                         f"(within {_angle(total, base[1]):.0f}° of the load axis)")
         post = np.asarray(self.struct["posterior"], float)
         lateral = np.cross(axis, post)
-        side = ("posteriorly" if abs(v @ post) >= abs(v @ lateral) and v @ post > 0 else
-                "anteriorly" if abs(v @ post) >= abs(v @ lateral) else
-                "toward +X×Y" if v @ lateral > 0 else "toward −X×Y")
+        side = ("sideways" if abs(v @ post) < abs(v @ lateral) else
+                "posteriorly" if v @ post > 0 else "anteriorly")
         reading = " (as an Achilles tendon would pull)" if self.struct["bone"] == "calcaneus" and \
             side == "posteriorly" and tilt < 60 else ""
         return f"a {f:.0f} N force tilted {tilt:.0f}° from the load axis, {side}{reading}"
