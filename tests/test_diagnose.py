@@ -155,8 +155,8 @@ class FakeEvaluator:
         y = np.where(obs.quantity == "yaw", -0.6 * a, 0.1 * a)
         toe = (recal or {}).get("ligament.A.toe", 1.0)
         y = y + np.where(obs.quantity == "yaw", 0.15 * a * (toe - 1.0), 0.0)  # recalibration direction
-        if cand is not None and len(np.atleast_1d(x)):
-            y = y + cand.effect(np.atleast_1d(x), obs)
+        if cand is not None:
+            y = y + cand.effect(np.atleast_1d(np.asarray([] if x is None else x, float)), obs)
         return y
 
     def z(self, cand, x, obs, recal=None, **kw):
@@ -218,6 +218,23 @@ def test_rank_no_false_discovery_on_pure_noise():
         fit, hold = obs.split(["DF_ER"])
         rk = rank(FakeEvaluator(), _library(), fit, hold, n_refit=3)
         assert rk.chosen is None, f"seed {seed}: false discovery {rk.chosen.cand.key}"
+
+
+def test_choice_on_prediction_prefers_a_zero_parameter_explanation_and_lists_the_other():
+    """A zero-parameter explanation beats one whose parameter ends on its bound (reported as such), and
+    two explanations that predict alike are one answer: the other is listed as an alternative."""
+    obs = _recordings(_eversion_lock, [12.0])
+    fit, hold = obs.split(["DF_ER"])
+    bounded = _Effect("lock", [Param("k", "N/mm", 0, 12.0, 0, 1, 1)], _eversion_lock)
+    fixed = [_Effect(f"lock_fixed_{i}", [], lambda x, o: _eversion_lock([12.0], o)) for i in (1, 2)]
+    for i, f in enumerate(fixed):
+        f.family = f"discrete{i}"  # two readings (variants of one family and bones are not listed)
+    rk = rank(FakeEvaluator(), [bounded, *fixed] + _library()[1:], fit, hold, n_refit=3)
+    assert rk.chosen is not None and rk.chosen.cand.key == "lock_fixed_1"
+    assert [a["key"] for a in rk.chosen.alternatives] == ["lock_fixed_2"]
+    lock = next(f for f in rk.fits if f.cand.key == "lock")
+    assert lock.evidence.significant and lock.on_bounds and "upper bound" in lock.on_bounds[0]
+    assert rk.cv_recal["chi2"] > rk.chosen.evidence.cv_mech  # predicts the left-out cases better
 
 
 # ---- part 2: concealed effects on the refined model (static driver) ------------------------------
@@ -285,9 +302,9 @@ TC_CANAL = _band("ITC", "talus", (-75.7, -69.5, 45.8), "calcaneus", (-74.8, -67.
 HEEL_LOCK = _band("HL", "calcaneus", (-88.0, -62.0, 36.0), "tibia", (-86.5, -49.0, 68.0), (0, 0.6, -0.8), 25, 1.0)
 # toe regions changed within their recalibration bounds (what a re-fit alone can absorb): a null
 TOE_NULL = """
-override ligament ATaF { toe 0.9 mm }
-override ligament CF { toe 1.3 mm }
-override ligament ATiF { toe 0.8 mm }
+override ligament ATaF { toe 0.9 mm design [0 mm, 8.3 mm] }
+override ligament CF { toe 1.3 mm design [0 mm, 7.6 mm] }
+override ligament ATiF { toe 0.8 mm design [0 mm, 8.3 mm] }
 """
 MARKER = {"bone": "talus", "rotation": (4.0, -7.0, 3.0), "translation": (6.0, -9.0, 4.0)}
 

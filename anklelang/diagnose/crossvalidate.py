@@ -13,6 +13,8 @@ from scipy.optimize import lsq_linear
 
 from anklelang.diagnose.observations import Observations
 
+RIDGE = 1e-2  # relative weight of the pull toward the full fit (per column norm)
+
 
 def _recal_vector(rc, values: dict) -> np.ndarray:
     return np.array([values.get(p, v) for p, v in zip(rc.paths, rc.x0)], float) - rc.x0 if rc.paths else np.zeros(0)
@@ -26,12 +28,17 @@ def _loo(ev, cand, x, d, z, J, lo, hi, obs: Observations, rc) -> dict | None:
     A = np.hstack([J, rc.J]) if rc.J.shape[1] else J
     lb = np.r_[lo - x, rc.lower - rc.x0 - d]
     ub = np.r_[hi - x, rc.upper - rc.x0 - d]
+    # a small ridge toward "no change": a direction the other cases do not see stays where the full
+    # fit put it instead of wandering anywhere within its bounds
+    ridge = RIDGE * np.diag(np.linalg.norm(A, axis=0) + 1e-12) if A.shape[1] else A[:0]
     jobs, steps = [], []
     for c in cases:
         train = obs.case != c
         if A.shape[1]:
             low = np.minimum(lb, 0.0)
-            step = lsq_linear(A[train], -z[train], bounds=(low, np.maximum(ub, low + 1e-9))).x
+            At = np.vstack([A[train], ridge])
+            zt = np.r_[z[train], np.zeros(A.shape[1])]
+            step = lsq_linear(At, -zt, bounds=(low, np.maximum(ub, low + 1e-9))).x
         else:
             step = np.zeros(0)
         xc, dc = x + step[:k], d + step[k:]
