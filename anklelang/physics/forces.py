@@ -10,7 +10,7 @@ Its public API, what the drivers, the diagnosis and the benchmarks use:
 `evaluate` (generalized forces, energy, analytic Hessian; `friction=` a
 `anklelang.physics.friction.Friction` state), `with_friction`, `normal_forces`,
 `set_loads` / `load_forces`, `set_stiffness_scale`, the read-outs `fiber_lengths`,
-`ligament_state`, `contact_state`, `wrenches`, the contact queries
+`ligament_state`, `contact_state`, the contact queries
 `side_candidates` / `side_geometry` / `sdf`, and `neutral`, `bones`, `index`,
 `sides`, `R0`, `p0`.  Everything with a leading underscore is internal.
 
@@ -444,19 +444,6 @@ class ForceModel:
         return float(-(F * x).sum()), float(np.linalg.norm(F, axis=1).sum())
 
     # -- read-outs ---------------------------------------------------------------------
-    def wrenches(self, poses: dict[str, tuple[np.ndarray, np.ndarray]], loads: bool = False
-                 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """Per bone (force (3) N, torque (3) N*mm about the bone frame origin), world components.
-
-        Fibers and contact (normal, frictionless) only unless `loads`; bones missing
-        from `poses` stay at neutral.  For the dynamic driver.
-        """
-        R, p = self.neutral()
-        for name, (Rb, pb) in poses.items():
-            R[self.index[name]], p[self.index[name]] = Rb, pb
-        ev = self.evaluate(R, p, tangent=False, loads=loads)
-        return {n: (ev.Q[i, :3].copy(), ev.Q[i, 3:].copy()) for i, n in enumerate(self.bones)}
-
     def ligament_state(self, R, p) -> dict[str, tuple[float, float]]:
         """Per ligament/IOM: (total fiber force N, mean fiber elongation L - L0 mm)."""
         if len(self.f_L0) == 0:

@@ -97,7 +97,7 @@ def run_dynamic(model: Model, protocol: Protocol | str, friction: float | None =
     """Run `protocol` on `model`; rows sampled where the static driver has its load steps.
 
     friction: None = each contact's Contact.friction, a number = that for every contact
-    (0 = frictionless, the setting to compare with the static driver).
+    (0 = frictionless), as the static driver.
     force_model: a ready `ForceModel(model)` (tests inject analytic contact fields).
     Other keywords: fields of `DynamicOptions`.
     """
