@@ -19,11 +19,11 @@ import os
 from dataclasses import replace
 
 from anklelang import ast as A
+from anklelang import kinds as K
 from anklelang.errors import DiagnosticSink, did_you_mean
 from anklelang.references import references
 
-EDITABLE = ("material", "bone", "site", "ligament", "iom", "cartilage", "contact", "protocol", "data", "study",
-            "rate_dependence")
+EDITABLE = tuple(K.NAMED)  # every named block kind (kinds.py)
 USAGE_REMOVE = ("write `remove KIND NAME`, `remove KIND A, B`, `remove KIND *` "
                 "or `remove cartilage of contact NAME`")
 USAGE_OVERRIDE = "write `override KIND NAME { ATTRIBUTE ... }`"
