@@ -113,13 +113,13 @@ def check_vary(res, item, sink: DiagnosticSink) -> None:
             sink.error(f"'relative' bounds are fractions of l0 and only apply to toe lengths, not '{bad[0]}'",
                        item.span)
     elif not item.bounds_terms:
-        missing = [p for p in paths if _declared_design(res, p) is None]
+        missing = [p for p in paths if declared_design(res, p) is None]
         if missing:
             sink.error(f"'{missing[0]}' has no design range to vary over", item.span,
                        "declare one (e.g. 'toe 1 mm design [0 mm, 5 mm]') or write bounds after the path")
 
 
-def _declared_design(res, path: str):
+def declared_design(res, path: str):
     """The Design (value and bounds) declared for a canonical path, or None without bounds."""
     kind, name, fld = path.split(".")[:3]
     if kind == "protocol":

@@ -6,7 +6,7 @@ from anklelang import model as M
 from anklelang import kinds as K
 from anklelang.lower.convert import _span
 from anklelang.kinds import ir_value
-from anklelang.params import PathError, _declared_design, expand_path, param_attr
+from anklelang.params import PathError, declared_design, expand_path, param_attr
 from anklelang.resolve import Resolved
 from anklelang.schema import Bad, Terms
 
@@ -69,7 +69,7 @@ class _StudiesMixin:
                 self.sink.error(b.message, b.span, b.hint)
                 return None
         else:
-            d = _declared_design(self.res, path)
+            d = declared_design(self.res, path)
             if d is None:
                 return None
             lo, hi = d.lower, d.upper
