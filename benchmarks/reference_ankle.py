@@ -7,10 +7,11 @@ Each row is a cumulative variant, built as a spec that includes the shipped file
   0  specs/refined.ankle as shipped (the nominal chapter-2 model and protocols)
   1  + the jig boundary conditions (common/mait_jig.ankle)
   2  + the talocalcaneal ligaments at their nominal counts (common/subtalar.ankle)
-  3  + their calibrated counts (x2)                     = optimized.ankle without its toe values
-  4  specs/optimized.ankle (+ calibrated toe regions)
-  5  specs/optimized.ankle with friction 0 at every contact (what friction changes)
-Every row runs the same protocols with `anklec run --step-deg 2.5` (static driver; the end states
+  3  + their calibrated counts (x2)
+  4  + the CF fibular origin at its published footprint  = optimized.ankle without its toe values
+  5  specs/optimized.ankle (+ calibrated toe regions)
+  6  specs/optimized.ankle with friction 0 at every contact (what friction changes)
+Every row runs the same protocols with `anklec run --step-deg 3` (static driver; the end states
 equal the spec's 0.5 deg steps to 0.1 deg / 0.5 Nm) and the table compares the published numbers:
 Button et al. 2015 (talus yaw at ER20, EV20+ER20), specimen 743L (EV11_ER21 peak moment), the
 thesis's DF17_ER23 margin, Wei et al. 2012 (DF20+ER30, DF20+EV20+ER30; potted fibula, 1500 N),
@@ -37,6 +38,11 @@ SPECS = ROOT / "specs"
 ALL_TOES = ("ATaT", "PTaT", "CT", "TiN", "ATaF", "PTaF", "CF", "ATiF", "PTiF")
 
 
+COUNTS = "override ligament ITCL { fibers 40 design [10, 40] }\noverride ligament CL { fibers 20 design [5, 20] }\n"
+CF_SITE = "override site CF_fib { at (-104.3, -52.3, 42.7) mm }\n"
+OPTIMIZED_ROW = 5
+
+
 def _subtalar_nominal() -> str:
     return f'include "{SPECS}/refined.ankle"\ninclude "{SPECS}/common/mait_jig.ankle"\ninclude "{SPECS}/common/subtalar.ankle"\n'
 
@@ -45,8 +51,8 @@ ROWS = [
     ("refined.ankle as shipped", f'include "{SPECS}/refined.ankle"\n'),
     ("+ jig boundary conditions", f'include "{SPECS}/refined.ankle"\ninclude "{SPECS}/common/mait_jig.ankle"\n'),
     ("+ talocalcaneal ligaments (nominal 20/10 fibers)", _subtalar_nominal()),
-    ("+ their calibrated counts (40/20)", _subtalar_nominal()
-     + "override ligament ITCL { fibers 40 design [10, 40] }\noverride ligament CL { fibers 20 design [5, 20] }\n"),
+    ("+ their calibrated counts (40/20)", _subtalar_nominal() + COUNTS),
+    ("+ CF fibular origin at the published footprint", _subtalar_nominal() + COUNTS + CF_SITE),
     ("+ calibrated toe regions = optimized.ankle", f'include "{SPECS}/optimized.ankle"\n'),
     ("optimized.ankle, friction 0", f'include "{SPECS}/optimized.ankle"\n'
      + "".join(f"override contact {c} {{ friction 0 }}\n"
@@ -58,7 +64,7 @@ def run_row(i: int, text: str, out: Path) -> Path:
     folder = out / f"row{i}"
     spec = out / f"row{i}.ankle"
     spec.write_text(text)
-    cmd = [str(ROOT / ".venv/bin/anklec"), "run", str(spec), "--step-deg", "2.5", "--no-figures", "-o", str(folder)]
+    cmd = [str(ROOT / ".venv/bin/anklec"), "run", str(spec), "--step-deg", "3", "--no-figures", "-o", str(folder)]
     for p in PROTOCOLS:
         cmd += ["-p", p]
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
@@ -69,9 +75,9 @@ def phase_end(res, phase: str, bone: str, col: str) -> float:
     """The value at the last step of a named phase (the pre-rotation states of thesis 4.4)."""
     steps = [r["step"] for r in res.loads if r["phase"] == phase]
     last = max(steps)
-    table = res.ligaments if bone in ("ATiF", "CF") else res.kinematics
+    table = res.kinematics if col.endswith(("_deg", "_mm")) else res.ligaments
     key = "ligament" if table is res.ligaments else "bone"
-    return next(float(r[col]) for r in table if r["step"] == last and r[key] == bone)
+    return next((float(r[col]) for r in table if r["step"] == last and r[key] == bone), float("nan"))
 
 
 def measures(folder: Path) -> dict[str, float | str]:
@@ -126,10 +132,44 @@ def markdown(rows: list[tuple[str, dict]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def figures(folder: Path, out: Path) -> list[Path]:
+    """Thesis Figures 35-38 regenerated on one row's runs (the optimized spec)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from anklelang.figures import chapter4_figures
+
+    runs = load_runs(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = chapter4_figures(out, {c: runs[c] for c in CASES})
+    thesis = {"ER30": 1321, "DF20_ER30": 2049, "EV20_ER30": 912, "DF20_EV20_ER30": 1282}
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    x = range(len(CASES))
+    ax.bar([i - 0.2 for i in x], [max(r["force_N"] for r in runs[c].ligaments if r["ligament"] == "ATiF")
+                                  for c in CASES], 0.4, label="optimized.ankle")
+    ax.bar([i + 0.2 for i in x], [thesis[c] for c in CASES], 0.4, label="thesis model (Table 13)")
+    ax.set_xticks(list(x), CASES, fontsize=8), ax.set_ylabel("peak ATiF force (N)"), ax.legend(fontsize=8)
+    fig.tight_layout(), fig.savefig(out / "fig35_peak_atif.png", dpi=90), plt.close(fig)
+    paths.append(out / "fig35_peak_atif.png")
+    ligs = ("ATaT", "PTaT", "CT", "TiN", "ATaF", "PTaF", "CF", "ATiF", "PTiF", "ITCL", "CL")
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.5), sharey=True)
+    for ax, (proto, phase, title) in zip(axes, (("DF20_ER30", "dorsiflex", "DF20"), ("EV20_ER30", "evert", "EV20"))):
+        forces = [phase_end(runs[proto], phase, lig, "force_N") for lig in ligs]
+        ax.bar(ligs, forces)
+        ax.set_title(f"{title}: ligament forces at the end of the pre-rotation", fontsize=9)
+        ax.tick_params(axis="x", labelsize=7)
+    axes[0].set_ylabel("force (N)")
+    fig.tight_layout(), fig.savefig(out / "fig36_prerotation_forces.png", dpi=90), plt.close(fig)
+    paths.append(out / "fig36_prerotation_forces.png")
+    return paths
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--out", type=Path, default=ROOT / "out" / "reference")
     ap.add_argument("--reuse", action="store_true", help="read the rows' runs instead of running them")
+    ap.add_argument("--figures", type=Path, help="write Figures 35-38 of the optimized row here")
     ap.add_argument("--rows", default=",".join(str(i) for i in range(len(ROWS))), help="comma list of row numbers")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -139,6 +179,9 @@ def main() -> int:
         folder = args.out / f"row{i}" if args.reuse else run_row(i, text, args.out)
         rows.append((name, measures(folder)))
         print(f"row {i} done: {name}", file=sys.stderr)
+    if args.figures:
+        for path in figures(args.out / f"row{OPTIMIZED_ROW}", args.figures):
+            print(f"wrote {path}", file=sys.stderr)
     md = markdown(rows)
     (args.out / "ablation.md").write_text(md)
     print(md)

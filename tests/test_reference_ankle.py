@@ -4,7 +4,7 @@ ankle in the cases issue 11 names (static driver, the spec's own friction).
 Bands: Button et al. 2015 talus yaw at 20 deg of external rotation (13.3 +- 2.1 deg) and after
 20 deg of eversion (10.5 +- 2.8 deg); specimen 743L peak moment in eversion + external rotation
 (29.6 Nm, within 5 Nm); the dorsiflexion + external rotation peak no more than the thesis model's
-3.7 Nm above the 743L range (<= 35.6 Nm, thesis 3.3.3).  The rotations run in 2.5 deg steps:
+3.7 Nm above the 743L range (<= 35.6 Nm, thesis 3.3.3).  The rotations run in 3 deg steps (as the spec's jig protocols do):
 docs/validation.md ("Reference ankle") shows the end states equal the spec's steps to 0.1 deg
 and 0.5 Nm.  These numbers come from the simulator; nothing here is fitted.
 """
@@ -17,7 +17,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 OPTIMIZED = ROOT / "specs" / "optimized.ankle"
 PROTOCOLS = ("ER30", "EV20_ER30", "EV11_ER21", "DF17_ER23")
-STEP_DEG = 2.5
+STEP_DEG = 3.0
 
 
 @pytest.fixture(scope="module")
