@@ -24,8 +24,11 @@ demo: $(STAMP)
 	$(BIN)/anklec run specs/optimized.ankle -o out/demo
 	$(BIN)/anklec view specs/optimized.ankle --protocol ER30 --results out/demo -o out/demo/model.html
 
+# The suite runs on TEST_WORKERS processes, one test file per process at a time (module fixtures
+# are built once); `make test TEST_WORKERS=0` runs it in this process only.
+TEST_WORKERS ?= 2
 test: $(STAMP) browser calculix
-	$(BIN)/python -m pytest tests
+	$(BIN)/python -m pytest tests $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
 
 # The fast tier (< 2 min on 2 cores): the language front end, the IR and the geometry, no simulations.
 CHECK_TESTS := tests/test_language_parse.py tests/test_language_errors.py tests/test_language_overrides.py \
