@@ -18,6 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 ANGLES, SHIFTS = ("yaw_deg", "pitch_deg", "roll_deg"), ("dx_mm", "dy_mm", "dz_mm")
 MIN_FORCE = 5.0  # N: smaller end forces are listed but not held to the 10 % tolerance
@@ -30,12 +32,13 @@ def run(spec: str, protocol: str, driver: str, out: Path, extra: list[str]) -> f
     return time.perf_counter() - t0
 
 
-def end(folder: Path, protocol: str, spec: str, step_deg) -> dict:
-    """End-of-protocol values of a finished run; for a ccx run that did not finish (no summary.json),
-    the last converged increment of its .dat (the deck is re-exported to read it)."""
+def end(folder: Path, protocol: str, spec: str, step_deg) -> tuple[dict, tuple | None]:
+    """(end-of-protocol values, None) of a finished run.  For a ccx run that did not finish (no
+    summary.json): the values of its last converged increment and where it is, (phase index,
+    load fraction of the phase, input deg); the deck is re-exported to read the .dat."""
     summary = folder / "summary.json"
     if summary.exists():
-        return json.loads(summary.read_text())["protocols"][protocol]
+        return json.loads(summary.read_text())["protocols"][protocol], None
     sys.path.insert(0, str(ROOT))
     import tempfile
 
@@ -48,12 +51,45 @@ def end(folder: Path, protocol: str, spec: str, step_deg) -> dict:
     work = folder / "calculix"
     with tempfile.TemporaryDirectory() as tmp:
         info = export_deck(model, protocol, Path(tmp) / "d.inp", step_deg=float(step_deg) if step_deg else None)
-    res = to_run_result(model, info, read_dat(work / f"{protocol}.dat"), read_iterations(work / f"{protocol}.sta"),
-                        float("nan"))
+    incs = read_dat(work / f"{protocol}.dat")
+    res = to_run_result(model, info, incs, read_iterations(work / f"{protocol}.sta"), float("nan"))
+    k = int(incs[-1].time - 1e-9)
+    phase, _, release = info.steps[k]
+    frac = 1.0 if release else incs[-1].time - k
     last = [r for r in res.loads if r["step"] == res.last_step()][0]
-    print(f"partial ccx run: last converged increment in phase {last['phase']} at {last['input_deg']} deg",
-          file=sys.stderr)
-    return {"driver_seconds": float("nan"), **end_values(res)}
+    print(f"partial ccx run: last converged increment in phase {phase} at {frac:.4f} of it "
+          f"({last['input_deg']} deg)", file=sys.stderr)
+    index = [p.name for p in model.protocol(protocol).phases].index(phase)
+    return {"driver_seconds": float("nan"), **end_values(res)}, (index, frac, last["input_deg"])
+
+
+def static_at(folder: Path, where: tuple) -> dict:
+    """The static run's values at a partial ccx run's point: linear in the phase's load steps."""
+    import csv
+
+    index, frac, _ = where
+    loads = list(csv.DictReader(open(folder / "loads.csv")))
+    phases = list(dict.fromkeys(r["phase"] for r in loads))
+    steps = [int(r["step"]) for r in loads if r["phase"] == phases[index]]
+    before = [int(r["step"]) for r in loads if phases.index(r["phase"]) < index]
+    x = [0.0] + [(i + 1) / len(steps) for i in range(len(steps))]
+    step_of = [max(before) if before else 0] + steps
+
+    def interp(values):  # values: step -> number (step 0: neutral = 0)
+        ys = [values.get(s, 0.0) for s in step_of]
+        return float(np.interp(frac, x, ys))
+
+    kin = list(csv.DictReader(open(folder / "kinematics.csv")))
+    lig = list(csv.DictReader(open(folder / "ligaments.csv")))
+    out = {"kinematics": {}, "ligaments": {}, "driver_seconds": float("nan"), "max_residual": float("nan"),
+           "moment_Nm": interp({int(r["step"]): float(r["moment_Nm"]) for r in loads})}
+    for bone in dict.fromkeys(r["bone"] for r in kin):
+        out["kinematics"][bone] = {q: interp({int(r["step"]): float(r[q]) for r in kin if r["bone"] == bone})
+                                   for q in ANGLES + SHIFTS}
+    for name in dict.fromkeys(r["ligament"] for r in lig):
+        out["ligaments"][name] = {"force_N": interp({int(r["step"]): float(r["force_N"]) for r in lig
+                                                     if r["ligament"] == name})}
+    return out
 
 
 def table(s: dict, c: dict) -> tuple[list[str], bool]:
@@ -99,7 +135,12 @@ def main(argv=None) -> int:
             given = args.out / driver
             print(f"{driver}: {run(args.spec, args.protocol, driver, given, extra):.1f} s", file=sys.stderr)
         folders[driver] = given
-    rows, ok = table(*(end(folders[d], args.protocol, args.spec, args.step_deg) for d in ("static", "calculix")))
+    static, _ = end(folders["static"], args.protocol, args.spec, args.step_deg)
+    fe, where = end(folders["calculix"], args.protocol, args.spec, args.step_deg)
+    if where is not None:  # compare at the point the ccx run reached
+        static = {**static_at(folders["static"], where), "driver_seconds": static["driver_seconds"],
+                  "max_residual": static["max_residual"]}
+    rows, ok = table(static, fe)
     print("\n".join(rows))
     print(f"\nall within the tolerances: {'yes' if ok else 'no'}")
     return 0

@@ -215,3 +215,13 @@ def test_three_bone_protocol_agrees_with_the_static_driver(tmp_path):
         assert fe.value(lig, "force") == pytest.approx(st.value(lig, "force"), rel=0.01)
     assert fe.value(None, "moment") == pytest.approx(st.value(None, "moment"), rel=0.02)
     assert [r["phase"] for r in fe.loads][-1] == "hold"
+
+
+def test_missing_ccx_is_a_one_line_error_with_the_install_hint(tiny_spec_files, tmp_path, monkeypatch, capsys):
+    from anklelang.cli import main
+
+    monkeypatch.setenv("ANKLE_CCX", str(tmp_path / "no-such-ccx"))
+    spec = tiny_spec_files(tmp_path)
+    assert main(["run", str(spec), "--driver", "calculix", "-o", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "apt-get install -y calculix-ccx" in err[0] and "Traceback" not in err[0]

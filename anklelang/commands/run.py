@@ -258,6 +258,13 @@ def run(args) -> int:
     from anklelang.cli import check_output_dir
 
     check_output_dir(args.output)  # before any work: not after minutes of simulation
+    if args.driver == "calculix":
+        from backends.calculix.solve import INSTALL_HINT, ccx_path
+
+        if ccx_path() is None:
+            from anklelang.cli import UserError
+
+            raise UserError(f"--driver calculix needs the CalculiX solver ccx, which is not installed; {INSTALL_HINT}")
     out = Path(args.output)
     clock.lap("start-up")
     model = compile_file(args.spec)
