@@ -7,8 +7,9 @@
 Runs on one core (BLAS threads = 1, CPU affinity pinned).  The force model
 (distance fields, cached on disk) is built once and not timed; the timed part is
 `run_dynamic`'s own clock (RunResult.driver_seconds), plus its CPU time.
---compare also runs the static driver once and the dynamic driver with friction
-0.05, and prints the end-of-protocol differences per bone (docs/validation.md).
+--compare also runs the static driver once with the same friction and prints, per bone,
+the dynamic - static differences at the end of the protocol and the worst along the path
+(docs/validation.md "Static vs dynamic": `--compare --friction 0.05 --protocol P`).
 The harness (options, pinning, timed runs, profile) is benchmarks/_timing.py.
 """
 from __future__ import annotations
@@ -30,11 +31,32 @@ def _differences(model, a, b) -> list[str]:
     return lines
 
 
+def _path_worst(model, a, b) -> list[str]:
+    """Worst |dynamic - static| along the path per bone: (deg, mm) at the sample where it occurs."""
+    key = {q: q + ("_deg" if q in QUANTITIES[:3] else "_mm") for q in QUANTITIES}
+    lines = []
+    for bone in (x.name for x in model.bones if x.name != model.ground):
+        ra = [r for r in a.kinematics if r["bone"] == bone]
+        rb = {r["step"]: r for r in b.kinematics if r["bone"] == bone}
+        worst = {"deg": (0.0, None), "mm": (0.0, None)}
+        for r in ra:
+            if r["step"] not in rb:
+                continue
+            for q in QUANTITIES:
+                unit = "deg" if q in QUANTITIES[:3] else "mm"
+                d = abs(rb[r["step"]][key[q]] - r[key[q]])
+                if d > worst[unit][0]:
+                    worst[unit] = (d, f"{q} at step {r['step']} ({r['input_deg']:g} deg)")
+        lines.append(f"{bone:<10} worst {worst['deg'][0]:.3f} deg ({worst['deg'][1]}), "
+                     f"{worst['mm'][0]:.3f} mm ({worst['mm'][1]})")
+    return lines
+
+
 def main(argv=None) -> int:
     ap = _timing.parser(__doc__, repeats=3)
     ap.add_argument("--dt", type=float, default=None, help="time step (s); default the driver's")
     ap.add_argument("--friction", type=float, default=0.0, help="friction for every contact (default 0)")
-    ap.add_argument("--compare", action="store_true", help="static vs dynamic, friction 0.05 vs 0")
+    ap.add_argument("--compare", action="store_true", help="static vs dynamic at the same friction")
     ap.add_argument("--mass-scaling", default="selective", choices=("selective", "dof"),
                     help="the dynamic driver's mass scaling (default selective)")
     args = ap.parse_args(argv)
@@ -64,14 +86,12 @@ def main(argv=None) -> int:
     if args.compare:
         from backends.dart.static import run_static
 
-        static = run_static(model, args.protocol, force_model=s.force_model)
+        static = run_static(model, args.protocol, force_model=s.force_model, friction=args.friction)
         print(f"static driver: {static.driver_seconds:.1f} s")
-        print("dynamic (friction 0) - static, end of protocol:")
-        print("\n".join(_differences(model, static, res if args.friction == 0 else once(0.0))))
-        rough, cpu = _timing.cpu_timed(lambda: once(0.05))
-        print(f"dynamic friction 0.05 - friction 0, end of protocol (max KE/IE {rough.energy_ratio_max:.4f}, "
-              f"{cpu:.1f} s cpu, {rough.driver_seconds:.1f} s wall):")
-        print("\n".join(_differences(model, res, rough)))
+        print(f"dynamic - static, friction {args.friction:g}, end of protocol:")
+        print("\n".join(_differences(model, static, res)))
+        print("along the path:")
+        print("\n".join(_path_worst(model, static, res)))
     return 0
 
 
