@@ -107,12 +107,15 @@ def table(s: dict, c: dict) -> tuple[list[str], bool]:
     rows += ["", "| ligament | static (N) | CalculiX (N) | difference | within 10 % |", "|---|---|---|---|---|"]
     for lig in s["ligaments"]:
         a, b = s["ligaments"][lig]["force_N"], c["ligaments"][lig]["force_N"]
-        big = max(a, b) >= MIN_FORCE
-        rel = (b - a) / max(a, 1e-9) if big else float("nan")
-        good = (not big) or abs(rel) <= 0.10
+        if max(a, b) < MIN_FORCE:
+            good, note = True, f" (both < {MIN_FORCE:g} N)"
+        elif a < MIN_FORCE:
+            good, note = False, f" (static < {MIN_FORCE:g} N)"
+        else:
+            rel = (b - a) / a
+            good, note = abs(rel) <= 0.10, f" ({100 * rel:+.1f} %)"
         ok &= good
-        rows.append(f"| {lig} | {a:.2f} | {b:.2f} | {b - a:+.2f} N" + (f" ({100 * rel:+.1f} %)" if big else "")
-                    + f" | {'yes' if good else '**no**'}" + ("" if big else f" (< {MIN_FORCE:g} N)") + " |")
+        rows.append(f"| {lig} | {a:.2f} | {b:.2f} | {b - a:+.2f} N{note} | {'yes' if good else '**no**'} |")
     rows += ["", f"reaction moment: static {s['moment_Nm']:.3f} Nm, CalculiX {c['moment_Nm']:.3f} Nm; "
              f"largest residual: static {s['max_residual']:.2g}, CalculiX (grounding share) {c['max_residual']:.2g}",
              f"driver seconds: static {s['driver_seconds']:.1f} s, CalculiX (ccx wall) {c['driver_seconds']:.1f} s"]
