@@ -10,7 +10,8 @@ successful compilations are stored, with their warnings.
 
 The other files are the model's meshes and data files (`inputs`: a new kind of
 input file must be added there).  $ANKLELANG_CACHE/ir (default
-~/.cache/anklelang/ir); ANKLELANG_IR_CACHE=0 turns the cache off.
+~/.cache/anklelang/ir), the 64 most recently used entries; ANKLELANG_IR_CACHE=0 turns the
+cache off.
 """
 from __future__ import annotations
 
@@ -19,9 +20,11 @@ import os
 import pickle
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 FORMAT = 1  # bump when the entry layout changes
+MAX_ENTRIES = 64  # most recently used entries kept (a refined-spec entry is ~3 MB; tests write many)
 _LIBRARIES = ("numpy", "scipy", "trimesh", "rtree", "pydantic", "lark")
 
 _fingerprint: str | None = None
@@ -91,6 +94,7 @@ def load(k: str):
             return None
         if any(_sha(p) != digest for p, digest in entry["files"].items()):
             return None
+        os.utime(path)  # recently used: kept by the pruning in `store`
         return entry["model"], entry["diagnostics"]
     except Exception:  # missing, truncated, from another version: compile afresh
         return None
@@ -113,5 +117,24 @@ def store(k: str, model, diagnostics) -> None:
         with os.fdopen(fd, "wb") as fh:
             pickle.dump(entry, fh, protocol=pickle.HIGHEST_PROTOCOL)
         os.replace(tmp, d / f"{k}.pkl")
+        _prune(d)
     except OSError:
         pass
+
+
+def _prune(d: Path) -> None:
+    """Delete all but the MAX_ENTRIES most recently used entries (and stale temporary files)."""
+    entries = []
+    for p in d.iterdir():
+        try:
+            entries.append((p.stat().st_mtime, p))
+        except OSError:  # removed meanwhile by another process
+            continue
+    entries.sort(reverse=True)
+    old = [p for _t, p in entries if p.suffix == ".pkl"][MAX_ENTRIES:]
+    old += [p for t, p in entries if p.suffix == ".tmp" and t < time.time() - 3600]
+    for p in old:
+        try:
+            p.unlink()
+        except OSError:
+            pass

@@ -102,3 +102,20 @@ def test_an_empty_kernel_cache_is_not_warm(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_the_cache_keeps_only_the_most_recently_used_entries(cache, tmp_path, tiny_spec_files, monkeypatch):
+    import os
+
+    monkeypatch.setattr(ir_cache, "MAX_ENTRIES", 2)
+    (tmp_path / "spec").mkdir()
+    spec = tiny_spec_files(tmp_path / "spec")
+    text = spec.read_text()
+    paths = []
+    for i in range(3):  # three spec texts, three entries written one after the other
+        spec.write_text(text + f"\n# variant {i}\n")
+        compile_file(spec)
+        newest = max(cache.glob("*.pkl"), key=lambda p: p.stat().st_mtime)
+        os.utime(newest, (1000.0 * (i + 1), 1000.0 * (i + 1)))  # distinct ages, oldest first
+        paths.append(newest)
+    assert sorted(cache.glob("*.pkl")) == sorted(paths[1:])  # the oldest went
