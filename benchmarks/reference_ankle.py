@@ -75,7 +75,7 @@ def phase_end(res, phase: str, bone: str, col: str) -> float:
     """The value at the last step of a named phase (the pre-rotation states of thesis 4.4)."""
     steps = [r["step"] for r in res.loads if r["phase"] == phase]
     last = max(steps)
-    table = res.kinematics if col.endswith(("_deg", "_mm")) else res.ligaments
+    table = res.ligaments if col in ("force_N", "elongation_mm") else res.kinematics
     key = "ligament" if table is res.ligaments else "bone"
     return next((float(r[col]) for r in table if r["step"] == last and r[key] == bone), float("nan"))
 
@@ -89,7 +89,7 @@ def measures(folder: Path) -> dict[str, float | str]:
     df, ev = runs["DF20_ER30"], runs["EV20_ER30"]
     return {
         "ER20": runs["ER30"].value("talus", "yaw", 20), "EVER20": runs["EV20_ER30"].value("talus", "yaw", 20),
-        "ER30": runs["ER30"].value("talus", "yaw", 30),
+        "ER30": runs["ER30"].value("talus", "yaw", 30), "FY30": runs["ER30"].value("fibula", "yaw", 30),
         "M_EV11_ER21": peak["EV11_ER21"], "M_DF17_ER23": peak["DF17_ER23"],
         "Wei_DF20_ER30": df.value("talus", "yaw", 30), "Wei_DF20_EV20_ER30": runs["DF20_EV20_ER30"].value("talus", "yaw", 30),
         **{f"ATiF_{c}": atif[c] for c in CASES}, "order": order,
@@ -98,6 +98,8 @@ def measures(folder: Path) -> dict[str, float | str]:
         "DF20_fibula_yaw": phase_end(df, "dorsiflex", "fibula", "yaw_deg"),
         "DF20_fibula_dz": phase_end(df, "dorsiflex", "fibula", "dz_mm"),
         "DF20_CF": phase_end(df, "dorsiflex", "CF", "force_N"),
+        "DF20_CF_dl": phase_end(df, "dorsiflex", "CF", "elongation_mm"),
+        "DF20_ATaF_dl": phase_end(df, "dorsiflex", "ATaF", "elongation_mm"),
         "EV20_talus_yaw": phase_end(ev, "evert", "talus", "yaw_deg"),
         "EV20_talus_pitch": phase_end(ev, "evert", "talus", "pitch_deg"),
         "EV20_fibula_yaw": phase_end(ev, "evert", "fibula", "yaw_deg"),
@@ -107,28 +109,32 @@ def measures(folder: Path) -> dict[str, float | str]:
 
 
 HEAD = ("| variant | ER20 talus yaw | EV20+ER20 | ER30 | EV11_ER21 peak M | DF17_ER23 peak M | "
-        "Wei DF20+ER30 | Wei DF20+EV20+ER30 | converged |")
+        "Wei DF20+ER30 | Wei DF20+EV20+ER30 | fibula yaw ER30 | converged |")
 PUBLISHED = ("| **published** | **13.3 ± 2.1** (Button) | **10.5 ± 2.8** (Button) | 17.0 (thesis model) | "
-             "**29.6 ± 5** (743L) | **≤ 35.6** (thesis) | 18.3 ± 1.8 (Wei) | 26.8 ± 1.4 (Wei) | |")
+             "**29.6 ± 5** (743L) | **≤ 35.6** (thesis) | 18.3 ± 1.8 (Wei) | 26.8 ± 1.4 (Wei) | +4.5 (thesis model) | |")
 
 
 def markdown(rows: list[tuple[str, dict]]) -> str:
-    lines = [HEAD, "|---|---|---|---|---|---|---|---|---|", PUBLISHED]
+    lines = [HEAD, "|---|---|---|---|---|---|---|---|---|---|", PUBLISHED]
     for name, m in rows:
         lines.append(f"| {name} | {m['ER20']:.1f} | {m['EVER20']:.1f} | {m['ER30']:.1f} | {m['M_EV11_ER21']:.1f} | "
-                     f"{m['M_DF17_ER23']:.1f} | {m['Wei_DF20_ER30']:.1f} | {m['Wei_DF20_EV20_ER30']:.1f} | {m['converged']} |")
+                     f"{m['M_DF17_ER23']:.1f} | {m['Wei_DF20_ER30']:.1f} | {m['Wei_DF20_EV20_ER30']:.1f} | {m['FY30']:+.1f} | "
+                     f"{m['converged']} |")
     lines += ["", "| variant | ATiF peak ER30 / DF20+ER30 / EV20+ER30 / DF20+EV20+ER30 (N) | order by peak ATiF |",
               "|---|---|---|",
               "| **thesis model** (Table 13) | 1321 / 2049 / 912 / 1282 | DF20_ER30 > ER30 > DF20_EV20_ER30 > EV20_ER30 |"]
     for name, m in rows:
         lines.append(f"| {name} | " + " / ".join(f"{m['ATiF_' + c]:.0f}" for c in CASES) + f" | {m['order']} |")
-    lines += ["", "| variant | DF20: talus yaw / pitch, fibula yaw / dz, CF | EV20: talus yaw / pitch, fibula yaw / dz |",
-              "|---|---|---|",
-              "| **thesis model** (4.4, our signs) | +6 / -11, +3 / +2.7 mm, 807 N | -4 / -2, -3 / -0.4 mm |"]
+    lines += ["", "| variant | DF20: talus yaw / pitch, fibula yaw / dz, CF | EV20: talus yaw / pitch, fibula yaw / dz | "
+              "DF20: CF / ATaF length change |",
+              "|---|---|---|---|",
+              "| **published** | thesis model (4.4, our signs): +6 / -11, +3 / +2.7 mm, 807 N | thesis model: -4 / -2, "
+              "-3 / -0.4 mm | in vivo, max DF (de Asla et al. 2009): +1.9 / -2.4 mm |"]
     for name, m in rows:
         lines.append(f"| {name} | {m['DF20_talus_yaw']:+.1f} / {m['DF20_talus_pitch']:+.1f}, {m['DF20_fibula_yaw']:+.1f} / "
                      f"{m['DF20_fibula_dz']:+.2f} mm, {m['DF20_CF']:.0f} N | {m['EV20_talus_yaw']:+.1f} / "
-                     f"{m['EV20_talus_pitch']:+.1f}, {m['EV20_fibula_yaw']:+.1f} / {m['EV20_fibula_dz']:+.2f} mm |")
+                     f"{m['EV20_talus_pitch']:+.1f}, {m['EV20_fibula_yaw']:+.1f} / {m['EV20_fibula_dz']:+.2f} mm | "
+                     f"{m['DF20_CF_dl']:+.1f} / {m['DF20_ATaF_dl']:+.1f} mm |")
     return "\n".join(lines) + "\n"
 
 

@@ -292,7 +292,7 @@ def test_twin_recovery_lm_beats_ga_and_flags_slack_ligament(tmp_path):
 def test_table11_deviation_is_zero_inside_range():
     recs = [_rec("EV+ER", "talus", "yaw", 10, 8, 12), _rec("EV+ER", "talus", "roll", 2, 1, 3),
             _rec("EV+ER", "talus", "dx", 1, 0.5, 1.5), _rec("EV+ER", "calcaneus", "moment", 30, 25, 31, "Nm")]
-    model = {"P/talus.yaw@21": 11.0, "P/talus.roll@21": 5.0, "P/talus.dx@21": 0.0, "P/calcaneus.moment@21": 34.7}
+    model = {"P/talus.yaw@21": 11.0, "P/talus.roll@21": 5.0, "P/talus.dx@21": 0.0, "P/calcaneus.moment": 34.7}  # a recorded moment is compared with the peak
     rows = evaluation_rows(recs, {"EV+ER": "P"}, model)
     (t,) = table11(rows)
     assert t.orientation_deg == pytest.approx((0 + 2.0) / 2)
@@ -459,7 +459,7 @@ def test_run_evaluation_writes_table11(tmp_path):
 
     recs = [_rec("EV+ER", "talus", "yaw", 10, 8, 12), _rec("EV+ER", "talus", "dx", 1, 0.5, 1.5),
             _rec("EV+ER", "calcaneus", "moment", 30, 25, 31, "Nm")]
-    model = {"P/talus.yaw@21": 13.0, "P/talus.dx@21": 1.0, "P/calcaneus.moment@21": 30.0}
+    model = {"P/talus.yaw@21": 13.0, "P/talus.dx@21": 1.0, "P/calcaneus.moment": 30.0}
 
     def ref_for(responses):
         return EvaluatorRef(LINEAR, {"coefficients": {r: {} for r in responses}, "intercepts": model})

@@ -15,6 +15,7 @@ import numpy as np
 
 from anklelang.data import Record
 from anklelang.studies.errors import StudyError
+from anklelang.studies.objective import record_key
 from anklelang.studies.labels import fmt
 from anklelang.studies.responses import ANGLES, DISPLACEMENTS
 
@@ -25,10 +26,6 @@ class CaseDeviation:
     orientation_deg: float  # mean deviation of the recorded angles
     position_mm: float  # mean deviation of the recorded displacements
     moment_nm: float | None  # deviation of the gross moment (None if not recorded)
-
-
-def record_key(protocol: str, r: Record) -> str:
-    return f"{protocol}/{r.bone}.{r.quantity}@{r.input_angle_deg:g}"
 
 
 def evaluation_rows(records: list[Record], cases: dict[str, str], responses: dict[str, float]) -> list[dict]:

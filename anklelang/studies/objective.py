@@ -21,6 +21,17 @@ from anklelang.data import Record
 from anklelang.studies.responses import ANGLES, DISPLACEMENTS
 
 
+def record_key(protocol: str, r: Record) -> str:
+    """The evaluator response a record is compared with (fits and evaluations alike).
+
+    A recorded moment is compared with the run's peak |moment| (thesis 3.3.3 compares peak
+    moments), every other quantity with its value at the record's input angle.
+    """
+    if r.quantity == "moment":
+        return f"{protocol}/{r.bone}.moment"
+    return f"{protocol}/{r.bone}.{r.quantity}@{r.input_angle_deg:g}"
+
+
 @dataclass(frozen=True)
 class Target:
     case: str
@@ -30,10 +41,7 @@ class Target:
     @property
     def key(self) -> str:
         """The evaluator response that is compared with this record."""
-        r = self.record
-        if r.quantity == "moment":  # thesis 3.3.3 compares peak moments: the run's largest |moment|
-            return f"{self.protocol}/{r.bone}.moment"
-        return f"{self.protocol}/{r.bone}.{r.quantity}@{r.input_angle_deg:g}"
+        return record_key(self.protocol, self.record)
 
     @property
     def is_angle(self) -> bool:
