@@ -346,7 +346,9 @@ def test_single_rate_is_untestable(tiny):
 
 # ---- concealed rate effect (static driver on the refined model, as tests/test_diagnose.py part 2) -----
 # The base spec a user would have: refined.ankle plus the Table-12 ER30 and EV20_ER30 protocols repeated
-# at 60 deg/s.  Truth = base + a rate_dependence block (stiffening 0.3, reference 10 deg/s).  With the
+# at 60 deg/s.  Truth = base + a rate_dependence block (stiffening TRUTH_C = 0.6, reference 10 deg/s; with
+# contact friction on (issue 15) the earlier truth 0.3 moved the held-out case by only 1.18 noise units
+# RMS, about the noise itself, so no fit could halve it; 0.6 is an effect the recordings can show).  With the
 # slowest recorded rate as the reference, a case at that rate looks exactly like the base spec, so the
 # held-out case that shows the effect must be a fast one, and the fitted cases must hold both rates
 # (EV20_ER30 at 10 deg/s, as first planned, cannot be the hold-out: it shows nothing).  Fitted: ER30
@@ -389,11 +391,12 @@ protocol EV20_ER30_FAST {
   }
 }
 """
-TRUTH_RATE = """
-rate_dependence ligaments {
+TRUTH_C = 0.6
+TRUTH_RATE = f"""
+rate_dependence ligaments {{
   reference_rate 10 deg/s
-  stiffening 0.3
-}
+  stiffening {TRUTH_C}
+}}
 """
 RATE_CASES = {"ER30": ("ER30", [10, 20, 30]), "ER30_FAST": ("ER30_FAST", [10, 20, 30]),
               "EV20_ER30_FAST": ("EV20_ER30_FAST", [10, 20, 30])}
@@ -434,7 +437,7 @@ def test_concealed_rate_stiffening(tmp_path):
     base.write_text(base_text)
     truth = compile_text(base_text + TRUTH_RATE, str(base))
     assert truth.stiffness_factor("ER30") == 1.0
-    assert truth.stiffness_factor("ER30_FAST") == pytest.approx(1 + 0.3 * math.log(6.0))
+    assert truth.stiffness_factor("ER30_FAST") == pytest.approx(1 + TRUTH_C * math.log(6.0))
     rows = recordings_from_model(truth, RATE_CASES, CHANNELS, seed=11, step_deg=STEP_DEG,
                                  contact_resolution=CONTACT_RES)
     rec = write_csv(rows, tmp_path / "recordings.csv")
@@ -451,7 +454,7 @@ def test_concealed_rate_stiffening(tmp_path):
     assert js["verdict"] == "missing_physics", js["location"]["before"]
     assert js["mechanism_key"] == "rate:stiffening", js["mechanism_key"]
     c, se = js["parameters"]["c"], js["parameters_se"]["c"]
-    assert se is not None and abs(c - 0.3) <= 3 * se, (c, se)
+    assert se is not None and abs(c - TRUTH_C) <= 3 * se, (c, se)
     r = js["rms"]["heldout"]
     assert r["after"] <= 0.5 * r["before"], r
     # the written spec is an ordinary spec with the block, and `anklec run` would simulate it
