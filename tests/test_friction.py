@@ -85,6 +85,12 @@ def run_block(pushes, friction=None):
     return res, res.value("talus", "dx"), normal
 
 
+def dissipated_of(res):
+    """The work friction dissipated over a run (N*mm), from the run's friction note."""
+    note = next(n for n in res.notes if n.startswith("friction:"))
+    return float(note.split(",")[-1].split("N*mm")[0])
+
+
 def dx_at(res, step):
     return next(r["dx_mm"] for r in res.kinematics if r["bone"] == "talus" and r["step"] == step)
 
@@ -128,9 +134,49 @@ def test_friction_only_dissipates_and_the_work_balances():
     plastic slip path (out and back)."""
     T = 3.0 * MU * NORMAL
     res, dx, normal = run_block([T, 0.0])
-    note = next(n for n in res.notes if n.startswith("friction:"))
-    dissipated = float(note.split(",")[-1].split("N*mm")[0])
+    dissipated = dissipated_of(res)
     pushed = dx_at(res, 6)
     path = (pushed - DEFAULT_SLIP) + (pushed - dx - 2 * DEFAULT_SLIP)
     assert dissipated > 0
     assert dissipated == pytest.approx(MU * normal * path, rel=0.02)
+
+
+def bony_bowl_block():
+    """A talus block of 3 x 3 samples (all DOFs free) pressed obliquely (46 deg off the normal)
+    into a stiff bony bowl on the tibia in one load step, held back by two soft leashes: it
+    slides several mm down the bowl before it settles, so every sample that touches is far
+    from its anchor and carries the full Coulomb force the moment it engages (as the few
+    mesh-vertex samples of baseline.ankle's bony contacts do).  Returns the run."""
+    import dataclasses
+
+    from test_dynamic_driver import _layer, synthetic_ankle
+
+    model, _ = synthetic_ankle(friction=MU)
+    leashes = [make_ligament("lx", "tibia", "talus", [(-30.0, 0.0, 10.0)], [(-10.0, 0.0, 10.0)], k=K_LEASH),
+               make_ligament("ly", "tibia", "talus", [(0.0, -30.0, 10.0)], [(0.0, -10.0, 10.0)], k=K_LEASH)]
+    th = 0.8
+    press = Load(bone="talus", force=NORMAL, direction=(np.sin(th), 0.0, -np.cos(th)), point=(1.0, 1.0, 12.0))
+    dofs = {"tibia": FIXED, "talus": ("free",) * 6, "calcaneus": FIXED}
+    phase = Phase(name="press", kind="preload", duration=0.5, steps=1, loads=[press], dofs=dofs)
+    model = model.model_copy(update={"ligaments": leashes, "cartilage": [_layer("dome", "talus", "tibia", 1.5, n=3)],
+                                     "contacts": model.contacts[:1], "protocols": [Protocol(name="S", phases=[phase])]})
+    bowl = QuadraticSDF(k=-0.2, c=0.0)
+    fm = ForceModel(model, sdf_factory=lambda bone, body_from_mesh, **_: bowl)
+    side = fm.sides[0]
+    fm.sides[0] = dataclasses.replace(side, law=None, thickness=np.zeros(len(side.areas)))  # bone on bone
+    return run_static(model, "S", force_model=fm)
+
+
+def test_bony_contact_with_friction_converges_in_its_first_load_step():
+    """Regression: with the friction normal forces re-taken after every Newton step, the few
+    stiff bony samples engaging and leaving between iterates changed the friction law by
+    ~mu N of a sample each step, Newton never settled and the step failed after 8 halvings
+    (at 0.4 % of the load).  It converges now, in equilibrium, the block having slid into the
+    bowl (turning in it) with its samples sliding."""
+    res = bony_bowl_block()
+    assert res.loads[-1]["residual"] <= 1e-6
+    dx = res.value("talus", "dx")
+    dissipated = dissipated_of(res)
+    normal = res.contacts[-1]["force_N"]
+    assert dx > 4.0 and normal > 0.5 * NORMAL
+    assert dissipated > 0.0  # it slid on the bone: friction did work

@@ -14,10 +14,10 @@ axes, re-centred every iteration), with
 * a trust cap on the step and a backtracking line search on the energy
   (trials evaluate forces and energy only, not the tangent),
 * load-step halving when a step does not converge,
-* friction normal forces lagged: taken at the start pose and re-taken after every
-  accepted Newton step (the step and its line search see one fixed law, an energy),
-  converged when the residual and the change of the friction bounds are both small
-  (`friction_tol`); then the slip history is committed.
+* friction normal forces lagged: taken at the start pose, held while Newton solves that
+  fixed law (an energy) until it converges or has made `friction_relag` iterations, then
+  re-taken at its pose; converged when the residual and the change of the friction bounds
+  are both small (`friction_tol`); then the slip history is committed.
 
 Convergence: ||Q_free|| / (force scale + 1 N) <= tol, where Q_free are the
 residual generalized forces of the free DOFs (torques divided by `rot_length`
@@ -61,6 +61,10 @@ class StaticOptions:
     # scale) below which the normal forces count as settled
     friction_slip: float = DEFAULT_SLIP
     friction_tol: float = 1e-5
+    # Newton iterations at one lag of the friction normal forces before they are re-taken, and in
+    # all per (sub)step with friction
+    friction_relag: int = 10
+    friction_max_iter: int = 160
 
 
 class _NoConvergence(Exception):
@@ -83,25 +87,59 @@ class StaticSolver:
         return float(np.linalg.norm((ev.Q.ravel() * self.scale)[free]) / (ev.force_scale + 1.0))
 
     def solve(self, R, p, free: np.ndarray):
-        """Move the DOFs `free` (flat indices into 6m) to equilibrium: (R, p, residual, iterations)."""
+        """Move the DOFs `free` (flat indices into 6m) to equilibrium: (R, p, residual, iterations).
+
+        With friction, the normal forces are lagged and Newton solves that fixed law (an energy)
+        until it converges or has made `friction_relag` iterations; then they are re-taken at
+        its pose, until they stop changing (`friction_tol`) at a converged pose.  Re-taking them
+        after every Newton step instead changes the law under Newton at every iterate: with a
+        stiff (bony) penalty the samples' normal forces jump between iterates and Newton
+        stagnates; re-taking them only after a converged solve would leave a sample that
+        engages during the step frictionless for the whole solve (no equilibrium where only
+        friction can hold a bone)."""
+        o = self.opts
+        fr = self.friction
+        if fr is None:
+            return self._newton(R, p, free, o.max_iter)[:5]
+        fr.lag(R, p)
+        ev = None
+        iters = 0
+        budget = o.friction_max_iter
+        while True:
+            R, p, res, it, ev, _ = self._newton(R, p, free, min(o.friction_relag, budget - iters), ev)
+            iters += it
+            change = fr.lag(R, p)
+            ev = self.fm.with_friction(ev, R, p, fr)
+            res = self.residual(ev, free)
+            if change <= o.friction_tol * (ev.force_scale + 1.0) and res <= o.tol:
+                return R, p, res, iters, ev
+            if iters >= budget:
+                break
+        S = self.scale[free]
+        g = -(ev.Q.ravel()[free]) * S
+        raise _NoConvergence(res, self._bodies_of(free, g), f"no convergence in {iters} iterations",
+                             self._dof_of(free, g))
+
+    def _newton(self, R, p, free: np.ndarray, max_iter: int, ev=None):
+        """Newton on the energy at the friction state's current lag (held fixed), at most
+        `max_iter` iterations from (R, p) (`ev`: its evaluation at that lag, if at hand):
+        (R, p, residual, iterations, evaluation, converged); without friction, no convergence
+        raises."""
         o = self.opts
         fm = self.fm
         fr = self.friction
-        ev = fm.evaluate(R, p)
-        if fr is not None:  # the normal forces of the start pose
-            fr.lag(R, p)
-            ev = fm.with_friction(ev, R, p, fr)
-        settled = True  # the friction normal forces are those of this pose (to friction_tol)
+        if ev is None or ev.H is None:
+            ev = fm.evaluate(R, p, friction=fr)
         if len(free) == 0:
-            return R, p, 0.0, 0, ev
+            return R, p, 0.0, 0, ev, True
         S = self.scale[free]
         mu = 0.0
-        for it in range(1, o.max_iter + 1):
+        for it in range(1, max_iter + 1):
             res = self.residual(ev, free)
             if self.trace is not None:
                 self.trace.append((it, res, mu, ev.E, self._bodies_of(free, ev.Q.ravel()[free] * S)))
-            if res <= o.tol and settled:
-                return R, p, res, it - 1, ev
+            if res <= o.tol:
+                return R, p, res, it - 1, ev, True
             g = -(ev.Q.ravel()[free]) * S  # energy gradient in scaled coordinates
             Hs = ev.H[np.ix_(free, free)] * S[:, None] * S[None, :]
             hmax = max(float(np.abs(np.diag(Hs)).max()), 1e-12)
@@ -134,14 +172,13 @@ class StaticSolver:
             if mu < 1e-12 * hmax:
                 mu = 0.0
             ev = et if et.H is not None else fm.evaluate(R, p, friction=fr)
-            if fr is not None:  # re-take the normal forces at the new iterate
-                settled = fr.lag(R, p) <= o.friction_tol * (ev.force_scale + 1.0)
-                ev = fm.with_friction(ev, R, p, fr)
         res = self.residual(ev, free)
-        if res <= o.tol and settled:
-            return R, p, res, o.max_iter, ev
+        if res <= o.tol:
+            return R, p, res, max_iter, ev, True
+        if fr is not None:
+            return R, p, res, max_iter, ev, False
         g = -(ev.Q.ravel()[free]) * S
-        raise _NoConvergence(res, self._bodies_of(free, g), f"no convergence in {o.max_iter} iterations",
+        raise _NoConvergence(res, self._bodies_of(free, g), f"no convergence in {max_iter} iterations",
                              self._dof_of(free, g))
 
     def _dof_of(self, free, vec) -> str:
