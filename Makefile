@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m anklelang.kernel_cache  # compile the numba kernels now, with a message, not in the first run
 	touch $(STAMP)
 
-.PHONY: install demo test check clean browser calculix kernels
+.PHONY: install demo test proof check clean browser calculix kernels
 install: $(STAMP)
 
 # after editing anklelang/physics/kernels.py: compile the kernels again now (a run would do it too, saying so)
@@ -27,8 +27,14 @@ demo: $(STAMP)
 # The suite runs on TEST_WORKERS processes, one test file per process at a time (module fixtures
 # are built once); `make test TEST_WORKERS=0` runs it in this process only.
 TEST_WORKERS ?= 2
+# The concealed-effect diagnoses (tests marked `proof`: each a complete `anklec diagnose`, hundreds of
+# static solves, 2-7 min of CPU apiece) are the diagnosis's proof tier, not part of `make test`:
+# `make proof` runs them (benchmarks/concealed_effects.py measures the same cases with a table).
 test: $(STAMP) browser calculix
-	$(BIN)/python -m pytest tests $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
+	$(BIN)/python -m pytest tests -m "not proof" $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
+
+proof: $(STAMP)
+	$(BIN)/python -m pytest tests -m proof $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist load)
 
 # The fast tier (< 2 min on 2 cores): the language front end, the IR and the geometry, no simulations.
 CHECK_TESTS := tests/test_language_parse.py tests/test_language_errors.py tests/test_language_overrides.py \

@@ -383,6 +383,7 @@ needs_refined = pytest.mark.skipif(not os.path.isfile(REFINED), reason="specs/re
 
 @needs_refined
 @pytest.mark.slow
+@pytest.mark.proof
 def test_concealed_talocalcaneal_ligament_between_sites(tmp_path):
     """A ligament ~5 mm from the screened site: the refit moves the band over the bone surfaces."""
     js, out = _diagnose("tc_canal", tmp_path)
@@ -399,6 +400,7 @@ def test_concealed_talocalcaneal_ligament_between_sites(tmp_path):
 
 @needs_refined
 @pytest.mark.slow
+@pytest.mark.proof
 def test_concealed_axial_load_beyond_the_old_bounds(tmp_path):
     """1200 N on the calcaneus: fitted as a force vector, named an axial load, magnitude recovered."""
     js, _ = _diagnose("axial_load", tmp_path)
@@ -411,6 +413,7 @@ def test_concealed_axial_load_beyond_the_old_bounds(tmp_path):
 
 @needs_refined
 @pytest.mark.slow
+@pytest.mark.proof
 def test_concealed_reference_pose(tmp_path):
     """Recordings zeroed after the preload: found as a zero pose, written into the data block."""
     js, out = _diagnose("zeroed_after_preload", tmp_path)
@@ -424,6 +427,7 @@ def test_concealed_reference_pose(tmp_path):
 
 @needs_refined
 @pytest.mark.slow
+@pytest.mark.proof
 def test_no_false_discovery_with_changed_toe_regions(tmp_path):
     """Toe regions changed within their bounds are what recalibration absorbs: no missing physics."""
     js, _ = _diagnose("toe_null", tmp_path)

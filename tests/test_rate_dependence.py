@@ -421,6 +421,7 @@ def _refined_evert_phase_matches():
 
 
 @pytest.mark.slow
+@pytest.mark.proof
 def test_concealed_rate_stiffening(tmp_path):
     from anklelang.diagnose import spec_edit
     from anklelang.diagnose.pipeline import Options, run_diagnosis
