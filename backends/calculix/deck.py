@@ -26,12 +26,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from anklelang import ir_audit
 from anklelang.model import Model
-from anklelang.physics.cartilage import PiecewiseLinearPressure
-from anklelang.physics.contact_geometry import BONY_SAMPLE_MARGIN
+from backends.calculix.contact_cards import cartilage_table, write_contacts  # noqa: F401 (cartilage_table: API)
+from backends.calculix.writer import Writer, corner_jacobians, real
 from backends.fe import cartilage_mesh, curves, ids
 from backends.fe.phases import dof_states, phase_windows
 
@@ -42,14 +41,8 @@ SEAT_FRACTION, SEAT_ARM = 1.0e-3, 30.0  # stiffer grounding of the first phase o
 ROT_LENGTH = 30.0  # mm: the residual reports grounding moments / ROT_LENGTH (the static driver's rot_length)
 FIBER_REACH = 1.0e4  # mm: ccx holds a curve constant past its ends; Newton trial states stay inside
 MARKER_ARM = 10.0  # mm: pose markers at the frame origin and 10 mm along its X and Y axes
-BONY_PATCH_REACH = BONY_SAMPLE_MARGIN  # mm: bony-contact faces = bone faces this near the other bone (as
-# the static driver samples them; a pair with none is left out by both)
-BONY_PATCH_DEPTH = 1.0  # mm: the rigid patch wedges reach this far into the bone
-THICKNESS_BINS = 8  # a cartilage contact's slave faces are split into this many thickness classes
-STICK_SLOPE = 100.0  # N/mm^3: tangential stiffness before slip (ccx *FRICTION second value)
 RIGID_E, RIGID_NU = 17000.0, 0.3  # MPa: rigid-body elements need a material; it does not act
 FIRST_INCREMENT = 1.0e-2  # of the first step: the first Newton move is about load / grounding stiffness
-OVERCLOSURE_REACH = 10.0  # mm past the combined thickness covered by the pressure table
 
 
 @dataclass
@@ -96,7 +89,7 @@ def export_deck(model: Model, protocol: str, path, friction: float | None = None
     ground_fraction: the regularisation (module docstring); the residual column reports its force."""
     proto = model.protocol(protocol)
     out = Path(path)
-    w = _Writer()
+    w = Writer()
     warnings: list[str] = []
     states = dof_states(model, proto)
     needed = {l.bone for l in model.cartilage} | {b for c in model.contacts for b in (c.bone_a, c.bone_b)}
@@ -112,7 +105,7 @@ def export_deck(model: Model, protocol: str, path, friction: float | None = None
     layer_faces = _write_layers(w, model, layers, body_nodes, info, warnings)
     _write_fibers(w, model, model.stiffness_factor(proto.name), body_nodes, info)
     _write_bones(w, model, proto, states, body_nodes, info, ground_fraction, ground_arm)
-    _write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings)
+    write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings)
     _write_rigid_bodies(w, model, body_nodes, info)
     _write_steps(w, model, proto, states, info, warnings, step_deg)
     _unsupported(model, proto, warnings)
@@ -120,69 +113,6 @@ def export_deck(model: Model, protocol: str, path, friction: float | None = None
     out.write_text(w.text(), encoding="ascii")
     info.warnings = warnings
     return info
-
-
-def _real(x: float) -> str:
-    """A real number ccx reads as one (it takes an entry without a decimal point as an integer/DOF)."""
-    text = f"{float(x):.10g}"
-    return text if any(c in text for c in ".eEn") else text + "."
-
-
-class _Writer:
-    """Deck text plus node and element numbers.
-
-    ccx sizes its arrays by the largest node number, so the LS-DYNA scheme's
-    part_id * 100000 + k numbers (up to 3e7) would cost gigabytes: nodes and
-    elements are numbered 1, 2, ... in writing order, and each block's comment
-    names its part (ids.*_part, shared with the LS-DYNA deck) and number range.
-    """
-
-    def __init__(self):
-        self.lines: list[str] = []
-        self._next_node = self._next_elem = 1
-
-    def new_nodes(self, n: int) -> list[int]:
-        out = list(range(self._next_node, self._next_node + n))
-        self._next_node += n
-        return out
-
-    def new_elements(self, n: int) -> list[int]:
-        out = list(range(self._next_elem, self._next_elem + n))
-        self._next_elem += n
-        return out
-
-    def line(self, *lines: str) -> None:
-        self.lines.extend(lines)
-
-    def comment(self, *lines: str) -> None:
-        self.lines.extend(f"** {ln}" for ln in lines)
-
-    def nodes(self, rows) -> None:
-        self.line("*NODE")
-        self.lines.extend(f"{n}, {_real(x)}, {_real(y)}, {_real(z)}" for n, x, y, z in rows)
-
-    def id_list(self, ids_) -> None:
-        ids_ = list(ids_)
-        for i in range(0, len(ids_), 8):
-            self.lines.append(", ".join(str(k) for k in ids_[i:i + 8]))
-
-    def text(self) -> str:
-        return "\n".join(self.lines) + "\n"
-
-
-def corner_jacobians(bottom: np.ndarray, top: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    """(m, 6) Jacobian determinants of C3D6 wedges (bottom a b c, top a' b' c') at their six corners.
-
-    ccx stops at any element with a non-positive Jacobian, even a rigid one, while
-    LS-DYNA's check (cartilage_mesh.hexa_volumes) only asks for a positive volume.
-    """
-    out = []
-    for lo, hi, sign in ((bottom, top, 1.0), (top, bottom, -1.0)):
-        for k in range(3):
-            a, b, c = (lo[tris[:, (k + j) % 3]] for j in range(3))
-            up = hi[tris[:, k]] - a
-            out.append(sign * np.einsum("ij,ij->i", np.cross(b - a, c - a), up))
-    return np.column_stack(out)
 
 
 def _write_layers(w, model, layers, body_nodes, info, warnings):
@@ -259,7 +189,7 @@ def _write_fibers(w, model, factor, body_nodes, info):
             w.line(f"*SPRING, ELSET={elset}, NONLINEAR")
             if offset:
                 w.comment(f"initial length - rest length = {offset:.6g} mm: curve shifted by it")
-            w.lines.extend(f"{_real(y)}, {_real(x - offset)}" for x, y in zip(xs, ys))
+            w.lines.extend(f"{real(y)}, {real(x - offset)}" for x, y in zip(xs, ys))
         info.n_springs += fs.n
         info.n_nodes += 2 * fs.n
 
@@ -307,131 +237,13 @@ def _write_bones(w, model, proto, states, body_nodes, info, ground_fraction, gro
                     for tag, k in (("G", ground_k if d < 3 else ground_kr), ("GS", seat_k if d < 3 else seat_kr)):
                         e = w.new_elements(1)[0]
                         w.line(f"*ELEMENT, TYPE=SPRING1, ELSET={tag}{pid}_{d + 1}", f"{e}, {ref if d < 3 else rot}",
-                               f"*SPRING, ELSET={tag}{pid}_{d + 1}", str(d % 3 + 1), _real(k))
+                               f"*SPRING, ELSET={tag}{pid}_{d + 1}", str(d % 3 + 1), real(k))
                     info.seat_sets.append(f"GS{pid}_{d + 1}")
         else:
             seat_k = seat_kr = 0.0
         info.bones[bone.name] = BoneNodes(bone.name, pid, ref, rot, ref_xyz, markers, free_somewhere, ground_k, ground_kr,
                                           seat_k, seat_kr)
         info.n_nodes += 5
-
-
-def _write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings):
-    layer_names = {l.name for l, _ in layers}
-    for ci, contact in enumerate(model.contacts):
-        sides = []
-        for bone in (contact.bone_a, contact.bone_b):
-            mine = [n for n in contact.layers if n in layer_names and layer_faces[n][0] == bone]
-            sides.append(mine)
-        mu = contact.friction if friction is None else friction
-        tag = f"C{ci + 1}"
-        if not sides[0] and sides[1]:  # the slave side carries the layer
-            slave_bone, master_bone, slave_layers, master_layers = contact.bone_b, contact.bone_a, sides[1], sides[0]
-        else:
-            slave_bone, master_bone, slave_layers, master_layers = contact.bone_a, contact.bone_b, sides[0], sides[1]
-        w.comment(f"contact {contact.name}: {slave_bone} ({', '.join(slave_layers) or 'bone'}) slave, "
-                  f"{master_bone} ({', '.join(master_layers) or 'bone'}) master, friction {mu:g}")
-        if master_layers:
-            master = f"{tag}M"
-            w.line(f"*SURFACE, NAME={master}, TYPE=ELEMENT")
-            w.lines.extend(f"CART{ids.cartilage_part(model, n)}, S2" for n in master_layers)
-        else:
-            master = _bony_patch(w, model, meshes, master_bone, slave_bone, body_nodes, info, tag + "M")
-        if not slave_layers:
-            slave = _bony_patch(w, model, meshes, slave_bone, master_bone, body_nodes, info, tag + "S")
-        if master is None or (not slave_layers and slave is None):
-            warnings.append(f"contact {contact.name}: no face of {master_bone if master is None else slave_bone} lies "
-                            f"within {BONY_PATCH_REACH:g} mm of the other bone at neutral, so the pair is left out "
-                            "(the static driver samples none there either)")
-            continue
-        if not slave_layers:
-            _contact_pair(w, f"{tag}", slave, master, _bony_table(contact.bony_stiffness), mu)
-            info.n_contact_pairs += 1
-            continue
-        elems = np.concatenate([layer_faces[n][1] for n in slave_layers])
-        centre = np.concatenate([layer_faces[n][2] for n in slave_layers])
-        thick = np.concatenate([layer_faces[n][3] for n in slave_layers])
-        if master_layers:
-            opp_xyz = np.concatenate([layer_faces[n][4] for n in master_layers])
-            opp_t = np.concatenate([layer_faces[n][5] for n in master_layers])
-            thick = thick + opp_t[cKDTree(opp_xyz).query(centre)[1]]
-        law = PiecewiseLinearPressure.from_curve(model.material(model.layer(slave_layers[0]).material))
-        edges = np.quantile(thick, np.linspace(0.0, 1.0, THICKNESS_BINS + 1))
-        which = np.clip(np.searchsorted(edges, thick, side="right") - 1, 0, THICKNESS_BINS - 1)
-        for k in range(THICKNESS_BINS):
-            sel = which == k
-            if not sel.any():
-                continue
-            T = float(thick[sel].mean())
-            name = f"{tag}S{k + 1}"
-            w.comment(f"  slave faces with combined thickness {thick[sel].min():.3f}-{thick[sel].max():.3f} mm: "
-                      f"law at T = {T:.4f} mm")
-            w.line(f"*ELSET, ELSET={name}E")
-            w.id_list(elems[sel])
-            w.line(f"*SURFACE, NAME={name}, TYPE=ELEMENT", f"{name}E, S2")
-            _contact_pair(w, name, name, master, _cartilage_table(law, T, contact.bony_stiffness), mu)
-            info.n_contact_pairs += 1
-
-
-def _contact_pair(w, name, slave, master, table, mu):
-    w.line(f"*SURFACE INTERACTION, NAME=I{name}", "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=TABULAR")
-    w.lines.extend(f"{_real(p)}, {_real(d)}" for d, p in table)
-    if mu > 0:
-        w.line("*FRICTION", f"{_real(mu)}, {_real(STICK_SLOPE)}")
-    w.line(f"*CONTACT PAIR, INTERACTION=I{name}, TYPE=NODE TO SURFACE", f"{slave}, {master}")
-
-
-def cartilage_table(law: PiecewiseLinearPressure, T: float, bony_stiffness: float) -> list[tuple[float, float]]:
-    """(overclosure mm, pressure MPa) of the elastic-foundation law for combined thickness T.
-
-    Pressure = material stress at strain overclosure / T up to strain 1 (last slope
-    extrapolated, as the static driver does), then the bony backstop on the excess.
-    """
-    strains = [float(e) for e in law.strain if 0.0 < e < 1.0] + [1.0]
-    p, _, _ = law.evaluate(np.asarray(strains))
-    table = [(0.0, 0.0)] + [(e * T, float(v)) for e, v in zip(strains, p)]
-    table.append((T + OVERCLOSURE_REACH, float(p[-1]) + bony_stiffness * OVERCLOSURE_REACH))
-    return table
-
-
-_cartilage_table = cartilage_table
-
-
-def _bony_table(stiffness: float) -> list[tuple[float, float]]:
-    return [(0.0, 0.0), (OVERCLOSURE_REACH, stiffness * OVERCLOSURE_REACH)]
-
-
-def _bony_patch(w, model, meshes, bone, other, body_nodes, info, name):
-    """The faces of `bone` with a vertex within BONY_PATCH_REACH of `other`'s surface (the static
-    driver's bony samples are those vertices), as rigid wedges reaching into the bone."""
-    from anklelang.geometry.closest import SurfaceIndex
-
-    mesh = meshes[bone]
-    dist = SurfaceIndex.of(meshes[other]).nearest(np.asarray(mesh.vertices), signed=False)[1]
-    near = (dist[np.asarray(mesh.faces)] < BONY_PATCH_REACH).any(axis=1)
-    if not near.any():
-        return None
-    faces = np.asarray(mesh.faces)[near]
-    used, inverse = np.unique(faces, return_inverse=True)
-    tris = inverse.reshape(-1, 3)
-    top = np.asarray(mesh.vertices)[used]
-    bottom = top - BONY_PATCH_DEPTH * np.asarray(mesh.vertex_normals)[used]
-    tris = tris[(corner_jacobians(bottom, top, tris) > 0).all(axis=1)]
-    n = len(top)
-    node_ids, elem_ids = w.new_nodes(2 * n), w.new_elements(len(tris))
-    w.comment(f"bony contact patch {name} of {bone} facing {other}: {len(tris)} rigid wedges, nodes "
-              f"{node_ids[0]}-{node_ids[-1]}, elements {elem_ids[0]}-{elem_ids[-1]}")
-    w.nodes((node_ids[k], *xyz) for k, xyz in enumerate(np.vstack([bottom, top])))
-    elset = f"{name}E"
-    w.line(f"*ELEMENT, TYPE=C3D6, ELSET={elset}")
-    for k, (a, b, c) in enumerate(tris):
-        w.line(f"{elem_ids[k]}, {node_ids[a]}, {node_ids[b]}, {node_ids[c]}, "
-               f"{node_ids[a + n]}, {node_ids[b + n]}, {node_ids[c + n]}")
-    w.line(f"*SOLID SECTION, ELSET={elset}, MATERIAL=RIGID", f"*SURFACE, NAME={name}, TYPE=ELEMENT", f"{elset}, S2")
-    body_nodes[bone].extend(node_ids)
-    info.n_wedges += len(tris)
-    info.n_nodes += 2 * n
-    return name
 
 
 def _write_rigid_bodies(w, model, body_nodes, info):
@@ -467,7 +279,7 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg):
         w.line("*CONTROLS, PARAMETERS=TIME INCREMENTATION", "4, 8, 9, 40, 30, 12, , 8")
         w.line("*STATIC")
         inc = FIRST_INCREMENT if first else 1.0 / n_steps
-        w.line(f"{_real(inc)}, 1., {_real(min(inc, 1e-9))}, {_real(1.0 / n_steps)}")
+        w.line(f"{real(inc)}, 1., {real(min(inc, 1e-9))}, {real(1.0 / n_steps)}")
         drive_bone, drive_dof, sign = None, -1, 1.0
         if ph.rotation is not None:
             rot = ph.rotation
@@ -502,13 +314,13 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg):
                 is_fixed = bone.name == model.ground or states[bone.name][k][d] in ("fixed", "prescribed")
                 driven_here = drive_bone == bone.name and d >= 3
                 if driven_here and (drive_dof < 0 or d - 3 == drive_dof or states[bone.name][k][d] != "free"):
-                    w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, {_real(angle_total[bone.name][d - 3])}")
+                    w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, {real(angle_total[bone.name][d - 3])}")
                     continue
                 if not is_fixed:
                     continue
                 ever_free = any(states[bone.name][j][d] == "free" for j in range(k))
                 if d >= 3 and (d - 3) in moved_axes[bone.name]:
-                    w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, {_real(angle_total[bone.name][d - 3])}")
+                    w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, {real(angle_total[bone.name][d - 3])}")
                 elif ever_free:
                     hold_previous.append((node, d % 3 + 1))
                 else:
@@ -527,9 +339,9 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg):
                 M = np.cross(at - b.ref_xyz, F)
                 for d in range(3):
                     if abs(F[d]) > 0:
-                        w.line(f"{b.ref}, {d + 1}, {_real(F[d])}")
+                        w.line(f"{b.ref}, {d + 1}, {real(F[d])}")
                     if abs(M[d]) > 1e-9:
-                        w.line(f"{b.rot}, {d + 1}, {_real(M[d])}")
+                        w.line(f"{b.rot}, {d + 1}, {real(M[d])}")
             loads_on = list(ph.loads)
         _prints(w)
         angle_deg = float(np.degrees(ph.rotation.angle)) if ph.rotation is not None else 0.0

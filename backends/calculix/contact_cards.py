@@ -1,0 +1,142 @@
+"""The contact cards of a CalculiX deck: node-to-surface pairs with the elastic-foundation table.
+
+Each contact of the IR becomes *CONTACT PAIRs: a cartilage side's faces, split into
+THICKNESS_BINS classes of combined thickness (one pressure-overclosure table each: the
+cartilage material at strain overclosure / thickness, then the bony backstop), against the
+other side's cartilage faces or a rigid bony patch (`bony_patch`, the faces the static
+driver samples).  Friction is ccx's *FRICTION with STICK_SLOPE before slip.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from anklelang.physics.cartilage import PiecewiseLinearPressure
+from anklelang.physics.contact_geometry import BONY_SAMPLE_MARGIN
+from backends.calculix.writer import corner_jacobians, real
+from backends.fe import ids
+
+BONY_PATCH_REACH = BONY_SAMPLE_MARGIN  # mm: bony-contact faces = bone faces this near the other bone (as
+# the static driver samples them; a pair with none is left out by both)
+BONY_PATCH_DEPTH = 1.0  # mm: the rigid patch wedges reach this far into the bone
+THICKNESS_BINS = 8  # a cartilage contact's slave faces are split into this many thickness classes
+STICK_SLOPE = 100.0  # N/mm^3: tangential stiffness before slip (ccx *FRICTION second value)
+OVERCLOSURE_REACH = 10.0  # mm past the combined thickness covered by the pressure table
+
+
+def write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings):
+    layer_names = {l.name for l, _ in layers}
+    for ci, contact in enumerate(model.contacts):
+        sides = []
+        for bone in (contact.bone_a, contact.bone_b):
+            mine = [n for n in contact.layers if n in layer_names and layer_faces[n][0] == bone]
+            sides.append(mine)
+        mu = contact.friction if friction is None else friction
+        tag = f"C{ci + 1}"
+        if not sides[0] and sides[1]:  # the slave side carries the layer
+            slave_bone, master_bone, slave_layers, master_layers = contact.bone_b, contact.bone_a, sides[1], sides[0]
+        else:
+            slave_bone, master_bone, slave_layers, master_layers = contact.bone_a, contact.bone_b, sides[0], sides[1]
+        w.comment(f"contact {contact.name}: {slave_bone} ({', '.join(slave_layers) or 'bone'}) slave, "
+                  f"{master_bone} ({', '.join(master_layers) or 'bone'}) master, friction {mu:g}")
+        if master_layers:
+            master = f"{tag}M"
+            w.line(f"*SURFACE, NAME={master}, TYPE=ELEMENT")
+            w.lines.extend(f"CART{ids.cartilage_part(model, n)}, S2" for n in master_layers)
+        else:
+            master = _bony_patch(w, model, meshes, master_bone, slave_bone, body_nodes, info, tag + "M")
+        if not slave_layers:
+            slave = _bony_patch(w, model, meshes, slave_bone, master_bone, body_nodes, info, tag + "S")
+        if master is None or (not slave_layers and slave is None):
+            warnings.append(f"contact {contact.name}: no face of {master_bone if master is None else slave_bone} lies "
+                            f"within {BONY_PATCH_REACH:g} mm of the other bone at neutral, so the pair is left out "
+                            "(the static driver samples none there either)")
+            continue
+        if not slave_layers:
+            _contact_pair(w, f"{tag}", slave, master, _bony_table(contact.bony_stiffness), mu)
+            info.n_contact_pairs += 1
+            continue
+        elems = np.concatenate([layer_faces[n][1] for n in slave_layers])
+        centre = np.concatenate([layer_faces[n][2] for n in slave_layers])
+        thick = np.concatenate([layer_faces[n][3] for n in slave_layers])
+        if master_layers:
+            opp_xyz = np.concatenate([layer_faces[n][4] for n in master_layers])
+            opp_t = np.concatenate([layer_faces[n][5] for n in master_layers])
+            thick = thick + opp_t[cKDTree(opp_xyz).query(centre)[1]]
+        law = PiecewiseLinearPressure.from_curve(model.material(model.layer(slave_layers[0]).material))
+        edges = np.quantile(thick, np.linspace(0.0, 1.0, THICKNESS_BINS + 1))
+        which = np.clip(np.searchsorted(edges, thick, side="right") - 1, 0, THICKNESS_BINS - 1)
+        for k in range(THICKNESS_BINS):
+            sel = which == k
+            if not sel.any():
+                continue
+            T = float(thick[sel].mean())
+            name = f"{tag}S{k + 1}"
+            w.comment(f"  slave faces with combined thickness {thick[sel].min():.3f}-{thick[sel].max():.3f} mm: "
+                      f"law at T = {T:.4f} mm")
+            w.line(f"*ELSET, ELSET={name}E")
+            w.id_list(elems[sel])
+            w.line(f"*SURFACE, NAME={name}, TYPE=ELEMENT", f"{name}E, S2")
+            _contact_pair(w, name, name, master, _cartilage_table(law, T, contact.bony_stiffness), mu)
+            info.n_contact_pairs += 1
+
+
+def _contact_pair(w, name, slave, master, table, mu):
+    w.line(f"*SURFACE INTERACTION, NAME=I{name}", "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=TABULAR")
+    w.lines.extend(f"{real(p)}, {real(d)}" for d, p in table)
+    if mu > 0:
+        w.line("*FRICTION", f"{real(mu)}, {real(STICK_SLOPE)}")
+    w.line(f"*CONTACT PAIR, INTERACTION=I{name}, TYPE=NODE TO SURFACE", f"{slave}, {master}")
+
+
+def cartilage_table(law: PiecewiseLinearPressure, T: float, bony_stiffness: float) -> list[tuple[float, float]]:
+    """(overclosure mm, pressure MPa) of the elastic-foundation law for combined thickness T.
+
+    Pressure = material stress at strain overclosure / T up to strain 1 (last slope
+    extrapolated, as the static driver does), then the bony backstop on the excess.
+    """
+    strains = [float(e) for e in law.strain if 0.0 < e < 1.0] + [1.0]
+    p, _, _ = law.evaluate(np.asarray(strains))
+    table = [(0.0, 0.0)] + [(e * T, float(v)) for e, v in zip(strains, p)]
+    table.append((T + OVERCLOSURE_REACH, float(p[-1]) + bony_stiffness * OVERCLOSURE_REACH))
+    return table
+
+
+_cartilage_table = cartilage_table
+
+
+def _bony_table(stiffness: float) -> list[tuple[float, float]]:
+    return [(0.0, 0.0), (OVERCLOSURE_REACH, stiffness * OVERCLOSURE_REACH)]
+
+
+def _bony_patch(w, model, meshes, bone, other, body_nodes, info, name):
+    """The faces of `bone` with a vertex within BONY_PATCH_REACH of `other`'s surface (the static
+    driver's bony samples are those vertices), as rigid wedges reaching into the bone."""
+    from anklelang.geometry.closest import SurfaceIndex
+
+    mesh = meshes[bone]
+    dist = SurfaceIndex.of(meshes[other]).nearest(np.asarray(mesh.vertices), signed=False)[1]
+    near = (dist[np.asarray(mesh.faces)] < BONY_PATCH_REACH).any(axis=1)
+    if not near.any():
+        return None
+    faces = np.asarray(mesh.faces)[near]
+    used, inverse = np.unique(faces, return_inverse=True)
+    tris = inverse.reshape(-1, 3)
+    top = np.asarray(mesh.vertices)[used]
+    bottom = top - BONY_PATCH_DEPTH * np.asarray(mesh.vertex_normals)[used]
+    tris = tris[(corner_jacobians(bottom, top, tris) > 0).all(axis=1)]
+    n = len(top)
+    node_ids, elem_ids = w.new_nodes(2 * n), w.new_elements(len(tris))
+    w.comment(f"bony contact patch {name} of {bone} facing {other}: {len(tris)} rigid wedges, nodes "
+              f"{node_ids[0]}-{node_ids[-1]}, elements {elem_ids[0]}-{elem_ids[-1]}")
+    w.nodes((node_ids[k], *xyz) for k, xyz in enumerate(np.vstack([bottom, top])))
+    elset = f"{name}E"
+    w.line(f"*ELEMENT, TYPE=C3D6, ELSET={elset}")
+    for k, (a, b, c) in enumerate(tris):
+        w.line(f"{elem_ids[k]}, {node_ids[a]}, {node_ids[b]}, {node_ids[c]}, "
+               f"{node_ids[a + n]}, {node_ids[b + n]}, {node_ids[c + n]}")
+    w.line(f"*SOLID SECTION, ELSET={elset}, MATERIAL=RIGID", f"*SURFACE, NAME={name}, TYPE=ELEMENT", f"{elset}, S2")
+    body_nodes[bone].extend(node_ids)
+    info.n_wedges += len(tris)
+    info.n_nodes += 2 * n
+    return name

@@ -1,0 +1,67 @@
+"""CalculiX deck text: numbers ccx reads as reals, node and element numbering, wedge Jacobians."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def real(x: float) -> str:
+    """A real number ccx reads as one (it takes an entry without a decimal point as an integer/DOF)."""
+    text = f"{float(x):.10g}"
+    return text if any(c in text for c in ".eEn") else text + "."
+
+
+class Writer:
+    """Deck text plus node and element numbers.
+
+    ccx sizes its arrays by the largest node number, so the LS-DYNA scheme's
+    part_id * 100000 + k numbers (up to 3e7) would cost gigabytes: nodes and
+    elements are numbered 1, 2, ... in writing order, and each block's comment
+    names its part (ids.*_part, shared with the LS-DYNA deck) and number range.
+    """
+
+    def __init__(self):
+        self.lines: list[str] = []
+        self._next_node = self._next_elem = 1
+
+    def new_nodes(self, n: int) -> list[int]:
+        out = list(range(self._next_node, self._next_node + n))
+        self._next_node += n
+        return out
+
+    def new_elements(self, n: int) -> list[int]:
+        out = list(range(self._next_elem, self._next_elem + n))
+        self._next_elem += n
+        return out
+
+    def line(self, *lines: str) -> None:
+        self.lines.extend(lines)
+
+    def comment(self, *lines: str) -> None:
+        self.lines.extend(f"** {ln}" for ln in lines)
+
+    def nodes(self, rows) -> None:
+        self.line("*NODE")
+        self.lines.extend(f"{n}, {real(x)}, {real(y)}, {real(z)}" for n, x, y, z in rows)
+
+    def id_list(self, ids_) -> None:
+        ids_ = list(ids_)
+        for i in range(0, len(ids_), 8):
+            self.lines.append(", ".join(str(k) for k in ids_[i:i + 8]))
+
+    def text(self) -> str:
+        return "\n".join(self.lines) + "\n"
+
+
+def corner_jacobians(bottom: np.ndarray, top: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """(m, 6) Jacobian determinants of C3D6 wedges (bottom a b c, top a' b' c') at their six corners.
+
+    ccx stops at any element with a non-positive Jacobian, even a rigid one, while
+    LS-DYNA's check (cartilage_mesh.hexa_volumes) only asks for a positive volume.
+    """
+    out = []
+    for lo, hi, sign in ((bottom, top, 1.0), (top, bottom, -1.0)):
+        for k in range(3):
+            a, b, c = (lo[tris[:, (k + j) % 3]] for j in range(3))
+            up = hi[tris[:, k]] - a
+            out.append(sign * np.einsum("ij,ij->i", np.cross(b - a, c - a), up))
+    return np.column_stack(out)

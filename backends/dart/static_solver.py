@@ -1,0 +1,233 @@
+"""Newton on the potential energy of a ForceModel: the static driver's equilibrium solver.
+
+One call of `StaticSolver.solve` moves the free DOFs of the bones to the minimum of the
+potential energy (fibers + contact - work of the loads + the incremental friction potential
+of `anklelang.physics.friction`).  Newton with the analytic Hessian of `ForceModel`, in a
+local chart per bone (translation + rotation vector, world axes, re-centred every
+iteration), with
+
+* a regularised (Levenberg-Marquardt) Newton step when the tangent is not positive definite
+  (slack tension-only fibers give zero stiffness at neutral),
+* a trust cap on the step and a backtracking line search on the energy
+  (trials evaluate forces and energy only, not the tangent),
+* friction normal forces lagged: taken at the start pose, held while Newton solves that
+  fixed law (an energy) until it converges or has made `friction_relag` iterations, then
+  re-taken at its pose; converged when the residual and the change of the friction bounds
+  are both small (`friction_tol`).
+
+Convergence: ||Q_free|| / (force scale + 1 N) <= tol, where Q_free are the
+residual generalized forces of the free DOFs (torques divided by `rot_length`
+so they are in N) and the force scale is the sum of the magnitudes of every
+fiber, contact and load force at that pose.  The protocol (load steps, halvings,
+rows) is `backends.dart.static`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from anklelang.model import DOF_NAMES
+from anklelang.physics.forces import ForceModel
+from anklelang.physics.friction import DEFAULT_SLIP, Friction
+from anklelang.physics.kinematics import rotvec_to_matrix
+
+
+@dataclass
+class StaticOptions:
+    tol: float = 1e-6  # relative residual
+    max_iter: int = 80  # Newton iterations per (sub)step
+    max_halvings: int = 8  # load-step halvings before giving up
+    rot_length: float = 30.0  # mm: characteristic length that makes rotations comparable to translations
+    max_step: float = 2.0  # mm (rotations: mm at rot_length) per Newton iteration
+    drift_limit: float = 40.0  # mm (or rot_length-scaled rad): a free bone beyond this has drifted away
+    step_deg: float | None = None  # override the rotate phases' step count by a step size (deg)
+    null_ratio: float = 1e-9  # eigenvalue / largest below which a direction counts as unconstrained
+    # branch control: a substep whose Newton correction (converged minus predicted pose) exceeds
+    # branch_rel x the predicted motion + branch_abs (mm, or rad at rot_length) is redone in halves,
+    # at most branch_refinements times; a large step can otherwise land on another equilibrium
+    branch_rel: float = 0.5
+    branch_abs: float = 0.25
+    branch_refinements: int = 3
+    # friction: the slip (mm) at which a sticking sample reaches the Coulomb cone, and the change of
+    # the lagged friction bounds (sum |mu dN| over the last Newton step, relative to the force
+    # scale) below which the normal forces count as settled
+    friction_slip: float = DEFAULT_SLIP
+    friction_tol: float = 1e-5
+    # Newton iterations at one lag of the friction normal forces before they are re-taken, and in
+    # all per (sub)step with friction
+    friction_relag: int = 10
+    friction_max_iter: int = 160
+
+
+class _NoConvergence(Exception):
+    def __init__(self, residual: float, bodies: tuple[str, ...], why: str, dof: str = ""):
+        super().__init__(why)
+        self.residual, self.bodies, self.why, self.dof = residual, bodies, why, dof
+
+
+class StaticSolver:
+    """Equilibrium of the free DOFs of a ForceModel (arrays R (m,3,3), p (m,3))."""
+
+    def __init__(self, fm: ForceModel, opts: StaticOptions):
+        self.fm, self.opts = fm, opts
+        self.trace: list | None = None  # set to a list to record (iteration, residual, mu, alpha, energy)
+        self.friction: Friction | None = None  # the run's friction state (None: frictionless)
+        m = len(fm.bones)
+        self.scale = np.tile(np.r_[np.ones(3), np.full(3, 1.0 / opts.rot_length)], m)  # dq = scale * y
+
+    def residual(self, ev, free) -> float:
+        return float(np.linalg.norm((ev.Q.ravel() * self.scale)[free]) / (ev.force_scale + 1.0))
+
+    def solve(self, R, p, free: np.ndarray):
+        """Move the DOFs `free` (flat indices into 6m) to equilibrium: (R, p, residual, iterations).
+
+        With friction, the normal forces are lagged and Newton solves that fixed law (an energy)
+        until it converges or has made `friction_relag` iterations; then they are re-taken at
+        its pose, until they stop changing (`friction_tol`) at a converged pose.  Re-taking them
+        after every Newton step instead changes the law under Newton at every iterate: with a
+        stiff (bony) penalty the samples' normal forces jump between iterates and Newton
+        stagnates; re-taking them only after a converged solve would leave a sample that
+        engages during the step frictionless for the whole solve (no equilibrium where only
+        friction can hold a bone)."""
+        o = self.opts
+        fr = self.friction
+        if fr is None:
+            return self._newton(R, p, free, o.max_iter)[:5]
+        fr.lag(R, p)
+        ev = None
+        iters = 0
+        budget = o.friction_max_iter
+        while True:
+            R, p, res, it, ev, _ = self._newton(R, p, free, min(o.friction_relag, budget - iters), ev)
+            iters += it
+            change = fr.lag(R, p)
+            ev = self.fm.with_friction(ev, R, p, fr)
+            res = self.residual(ev, free)
+            if change <= o.friction_tol * (ev.force_scale + 1.0) and res <= o.tol:
+                return R, p, res, iters, ev
+            if iters >= budget:
+                break
+        S = self.scale[free]
+        g = -(ev.Q.ravel()[free]) * S
+        raise _NoConvergence(res, self._bodies_of(free, g), f"no convergence in {iters} iterations",
+                             self._dof_of(free, g))
+
+    def _newton(self, R, p, free: np.ndarray, max_iter: int, ev=None):
+        """Newton on the energy at the friction state's current lag (held fixed), at most
+        `max_iter` iterations from (R, p) (`ev`: its evaluation at that lag, if at hand):
+        (R, p, residual, iterations, evaluation, converged); without friction, no convergence
+        raises."""
+        o = self.opts
+        fm = self.fm
+        fr = self.friction
+        if ev is None or ev.H is None:
+            ev = fm.evaluate(R, p, friction=fr)
+        if len(free) == 0:
+            return R, p, 0.0, 0, ev, True
+        S = self.scale[free]
+        mu = 0.0
+        for it in range(1, max_iter + 1):
+            res = self.residual(ev, free)
+            if self.trace is not None:
+                self.trace.append((it, res, mu, ev.E, self._bodies_of(free, ev.Q.ravel()[free] * S)))
+            if res <= o.tol:
+                return R, p, res, it - 1, ev, True
+            g = -(ev.Q.ravel()[free]) * S  # energy gradient in scaled coordinates
+            Hs = ev.H[np.ix_(free, free)] * S[:, None] * S[None, :]
+            hmax = max(float(np.abs(np.diag(Hs)).max()), 1e-12)
+            accepted = False
+            for _attempt in range(12):
+                y = _regularised_newton_step(Hs, g, mu, hmax)
+                n_inf = float(np.abs(y).max())
+                if n_inf > o.max_step:
+                    y *= o.max_step / n_inf
+                slope = float(g @ y)
+                if slope >= 0:  # not a descent direction: regularise more
+                    mu = max(mu * 10.0, 1e-6 * hmax, 1e-6)
+                    continue
+                alpha = 1.0
+                for _ls in range(10):
+                    Rt, pt = _move(R, p, free, alpha * y * S)
+                    et = fm.evaluate(Rt, pt, tangent=alpha == 1.0, friction=fr)  # full steps are usually kept
+                    roundoff = 1e-11 * (abs(ev.E) + ev.force_scale + 1.0)
+                    if et.E <= ev.E + 1e-4 * alpha * slope + roundoff:
+                        accepted = True
+                        break
+                    alpha *= 0.5
+                if accepted:
+                    break
+                mu = max(mu * 10.0, 1e-6 * hmax, 1e-6)
+            if not accepted:
+                raise _NoConvergence(res, self._bodies_of(free, g), "line search failed", self._dof_of(free, g))
+            R, p = Rt, pt
+            mu = mu * 0.1 if alpha == 1.0 else mu
+            if mu < 1e-12 * hmax:
+                mu = 0.0
+            ev = et if et.H is not None else fm.evaluate(R, p, friction=fr)
+        res = self.residual(ev, free)
+        if res <= o.tol:
+            return R, p, res, max_iter, ev, True
+        if fr is not None:
+            return R, p, res, max_iter, ev, False
+        g = -(ev.Q.ravel()[free]) * S
+        raise _NoConvergence(res, self._bodies_of(free, g), f"no convergence in {max_iter} iterations",
+                             self._dof_of(free, g))
+
+    def _dof_of(self, free, vec) -> str:
+        """'bone dof' of the largest component of a residual vector over the free DOFs (for messages)."""
+        if len(free) == 0 or not np.all(np.isfinite(vec)):
+            return ""
+        i = int(free[int(np.argmax(np.abs(vec)))])
+        return f"{self.fm.bones[i // 6]} {DOF_NAMES[i % 6]}"
+
+    def _bodies_of(self, free, vec) -> tuple[str, ...]:
+        """Bones carrying the largest part of a residual vector over the free DOFs."""
+        per = {}
+        for idx, v in zip(free, vec):
+            b = self.fm.bones[idx // 6]
+            per[b] = per.get(b, 0.0) + float(v) ** 2
+        if not per:
+            return ()
+        top = max(per.values())
+        return tuple(b for b, v in per.items() if v >= 0.01 * top)
+
+    def unconstrained(self, ev, free) -> list[tuple[str, str]]:
+        """(bone, direction) pairs of the tangent's (near-)null space over the free DOFs."""
+        if len(free) == 0:
+            return []
+        S = self.scale[free]
+        Hs = ev.H[np.ix_(free, free)] * S[:, None] * S[None, :]
+        w, V = np.linalg.eigh(Hs)
+        top = max(float(np.abs(w).max()), 1e-12)
+        out = []
+        for j in np.nonzero(w <= self.opts.null_ratio * top)[0]:
+            k = int(np.argmax(np.abs(V[:, j])))
+            out.append((self.fm.bones[free[k] // 6], DOF_NAMES[free[k] % 6]))
+        return out
+
+
+def _regularised_newton_step(Hs, g, mu, hmax):
+    """Solve (H + mu' I) y = -g with the smallest mu' >= mu that makes the matrix positive definite."""
+    n = len(g)
+    mu_try = max(mu, 1e-10 * hmax)
+    for _ in range(30):
+        try:
+            L = np.linalg.cholesky(Hs + mu_try * np.eye(n))
+            z = np.linalg.solve(L, -g)
+            return np.linalg.solve(L.T, z)
+        except np.linalg.LinAlgError:
+            mu_try = max(mu_try * 10.0, 1e-6 * hmax, 1e-6)
+    return -g / mu_try
+
+
+def _move(R, p, free, dq):
+    """Apply increments dq (for the flat DOF indices `free`) in the local chart."""
+    m = len(p)
+    full = np.zeros(6 * m)
+    full[free] = dq
+    full = full.reshape(m, 6)
+    R2 = R.copy()
+    for b in np.nonzero(np.abs(full[:, 3:]).sum(1))[0]:
+        R2[b] = rotvec_to_matrix(full[b, 3:]) @ R[b]
+    return R2, p + full[:, :3]
