@@ -103,54 +103,21 @@ def is_warm() -> bool:
     return True
 
 
-TINY_SPEC = """
-model warmup {
-  title "a cylinder and a block, one ligament, one contact: compiles the force kernels"
-  units mm N s deg
-  side right
-}
-bone tibia { mesh "upper.stl"; frame tibia; ground }
-bone talus { mesh "lower.stl"; frame centroid }
-site s1 { bone tibia; at (6, 6, 21) mm; width 4 mm; along (1, 0, 0) }
-site s2 { bone talus; at (6, 6, 18) mm; width 4 mm; along (1, 0, 0) }
-ligament L { group other; origin s1; insertion s2; fibers 3; toe 0.5 mm; stiffness 20 N/mm }
-contact block { between talus, tibia }
-protocol press {
-  phase preload {
-    fix tibia
-    free talus tz
-    fix talus tx ty rx ry rz
-    load talus 20 N direction (0, 0, -1)
-    duration 1 s
-    steps 2
-  }
-}
-"""
-
-
 def warm(stream=None, force: bool = False) -> float:
     """Compile the kernels now (unless cached and not `force`); returns the seconds spent compiling."""
     stream = stream or sys.stderr
     if not force and is_warm():
         return 0.0
-    import trimesh
-
-    from anklelang.compiler import compile_text
+    from anklelang.compiler import compile_file
+    from anklelang.tiny_model import write_tiny_spec
     from backends.dart import simulate
 
     ann = announce_compilation(stream)
     before, cpu_before = ann.seconds, ann.cpu_seconds
     with tempfile.TemporaryDirectory(prefix="anklelang-warmup-") as tmp:
-        d = Path(tmp)
-        upper = trimesh.creation.cylinder(radius=12, height=60, sections=24)  # long: a tibia frame
-        upper.apply_translation((0, 0, 50))
-        upper.export(d / "upper.stl")
-        lower = trimesh.creation.box(extents=(20, 20, 20))
-        lower.apply_translation((0, 0, 8))
-        lower.export(d / "lower.stl")
-        model = compile_text(TINY_SPEC, str(d / "warmup.ankle"))
+        model = compile_file(write_tiny_spec(Path(tmp)))
         for driver in ("static", "dynamic"):
-            simulate(model, "press", driver=driver)
+            simulate(model, "push", driver=driver)
     spent = ann.seconds - before
     if spent:
         print(f"numba force kernels compiled in {spent:.0f} s ({ann.cpu_seconds - cpu_before:.0f} s CPU) "

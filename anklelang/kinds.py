@@ -38,6 +38,7 @@ class Attr:
     plausible: str | None = None  # key of resolve.readers.PLAUSIBLE_MAX (a warning above it)
     refers: str | None = None  # the kind of block its first word names ("bone", "site", ...)
     every: bool = False  # with `refers`: every word of a comma list names one
+    spanned: bool = False  # its reader keeps the value's span beside it as NAME_span (None until written)
     repeat: bool = False
     required: bool = False
     default: object = None  # the declaration's value when the attribute is not written
@@ -108,9 +109,9 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
          D.BoneDecl, "bones", "bones", ("bones",)),
     Kind("site", (_ref("bone", "bone", required=True, blame=7), Attr("at", read=AR._site_at, required=True, blame=1),
                   Attr("width", dim=U.LENGTH, sign=">=", what="width", default=0.0, blame=2),
-                  Attr("along", read=AR._site_along, blame=3),
+                  Attr("along", read=AR._site_along, spanned=True, blame=3),
                   Attr("width2", dim=U.LENGTH, sign=">=", what="width2", default=0.0, blame=4),
-                  Attr("along2", read=AR._site_along2, blame=5),
+                  Attr("along2", read=AR._site_along2, spanned=True, blame=5),
                   Attr("tolerance", dim=U.LENGTH, sign=">", what="tolerance", blame=6)),
          D.SiteDecl, "sites", "sites"),
     Kind("ligament", (Attr("group", read=AR._lig_group), _ref("origin", "site", required=True, blame=3),
@@ -118,9 +119,9 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
                       replace(_TOE, blame=2), _STIFFNESS, Attr("source", read=AR._lig_source)),
          D.LigamentDecl, "ligaments", "ligaments", ("ligaments", "ligament")),
     Kind("iom", (_ref("tibia", "bone", required=True, blame=7), _ref("fibula", "bone", required=True, blame=8),
-                 Attr("distal_tibia", read=AR._iom_dt, required=True, blame=4),
-                 Attr("distal_fibula", read=AR._iom_df, required=True, blame=5),
-                 Attr("proximal", read=AR._iom_prox, required=True, blame=6), _FIBERS,
+                 Attr("distal_tibia", read=AR._iom_dt, spanned=True, required=True, blame=4),
+                 Attr("distal_fibula", read=AR._iom_df, spanned=True, required=True, blame=5),
+                 Attr("proximal", read=AR._iom_prox, spanned=True, required=True, blame=6), _FIBERS,
                  Attr("skewness", dim=U.DIMENSIONLESS, sign=">", what="skewness", design=True, param=True,
                       default=Design(1.0), geometry=True, blame=2),
                  Attr("first_spacing", dim=U.LENGTH, sign=">", what="first_spacing", design=True, param=True,
@@ -189,9 +190,9 @@ def new_decl(kind: str, *args):
 def fill_defaults(kind: str, obj) -> None:
     """Table attributes the declaration class does not define start at their table default."""
     for a in KINDS[kind].attrs:
-        if (a.read is None or a.dim is not None) and not hasattr(obj, a.name):
+        if (a.read is None or a.dim is not None or a.spanned) and not hasattr(obj, a.name):
             setattr(obj, a.name, a.default)
-            if a.refers and a.read is None:
+            if (a.refers and a.read is None) or a.spanned:
                 setattr(obj, f"{a.name}_span", None)
 
 

@@ -5,7 +5,7 @@ from anklelang import ast as A
 from anklelang import units as U
 from anklelang.errors import did_you_mean
 from anklelang.resolve.decls import AUTO_LANDMARKS, LandmarkDecl
-from anklelang.resolve.readers import _design_pos, _direction, _fibers, _name, _path, _point_ref
+from anklelang.resolve.readers import _design_pos, _direction, _fibers, _file, _name, _point_ref
 from anklelang.schema import Bad
 
 
@@ -41,11 +41,7 @@ def _monotone(vals, sp, what):
 
 
 # bone
-def _bone_mesh(c, o, t, a):
-    s = t.string("a mesh file path in double quotes")
-    if not s.value.strip():
-        raise Bad("'mesh' needs a file path, got an empty string", s.span)
-    o.mesh, o.mesh_span = _path(c, s), s.span
+def _bone_mesh(c, o, t, a): o.mesh, o.mesh_span = _file(c, t, "mesh", "mesh file", "file")
 def _bone_frame(c, o, t, a):
     w = t.keyword(("tibia", "centroid"))
     o.frame_span = w.span

@@ -86,10 +86,6 @@ class SiteDecl:
     name: str
     span: A.Span
     at: PointRef | None = None
-    along: np.ndarray | None = None
-    along_span: A.Span | None = None
-    along2: np.ndarray | None = None
-    along2_span: A.Span | None = None
 
 
 @dataclass
@@ -104,12 +100,6 @@ class LigamentDecl:
 class IomDecl:
     name: str
     span: A.Span
-    distal_tibia: np.ndarray | None = None
-    distal_tibia_span: A.Span | None = None
-    distal_fibula: np.ndarray | None = None
-    distal_fibula_span: A.Span | None = None
-    proximal: np.ndarray | None = None
-    proximal_span: A.Span | None = None
 
 
 @dataclass

@@ -11,7 +11,7 @@ from anklelang.errors import did_you_mean
 from anklelang.model import DOF_NAMES
 from anklelang.resolve.decls import (MAX_ROTATION_DEG, OPTIMIZATION_METHODS, STIFFENING_RANGE, STUDY_INT_OPTIONS,
                                      STUDY_KINDS, DofOp, LoadDecl, PointRef, RotationDecl, VaryItem)
-from anklelang.resolve.readers import _direction, _name, _once, _path, _plausible, _point_ref, _positive, _q
+from anklelang.resolve.readers import _direction, _file, _name, _once, _plausible, _point_ref, _positive, _q
 from anklelang.schema import Bad, Terms
 
 
@@ -116,11 +116,7 @@ def _phase_steps(c, o, t, a):
 
 
 # data
-def _data_file(c, o, t, a):
-    s = t.string("a CSV file path in double quotes")
-    if not s.value.strip():
-        raise Bad("'file' needs a CSV file path, got an empty string", s.span)
-    o.file, o.file_span = _path(c, s), s.span
+def _data_file(c, o, t, a): o.file, o.file_span = _file(c, t, "file", "CSV file", "CSV file")
 def _data_case(c, o, t, a):
     case, _ = _name(t, "a data case name")
     t.symbol("->")

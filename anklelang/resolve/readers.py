@@ -33,6 +33,15 @@ def _path(ctx: _Ctx, s: A.String) -> str:
     return os.path.normpath(p if os.path.isabs(p) else os.path.join(_dir_of(s.span), p))
 
 
+def _file(ctx: _Ctx, t: Terms, key: str, what: str, needs: str) -> tuple[str, A.Span]:
+    """A file path in double quotes (relative to the spec that names it) and its span;
+    `what`/`needs` name it in the messages ("a mesh file path", "'mesh' needs a file path")."""
+    s = t.string(f"a {what} path in double quotes")
+    if not s.value.strip():
+        raise Bad(f"'{key}' needs a {needs} path, got an empty string", s.span)
+    return _path(ctx, s), s.span
+
+
 def _name(t: Terms, what: str) -> tuple[str, A.Span]:
     w = t.word(what)
     return w.text, w.span
