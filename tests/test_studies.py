@@ -255,6 +255,33 @@ def test_objective_recorded_moment_is_a_third_term():
     assert opt_error(only, {"EV11_ER21/calcaneus.moment": 29.6}) == pytest.approx(0.0)
 
 
+def test_identifiability_uses_the_svd_not_column_norms():
+    """Three residuals cannot pin five toes (issue 11's calibration): every column is large, but the
+    rank is 3, so the check must say 'no' for the traded variables; a square, well-conditioned
+    Jacobian pins every variable."""
+    from anklelang.studies.optimize import identifiability
+
+    names = [f"ligament.{l}.toe" for l in ("ATaT", "CT", "TiN", "PTaF", "CF")]
+    problem = FitProblem([Variable(n, 0.0, 1.0) for n in names], {}, None, [])
+    # 3 residuals x 5 variables, every column of norm 1: residual 1 sees ATaT + CT, residual 2
+    # TiN + PTaF, residual 3 CF alone
+    wide = np.array([[1, 1, 0, 0, 0], [0, 0, 1, 1, 0], [0, 0, 0, 0, 1]], float) * np.array([[1.2], [0.7], [0.4]])
+    ident, cond, sv = identifiability(problem, wide, {}, np.zeros(5))
+    assert len(sv) == 5 and sv[3] == 0.0 and sv[4] == 0.0 and cond == float("inf")
+    assert min(i.column_norm for i in ident) > 0.1          # the old column-norm check said "yes" to all
+    assert [i.identifiable for i in ident] == [False, False, False, False, True]
+    assert all("rank 3 of 5" in i.reason for i in ident[:4]) and "CT" in ident[0].reason
+    assert sum(i.resolution for i in ident) == pytest.approx(3.0)  # trace of V_r V_r^T = rank
+    square = np.diag([3.0, 2.0, 1.5, 1.0, 0.8])
+    ident, cond, sv = identifiability(problem, square, {}, np.zeros(5))
+    assert all(i.identifiable for i in ident) and cond == pytest.approx(3.75)
+    # two variables entering only as a sum: those two are not identifiable, and name each other
+    summed = np.diag([3.0, 2.0, 1.5, 1.0, 1.0]); summed[3] = summed[4] = [0, 0, 0, 1.0, 1.0]
+    ident = {i.variable: i for i in identifiability(problem, summed, {}, np.zeros(5))[0]}
+    assert ident[names[0]].identifiable and not ident[names[3]].identifiable
+    assert "CF" in ident[names[3]].reason and ident[names[3]].resolution == pytest.approx(0.5)
+
+
 LIGS = ["ATaT", "PTaT", "CT", "TiN", "ATaF", "PTaF", "CF", "ATiF", "PTiF"]
 
 

@@ -195,38 +195,55 @@ class Identifiability:
     identifiable: bool
     reason: str
     error: float | None = None  # |estimate - truth| (mm) when the truth is known
+    resolution: float = 1.0  # diagonal of the resolution matrix V_r V_r^T: 1 = pinned down alone
 
 
 def identifiability(problem: FitProblem, jacobian: np.ndarray, responses: dict[str, float],
                     estimate: np.ndarray, truth: dict[str, float] | None = None,
-                    rel_tol: float = 1e-3) -> tuple[list[Identifiability], float, np.ndarray]:
-    """Which variables the cases pin down: Jacobian column norms, singular values, slack ligaments."""
+                    rel_tol: float = 1e-3, min_resolution: float = 0.9
+                    ) -> tuple[list[Identifiability], float, np.ndarray]:
+    """Which variables the cases pin down, from the SVD of the sensitivity (Jacobian) matrix.
+
+    Column norms alone cannot tell: with fewer residuals than variables every column can be
+    large while only `rank` combinations are determined.  The full SVD gives the rank r (singular
+    values above 1 % of the largest) and the resolution matrix V_r V_r^T; a variable is
+    identifiable when its diagonal entry is >= `min_resolution` (its unit vector lies in the
+    determined subspace), otherwise the off-diagonal entries name the variables it is traded
+    against.  Returns the per-variable rows, the condition number (inf when rank < variables)
+    and the singular values padded with zeros to one per variable.
+    """
     span = problem.upper - problem.lower
     j = np.asarray(jacobian, float) * span  # per full range, comparable across variables
+    n = j.shape[1]
     norms = np.linalg.norm(j, axis=0)
     top = norms.max() if norms.size and norms.max() > 0 else 1.0
-    _, sv, vt = np.linalg.svd(j, full_matrices=False)
-    cond = float(sv[0] / sv[-1]) if sv.size and sv[-1] > 0 else math.inf
-    # near-null directions: singular values below 1 % of the largest
-    weak = [vt[k] for k in range(len(sv)) if sv[k] < 10 * rel_tol * (sv[0] if sv[0] > 0 else 1.0)]
+    _, sv, vt = np.linalg.svd(j, full_matrices=True)  # vt: n x n, incl. the null space
+    sv = np.concatenate([sv, np.zeros(n - sv.size)])
+    cut = 10 * rel_tol * (sv[0] if sv[0] > 0 else 1.0)
+    rank = int(np.sum(sv > cut))
+    cond = float(sv[0] / sv[-1]) if n and sv[-1] > 0 else math.inf
+    vr = vt[:rank]
+    res_matrix = vr.T @ vr  # resolution matrix: x_est = R x_true in the linearised fit
     out = []
     for p, v in enumerate(problem.variables):
         lig = v.name.split(".")[1] if v.name.count(".") == 2 else v.name
         forces = [responses[k] for k in problem.force_keys if k.split("/")[1] == f"{lig}.force" and k in responses]
         rel = float(norms[p] / top)
+        resol = float(res_matrix[p, p])
         if forces and all(abs(f) < 1e-9 for f in forces):
             ok, why = False, f"{lig} is slack in every case (zero force), so its toe region has no effect"
         elif rel < rel_tol:
             ok, why = False, f"the fitted kinematics do not change with {label(v.name)} (column norm {rel:.1e})"
-        elif any(abs(w[p]) > 0.5 for w in weak):
-            partners = sorted({label(problem.variables[q].name) for w in weak for q in np.flatnonzero(np.abs(w) > 0.3)
-                               if q != p and abs(w[p]) > 0.5})
-            ok, why = False, ("only a combination with " + ", ".join(partners) + " is determined"
-                              if partners else "lies in a near-null direction of the Jacobian")
+        elif resol < min_resolution:
+            partners = sorted((abs(res_matrix[p, q]), label(problem.variables[q].name))
+                              for q in range(n) if q != p and abs(res_matrix[p, q]) > 0.1)
+            names = ", ".join(nm for _, nm in reversed(partners))
+            ok, why = False, (f"resolution {resol:.2f} (rank {rank} of {n}): only a combination"
+                              + (f" with {names}" if names else "") + " is determined")
         else:
             ok, why = True, ""
         err = abs(float(estimate[p]) - truth[v.name]) if truth and v.name in truth else None
-        out.append(Identifiability(v.name, rel, ok, why, err))
+        out.append(Identifiability(v.name, rel, ok, why, err, resol))
     return out, cond, sv
 
 
@@ -348,10 +365,14 @@ def comparison_markdown(problem: FitProblem, results: dict[str, MethodResult], t
 def identifiability_markdown(ident: list[Identifiability], cond: float, sv: np.ndarray, cases) -> str:
     lines = ["# Identifiability of the toe regions", "",
              f"From cases {', '.join(cases)}; Jacobian of the normalised residuals w.r.t. each variable "
-             f"over its range. Condition number {cond:.3g}; singular values "
-             + ", ".join(f"{s:.3g}" for s in sv) + ".", "",
-             "| variable | relative column norm | identifiable | error (mm) | why not |", "|---|---:|:---:|---:|---|"]
+             f"over its range. Singular values (one per variable, zeros = directions no residual sees) "
+             + ", ".join(f"{s:.3g}" for s in sv) + f"; rank {int(np.sum(sv > 0.01 * sv[0])) if sv.size and sv[0] > 0 else 0}"
+             f" of {len(sv)}; condition number {cond:.3g}.  Resolution = diagonal of V_r V_r^T "
+             "(1: the variable is determined on its own; below 0.9: only in combination).", "",
+             "| variable | relative column norm | resolution | identifiable | error (mm) | why not |",
+             "|---|---:|---:|:---:|---:|---|"]
     for i in ident:
         err = "" if i.error is None else f"{i.error:.3f}"
-        lines.append(f"| {label(i.variable)} | {i.column_norm:.3g} | {'yes' if i.identifiable else 'no'} | {err} | {i.reason} |")
+        lines.append(f"| {label(i.variable)} | {i.column_norm:.3g} | {i.resolution:.2f} | "
+                     f"{'yes' if i.identifiable else 'no'} | {err} | {i.reason} |")
     return "\n".join(lines) + "\n"
