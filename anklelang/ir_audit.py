@@ -30,7 +30,7 @@ _STUDY = "NNNNUN"  # read by studies and the diagnosis, not by a driver, the dec
 
 HANDLING: dict[str, str] = {
     # Span, Frame
-    "Span.file": _ID, "Span.line": _ID, "Span.column": _ID,
+    "Span.file": _ID, "Span.line": _ID, "Span.col": _ID,
     "Frame.origin": _ALL, "Frame.axes": _ALL,
     # Bone
     "Bone.name": _ID, "Bone.mesh_file": "UUUUUU", "Bone.mesh_sha256": _ID, "Bone.mesh_to_world": "UUUUUU",
@@ -112,7 +112,7 @@ def handling(field: str, consumer: str) -> str:
 
 
 def _where(span) -> str:
-    return f"{span.file}:{span.line}:{span.column}: " if span is not None else ""
+    return f"{span.file}:{span.line}:{span.col}: " if span is not None else ""
 
 
 def unhonoured(model, consumer: str) -> list[str]:

@@ -27,7 +27,7 @@ from anklelang.schema import Design
 class Attr:
     """One attribute of a block kind."""
 
-    name: str
+    name: str  # the keyword
     read: Callable | None = None  # reader(ctx, decl, terms, attr); None: built from `dim` or `refers`
     dim: U.Dim | None = None  # a number with this dimension (IR units)
     sign: str = ""  # ">" the value must be > 0, ">=" must be >= 0, "" any
@@ -46,10 +46,16 @@ class Attr:
     ir: tuple[str, ...] = ()  # IR fields it lowers to (parameters read the first; a variant sets all)
     geometry: bool = False  # a new value re-builds the lowered geometry (fibers, layers, mass)
     blame: int = 0  # rank among the attributes that shape the block's lowering (1 = likeliest culprit)
+    field: str | None = None  # the declaration's attribute when the keyword names it badly (default: name)
 
     @property
     def ir_fields(self) -> tuple[str, ...]:
         return self.ir or (self.name,)
+
+    @property
+    def decl_field(self) -> str:
+        """The declaration attribute holding the value (its span, for a reference: DECL_FIELD_span)."""
+        return self.field or self.name
 
 
 @dataclass(frozen=True)
@@ -77,7 +83,7 @@ def _ref(name: str, kind: str, default: object = "", **kw) -> Attr:
 
 
 _FIBERS = Attr("fibers", read=AR._lig_fibers, dim=U.DIMENSIONLESS, sign=">", design=True, param=True, integer=True,
-               default=Design(1, integer=True), ir=("n_fibers",), geometry=True, blame=1)
+               default=Design(1, integer=True), ir=("n_fibers",), geometry=True, blame=1, field="n_fibers")
 _TOE = Attr("toe", dim=U.LENGTH, sign=">=", what="toe length", design=True, param=True, fallback="fiber_toe",
             ir=("toe", "fibers.toe"))
 _STIFFNESS = Attr("stiffness", dim=U.STIFFNESS, sign=">", what="fiber stiffness", design=True, param=True,
@@ -128,7 +134,7 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
                       default=Design(1.0), geometry=True, blame=3),
                  replace(_TOE, blame=9), _STIFFNESS),
          D.IomDecl, "ioms", "iom", ("iom", "ioms")),
-    Kind("cartilage", (_ref("bone", "bone", required=True, blame=5), _ref("facing", "bone", required=True, blame=6),
+    Kind("cartilage", (_ref("bone", "bone", required=True, blame=5), _ref("facing", "bone", required=True, blame=6, field="opposing"),
                        Attr("within", dim=U.LENGTH, sign=">", what="within", default=3.0, blame=1),
                        Attr("thickness", read=AR._cart_thickness, dim=U.LENGTH, sign=">", design=True, param=True,
                             geometry=True, blame=2),
@@ -190,16 +196,16 @@ def new_decl(kind: str, *args):
 def fill_defaults(kind: str, obj) -> None:
     """Table attributes the declaration class does not define start at their table default."""
     for a in KINDS[kind].attrs:
-        if (a.read is None or a.dim is not None or a.spanned) and not hasattr(obj, a.name):
-            setattr(obj, a.name, a.default)
+        if (a.read is None or a.dim is not None or a.spanned) and not hasattr(obj, a.decl_field):
+            setattr(obj, a.decl_field, a.default)
             if (a.refers and a.read is None) or a.spanned:
-                setattr(obj, f"{a.name}_span", None)
+                setattr(obj, f"{a.decl_field}_span", None)
 
 
 def value_of(decl, kind: str, name: str, defaults) -> float | None:
     """A numeric attribute's lowered value: as written, else the `defaults` block's, else the table default."""
     a = KINDS[kind].attr(name)
-    v = getattr(decl, name, None)
+    v = getattr(decl, a.decl_field, None)
     if v is None and a.fallback is not None:
         return getattr(defaults, a.fallback)
     v = a.default if v is None else v

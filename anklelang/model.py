@@ -46,7 +46,7 @@ class Span(Frozen):
 
     file: str
     line: int
-    column: int
+    col: int
 
 
 class Frame(Frozen):

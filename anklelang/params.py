@@ -125,7 +125,8 @@ def declared_design(res, path: str):
     if kind == "protocol":
         return None
     obj = getattr(res, _table(kind))[name]
-    d = getattr(obj, fld, None)
+    a = K.param_attr(kind, fld)
+    d = getattr(obj, a.decl_field if a is not None else fld, None)
     return d if d is not None and getattr(d, "has_bounds", False) else None
 
 

@@ -59,7 +59,7 @@ def test_the_walk_finds_a_new_field():
 
 def with_material(model, density):
     mat = MaterialCurve(name="soft", strain=[0.0, 0.1], stress=[0.0, 1.0], density=density,
-                        span=Span(file="spec.ankle", line=12, column=3))
+                        span=Span(file="spec.ankle", line=12, col=3))
     return model.model_copy(update={"materials": [mat]})
 
 
@@ -81,7 +81,7 @@ def test_body_frame_rotation_warns_in_the_deck():
     model, _ = synthetic_ankle()
     proto = model.protocols[0]
     phases = [ph.model_copy(update={"rotation": ph.rotation.model_copy(update={"frame": "body"}),
-                                    "span": Span(file="s.ankle", line=40, column=5)})
+                                    "span": Span(file="s.ankle", line=40, col=5)})
               if ph.rotation is not None else ph for ph in proto.phases]
     model = model.model_copy(update={"protocols": [proto.model_copy(update={"phases": phases})]})
     msgs = ir_audit.unhonoured(model, "lsdyna")

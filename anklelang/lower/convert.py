@@ -8,7 +8,7 @@ from anklelang import model as M
 
 
 def _span(sp: A.Span | None) -> M.Span | None:
-    return None if sp is None else M.Span(file=sp.file, line=sp.line, column=sp.col)
+    return None if sp is None else M.Span(file=sp.file, line=sp.line, col=sp.col)
 
 
 def _v(x) -> tuple[float, float, float]:

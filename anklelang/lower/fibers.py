@@ -86,7 +86,7 @@ class _FibersMixin:
                 so, si = self.sites.get(l.origin), self.sites.get(l.insertion)
                 if so is None or si is None:
                     continue
-                n = int(l.fibers.value)
+                n = int(l.n_fibers.value)
                 o = self.spread(so, n, l.origin_span, l)
                 i = self.spread(si, n, l.insertion_span, l)
                 if o is None or i is None:
@@ -134,7 +134,7 @@ class _FibersMixin:
                                     "the tibia's proximal axis)", m.proximal_span,
                                     "'proximal' is in mesh coordinates and points from the ankle toward the knee")
                     continue
-                n = int(m.fibers.value)
+                n = int(m.n_fibers.value)
                 try:
                     tib, fib, pos = iom_fibers(self.geo[m.tibia].world, self.geo[m.fibula].world, ends[0], ends[1],
                                                prox, n, m.skewness.value, m.first_spacing.value)

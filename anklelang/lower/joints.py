@@ -14,29 +14,29 @@ class _JointsMixin:
         out = []
         for c in self.res.cartilage.values():
             try:
-                if c.bone not in self.geo or c.facing not in self.geo:
+                if c.bone not in self.geo or c.opposing not in self.geo:
                     continue
                 th = None if c.thickness is None else c.thickness.value
                 opposite = next((o for o in self.res.cartilage.values()
-                                 if o.bone == c.facing and o.facing == c.bone), None)
+                                 if o.bone == c.opposing and o.opposing == c.bone), None)
                 # bare bone on the other side: 0; an auto layer there: None
                 opp_th = 0.0 if opposite is None else None if opposite.thickness is None else opposite.thickness.value
                 try:
-                    lay = cartilage_layer(self.geo[c.bone].world, self.geo[c.facing].world, c.within, th,
+                    lay = cartilage_layer(self.geo[c.bone].world, self.geo[c.opposing].world, c.within, th,
                                           c.max_thickness, c.residual, opp_th)
                 except ValueError as exc:
                     self.sink.error(f"cartilage '{c.name}': {exc}", c.span)
                     continue
                 if len(lay["points"]) == 0:
                     self.sink.error(f"cartilage '{c.name}': no surface of '{c.bone}' lies within {c.within:g} mm of "
-                                    f"'{c.facing}'", c.span, "increase 'within'")
+                                    f"'{c.opposing}'", c.span, "increase 'within'")
                     continue
                 if float(lay["gap_after"]) < -0.05:
                     self.sink.warning(f"cartilage '{c.name}': the layers interpenetrate by {-lay['gap_after']:.2f} mm "
                                       f"at the tightest point of the joint", c.span,
                                       "the bones nearly touch there; a thinner minimum thickness or an offset helps")
                 out.append(lowered(M.CartilageLayer, c, "cartilage", self.res.defaults, name=c.name, bone=c.bone,
-                                   opposing=c.facing, material=c.material or self.res.defaults.cartilage_material,
+                                   opposing=c.opposing, material=c.material or self.res.defaults.cartilage_material,
                                    **layer_fields(lay, c.thickness is None), span=_span(c.span)))
             except GEOMETRY_ERRORS as exc:  # degenerate input; anything else is a bug and propagates
                 self._failed("cartilage", c, exc)

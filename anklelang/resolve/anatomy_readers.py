@@ -78,7 +78,7 @@ def _site_along2(c, o, t, a): o.along2, o.along2_span = _direction(t)
 
 # ligament
 def _lig_group(c, o, t, a): o.group = t.word("a group name").text
-def _lig_fibers(c, o, t, a): o.fibers = _fibers(t)
+def _lig_fibers(c, o, t, a): o.n_fibers = _fibers(t)
 def _lig_source(c, o, t, a): o.source = t.string().value
 
 

@@ -76,17 +76,17 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
     _check_auto_landmarks(res, sink)
     layers: dict[tuple[str, str], str] = {}
     for c in res.cartilage.values():
-        if c.bone and c.facing and (c.bone, c.facing) in layers:
-            sink.error(f"cartilage '{c.name}' is a second layer on '{c.bone}' facing '{c.facing}' "
-                       f"(the first is '{layers[(c.bone, c.facing)]}')", c.span,
+        if c.bone and c.opposing and (c.bone, c.opposing) in layers:
+            sink.error(f"cartilage '{c.name}' is a second layer on '{c.bone}' facing '{c.opposing}' "
+                       f"(the first is '{layers[(c.bone, c.opposing)]}')", c.span,
                        "one layer per bone and facing bone: the contact would stack both")
-        layers.setdefault((c.bone, c.facing), c.name)
+        layers.setdefault((c.bone, c.opposing), c.name)
         if c.bone:
             _ref(sink, res.bones, c.bone, c.bone_span, "bone")
-        if c.facing:
-            _ref(sink, res.bones, c.facing, c.facing_span, "bone")
-        if c.bone and c.bone == c.facing:
-            sink.error(f"cartilage '{c.name}' faces its own bone", c.facing_span)
+        if c.opposing:
+            _ref(sink, res.bones, c.opposing, c.opposing_span, "bone")
+        if c.bone and c.bone == c.opposing:
+            sink.error(f"cartilage '{c.name}' faces its own bone", c.opposing_span)
         if c.material is not None:
             _ref(sink, res.materials, c.material, c.material_span, "material")
         elif d.cartilage_material is None:

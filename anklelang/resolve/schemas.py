@@ -2,7 +2,8 @@
 
 An attribute with its own reader uses it; a number is read from its dimension and sign rule
 (with a design range when the table allows one, and a plausibility warning); a reference
-to another block is read as one name, its span kept beside it as NAME_span.
+to another block is read as one name, its span kept beside it as NAME_span (NAME: the
+declaration attribute, `Attr.decl_field`).
 """
 from __future__ import annotations
 
@@ -16,27 +17,27 @@ def _number(a) -> Reader:
     if a.design:
         def read(c, o, t, attr):
             d = _design_pos(t, a.dim, a.what, a.sign == ">=")
-            setattr(o, a.name, d)
+            setattr(o, a.decl_field, d)
             if a.plausible is not None:
                 _plausible(c, d.value, d.span, a.what, a.plausible)
     elif a.sign:
         get = _q(a.dim, a.what, a.sign == ">=")
 
         def read(c, o, t, attr):
-            setattr(o, a.name, get(t))
+            setattr(o, a.decl_field, get(t))
             if a.plausible is not None and t.terms:
-                _plausible(c, getattr(o, a.name), t.terms[0].span, a.name, a.plausible)
+                _plausible(c, getattr(o, a.decl_field), t.terms[0].span, a.name, a.plausible)
     else:
         def read(c, o, t, attr):
-            setattr(o, a.name, t.quantity(a.dim)[0])
+            setattr(o, a.decl_field, t.quantity(a.dim)[0])
     return read
 
 
 def _reference(a) -> Reader:
     def read(c, o, t, attr):
         name, span = _name(t, a.what)
-        setattr(o, a.name, name)
-        setattr(o, f"{a.name}_span", span)
+        setattr(o, a.decl_field, name)
+        setattr(o, f"{a.decl_field}_span", span)
     return read
 
 

@@ -1,8 +1,9 @@
 """Short labels for design-variable paths, as the thesis writes them: c(ATiF), n(PTaF).
 
 These are display labels only, matching the thesis's Appendix-1 tables (its symbol for the toe
-region is c); in the spec, the IR and the code the toe region is `toe` and a fiber count is
-`fibers` (IR: `n_fibers`).
+region is c); in the code the toe region is `toe` and a fiber count is `n_fibers` (the spec
+keyword and the parameter path say `fibers`).  The diagnosis's rate candidate reports its
+stiffening (`stiffening` in the spec and the code) as c, its symbol in 1 + c ln(r / r_slowest).
 """
 from __future__ import annotations
 

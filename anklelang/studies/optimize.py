@@ -29,7 +29,7 @@ from anklelang.studies.evaluator import EvaluatorRef
 from anklelang.studies.execute import Runner, Task
 from anklelang.studies.ga import OuterResult, outer_loop
 from anklelang.studies.labels import fmt, label
-from anklelang.studies.lm import LMResult, lm_minimize
+from anklelang.studies.trust_region import TrustRegionResult, trust_region_minimize
 from anklelang.studies.objective import Target, kinematic_targets, opt_error, residuals
 from anklelang.studies.responses import ANGLES, DISPLACEMENTS
 from anklelang.studies.store import EvaluationCache, SampleRecord, definition_hash
@@ -158,8 +158,9 @@ def run_ga(problem: FitProblem, runner: Runner | CachedRunner, seed: int, *, pop
                          "sub_objectives": res.sub_objectives, "log": res.log})
 
 
-def run_lm(problem: FitProblem, runner: Runner | CachedRunner, *, x0: np.ndarray | None = None, fd_step: float = 0.01,
-           max_evaluations: int = 200) -> MethodResult:
+def run_trust_region(problem: FitProblem, runner: Runner | CachedRunner, *, x0: np.ndarray | None = None,
+                     fd_step: float = 0.01, max_evaluations: int = 200) -> MethodResult:
+    """The `lm` method: bounded trust-region least squares on the joint residuals."""
     t0 = time.perf_counter()
     ref = problem.joint_ref()
     size = sum(len(ts) for ts in problem.targets.values())
@@ -177,8 +178,8 @@ def run_lm(problem: FitProblem, runner: Runner | CachedRunner, *, x0: np.ndarray
         return out
 
     start = 0.5 * (problem.lower + problem.upper) if x0 is None else x0  # centre: away from the bounds
-    res: LMResult = lm_minimize(batch, size, start, problem.lower, problem.upper, fd_step=fd_step,
-                                max_evaluations=max_evaluations)
+    res: TrustRegionResult = trust_region_minimize(batch, size, start, problem.lower, problem.upper,
+                                                   fd_step=fd_step, max_evaluations=max_evaluations)
     responses = last.get(res.x.tobytes())
     obj = problem.objective(responses) if responses else math.inf
     return MethodResult("lm", res.x, obj, res.evaluations, res.evaluations * len(problem.targets),
@@ -315,7 +316,7 @@ def run_optimization(problem: FitProblem, out_dir: Path, *, method: str = "both"
             results["ga"] = run_ga(problem, runner, seed, population=population, generations=generations,
                                    max_outer=max_outer)
         if method in ("lm", "both"):
-            results["lm"] = run_lm(problem, runner, fd_step=fd_step, max_evaluations=lm_evaluations)
+            results["lm"] = run_trust_region(problem, runner, fd_step=fd_step, max_evaluations=lm_evaluations)
     cache.close()
     _write_toe_table(out_dir / "toe.csv", problem, results, truth)
     (out_dir / "comparison.md").write_text(comparison_markdown(problem, results, truth))

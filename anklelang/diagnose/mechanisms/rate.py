@@ -56,8 +56,8 @@ class RateStiffening(Candidate):
         return self.apply(model, x)
 
     def spec_text(self, text, x):
-        c = repr(float(np.atleast_1d(x)[0]))  # shortest text that reads back as the same float
-        lines = [f"reference_rate {self._reference_text()} deg/s", f"stiffening {c}"]
+        stiffening = repr(float(np.atleast_1d(x)[0]))  # shortest text that reads back as the same float
+        lines = [f"reference_rate {self._reference_text()} deg/s", f"stiffening {stiffening}"]
         existing = self.struct.get("existing")
         if existing:  # the spec already has one: change it, do not add a second block
             return spec_edit.append_blocks(
@@ -67,10 +67,10 @@ class RateStiffening(Candidate):
             + f"\n  source \"anklec diagnose: {self.label}\"\n}}", self.label)
 
     def describe(self, x):
-        c = float(np.atleast_1d(x)[0])
-        out = {"c": c}
+        stiffening = float(np.atleast_1d(x)[0])
+        out = {"c": stiffening}  # reported as c, the symbol of the explanation's 1 + c ln(r / r_slowest)
         for p, rate in sorted(self.struct["rates"].items()):
-            out[f"factor_{p}"] = RateDependence(reference_rate=self.struct["ref"], stiffening=c).factor(rate)
+            out[f"factor_{p}"] = RateDependence(reference_rate=self.struct["ref"], stiffening=stiffening).factor(rate)
         return out
 
 

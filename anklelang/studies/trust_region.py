@@ -1,6 +1,6 @@
-"""The second optimizer (spec keyword `lm`): bounded trust-region least squares (scipy 'trf',
-not Levenberg-Marquardt proper, which cannot honour bounds) on the joint residual vector of all
-loading cases, with finite-difference sensitivities.
+"""The second optimizer (spec keyword `lm`, a historical name): bounded trust-region least
+squares (scipy 'trf', not Levenberg-Marquardt proper, which cannot honour bounds) on the joint
+residual vector of all loading cases, with finite-difference sensitivities.
 
 The fast static driver makes one evaluation cheap and deterministic, so a forward
 difference per design variable gives a usable Jacobian; its columns are evaluated
@@ -21,7 +21,7 @@ FAILED_RESIDUAL = 1.0e3
 
 
 @dataclass
-class LMResult:
+class TrustRegionResult:
     x: np.ndarray
     cost: float  # 0.5 * sum of squared residuals
     residuals: np.ndarray
@@ -69,9 +69,9 @@ def fd_jacobian(res: CachedResiduals, x: np.ndarray, lower: np.ndarray, upper: n
     return np.column_stack([(c - base) / h for c, h in zip(cols, steps)])
 
 
-def lm_minimize(batch: Callable[[list[np.ndarray]], list[np.ndarray | None]], size: int, x0: np.ndarray,
+def trust_region_minimize(batch: Callable[[list[np.ndarray]], list[np.ndarray | None]], size: int, x0: np.ndarray,
                 lower: np.ndarray, upper: np.ndarray, *, fd_step: float = 0.01,
-                max_evaluations: int = 200, xtol: float = 1e-4, ftol: float = 1e-6) -> LMResult:
+                max_evaluations: int = 200, xtol: float = 1e-4, ftol: float = 1e-6) -> TrustRegionResult:
     """Least squares from x0; fd_step is the difference step as a fraction of each range."""
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     span = upper - lower
@@ -86,4 +86,4 @@ def lm_minimize(batch: Callable[[list[np.ndarray]], list[np.ndarray | None]], si
     x = np.clip(sol.x, lower, upper)
     r = res.one(x)
     jac = fd_jacobian(res, x, lower, upper, step)
-    return LMResult(x, 0.5 * float(r @ r), r, jac, res.evaluations, int(sol.nfev), sol.message)
+    return TrustRegionResult(x, 0.5 * float(r @ r), r, jac, res.evaluations, int(sol.nfev), sol.message)
