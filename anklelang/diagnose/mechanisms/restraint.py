@@ -13,7 +13,8 @@ import numpy as np
 
 from anklelang.diagnose import spec_edit, spec_text as S
 from anklelang.diagnose.mechanisms.base import Candidate, Param
-from anklelang.model import FiberSet, Ligament, Model, Site
+from anklelang.lower import build
+from anklelang.model import Ligament, Model, Site
 
 FIBERS = 10  # fibers of an added restraint
 SITE_WIDTH = 6.0  # mm
@@ -93,12 +94,10 @@ class Restraint(Candidate):
             return model
         lig, sa, sb = self._names()
         sites, o, i, _gap = self._geometry(model, u, v)
-        rest = np.linalg.norm(i - o, axis=1)
-        fs = FiberSet(origin_bone=self.struct["bone_a"], insertion_bone=self.struct["bone_b"],
-                      origin=[tuple(map(float, p)) for p in o], insertion=[tuple(map(float, p)) for p in i],
-                      rest_length=[float(r) for r in rest], toe=toe, stiffness=k)
+        fs = build.fiber_set(self.struct["bone_a"], self.struct["bone_b"], o, i, toe, k)  # as the lowering
         new = Ligament(name=lig, group="other", origin_site=sa, insertion_site=sb, n_fibers=FIBERS, toe=toe,
-                       stiffness=k, l0=float(rest.mean()), fibers=fs, source=f"anklec diagnose: {self.label}")
+                       stiffness=k, l0=float(np.mean(fs.rest_length)), fibers=fs,
+                       source=f"anklec diagnose: {self.label}")
         params = dict(model.parameters)
         params.update({f"ligament.{lig}.toe": toe, f"ligament.{lig}.stiffness": k,
                        f"ligament.{lig}.fibers": float(FIBERS)})
