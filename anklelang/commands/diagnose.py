@@ -8,7 +8,6 @@ Exit 0 whatever the verdict; 1 for a user mistake.
 from __future__ import annotations
 
 import os
-import sys
 
 FAMILIES = ("restraint", "boundary", "force", "cartilage", "rate", "marker", "reference")
 ALIASES = {"load": "force", "tendon": "force"}  # earlier family names: a load and a tendon are one force now
@@ -68,19 +67,13 @@ def run(args) -> int:
                    sites_per_pair=max(1, args.sites), families=families, workers=max(1, args.workers),
                    contact_resolution=args.contact_resolution, recal_groups=groups)
 
-    tty = sys.stderr.isatty()
-
-    def progress(stage, done, total):  # one updating line on a terminal, one line per update in a log
-        if tty:
-            print(f"\r{stage}: {done}/{total}", end="" if done < total else "\n", file=sys.stderr, flush=True)
-        else:
-            print(f"{stage}: {done}/{total}", file=sys.stderr, flush=True)
-
     from anklelang.kernel_cache import warm
+    from anklelang.progress import Stages
 
     warm()  # cold numba cache: compile once here (said so), before the workers fork
     try:
-        d = run_diagnosis(args.spec, args.data, args.out, opts, progress=progress)
+        with Stages() as progress:  # a bar per stage (screening, refits) on a terminal; silent in a log
+            d = run_diagnosis(args.spec, args.data, args.out, opts, progress=progress)
     except (DiagnoseError, RecordingError) as exc:
         raise UserError(str(exc)) from None
     js = write(d, args.out)

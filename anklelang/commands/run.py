@@ -107,11 +107,8 @@ def simulate_all(model, protocols, driver, step_deg, progress, task, label, work
         if step_deg:
             opts["step_deg"] = step_deg
         progress.update(task, description=f"{label} {name}", completed=0, total=None)
-        if driver == "static":
-            opts["progress"] = lambda done, total: progress.update(task, completed=done, total=total)
+        opts["progress"] = lambda done, total: progress.update(task, completed=done, total=total)
         results[name] = simulate(model, name, driver=driver, **opts)
-        if driver != "static":
-            progress.update(task, completed=1, total=1)
         if clock is not None:
             clock.lap("driver")  # the driver's own clock is RunResult.driver_seconds (wall, a part of this)
     return results
@@ -249,7 +246,6 @@ def _table(model, results, baseline, console) -> None:
 def run(args) -> int:
     clock = _Clock()  # from here: start-up (the interpreter and imports before it are not counted)
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from anklelang.compiler import compile_file
 
@@ -282,9 +278,10 @@ def run(args) -> int:
     from anklelang.kernel_cache import announce_compilation
 
     clock.watch(announce_compilation())  # a first run says so when the numba kernels compile
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    from anklelang.progress import bars
+
     # no bar when stderr is not a terminal (logs, pipes): it would only leave a blank line
-    with Progress(*columns, console=console, transient=True, disable=not console.is_terminal) as progress:
+    with bars(console) as progress:
         task = progress.add_task("setup", total=None)
         t0 = time.perf_counter()
         results = simulate_all(model, protocols, args.driver, args.step_deg, progress, task, model.name,

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from anklelang.diagnose.observations import unit_of
 
 INDISTINGUISHABLE = 10.0  # penalised CV chi-square difference below which the data cannot separate two

@@ -9,6 +9,7 @@ what makes hundreds of runs affordable.
 from __future__ import annotations
 
 import time
+from typing import Callable
 
 import numpy as np
 
@@ -63,6 +64,8 @@ def _job(args):
 
 
 class Evaluator:
+    on_done: Callable[[], None] | None = None  # called as each job of z_batch finishes (a progress bar)
+
     def __init__(self, text: str, path: str, step_deg: float | None = None, workers: int = 1,
                  contact_resolution: float | None = None, recal_groups: tuple[str, ...] | None = None,
                  data_path: str | None = None):
@@ -193,11 +196,13 @@ class Evaluator:
         return out
 
     def z_batch(self, jobs: list[tuple]) -> list[np.ndarray]:
-        """z for many (cand, x, obs, recal) jobs, on forked workers when there are several.
+        """z for many (cand, x, obs, recal) jobs, on forked workers when there are several;
+        `on_done()`, when set, is called as each job finishes, in order (a progress bar).
 
         Workers are forked after the first runs, so they inherit the compiled model and the
         distance fields; what they simulate is not cached back (each job is new anyway).
         """
+        done = self.on_done or (lambda: None)
         if self.workers <= 1 or len(jobs) <= 1:
             out = []
             for j in jobs:
@@ -205,6 +210,7 @@ class Evaluator:
                     out.append(self.z(*j))
                 except (KeyError, ValueError):
                     out.append(None)
+                done()
             return out
         if self._pool is None:
             import multiprocessing as mp
@@ -212,7 +218,10 @@ class Evaluator:
             global _ACTIVE
             _ACTIVE = self
             self._pool = mp.get_context("fork").Pool(self.workers)
-        out = self._pool.map(_job, jobs, chunksize=1)
+        out = []
+        for z in self._pool.imap(_job, jobs, chunksize=1):
+            out.append(z)
+            done()
         self.n_runs += sum(len(j[2].protocols()) for j in jobs)
         return out
 

@@ -188,11 +188,23 @@ def _screen_from(cand: Candidate, idx, pts, zs, z0: np.ndarray, rc: Recalibratio
     return Screen(cand, chi_m, chi_mr, explained, beyond, score, x_lin)
 
 
-def screen_all(ev, cands: list[Candidate], obs: Observations, z0: np.ndarray, rc: Recalibration
-               ) -> list[Screen]:
+def screen_all(ev, cands: list[Candidate], obs: Observations, z0: np.ndarray, rc: Recalibration,
+               progress=None) -> list[Screen]:
     plan = [(c, *_screen_points(c)) for c in cands]
     jobs = [(c, (x if c.k else None), obs, None) for c, _idx, pts in plan for x in pts]
-    zs = ev.z_batch(jobs)
+    count = [0]
+
+    def done():  # progress("screen", runs done, runs)
+        count[0] += 1
+        progress("screen", count[0], len(jobs))
+
+    if progress:
+        ev.on_done = done
+    try:
+        zs = ev.z_batch(jobs)
+    finally:
+        if progress:
+            ev.on_done = None
     out, at = [], 0
     for c, idx, pts in plan:
         mine = zs[at:at + len(pts)]
@@ -366,9 +378,7 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
     z_hold_ref = z_hold_base
     if has_hold and rms(z_hold_recal) < rms(z_hold_base):
         z_hold_ref = z_hold_recal
-    screens = screen_all(ev, cands, fit_obs, z0, rc)
-    if progress:
-        progress("screen", len(cands), len(cands))
+    screens = screen_all(ev, cands, fit_obs, z0, rc, progress)
     screens.sort(key=lambda s: -s.score)
     fits = []
     top = refit_set(screens, n_refit)
@@ -377,8 +387,10 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
         if progress:
             progress("refit", i + 1, len(top))
     cv_recal = cross_validate_recal(ev, fit_obs, rc, z_recal, recal_values)
-    for f in fits:
+    for i, f in enumerate(fits):
         f.cv = cross_validate(ev, f, fit_obs, rc)
+        if progress:
+            progress("cross-validate", i + 1, len(fits))
     rk = Ranking(screens, fits, chi0, chi_recal, recal_values, z0, z_recal, z_hold_base, z_hold_recal, None,
                  cv_recal=cv_recal)
     choose(ev, rk, fit_obs)

@@ -35,6 +35,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator
 
+from anklelang.progress import bar as progress_bar
 from anklelang.studies.evaluator import EvaluatorRef
 from anklelang.studies.orphans import exit_with_parent
 from anklelang.studies.store import SampleRecord
@@ -215,7 +216,7 @@ class Runner:
         tasks = [t if t.ref_key else Task(t.index, t.params, self.default_key) for t in tasks]
         if not tasks:
             return
-        with _progress(self.progress, self.description, len(tasks)) as advance:
+        with progress_bar(self.description, len(tasks), enabled=self.progress) as advance:
             def done(rec: SampleRecord) -> None:
                 on_result(rec)
                 advance()
@@ -337,27 +338,3 @@ def _terminate_pool(pool: ProcessPoolExecutor, grace_s: float = 5.0) -> None:
             p.kill()
             p.join(1.0)
     pool.shutdown(wait=False, cancel_futures=True)
-
-
-class _progress:
-    """A rich progress bar with ETA (no-op when disabled)."""
-
-    def __init__(self, enabled: bool, description: str, total: int):
-        self.enabled, self.description, self.total = enabled, description, total
-        self._bar = None
-
-    def __enter__(self):
-        if not self.enabled:
-            return lambda: None
-        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                                   TimeElapsedColumn, TimeRemainingColumn)
-
-        self._bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                             TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
-        self._bar.__enter__()
-        task = self._bar.add_task(self.description, total=self.total)
-        return lambda: self._bar.advance(task)
-
-    def __exit__(self, *exc):
-        if self._bar is not None:
-            self._bar.__exit__(*exc)

@@ -61,7 +61,7 @@ from anklelang.model import DOF_NAMES, Load, Model, Phase, Protocol
 from anklelang.physics.friction import DEFAULT_SLIP, Friction, friction_coefficients
 from anklelang.physics.kinematics import axis_angle
 from anklelang.results import RunResult, SimulationError
-from backends.dart.rows import phase_steps, record_step
+from backends.dart.rows import phase_steps, protocol_steps, record_step
 from backends.dart.mass_scaling import MassScaling
 from backends.dart.world import DartModel, build_world
 
@@ -94,12 +94,13 @@ class DynamicOptions:
 
 def run_dynamic(model: Model, protocol: Protocol | str, friction: float | None = None,
                 damping: float | None = None, dt: float | None = None, *, force_model=None,
-                **opts) -> RunResult:
+                progress=None, **opts) -> RunResult:
     """Run `protocol` on `model`; rows sampled where the static driver has its load steps.
 
     friction: None = each contact's Contact.friction, a number = that for every contact
     (0 = frictionless), as the static driver.
     force_model: a ready `ForceModel(model)` (tests inject analytic contact fields).
+    progress(done, total) is called after every sample (as the static driver's load steps).
     Other keywords: fields of `DynamicOptions`.
     """
     proto = model.protocol(protocol) if isinstance(protocol, str) else protocol
@@ -118,6 +119,7 @@ def run_dynamic(model: Model, protocol: Protocol | str, friction: float | None =
     force_model.set_stiffness_scale(model.stiffness_factor(proto.name))  # rate dependence (reset below)
     try:
         run = _DynamicRun(model, proto, force_model, o, friction)
+        run.progress = progress
         result = run.execute()
     finally:
         force_model.set_stiffness_scale(1.0)
@@ -168,6 +170,8 @@ class _DynamicRun(MassScaling):
         self.step_global = 0
         self.load_work = 0.0
         self.sample_index = 0
+        self.progress = None  # progress(done, total) after every sample
+        self.n_samples = protocol_steps(proto, o.step_deg) + (1 if o.settle > 0 and proto.phases else 0)
         self.input_deg = 0.0
 
     # -- forces -------------------------------------------------------------------------
@@ -386,6 +390,8 @@ class _DynamicRun(MassScaling):
                                       protocol=self.proto.name, phase=phase.name,
                                       step=self.step_global, bodies=self._contact_bones(c),
                                       **self._where(phase))
+        if self.progress is not None:
+            self.progress(self.sample_index, self.n_samples)
 
     def _where(self, phase: Phase) -> dict:
         """Angle (rotate phases) and time of the current integration step, for error messages."""
