@@ -15,44 +15,17 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from anklelang.results import RunResult  # noqa: E402
+from anklelang.results import RunResult, last_rotation_steps  # noqa: E402,F401
 
 REFINED_STYLE = dict(lw=1.8)  # colours follow the protocol; the baseline is dashed
 BASELINE_STYLE = dict(lw=1.3, ls="--")
 
 
-def last_rotation_steps(result: RunResult) -> tuple[set[int], int | None]:
-    """Steps of the last phase in which the input angle changes (and any after it),
-    and the step just before it (the start of that rotation, angle 0).
-
-    For a combined protocol (e.g. DF20 then ER30) this is the final rotation, so
-    curves are drawn against that rotation's angle only.
-    """
-    rows = sorted(result.loads, key=lambda r: r["step"])
-    if not rows:
-        return {r["step"] for r in result.kinematics}, None
-    phases: list[str] = []
-    for r in rows:
-        if not phases or phases[-1] != r["phase"]:
-            phases.append(r["phase"])
-    moving = [ph for ph in phases
-              if len({round(r["input_deg"], 9) for r in rows if r["phase"] == ph}) > 1]
-    if not moving:
-        return {r["step"] for r in rows}, None
-    last = moving[-1]
-    steps = [r["step"] for r in rows if r["phase"] == last]
-    first = min(steps)
-    before = [r["step"] for r in rows if r["step"] < first]
-    after = [r["step"] for r in rows if r["step"] > max(steps)]
-    start = max(before) if before else None
-    return set(steps) | set(after) | ({start} if start is not None else set()), start
-
-
 def curve(result: RunResult, name, quantity) -> tuple[list[float], list[float]]:
     """(input_deg, value) over the last rotation of the protocol."""
     keep, start = last_rotation_steps(result)
-    if quantity == "moment":
-        rows = [r for r in result.loads if r["step"] in keep]
+    if quantity == "moment":  # the start step's moment is about the previous phase's axis: not this curve's
+        rows = [r for r in result.loads if r["step"] in keep and r["step"] != start]
         col = "moment_Nm"
     elif quantity in ("force", "elongation"):
         rows = [r for r in result.ligaments if r["ligament"] == name and r["step"] in keep]
@@ -77,11 +50,12 @@ def _legend(ax, **kw) -> None:
         ax.legend(**kw)
 
 
-def _save(fig, path: Path) -> Path:
-    with warnings.catch_warnings():  # crowded legends (many protocols): bbox_inches still fits them
+def save_figure(fig, path: Path) -> Path:
+    """Lay out once and render once (bbox_inches="tight" would draw the figure a second time)."""
+    with warnings.catch_warnings():  # crowded legends (many protocols): a warning, not an error
         warnings.simplefilter("ignore", UserWarning)
         fig.tight_layout()
-    fig.savefig(path, dpi=120, bbox_inches="tight")
+    fig.savefig(path, dpi=120, metadata={"Software": None})
     plt.close(fig)
     return path
 
@@ -97,7 +71,7 @@ def moment_figure(out: Path, refined: dict, baseline: dict | None = None) -> Pat
     ax.set_ylabel("moment (Nm)")
     _legend(ax, fontsize=7)
     ax.set_title("Moment vs. input rotation (fig. 21)")
-    return _save(fig, out / "fig21_moment.png")
+    return save_figure(fig, out / "fig21_moment.png")
 
 
 def bone_figure(out: Path, refined: dict, baseline: dict | None, bone: str, kind: str) -> Path:
@@ -115,7 +89,7 @@ def bone_figure(out: Path, refined: dict, baseline: dict | None, bone: str, kind
         ax.set_ylabel(unit)
     _legend(axes[0], fontsize=7)
     number = 22 if kind == "displacement" else 23
-    return _save(fig, out / f"fig{number}_{bone}_{kind}.png")
+    return save_figure(fig, out / f"fig{number}_{bone}_{kind}.png")
 
 
 def ligament_force_figure(out: Path, refined: dict, baseline: dict | None = None) -> Path:
@@ -133,7 +107,7 @@ def ligament_force_figure(out: Path, refined: dict, baseline: dict | None = None
         ax.set_xlabel("calcaneus rotation (deg)")
         ax.set_ylabel("force (N)")
         _legend(ax, fontsize=6, ncol=2)
-    return _save(fig, out / "fig24_ligament_forces.png")
+    return save_figure(fig, out / "fig24_ligament_forces.png")
 
 
 def stiffness_figure(out: Path, refined: dict) -> Path:
@@ -151,7 +125,7 @@ def stiffness_figure(out: Path, refined: dict) -> Path:
     ax.set_ylabel("total force (N)")
     ax.set_title("In-situ ligament stiffness (fig. 32)")
     _legend(ax, fontsize=6, ncol=2)
-    return _save(fig, out / "fig32_ligament_stiffness.png")
+    return save_figure(fig, out / "fig32_ligament_stiffness.png")
 
 
 CHAPTER4 = re.compile(r"^(DF20|EV20|DF20[_+\-]?EV20)[_+\-]?ER30$|^ER30$", re.IGNORECASE)
@@ -185,7 +159,7 @@ def chapter4_figures(out: Path, refined: dict) -> list[Path]:
             ax.set_title(title, fontsize=9)
             ax.set_xlabel("calcaneus yaw (deg)")
         _legend(axes[0], fontsize=7)
-        paths.append(_save(fig, out / f"fig{number}_chapter4.png"))
+        paths.append(save_figure(fig, out / f"fig{number}_chapter4.png"))
     return paths
 
 

@@ -120,6 +120,49 @@ class RunResult:
             write_rows(out_dir / name, cols, rows, append=append)
 
 
+def last_rotation_steps(result: "RunResult") -> tuple[set[int], int | None]:
+    """Steps of the last phase in which the input angle changes (and any after it),
+    and the step just before it (the start of that rotation, angle 0).
+
+    For a combined protocol (e.g. DF20 then ER30) this is the final rotation, so
+    curves are drawn against that rotation's angle only.
+    """
+    rows = sorted(result.loads, key=lambda r: r["step"])
+    if not rows:
+        return {r["step"] for r in result.kinematics}, None
+    phases: list[str] = []
+    for r in rows:
+        if not phases or phases[-1] != r["phase"]:
+            phases.append(r["phase"])
+    moving = [ph for ph in phases
+              if len({round(r["input_deg"], 9) for r in rows if r["phase"] == ph}) > 1]
+    if not moving:
+        return {r["step"] for r in rows}, None
+    last = moving[-1]
+    steps = [r["step"] for r in rows if r["phase"] == last]
+    first = min(steps)
+    before = [r["step"] for r in rows if r["step"] < first]
+    after = [r["step"] for r in rows if r["step"] > max(steps)]
+    start = max(before) if before else None
+    return set(steps) | set(after) | ({start} if start is not None else set()), start
+
+
+
+def peak_moment(result: "RunResult") -> float:
+    """Largest |moment| of the last rotation phase, with its sign: the peak moment of a loading case.
+
+    Each phase records the moment about its own driven axis, so over a whole multi-phase case
+    (EV11 then ER21) the largest value may be the pre-rotation's moment about another axis.  The
+    thesis (3.3.3, Figure 33) and the cadaver rigs compare the moment of the final rotation (the
+    external-rotation torque of EV+ER and DF+ER); a single-rotation case is its only phase.
+    """
+    keep, start = last_rotation_steps(result)
+    vals = [r["moment_Nm"] for r in result.loads if r["step"] in keep and r["step"] != start]
+    if not vals:
+        raise KeyError(f"protocol {result.protocol!r} reported no moments")
+    return float(max(vals, key=abs))
+
+
 def write_rows(path: Path, cols, rows, append: bool = False) -> None:
     new = not (append and path.exists())
     with open(path, "a" if append else "w", newline="") as fh:

@@ -126,6 +126,25 @@ def convergence_section(runs: dict[str, dict]) -> Section:
                                   "max it/step", "max residual", "driver s", "notes"], rows)], notes=notes)
 
 
+def data_section(model, results: dict) -> Section | None:
+    """The spec's published values beside the model's (anklelang.run_vs_data), when any case was run."""
+    from anklelang.run_vs_data import compare, summary_line
+
+    rows, notes = compare(model, results)
+    if not rows and not notes:
+        return None
+    table = Table(["data", "case → protocol", "response", "at (deg)", "published", "range", "model",
+                   "deviation", "inside"],
+                  [[c.dataset, f"{c.case} → {c.protocol}", c.record.response,
+                    "peak" if c.record.quantity == "moment" else _num(c.record.input_angle_deg, 1),
+                    f"{_num(c.record.value)} {c.record.unit}", f"[{_num(c.record.lower)}, {_num(c.record.upper)}]",
+                    _num(c.model), _num(c.deviation), "yes" if c.inside else "NO"] for c in rows],
+                  caption="deviation = distance from the experimental range (thesis Table 11's measure); "
+                          "a moment is compared with the peak |moment| of the case's last rotation (thesis 3.3.3)")
+    return Section("Against the published data", text=summary_line(rows) or "nothing compared",
+                   tables=[table], notes=notes)
+
+
 def write_run_report(out_dir, model, results: dict, baseline: dict | None = None,
                      baseline_model=None) -> Path:
     """Write out_dir/report.html for the results of `anklec run` (and its --compare baseline)."""
@@ -137,6 +156,9 @@ def write_run_report(out_dir, model, results: dict, baseline: dict | None = None
         runs[blabel] = baseline
     sections = model_sections(model)
     sections.append(convergence_section(runs))
+    data = data_section(model, results)
+    if data is not None:
+        sections.append(data)
     sections += [protocol_section(n, r) for n, r in results.items()]
     if baseline:
         sections += [protocol_section(n, r, label=f"{blabel}: ") for n, r in baseline.items()]

@@ -32,6 +32,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from validation_table13 import load_runs  # noqa: E402
 
+from anklelang.results import peak_moment  # noqa: E402
+
 PROTOCOLS = ("ER30", "EV20_ER30", "EV11_ER21", "DF17_ER23", "DF20_ER30", "DF20_EV20_ER30")
 CASES = ("ER30", "DF20_ER30", "EV20_ER30", "DF20_EV20_ER30")
 SPECS = ROOT / "specs"
@@ -83,7 +85,7 @@ def phase_end(res, phase: str, bone: str, col: str) -> float:
 def measures(folder: Path) -> dict[str, float | str]:
     runs = load_runs(folder)
     conv = json.loads((folder / "summary.json").read_text())["protocols"]
-    peak = {p: max((r["moment_Nm"] for r in runs[p].loads), key=abs) for p in runs}
+    peak = {p: peak_moment(runs[p]) for p in runs}  # the last rotation's peak (anklelang.results)
     atif = {c: max(r["force_N"] for r in runs[c].ligaments if r["ligament"] == "ATiF") for c in CASES}
     order = " > ".join(sorted(CASES, key=lambda c: -atif[c]))
     df, ev = runs["DF20_ER30"], runs["EV20_ER30"]

@@ -304,11 +304,21 @@ def run(args) -> int:
         for note in r.notes:
             console.print(f"[yellow]{r.protocol}:[/] {note}")
     _table(model, results, baseline, console)
+    from anklelang.run_vs_data import compare, summary_line
+
+    vs_data, data_notes = compare(model, results)  # the spec's published data, for the protocols run
+    summary["data"] = [c.as_dict() for c in vs_data]
+    for note in data_notes:
+        console.print(f"[yellow]warning:[/] {note}")
+    if vs_data:
+        console.print(summary_line(vs_data))
     clock.lap("tables")
     if not args.no_figures:
         from anklelang.figures import write_figures
+        from anklelang.run_vs_data import comparison_figure
 
         paths = write_figures(out, results, baseline)
+        paths += [p for p in [comparison_figure(out, model, results, vs_data)] if p is not None]
         console.print(f"{len(paths)} figure(s) in {out}")
         clock.lap("figures")
     try:  # report.html (engineer H): a convenience, so a failure here never hides the results above

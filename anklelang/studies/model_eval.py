@@ -41,8 +41,7 @@ def model_evaluator(model_json: str, responses: list[str], protocols: list[str] 
 
 
 def _peak_moment(res) -> float:
-    """Largest |gross moment| over the run, with its sign (the thesis's peak moment)."""
-    vals = [r["moment_Nm"] for r in res.loads]
-    if not vals:
-        raise KeyError(f"protocol {res.protocol!r} reported no moments")
-    return float(max(vals, key=abs))
+    """The case's peak moment (anklelang.results.peak_moment: the last rotation phase's largest |moment|)."""
+    from anklelang.results import peak_moment
+
+    return peak_moment(res)

@@ -4,7 +4,8 @@ Opt_error (eq. [2]) for one loading case:
     RMS(angle_model - angle_exp) / mean|angle_exp| + RMS(d_model - d_exp) / mean|d_exp|
 over the recorded angles (yaw/pitch/roll) and displacements (dx/dy/dz) of the case.
 A recorded gross moment (quantity `moment`, Nm) adds a third term of the same form,
-RMS(M_model - M_exp) / mean|M_exp| with M_model the run's peak |moment| (signed), as thesis 3.3.3
+RMS(M_model - M_exp) / mean|M_exp| with M_model the peak |moment| (signed) of the case's last
+rotation (anklelang.results.peak_moment), as thesis 3.3.3
 compares peak moments: the thesis fitted kinematics only and checked the
 moment afterwards (Table 11), but a calibration against a published moment needs it.
 The residual vector used by the least-squares method (lm) is scaled so that, per case, its
@@ -24,7 +25,7 @@ from anklelang.studies.responses import ANGLES, DISPLACEMENTS
 def record_key(protocol: str, r: Record) -> str:
     """The evaluator response a record is compared with (fits and evaluations alike).
 
-    A recorded moment is compared with the run's peak |moment| (thesis 3.3.3 compares peak
+    A recorded moment is compared with the peak |moment| of the case's last rotation (thesis 3.3.3 compares peak
     moments), every other quantity with its value at the record's input angle.
     """
     if r.quantity == "moment":

@@ -1,0 +1,173 @@
+"""A run against the spec's published data: which recorded values the model meets, and by how much.
+
+`anklec run` simulates protocols; the spec's `data` blocks say which of them a
+laboratory (or the thesis) measured.  This module reads every record whose case maps
+to a protocol that was run, the way the studies compare them (a recorded moment
+against the peak |moment| of the case's last rotation, thesis 3.3.3; any other quantity at the record's
+input angle) and the way the laboratory recorded them (the data set's marker frames
+and zero pose, anklelang.diagnose.readout), and returns one row per record with its
+deviation from the experimental range (0 inside it; Table 11's measure).  The rows
+feed the figure `fig_vs_data.png`, the report's "Against the published data" table,
+summary.json and the line the run prints.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from anklelang.data import Record, RecordingError, load_recordings
+from anklelang.results import peak_moment
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One published value beside the model's."""
+
+    dataset: str
+    case: str
+    protocol: str
+    record: Record
+    model: float
+
+    @property
+    def deviation(self) -> float:
+        return self.record.deviation(self.model)
+
+    @property
+    def inside(self) -> bool:
+        return self.deviation == 0.0
+
+    def as_dict(self) -> dict:
+        r = self.record
+        return {"dataset": self.dataset, "case": self.case, "protocol": self.protocol,
+                "response": r.response, "input_deg": r.input_angle_deg, "unit": r.unit,
+                "value": r.value, "lower": r.lower, "upper": r.upper, "model": self.model,
+                "deviation": self.deviation, "inside": self.inside}
+
+
+def model_value(res, record: Record, marker=None, zero: str | None = None) -> float:
+    """The run read as `record` was recorded (KeyError when the run lacks that response)."""
+    from anklelang.diagnose.readout import as_recorded
+
+    if record.quantity == "moment":
+        return peak_moment(res)
+    return as_recorded(res, record.bone, record.quantity, record.input_angle_deg, marker, zero)
+
+
+def compare(model, results: dict) -> tuple[list[Comparison], list[str]]:
+    """(one Comparison per record of a protocol in `results`, notes on what could not be compared)."""
+    import numpy as np
+
+    rows: list[Comparison] = []
+    notes: list[str] = []
+    for ds in model.datasets:
+        run_cases = {c: p for c, p in ds.cases.items() if p in results}
+        if not run_cases:
+            continue
+        try:
+            records = load_recordings(ds.file)
+        except RecordingError as exc:
+            notes.append(f"data {ds.name}: not compared ({exc})")
+            continue
+        markers = {m.bone: (np.degrees(m.rotation), np.asarray(m.translation, float)) for m in ds.marker_offsets}
+        for case, proto in run_cases.items():
+            for r in records:
+                if r.case != case:
+                    continue
+                try:
+                    v = model_value(results[proto], r, markers.get(r.bone), ds.zero_at)
+                except KeyError as exc:
+                    notes.append(f"data {ds.name}: {case} {r.response} at {r.input_angle_deg:g} not compared "
+                                 f"({exc.args[0] if exc.args else exc})")
+                    continue
+                rows.append(Comparison(ds.name, case, proto, r, float(v)))
+    return rows, notes
+
+
+def summary_line(rows: list[Comparison]) -> str:
+    """'published data: k of n values inside their ranges (...)' for the end of a run."""
+    if not rows:
+        return ""
+    inside = sum(c.inside for c in rows)
+    worst = max(rows, key=lambda c: c.deviation / max(abs(c.record.value), 1e-9))
+    text = f"published data: {inside} of {len(rows)} values inside their experimental ranges"
+    if worst.deviation > 0.0:
+        r = worst.record
+        text += (f"; farthest (relative): {worst.dataset} {worst.case} {r.response}"
+                 f"{'' if r.quantity == 'moment' else f' at {r.input_angle_deg:g}'}"
+                 f" {worst.model:.3g} vs {r.value:g} [{r.lower:g}, {r.upper:g}] {r.unit}")
+    return text
+
+
+def comparison_figure(out: Path, model, results: dict, rows: list[Comparison]) -> Path | None:
+    """fig_vs_data.png: per recorded response, the model's curve of each compared protocol (as recorded)
+    and the published values with their ranges, in the protocol's colour; a moment is the run's peak."""
+    if not rows:
+        return None
+    from anklelang.figures import curve, plt, save_figure
+
+    responses = list(dict.fromkeys(c.record.response for c in rows))
+    protocols = list(dict.fromkeys(c.protocol for c in rows))
+    colour = {p: f"C{k % 10}" for k, p in enumerate(protocols)}
+    cols = min(3, len(responses))
+    nrows = -(-len(responses) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.6 * cols, 3.5 * nrows), squeeze=False)
+    for ax, resp in zip(axes.flat, responses):
+        sel = [c for c in rows if c.record.response == resp]
+        bone, quantity = resp.split(".", 1)
+        for proto in dict.fromkeys(c.protocol for c in sel):
+            res = results[proto]
+            first = next(c for c in sel if c.protocol == proto)
+            try:
+                if quantity == "moment":
+                    x, y = curve(res, None, "moment")
+                else:  # the curve as the laboratory recorded it (marker frames, zero pose)
+                    x, _ = curve(res, bone, quantity)
+                    y = [model_value(res, _at(first.record, a), _marker(model, first), _zero(model, first))
+                         for a in x]
+            except KeyError:
+                continue
+            ax.plot(x, y, color=colour[proto], lw=1.6, label=f"model {proto}")
+        for c in sel:
+            r = c.record
+            ax.errorbar([r.input_angle_deg], [r.value], yerr=[[r.value - r.lower], [r.upper - r.value]],
+                        fmt="o" if c.inside else "D", color=colour[c.protocol], mfc="white", capsize=4,
+                        label=f"{c.dataset} {c.case}")
+            if quantity == "moment":
+                ax.axhline(c.model, color=colour[c.protocol], lw=0.8, ls=":")
+        unit = sel[0].record.unit
+        ax.set_title(resp + (" (peak vs published)" if quantity == "moment" else ""), fontsize=9)
+        ax.set_xlabel("input rotation of the last phase (deg)")
+        ax.set_ylabel(unit)
+        handles, labels = ax.get_legend_handles_labels()
+        uniq = dict(zip(labels, handles))
+        ax.legend(uniq.values(), uniq.keys(), fontsize=6)
+    for ax in list(axes.flat)[len(responses):]:
+        ax.set_visible(False)
+    inside = sum(c.inside for c in rows)
+    fig.suptitle(f"{model.name} against the published data: {inside} of {len(rows)} values inside their "
+                 "ranges (open markers; diamonds: outside)", fontsize=10)
+    return save_figure(fig, out / "fig_vs_data.png")
+
+
+def _at(record: Record, angle: float) -> Record:
+    from dataclasses import replace
+
+    return replace(record, input_angle_deg=float(angle))
+
+
+def _dataset(model, c: Comparison):
+    return next(ds for ds in model.datasets if ds.name == c.dataset)
+
+
+def _marker(model, c: Comparison):
+    import numpy as np
+
+    for m in _dataset(model, c).marker_offsets:
+        if m.bone == c.record.bone:
+            return np.degrees(m.rotation), np.asarray(m.translation, float)
+    return None
+
+
+def _zero(model, c: Comparison):
+    return _dataset(model, c).zero_at
