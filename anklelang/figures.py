@@ -21,11 +21,15 @@ REFINED_STYLE = dict(lw=1.8)  # colours follow the protocol; the baseline is das
 BASELINE_STYLE = dict(lw=1.3, ls="--")
 
 
-def curve(result: RunResult, name, quantity) -> tuple[list[float], list[float]]:
-    """(input_deg, value) over the last rotation of the protocol."""
+def curve(result: RunResult, name, quantity, include_start: bool = True) -> tuple[list[float], list[float]]:
+    """(input_deg, value) over the last rotation of the protocol.
+
+    include_start=False leaves out the moment of the step before the rotation: it is the moment about
+    the previous phase's axis (e.g. the eversion moment before ER), not a point of this rotation's curve.
+    """
     keep, start = last_rotation_steps(result)
-    if quantity == "moment":  # the start step's moment is about the previous phase's axis: not this curve's
-        rows = [r for r in result.loads if r["step"] in keep and r["step"] != start]
+    if quantity == "moment":
+        rows = [r for r in result.loads if r["step"] in keep and (include_start or r["step"] != start)]
         col = "moment_Nm"
     elif quantity in ("force", "elongation"):
         rows = [r for r in result.ligaments if r["ligament"] == name and r["step"] in keep]
@@ -65,7 +69,7 @@ def moment_figure(out: Path, refined: dict, baseline: dict | None = None) -> Pat
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for label, runs, style in _pairs(refined, baseline):
         for k, (proto, res) in enumerate(runs.items()):
-            x, y = curve(res, None, "moment")
+            x, y = curve(res, None, "moment", include_start=False)
             ax.plot(x, y, label=f"{label} {proto}", color=f"C{k}", **style)
     ax.set_xlabel("calcaneus rotation (deg)")
     ax.set_ylabel("moment (Nm)")

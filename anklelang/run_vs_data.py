@@ -120,7 +120,7 @@ def comparison_figure(out: Path, model, results: dict, rows: list[Comparison]) -
             first = next(c for c in sel if c.protocol == proto)
             try:
                 if quantity == "moment":
-                    x, y = curve(res, None, "moment")
+                    x, y = curve(res, None, "moment", include_start=False)
                 else:  # the curve as the laboratory recorded it (marker frames, zero pose)
                     x, _ = curve(res, bone, quantity)
                     y = [model_value(res, _at(first.record, a), _marker(model, first), _zero(model, first))
