@@ -1,6 +1,6 @@
 """The numba force kernels' disk cache: say when they compile, and compile them once up front.
 
-The kernels of `anklelang.physics.kernels` are compiled on their first call and
+The kernels of `anklelang.physics.*_kernels` are compiled on their first call and
 cached on disk (``cache=True``, in ``anklelang/physics/__pycache__`` or
 $NUMBA_CACHE_DIR); later processes load them in well under a second.  The
 compilation itself takes ~35-45 s of CPU, so:
@@ -22,9 +22,10 @@ from pathlib import Path
 
 # entry points the drivers call from Python, by module (the other kernels are compiled into these)
 ENTRY_POINTS = {
-    "anklelang.physics.kernels": ("all_contacts", "fibers", "dead_loads", "side_force_gap", "field_evaluate",
-                                  "side_gaps", "corner_motion"),
-    "anklelang.physics.friction_kernel": ("friction", "commit"),
+    "anklelang.physics.contact_kernels": ("all_contacts", "side_force_gap"),
+    "anklelang.physics.field_kernels": ("field_evaluate", "side_gaps", "corner_motion"),
+    "anklelang.physics.fiber_kernels": ("fibers", "dead_loads"),
+    "anklelang.physics.friction_kernel": ("friction", "commit", "lag"),
 }
 
 MESSAGE = ("compiling the numba force kernels (once after installation or a change of "

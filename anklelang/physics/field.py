@@ -54,7 +54,7 @@ class SmoothDistanceField:
 
     def evaluate(self, q, hessian: bool = False):
         """(d, grad, Hessian or None) at body-frame points q: the compiled kernel."""
-        from anklelang.physics.kernels import field_evaluate
+        from anklelang.physics.field_kernels import field_evaluate
 
         q = np.ascontiguousarray(q, dtype=float).reshape(-1, 3)
         d, grad, H = field_evaluate(self.values, self.lo, self.h, self.margin, q, hessian)

@@ -4,7 +4,7 @@ Build, then evaluate.  The pose-independent contact geometry (sample sets, dista
 fields, the compiled kernel's packed arrays) is built by
 `anklelang.physics.contact_geometry` and kept in one cache keyed on its content;
 `ForceModel` adds the fibers' body-fixed arrays and the loads, and evaluates poses
-with the compiled kernels (or the numpy reference, `kernels=False`).
+with the compiled kernels (or the numpy reference of `forces_reference`, `kernels=False`).
 
 Its public API, what the drivers, the diagnosis and the benchmarks use:
 `evaluate` (generalized forces, energy, analytic Hessian; `friction=` a
@@ -31,11 +31,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from anklelang.model import Load, Model
-from anklelang.physics.cartilage import ContactSide, contact_side_terms, distance_hessian
+from anklelang.physics import forces_reference as reference
+from anklelang.physics.cartilage import ContactSide, distance_hessian
 from anklelang.physics.contact_geometry import (CONTACT_RESOLUTION, DEFAULT_SDF_SPACING, contact_geometry,
                                                is_grid_field, pack_sides)
-from anklelang.physics.fiber import fiber_energy, fiber_force
-from anklelang.physics.kinematics import skew
+from anklelang.physics.fiber import fiber_force
 
 CULL_SKIN = 0.5  # mm: relative motion allowed before a side's candidate list is rebuilt
 
@@ -49,12 +49,6 @@ class Evaluation:
     H: np.ndarray | None
     force_scale: float  # sum of |force| of every fiber, contact point and load (N): residual scale
     base: tuple | None = None  # (Q, E, H, scale) without friction, when friction was added (re-lagging)
-
-
-def _G(g: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Hessian (3x3, per row) of 1/2 g.(w x (w x r)) in w: sym(g r^T) - (g.r) I."""
-    gr = np.einsum("...i,...j->...ij", g, r)
-    return 0.5 * (gr + np.swapaxes(gr, -1, -2)) - np.einsum("...i,...i->...", g, r)[..., None, None] * np.eye(3)
 
 
 class ForceModel:
@@ -72,7 +66,7 @@ class ForceModel:
                  contacts: bool = True, contact_resolution: float | None = CONTACT_RESOLUTION,
                  kernels: bool = True):
         self.model = model
-        self.kernels = kernels  # compiled kernels (anklelang.physics.kernels); False: numpy reference
+        self.kernels = kernels  # compiled kernels (anklelang.physics.*_kernels); False: numpy reference
         self.contact_resolution = contact_resolution
         self.bones = [b.name for b in model.bones]
         self.index = {n: i for i, n in enumerate(self.bones)}
@@ -177,10 +171,10 @@ class ForceModel:
         m = len(self.bones)
         Q = np.zeros((m, 6))
         H = np.zeros((6 * m, 6 * m)) if tangent else None
-        E, scale = (self._fibers_kernel if self.kernels else self._fibers)(R, p, Q, H)
+        E, scale = self._fibers_kernel(R, p, Q, H) if self.kernels else reference.fibers_numpy(self, R, p, Q, H)
         packed = self._packed_sides() if self.kernels else None
         if packed is not None:
-            from anklelang.physics.kernels import all_contacts
+            from anklelang.physics.contact_kernels import all_contacts
 
             e, s = all_contacts(*packed, CULL_SKIN, np.sqrt(3.0) * CULL_SKIN, R, p, Q,
                                 H if H is not None else _NO_H, H is not None, self._normal_out)
@@ -189,8 +183,10 @@ class ForceModel:
             scale += s
         else:
             for side in self.sides:
-                e, s = (self._side_kernel if self.kernels and is_grid_field(side.sdf) else self._side)(
-                    side, R, p, Q, H)
+                if self.kernels and is_grid_field(side.sdf):
+                    e, s = self._side_kernel(side, R, p, Q, H)
+                else:
+                    e, s = reference.side_numpy(self, side, R, p, Q, H)
                 E += e
                 scale += s
         if loads and len(self.load_F):
@@ -201,8 +197,8 @@ class ForceModel:
         return self.with_friction(ev, R, p, friction) if friction is not None else ev
 
     def normal_forces(self, R, p):
-        """(area * pressure (n,), grad d in B's frame (n, 3)) of every contact sample (sides in order,
-        0 where not in contact) at this pose, or None if only the numpy path can say.
+        """(n, 4): per contact sample (sides in order) area * pressure and grad d in B's frame
+        (0 where not in contact) at this pose, or None if only the numpy path can say.
 
         Free when the last evaluation was at this pose (the contact kernel leaves them behind)."""
         packed = self._packed_sides() if self.kernels else None
@@ -211,49 +207,18 @@ class ForceModel:
         pose = self._normal_pose
         if pose is None or not (np.array_equal(pose[0], R) and np.array_equal(pose[1], p)):
             self.evaluate(R, p, tangent=False, loads=False)
-        return self._normal_out[:, 0], self._normal_out[:, 1:]
+        return self._normal_out
 
-    def with_friction(self, ev: Evaluation, R, p, friction) -> Evaluation:
+    def with_friction(self, ev: Evaluation, R, p, friction, tangent: bool = True) -> Evaluation:
         """`ev` (this pose's evaluation) with the friction of `friction`'s current lag added; the
-        frictionless part is kept, so re-lagging only re-adds the friction term."""
+        frictionless part is kept, so re-lagging only re-adds the friction term.  `tangent`
+        False: no tangent (H None; the frictionless one stays in `base`), e.g. a line-search
+        trial whose friction is re-taken at a new lag if it is accepted."""
         Q0, E0, H0, s0 = ev.base if ev.base is not None else (ev.Q, ev.E, ev.H, ev.force_scale)
         Q = Q0.copy()
-        H = H0.copy() if H0 is not None else None
+        H = H0.copy() if H0 is not None and tangent else None
         e, s = friction.add(np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(p, dtype=float), Q, H)
         return Evaluation(Q, E0 + e, H, s0 + s, base=(Q0, E0, H0, s0))
-
-    def _fibers(self, R, p, Q, H):
-        if len(self.f_L0) == 0:
-            return 0.0, 0.0
-        xo, xi, v, L = self.fiber_lengths(R, p)
-        f = fiber_force(L, self.f_L0, self.f_toe, self.f_k)
-        E = float(fiber_energy(L, self.f_L0, self.f_toe, self.f_k).sum())
-        act = np.nonzero(f > 0.0)[0]
-        if len(act) == 0:
-            return E, 0.0
-        f, L, v = f[act], L[act], v[act]
-        u = v / L[:, None]
-        bo, bi = self.fb_o[act], self.fb_i[act]
-        r_o = xo[act] - p[bo]
-        r_i = xi[act] - p[bi]
-        fu = f[:, None] * u
-        # generalized forces: the origin bone is pulled toward the insertion and back
-        _scatter_q(Q, bo, fu, np.cross(r_o, fu))
-        _scatter_q(Q, bi, -fu, -np.cross(r_i, fu))
-        if H is not None:
-            k = self.f_k[act]
-            K = k[:, None, None] * u[:, :, None] * u[:, None, :] \
-                + (f / L)[:, None, None] * (np.eye(3) - u[:, :, None] * u[:, None, :])
-            J = np.zeros((len(act), 3, 12))
-            J[:, :, 0:3] = -np.eye(3)
-            J[:, :, 3:6] = skew(r_o)
-            J[:, :, 6:9] = np.eye(3)
-            J[:, :, 9:12] = -skew(r_i)
-            B = np.einsum("nki,nkl,nlj->nij", J, K, J)
-            B[:, 3:6, 3:6] += _G(-fu, r_o)
-            B[:, 9:12, 9:12] += _G(fu, r_i)
-            _scatter_pairs(H, self.f_pair[act], bo, bi, B)
-        return E, float(f.sum())
 
     def _packed_sides(self):
         """kernels.all_contacts' arguments: the packed side arrays plus this model's Verlet lists
@@ -275,18 +240,18 @@ class ForceModel:
         return self._packed
 
     def _fibers_kernel(self, R, p, Q, H):
-        from anklelang.physics import kernels
+        from anklelang.physics.fiber_kernels import fibers
 
         if len(self.f_L0) == 0:
             return 0.0, 0.0
-        E, s = kernels.fibers(R, p, self.fb_o, self.fb_i,
+        E, s = fibers(R, p, self.fb_o, self.fb_i,
                               self.fl_o, self.fl_i, self.f_L0, self.f_toe, self.f_k, Q,
                               H if H is not None else _NO_H, H is not None)
         return float(E), float(s)
 
     def _side_kernel(self, side: ContactSide, R, p, Q, H):
         """`_side` through the compiled kernel (same candidates, forces, energy and tangent)."""
-        from anklelang.physics import kernels
+        from anklelang.physics import contact_kernels as kernels
 
         f = side.sdf
         e, st, segE = side.law_knots
@@ -311,7 +276,7 @@ class ForceModel:
 
     def _side_force_gap(self, side: ContactSide, R, p):
         """contact_state's (force on A, world; min gap) of one side through the kernel."""
-        from anklelang.physics import kernels
+        from anklelang.physics import contact_kernels as kernels
 
         idx, Rrel, prel = self._candidate_indices(side, R, p)
         if len(idx) == 0:  # nothing near: the exact minimum needs every point
@@ -347,7 +312,7 @@ class ForceModel:
         if cache is not None:
             c = side.box_corners
             if fast:
-                from anklelang.physics.kernels import corner_motion
+                from anklelang.physics.field_kernels import corner_motion
 
                 moved = corner_motion(c, Rrel - cache[0], prel - cache[1])
             else:
@@ -356,7 +321,7 @@ class ForceModel:
                 cache = None
         if cache is None:
             if fast:
-                from anklelang.physics.kernels import side_gaps
+                from anklelang.physics.field_kernels import side_gaps
 
                 f = side.sdf
                 gap = side_gaps(side.local_points, Rrel, prel, side.thickness, f.values, f.lo, f.h, f.margin)
@@ -390,31 +355,6 @@ class ForceModel:
             Hl = distance_hessian(side.sdf, q) if hessian else None
         return idx, q @ R[ib].T + p[ib], np.asarray(d, float), np.asarray(g, float), Hl
 
-    def _side(self, side: ContactSide, R, p, Q, H):
-        idx, x, d, g, Hl = self._side_candidates_full(side, R, p, hessian=H is not None)
-        delta = side.thickness[idx] - d
-        act = np.nonzero(delta > 0.0)[0]
-        if len(act) == 0:
-            return 0.0, 0.0
-        ia, ib = side.bone_a, side.bone_b
-        pts = idx[act]
-        delta = delta[act]
-        pr, dpr, w = side.pressure(delta, side.thickness[pts])
-        area = side.areas[pts]
-        E = float((area * w).sum())
-        n = g[act] @ R[ib].T  # grad d in world (unit for an exact distance field)
-        xa = x[act]
-        Hw = None
-        if Hl is not None:  # field curvature, body frame of B -> world
-            Rb = R[ib]
-            Hw = np.matmul(np.matmul(Rb, Hl[act]), Rb.T)
-        q12, h12 = contact_side_terms(n, xa - p[ia], xa - p[ib], area, pr, dpr, Hw, tangent=H is not None)
-        Q[ia] += q12[:6]
-        Q[ib] += q12[6:]
-        if H is not None:
-            _add_block(H, ia, ib, h12)
-        return E, float((area * pr).sum())
-
     def load_forces(self, R, p) -> np.ndarray:
         """(m, 6) generalized forces of the dead loads alone at this pose (world, about each origin)."""
         Q = np.zeros((len(self.bones), 6))
@@ -424,24 +364,13 @@ class ForceModel:
 
     def _loads(self, R, p, Q, H):
         if self.kernels:
-            from anklelang.physics.kernels import dead_loads
+            from anklelang.physics.fiber_kernels import dead_loads
 
             E, s = dead_loads(np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(p, dtype=float),
                               self.load_bone, self.load_local, self.load_F, Q,
                               H if H is not None else _NO_H, H is not None)
             return float(E), float(s)
-        b = self.load_bone
-        r = np.einsum("nij,nj->ni", R[b], self.load_local)
-        x = r + p[b]
-        F = self.load_F
-        tau = np.cross(r, F)
-        G = -_G(F, r) if H is not None else None
-        for j, bj in enumerate(b):
-            Q[bj, :3] += F[j]
-            Q[bj, 3:] += tau[j]
-            if G is not None:
-                H[6 * bj + 3:6 * bj + 6, 6 * bj + 3:6 * bj + 6] += G[j]
-        return float(-(F * x).sum()), float(np.linalg.norm(F, axis=1).sum())
+        return reference.loads_numpy(self, R, p, Q, H)
 
     # -- read-outs ---------------------------------------------------------------------
     def ligament_state(self, R, p) -> dict[str, tuple[float, float]]:
@@ -493,24 +422,3 @@ class ForceModel:
 
 _NO_H = np.zeros((0, 0))  # the kernels' H argument when no tangent is wanted
 _NO_OUT = np.zeros((0, 4))  # contact_side's normal_out when the per-point normal forces are not kept
-
-
-def _scatter_q(Q, bones, F, T):
-    np.add.at(Q[:, :3], bones, F)
-    np.add.at(Q[:, 3:], bones, T)
-
-
-def _add_block(H, a, b, blk):
-    sa, sb = slice(6 * a, 6 * a + 6), slice(6 * b, 6 * b + 6)
-    H[sa, sa] += blk[:6, :6]
-    H[sa, sb] += blk[:6, 6:]
-    H[sb, sa] += blk[6:, :6]
-    H[sb, sb] += blk[6:, 6:]
-
-
-def _scatter_pairs(H, pair, bo, bi, B):
-    """Sum the 12x12 blocks of consecutive elements sharing a bone pair (pair sorted)."""
-    starts = np.r_[0, np.nonzero(np.diff(pair))[0] + 1]
-    sums = np.add.reduceat(B, starts, axis=0)
-    for s, blk in zip(starts, sums):
-        _add_block(H, int(bo[s]), int(bi[s]), blk)

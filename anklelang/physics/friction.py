@@ -113,15 +113,13 @@ class Friction:
         """Take normal forces and normals at this pose; returns sum |mu N_new - mu N_old| (N)."""
         R = np.ascontiguousarray(R, dtype=float)
         p = np.ascontiguousarray(p, dtype=float)
-        old = self.muN.copy()
         out = self.fm.normal_forces(R, p)
         if out is not None:
-            aN, g = out
-            self.muN[:] = self._mu_point * aN
-            on = np.nonzero(self.muN)[0]
-            self.nrm[on] = g[on] / np.maximum(np.linalg.norm(g[on], axis=1), 1e-12)[:, None]
-        else:
-            self._lag_numpy(R, p)
+            from anklelang.physics.friction_kernel import lag
+
+            return float(lag(out, self._mu_point, self.muN, self.nrm))
+        old = self.muN.copy()
+        self._lag_numpy(R, p)
         return float(np.abs(self.muN - old).sum())
 
     def _lag_numpy(self, R, p) -> None:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from anklelang.physics.kernels import _bspline_point, _bspline_value, _pressure, relative_pose
 
 
 @njit(cache=True, inline="always")
@@ -218,38 +217,17 @@ def commit(R, p, ia, ib, P, anchor, nrm, muN, eps):
 
 
 @njit(cache=True)
-def normal_forces(P, areas, thick, side_start, side_a, side_b, side_field, side_bony, side_k,
-                  law_start, law_e, law_s, law_segE, V_all, f_off, f_shape, f_lo, f_h, f_margin,
-                  side_mu, R, p, muN, nrm):
-    """mu N (into muN, 0 where not in contact) and the unit normal of B's field (B frame, into nrm)
-    of every sample of the packed sides (kernels.all_contacts' layout) with side_mu > 0."""
-    g = np.empty(3)
-    Hd = np.zeros((3, 3))
-    for s in range(side_start.shape[0] - 1):
-        a0, a1 = side_start[s], side_start[s + 1]
-        if side_mu[s] <= 0.0:
-            for j in range(a0, a1):
-                muN[j] = 0.0
-            continue
-        fi = side_field[s]
-        nx, ny, nz = f_shape[fi, 0], f_shape[fi, 1], f_shape[fi, 2]
-        V = V_all[f_off[fi]:f_off[fi] + nx * ny * nz].reshape((nx, ny, nz))
-        lo, h, margin = f_lo[fi], f_h[fi], f_margin[fi]
-        Rrel, prel = relative_pose(R, p, side_a[s], side_b[s])
-        l0, l1 = law_start[s], law_start[s + 1]
-        e, st, segE = law_e[l0:l1], law_s[l0:l1], law_segE[l0:l1]
-        for j in range(a0, a1):
-            q0 = Rrel[0, 0] * P[j, 0] + Rrel[0, 1] * P[j, 1] + Rrel[0, 2] * P[j, 2] + prel[0]
-            q1 = Rrel[1, 0] * P[j, 0] + Rrel[1, 1] * P[j, 1] + Rrel[1, 2] * P[j, 2] + prel[1]
-            q2 = Rrel[2, 0] * P[j, 0] + Rrel[2, 1] * P[j, 1] + Rrel[2, 2] * P[j, 2] + prel[2]
-            muN[j] = 0.0
-            if not thick[j] - _bspline_value(V, lo, h, margin, q0, q1, q2) > 0.0:
-                continue
-            d = _bspline_point(V, lo, h, margin, q0, q1, q2, g, Hd, False)
-            delta = thick[j] - d
-            gn = np.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
-            if delta <= 0.0 or gn == 0.0:
-                continue
-            muN[j] = side_mu[s] * areas[j] * _pressure(delta, thick[j], side_bony[s], e, st, segE, side_k[s])[0]
-            for r in range(3):
-                nrm[j, r] = g[r] / gn
+def lag(normal_out, mu_point, muN, nrm):
+    """Take mu N (into muN) and the unit normal of B's field (B frame, into nrm) of every sample
+    from the contact kernel's per-point (area * pressure, grad d) `normal_out` (0: not in
+    contact); returns sum |mu N_new - mu N_old| (N)."""
+    change = 0.0
+    for j in range(muN.shape[0]):
+        m = mu_point[j] * normal_out[j, 0]
+        change += abs(m - muN[j])
+        muN[j] = m
+        if m != 0.0:
+            g0, g1, g2 = normal_out[j, 1], normal_out[j, 2], normal_out[j, 3]
+            gn = max(np.sqrt(g0 * g0 + g1 * g1 + g2 * g2), 1e-12)
+            nrm[j, 0], nrm[j, 1], nrm[j, 2] = g0 / gn, g1 / gn, g2 / gn
+    return change

@@ -10,10 +10,11 @@ iteration), with
   (slack tension-only fibers give zero stiffness at neutral),
 * a trust cap on the step and a backtracking line search on the energy
   (trials evaluate forces and energy only, not the tangent),
-* friction normal forces lagged: taken at the start pose, held while Newton solves that
-  fixed law (an energy) until it converges or has made `friction_relag` iterations, then
-  re-taken at its pose; converged when the residual and the change of the friction bounds
-  are both small (`friction_tol`).
+* friction normal forces lagged: taken at each accepted Newton iterate (a by-product of its
+  contact pass), each line search comparing energies of one lag; where they do not settle in
+  `friction_follow` iterations, held while Newton solves that fixed law (an energy) for up to
+  `friction_relag` iterations, then re-taken; converged when the residual and the change of
+  the friction bounds are both small (`friction_tol`).
 
 Convergence: ||Q_free|| / (force scale + 1 N) <= tol, where Q_free are the
 residual generalized forces of the free DOFs (torques divided by `rot_length`
@@ -54,8 +55,10 @@ class StaticOptions:
     # scale) below which the normal forces count as settled
     friction_slip: float = DEFAULT_SLIP
     friction_tol: float = 1e-5
-    # Newton iterations at one lag of the friction normal forces before they are re-taken, and in
-    # all per (sub)step with friction
+    # Newton iterations with the friction normal forces re-taken at every iterate before falling
+    # back to lagging them; then iterations at one lag before they are re-taken, and in all per
+    # (sub)step with friction
+    friction_follow: int = 12
     friction_relag: int = 10
     friction_max_iter: int = 160
 
@@ -82,23 +85,28 @@ class StaticSolver:
     def solve(self, R, p, free: np.ndarray):
         """Move the DOFs `free` (flat indices into 6m) to equilibrium: (R, p, residual, iterations).
 
-        With friction, the normal forces are lagged and Newton solves that fixed law (an energy)
-        until it converges or has made `friction_relag` iterations; then they are re-taken at
-        its pose, until they stop changing (`friction_tol`) at a converged pose.  Re-taking them
-        after every Newton step instead changes the law under Newton at every iterate: with a
-        stiff (bony) penalty the samples' normal forces jump between iterates and Newton
-        stagnates; re-taking them only after a converged solve would leave a sample that
-        engages during the step frictionless for the whole solve (no equilibrium where only
-        friction can hold a bone)."""
+        With friction, the normal forces are first re-taken after every Newton step, at the
+        accepted iterate (free: the contact pass of that evaluation leaves them behind), for up
+        to `friction_follow` iterations; converged when the residual and the change of the
+        friction bounds over the last step are both small (`friction_tol`).  Where that does
+        not settle (a stiff bony penalty whose few samples engage and leave between iterates
+        makes the normal forces jump), they are lagged instead: Newton solves that fixed law
+        (an energy) until it converges or has made `friction_relag` iterations, then they are
+        re-taken at its pose, until they stop changing at a converged pose.  Re-taking them
+        only after a converged solve would leave a sample that engages during the step
+        frictionless for the whole solve (no equilibrium where only friction can hold a bone)."""
         o = self.opts
         fr = self.friction
         if fr is None:
             return self._newton(R, p, free, o.max_iter)[:5]
+        ev = self.fm.evaluate(R, p)  # frictionless, with the normal forces of this pose left behind
         fr.lag(R, p)
-        ev = None
-        iters = 0
+        ev = self.fm.with_friction(ev, R, p, fr)
+        R, p, res, iters, ev, ok = self._newton(R, p, free, o.friction_follow, ev, follow=True)
+        if ok:
+            return R, p, res, iters, ev
         budget = o.friction_max_iter
-        while True:
+        while iters < budget:
             R, p, res, it, ev, _ = self._newton(R, p, free, min(o.friction_relag, budget - iters), ev)
             iters += it
             change = fr.lag(R, p)
@@ -106,18 +114,18 @@ class StaticSolver:
             res = self.residual(ev, free)
             if change <= o.friction_tol * (ev.force_scale + 1.0) and res <= o.tol:
                 return R, p, res, iters, ev
-            if iters >= budget:
-                break
         S = self.scale[free]
         g = -(ev.Q.ravel()[free]) * S
         raise _NoConvergence(res, self._bodies_of(free, g), f"no convergence in {iters} iterations",
                              self._dof_of(free, g))
 
-    def _newton(self, R, p, free: np.ndarray, max_iter: int, ev=None):
-        """Newton on the energy at the friction state's current lag (held fixed), at most
-        `max_iter` iterations from (R, p) (`ev`: its evaluation at that lag, if at hand):
-        (R, p, residual, iterations, evaluation, converged); without friction, no convergence
-        raises."""
+    def _newton(self, R, p, free: np.ndarray, max_iter: int, ev=None, follow: bool = False):
+        """Newton on the energy at the friction state's current lag, at most `max_iter`
+        iterations from (R, p) (`ev`: its evaluation at that lag, if at hand): (R, p, residual,
+        iterations, evaluation, converged).  The lag is held fixed, or with `follow` re-taken
+        at every accepted iterate (each line search still compares energies of one lag), and
+        then converged also needs the bounds' change over the last step below `friction_tol`.
+        Without friction, no convergence raises."""
         o = self.opts
         fm = self.fm
         fr = self.friction
@@ -127,11 +135,12 @@ class StaticSolver:
             return R, p, 0.0, 0, ev, True
         S = self.scale[free]
         mu = 0.0
+        change = np.inf if follow else 0.0  # follow: the bounds' change over the last step (N)
         for it in range(1, max_iter + 1):
             res = self.residual(ev, free)
             if self.trace is not None:
                 self.trace.append((it, res, mu, ev.E, self._bodies_of(free, ev.Q.ravel()[free] * S)))
-            if res <= o.tol:
+            if res <= o.tol and change <= o.friction_tol * (ev.force_scale + 1.0):
                 return R, p, res, it - 1, ev, True
             g = -(ev.Q.ravel()[free]) * S  # energy gradient in scaled coordinates
             Hs = ev.H[np.ix_(free, free)] * S[:, None] * S[None, :]
@@ -149,7 +158,10 @@ class StaticSolver:
                 alpha = 1.0
                 for _ls in range(10):
                     Rt, pt = _move(R, p, free, alpha * y * S)
-                    et = fm.evaluate(Rt, pt, tangent=alpha == 1.0, friction=fr)  # full steps are usually kept
+                    if follow:  # the trial's friction energy at this lag; its tangent follows the re-lag
+                        et = fm.with_friction(fm.evaluate(Rt, pt, tangent=alpha == 1.0), Rt, pt, fr, tangent=False)
+                    else:
+                        et = fm.evaluate(Rt, pt, tangent=alpha == 1.0, friction=fr)  # full steps are usually kept
                     roundoff = 1e-11 * (abs(ev.E) + ev.force_scale + 1.0)
                     if et.E <= ev.E + 1e-4 * alpha * slope + roundoff:
                         accepted = True
@@ -164,9 +176,14 @@ class StaticSolver:
             mu = mu * 0.1 if alpha == 1.0 else mu
             if mu < 1e-12 * hmax:
                 mu = 0.0
-            ev = et if et.H is not None else fm.evaluate(R, p, friction=fr)
+            if follow:
+                ev = et if et.base[2] is not None else fm.evaluate(R, p)
+                change = fr.lag(R, p)  # free: the evaluation at this pose left its normal forces
+                ev = fm.with_friction(ev, R, p, fr)
+            else:
+                ev = et if et.H is not None else fm.evaluate(R, p, friction=fr)
         res = self.residual(ev, free)
-        if res <= o.tol:
+        if res <= o.tol and change <= o.friction_tol * (ev.force_scale + 1.0):
             return R, p, res, max_iter, ev, True
         if fr is not None:
             return R, p, res, max_iter, ev, False

@@ -1,11 +1,10 @@
-"""Compiled (numba) kernels of the force model: distance-field reads, contact sides, fibers.
+"""Compiled (numba) contact kernels of the force model: every contact side in one pass.
 
 Each kernel computes exactly what the numpy reference path computes
-(SmoothDistanceField.evaluate_numpy, forces.ForceModel._side_numpy /
-_fibers_numpy, cartilage.contact_side_terms), fused into one pass per point so
-no temporaries are allocated; tests cross-check them to 1e-9 relative.  The
-static driver spends its time here: a Newton iteration on the refined spec reads
-~3000 contact points and ~300 fibers.
+(`anklelang.physics.forces_reference.side_numpy`, cartilage.contact_side_terms), fused
+into one pass per point so no temporaries are allocated; tests cross-check them to 1e-9
+relative.  The static driver spends most of its time here: a Newton iteration on the
+refined spec reads ~3000 contact points.  The field reads are `field_kernels`'.
 
 A contact side is reduced in bone B's body frame, where the field lives:
 with q the point in B's frame, n = grad d, m = q x n and prel = A's origin in B,
@@ -20,96 +19,10 @@ import numpy as np
 from numba import njit
 
 from anklelang.physics.cartilage import BONY_ONSET
+from anklelang.physics.field_kernels import _bspline_point, _bspline_value, corner_motion, side_gaps
 
 # contraction into FMAs and reassociation of the sums (no inf/nan assumptions: the margin reads stay exact)
 FAST = {"contract", "reassoc", "nsz", "arcp"}
-
-
-@njit(cache=True, inline="always")
-def _weights(t):
-    """Quadratic B-spline weights and their derivatives at offsets -1, 0, +1 (t in [-1/2, 1/2])."""
-    return 0.5 * (0.5 - t) ** 2, 0.75 - t * t, 0.5 * (0.5 + t) ** 2, t - 0.5, -2.0 * t, t + 0.5
-
-
-@njit(cache=True, inline="always")
-def _bspline_point(V, lo, h, margin, q0, q1, q2, out_g, out_H, want_hess):
-    """Quadratic B-spline read of the grid V at one body-frame point: d (returned), grad, Hessian."""
-    nx, ny, nz = V.shape
-    g0, g1, g2 = (q0 - lo[0]) / h, (q1 - lo[1]) / h, (q2 - lo[2]) / h
-    i0, i1, i2 = int(np.rint(g0)), int(np.rint(g1)), int(np.rint(g2))
-    if i0 < 1 or i1 < 1 or i2 < 1 or i0 > nx - 2 or i1 > ny - 2 or i2 > nz - 2:
-        out_g[:] = 0.0
-        if want_hess:
-            out_H[:, :] = 0.0
-        return margin
-    wx0, wx1, wx2, dx0, dx1, dx2 = _weights(g0 - i0)
-    wy0, wy1, wy2, dy0, dy1, dy2 = _weights(g1 - i1)
-    wz0, wz1, wz2, dz0, dz1, dz2 = _weights(g2 - i2)
-    wx, dx = (wx0, wx1, wx2), (dx0, dx1, dx2)
-    wy, dy = (wy0, wy1, wy2), (dy0, dy1, dy2)
-    wz, dz = (wz0, wz1, wz2), (dz0, dz1, dz2)
-    dd = (1.0, -2.0, 1.0)
-    d = 0.0
-    gx = gy = gz = 0.0
-    hxx = hyy = hzz = hxy = hxz = hyz = 0.0
-    for a in range(3):
-        for b in range(3):
-            wab, dab, wdab = wx[a] * wy[b], dx[a] * wy[b], wx[a] * dy[b]
-            for c in range(3):
-                v = V[i0 + a - 1, i1 + b - 1, i2 + c - 1]
-                d += wab * wz[c] * v
-                gx += dab * wz[c] * v
-                gy += wdab * wz[c] * v
-                gz += wab * dz[c] * v
-                if want_hess:
-                    hxx += dd[a] * wy[b] * wz[c] * v
-                    hyy += wx[a] * dd[b] * wz[c] * v
-                    hzz += wab * dd[c] * v
-                    hxy += dx[a] * dy[b] * wz[c] * v
-                    hxz += dab * dz[c] * v
-                    hyz += wdab * dz[c] * v
-    out_g[0], out_g[1], out_g[2] = gx / h, gy / h, gz / h
-    if want_hess:
-        h2 = h * h
-        out_H[0, 0], out_H[1, 1], out_H[2, 2] = hxx / h2, hyy / h2, hzz / h2
-        out_H[0, 1] = out_H[1, 0] = hxy / h2
-        out_H[0, 2] = out_H[2, 0] = hxz / h2
-        out_H[1, 2] = out_H[2, 1] = hyz / h2
-    return d
-
-
-@njit(cache=True, inline="always")
-def _bspline_value(V, lo, h, margin, q0, q1, q2):
-    """The field value alone (as _bspline_point's d, same arithmetic order)."""
-    nx, ny, nz = V.shape
-    g0, g1, g2 = (q0 - lo[0]) / h, (q1 - lo[1]) / h, (q2 - lo[2]) / h
-    i0, i1, i2 = int(np.rint(g0)), int(np.rint(g1)), int(np.rint(g2))
-    if i0 < 1 or i1 < 1 or i2 < 1 or i0 > nx - 2 or i1 > ny - 2 or i2 > nz - 2:
-        return margin
-    wx0, wx1, wx2, _a, _b, _c = _weights(g0 - i0)
-    wy0, wy1, wy2, _a, _b, _c = _weights(g1 - i1)
-    wz0, wz1, wz2, _a, _b, _c = _weights(g2 - i2)
-    wx, wy, wz = (wx0, wx1, wx2), (wy0, wy1, wy2), (wz0, wz1, wz2)
-    d = 0.0
-    for a in range(3):
-        for b in range(3):
-            wab = wx[a] * wy[b]
-            for c in range(3):
-                d += wab * wz[c] * V[i0 + a - 1, i1 + b - 1, i2 + c - 1]
-    return d
-
-
-@njit(cache=True)
-def corner_motion(corners, dR, dp):
-    """Largest displacement of the box corners under x -> dR x + dp (the Verlet-list skin test)."""
-    out = 0.0
-    for j in range(corners.shape[0]):
-        s = 0.0
-        for r in range(3):
-            v = dR[r, 0] * corners[j, 0] + dR[r, 1] * corners[j, 1] + dR[r, 2] * corners[j, 2] + dp[r]
-            s += v * v
-        out = max(out, s)
-    return np.sqrt(out)
 
 
 @njit(cache=True)
@@ -132,37 +45,6 @@ def side_force_gap(P, idx, areas, thick, Rrel, prel, V, lo, h, margin, bony, e, 
             for r in range(3):
                 f[r] += ap * g[r]
     return f, gap
-
-
-@njit(cache=True)
-def field_evaluate(V, lo, h, margin, q, want_hess):
-    """(d (n,), grad (n, 3), Hessian (n, 3, 3)) of the B-spline field at points q (n, 3)."""
-    n = q.shape[0]
-    d = np.empty(n)
-    g = np.empty((n, 3))
-    H = np.zeros((n if want_hess else 0, 3, 3))
-    tmp = np.zeros((3, 3))
-    for j in range(n):
-        if want_hess:
-            d[j] = _bspline_point(V, lo, h, margin, q[j, 0], q[j, 1], q[j, 2], g[j], H[j], True)
-        else:
-            d[j] = _bspline_point(V, lo, h, margin, q[j, 0], q[j, 1], q[j, 2], g[j], tmp, False)
-    return d, g, H
-
-
-@njit(cache=True)
-def side_gaps(P, Rrel, prel, thick, V, lo, h, margin):
-    """Gap d - T of every point of a side (A's points P moved into B's frame by Rrel, prel)."""
-    n = P.shape[0]
-    out = np.empty(n)
-    g = np.empty(3)
-    H = np.zeros((3, 3))
-    for j in range(n):
-        q0 = Rrel[0, 0] * P[j, 0] + Rrel[0, 1] * P[j, 1] + Rrel[0, 2] * P[j, 2] + prel[0]
-        q1 = Rrel[1, 0] * P[j, 0] + Rrel[1, 1] * P[j, 1] + Rrel[1, 2] * P[j, 2] + prel[1]
-        q2 = Rrel[2, 0] * P[j, 0] + Rrel[2, 1] * P[j, 1] + Rrel[2, 2] * P[j, 2] + prel[2]
-        out[j] = _bspline_point(V, lo, h, margin, q0, q1, q2, g, H, False) - thick[j]
-    return out
 
 
 @njit(cache=True, inline="always")
@@ -367,89 +249,6 @@ def contact_side(P, idx, areas, thick, Rrel, prel, Rb, ia, ib, V, lo, h, margin,
     return E, scale
 
 
-@njit(cache=True)
-def fibers(R, p, fb_o, fb_i, fl_o, fl_i, L0, toe, kf, Q, H, tangent):
-    """Add every fiber's tension to Q (m, 6) and its tangent to H; returns (energy, sum of tension)."""
-    E = 0.0
-    scale = 0.0
-    ro = np.empty(3)
-    ri = np.empty(3)
-    v = np.empty(3)
-    u = np.empty(3)
-    K = np.empty((3, 3))
-    J = np.zeros((3, 12))
-    A = np.empty((3, 12))
-    B = np.empty((12, 12))
-    for r in range(3):
-        J[r, r] = -1.0
-        J[r, 6 + r] = 1.0
-    for j in range(L0.shape[0]):
-        bo, bi = fb_o[j], fb_i[j]
-        for r in range(3):
-            ro[r] = R[bo, r, 0] * fl_o[j, 0] + R[bo, r, 1] * fl_o[j, 1] + R[bo, r, 2] * fl_o[j, 2]
-            ri[r] = R[bi, r, 0] * fl_i[j, 0] + R[bi, r, 1] * fl_i[j, 1] + R[bi, r, 2] * fl_i[j, 2]
-            v[r] = (ri[r] + p[bi, r]) - (ro[r] + p[bo, r])
-        L = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-        st = L - L0[j] - toe[j]
-        if st <= 0.0:
-            continue
-        k = kf[j]
-        fj = k * st
-        E += 0.5 * k * st * st
-        scale += fj
-        for r in range(3):
-            u[r] = v[r] / L
-        f0, f1, f2 = fj * u[0], fj * u[1], fj * u[2]
-        Q[bo, 0] += f0
-        Q[bo, 1] += f1
-        Q[bo, 2] += f2
-        Q[bo, 3] += ro[1] * f2 - ro[2] * f1
-        Q[bo, 4] += ro[2] * f0 - ro[0] * f2
-        Q[bo, 5] += ro[0] * f1 - ro[1] * f0
-        Q[bi, 0] -= f0
-        Q[bi, 1] -= f1
-        Q[bi, 2] -= f2
-        Q[bi, 3] -= ri[1] * f2 - ri[2] * f1
-        Q[bi, 4] -= ri[2] * f0 - ri[0] * f2
-        Q[bi, 5] -= ri[0] * f1 - ri[1] * f0
-        if not tangent:
-            continue
-        c = fj / L
-        for r in range(3):
-            for cc in range(3):
-                K[r, cc] = (k - c) * u[r] * u[cc] + (c if r == cc else 0.0)
-        # J = [-I, [ro], I, -[ri]]
-        J[0, 4], J[0, 5], J[1, 3], J[1, 5], J[2, 3], J[2, 4] = -ro[2], ro[1], ro[2], -ro[0], -ro[1], ro[0]
-        J[0, 10], J[0, 11], J[1, 9], J[1, 11], J[2, 9], J[2, 10] = ri[2], -ri[1], -ri[2], ri[0], ri[1], -ri[0]
-        for r in range(3):
-            for cc in range(12):
-                A[r, cc] = K[r, 0] * J[0, cc] + K[r, 1] * J[1, cc] + K[r, 2] * J[2, cc]
-        for r in range(12):
-            for cc in range(r, 12):
-                B[r, cc] = J[0, r] * A[0, cc] + J[1, r] * A[1, cc] + J[2, r] * A[2, cc]
-        for r in range(12):
-            for cc in range(r):
-                B[r, cc] = B[cc, r]
-        # _G(g, r) = sym(g r^T) - (g.r) I, with g = -fu at the origin and fu at the insertion
-        fu = (f0, f1, f2)
-        tro = fu[0] * ro[0] + fu[1] * ro[1] + fu[2] * ro[2]
-        tri = fu[0] * ri[0] + fu[1] * ri[1] + fu[2] * ri[2]
-        for r in range(3):
-            for cc in range(3):
-                B[3 + r, 3 + cc] -= 0.5 * (fu[r] * ro[cc] + fu[cc] * ro[r])
-                B[9 + r, 9 + cc] += 0.5 * (fu[r] * ri[cc] + fu[cc] * ri[r])
-            B[3 + r, 3 + r] += tro
-            B[9 + r, 9 + r] -= tri
-        for x in range(2):
-            bx = bo if x == 0 else bi
-            for y in range(2):
-                by = bo if y == 0 else bi
-                for r in range(6):
-                    for cc in range(6):
-                        H[6 * bx + r, 6 * by + cc] += B[6 * x + r, 6 * y + cc]
-    return E, scale
-
-
 @njit(cache=True, fastmath=FAST)
 def all_contacts(P, areas, thick, side_start, side_a, side_b, side_field, side_bony, side_k,
                  law_start, law_e, law_s, law_segE, corners, V_all, f_off, f_shape, f_lo, f_h, f_margin,
@@ -494,33 +293,4 @@ def all_contacts(P, areas, thick, side_start, side_a, side_b, side_field, side_b
                                normal_out[a0:a1])
         E += e_s
         scale += sc
-    return E, scale
-
-
-@njit(cache=True)
-def dead_loads(R, p, bone, local, F, Q, H, tangent):
-    """Dead loads F (world) at body-fixed points: generalized forces, the -G(F, r) rotation stiffness,
-    and (returned) the potential -F.x and sum of |F|."""
-    E = 0.0
-    scale = 0.0
-    for j in range(bone.shape[0]):
-        b = bone[j]
-        r = np.empty(3)
-        for i in range(3):
-            r[i] = R[b, i, 0] * local[j, 0] + R[b, i, 1] * local[j, 1] + R[b, i, 2] * local[j, 2]
-        f = F[j]
-        Q[b, 0] += f[0]
-        Q[b, 1] += f[1]
-        Q[b, 2] += f[2]
-        Q[b, 3] += r[1] * f[2] - r[2] * f[1]
-        Q[b, 4] += r[2] * f[0] - r[0] * f[2]
-        Q[b, 5] += r[0] * f[1] - r[1] * f[0]
-        E -= f[0] * (r[0] + p[b, 0]) + f[1] * (r[1] + p[b, 1]) + f[2] * (r[2] + p[b, 2])
-        scale += np.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-        if tangent:
-            fr = f[0] * r[0] + f[1] * r[1] + f[2] * r[2]
-            for i in range(3):
-                for k in range(3):
-                    H[6 * b + 3 + i, 6 * b + 3 + k] -= 0.5 * (f[i] * r[k] + f[k] * r[i])
-                H[6 * b + 3 + i, 6 * b + 3 + i] += fr
     return E, scale
