@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+from anklelang.kinds import KINDS
+
 CONSUMERS = ("static", "dynamic", "lsdyna", "viewer", "diagnosis", "calculix")
 
 _ID = "IIIIII"
@@ -144,4 +146,20 @@ def _instances(model, cls: str):
     if cls == "Rotation":
         return [(ph.rotation, ph.span, f"protocol {p.name} phase {ph.name} rotation")
                 for p in model.protocols for ph in p.phases if ph.rotation is not None]
+    for kind in KINDS.values():  # a named block kind's objects: the Model field its table entry names
+        objs = getattr(model, kind.ir, None) if kind.ir else None
+        if objs is None or _ir_class(kind) != cls:
+            continue
+        objs = objs if isinstance(objs, list) else [objs]
+        return [(o, getattr(o, "span", None), f"{kind.name} {o.name}") for o in objs]
     raise KeyError(f"no instance reader for IR class {cls} (add one to anklelang.ir_audit._instances)")
+
+
+def _ir_class(kind) -> str:
+    """The IR class name of a kind's Model field (list[Ligament] -> Ligament)."""
+    from anklelang.model import Model
+
+    ann = Model.model_fields[kind.ir].annotation
+    while getattr(ann, "__args__", None):  # list[X], X | None
+        ann = ann.__args__[0]
+    return getattr(ann, "__name__", "")
