@@ -57,15 +57,15 @@ def iom_fibers(tib_world, fib_world, distal_tibia, distal_fibula, proximal, n: i
                  lambda: place_iom(tib_world, fib_world, dt, df, prox, n, skewness, first_spacing))
 
 
-def cartilage_layer(world, facing_world, within: float, thickness: float | None, max_thickness: float,
+def cartilage_layer(world, opposing_world, within: float, thickness: float | None, max_thickness: float,
                     residual: float, opposing_thickness: float | None) -> dict:
     """A cartilage layer's sample points (geometry.cartilage.build_layer); thickness None = auto,
-    opposing_thickness None = the facing layer is auto, 0 = bare bone."""
+    opposing_thickness None = the opposing layer is auto, 0 = bare bone."""
     from anklelang.geometry.cartilage import build_layer
 
     kw = {} if opposing_thickness is None else {"opposing_thickness": opposing_thickness}
-    return _memo(_key("layer", world, facing_world, within, thickness, max_thickness, residual, opposing_thickness),
-                 lambda: build_layer(world, facing_world, within, thickness, max_thickness, residual=residual, **kw))
+    return _memo(_key("layer", world, opposing_world, within, thickness, max_thickness, residual, opposing_thickness),
+                 lambda: build_layer(world, opposing_world, within, thickness, max_thickness, residual=residual, **kw))
 
 
 def layer_fields(lay: dict, auto: bool) -> dict:
