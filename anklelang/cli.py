@@ -156,7 +156,6 @@ def _first_existing(path):
 
 def check_output_dir(path, option: str = "-o") -> None:
     """Fail before any work if `path` cannot be (created and) written as a directory."""
-    import os
     from pathlib import Path
 
     if str(path).strip() == "":
@@ -164,11 +163,7 @@ def check_output_dir(path, option: str = "-o") -> None:
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise UserError(f"{option} {path}: exists and is not a directory; choose a new or existing directory")
-    base = _first_existing(p)
-    if not base.is_dir():
-        raise UserError(f"{option} {path}: cannot create it, {base} is a file; choose another directory")
-    if not os.access(base, os.W_OK | os.X_OK):
-        raise UserError(f"{option} {path}: {base} is not writable; choose a directory you can write to")
+    _check_creatable(option, path, p, "it", "; choose another directory")
 
 
 def check_output_file(path, option: str = "-o", create_parents: bool = False, example: str = "out") -> None:
@@ -188,9 +183,17 @@ def check_output_file(path, option: str = "-o", create_parents: bool = False, ex
         if parent.exists():
             raise UserError(f"{option} {path}: {p.parent} is a file, not a directory; choose another path")
         raise UserError(f"{option} {path}: directory {p.parent} does not exist; create it first or choose another path")
-    base = _first_existing(parent)
+    _check_creatable(option, path, parent, str(p.parent), "")
+
+
+def _check_creatable(option: str, path, target, what: str, advice: str) -> None:
+    """`target` (a directory) can be created or written: its first existing ancestor is a
+    writable directory.  `what` names it in the message ("it", the parent's path)."""
+    import os
+
+    base = _first_existing(target)
     if not base.is_dir():
-        raise UserError(f"{option} {path}: cannot create {p.parent}, {base} is a file")
+        raise UserError(f"{option} {path}: cannot create {what}, {base} is a file{advice}")
     if not os.access(base, os.W_OK | os.X_OK):
         raise UserError(f"{option} {path}: {base} is not writable; choose a directory you can write to")
 

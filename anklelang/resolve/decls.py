@@ -61,8 +61,6 @@ class LandmarkDecl:
 class BoneDecl:
     name: str
     span: A.Span
-    mesh: str = ""
-    mesh_span: A.Span | None = None
     frame: str = "centroid"  # tibia | centroid | landmark
     frame_landmark: str | None = None
     frame_span: A.Span | None = None
@@ -172,8 +170,6 @@ class ProtocolDecl:
 class DataDecl:
     name: str
     span: A.Span
-    file: str = ""
-    file_span: A.Span | None = None
     cases: list[tuple[str, str, A.Span]] = field(default_factory=list)
     marker_offsets: list[tuple] = field(default_factory=list)  # (bone, span, rotation rad, translation mm)
     zero_at: str | None = None  # phase at whose end the recordings were zeroed (or last_phase_start)

@@ -21,14 +21,31 @@ def _grid(k: int) -> tuple[int, int]:
     return math.ceil(k / cols), cols
 
 
+def _panels(fits: dict, responses: list[str], width: float, height: float):
+    """(plt, figure, axes grid, fitted responses): one panel of width x height inches per response."""
+    plt = _plt()
+    resp = [r for r in responses if r in fits]
+    rows, cols = _grid(len(resp))
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
+    return plt, fig, axes, resp
+
+
+def _finish(plt, fig, axes, used: int, path: Path, title: str | None = None) -> None:
+    """Blank the panels past the first `used`, title, lay out and write the figure."""
+    for ax in list(axes.flat)[used:]:
+        ax.axis("off")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+
+
 def figure26(fits: dict, responses: list[str], path: Path) -> None:
     """Bar chart of the six most significant coefficients per response; '*' marks significance."""
     from anklelang.studies.labels import label
 
-    plt = _plt()
-    resp = [r for r in responses if r in fits]
-    rows, cols = _grid(len(resp))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
+    plt, fig, axes, resp = _panels(fits, responses, 4.2, 3.2)
     for ax, r in zip(axes.flat, resp):
         top = fits[r].top(6)
         b = [c.b for c in top]
@@ -39,22 +56,15 @@ def figure26(fits: dict, responses: list[str], path: Path) -> None:
         ax.axhline(0, color="k", lw=0.6)
         ax.set_title(r, fontsize=9)
         ax.set_ylabel("coefficient")
-    for ax in list(axes.flat)[len(resp):]:
-        ax.axis("off")
-    fig.suptitle("Sensitivity: top-6 regression coefficients (* significant, alpha = 0.05)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, metadata={"Software": None})
-    plt.close(fig)
+    _finish(plt, fig, axes, len(resp), path,
+            "Sensitivity: top-6 regression coefficients (* significant, alpha = 0.05)")
 
 
 def qq_plots(fits: dict, responses: list[str], path: Path) -> None:
     """Standardised residuals against standard-normal quantiles, one panel per response."""
     from scipy import stats
 
-    plt = _plt()
-    resp = [r for r in responses if r in fits]
-    rows, cols = _grid(len(resp))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 3.0 * rows), squeeze=False)
+    plt, fig, axes, resp = _panels(fits, responses, 3.4, 3.0)
     for ax, r in zip(axes.flat, resp):
         res = np.sort(fits[r].residuals)
         sd = res.std(ddof=1) or 1.0
@@ -65,11 +75,7 @@ def qq_plots(fits: dict, responses: list[str], path: Path) -> None:
         ax.set_title(f"{r} (mR²={fits[r].mr2:.3f})", fontsize=9)
         ax.set_xlabel("standard normal quantile", fontsize=8)
         ax.set_ylabel("standardised residual", fontsize=8)
-    for ax in list(axes.flat)[len(resp):]:
-        ax.axis("off")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, metadata={"Software": None})
-    plt.close(fig)
+    _finish(plt, fig, axes, len(resp), path)
 
 
 def model_vs_recording(rows: list[dict], path: Path, title: str) -> None:
