@@ -87,3 +87,21 @@ def test_body_frame_rotation_warns_in_the_deck():
     msgs = ir_audit.unhonoured(model, "lsdyna")
     assert msgs and all(m.startswith("s.ankle:40:5: warning:") and "`frame`" in m for m in msgs)
     assert not ir_audit.unhonoured(model, "static") and not ir_audit.unhonoured(model, "dynamic")
+
+
+def test_a_cannot_honour_field_on_any_named_kind_warns_at_its_block(tmp_path, monkeypatch):
+    """The audit finds a named kind's objects through kinds.py, so a new W field on, e.g., a
+    ligament warns at each ligament's name (line:10) with no instance reader of its own."""
+    from anklelang.compiler import compile_file
+    from anklelang.tiny_model import write_tiny_spec
+
+    spec = write_tiny_spec(tmp_path)
+    model = compile_file(spec)
+    monkeypatch.setitem(ir_audit.HANDLING, "Ligament.toe", "WCCCUC")
+    monkeypatch.setitem(ir_audit.NOTES, ("Ligament.toe", "static"), "a reason")
+    warned = ir_audit.unhonoured(model, "static")
+    lines = spec.read_text().splitlines()
+    at = {name: next(n for n, text in enumerate(lines, 1) if text.startswith(f"ligament {name} ")) for name in "AB"}
+    assert warned == [f"{spec}:{at[name]}:10: warning: ligament {name}: attribute `toe` (0.5) is not honoured by "
+                      "the static backend: a reason" for name in "AB"]
+    assert not ir_audit.unhonoured(model, "dynamic")
