@@ -37,7 +37,8 @@ HANDLING: dict[str, str] = {
     # Bone
     "Bone.name": _ID, "Bone.mesh_file": "UUUUUU", "Bone.mesh_sha256": _ID, "Bone.mesh_to_world": "UUUUUU",
     "Bone.watertight": _COMPILED, "Bone.density": "NCUNNN", "Bone.mass": _INERTIA, "Bone.com": "NUUNNN",
-    "Bone.inertia": _INERTIA, "Bone.frame": _ALL, "Bone.landmarks": "CCCUCC", "Bone.offset": _COMPILED,
+    "Bone.inertia": _INERTIA, "Bone.frame": _ALL, "Bone.landmarks": "CCCUCC", "Bone.offset": _COMPILED, "Bone.turn": _COMPILED,
+    "Turn.angle": _COMPILED, "Turn.axis": _COMPILED, "Turn.point": _COMPILED,
     "Bone.span": _ID,
     # Site (fiber geometry is lowered into FiberSet)
     "Site.name": _ID, "Site.bone": "CCCUCC", "Site.center": "CCCUCC", "Site.width": "CCCUCC",

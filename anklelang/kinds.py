@@ -111,7 +111,7 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
                   Attr("frame", read=AR._bone_frame, blame=5),
                   Attr("landmark", read=AR._bone_landmark, repeat=True, blame=3),
                   Attr("exclude_above", dim=U.LENGTH, blame=4), Attr("ground", read=AR._bone_ground),
-                  Attr("offset", read=AR._bone_offset, blame=2)),
+                  Attr("offset", read=AR._bone_offset, blame=2), Attr("turn", read=AR._bone_turn, blame=2)),
          D.BoneDecl, "bones", "bones", ("bones",)),
     Kind("site", (_ref("bone", "bone", required=True, blame=7), Attr("at", read=AR._site_at, required=True, blame=1),
                   Attr("width", dim=U.LENGTH, sign=">=", what="width", default=0.0, blame=2),

@@ -61,6 +61,14 @@ class Frame(Frozen):
         return np.asarray(self.axes, dtype=float).T
 
 
+class Turn(Frozen):
+    """A bone's rotation offset (spec `turn`): `angle` rad about `axis` through `point`, tibia frame."""
+
+    angle: float
+    axis: Vec3
+    point: Vec3
+
+
 class Bone(Frozen):
     name: str
     mesh_file: str  # absolute path of the mesh used
@@ -74,6 +82,7 @@ class Bone(Frozen):
     frame: Frame  # anatomical frame of the bone at neutral, world coords
     landmarks: dict[str, Vec3] = Field(default_factory=dict)  # world coords
     offset: Vec3 = (0.0, 0.0, 0.0)  # rigid offset applied (world mm)
+    turn: Turn | None = None  # rotation offset applied after `offset` (in mesh_to_world)
     span: Span | None = None
 
     @property

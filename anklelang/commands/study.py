@@ -36,6 +36,9 @@ def add_arguments(p) -> None:
     p.add_argument("--generations", type=int, help="optimization (ga): generations per sub-optimization (default 10)")
     p.add_argument("--outer", type=int, help="optimization (ga): maximum outer-loop iterations (default 10)")
     p.add_argument("--evaluations", type=int, help="optimization (lm): evaluation budget (default 200)")
+    p.add_argument("--start", choices=("centre", "spec"), default="centre",
+                   help="optimization (lm): start at the centre of each design range (default) or at the "
+                        "spec's current values (re-calibrating a calibrated spec after a physics change)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     # developer option: sample a Python function instead of the simulator (tests, benchmarks)
@@ -228,12 +231,21 @@ def _optimization(args, model, study, out: Path) -> int:
         population=args.population or int(opt.get("population", 5)),
         generations=args.generations or int(opt.get("generations", 10)),
         max_outer=args.outer or int(opt.get("outer", 10)),
-        lm_evaluations=args.evaluations or int(opt.get("evaluations", 200)), resume=args.resume)
+        lm_evaluations=args.evaluations or int(opt.get("evaluations", 200)), resume=args.resume,
+        x0=_spec_start(model, variables) if getattr(args, "start", "centre") == "spec" else None)
     for r in results.values():
         print(f"{study.name} [{r.method}]: objective {r.objective:.4f} after {r.evaluations} evaluations "
               f"({r.seconds:.1f} s)", file=sys.stderr)
     print(f"tables in {out} (toe.csv, comparison.md)", file=sys.stderr)
     return 0
+
+
+def _spec_start(model, variables):
+    """The spec's current value of each design variable, clipped into its range (the LM's start)."""
+    import numpy as np
+
+    x = np.array([float(model.parameters[v.name]) for v in variables])
+    return np.clip(x, [v.lower for v in variables], [v.upper for v in variables])
 
 
 def _evaluation(args, model, study, out: Path) -> int:

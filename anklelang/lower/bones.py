@@ -36,6 +36,17 @@ class _BoneGeo:
         return self.T[:3, :3].T @ (np.asarray(p_world, float) - self.T[:3, 3])
 
 
+def turn_matrix(turn) -> np.ndarray:
+    """4x4 rigid transform of a `turn` (rotation offset): about `turn.axis` through `turn.point`."""
+    a = np.asarray(turn.axis, float)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    R = np.eye(3) + np.sin(turn.angle) * K + (1 - np.cos(turn.angle)) * K @ K
+    A = np.eye(4)
+    A[:3, :3] = R
+    A[:3, 3] = np.asarray(turn.point, float) - R @ np.asarray(turn.point, float)
+    return A
+
+
 class _BonesMixin:
     # -- bones ---------------------------------------------------------------------------
     def lower_bones(self) -> bool:
@@ -74,6 +85,8 @@ class _BonesMixin:
                 mesh = meshes[b.name]
                 T = T0.copy()
                 T[:3, 3] += b.offset
+                if b.turn is not None:
+                    T = turn_matrix(b.turn) @ T
                 world = transformed(mesh, T)
                 bg = _BoneGeo(b.name, mesh, world, T, exclude_above=b.exclude_above)
                 self.geo[b.name] = bg
@@ -131,6 +144,8 @@ class _BonesMixin:
                     mass=float(mass), com=_v(com), inertia=_mat(inertia),
                     frame=M.Frame(origin=_v(origin), axes=_mat(np.eye(3))),
                     landmarks={k: _v(v) for k, v in bg.landmarks_world.items()}, offset=_v(b.offset),
+                    turn=None if b.turn is None else M.Turn(angle=float(b.turn.angle), axis=_v(b.turn.axis),
+                                                            point=_v(b.turn.point)),
                     span=_span(b.span)))
             except GEOMETRY_ERRORS as exc:  # degenerate input; anything else is a bug and propagates
                 self._failed("bone", b, exc)

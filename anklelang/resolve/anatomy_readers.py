@@ -70,6 +70,40 @@ def _bone_ground(c, o, t, a): o.ground = True
 def _bone_offset(c, o, t, a): o.offset = t.vector(U.LENGTH)[0]
 
 
+MAX_TURN_DEG = 30.0  # a rotation offset corrects a bone's pose; a larger one is a different joint position
+
+
+def _bone_turn(c, o, t, a):
+    """turn angle A deg about (x, y, z) through (x, y, z) mm  (tibia frame; all three required)."""
+    import math
+
+    import numpy as np
+
+    from anklelang.resolve.decls import TurnDecl
+
+    got: dict[str, object] = {}
+    while not t.done():
+        kw = t.keyword(("angle", "about", "through"))
+        if kw.text in got:
+            raise Bad(f"'turn' takes '{kw.text}' once", kw.span)
+        if kw.text == "angle":
+            ang, sp = t.quantity(U.ANGLE, "an angle, e.g. -5 deg")
+            if ang == 0 or abs(math.degrees(ang)) > MAX_TURN_DEG:
+                raise Bad(f"turn angle {math.degrees(ang):g} deg: expected a non-zero angle of at most "
+                          f"{MAX_TURN_DEG:g} deg (a rotation offset of the neutral pose)", sp)
+            got["angle"] = ang
+        elif kw.text == "about":
+            got["about"] = _direction(t, "an axis (x, y, z)")[0]
+        else:
+            got["through"] = t.vector(U.LENGTH, "a point (x, y, z) mm (tibia frame)")[0]
+    missing = [w for w in ("angle", "about", "through") if w not in got]
+    if missing:
+        raise Bad("'turn' needs " + ", ".join({"angle": "'angle A deg'", "about": "'about (x, y, z)'",
+                                               "through": "'through (x, y, z) mm'"}[m] for m in missing), a.span)
+    axis = np.asarray(got["about"], float)
+    o.turn = TurnDecl(float(got["angle"]), axis / np.linalg.norm(axis), np.asarray(got["through"], float), a.span)
+
+
 # site
 def _site_at(c, o, t, a): o.at = _point_ref(t)
 def _site_along(c, o, t, a): o.along, o.along_span = _direction(t)

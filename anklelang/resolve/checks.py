@@ -42,6 +42,8 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
             sink.error(f"ground bone '{b.name}' needs 'frame tibia' (its frame is the world frame)", b.span)
         if b.ground and np.any(b.offset != 0):
             sink.error(f"ground bone '{b.name}' cannot have an offset", b.span)
+        if b.ground and b.turn is not None:
+            sink.error(f"ground bone '{b.name}' cannot have a turn (it defines the world frame)", b.turn.span)
         if b.frame == "landmark" and b.frame_landmark not in b.landmarks:
             sink.error(f"bone '{b.name}': frame uses unknown landmark '{b.frame_landmark}'", b.frame_span,
                        did_you_mean(b.frame_landmark, b.landmarks) or f"declare 'landmark {b.frame_landmark} auto'")

@@ -67,6 +67,17 @@ class BoneDecl:
     landmarks: dict[str, LandmarkDecl] = field(default_factory=dict)
     ground: bool = False
     offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    turn: "TurnDecl | None" = None  # rigid rotation offset (after `offset`), tibia frame
+
+
+@dataclass
+class TurnDecl:
+    """`turn angle A deg about (x, y, z) through (x, y, z) mm`: the bone's neutral pose turned
+    rigidly about an axis through a point, both in the tibia frame (a rotation offset)."""
+    angle: float  # rad
+    axis: np.ndarray  # unit vector, tibia frame
+    point: np.ndarray  # mm, tibia frame (after the translation offset)
+    span: A.Span | None = None
 
 
 @dataclass

@@ -294,9 +294,11 @@ def run_optimization(problem: FitProblem, out_dir: Path, *, method: str = "both"
                      workers: int | None = None, scheduler: str | None = None, progress: bool = False,
                      population: int = 5, generations: int = 10, max_outer: int = 10,
                      lm_evaluations: int = 200, fd_step: float = 0.01,
-                     truth: dict[str, float] | None = None, resume: bool = False) -> dict[str, MethodResult]:
+                     truth: dict[str, float] | None = None, resume: bool = False,
+                     x0: np.ndarray | None = None) -> dict[str, MethodResult]:
     """Run ga, lm or both; write toe.csv, comparison.md, identifiability.md, ga_log.json.
 
+    `x0` is where lm starts (default: the centre of the ranges).
     Every evaluation is kept in DIR/evaluations.jsonl; `resume` reuses them (same definition
     and seed give the same sequence of parameter sets, so only the missing ones are simulated).
     """
@@ -305,6 +307,7 @@ def run_optimization(problem: FitProblem, out_dir: Path, *, method: str = "both"
     if method not in ("ga", "lm", "both"):
         raise StudyError(f"optimization method {method!r}: expected ga, lm or both")
     definition = {"variables": [v.__dict__ for v in problem.variables], "seed": seed,
+                  **({"x0": [float(v) for v in x0]} if x0 is not None else {}),
                   "targets": {c: [t.key + f"={t.record.value!r}" for t in ts] for c, ts in problem.targets.items()},
                   "evaluators": [r.key for r in problem.refs()]}
     cache = EvaluationCache(out_dir, definition_hash(definition), resume=resume)
@@ -316,7 +319,7 @@ def run_optimization(problem: FitProblem, out_dir: Path, *, method: str = "both"
             results["ga"] = run_ga(problem, runner, seed, population=population, generations=generations,
                                    max_outer=max_outer)
         if method in ("lm", "both"):
-            results["lm"] = run_trust_region(problem, runner, fd_step=fd_step, max_evaluations=lm_evaluations)
+            results["lm"] = run_trust_region(problem, runner, x0=x0, fd_step=fd_step, max_evaluations=lm_evaluations)
     cache.close()
     _write_toe_table(out_dir / "toe.csv", problem, results, truth)
     (out_dir / "comparison.md").write_text(comparison_markdown(problem, results, truth))
