@@ -167,21 +167,62 @@ def chapter4_figures(out: Path, refined: dict) -> list[Path]:
     return paths
 
 
-def write_figures(out: Path, refined: dict[str, RunResult],
-                  baseline: dict[str, RunResult] | None = None) -> list[Path]:
-    """Every figure the results support; returns the written paths."""
-    out.mkdir(parents=True, exist_ok=True)
+def figure_tasks(out: Path, refined: dict[str, RunResult],
+                 baseline: dict[str, RunResult] | None = None) -> list[tuple]:
+    """(function, args) of every figure the results support, in the order they are listed."""
     driven = {p: r for p, r in refined.items() if any(row["moment_Nm"] != 0.0 for row in r.loads)}
     base = {p: r for p, r in (baseline or {}).items() if p in refined} or None
-    paths = []
+    tasks: list[tuple] = []
     if driven:
-        paths.append(moment_figure(out, driven, base))
+        tasks.append((moment_figure, (out, driven, base)))
     bones = {r["bone"] for res in refined.values() for r in res.kinematics}
     if "talus" in bones:
-        paths.append(bone_figure(out, refined, base, "talus", "displacement"))
-        paths.append(bone_figure(out, refined, base, "talus", "orientation"))
+        tasks.append((bone_figure, (out, refined, base, "talus", "displacement")))
+        tasks.append((bone_figure, (out, refined, base, "talus", "orientation")))
     if any(res.ligaments for res in refined.values()):
-        paths.append(ligament_force_figure(out, refined, base))
-        paths.append(stiffness_figure(out, refined))
-    paths += chapter4_figures(out, refined)
-    return paths
+        tasks.append((ligament_force_figure, (out, refined, base)))
+        tasks.append((stiffness_figure, (out, refined)))
+    tasks.append((chapter4_figures, (out, refined)))
+    return tasks
+
+
+def _draw(task) -> list[Path]:
+    func, args = task
+    got = func(*args)
+    return got if isinstance(got, list) else [got]
+
+
+def write_figures(out: Path, refined: dict[str, RunResult],
+                  baseline: dict[str, RunResult] | None = None, extra: list[tuple] = (),
+                  processes: int | None = None) -> list[Path]:
+    """Every figure the results support (and `extra` (function, args) tasks); returns the written paths.
+
+    Matplotlib's text layout makes each figure ~0.4 s of CPU, so with two or more cores the figures
+    are drawn by forked processes side by side (the results reach them by fork, not by pickling);
+    `processes=1`, one core, or a platform without fork draws them here.
+    """
+    import multiprocessing as mp
+    import os
+
+    out.mkdir(parents=True, exist_ok=True)
+    tasks = figure_tasks(out, refined, baseline) + list(extra)
+    n = processes if processes is not None else min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                                                     else (os.cpu_count() or 1), 4)
+    if n > 1 and len(tasks) > 2 and "fork" in mp.get_all_start_methods():
+        global _TASKS
+        _TASKS = tasks
+        try:
+            with mp.get_context("fork").Pool(min(n, len(tasks))) as pool:
+                drawn = pool.map(_draw_index, range(len(tasks)), chunksize=1)
+        finally:
+            _TASKS = []
+    else:
+        drawn = [_draw(t) for t in tasks]
+    return [p for ps in drawn for p in ps if p is not None]
+
+
+_TASKS: list[tuple] = []  # the tasks of the figures being drawn, inherited by the forked processes
+
+
+def _draw_index(i: int) -> list[Path]:
+    return _draw(_TASKS[i])

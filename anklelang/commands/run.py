@@ -317,8 +317,8 @@ def run(args) -> int:
         from anklelang.figures import write_figures
         from anklelang.run_vs_data import comparison_figure
 
-        paths = write_figures(out, results, baseline)
-        paths += [p for p in [comparison_figure(out, model, results, vs_data)] if p is not None]
+        extra = [(comparison_figure, (out, model, results, vs_data))] if vs_data else []
+        paths = [p for p in write_figures(out, results, baseline, extra=extra) if p is not None]
         console.print(f"{len(paths)} figure(s) in {out}")
         clock.lap("figures")
     try:  # report.html (engineer H): a convenience, so a failure here never hides the results above
