@@ -266,7 +266,7 @@ def _end_gaps(model, static, dynamic):
 @pytest.mark.slow
 def test_refined_er30_with_friction_agrees_in_every_angle(refined_er30_friction):
     """One answer per spec: with the spec's friction both drivers end ER30 within 0.5 deg for every
-    bone (measured worst 0.46 deg, navicular yaw) and within 0.2 mm for fibula and talus."""
+    bone and within 0.2 mm for fibula and talus."""
     model, static, dynamic = refined_er30_friction
     assert any(n.startswith("friction: Coulomb mu 0.05") for n in static.notes)
     gaps = _end_gaps(model, static, dynamic)
@@ -279,12 +279,15 @@ def test_refined_er30_with_friction_agrees_in_every_angle(refined_er30_friction)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known gap: the static path slips at 29.8 deg (calcaneus and navicular "
-                                       "jump ~0.35 mm), the dynamic run does not; docs/validation.md")
 def test_refined_er30_with_friction_agrees_in_every_translation(refined_er30_friction):
+    """The static path slips at 29.8 deg (the calcaneus slides 0.3 mm on the talus); the dynamic
+    run lags that release (0.24 mm short at 30 deg) and relaxes to it in the `relax` hold before
+    its last row (0.06 mm).  Without the hold, or with the friction stick springs in the beta K
+    damping (0.36 mm), this fails (docs/validation.md)."""
     model, static, dynamic = refined_er30_friction
     gaps = _end_gaps(model, static, dynamic)
     assert max(g for (b, q), g in gaps.items() if q in ("dx", "dy", "dz")) < 0.2
+    assert any("last row after a 0.3 s hold" in n for n in dynamic.notes)
 
 
 # -- selective mass scaling -------------------------------------------------------------------

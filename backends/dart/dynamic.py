@@ -80,12 +80,18 @@ class DynamicOptions:
     stiffness_every: int = 10  # steps between tangent-stiffness checks
     ramp_fraction: float = 0.6  # of a phase, for loads new in that phase
     friction_slip: float = DEFAULT_SLIP  # mm: slip at which a sticking sample reaches mu N (as static)
+    friction_damping: bool = False  # selective mode: the beta K damping includes the friction stick springs
     energy_floor: float = 0.05  # IE fraction of the peak below which KE/IE is not judged
     max_energy_ratio: float = 10.0  # KE above this x (peak IE, load work) at a sample = blow-up
     max_translation: float = 50.0  # mm from neutral: blow-up
     max_penetration: float = 1.0  # mm bone into bone (sample points): blow-up
     step_deg: float | None = None  # sample rotate phases every step_deg (as the static option)
     settle: float = 0.0  # s: extra hold after the last phase, one more row (0 = none)
+    # s: the end pose is held this long before the protocol's last row is taken (same step, phase
+    # and angle; 0 = none): the mass-scaled, damped model lags the quasi-static path, and with
+    # friction a lag freezes in unless it can relax (refined ER30: calcaneus dy 0.24 mm short of
+    # the static answer at the last rotation step, 0.06 mm after 0.3 s; docs/validation.md)
+    relax: float = 0.3
     prior_margin: float = 0.5  # mm: selective mode, contact samples this near their layer are in the prior
     near_prior: float = 1.0  # selective mode: share of a near contact sample's stiffness in the prior
     standing_prior: float = 0.1  # selective mode: share of every contact sample's stiffness in the prior
@@ -163,7 +169,7 @@ class _DynamicRun(MassScaling):
                                   protocol=proto.name)
         self.selective = o.mass_scaling == "selective"
         self.sel = None  # SelectiveMass of the current DOF states (selective mode)
-        self._standing, self._prior_K, self._H = None, None, None
+        self._standing, self._prior_K, self._H, self._H_damped = None, None, None, None
         self._near: dict[int, tuple] = {}  # contact side -> (near mask, its prior (2, 6, 6), Rrel, prel)
         self.result = RunResult(protocol=proto.name, driver=DRIVER)
         self.ke, self.ie = [], []
@@ -228,6 +234,8 @@ class _DynamicRun(MassScaling):
                 self.set_damping(n)
             self.run_phase(phase, prev_loads)
             prev_loads = list(phase.loads)
+        if self.o.relax > 0 and self.proto.phases:
+            self._relax_last_row(prev_loads)
         if self.o.settle > 0 and self.proto.phases:
             # an extra hold: lets the lag of soft, heavily mass-scaled modes relax before the
             # last row (reported as one more step in a phase named "settle")
@@ -236,6 +244,18 @@ class _DynamicRun(MassScaling):
                                                    "duration": self.o.settle, "steps": 1}), prev_loads)
         self.finish()
         return self.result
+
+    def _relax_last_row(self, prev_loads: list[Load]) -> None:
+        """Hold the end pose `relax` s (the last phase's DOFs and loads, prescribed DOFs still)
+        and take the protocol's last row again after it, under the same step, phase and angle:
+        the static driver's last row is the equilibrium there, and this row should be too."""
+        last = self.proto.phases[-1]
+        res = self.result
+        for rows in (res.kinematics, res.ligaments, res.contacts, res.loads):
+            rows[:] = [r for r in rows if r["step"] != self.sample_index]
+        self.sample_index -= 1
+        self.run_phase(last.model_copy(update={"kind": "hold", "rotation": None, "duration": self.o.relax,
+                                               "steps": 1}), prev_loads)
 
     def _prescribe_the_turn(self, phase: Phase) -> None:
         """The driven bone of a rotate phase follows the exact turn in every DOF it does not leave
@@ -442,5 +462,6 @@ class _DynamicRun(MassScaling):
         damping = f"{self.alpha:.3g}/s * M + {self.beta:.3g} s * K"
         self.result.notes.append(f"dynamic: dt {self.o.dt:g} s, {self.step_global} steps, damping "
                                  f"{damping}, max KE/IE {self.result.energy_ratio_max:.3g}"
+                                 + (f", last row after a {self.o.relax:g} s hold" if self.o.relax > 0 else "")
                                  + (f", mass scaling {scales}" if scales else ""))
 

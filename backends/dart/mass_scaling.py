@@ -135,19 +135,25 @@ class MassScaling:
         """Every step: rebuild the selective mass (same tangent) if contact samples came near."""
         if self.selective_prior(R, p, tw, only_moved=True):
             self.sel = SelectiveMass.build(self.dm, self.names, self._H, self._no_visc, self.o, self.alpha,
-                                           self.beta, K_prior=self._prior_K)
+                                           self.beta, K_prior=self._prior_K, H_damped=self._H_damped)
 
     def update_mass_scaling(self, R, p, tw) -> None:
         """Raise masses (never lower) so every free DOF of each bone, under the force
         model's tangent at this pose, meets omega*dt <= omega_dt."""
         fr = self.friction if self.friction.active else None
-        H = self.fm.evaluate(R, p, tangent=True, loads=True, friction=fr).H  # friction: its present state
+        ev = self.fm.evaluate(R, p, tangent=True, loads=True, friction=fr)  # friction: its present state
+        H = ev.H
         self._stiff_built = self.friction.stiffness
         if self.selective:
             self.selective_prior(R, p, tw)
             self._H = H
+            # beta K damps the tissue's stiff modes; the friction stick springs only set the mass:
+            # damped as stiffness they drag every sliding contact by ~beta 2 mu N / slip x its
+            # speed (refined ER30 at 10 deg/s: +1.2 N m of moment), a rate effect the static
+            # answer does not have
+            self._H_damped = H if self.o.friction_damping or ev.base is None else ev.base[2]
             self.sel = SelectiveMass.build(self.dm, self.names, H, self._no_visc, self.o, self.alpha,
-                                           self.beta, K_prior=self._prior_K)
+                                           self.beta, K_prior=self._prior_K, H_damped=self._H_damped)
             return
         self.set_stiffness_damping(H)
         for i, n in enumerate(self.names):

@@ -13,8 +13,8 @@ only k / lim of added mass: the soft modes keep (almost) their physical inertia.
 A is a full (coupled, across bones) matrix, which DART's per-body inertia cannot hold.
 It is realised exactly in DART's own step: for the free joints DART integrates
 ``M qdd = tau'``; giving it ``tau' = M (M + A + dt C)^-1 tau`` makes that step the one of
-``(M + A) qdd = tau`` with the viscous terms C (Rayleigh ``alpha (M + A) + beta K+``, and
-the regularised friction's viscosity mu N / v_eps) taken linearly implicit (their force
+``(M + A) qdd = tau`` with the viscous terms C (Rayleigh ``alpha (M + A) + beta K+``, K+
+without the friction stick springs unless asked) taken linearly implicit (their force
 at the old rate is in tau, their rate derivative in the step matrix), so damping and
 sticking friction never limit the step.  Rebuilt from the tangent every
 `stiffness_every` steps and at every phase start.
@@ -42,12 +42,13 @@ class SelectiveMass:
     dt: float
 
     @classmethod
-    def build(cls, dm, names, H, viscosity, o, alpha, beta, K_prior=None) -> "SelectiveMass":
+    def build(cls, dm, names, H, viscosity, o, alpha, beta, K_prior=None, H_damped=None) -> "SelectiveMass":
         """From the tangent H (6m x 6m, twist coordinates), the friction viscosity (m, 6) and
         K_prior (m, 6, 6): per-bone stiffness every fiber and contact sample could reach,
         which is added to the tangent's positive part (a bone short
         of a contact or in a toe region must not be feather-light in the direction where the
-        stiffness will arrive, or one step could carry it through the cartilage)."""
+        stiffness will arrive, or one step could carry it through the cartilage).
+        H_damped: the tangent whose positive part the beta K term damps (default H)."""
         m = len(names)
         blocks, joints, rows, masses = [], [], [], []
         for i, n in enumerate(names):
@@ -80,6 +81,9 @@ class SelectiveMass:
             for i in range(m):
                 P[6 * i:6 * i + 6, 6 * i:6 * i + 6] = K_prior[i]
             A = A + (Jf.T @ P @ Jf) / lim
+        if H_damped is not None and H_damped is not H:
+            w, V = np.linalg.eigh(0.5 * (H_damped + H_damped.T))
+            K = Jf.T @ ((V * np.maximum(w, 0.0)) @ V.T) @ Jf
         C = alpha * (M + A) + beta * K
         sm = cls(joints, Jf, np.asarray(rows, int), A, C, M, M, o.dt)
         sm.T = sm.step_matrix(viscosity)
