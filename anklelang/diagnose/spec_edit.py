@@ -1,7 +1,8 @@
 """Edit spec text in place, keeping everything the user wrote (comments, layout).
 
 The diagnosis writes its conclusion as ordinary spec text.  Edits are made on
-the text, located through the parser's spans, never by printing a new spec:
+the text, located through the parser's spans, never by printing a new spec (the statements
+an edit writes are printed by the printer, through `spec_text`):
 `flatten` (includes.inline_text) inlines includes (so an edit can reach a protocol in an
 included file) and rewrites relative file paths for the folder the new spec
 will be written to.
@@ -12,6 +13,7 @@ import os
 import re
 
 from anklelang import ast as A
+from anklelang.diagnose import spec_text as S
 from anklelang.parser import parse_text
 
 
@@ -115,7 +117,7 @@ def set_dof_state(text: str, bone: str, dofs: list[str], state: str, protocols: 
     starts = _offsets(text)
     edits = []
     changed = set(dofs)
-    line = f"{state} {bone}" + ("" if set(dofs) == set(DOF_WORDS) else " " + " ".join(dofs))
+    line = S.text(S.attr(state, bone, *([] if set(dofs) == set(DOF_WORDS) else dofs)))
     for ph in _phases(spec, protocols):
         for a in ph.attrs():
             if a.key not in ("fix", "free") or not a.terms:
@@ -130,7 +132,7 @@ def set_dof_state(text: str, bone: str, dofs: list[str], state: str, protocols: 
             s = _at(starts, a.span.line, a.span.col)
             e = _at(starts, a.end.end_line, a.end.end_col)
             old = text[s:e]
-            new = (f"{a.key} {bone} {' '.join(keep)}   # anklec diagnose: was '{old}'" if keep
+            new = (S.text(S.attr(a.key, bone, *keep)) + f"   # anklec diagnose: was '{old}'" if keep
                    else f"# anklec diagnose: '{old}' replaced below")
             edits.append((s, e, new))
         edits.append(_end_of_phase_edit(text, starts, ph, [line]))
@@ -260,7 +262,9 @@ def add_force_to_loads(text: str, bone: str, force: float, direction, at_text: s
             d = total / mag
             s = _at(starts, a.span.line, a.span.col)
             e = _at(starts, a.terms[-1].span.end_line, a.terms[-1].span.end_col)
-            new = (f"load {bone} {mag:.2f} N direction ({d[0]:.4f}, {d[1]:.4f}, {d[2]:.4f}){at_text}"
-                   f"   # {note}; was {num.value:g} N along ({', '.join(f'{v:g}' for v in vec)})")
+            load = S.attr("load", bone, S.formatted(mag, ".2f"), "N", "direction",
+                          tuple(S.formatted(v, ".4f") for v in d))
+            new = (S.text(load) + at_text
+                   + f"   # {note}; was {num.value:g} N along ({', '.join(f'{v:g}' for v in vec)})")
             edits.append((s, e, new))
     return _apply(text, edits), len(edits)

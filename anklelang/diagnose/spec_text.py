@@ -38,6 +38,18 @@ def number(v: float, digits: int = DIGITS) -> A.Number:
     return A.Number(float(text), text, _SPAN)
 
 
+def formatted(v: float, spec: str) -> A.Number:
+    """A number written with the format `spec` (".2f"): edits that keep a fixed number of decimals."""
+    text = format(float(v), spec)
+    return A.Number(float(text), text, _SPAN)
+
+
+def exact(v: float) -> A.Number:
+    """The shortest text that reads back as the same float (a value the compiler must see exactly)."""
+    text = repr(float(v))
+    return A.Number(float(text), text, _SPAN)
+
+
 def symbol(text: str) -> A.Symbol:
     return A.Symbol(text, _SPAN)
 
@@ -47,8 +59,9 @@ def attr(key: str, *terms) -> A.Attr:
     return A.Attr(key, [_term(t) for t in terms], _SPAN)
 
 
-def block(kind: str, name: str | None, items: list) -> A.Block:
-    return A.Block(kind, name, list(items), _SPAN, _SPAN if name else None)
+def block(kind: str, name: str | None, items: list, header: tuple = ()) -> A.Block:
+    """`kind name header... { items }` (an override: `block("override", KIND, items, (NAME,))`)."""
+    return A.Block(kind, name, list(items), _SPAN, _SPAN if name else None, [_term(t) for t in header])
 
 
 def text(item: A.Attr | A.Block, depth: int = 0) -> str:

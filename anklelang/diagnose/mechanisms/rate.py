@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from anklelang.diagnose import spec_edit
+from anklelang.diagnose import spec_edit, spec_text as S
 from anklelang.diagnose.mechanisms.base import Candidate, Param
 from anklelang.model import Model, RateDependence
 
@@ -56,15 +56,14 @@ class RateStiffening(Candidate):
         return self.apply(model, x)
 
     def spec_text(self, text, x):
-        stiffening = repr(float(np.atleast_1d(x)[0]))  # shortest text that reads back as the same float
-        lines = [f"reference_rate {self._reference_text()} deg/s", f"stiffening {stiffening}"]
+        ref = S.number(math.degrees(self.struct["ref"]), 12)  # as _reference_text
+        items = [S.attr("reference_rate", ref, "deg/s"), S.attr("stiffening", S.exact(np.atleast_1d(x)[0]))]
         existing = self.struct.get("existing")
         if existing:  # the spec already has one: change it, do not add a second block
-            return spec_edit.append_blocks(
-                text, f"override rate_dependence {existing} {{\n  " + "\n  ".join(lines) + "\n}", self.label)
-        return spec_edit.append_blocks(
-            text, "rate_dependence ligaments {\n  " + "\n  ".join(lines)
-            + f"\n  source \"anklec diagnose: {self.label}\"\n}}", self.label)
+            return spec_edit.append_blocks(text, S.text(S.block("override", "rate_dependence", items, (existing,))),
+                                           self.label)
+        items.append(S.attr("source", S.Quoted(f"anklec diagnose: {self.label}")))
+        return spec_edit.append_blocks(text, S.text(S.block("rate_dependence", "ligaments", items)), self.label)
 
     def describe(self, x):
         stiffening = float(np.atleast_1d(x)[0])
