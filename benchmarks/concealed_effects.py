@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import sys
 import time
 from pathlib import Path
@@ -22,7 +23,9 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 CASES = ("tc_canal", "fibula_translation", "axial_load", "achilles", "zeroed_after_preload", "heel_lock",
-         "marker", "soft_cartilage", "none", "toe_null")
+         "marker", "soft_cartilage", "none", "toe_null",
+         # session 4: other bones, families and poses
+         "navicular_tendon", "zeroed_after_prerotation", "joint_friction", "stiff_lateral")
 
 
 def _fitted_vs_truth(js: dict, truth: dict) -> str:
@@ -58,6 +61,11 @@ def _site_errors(T, kind: str, out: Path) -> str:
     return f"; fitted sites {da:.1f} / {db:.1f} mm from the truth's"
 
 
+def _cpu() -> float:
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("cases", nargs="*", default=list(CASES))
@@ -66,13 +74,16 @@ def main() -> int:
     import test_diagnose as T
 
     rows = ["| truth | verdict | named mechanism | fitted (truth) | on a bound | fitted RMS before → after "
-            "| held-out before → after (change) | wall s | runs |", "|---|---|---|---|---|---|---|---|---|"]
+            "| held-out before → after (change) | CPU s | wall s | load | runs |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
     for kind in a.cases:
         out = Path(a.out) / kind
         out.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
+        c0 = _cpu()
         js, _ = T._diagnose(kind, out)
         wall = time.perf_counter() - t0
+        cpu = _cpu() - c0  # this process and its (joined) pool workers
         r = js["rms"]
         h0, h1 = r["heldout"]["before"], r["heldout"]["after"]
         change = f"{100 * (h1 / h0 - 1):+.0f} %" if h0 else "—"
@@ -80,7 +91,7 @@ def main() -> int:
         sites = _site_errors(T, kind, out) if kind in ("tc_canal", "heel_lock") else ""
         rows.append(f"| {kind} | {js['verdict']} | {named} | {_fitted_vs_truth(js, T.TRUTH.get(kind, {}))}{sites} | "
                     f"{'yes' if js.get('on_bounds') else 'no'} | {r['fitted']['before']} → {r['fitted']['after']} | "
-                    f"{h0} → {h1} ({change}) | {wall:.0f} | {js['runs']} |")
+                    f"{h0} → {h1} ({change}) | {cpu:.0f} | {wall:.0f} | {os.getloadavg()[1]:.1f} | {js['runs']} |")
         print(rows[-1], flush=True)
     load = os.getloadavg()[0]
     text = "\n".join(rows) + f"\n\nMeasured on {os.cpu_count()} cores, load average {load:.1f} at the end.\n"

@@ -132,6 +132,37 @@ def test_boundary_edits_compile_and_match_the_search_model():
                 assert phw.dofs == phs.dofs, (c.key, pw.name, phw.name)
 
 
+def test_existing_value_and_other_bone_candidates_write_what_was_searched():
+    """Group stiffness, joint friction, a force and a DOF set on the navicular: the written text compiles to
+    the model that was searched (ligament stiffness, contact friction, loads, DOF states)."""
+    from anklelang.compiler import compile_file, compile_text
+    from anklelang.diagnose import mechanisms
+
+    spec = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "specs", "refined.ankle")
+    model = compile_file(spec)
+    flat = spec_edit.flatten(spec, os.path.dirname(spec))
+    protos = ["ER30", "EV20_ER30"]
+    lib = {c.key: c for c in mechanisms.library(model, protos, ["talus"], None, 1, "/tmp/r.csv", None,
+                                                {p: p for p in protos})}
+    for key, x in (("stiffness:lateral", [0.3]), ("friction:contacts", [0.21]), ("force:navicular", [30.0, -40.0, -90.0]),
+                   ("boundary:fix-navicular-tz", []), ("boundary:fix-navicular-rx-ry-rz", [])):
+        c = lib[key]
+        written = compile_text(c.spec_text(flat, np.asarray(x, float)), spec)
+        searched = c.apply(model, np.asarray(x, float))
+        assert {l.name: l.fibers.stiffness for l in written.ligaments} == pytest.approx(
+            {l.name: l.fibers.stiffness for l in searched.ligaments}, rel=1e-5), key
+        assert {k.name: k.friction for k in written.contacts} == pytest.approx(
+            {k.name: k.friction for k in searched.contacts}, rel=1e-5), key
+        for pw, ps in zip(written.protocols, searched.protocols):
+            for phw, phs in zip(pw.phases, ps.phases):
+                assert phw.dofs == phs.dofs, (key, pw.name, phw.name)
+                fw = {l.bone: l.force * np.asarray(l.direction) for l in phw.loads}
+                fs = {l.bone: l.force * np.asarray(l.direction) for l in phs.loads}
+                assert set(fw) == set(fs) and all(np.allclose(fw[b], fs[b], atol=0.01) for b in fw), (key, pw.name)
+    assert lib["stiffness:lateral"].describe([0.3])["scale"] == pytest.approx(10 ** 0.3)
+    assert "friction coefficient is 0.21" in lib["friction:contacts"].interpret([0.21])
+
+
 class _Effect(Candidate):
     """An analytic mechanism: adds effect(x, obs) to the prediction."""
 
@@ -296,6 +327,15 @@ TRUTH = {
     "marker": {"rot_x": 4.0, "rot_y": -7.0, "rot_z": 3.0, "trans_x": 6.0, "trans_y": -9.0, "trans_z": 4.0},
     # cartilage 0.4 x the Mow & Mansour curve
     "soft_cartilage": {"scale": 0.4},
+    # new in session 4 (other bones, families and poses than the cases above):
+    # the lateral ligaments (ATaF, PTaF, CF) 2.2 x as stiff as specified (44 instead of 20 N/mm per fiber)
+    "stiff_lateral": {"scale": 2.2},
+    # a tibialis-posterior-like pull of 180 N on the navicular: proximal, medial and posterior
+    "navicular_tendon": {"force_N": 180.0},
+    # recordings zeroed after the pre-rotations (at the start of each case's external rotation)
+    "zeroed_after_prerotation": {},
+    # every joint's friction 0.25 instead of 0.05
+    "joint_friction": {"mu": 0.25},
 }
 TC_CANAL = _band("ITC", "talus", (-75.7, -69.5, 45.8), "calcaneus", (-74.8, -67.5, 40.6), (0, -0.88, -0.48),
                  30, 0.8)
@@ -307,6 +347,22 @@ override ligament CF { toe 1.3 mm design [0 mm, 7.6 mm] }
 override ligament ATiF { toe 0.8 mm design [0 mm, 8.3 mm] }
 """
 MARKER = {"bone": "talus", "rotation": (4.0, -7.0, 3.0), "translation": (6.0, -9.0, 4.0)}
+
+
+NAVICULAR_PULL = (0.55, -0.35, -0.76)  # unit-ish: medial (+x of a right ankle), posterior (-y), proximal (-z)
+JOINT_FRICTION = """
+override contact talocrural { friction 0.25 }
+override contact talofibular { friction 0.25 }
+override contact subtalar { friction 0.25 }
+override contact talonavicular { friction 0.25 }
+override contact tibiofibular { friction 0.25 }
+override contact subfibular { friction 0.25 }
+"""
+STIFF_LATERAL = """
+override ligament ATaF { stiffness 44 N/mm }
+override ligament PTaF { stiffness 44 N/mm }
+override ligament CF { stiffness 44 N/mm }
+"""
 
 
 def _achilles_vector(force: float = 350.0, tilt: float = 25.0, medial: float = 10.0):
@@ -323,7 +379,7 @@ def _achilles_vector(force: float = 350.0, tilt: float = 25.0, medial: float = 1
 
 def _truth_text(kind: str) -> str:
     flat = spec_edit.flatten(REFINED, os.path.dirname(REFINED))
-    if kind in ("none", "marker", "zeroed_after_preload"):
+    if kind in ("none", "marker", "zeroed_after_preload", "zeroed_after_prerotation"):
         return flat  # the physics is unchanged (for the last two, so is the model: only the recording)
     if kind == "toe_null":
         return spec_edit.append_blocks(flat, TOE_NULL, "truth")
@@ -341,7 +397,18 @@ def _truth_text(kind: str) -> str:
         return spec_edit.add_force_to_loads(flat, "calcaneus", f, tuple(v / f), "", "truth Achilles")[0]
     if kind == "soft_cartilage":
         return spec_edit.scale_material(flat, "mow_mansour", 0.4)
+    if kind == "stiff_lateral":
+        return spec_edit.append_blocks(flat, STIFF_LATERAL, "truth")
+    if kind == "joint_friction":
+        return spec_edit.append_blocks(flat, JOINT_FRICTION, "truth")
+    if kind == "navicular_tendon":
+        d = np.asarray(NAVICULAR_PULL) / np.linalg.norm(NAVICULAR_PULL)
+        line = f"load navicular 180 N direction ({d[0]:.5f}, {d[1]:.5f}, {d[2]:.5f})"
+        return spec_edit.insert_in_first_phase(flat, [line])
     raise ValueError(kind)
+
+
+ZERO_AT = {"zeroed_after_preload": "preload", "zeroed_after_prerotation": "last_phase_start"}
 
 
 def _diagnose(kind: str, tmp_path, holdout=HOLDOUT, sites=1):
@@ -353,7 +420,7 @@ def _diagnose(kind: str, tmp_path, holdout=HOLDOUT, sites=1):
     truth = compile_text(_truth_text(kind), REFINED)
     rows = recordings_from_model(truth, CASES, CHANNELS, seed=11, step_deg=STEP_DEG,
                                  marker=MARKER if kind == "marker" else None, contact_resolution=CONTACT_RES,
-                                 zero_at="preload" if kind == "zeroed_after_preload" else None)
+                                 zero_at=ZERO_AT.get(kind))
     rec = write_csv(rows, tmp_path / "recordings.csv")
     out = tmp_path / "out"
     d = run_diagnosis(REFINED, str(rec), str(out),

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 
-FAMILIES = ("restraint", "boundary", "force", "cartilage", "rate", "marker", "reference")
+FAMILIES = ("restraint", "boundary", "force", "cartilage", "stiffness", "friction", "rate", "marker", "reference")
 ALIASES = {"load": "force", "tendon": "force"}  # earlier family names: a load and a tendon are one force now
 
 

@@ -2,12 +2,16 @@
 
 Every refit is scored by its leave-one-case-out chi-square plus k ln n (the
 parameter-count penalty).  A mechanism is eligible when it passes the
-likelihood-ratio and BIC tests against recalibration and predicts the left-out
-cases better than recalibration does after the penalty.  Eligible mechanisms
-whose scores differ by less than INDISTINGUISHABLE are one answer for these
-data: among them the one with no parameter on a bound, then the one with fewer
-parameters, is chosen, and the others are listed with the unrecorded channel
-that differs most between them (the measurement that would separate them).
+likelihood-ratio and BIC tests against recalibration on the fitted cases and,
+fitted without each case in turn, still predicts the left-out cases better than
+the spec as given does after the penalty (a mechanism that one case alone shows,
+e.g. a band only external rotation loads, cannot be pinned down by the others:
+leave-one-out then only asks that it is not refuted by them).  Eligible
+mechanisms whose penalised CV chi-square and BIC both differ by less than
+INDISTINGUISHABLE are one answer for these data: among them the one with no parameter on a bound, then the one with fewer
+parameters, is chosen, and the others (those not stopped by a bound) are listed
+with the unrecorded channel that differs most between them (the measurement that
+would separate them).
 The held-out cases only confirm the choice.
 """
 from __future__ import annotations
@@ -33,20 +37,26 @@ def choose(ev, rk, obs) -> None:
         e = f.evidence
         e.cv_recal = cv_recal
         e.cv_mech = penalised_cv(f, n)
-        e.delta_cv = cv_recal - e.cv_mech
+        e.delta_cv = rk.chi2_base - e.cv_mech  # against the spec as given (its prediction has no parameter)
         e.passes_cv = bool(e.delta_cv > 0)
     eligible = sorted([f for f in rk.fits if f.evidence.significant], key=lambda f: f.evidence.cv_mech)
     rk.fits.sort(key=lambda f: (not f.evidence.significant, f.evidence.cv_mech))
     if not eligible:
         return
-    top = eligible[0].evidence.cv_mech
-    group = [f for f in eligible if f.evidence.cv_mech - top < INDISTINGUISHABLE]
+    top = eligible[0]
+
+    def bic(f):
+        return f.chi2_mech_recal + f.cand.k * math.log(max(n, 2))
+
+    # one answer: the data separate neither their left-out predictions nor their fits
+    group = [f for f in eligible if f.evidence.cv_mech - top.evidence.cv_mech < INDISTINGUISHABLE
+             and abs(bic(f) - bic(top)) < INDISTINGUISHABLE]
     best = min(group, key=lambda f: (bool(f.on_bounds), f.cand.k, f.evidence.cv_mech))
     seen = {(best.cand.family, tuple(best.cand.bones))}
     for f in group:
         sig = (f.cand.family, tuple(f.cand.bones))
-        if f is best or sig in seen:
-            continue
+        if f is best or sig in seen or f.on_bounds:
+            continue  # a fit stopped by a bound did not reach its optimum: not an equal explanation
         seen.add(sig)
         best.alternatives.append({"key": f.cand.key, "mechanism": f.cand.label,
                                   "score_difference": round(f.evidence.cv_mech - best.evidence.cv_mech, 2),

@@ -1,10 +1,20 @@
 """Leave-one-case-out prediction of a refitted mechanism (what choose.py decides on).
 
-For each fitted case c the mechanism's parameters and the toe recalibration are
-re-fitted to the *other* fitted cases, and case c is then simulated with them.
-The re-fit is one bounded Gauss-Newton step from the fit to all fitted cases,
-on the Jacobians already computed there (exact for a linear response; the
-prediction itself is a full simulation).  The held-out cases are never used.
+For each fitted case c the mechanism's parameters are re-fitted to the *other*
+fitted cases, and case c is then simulated with them.  The re-fit is one bounded
+Gauss-Newton step from the fit to all fitted cases, on the Jacobian already
+computed there (exact for a linear response; the prediction itself is a full
+simulation), with a small ridge toward the full fit.  The held-out cases are
+never used.
+
+The toe recalibration is a calibration both models share (the model with the
+mechanism and the model without it): it stays at each model's fit to all fitted
+cases.  Re-fitting nine collinear toe regions to two cases instead moves them
+along directions those cases do not see, and the left-out case is then mispredicted
+by either model (measured on the concealed talocalcaneal band: 520-560 of the
+left-out ER30's chi-square for every model, mechanism or not), so the comparison
+says nothing about the mechanism.  What this asks is whether the mechanism's own
+parameters transfer from some cases to another.
 """
 from __future__ import annotations
 
@@ -16,52 +26,43 @@ from anklelang.diagnose.observations import Observations
 RIDGE = 1e-2  # relative weight of the pull toward the full fit (per column norm)
 
 
-def _recal_vector(rc, values: dict) -> np.ndarray:
-    return np.array([values.get(p, v) for p, v in zip(rc.paths, rc.x0)], float) - rc.x0 if rc.paths else np.zeros(0)
-
-
-def _loo(ev, cand, x, d, z, J, lo, hi, obs: Observations, rc) -> dict | None:
+def _loo(ev, cand, x, z, J, lo, hi, obs: Observations, recal: dict | None) -> dict | None:
     cases = obs.cases()
     if len(cases) < 2:
         return None
     k = len(x)
-    A = np.hstack([J, rc.J]) if rc.J.shape[1] else J
-    lb = np.r_[lo - x, rc.lower - rc.x0 - d]
-    ub = np.r_[hi - x, rc.upper - rc.x0 - d]
+    if k == 0:  # nothing to re-fit: the left-out cases are predicted by the fit itself
+        per_case = {c: float(z[obs.case == c] @ z[obs.case == c]) for c in cases}
+        return {"chi2": float(sum(per_case.values())), "per_case": per_case}
     # a small ridge toward "no change": a direction the other cases do not see stays where the full
     # fit put it instead of wandering anywhere within its bounds
-    ridge = RIDGE * np.diag(np.linalg.norm(A, axis=0) + 1e-12) if A.shape[1] else A[:0]
-    jobs, steps = [], []
+    ridge = RIDGE * np.diag(np.linalg.norm(J, axis=0) + 1e-12)
+    lb, ub = np.minimum(lo - x, 0.0), np.maximum(hi - x, 0.0)
+    jobs = []
     for c in cases:
         train = obs.case != c
-        if A.shape[1]:
-            low = np.minimum(lb, 0.0)
-            At = np.vstack([A[train], ridge])
-            zt = np.r_[z[train], np.zeros(A.shape[1])]
-            step = lsq_linear(At, -zt, bounds=(low, np.maximum(ub, low + 1e-9))).x
-        else:
-            step = np.zeros(0)
-        xc, dc = x + step[:k], d + step[k:]
-        recal = rc.values(dc) if rc.paths else None
-        jobs.append((cand, xc if k else None, obs.subset(obs.case == c), recal))
-        steps.append(step)
+        At = np.vstack([J[train], ridge])
+        zt = np.r_[z[train], np.zeros(k)]
+        step = lsq_linear(At, -zt, bounds=(lb, np.maximum(ub, lb + 1e-9))).x
+        jobs.append((cand, np.clip(x + step, lo, hi), obs.subset(obs.case == c), recal or None))
     zs = ev.z_batch(jobs)
-    per_case = {}
-    for c, zc in zip(cases, zs):
-        per_case[c] = float("inf") if zc is None else float(zc @ zc)
+    per_case = {c: (float("inf") if zc is None else float(zc @ zc)) for c, zc in zip(cases, zs)}
     return {"chi2": float(sum(per_case.values())), "per_case": per_case}
 
 
-def cross_validate(ev, fit, obs: Observations, rc) -> dict | None:
-    """Leave-one-case-out chi-square of a refitted mechanism (+ its recalibration)."""
+def cross_validate(ev, fit, obs: Observations, rc=None) -> dict | None:
+    """Leave-one-case-out chi-square of a refitted mechanism (its toe recalibration held)."""
     cand = fit.cand
     lo, hi = cand.bounds()
     z = fit.z_mech_recal if fit.z_mech_recal is not None else fit.z_fit
     J = fit.J if fit.J is not None else np.zeros((len(z), 0))
-    return _loo(ev, cand, np.asarray(fit.x, float), _recal_vector(rc, fit.recal_values), z, J, lo, hi, obs, rc)
+    x = np.asarray(fit.x, float)
+    if J.shape[1] != len(x):
+        x, J, lo, hi = np.zeros(0), np.zeros((len(z), 0)), np.zeros(0), np.zeros(0)
+    return _loo(ev, cand, x, z, J, lo, hi, obs, fit.recal_values)
 
 
 def cross_validate_recal(ev, obs: Observations, rc, z_recal: np.ndarray, recal_values: dict) -> dict | None:
-    """The same for the model without any mechanism (toe recalibration only)."""
+    """The same for the model without any mechanism: its recalibration is held, so this is its fit."""
     e = np.zeros(0)
-    return _loo(ev, None, e, _recal_vector(rc, recal_values), z_recal, np.zeros((len(z_recal), 0)), e, e, obs, rc)
+    return _loo(ev, None, e, z_recal, np.zeros((len(z_recal), 0)), e, e, obs, recal_values)

@@ -24,34 +24,6 @@ TOE_RELATIVE_MAX = 0.2  # toe upper bound as a fraction of l0 (thesis section 3.
 KIN = readout.KIN
 
 
-_FIELDS: dict = {}  # distance fields by (mesh, body frame, region): shared by every diagnosis of a process
-
-
-class _SdfCache:
-    """sdf_factory for ForceModel that reuses a field for the same mesh, body frame and region."""
-
-    def __init__(self):
-        from anklelang.physics import contact_geometry as cg
-
-        self._build = cg.default_sdf_factory(cg.DEFAULT_SDF_SPACING)
-        self.fields = _FIELDS
-
-    def __call__(self, bone, body_from_mesh, *args, **kwargs):
-        key = (bone.mesh_file, _key(body_from_mesh), tuple(_key(a) for a in args),
-               tuple(sorted((k, _key(v)) for k, v in kwargs.items())))
-        if key not in self.fields:
-            self.fields[key] = self._build(bone, body_from_mesh, *args, **kwargs)
-        return self.fields[key]
-
-
-def _key(v):
-    if v is None or isinstance(v, (str, int)):
-        return v
-    if isinstance(v, (tuple, list)):
-        return tuple(_key(x) for x in v)
-    return np.round(np.asarray(v, float), 6).tobytes()
-
-
 _ACTIVE: "Evaluator | None" = None  # the evaluator a forked worker inherits
 
 
@@ -76,7 +48,6 @@ class Evaluator:
         self.workers = max(1, int(workers))
         self._pool = None
         self.base: Model = compile_text(text, path)
-        self._sdf = _SdfCache()
         self._runs: dict = {}
         self.n_runs = 0
         self.run_seconds = 0.0
@@ -114,7 +85,7 @@ class Evaluator:
             if k not in self._runs:
                 if fm is None:
                     kw = {} if self.contact_resolution is None else {"contact_resolution": self.contact_resolution}
-                    fm = ForceModel(model, sdf_factory=self._sdf, **kw)
+                    fm = ForceModel(model, **kw)  # contact geometry shared by content (contact_geometry)
                 t0 = time.perf_counter()
                 opts = {"step_deg": self.step_deg} if self.step_deg else {}
                 try:
@@ -199,11 +170,13 @@ class Evaluator:
         """z for many (cand, x, obs, recal) jobs, on forked workers when there are several;
         `on_done()`, when set, is called as each job finishes, in order (a progress bar).
 
-        Workers are forked after the first runs, so they inherit the compiled model and the
-        distance fields; what they simulate is not cached back (each job is new anyway).
+        Each job is split by protocol, so even one job (a refit's line-search point) runs its
+        protocols in parallel.  Workers are forked after the first runs, so they inherit the
+        compiled model and the contact geometry; what they simulate is not cached back (each job
+        is new anyway).
         """
         done = self.on_done or (lambda: None)
-        if self.workers <= 1 or len(jobs) <= 1:
+        if self.workers <= 1:
             out = []
             for j in jobs:
                 try:
@@ -218,11 +191,23 @@ class Evaluator:
             global _ACTIVE
             _ACTIVE = self
             self._pool = mp.get_context("fork").Pool(self.workers)
-        out = []
-        for z in self._pool.imap(_job, jobs, chunksize=1):
-            out.append(z)
-            done()
-        self.n_runs += sum(len(j[2].protocols()) for j in jobs)
+        parts, owners = [], []
+        for i, (cand, x, obs, recal) in enumerate(jobs):
+            for proto in obs.protocols():
+                mask = obs.protocol == proto
+                parts.append((cand, x, obs.subset(mask), recal))
+                owners.append((i, mask))
+        out = [np.zeros(len(j[2])) for j in jobs]
+        left = [len(j[2].protocols()) for j in jobs]
+        for (i, mask), z in zip(owners, self._pool.imap(_job, parts, chunksize=1)):
+            if z is None or out[i] is None:
+                out[i] = None
+            else:
+                out[i][mask] = z
+            left[i] -= 1
+            if left[i] == 0:
+                done()
+        self.n_runs += len(parts)
         return out
 
     def close(self) -> None:

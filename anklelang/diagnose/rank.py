@@ -224,7 +224,7 @@ def screen(ev, cand: Candidate, obs: Observations, z0: np.ndarray, rc: Recalibra
 REFIT_ITERATIONS = 8  # Jacobian evaluations per refit (each costs k runs per protocol, in parallel)
 # starts along the linear screen's estimate: the response of a load or a tension-only band is not linear,
 # so the projection may undershoot (seating stiffens with load) or overshoot (slack fibers)
-START_FRACTIONS = (0.25, 0.5, 1.0, 2.0, 4.0)
+START_FRACTIONS = (0.3, 1.0, 3.0)
 REFIT_STEP = 0.01  # finite-difference step as a fraction of each parameter's range
 
 
@@ -242,6 +242,7 @@ def _fd_jacobian(ev, cand: Candidate, obs: Observations, x: np.ndarray, f0: np.n
         pts.append(xp)
         hs.append(h)
     zs = ev.z_batch([(cand, p, obs, None) for p in pts])
+    zs = [np.full(len(obs), PENALTY_Z) if z is None else z for z in zs]
     return np.column_stack([(z - f0) / h for z, h in zip(zs, hs)])
 
 
@@ -262,31 +263,47 @@ def standard_errors(cand: Candidate, x: np.ndarray, z: np.ndarray, J: np.ndarray
     return se
 
 
-def _least_squares(ev, cand: Candidate, obs: Observations, x0: np.ndarray, count: list[int]) -> np.ndarray:
-    """Bounded nonlinear least squares with a forward-difference Jacobian evaluated as one batch."""
+def _least_squares(ev, cand: Candidate, obs: Observations, x0: np.ndarray, count: list[int]
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Bounded nonlinear least squares with a forward-difference Jacobian evaluated as one batch.
+
+    Returns (x, z at x, the Jacobian at x if one was computed there, else None): the refit reuses
+    them for the standard errors instead of simulating the same points again."""
     lo, hi = cand.bounds()
     span = hi - lo
     cache: dict[bytes, np.ndarray] = {}
+    jacs: dict[bytes, np.ndarray] = {}
 
     def fun(x):
         key = np.asarray(x, float).tobytes()
         if key not in cache:
             count[0] += 1
-            cache[key] = ev.z(cand, x, obs)
+            cache[key] = ev.z_batch([(cand, np.asarray(x, float), obs, None)])[0]
+            if cache[key] is None:
+                cache[key] = np.full(len(obs), PENALTY_Z)
         return cache[key]
 
     def jac(x):
         x = np.asarray(x, float)
-        count[0] += len(x)
-        return _fd_jacobian(ev, cand, obs, x, fun(x))
+        key = x.tobytes()
+        if key not in jacs:
+            count[0] += len(x)
+            jacs[key] = _fd_jacobian(ev, cand, obs, x, fun(x))
+        return jacs[key]
 
     x0 = np.minimum(np.maximum(x0, lo + 1e-6 * span), hi - 1e-6 * span)
     sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale=span / 10.0,
                         max_nfev=REFIT_ITERATIONS, ftol=1e-3, xtol=1e-3, gtol=1e-6)
     # the best point seen (trf may end on a rejected step)
     best = min(cache.items(), key=lambda kv: float(kv[1] @ kv[1]))
-    xb = np.frombuffer(best[0], float)
-    return sol.x if float(fun(sol.x) @ fun(sol.x)) <= float(best[1] @ best[1]) else xb.copy()
+    xs = np.asarray(sol.x, float)
+    zs = fun(xs)
+    if float(zs @ zs) > float(best[1] @ best[1]):
+        xs, zs = np.frombuffer(best[0], float).copy(), best[1]
+    return xs, zs, jacs.get(xs.tobytes())
+
+
+PENALTY_Z = 50.0  # z of a point whose run failed (as Evaluator.z)
 
 
 def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observations | None,
@@ -295,7 +312,8 @@ def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observatio
     count = [0]
     if cand.k == 0:
         x, se, J = np.zeros(0), np.zeros(0), np.zeros((len(obs), 0))
-        z = ev.z(cand, None, obs)
+        z = ev.z_batch([(cand, None, obs, None)])[0]
+        z = np.full(len(obs), PENALTY_Z) if z is None else z
         count[0] = 1
     else:
         lo, hi = cand.bounds()
@@ -311,23 +329,29 @@ def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observatio
         zs = ev.z_batch([(cand, x0, obs, None) for x0 in starts])
         count[0] += len(starts)
         best = min(range(len(starts)), key=lambda i: np.inf if zs[i] is None else float(zs[i] @ zs[i]))
-        x = _least_squares(ev, cand, obs, starts[best], count)
-        z = ev.z(cand, x, obs)
-        count[0] += len(x)
-        J = _fd_jacobian(ev, cand, obs, x, z)
+        x, z, J = _least_squares(ev, cand, obs, starts[best], count)
+        if J is None:
+            count[0] += len(x)
+            J = _fd_jacobian(ev, cand, obs, x, z)
         se = standard_errors(cand, x, z, J)
     chi_fit = float(z @ z)
     # give the mechanism the same recalibration chance as the model without it (verified)
     d = rc.solve(z)
     recal = rc.values(d) if d.size else {}
     chi_mr, z_mr = chi_fit, z
+    # the recalibrated fit and the held-out prediction in one parallel batch
+    has_hold = hold is not None and len(hold) > 0
+    jobs = ([(cand, x, obs, recal)] if recal else []) + ([(cand, x, hold, None)] if has_hold else [])
+    zs = ev.z_batch(jobs) if jobs else []
+    z_hold = zs[-1] if has_hold else None
+    if z_hold is None and has_hold:
+        z_hold = np.full(len(hold), PENALTY_Z)
     if recal:
-        z_r = ev.z(cand, x, obs, recal=recal)
-        if float(z_r @ z_r) < chi_fit:
+        z_r = zs[0]
+        if z_r is not None and float(z_r @ z_r) < chi_fit:
             chi_mr, z_mr = float(z_r @ z_r), z_r
         else:
             recal = {}
-    z_hold = ev.z(cand, x, hold) if hold is not None and len(hold) else None
     ev_ = stats.evidence(chi2_recal, chi_mr, len(z), max(cand.k, 1), len(rc.paths),
                          rms(z_hold_ref) if z_hold is not None else None,
                          rms(z_hold) if z_hold is not None else None)
@@ -336,19 +360,34 @@ def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observatio
 
 
 SCREEN_FINDS = 0.02  # a family is "found" by the screen when it explains >= 2 % beyond recalibration
+CLOSE_TO_BEST = 0.5  # another bone pair of a found family is refitted too when it explains >= this x the best
 
 
 def refit_set(screens: list[Screen], n_top: int) -> list[Screen]:
-    """The best candidate of every family the screen finds, the n_top best overall, and every other
-    zero-parameter choice of a chosen boundary bone (which DOFs: they cost one run set each)."""
+    """The best candidate of every family the screen finds, the best of each other set of bones of
+    that family that comes close to it, the n_top best overall, and every other zero-parameter choice
+    of a chosen boundary bone (which DOFs: they cost one run set each).
+
+    Close seconds are refitted because a screen at the library's site and a small stiffness is not the
+    refitted mechanism: a band 5 mm off the screened site screens below a band between other bones that
+    mimics part of its effect (measured: talus-calcaneus third in its family, 0.45 against 0.75)."""
     ok = [s for s in screens if np.isfinite(s.score)]
     out: dict[str, Screen] = {}
     for s in ok[:n_top]:
         out[s.cand.key] = s
-    seen = set()
+    best_of: dict[str, Screen] = {}
     for s in ok:
-        if s.cand.family not in seen and (s.explained_beyond_recal >= SCREEN_FINDS or s.score > 0):
-            seen.add(s.cand.family)
+        if s.cand.family not in best_of and (s.explained_beyond_recal >= SCREEN_FINDS or s.score > 0):
+            best_of[s.cand.family] = s
+            out.setdefault(s.cand.key, s)
+    seen = {(s.cand.family, tuple(s.cand.bones)) for s in out.values()}
+    for s in ok:
+        top = best_of.get(s.cand.family)
+        sig = (s.cand.family, tuple(s.cand.bones))
+        if top is None or sig in seen or s.score <= 0:
+            continue
+        if s.explained_beyond_recal >= max(SCREEN_FINDS, CLOSE_TO_BEST * top.explained_beyond_recal):
+            seen.add(sig)
             out.setdefault(s.cand.key, s)
     groups = {s.cand.struct.get("group") for s in out.values() if s.cand.k == 0} - {None}
     for s in ok:
@@ -362,18 +401,25 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
     from anklelang.diagnose.choose import choose
     from anklelang.diagnose.crossvalidate import cross_validate, cross_validate_recal
 
+    # the model as specified is simulated here, before the workers fork: they inherit its kernels and
+    # contact geometry, and the report reuses these runs
+    has_hold = hold_obs is not None and len(hold_obs) > 0
     z0 = ev.z(None, None, fit_obs)
+    z_hold_base = ev.z(None, None, hold_obs) if has_hold else None
     chi0 = float(z0 @ z0)
     rc = recalibration(ev, fit_obs, z0)
     d = rc.solve(z0)
     recal_values = rc.values(d) if d.size else {}
-    z_recal = ev.z(None, None, fit_obs, recal=recal_values) if recal_values else z0
+    z_recal, z_hold_recal = z0, z_hold_base
+    if recal_values:
+        zs = ev.z_batch([(None, None, fit_obs, recal_values)] + ([(None, None, hold_obs, recal_values)]
+                                                                  if has_hold else []))
+        z_recal = np.full(len(fit_obs), PENALTY_Z) if zs[0] is None else zs[0]
+        if has_hold:
+            z_hold_recal = np.full(len(hold_obs), PENALTY_Z) if zs[1] is None else zs[1]
     chi_recal = min(chi0, float(z_recal @ z_recal))
     if chi_recal == chi0:
-        recal_values, z_recal = {}, z0
-    has_hold = hold_obs is not None and len(hold_obs) > 0
-    z_hold_base = ev.z(None, None, hold_obs) if has_hold else None
-    z_hold_recal = ev.z(None, None, hold_obs, recal=recal_values) if has_hold and recal_values else z_hold_base
+        recal_values, z_recal, z_hold_recal = {}, z0, z_hold_base
     # held-out reference: the better of the as-specified and the recalibrated model
     z_hold_ref = z_hold_base
     if has_hold and rms(z_hold_recal) < rms(z_hold_base):

@@ -60,7 +60,9 @@ class Evidence:
     passes_bic: bool
     passes_heldout: bool
     # leave-one-case-out prediction (choose.py): chi-square of the left-out fitted cases, the mechanism's
-    # with the k ln n penalty; passes when the mechanism predicts better than recalibration alone
+    # with the k ln n penalty (cv_recal: the recalibrated model's, its toes held = its fit); delta_cv: the
+    # spec as given minus cv_mech, passes when > 0 (fitted without each case, the mechanism still predicts
+    # it better than the spec as given)
     cv_recal: float | None = None
     cv_mech: float | None = None
     delta_cv: float | None = None

@@ -27,6 +27,12 @@ FIBULA_SETS = (  # key suffix, DOFs, label, explanation
 )
 
 
+OTHER_BONES = ("navicular",)  # free bones a rig may also have held
+# each translation, all translations, all rotations, everything (a single rotation is screened through the
+# rotation set: every DOF set of a named bone is refitted)
+OTHER_SETS = (("tx",), ("ty",), ("tz",), ("tx", "ty", "tz"), ("rx", "ry", "rz"), tuple(DOF_NAMES))
+
+
 class Boundary(Candidate):
     """Discrete: no parameter; the DOF change holds in every phase of every protocol."""
 
@@ -64,6 +70,21 @@ def boundary_candidates(model: Model, protocols: list[str]) -> list[Candidate]:
                 key=f"boundary:fix-fibula{suffix}", family="boundary", label=label, bones=["fibula"], params=[],
                 struct={"state": "fix", "bone": "fibula", "dofs": list(dofs), "group": "boundary:fibula"},
                 explanation=why + " Fixing it changes how the talus is guided by the mortise."))
+    for bone in OTHER_BONES:
+        if bone not in names or bone not in states:
+            continue
+        st = states[bone]
+        for dofs in OTHER_SETS:
+            if any(st[DOF_NAMES.index(d)] != "free" for d in dofs):
+                continue
+            what = "fixed" if len(dofs) == 6 else f"held in {' '.join(dofs)}"
+            out.append(Boundary(
+                key=f"boundary:fix-{bone}-{'-'.join(dofs) if len(dofs) < 6 else 'all'}", family="boundary",
+                label=f"{bone} {what} by the rig", bones=[bone], params=[],
+                struct={"state": "fix", "bone": bone, "dofs": list(dofs), "group": f"boundary:{bone}"},
+                explanation=(f"A fixture (a pin, a clamp on the forefoot, a marker mount against the frame) may "
+                             f"have held the {bone} in {' '.join(dofs)}, where the model leaves it free; the "
+                             "bones it articulates with are then guided differently.")))
     if "calcaneus" in states:
         cs = states["calcaneus"]
         for dof in ("tx", "ty", "tz"):

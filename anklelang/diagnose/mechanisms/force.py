@@ -152,4 +152,25 @@ def force_candidates(model: Model, protocols: list[str]) -> list[Candidate]:
                          "share of it (6-16 % in cadaver studies) and is pushed distally onto the talus, "
                          "closing the lateral gutter; the model loads only the calcaneus. Fitted: the force "
                          "vector on the fibula.")))
+    for bone, readings, why in OTHER_BONES:
+        if bone not in names:
+            continue
+        l = _existing(model, bone, protocols)
+        out.append(AddedForce(
+            key=f"force:{bone}", family="force", label=f"a force on the {bone} the model lacks", bones=[bone],
+            params=params, struct={"bone": bone, "load": (l.force, tuple(l.direction)) if l is not None else None,
+                                   "axis": (0.0, 0.0, -1.0), "posterior": post},
+            equivalents=readings,
+            separated_by=f"a load cell in the line of {readings[0].split(' (')[0]}, or the {bone}'s rotations "
+                         "measured (a force at another point of the bone also turns it)",
+            explanation=why + " Fitted: the force vector (its magnitude and direction)."))
     return out
+
+
+OTHER_BONES = (  # bone, the physical readings of a force on it, why the model may lack it
+    ("navicular", ["a tibialis posterior tendon pull (its main insertion is the navicular tuberosity)",
+                   "a forefoot fixture pushing the navicular"],
+     "A tendon loaded in the experiment (tibialis posterior inserts on the navicular tuberosity and pulls "
+     "it proximally and medially) or a fixture on the forefoot pushes the navicular; the model leaves it "
+     "free of external load, held only by its ligaments and the talonavicular joint."),
+)

@@ -1,0 +1,101 @@
+"""An existing construct with another value: a ligament group stiffer or looser, contact friction changed.
+
+The recalibration re-fits the toe regions (slack) of the thesis's ankle ligaments
+within their bounds; it cannot make a ligament group stiffer, and it never
+touches the friction of the joints.  These candidates change one value of what
+the spec already has, so what they write is an `override` of it:
+
+* a ligament group's fiber stiffness scaled by one factor (log10, 0.1-10 x: from a
+  specimen's looser ligaments to tape or scar tissue);
+* the Coulomb coefficient of every contact, set to one fitted value (0-0.6:
+  from frictionless to dry cartilage).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from anklelang.diagnose import spec_edit, spec_text as S
+from anklelang.diagnose.mechanisms.base import Candidate, Param
+from anklelang.model import Model
+
+FRICTION_MAX = 0.6  # dry, degraded cartilage; healthy synovial joints are below 0.05
+
+
+class GroupStiffness(Candidate):
+    """Parameter: log10 of the factor on the fiber stiffness of every ligament of one group."""
+
+    def _values(self, x) -> dict[str, float]:
+        s = 10.0 ** float(np.atleast_1d(x)[0])
+        return {f"ligament.{n}.stiffness": k * s for n, k in self.struct["stiffness"].items()}
+
+    def apply(self, model, x):
+        return model.with_params(self._values(x))
+
+    def spec_text(self, text, x):
+        lines = [S.text(S.override("ligament", n, [S.attr("stiffness", S.number(v), "N/mm")]))
+                 for n, v in ((p.split(".")[1], v) for p, v in self._values(x).items())]
+        return spec_edit.append_blocks(text, "\n".join(lines), self.label)
+
+    def describe(self, x):
+        v = float(np.atleast_1d(x)[0])
+        return {"log10_scale": v, "scale": 10.0 ** v}
+
+    def interpret(self, x):
+        s = 10.0 ** float(np.atleast_1d(x)[0])
+        return (f"the {self.struct['group']} ligaments are {s:.3g} x as stiff as specified "
+                f"({', '.join(self.struct['stiffness'])})")
+
+
+class ContactFriction(Candidate):
+    """Parameter: the Coulomb coefficient of every contact (one value)."""
+
+    def _values(self, x) -> dict[str, float]:
+        mu = max(0.0, float(np.atleast_1d(x)[0]))
+        return {f"contact.{c}.friction": mu for c in self.struct["contacts"]}
+
+    def apply(self, model, x):
+        return model.with_params(self._values(x))
+
+    def spec_text(self, text, x):
+        lines = [S.text(S.override("contact", p.split(".")[1], [S.attr("friction", S.number(v))]))
+                 for p, v in self._values(x).items()]
+        return spec_edit.append_blocks(text, "\n".join(lines), self.label)
+
+    def interpret(self, x):
+        return (f"every joint's friction coefficient is {float(np.atleast_1d(x)[0]):.3g}, not "
+                f"{self.struct['current']:g}")
+
+
+def group_stiffness_candidates(model: Model) -> list[Candidate]:
+    groups: dict[str, dict[str, float]] = {}
+    for lig in model.ligaments:
+        if lig.group and f"ligament.{lig.name}.stiffness" in model.parameters:
+            groups.setdefault(lig.group, {})[lig.name] = float(lig.stiffness)
+    return [GroupStiffness(
+        key=f"stiffness:{g}", family="stiffness", label=f"{g} ligaments stiffer or looser than specified",
+        bones=sorted({b for lig in model.ligaments if lig.group == g
+                      for b in (lig.fibers.origin_bone, lig.fibers.insertion_bone)}),
+        params=[Param("log10_scale", "log10", -1.0, 1.0, 0.0, 0.15, 0.1, limit="a factor of 10 either way")],
+        struct={"group": g, "stiffness": ligs},
+        explanation=(f"The specimens' {g} ligaments ({', '.join(ligs)}) may be stiffer or looser than the "
+                     "spec's values (age, a sprain, scar tissue, the literature source). Re-fitting their slack "
+                     "(toe regions) cannot change how stiff they are once taut; one factor on the fiber "
+                     "stiffness of the group can."))
+        for g, ligs in sorted(groups.items())]
+
+
+def friction_candidates(model: Model) -> list[Candidate]:
+    names = [c.name for c in model.contacts if f"contact.{c.name}.friction" in model.parameters]
+    if not names:
+        return []
+    current = float(np.mean([c.friction for c in model.contacts if c.name in names]))
+    return [ContactFriction(
+        key="friction:contacts", family="friction", label="joint friction other than specified",
+        bones=sorted({b for c in model.contacts if c.name in names for b in (c.bone_a, c.bone_b)}),
+        params=[Param("mu", "-", 0.0, FRICTION_MAX, current, current + 0.1, 0.05,
+                      limit="dry, degraded cartilage")],
+        struct={"contacts": names, "current": current},
+        explanation=("The joints may slide with more (or less) friction than specified: degraded or dried "
+                     "cartilage, a specimen thawed and tested for hours. Friction holds the bones where the "
+                     "path put them, so it shows as hysteresis in the moment and as motion that lags the "
+                     "input. Fitted: one Coulomb coefficient for every contact."))]
