@@ -361,6 +361,7 @@ def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observatio
 
 SCREEN_FINDS = 0.02  # a family is "found" by the screen when it explains >= 2 % beyond recalibration
 CLOSE_TO_BEST = 0.5  # another bone pair of a found family is refitted too when it explains >= this x the best
+CLOSE_MAX = 2  # ... at most this many per family (each restraint refit is ~90 runs)
 
 
 def refit_set(screens: list[Screen], n_top: int) -> list[Screen]:
@@ -381,13 +382,15 @@ def refit_set(screens: list[Screen], n_top: int) -> list[Screen]:
             best_of[s.cand.family] = s
             out.setdefault(s.cand.key, s)
     seen = {(s.cand.family, tuple(s.cand.bones)) for s in out.values()}
+    added: dict[str, int] = {}
     for s in ok:
         top = best_of.get(s.cand.family)
         sig = (s.cand.family, tuple(s.cand.bones))
-        if top is None or sig in seen or s.score <= 0:
+        if top is None or sig in seen or s.score <= 0 or added.get(s.cand.family, 0) >= CLOSE_MAX:
             continue
         if s.explained_beyond_recal >= max(SCREEN_FINDS, CLOSE_TO_BEST * top.explained_beyond_recal):
             seen.add(sig)
+            added[s.cand.family] = added.get(s.cand.family, 0) + 1
             out.setdefault(s.cand.key, s)
     groups = {s.cand.struct.get("group") for s in out.values() if s.cand.k == 0} - {None}
     for s in ok:
