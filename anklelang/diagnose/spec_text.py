@@ -64,11 +64,6 @@ def block(kind: str, name: str | None, items: list, header: tuple = ()) -> A.Blo
     return A.Block(kind, name, list(items), _SPAN, _SPAN if name else None, [_term(t) for t in header])
 
 
-def override(kind: str, name: str, items: list) -> A.Block:
-    """`override KIND NAME { ... }`: the named attributes of an existing block replaced."""
-    return A.Block("override", kind, list(items), _SPAN, _SPAN, header=[A.Word(name, _SPAN)])
-
-
 def text(item: A.Attr | A.Block, depth: int = 0) -> str:
     """The item as canonical spec text."""
     return "\n".join(item_lines(item, depth))

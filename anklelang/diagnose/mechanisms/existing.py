@@ -32,7 +32,7 @@ class GroupStiffness(Candidate):
         return model.with_params(self._values(x))
 
     def spec_text(self, text, x):
-        lines = [S.text(S.override("ligament", n, [S.attr("stiffness", S.number(v), "N/mm")]))
+        lines = [S.text(S.block("override", "ligament", [S.attr("stiffness", S.number(v), "N/mm")], (n,)))
                  for n, v in ((p.split(".")[1], v) for p, v in self._values(x).items())]
         return spec_edit.append_blocks(text, "\n".join(lines), self.label)
 
@@ -57,7 +57,7 @@ class ContactFriction(Candidate):
         return model.with_params(self._values(x))
 
     def spec_text(self, text, x):
-        lines = [S.text(S.override("contact", p.split(".")[1], [S.attr("friction", S.number(v))]))
+        lines = [S.text(S.block("override", "contact", [S.attr("friction", S.number(v))], (p.split(".")[1],)))
                  for p, v in self._values(x).items()]
         return spec_edit.append_blocks(text, "\n".join(lines), self.label)
 
