@@ -115,7 +115,7 @@ class CachedRunner:
         def done(rec: SampleRecord) -> None:
             out[rec.index] = rec
             if self.cache:
-                self.cache.put(keys[rec.index], rec.status, rec.responses, rec.reason)
+                self.cache.put(keys[rec.index], rec.status, rec.responses, rec.reason, params=params_list[rec.index])
 
         self.runner.run(todo, done)
         return out  # type: ignore[return-value]

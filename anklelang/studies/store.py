@@ -214,10 +214,14 @@ class EvaluationCache:
             self.hits += 1
         return d
 
-    def put(self, key: str, status: str, responses: dict[str, float], reason: str = "") -> None:
+    def put(self, key: str, status: str, responses: dict[str, float], reason: str = "",
+            params: dict[str, float] | None = None) -> None:
+        """Append one evaluation; `params` (the parameter set) is kept for reading the path back."""
         if key in self.entries:
             return
         d = {"key": key, "status": status, "responses": responses, "reason": reason}
+        if params is not None:
+            d["params"] = {k: float(v) for k, v in params.items()}
         self._fh.write(json.dumps(d, sort_keys=True) + "\n")
         self._fh.flush()
         os.fsync(self._fh.fileno())
