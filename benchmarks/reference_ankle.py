@@ -9,8 +9,10 @@ Each row is a cumulative variant, built as a spec that includes the shipped file
   2  + the talocalcaneal ligaments at their nominal counts (common/subtalar.ankle)
   3  + their calibrated counts (x2)
   4  + the CF fibular origin at its published footprint  = optimized.ankle without its toe values
-  5  specs/optimized.ankle (+ calibrated toe regions)
-  6  specs/optimized.ankle with friction 0 at every contact (what friction changes)
+  5  + the session-3 toe regions (fitted to EV11_ER21's eversion moment, the wrong channel)
+  6  + the fibula turned 8 deg internally in its notch (`turn`)
+  7  specs/optimized.ankle (+ toe regions re-calibrated against the external-rotation torques)
+  8  specs/optimized.ankle with friction 0 at every contact (what friction changes)
 Every row runs the same protocols with `anklec run --step-deg 3` (static driver; the end states
 equal the spec's 0.5 deg steps to 0.1 deg / 0.5 Nm) and the table compares the published numbers:
 Button et al. 2015 (talus yaw at ER20, EV20+ER20), specimen 743L (EV11_ER21 peak moment), the
@@ -42,7 +44,15 @@ ALL_TOES = ("ATaT", "PTaT", "CT", "TiN", "ATaF", "PTaF", "CF", "ATiF", "PTiF")
 
 COUNTS = "override ligament ITCL { fibers 40 design [10, 40] }\noverride ligament CL { fibers 20 design [5, 20] }\n"
 CF_SITE = "override site CF_fib { at (-104.3, -52.3, 42.7) mm }\n"
-OPTIMIZED_ROW = 5
+OPTIMIZED_ROW = 7
+STEPS_DEG = (3, 5)
+FIBULA_TURN = "override bone fibula { turn angle -8 deg about (0, 0, 1) through (-4.87, -30.88, 11.33) mm }\n"
+# The toe regions of the session-3 calibration (lm on the eversion moment; docs/validation.md), with
+# the design ranges the overrides must restate.
+SESSION3_TOES = "".join(
+    f"override ligament {name} {{ toe {toe} mm design [0 mm, {top} mm] }}\n"
+    for name, toe, top in (("ATaT", 1.45, 10.4), ("PTaT", 1.8, 6.0), ("CT", 1.28, 11.4), ("TiN", 3.49, 16.6),
+                           ("PTaF", 2.42, 12.5), ("CF", 2.10, 7.6), ("ATiF", 1.3, 8.3)))
 
 
 def _subtalar_nominal() -> str:
@@ -55,7 +65,9 @@ ROWS = [
     ("+ talocalcaneal ligaments (nominal 20/10 fibers)", _subtalar_nominal()),
     ("+ their calibrated counts (40/20)", _subtalar_nominal() + COUNTS),
     ("+ CF fibular origin at the published footprint", _subtalar_nominal() + COUNTS + CF_SITE),
-    ("+ calibrated toe regions = optimized.ankle", f'include "{SPECS}/optimized.ankle"\n'),
+    ("+ session-3 toe regions (fitted to the eversion moment)", _subtalar_nominal() + COUNTS + CF_SITE + SESSION3_TOES),
+    ("+ fibula turned 8 deg in its notch", _subtalar_nominal() + COUNTS + CF_SITE + SESSION3_TOES + FIBULA_TURN),
+    ("+ re-calibrated toe regions = optimized.ankle", f'include "{SPECS}/optimized.ankle"\n'),
     ("optimized.ankle, friction 0", f'include "{SPECS}/optimized.ankle"\n'
      + "".join(f"override contact {c} {{ friction 0 }}\n"
                for c in ("talocrural", "talofibular", "subtalar", "talonavicular", "tibiofibular", "subfibular"))),
@@ -66,11 +78,16 @@ def run_row(i: int, text: str, out: Path) -> Path:
     folder = out / f"row{i}"
     spec = out / f"row{i}.ankle"
     spec.write_text(text)
-    cmd = [str(ROOT / ".venv/bin/anklec"), "run", str(spec), "--step-deg", "3", "--no-figures", "-o", str(folder)]
-    for p in PROTOCOLS:
-        cmd += ["-p", p]
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    return folder
+    for step in STEPS_DEG:  # 3 deg; 5 deg where friction loses an equilibrium at 3 (docs/validation.md)
+        cmd = [str(ROOT / ".venv/bin/anklec"), "run", str(spec), "--step-deg", str(step), "--no-figures",
+               "-o", str(folder)]
+        for p in PROTOCOLS:
+            cmd += ["-p", p]
+        if subprocess.run(cmd, stdout=subprocess.DEVNULL).returncode == 0:
+            (folder / "step_deg.txt").write_text(f"{step}\n")
+            return folder
+        print(f"row {i}: no equilibrium at {step} deg steps", file=sys.stderr)
+    raise SystemExit(f"row {i} did not converge at {STEPS_DEG} deg steps")
 
 
 def phase_end(res, phase: str, bone: str, col: str) -> float:
@@ -80,6 +97,11 @@ def phase_end(res, phase: str, bone: str, col: str) -> float:
     table = res.ligaments if col in ("force_N", "elongation_mm") else res.kinematics
     key = "ligament" if table is res.ligaments else "bone"
     return next((float(r[col]) for r in table if r["step"] == last and r[key] == bone), float("nan"))
+
+
+def _step(folder: Path) -> str:
+    f = folder / "step_deg.txt"
+    return f.read_text().strip() if f.exists() else "3"
 
 
 def measures(folder: Path) -> dict[str, float | str]:
@@ -106,7 +128,8 @@ def measures(folder: Path) -> dict[str, float | str]:
         "EV20_talus_pitch": phase_end(ev, "evert", "talus", "pitch_deg"),
         "EV20_fibula_yaw": phase_end(ev, "evert", "fibula", "yaw_deg"),
         "EV20_fibula_dz": phase_end(ev, "evert", "fibula", "dz_mm"),
-        "converged": "yes" if all(v["converged"] for v in conv.values()) else "NO",
+        "converged": ("yes" if all(v["converged"] for v in conv.values()) else "NO")
+        + ("" if _step(folder) == "3" else f" ({_step(folder)} deg steps)"),
     }
 
 

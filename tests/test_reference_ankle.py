@@ -56,13 +56,17 @@ def test_eversion_lowers_talus_yaw_as_in_the_cadavers(runs):
     assert runs["EV20_ER30"].value("talus", "yaw", 20.0) < runs["ER30"].value("talus", "yaw", 20.0)
 
 
-@pytest.mark.xfail(strict=True, reason="the external-rotation torque of EV11_ER21 is 10.7 Nm, not 29.6: the "
-                   "calibration matched 743L's peak with the 11-deg eversion moment (26.5 Nm), which the peak "
-                   "over every phase picked up (fixed in anklelang.results.peak_moment); the model must be "
-                   "recalibrated against the ER torque (issue 11)")
+@pytest.mark.xfail(strict=True, reason="the external-rotation torque of EV11_ER21 is 15.6 Nm, not 29.6 +- 5: re-calibrated against the ER torques, the toe regions cannot reach it without taking the talus yaws out of Button's ranges (least squares: 20.3 Nm with ER20 yaw at 11.26, the band edge; docs/validation.md 'Reference ankle'); the anatomy, not the toes, limits it (issue 11)")
 def test_ev11_er21_peak_moment_is_743Ls(runs):
     m = _peak_moment(runs["EV11_ER21"])
     assert abs(m - 29.6) <= 5.0, m
+
+
+def test_fibula_turns_externally_at_er30(runs):
+    """The thesis model (4.4: fibula yaw -4.5 deg in its left-foot sign at ER30) and the cadavers turn the
+    fibula externally with the foot; the mesh's fibula, levering on the posterior tibial tubercle, turned
+    internally until it was turned in its notch (optimized.ankle, `turn`)."""
+    assert runs["ER30"].value("fibula", "yaw", 30.0) > 0.0
 
 
 def test_df17_er23_peak_moment_within_the_thesis_margin(runs):
