@@ -80,6 +80,12 @@ def main(argv=None) -> int:
             print(i, {k: round(v, 3) for k, v in rec.items() if isinstance(v, float)}, flush=True)
             if found >= args.want:
                 break
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    dep = [r for r in rows if "static_vs_dynamic" in r]
+    if dep:
+        agree = [r["sample"] for r in dep if r["static_vs_dynamic"] <= 0.5]
+        print(f"{len(dep)} path-dependent of {len(rows)} scanned; static (friction, branch control) within "
+              f"0.5 deg of dynamic in {len(agree)}: {agree}; worst {max(r['static_vs_dynamic'] for r in dep):.2f} deg")
     return 0
 
 

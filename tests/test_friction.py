@@ -180,3 +180,23 @@ def test_bony_contact_with_friction_converges_in_its_first_load_step():
     normal = res.contacts[-1]["force_N"]
     assert dx > 4.0 and normal > 0.5 * NORMAL
     assert dissipated > 0.0  # it slid on the bone: friction did work
+
+
+def test_under_relaxed_lag_moves_the_normal_forces_half_way():
+    """The static driver's fallback for a cycling friction fixed point (bony contacts whose few
+    samples engage and leave between lags; baseline.ankle DF20_ER30 stalled at 1e-5 without
+    it): lag(weight=0.5) takes mu N half way from the last lag to this pose's, and says so."""
+    model, _ = cartilage_model(both_sides=False)
+    field = QuadraticSDF(k=0.05, c=0.02)
+    fm = ForceModel(model, sdf_factory=lambda bone, body_from_mesh, **_: field)
+    R, p = fm.neutral()
+    p = p + np.array([[0, 0, 0], [0.0, 0.0, -8.9]])
+    fr = lagged_state(fm, R, p, (0.0, 0.0, 0.0))
+    full = fr.muN.copy()
+    assert fr.n_engaged > 5
+    p2 = p + np.array([[0, 0, 0], [0.0, 0.0, -0.02]])  # pressed further: every mu N grows
+    fresh = lagged_state(fm, R, p2, (0.0, 0.0, 0.0)).muN
+    change = fr.lag(R, p2, weight=0.5)
+    assert np.allclose(fr.muN, 0.5 * (full + fresh))
+    assert change == pytest.approx(0.5 * np.abs(fresh - full).sum())
+    assert change > 0

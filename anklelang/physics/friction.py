@@ -109,17 +109,26 @@ class Friction:
         self.muN[:] = 0.0
         self.dissipated = 0.0
 
-    def lag(self, R, p) -> float:
-        """Take normal forces and normals at this pose; returns sum |mu N_new - mu N_old| (N)."""
+    def lag(self, R, p, weight: float = 1.0) -> float:
+        """Take normal forces and normals at this pose; returns sum |mu N_new - mu N_old| (N).
+
+        weight < 1 under-relaxes the normal forces (mu N_old + weight (mu N_here - mu N_old)): a
+        few stiff bony samples that engage and leave between lags make the plain fixed point
+        cycle; damped, the cycle contracts."""
         R = np.ascontiguousarray(R, dtype=float)
         p = np.ascontiguousarray(p, dtype=float)
         out = self.fm.normal_forces(R, p)
+        old = self.muN.copy() if weight != 1.0 or out is None else None
         if out is not None:
             from anklelang.physics.friction_kernel import lag
 
-            return float(lag(out, self._mu_point, self.muN, self.nrm))
-        old = self.muN.copy()
-        self._lag_numpy(R, p)
+            change = float(lag(out, self._mu_point, self.muN, self.nrm))
+            if old is None:
+                return change
+        else:
+            self._lag_numpy(R, p)
+        if weight != 1.0:
+            self.muN[:] = old + weight * (self.muN - old)
         return float(np.abs(self.muN - old).sum())
 
     def _lag_numpy(self, R, p) -> None:

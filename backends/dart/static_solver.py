@@ -60,6 +60,7 @@ class StaticOptions:
     # (sub)step with friction
     friction_follow: int = 12
     friction_relag: int = 10
+    friction_plain_lags: int = 4  # held lags taken as they are; the later ones are under-relaxed by half
     friction_max_iter: int = 160
 
 
@@ -106,10 +107,12 @@ class StaticSolver:
         if ok:
             return R, p, res, iters, ev
         budget = o.friction_max_iter
+        lags = 0
         while iters < budget:
             R, p, res, it, ev, _ = self._newton(R, p, free, min(o.friction_relag, budget - iters), ev)
             iters += it
-            change = fr.lag(R, p)
+            lags += 1
+            change = fr.lag(R, p, 1.0 if lags <= o.friction_plain_lags else 0.5)
             ev = self.fm.with_friction(ev, R, p, fr)
             res = self.residual(ev, free)
             if change <= o.friction_tol * (ev.force_scale + 1.0) and res <= o.tol:
