@@ -34,13 +34,17 @@ def enabled() -> bool:
     return os.environ.get("ANKLELANG_IR_CACHE", "1") not in ("0", "", "no", "off")
 
 
-def cache_dir() -> Path:
-    # the base directory of anklelang.geometry.sdf.cache_dir, without importing trimesh with it
+def cache_root() -> Path:
+    """$ANKLELANG_CACHE or ~/.cache/anklelang: the base of anklelang.geometry.sdf.cache_dir too."""
     root = os.environ.get("ANKLELANG_CACHE")
-    return (Path(root) if root else Path.home() / ".cache" / "anklelang") / "ir"
+    return Path(root) if root else Path.home() / ".cache" / "anklelang"
 
 
-def _code_fingerprint() -> str:
+def cache_dir() -> Path:
+    return cache_root() / "ir"
+
+
+def code_fingerprint() -> str:
     """sha256 of every anklelang source file and the versions of the geometry libraries."""
     global _fingerprint
     if _fingerprint is None:
@@ -67,14 +71,14 @@ def inputs(model) -> set[str]:
 
 
 def key(spec_file: str, texts: list[str]) -> str:
-    h = hashlib.sha256(_code_fingerprint().encode())
+    h = hashlib.sha256(code_fingerprint().encode())
     h.update(os.path.abspath(spec_file).encode() + b"\0")
     for t in texts:
         h.update(t.encode() + b"\0")
     return h.hexdigest()
 
 
-def _sha(path: str) -> str | None:
+def file_sha256(path: str) -> str | None:
     try:
         with open(path, "rb") as fh:
             return hashlib.file_digest(fh, "sha256").hexdigest()
@@ -92,7 +96,7 @@ def load(k: str):
             entry = pickle.load(fh)
         if entry.get("format") != FORMAT:
             return None
-        if any(_sha(p) != digest for p, digest in entry["files"].items()):
+        if any(file_sha256(p) != digest for p, digest in entry["files"].items()):
             return None
         os.utime(path)  # recently used: kept by the pruning in `store`
         return entry["model"], entry["diagnostics"]
@@ -106,7 +110,7 @@ def store(k: str, model, diagnostics) -> None:
         return
     digests = {}
     for p in sorted(inputs(model)):
-        digests[p] = _sha(p)
+        digests[p] = file_sha256(p)
         if digests[p] is None:  # not a readable file: do not cache what cannot be checked
             return
     entry = {"format": FORMAT, "files": digests, "model": model, "diagnostics": list(diagnostics)}
@@ -117,13 +121,13 @@ def store(k: str, model, diagnostics) -> None:
         with os.fdopen(fd, "wb") as fh:
             pickle.dump(entry, fh, protocol=pickle.HIGHEST_PROTOCOL)
         os.replace(tmp, d / f"{k}.pkl")
-        _prune(d)
+        prune(d, MAX_ENTRIES)
     except OSError:
         pass
 
 
-def _prune(d: Path) -> None:
-    """Delete all but the MAX_ENTRIES most recently used entries (and stale temporary files)."""
+def prune(d: Path, keep: int) -> None:
+    """Delete all but the `keep` most recently used entries of a cache directory (and stale temporary files)."""
     entries = []
     for p in d.iterdir():
         try:
@@ -131,7 +135,7 @@ def _prune(d: Path) -> None:
         except OSError:  # removed meanwhile by another process
             continue
     entries.sort(reverse=True)
-    old = [p for _t, p in entries if p.suffix == ".pkl"][MAX_ENTRIES:]
+    old = [p for _t, p in entries if p.suffix == ".pkl"][keep:]
     old += [p for t, p in entries if p.suffix == ".tmp" and t < time.time() - 3600]
     for p in old:
         try:

@@ -119,3 +119,77 @@ def test_the_cache_keeps_only_the_most_recently_used_entries(cache, tmp_path, ti
         os.utime(newest, (1000.0 * (i + 1), 1000.0 * (i + 1)))  # distinct ages, oldest first
         paths.append(newest)
     assert sorted(cache.glob("*.pkl")) == sorted(paths[1:])  # the oldest went
+
+
+# -- the contact geometry on disk (anklelang.contact_cache) -------------------------------------------
+
+def _geometry(spec):
+    from anklelang.physics import contact_geometry as cg
+
+    cg.clear_cache()  # in memory: every call below is a new process's first build
+    return cg.contact_geometry(compile_file(spec))
+
+
+def _same_geometry(a, b) -> bool:
+    import numpy as np
+
+    return (len(a.packed) == len(b.packed) and list(a.fields) == list(b.fields)
+            and all(x.dtype == y.dtype and np.array_equal(x, y) for x, y in zip(a.packed, b.packed))
+            and [(s.contact, s.bone_a, s.bone_b, s.law is None) for s in a.sides]
+            == [(s.contact, s.bone_a, s.bone_b, s.law is None) for s in b.sides])
+
+
+def test_a_warm_process_reads_the_contact_geometry_bit_identical(cache, tmp_path, tiny_spec_files, monkeypatch):
+    from anklelang import contact_cache
+    from anklelang.physics import contact_geometry as cg
+
+    (tmp_path / "spec").mkdir()
+    spec = tiny_spec_files(tmp_path / "spec")
+    _geometry(spec)  # fields computed here (float64): not stored, the next process reads them rounded
+    assert not list(contact_cache.cache_dir().glob("*.pkl"))
+    built = _geometry(spec)  # fields from the distance-field cache: stored
+    assert len(list(contact_cache.cache_dir().glob("*.pkl"))) == 1
+    with monkeypatch.context() as m:
+        m.setattr(cg, "_build", lambda *a, **k: pytest.fail("built again although the cache holds it"))
+        again = _geometry(spec)
+    assert _same_geometry(again, built) and again is not built
+    monkeypatch.setenv("ANKLELANG_GEOMETRY_CACHE", "0")
+    assert _same_geometry(_geometry(spec), again)
+
+
+def test_a_changed_mesh_or_a_damaged_entry_builds_the_contact_geometry_afresh(cache, tmp_path, tiny_spec_files):
+    from anklelang import contact_cache
+
+    (tmp_path / "spec").mkdir()
+    spec = tiny_spec_files(tmp_path / "spec")
+    _geometry(spec), _geometry(spec)
+    model = compile_file(spec)
+    from anklelang.physics.contact_geometry import CONTACT_RESOLUTION, DEFAULT_SDF_SPACING, geometry_digest
+
+    digest = geometry_digest(model, DEFAULT_SDF_SPACING, CONTACT_RESOLUTION)
+    assert contact_cache.load(model, digest) is not None
+    mesh = model.bones[1].mesh_file
+    data = open(mesh, "rb").read()
+    with open(mesh, "ab") as fh:  # same path, other bytes: the digest cannot see it, the sha256 does
+        fh.write(b"\0")
+    assert contact_cache.load(model, digest) is None
+    open(mesh, "wb").write(data)
+    entry, = contact_cache.cache_dir().glob("*.pkl")
+    entry.write_bytes(entry.read_bytes()[:1000])
+    assert contact_cache.load(model, digest) is None
+
+
+def test_a_warm_force_model_imports_no_mesh_library(cache, tmp_path, tiny_spec_files):
+    (tmp_path / "spec").mkdir()
+    spec = tiny_spec_files(tmp_path / "spec")
+    _geometry(spec), _geometry(spec)  # computed, then stored
+    code = f"""
+import sys
+from anklelang.compiler import compile_file
+from anklelang.physics.forces import ForceModel
+fm = ForceModel(compile_file({str(spec)!r}))
+print(len(fm.sides) > 0, [m for m in ("trimesh", "scipy.spatial", "scipy.ndimage") if m in sys.modules])
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "[]"]

@@ -27,13 +27,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import trimesh
-from scipy import ndimage
-
-from anklelang.geometry.closest import SurfaceIndex, closest_on_triangles
-from anklelang.geometry.meshes import geometry_key
 
 _VERSION = 1
+# trimesh, scipy.ndimage and the closest-point kernels are imported by `build` and `_compute` only: a
+# grid read back from a cache (anklelang.contact_cache) needs none of them (~1 s of imports)
 
 
 def cache_dir() -> Path:
@@ -62,6 +59,8 @@ class SignedDistanceGrid:
     def build(cls, mesh: trimesh.Trimesh, spacing: float = 0.5, margin: float = 4.0,
               region=None, *, exact_band: float = 2.0, use_cache: bool = True) -> "SignedDistanceGrid":
         """Grid over the mesh bounds (or `region` = (lo, hi) box) grown by margin."""
+        from anklelang.geometry.meshes import geometry_key
+
         if spacing <= 0 or margin <= 0:
             raise ValueError("SDF spacing and margin must be > 0")
         lo = np.asarray(mesh.bounds[0], float) - margin
@@ -90,6 +89,10 @@ class SignedDistanceGrid:
 
     @classmethod
     def _compute(cls, mesh, lo, hi, h, margin, exact_band) -> "SignedDistanceGrid":
+        from scipy import ndimage
+
+        from anklelang.geometry.closest import SurfaceIndex, closest_on_triangles
+
         shape = np.floor((hi - lo) / h + 1e-9).astype(int) + 1
         xs, ys, zs = (lo[k] + h * np.arange(shape[k]) for k in range(3))
         index = SurfaceIndex.of(mesh)

@@ -48,7 +48,8 @@ def clear_cache() -> None:
 
 def contact_geometry(model: Model, *, sdf_factory=None, sdf_spacing: float = DEFAULT_SDF_SPACING,
                      contact_resolution: float | None = CONTACT_RESOLUTION) -> ContactGeometry:
-    """The model's contact geometry; cached by content unless a custom `sdf_factory` builds the fields."""
+    """The model's contact geometry; cached by content (in memory and in `anklelang.contact_cache` on
+    disk) unless a custom `sdf_factory` builds the fields."""
     if sdf_factory is not None:
         return _build(model, sdf_factory, contact_resolution)
     key = geometry_digest(model, sdf_spacing, contact_resolution)
@@ -56,7 +57,12 @@ def contact_geometry(model: Model, *, sdf_factory=None, sdf_spacing: float = DEF
     if hit is not None:
         _CACHE.move_to_end(key)
         return hit
-    geo = _build(model, default_sdf_factory(sdf_spacing), contact_resolution)
+    from anklelang import contact_cache  # on disk: a warm process reads no mesh and builds no field
+
+    geo = contact_cache.load(model, key)
+    if geo is None:
+        geo = _build(model, default_sdf_factory(sdf_spacing), contact_resolution)
+        contact_cache.store(model, key, geo)
     _CACHE[key] = geo
     while len(_CACHE) > CACHE_SIZE:
         _CACHE.popitem(last=False)
