@@ -10,15 +10,27 @@ import re
 import warnings
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from anklelang.results import RunResult, last_rotation_steps  # noqa: E402,F401
+from anklelang.results import RunResult, last_rotation_steps  # noqa: F401
 
 REFINED_STYLE = dict(lw=1.8)  # colours follow the protocol; the baseline is dashed
 BASELINE_STYLE = dict(lw=1.3, ls="--")
+
+
+def pyplot():
+    """matplotlib.pyplot on the Agg backend, imported on first use (~0.5 s: not at start-up, and in
+    `FigureWorkers` while the simulation runs)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot
+
+    return matplotlib.pyplot
+
+
+def __getattr__(name):  # `from anklelang.figures import plt` still works, importing it then
+    if name == "plt":
+        return pyplot()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def curve(result: RunResult, name, quantity, include_start: bool = True) -> tuple[list[float], list[float]]:
@@ -60,13 +72,13 @@ def save_figure(fig, path: Path) -> Path:
         warnings.simplefilter("ignore", UserWarning)
         fig.tight_layout()
     fig.savefig(path, dpi=120, metadata={"Software": None})
-    plt.close(fig)
+    pyplot().close(fig)
     return path
 
 
 def moment_figure(out: Path, refined: dict, baseline: dict | None = None) -> Path:
     """Fig. 21: reaction moment about the driven axis vs the input rotation."""
-    fig, ax = plt.subplots(figsize=(5.5, 4))
+    fig, ax = pyplot().subplots(figsize=(5.5, 4))
     for label, runs, style in _pairs(refined, baseline):
         for k, (proto, res) in enumerate(runs.items()):
             x, y = curve(res, None, "moment", include_start=False)
@@ -82,7 +94,7 @@ def bone_figure(out: Path, refined: dict, baseline: dict | None, bone: str, kind
     """Fig. 22 (kind='displacement': dx, dy, dz) and fig. 23 (kind='orientation': yaw, pitch, roll)."""
     qs = ("dx", "dy", "dz") if kind == "displacement" else ("yaw", "pitch", "roll")
     unit = "mm" if kind == "displacement" else "deg"
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8))
+    fig, axes = pyplot().subplots(1, 3, figsize=(12, 3.8))
     for ax, q in zip(axes, qs):
         for label, runs, style in _pairs(refined, baseline):
             for k, (proto, res) in enumerate(runs.items()):
@@ -99,7 +111,7 @@ def bone_figure(out: Path, refined: dict, baseline: dict | None, bone: str, kind
 def ligament_force_figure(out: Path, refined: dict, baseline: dict | None = None) -> Path:
     """Fig. 24: total force of each ligament vs the input rotation (refined | baseline panels)."""
     pairs = _pairs(refined, baseline)
-    fig, axes = plt.subplots(1, len(pairs), figsize=(6 * len(pairs), 4.2), squeeze=False, sharey=True)
+    fig, axes = pyplot().subplots(1, len(pairs), figsize=(6 * len(pairs), 4.2), squeeze=False, sharey=True)
     for ax, (label, runs, _style) in zip(axes[0], pairs):
         for proto, res in runs.items():
             names = list(dict.fromkeys(r["ligament"] for r in res.ligaments))
@@ -116,7 +128,7 @@ def ligament_force_figure(out: Path, refined: dict, baseline: dict | None = None
 
 def stiffness_figure(out: Path, refined: dict) -> Path:
     """Fig. 32: in-situ ligament stiffness, total force vs mean fiber elongation (every step)."""
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = pyplot().subplots(figsize=(6, 4.5))
     for proto, res in refined.items():
         names = list(dict.fromkeys(r["ligament"] for r in res.ligaments))
         for n in names:
@@ -152,7 +164,7 @@ def chapter4_figures(out: Path, refined: dict) -> list[Path]:
     for number, protos in groups.items():
         if not protos:
             continue
-        fig, axes = plt.subplots(1, len(panels), figsize=(17, 3.6))
+        fig, axes = pyplot().subplots(1, len(panels), figsize=(17, 3.6))
         for ax, (name, q, title) in zip(axes, panels):
             for proto in protos:
                 try:
@@ -192,23 +204,83 @@ def _draw(task) -> list[Path]:
     return got if isinstance(got, list) else [got]
 
 
+def _processes(processes: int | None) -> int:
+    if processes is not None:
+        return processes
+    import os
+
+    return min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1), 4)
+
+
+class FigureWorkers:
+    """Processes that draw the figures, forked *before* the simulation: each imports matplotlib and draws
+    a throw-away figure (fonts, the Agg canvas: ~0.7 s of CPU) while the parent computes, so the figures
+    start at once when the results are there.  The results reach them pickled.  A context manager: the
+    processes end with it, also on an error (they ignore Ctrl-C; the parent handles it)."""
+
+    def __init__(self, processes: int):
+        import multiprocessing as mp
+
+        self.processes = processes
+        self._pool = mp.get_context("fork").Pool(processes, initializer=_warm_worker)
+
+    def draw(self, tasks: list[tuple]) -> list[list[Path]]:
+        return self._pool.map(_draw, tasks, chunksize=1)
+
+    def close(self) -> None:
+        self._pool.terminate()
+        self._pool.join()
+
+    def __enter__(self) -> "FigureWorkers":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def start_workers(processes: int | None = None) -> FigureWorkers | None:
+    """FigureWorkers on the available cores (at most 4), or None where figures are drawn in-process
+    (one core, no fork)."""
+    import multiprocessing as mp
+
+    n = _processes(processes)
+    return FigureWorkers(n) if n > 1 and "fork" in mp.get_all_start_methods() else None
+
+
+def _warm_worker() -> None:
+    import io
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(2, 2))
+    ax.plot([0.0, 1.0], [0.0, 1.0], label="warm-up")
+    ax.set_title("warm-up")
+    ax.set_xlabel("x")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(io.BytesIO(), format="png", dpi=50)
+    plt.close(fig)
+
+
 def write_figures(out: Path, refined: dict[str, RunResult],
                   baseline: dict[str, RunResult] | None = None, extra: list[tuple] = (),
-                  processes: int | None = None) -> list[Path]:
+                  processes: int | None = None, workers: FigureWorkers | None = None) -> list[Path]:
     """Every figure the results support (and `extra` (function, args) tasks); returns the written paths.
 
-    Matplotlib's text layout makes each figure ~0.4 s of CPU, so with two or more cores the figures
-    are drawn by forked processes side by side (the results reach them by fork, not by pickling);
+    Matplotlib's text layout makes each figure ~0.3 s of CPU, so they are drawn side by side by
+    `workers` (started before the simulation, see FigureWorkers) or, without them, by processes forked
+    now (the results reach those by fork, but each pays the matplotlib import first);
     `processes=1`, one core, or a platform without fork draws them here.
     """
     import multiprocessing as mp
-    import os
 
     out.mkdir(parents=True, exist_ok=True)
     tasks = figure_tasks(out, refined, baseline) + list(extra)
-    n = processes if processes is not None else min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-                                                     else (os.cpu_count() or 1), 4)
-    if n > 1 and len(tasks) > 2 and "fork" in mp.get_all_start_methods():
+    n = _processes(processes)
+    if workers is not None and len(tasks) > 1:
+        drawn = workers.draw(tasks)
+    elif n > 1 and len(tasks) > 2 and "fork" in mp.get_all_start_methods():
         global _TASKS
         _TASKS = tasks
         try:

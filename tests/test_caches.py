@@ -193,3 +193,22 @@ print(len(fm.sides) > 0, [m for m in ("trimesh", "scipy.spatial", "scipy.ndimage
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["True", "[]"]
+
+
+def test_the_joint_gap_table_is_computed_once(cache, tmp_path, tiny_spec_files, monkeypatch):
+    import anklelang.geometry.gaps as gaps
+    from anklelang.commands.check import joint_rows
+
+    (tmp_path / "spec").mkdir()
+    model = compile_file(tiny_spec_files(tmp_path / "spec"))
+    first = joint_rows(model)
+    assert len(list((cache.parent / "gaps").glob("*.json"))) == len(model.contacts)
+    with monkeypatch.context() as m:
+        m.setattr(gaps, "joint_gap", lambda *a, **k: pytest.fail("computed again although cached"))
+        assert joint_rows(model) == first
+    talus = model.bone("talus")
+    lower = [list(r) for r in talus.mesh_to_world]
+    lower[2][3] -= 1.0  # the same mesh moved 1 mm along the joint's axis: another key, another gap
+    moved = model.model_copy(update={"bones": [b if b.name != "talus" else talus.model_copy(
+        update={"mesh_to_world": lower}) for b in model.bones]})
+    assert abs(joint_rows(moved)[0]["gap_before"] - first[0]["gap_before"]) == pytest.approx(1.0, abs=0.05)

@@ -63,7 +63,11 @@ def cli(capsys, *argv) -> tuple[int, str]:
 
 
 def error_lines(err: str) -> list[str]:
-    return [line for line in err.splitlines() if line.strip()]
+    """The non-empty stderr lines, without the one-line notice that the numba kernels are compiling
+    (printed first whenever the kernel cache is stale: progress, not a part of the error)."""
+    from anklelang.kernel_cache import MESSAGE
+
+    return [line for line in err.splitlines() if line.strip() and line.strip() != MESSAGE]
 
 
 # -- top level -------------------------------------------------------------------------------------

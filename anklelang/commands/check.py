@@ -6,6 +6,7 @@ the cartilage layers of that joint are in place (a bony contact: the same gap).
 """
 from __future__ import annotations
 
+import os
 import sys
 
 
@@ -14,20 +15,55 @@ def add_arguments(p) -> None:
     p.add_argument("--no-gaps", action="store_true", help="skip the joint gap table")
 
 
-def joint_rows(model) -> list[dict]:
-    """One row per contact: bones, gap before/after cartilage, layer names."""
+def bone_gap(a, b) -> dict:
+    """min_gap and max_penetration (mm) of two bones as placed: `joint_gap`, ~1.5 s of CPU per pair, so
+    kept on disk ($ANKLELANG_CACHE/gaps) by the meshes' sha256, their placements and the code fingerprint."""
+    import hashlib
+    import json
+
+    import numpy as np
+
+    from anklelang import ir_cache
+
+    h = hashlib.sha256(ir_cache.code_fingerprint().encode())
+    for bone in (a, b):
+        sha = ir_cache.file_sha256(bone.mesh_file)
+        if sha is None:  # not readable: let joint_gap say so
+            h = None
+            break
+        h.update(sha.encode() + np.asarray(bone.T, float).tobytes())
+    path = ir_cache.cache_root() / "gaps" / f"{h.hexdigest()}.json" if h is not None else None
+    if path is not None:
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError):
+            pass
     from anklelang.geometry.gaps import joint_gap
     from anklelang.geometry.meshes import load_mesh, transformed
 
+    gap = joint_gap(transformed(load_mesh(a.mesh_file), a.T), transformed(load_mesh(b.mesh_file), b.T))
+    got = {"min_gap": float(gap["min_gap"]), "max_penetration": float(gap.get("max_penetration", 0.0))}
+    if path is not None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(got))
+            os.replace(tmp, path)
+        except OSError:
+            pass
+    return got
+
+
+def joint_rows(model) -> list[dict]:
+    """One row per contact: bones, gap before/after cartilage, layer names."""
     rows = []
     for c in model.contacts:
-        a, b = model.bone(c.bone_a), model.bone(c.bone_b)
-        gap = joint_gap(transformed(load_mesh(a.mesh_file), a.T), transformed(load_mesh(b.mesh_file), b.T))
+        gap = bone_gap(model.bone(c.bone_a), model.bone(c.bone_b))
         layers = [model.layer(n) for n in c.layers]
         # a bony contact (no layers) keeps its gap: after = before
         after = min((l.gap_after for l in layers), default=float(gap["min_gap"]))
         rows.append({"joint": c.name, "bones": f"{c.bone_a}-{c.bone_b}", "gap_before": float(gap["min_gap"]),
-                     "penetration": float(gap.get("max_penetration", 0.0)), "gap_after": after,
+                     "penetration": gap["max_penetration"], "gap_after": after,
                      "layers": ", ".join(c.layers) or "none (bony)"})
     return rows
 

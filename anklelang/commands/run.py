@@ -247,7 +247,7 @@ def run(args) -> int:
     clock = _Clock()  # from here: start-up (the interpreter and imports before it are not counted)
     from rich.console import Console
 
-    from anklelang.compiler import compile_file
+    from anklelang.compiler import compile_file  # noqa: F401  (numpy, pydantic: the figure workers inherit them)
 
     console = Console(stderr=True)
     console.width = max(console.width, 112)  # the summary table's columns stay readable in logs
@@ -261,8 +261,23 @@ def run(args) -> int:
             from anklelang.cli import UserError
 
             raise UserError(f"--driver calculix needs the CalculiX solver ccx, which is not installed; {INSTALL_HINT}")
-    out = Path(args.output)
+    workers = None
+    if not args.no_figures:  # forked now, they import matplotlib while the model is compiled and simulated
+        from anklelang.figures import start_workers
+
+        workers = start_workers()
     clock.lap("start-up")
+    try:
+        return _run(args, clock, console, workers)
+    finally:
+        if workers is not None:
+            workers.close()
+
+
+def _run(args, clock, console, workers) -> int:
+    from anklelang.compiler import compile_file
+
+    out = Path(args.output)
     model = compile_file(args.spec)
     protocols = _select(model, args.protocol, f"spec {args.spec}")
     _check_step_count(model, protocols, args.step_deg)
@@ -318,7 +333,7 @@ def run(args) -> int:
         from anklelang.run_vs_data import comparison_figure
 
         extra = [(comparison_figure, (out, model, results, vs_data))] if vs_data else []
-        paths = [p for p in write_figures(out, results, baseline, extra=extra) if p is not None]
+        paths = [p for p in write_figures(out, results, baseline, extra=extra, workers=workers) if p is not None]
         console.print(f"{len(paths)} figure(s) in {out}")
         clock.lap("figures")
     try:  # report.html (engineer H): a convenience, so a failure here never hides the results above
