@@ -23,11 +23,14 @@ How it stays fast and quasi-static (all in protocol time, mm-t-s-N, gravity off)
   never lowered) is kept for comparison.
 * Damping: Rayleigh ``alpha (M + A) + beta K+``; alpha critically damps modes at
   `soft_fraction` of the stiffest frequency, beta damps the stiffest at
-  `stiffness_zeta`.  In selective mode it is taken linearly implicit in the step (see
+  `stiffness_zeta`; K+ here leaves out the friction stick springs (`friction_damping`: as
+  damping they dragged every sliding contact, a rate effect the static answer has not).  In selective mode it is taken linearly implicit in the step (see
   selective_mass); in per-DOF mode alpha*M is DART's implicit joint damping and beta*K an
   explicit wrench.
 * The driven bone's free translations are carried along its turn about the axis point
   (a slide on the turning rig), as the static driver's turn-then-equilibrate does.
+* The end pose is held `relax` s before the protocol's last row is taken: with friction a
+  lag of the mass-scaled model freezes in unless it can relax.
 * Loads new in a phase ramp linearly over `ramp_fraction` of it, then hold; prescribed
   rotations run at the protocol's rate; DART actuator types switch per phase
   (fixed = LOCKED, prescribed = VELOCITY, free = FORCE).
