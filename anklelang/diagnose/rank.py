@@ -222,6 +222,9 @@ def screen(ev, cand: Candidate, obs: Observations, z0: np.ndarray, rc: Recalibra
 
 
 REFIT_ITERATIONS = 8  # Jacobian evaluations per refit (each costs k runs per protocol, in parallel)
+EXTRA_ROUNDS = 2  # more rounds of REFIT_ITERATIONS for a fit that ran out of evaluations while still gaining
+CONTINUE_GAIN = 0.10  # ... by at least this fraction of its chi-square in the round
+CONTINUE_ABOVE = 1.5  # ... and whose reduced chi-square is still above this (noise: 1)
 # starts along the linear screen's estimate: the response of a load or a tension-only band is not linear,
 # so the projection may undershoot (seating stiffens with load) or overshoot (slack fibers)
 START_FRACTIONS = (0.3, 1.0, 3.0)
@@ -291,16 +294,25 @@ def _least_squares(ev, cand: Candidate, obs: Observations, x0: np.ndarray, count
             jacs[key] = _fd_jacobian(ev, cand, obs, x, fun(x))
         return jacs[key]
 
+    def best_seen():  # the best point so far (trf may end on a rejected step)
+        key, z = min(cache.items(), key=lambda kv: float(kv[1] @ kv[1]))
+        return np.frombuffer(key, float).copy(), z
+
     x0 = np.minimum(np.maximum(x0, lo + 1e-6 * span), hi - 1e-6 * span)
-    sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale=span / 10.0,
-                        max_nfev=REFIT_ITERATIONS, ftol=1e-3, xtol=1e-3, gtol=1e-6)
-    # the best point seen (trf may end on a rejected step)
-    best = min(cache.items(), key=lambda kv: float(kv[1] @ kv[1]))
-    xs = np.asarray(sol.x, float)
-    zs = fun(xs)
-    if float(zs @ zs) > float(best[1] @ best[1]):
-        xs, zs = np.frombuffer(best[0], float).copy(), best[1]
-    return xs, zs, jacs.get(xs.tobytes())
+    chi_start = float(fun(x0) @ fun(x0))
+    for _round in range(1 + EXTRA_ROUNDS):
+        sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale=span / 10.0,
+                            max_nfev=REFIT_ITERATIONS, ftol=1e-3, xtol=1e-3, gtol=1e-6)
+        fun(sol.x)
+        x0, zb = best_seen()
+        chi = float(zb @ zb)
+        # go on only while a round that ran out of evaluations still gains much and the fit is still
+        # far from the noise (a load far beyond the screen's linear estimate: the first round stopped at
+        # 69 of 180 N on a navicular pull); a wrong mechanism plateaus and stops here
+        if sol.status != 0 or chi > (1.0 - CONTINUE_GAIN) * chi_start or chi <= CONTINUE_ABOVE * len(obs):
+            break
+        chi_start = chi
+    return x0, zb, jacs.get(x0.tobytes())
 
 
 PENALTY_Z = 50.0  # z of a point whose run failed (as Evaluator.z)
