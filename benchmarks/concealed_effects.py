@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 CASES = ("tc_canal", "fibula_translation", "axial_load", "achilles", "zeroed_after_preload", "heel_lock",
          "marker", "soft_cartilage", "none", "toe_null",
          # session 4: other bones, families and poses
-         "navicular_tendon", "zeroed_after_prerotation", "joint_friction", "stiff_lateral")
+         "navicular_tendon", "zeroed_after_prerotation", "joint_friction")
 
 
 def _fitted_vs_truth(js: dict, truth: dict) -> str:

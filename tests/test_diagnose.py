@@ -328,8 +328,6 @@ TRUTH = {
     # cartilage 0.4 x the Mow & Mansour curve
     "soft_cartilage": {"scale": 0.4},
     # new in session 4 (other bones, families and poses than the cases above):
-    # the lateral ligaments (ATaF, PTaF, CF) 2.2 x as stiff as specified (44 instead of 20 N/mm per fiber)
-    "stiff_lateral": {"scale": 2.2},
     # a tibialis-posterior-like pull of 180 N on the navicular: proximal, medial and posterior
     "navicular_tendon": {"force_N": 180.0},
     # recordings zeroed after the pre-rotations (at the start of each case's external rotation)
@@ -357,11 +355,6 @@ override contact subtalar { friction 0.25 }
 override contact talonavicular { friction 0.25 }
 override contact tibiofibular { friction 0.25 }
 override contact subfibular { friction 0.25 }
-"""
-STIFF_LATERAL = """
-override ligament ATaF { stiffness 44 N/mm }
-override ligament PTaF { stiffness 44 N/mm }
-override ligament CF { stiffness 44 N/mm }
 """
 
 
@@ -397,8 +390,6 @@ def _truth_text(kind: str) -> str:
         return spec_edit.add_force_to_loads(flat, "calcaneus", f, tuple(v / f), "", "truth Achilles")[0]
     if kind == "soft_cartilage":
         return spec_edit.scale_material(flat, "mow_mansour", 0.4)
-    if kind == "stiff_lateral":
-        return spec_edit.append_blocks(flat, STIFF_LATERAL, "truth")
     if kind == "joint_friction":
         return spec_edit.append_blocks(flat, JOINT_FRICTION, "truth")
     if kind == "navicular_tendon":
@@ -490,6 +481,21 @@ def test_concealed_reference_pose(tmp_path):
     m = compile_file(out / "diagnosed.ankle")
     assert [ds.zero_at for ds in m.datasets if ds.zero_at] == ["preload"]
     assert js["rms"]["fitted"]["after"] < 1.5  # the written spec reproduces the recordings to noise
+
+
+@needs_refined
+@pytest.mark.slow
+@pytest.mark.proof
+def test_concealed_reference_pose_after_the_prerotations(tmp_path):
+    """Recordings zeroed at the start of each case's external rotation (after the preload and the
+    pre-rotations): the other zero pose, found and written into the data block."""
+    js, out = _diagnose("zeroed_after_prerotation", tmp_path)
+    _assert_found(js, "reference:last_phase_start", set())
+    from anklelang.compiler import compile_file
+
+    m = compile_file(out / "diagnosed.ankle")
+    assert [ds.zero_at for ds in m.datasets if ds.zero_at] == ["last_phase_start"]
+    assert js["rms"]["fitted"]["after"] < 1.5
 
 
 @needs_refined

@@ -1,14 +1,15 @@
 """Choose among the refitted mechanisms on prediction, and say what the data cannot separate.
 
-Every refit is scored by its leave-one-case-out chi-square plus k ln n (the
-parameter-count penalty).  A mechanism is eligible when it passes the
+Every refit is scored by its fit (BIC: chi-square + k ln n, the parameter-count
+penalty) and by its leave-one-case-out chi-square plus k ln n.  A mechanism is eligible when it passes the
 likelihood-ratio and BIC tests against recalibration on the fitted cases and,
 fitted without each case in turn, still predicts the left-out cases better than
 the spec as given does after the penalty (a mechanism that one case alone shows,
 e.g. a band only external rotation loads, cannot be pinned down by the others:
-leave-one-out then only asks that it is not refuted by them).  Eligible
-mechanisms whose penalised CV chi-square and BIC both differ by less than
-INDISTINGUISHABLE are one answer for these data: among them the one with no parameter on a bound, then the one with fewer
+leave-one-out then only asks that it is not refuted by them).  The eligible one
+with the lowest BIC leads; eligible mechanisms whose penalised CV chi-square and
+BIC both differ from it by less than INDISTINGUISHABLE are one answer for these
+data: among them the one with no parameter on a bound, then the one with fewer
 parameters, is chosen, and the others (those not stopped by a bound) are listed
 with the unrecorded channel that differs most between them (the measurement that
 would separate them).
@@ -39,19 +40,22 @@ def choose(ev, rk, obs) -> None:
         e.cv_mech = penalised_cv(f, n)
         e.delta_cv = rk.chi2_base - e.cv_mech  # against the spec as given (its prediction has no parameter)
         e.passes_cv = bool(e.delta_cv > 0)
-    eligible = sorted([f for f in rk.fits if f.evidence.significant], key=lambda f: f.evidence.cv_mech)
-    rk.fits.sort(key=lambda f: (not f.evidence.significant, f.evidence.cv_mech))
-    if not eligible:
-        return
-    top = eligible[0]
 
     def bic(f):
         return f.chi2_mech_recal + f.cand.k * math.log(max(n, 2))
 
-    # one answer: the data separate neither their left-out predictions nor their fits
-    group = [f for f in eligible if f.evidence.cv_mech - top.evidence.cv_mech < INDISTINGUISHABLE
-             and abs(bic(f) - bic(top)) < INDISTINGUISHABLE]
-    best = min(group, key=lambda f: (bool(f.on_bounds), f.cand.k, f.evidence.cv_mech))
+    # among the eligible the best fit for its parameter count (BIC) is chosen: the leave-one-out cannot
+    # rank a mechanism only one case shows (fitted without that case, nothing pins it down) against one
+    # every case shows a little of; it gates (above) and groups (below)
+    eligible = sorted([f for f in rk.fits if f.evidence.significant], key=bic)
+    rk.fits.sort(key=lambda f: (not f.evidence.significant, bic(f)))
+    if not eligible:
+        return
+    top = eligible[0]
+    # one answer: the data separate neither their fits nor their left-out predictions
+    group = [f for f in eligible if abs(f.evidence.cv_mech - top.evidence.cv_mech) < INDISTINGUISHABLE
+             and bic(f) - bic(top) < INDISTINGUISHABLE]
+    best = min(group, key=lambda f: (bool(f.on_bounds), f.cand.k, bic(f)))
     seen = {(best.cand.family, tuple(best.cand.bones))}
     for f in group:
         sig = (f.cand.family, tuple(f.cand.bones))

@@ -4,8 +4,11 @@ For each fitted case c the mechanism's parameters are re-fitted to the *other*
 fitted cases, and case c is then simulated with them.  The re-fit is one bounded
 Gauss-Newton step from the fit to all fitted cases, on the Jacobian already
 computed there (exact for a linear response; the prediction itself is a full
-simulation), with a small ridge toward the full fit.  The held-out cases are
-never used.
+simulation), with a small ridge toward the full fit, and the step shrunk by how much
+the other cases gain from it (by k / gain: a gain of k is what k parameters buy from
+noise alone).  Cases that barely see the mechanism then leave it where the full fit
+put it (they carry no information about it); cases that contradict it move it.  The
+held-out cases are never used.
 
 The toe recalibration is a calibration both models share (the model with the
 mechanism and the model without it): it stays at each model's fit to all fitted
@@ -44,6 +47,11 @@ def _loo(ev, cand, x, z, J, lo, hi, obs: Observations, recal: dict | None) -> di
         At = np.vstack([J[train], ridge])
         zt = np.r_[z[train], np.zeros(k)]
         step = lsq_linear(At, -zt, bounds=(lb, np.maximum(ub, lb + 1e-9))).x
+        # shrink the move toward the full fit by how much the other cases want it (positive-part
+        # James-Stein): a chi-square gain of k is what k parameters buy from noise alone, so cases that
+        # barely see the mechanism do not move it (they have no information), cases that contradict it do
+        gain = float(z[train] @ z[train] - np.sum((z[train] + J[train] @ step) ** 2))
+        step = step * (max(0.0, 1.0 - k / gain) if gain > 0 else 0.0)
         jobs.append((cand, np.clip(x + step, lo, hi), obs.subset(obs.case == c), recal or None))
     zs = ev.z_batch(jobs)
     per_case = {c: (float("inf") if zc is None else float(zc @ zc)) for c, zc in zip(cases, zs)}
