@@ -26,7 +26,6 @@ from __future__ import annotations
 import hashlib
 import os
 import pickle
-import tempfile
 
 import numpy as np
 
@@ -136,14 +135,4 @@ def store(model, digest: str, geo) -> bool:
     entry = _entry(model, geo)
     if entry is None or any(v is None for v in entry["files"].values()):
         return False
-    try:
-        d = cache_dir()
-        d.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
-        with os.fdopen(fd, "wb") as fh:
-            pickle.dump(entry, fh, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, d / f"{entry_key(digest)}.pkl")
-        ir_cache.prune(d, MAX_ENTRIES)
-        return True
-    except OSError:
-        return False
+    return ir_cache.write_entry(cache_dir(), entry_key(digest), entry, MAX_ENTRIES)

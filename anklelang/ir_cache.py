@@ -114,16 +114,21 @@ def store(k: str, model, diagnostics) -> None:
         if digests[p] is None:  # not a readable file: do not cache what cannot be checked
             return
     entry = {"format": FORMAT, "files": digests, "model": model, "diagnostics": list(diagnostics)}
+    write_entry(cache_dir(), k, entry, MAX_ENTRIES)
+
+
+def write_entry(d: Path, name: str, entry, keep: int) -> bool:
+    """Pickle `entry` to d/name.pkl atomically and prune d to `keep` entries; False if it cannot be written."""
     try:
-        d = cache_dir()
         d.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
         with os.fdopen(fd, "wb") as fh:
             pickle.dump(entry, fh, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, d / f"{k}.pkl")
-        prune(d, MAX_ENTRIES)
+        os.replace(tmp, d / f"{name}.pkl")
+        prune(d, keep)
+        return True
     except OSError:
-        pass
+        return False
 
 
 def prune(d: Path, keep: int) -> None:
