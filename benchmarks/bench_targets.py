@@ -5,7 +5,9 @@
 Rows (baseline = the issue's measurement before the work, 2-core machine):
 
   run      warm `anklec run specs/refined.ankle -p ER30` (a subprocess, after one untimed run that
-           fills the caches); where the time went, from the run's summary.json
+           fills the caches); where the time went, from the run's summary.json (the parent's parts;
+           the figure processes' CPU is the rest of the command's CPU)
+  check    warm `anklec check specs/refined.ankle` (IR and joint-gap caches filled by an untimed run)
   compile  the first run's kernel compilation: `python -m anklelang.kernel_cache --force` into an
            empty NUMBA_CACHE_DIR (what `make install` now does, with a message)
   static   the static driver on ER30 (in this process, force model built once), median CPU of 3
@@ -42,6 +44,7 @@ BIN = Path(sys.executable).parent
 # (what, baseline text, baseline seconds, target seconds, unit) from the issue
 BASELINES = {
     "run": ("warm `anklec run SPEC -p ER30`", 6.0, 2.5, "s wall"),
+    "check": ("warm `anklec check SPEC`", 11.4, None, "s CPU (baseline: session 4, before the gap cache)"),
     "compile": ("first run's kernel compilation", 45.0, 10.0, "s CPU (or at install)"),
     "static": ("static ER30 driver", 0.36, 0.15, "s CPU (moonshot)"),
     "sample": ("CPU per sensitivity sample", 2.37, None, "s CPU (target <= 1.5 x one solve)"),
@@ -73,8 +76,21 @@ def row_run(args) -> dict:
         cpus.append(cpu)
         parts = json.loads((out / "summary.json").read_text()).get("time", {})
     split = ", ".join(f"{k} {v['wall_s']:.2f}/{v['cpu_s']:.2f}" for k, v in parts.items())
+    parent = sum(v["cpu_s"] for v in parts.values())
     return {"wall": statistics.median(walls), "cpu": statistics.median(cpus),
-            "note": f"median of {args.repeats}; parts wall/CPU s: {split}"}
+            "note": f"median of {args.repeats}; parts wall/CPU s: {split}; parent CPU in the parts {parent:.2f}"}
+
+
+def row_check(args) -> dict:
+    cmd = [str(BIN / "anklec"), "check", SPEC]
+    _timed_subprocess(cmd)  # fills the IR and joint-gap caches
+    walls, cpus = [], []
+    for _ in range(args.repeats):
+        wall, cpu, _p = _timed_subprocess(cmd)
+        walls.append(wall)
+        cpus.append(cpu)
+    cpu = statistics.median(cpus)
+    return {"wall": statistics.median(walls), "cpu": cpu, "value": cpu, "note": f"median of {args.repeats}"}
 
 
 def row_compile(args) -> dict:
@@ -132,14 +148,14 @@ def row_sample(args) -> dict:
                      f"~{1000 * per / 2:.0f} s projected from the CPU")}
 
 
-ROWS = {"run": row_run, "compile": row_compile, "static": row_static, "sample": row_sample}
+ROWS = {"run": row_run, "check": row_check, "compile": row_compile, "static": row_static, "sample": row_sample}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", default=",".join(ROWS), help=f"comma-separated subset of {', '.join(ROWS)}")
     ap.add_argument("--samples", type=int, default=6, help="sensitivity samples timed (row 'sample')")
-    ap.add_argument("--repeats", type=int, default=3, help="timed warm runs (row 'run')")
+    ap.add_argument("--repeats", type=int, default=3, help="timed warm runs (rows 'run', 'check')")
     ap.add_argument("--skip-compile", action="store_true", help="leave out the ~1 min compile row")
     args = ap.parse_args(argv)
     names = [r.strip() for r in args.rows.split(",") if r.strip()]
