@@ -501,6 +501,21 @@ def test_concealed_reference_pose_after_the_prerotations(tmp_path):
 @needs_refined
 @pytest.mark.slow
 @pytest.mark.proof
+def test_concealed_joint_friction(tmp_path):
+    """Every joint's friction 0.25 instead of 0.05: found as the friction family, the coefficient recovered."""
+    js, out = _diagnose("joint_friction", tmp_path)
+    _assert_found(js, "friction:contacts", {"calcaneus", "fibula", "navicular", "talus", "tibia"})
+    assert js["parameters"]["mu"] == pytest.approx(TRUTH["joint_friction"]["mu"], rel=0.1)
+    assert js["rms"]["fitted"]["after"] < 1.2
+    from anklelang.compiler import compile_file
+
+    written = [c.friction for c in compile_file(out / "diagnosed.ankle").contacts]
+    assert written and all(abs(f - js["parameters"]["mu"]) < 1e-3 for f in written), written
+
+
+@needs_refined
+@pytest.mark.slow
+@pytest.mark.proof
 def test_no_false_discovery_with_changed_toe_regions(tmp_path):
     """Toe regions changed within their bounds are what recalibration absorbs: no missing physics."""
     js, _ = _diagnose("toe_null", tmp_path)
