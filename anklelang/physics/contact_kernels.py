@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from anklelang.physics.block_kernels import add_pair_block
 from anklelang.physics.cartilage import BONY_ONSET
 from anklelang.physics.field_kernels import _bspline_point, _bspline_value, corner_motion, side_gaps
 
@@ -239,13 +240,7 @@ def contact_side(P, idx, areas, thick, Rrel, prel, Rb, ia, ib, V, lo, h, margin,
     for bk in range(4):
         Rb4[3 * bk:3 * bk + 3, 3 * bk:3 * bk + 3] = Rb
     Hw = Rb4 @ Hb @ Rb4.T
-    for x in range(2):
-        bx = ia if x == 0 else ib
-        for y in range(2):
-            by = ia if y == 0 else ib
-            for r in range(6):
-                for c in range(6):
-                    H[6 * bx + r, 6 * by + c] += Hw[6 * x + r, 6 * y + c]
+    add_pair_block(H, Hw, ia, ib)
     return E, scale
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from anklelang.physics.block_kernels import add_pair_block
 
 @njit(cache=True)
 def fibers(R, p, fb_o, fb_i, fl_o, fl_i, L0, toe, kf, Q, H, tangent):
@@ -83,13 +84,7 @@ def fibers(R, p, fb_o, fb_i, fl_o, fl_i, L0, toe, kf, Q, H, tangent):
                 B[9 + r, 9 + cc] += 0.5 * (fu[r] * ri[cc] + fu[cc] * ri[r])
             B[3 + r, 3 + r] += tro
             B[9 + r, 9 + r] -= tri
-        for x in range(2):
-            bx = bo if x == 0 else bi
-            for y in range(2):
-                by = bo if y == 0 else bi
-                for r in range(6):
-                    for cc in range(6):
-                        H[6 * bx + r, 6 * by + cc] += B[6 * x + r, 6 * y + cc]
+        add_pair_block(H, B, bo, bi)
     return E, scale
 
 

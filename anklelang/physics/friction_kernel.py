@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from anklelang.physics.block_kernels import add_pair_block
 
 
 @njit(cache=True, inline="always")
@@ -177,13 +178,7 @@ def _flush(Rb, p, a, b, Gs, Ts, S0, S1, S2, Sq, Q, H, tangent):
         for c in range(r):
             if c // 3 != r // 3:
                 B[r, c] = B[c, r]
-    for xx in range(2):
-        bx = a if xx == 0 else b
-        for yy in range(2):
-            by = a if yy == 0 else b
-            for r in range(6):
-                for c in range(6):
-                    H[6 * bx + r, 6 * by + c] += B[6 * xx + r, 6 * yy + c]
+    add_pair_block(H, B, a, b)
 
 
 @njit(cache=True)
