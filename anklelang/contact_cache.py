@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import pickle
 
 import numpy as np
 
@@ -115,17 +114,16 @@ def load(model, digest: str):
     """The ContactGeometry stored for `digest` if its meshes are unchanged, else None."""
     if not enabled():
         return None
-    path = cache_dir() / f"{entry_key(digest)}.pkl"
+    name = entry_key(digest)
+    entry = ir_cache.read_entry(cache_dir(), name, FORMAT)
     try:
-        with open(path, "rb") as fh:
-            entry = pickle.load(fh)
-        if entry.get("format") != FORMAT or entry["files"] != _meshes(model):
+        if entry is None or entry["files"] != _meshes(model):
             return None
         geo = _geometry(entry)
-        os.utime(path)  # recently used: kept by the pruning in `store`
-        return geo
-    except Exception:  # missing, truncated, from another version: build afresh
+    except Exception:  # from another version: build afresh
         return None
+    ir_cache.touch(cache_dir(), name)
+    return geo
 
 
 def store(model, digest: str, geo) -> bool:

@@ -90,18 +90,33 @@ def load(k: str):
     """(model, diagnostics) stored under `k` if every file it read is unchanged, else None."""
     if not enabled():
         return None
-    path = cache_dir() / f"{k}.pkl"
+    entry = read_entry(cache_dir(), k, FORMAT)
     try:
-        with open(path, "rb") as fh:
-            entry = pickle.load(fh)
-        if entry.get("format") != FORMAT:
+        if entry is None or any(file_sha256(p) != digest for p, digest in entry["files"].items()):
             return None
-        if any(file_sha256(p) != digest for p, digest in entry["files"].items()):
-            return None
-        os.utime(path)  # recently used: kept by the pruning in `store`
+        touch(cache_dir(), k)
         return entry["model"], entry["diagnostics"]
-    except Exception:  # missing, truncated, from another version: compile afresh
+    except Exception:  # from another version: compile afresh
         return None
+
+
+def read_entry(d: Path, name: str, fmt: int):
+    """The entry pickled at d/name.pkl if it can be read and has format `fmt`, else None
+    (missing, truncated, written by another version: the caller builds afresh)."""
+    try:
+        with open(d / f"{name}.pkl", "rb") as fh:
+            entry = pickle.load(fh)
+    except Exception:
+        return None
+    return entry if isinstance(entry, dict) and entry.get("format") == fmt else None
+
+
+def touch(d: Path, name: str) -> None:
+    """Mark d/name.pkl recently used, so `prune` keeps it."""
+    try:
+        os.utime(d / f"{name}.pkl")
+    except OSError:
+        pass
 
 
 def store(k: str, model, diagnostics) -> None:
