@@ -28,6 +28,8 @@ class Comparison:
     protocol: str
     record: Record
     model: float
+    marker: tuple | None = None  # the data set's marker frame of the record's bone (deg, mm)
+    zero: str | None = None  # the data set's zero pose
 
     @property
     def deviation(self) -> float:
@@ -80,7 +82,7 @@ def compare(model, results: dict) -> tuple[list[Comparison], list[str]]:
                     notes.append(f"data {ds.name}: {case} {r.response} at {r.input_angle_deg:g} not compared "
                                  f"({exc.args[0] if exc.args else exc})")
                     continue
-                rows.append(Comparison(ds.name, case, proto, r, float(v)))
+                rows.append(Comparison(ds.name, case, proto, r, float(v), markers.get(r.bone), ds.zero_at))
     return rows, notes
 
 
@@ -123,7 +125,7 @@ def comparison_figure(out: Path, model, results: dict, rows: list[Comparison]) -
                     x, y = curve(res, None, "moment", include_start=False)
                 else:  # the curve as the laboratory recorded it (marker frames, zero pose)
                     x, _ = curve(res, bone, quantity)
-                    y = [model_value(res, _at(first.record, a), _marker(model, first), _zero(model, first))
+                    y = [model_value(res, _at(first.record, a), first.marker, first.zero)
                          for a in x]
             except KeyError:
                 continue
@@ -154,20 +156,3 @@ def _at(record: Record, angle: float) -> Record:
     from dataclasses import replace
 
     return replace(record, input_angle_deg=float(angle))
-
-
-def _dataset(model, c: Comparison):
-    return next(ds for ds in model.datasets if ds.name == c.dataset)
-
-
-def _marker(model, c: Comparison):
-    import numpy as np
-
-    for m in _dataset(model, c).marker_offsets:
-        if m.bone == c.record.bone:
-            return np.degrees(m.rotation), np.asarray(m.translation, float)
-    return None
-
-
-def _zero(model, c: Comparison):
-    return _dataset(model, c).zero_at
