@@ -40,11 +40,12 @@ def test_spacing_is_the_common_grid_of_recorded_angles_and_last_rotations():
 
 
 class _Evaluator:
-    """Predictions that move with the step (`error(step)` recording SDs at the last point) and a clock
-    that a run set advances by `cost(step)` CPU seconds (None: the spec's steps)."""
+    """Predictions that move with the step (`error(step)` recording SDs at the last point); a run set adds
+    `cost(step)` force evaluations (None: the spec's steps) and `seconds(step)` to a CPU clock."""
 
-    def __init__(self, model, error, cost=lambda s: 6.0 if s is None else 4.0):
-        self.base, self.error, self.cost, self.step_deg, self.calls, self.t = model, error, cost, None, [], 0.0
+    def __init__(self, model, error, cost=lambda s: 600 if s is None else 400, seconds=lambda s: 1.0):
+        self.base, self.error, self.cost, self.seconds = model, error, cost, seconds
+        self.step_deg, self.calls, self.t, self.force_evaluations = None, [], 0.0, 0
 
     def force_model(self, model):
         return None
@@ -54,7 +55,8 @@ class _Evaluator:
 
     def predict(self, cand, x, obs):
         self.calls.append(self.step_deg)
-        self.t += self.cost(self.step_deg)
+        self.force_evaluations += self.cost(self.step_deg)
+        self.t += self.seconds(self.step_deg)
         out = np.zeros(len(obs))
         if self.step_deg is not None:
             out[-1] = self.error(self.step_deg) * obs.scale[-1]
@@ -65,17 +67,32 @@ def test_the_cheapest_step_that_agrees_with_the_spec_steps_is_used():
     m = _model(("ER30", [(30, 60)]))
     obs = _obs({"ER30": [10, 20, 30]})
     # 1.0 SD at 10 deg (RMS 0.58: too much), 0.5 at 5, 0.25 at 2.5; 5 deg is the cheapest that agrees
-    ev = _Evaluator(m, lambda s: 0.1 * s, cost=lambda s: {None: 6.0, 10.0: 3.0, 5.0: 4.0, 2.5: 5.0, 1.25: 5.5}[s])
+    ev = _Evaluator(m, lambda s: 0.1 * s, cost=lambda s: {None: 600, 10.0: 300, 5.0: 400, 2.5: 500, 1.25: 550}[s],
+                    seconds=lambda s: {None: 6.0, 10.0: 3.0, 5.0: 4.0, 2.5: 5.0, 1.25: 5.5}[s])
     chk = search_steps.choose_step(ev, obs, clock=ev.clock)
     assert chk.step_deg == ev.step_deg == 5.0
     assert [t["step_deg"] for t in chk.tried] == [10.0, 5.0, 2.5, 1.25]
     assert [t["agree"] for t in chk.tried] == [False, True, True, True]
     assert chk.tried[1]["max"] == pytest.approx(0.5) and "ER30 talus yaw at 30 deg" in chk.tried[1]["where"]
-    assert "5 deg steps" in chk.sentence() and "4.0 s CPU per run set against 6.0 s" in chk.sentence()
+    assert "5 deg steps" in chk.sentence() and "400 force evaluations per run set against 600" in chk.sentence()
+    assert "4.0 against 6.0 s CPU" in chk.sentence()
     # a coarse step that agrees but costs more than the spec's own steps is not used
-    ev = _Evaluator(m, lambda s: 0.0, cost=lambda s: 2.0 if s is None else 3.0)
+    ev = _Evaluator(m, lambda s: 0.0, cost=lambda s: 200 if s is None else 300)
     chk = search_steps.choose_step(ev, obs, clock=ev.clock)
     assert chk.step_deg is None and ev.step_deg is None and "costs more" in chk.reason
+
+
+def test_the_choice_is_the_same_however_loaded_the_machine_is():
+    """The choice compares work counts, not CPU seconds: a run set slowed down by other jobs (here 5 deg
+    takes 9 s of CPU, 2.5 deg 1 s) does not change which step is used."""
+    m = _model(("ER30", [(30, 60)]))
+    obs = _obs({"ER30": [10, 20, 30]})
+    cost = lambda s: {None: 600, 10.0: 500, 5.0: 300, 2.5: 350, 1.25: 450}[s]
+    quiet = _Evaluator(m, lambda s: 0.0, cost=cost, seconds=lambda s: cost(s) / 100.0)
+    busy = _Evaluator(m, lambda s: 0.0, cost=cost, seconds=lambda s: {None: 6.0, 10.0: 5.0, 5.0: 9.0, 2.5: 1.0,
+                                                                       1.25: 4.5}[s])
+    chosen = [search_steps.choose_step(ev, obs, clock=ev.clock).step_deg for ev in (quiet, busy)]
+    assert chosen == [5.0, 5.0]
 
 
 def test_no_coarse_step_agrees_so_the_search_runs_at_the_spec_steps():

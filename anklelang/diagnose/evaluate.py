@@ -51,6 +51,7 @@ class Evaluator:
         self._runs: dict = {}
         self.n_runs = 0
         self.run_seconds = 0.0
+        self.force_evaluations = 0  # contact + fiber passes of the runs in this process (a work count)
 
     # -- models ---------------------------------------------------------------------------
     def model(self, cand: Candidate | None, x=None, recal: dict | None = None) -> Model:
@@ -78,7 +79,21 @@ class Evaluator:
         from anklelang.physics.forces import ForceModel
 
         kw = {} if self.contact_resolution is None else {"contact_resolution": self.contact_resolution}
-        return ForceModel(model, **kw)
+        fm = ForceModel(model, **kw)
+        self._count_passes(fm)
+        return fm
+
+    def _count_passes(self, fm) -> None:
+        """Count the force model's full passes (`evaluate`, `energy`) in `force_evaluations`: the work of
+        a run, deterministic where its CPU time depends on what else the machine is doing."""
+        for name in ("evaluate", "energy"):
+            inner = getattr(fm, name)
+
+            def counted(*a, _inner=inner, **kw):
+                self.force_evaluations += 1
+                return _inner(*a, **kw)
+
+            setattr(fm, name, counted)
 
     def runs(self, model: Model, protocols: list[str], key) -> dict[str, RunResult] | None:
         """RunResults per protocol, or None if any run fails (cached by `key`)."""

@@ -5,8 +5,9 @@ Why: a diagnosis is hundreds of static runs, and at the spec's 0.5 deg steps a r
 nothing unless the path between them changes where the model ends up (a snap-through, a joint that
 seats late).  Whether it does is checked, not assumed: the spec as given is simulated at the coarse step
 and at its own steps, and the coarse step is searched with only if the two agree at every recorded
-point within a fraction of that point's recording uncertainty; else a finer step is tried, and at last
-the spec's own.  The chosen mechanism is checked the same way at the end (pipeline.py), and the
+point within a fraction of that point's recording uncertainty; of the steps that agree the one with the
+fewest force-model passes is used (a work count: reproducible, unlike CPU time on a shared machine), and
+the spec's own steps if none agrees or none is cheaper.  The chosen mechanism is checked the same way at the end (pipeline.py), and the
 reported "after" numbers are always simulations at the spec's steps (what `anklec run` gives).
 """
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 from anklelang.diagnose.observations import Observations
 
 MAX_STEP_DEG = 10.0  # never coarser: the proof cases were built at 10 deg (tests/concealed_cases.py)
-TRIES = 4  # the recorded spacing, then 1/2, 1/4 and 1/8 of it (each timed: a finer step can be cheaper)
+TRIES = 4  # the recorded spacing, then 1/2, 1/4 and 1/8 of it (each counted: a finer step can be cheaper)
 AGREE_MAX = 1.0  # |coarse - spec's steps| / recording uncertainty at every recorded point ...
 AGREE_RMS = 0.3  # ... and in RMS over the recorded points (the recording noise is 1)
 MILLIDEG = 1000  # angles are compared on a 0.001 deg grid
@@ -34,17 +35,19 @@ class StepCheck:
     final: dict | None = None  # the same comparison for the chosen mechanism (set by the pipeline)
     reason: str = ""
     spec_cpu_s: float = 0.0  # CPU of one run set of the spec as given at its own steps (the tried: "cpu_s")
+    spec_work: int = 0  # its force-model passes (the tried: "work"; what the choice compares)
 
     def as_json(self) -> dict:
         return {"step_deg": self.step_deg, "tried": self.tried, "final": self.final, "reason": self.reason,
-                "spec_steps_cpu_s": self.spec_cpu_s}
+                "spec_steps_cpu_s": self.spec_cpu_s, "spec_steps_work": self.spec_work}
 
     def sentence(self) -> str:
         if self.step_deg is None:
             return f"the search ran at the spec's own steps ({self.reason})"
         t = next(t for t in self.tried if t["step_deg"] == self.step_deg)
         s = (f"the search ran at {self.step_deg:g} deg steps (the recorded angles all lie on them; "
-             f"{t['cpu_s']:.1f} s CPU per run set against {self.spec_cpu_s:.1f} s at the spec's steps): the spec as "
+             f"{t['work']} force evaluations per run set against {self.spec_work} at the spec's steps, "
+             f"{t['cpu_s']:.1f} against {self.spec_cpu_s:.1f} s CPU): the spec as "
              f"given differs there from its own steps by RMS {t['rms']:.2f} and at most {t['max']:.2f} recording "
              f"SDs at the recorded points (accepted below {AGREE_RMS:g} and {AGREE_MAX:g})")
         if self.final is not None:
@@ -102,13 +105,16 @@ def compare(obs: Observations, coarse: np.ndarray, fine: np.ndarray) -> dict:
             "where": f"{obs.case[i]} {obs.bone[i]} {obs.quantity[i]} at {obs.input_deg[i]:g} deg"}
 
 
-def choose_step(ev, obs: Observations, clock=time.process_time) -> StepCheck:
+def choose_step(ev, obs: Observations, work=None, clock=time.process_time) -> StepCheck:
     """Set ev.step_deg to the cheapest step that passes the check (or leave the spec's steps).
 
     Cheapest, not coarsest: a coarse step costs more Newton iterations, halved substeps and
     snap-through searches per step (measured on refined.ankle, default contact sampling, CPU s for the four
-    Table 12 cases at the spec's 0.5 deg steps 5.3, at 10 / 5 / 2.5 deg 4.8 / 4.1 / 2.7), so every tried
-    step is timed on the spec as given and the cheapest that agrees is used, unless the spec's own are."""
+    Table 12 cases at the spec's 0.5 deg steps 5.3, at 10 / 5 / 2.5 deg 4.8 / 4.1 / 2.7).  The cost is
+    the run set's *work*, its force-model passes (`work()`, default `ev.force_evaluations`), not its CPU
+    time: the same spec and recordings then always get the same step, however loaded the machine is
+    (CPU seconds are kept for the report)."""
+    work = work or (lambda: ev.force_evaluations)
     ev.step_deg = None
     spec = spec_step_deg(ev.base, obs.protocols())
     s = recorded_spacing(ev.base, obs)
@@ -116,27 +122,27 @@ def choose_step(ev, obs: Observations, clock=time.process_time) -> StepCheck:
         return StepCheck(None, reason="the recorded angles share no common spacing")
     if s <= spec * (1 + 1e-9):
         return StepCheck(None, reason=f"they are no finer than the recorded spacing, {s:g} deg")
-    ev.force_model(ev.base)  # the contact geometry is built once, outside the timings
-    t0 = clock()
+    ev.force_model(ev.base)  # the contact geometry is built once, outside the counts
+    w0, t0 = work(), clock()
     fine = ev.predict(None, None, obs)
-    check = StepCheck(None, spec_cpu_s=clock() - t0)
+    check = StepCheck(None, spec_cpu_s=clock() - t0, spec_work=work() - w0)
     for k in range(TRIES):
         step = s / 2 ** k
         if step <= spec * (1 + 1e-9):
             break
         ev.step_deg = step
-        t0 = clock()
+        w0, t0 = work(), clock()
         c = compare(obs, ev.predict(None, None, obs), fine)
-        check.tried.append({"step_deg": step, **c, "cpu_s": clock() - t0})
-    ok = [t for t in check.tried if t["agree"] and t["cpu_s"] < check.spec_cpu_s]
-    if ok:
-        check.step_deg = ev.step_deg = min(ok, key=lambda t: t["cpu_s"])["step_deg"]
+        check.tried.append({"step_deg": step, **c, "work": work() - w0, "cpu_s": clock() - t0})
+    ok = [t for t in check.tried if t["agree"] and t["work"] < check.spec_work]
+    if ok:  # ties (equal work) go to the coarser step, which comes first
+        check.step_deg = ev.step_deg = min(ok, key=lambda t: t["work"])["step_deg"]
         return check
     ev.step_deg = None
     agree = [t for t in check.tried if t["agree"]]
     last = check.tried[-1] if check.tried else None
     if agree:
-        check.reason = "every step that agrees costs more than the spec's own"
+        check.reason = "every step that agrees costs more force evaluations than the spec's own"
     else:
         check.reason = ("at coarser steps the spec as given moved by more than the tolerance at the recorded "
                         "points" + (f" (at {last['step_deg']:g} deg: RMS {last['rms']:.2f}, max {last['max']:.2f} "
