@@ -112,11 +112,24 @@ def _main(argv: list[str] | None) -> int:
               file=sys.stderr)
         return 1
     except Exception as exc:  # a bug, not a user mistake
+        if _interrupted(exc):  # Ctrl-C inside a compiled kernel: numba reports it as a SystemError from it
+            print("anklec: interrupted", file=sys.stderr)
+            return 130
         if getattr(args, "debug", False):
             raise
         print(f"anklec: internal error: {type(exc).__name__}: {exc}\n"
               "(this is a bug in anklec; re-run with --debug for the traceback)", file=sys.stderr)
         return 3
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is the cause of `exc` (a C extension or kernel returned with it set)."""
+    seen = 0
+    while exc is not None and seen < 10:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        exc, seen = exc.__cause__ or exc.__context__, seen + 1
+    return False
 
 
 def _silence_stdout() -> None:

@@ -113,10 +113,19 @@ def check_vary(res, item, sink: DiagnosticSink) -> None:
             sink.error(f"'relative' bounds are fractions of l0 and only apply to toe lengths, not '{bad[0]}'",
                        item.span)
     elif not item.bounds_terms:
-        missing = [p for p in paths if declared_design(res, p) is None]
+        missing = [p for p in paths if declared_design(res, p) is None and not _unread(res, p)]
         if missing:
             sink.error(f"'{missing[0]}' has no design range to vary over", item.span,
                        "declare one (e.g. 'toe 1 mm design [0 mm, 5 mm]') or write bounds after the path")
+
+
+def _unread(res, path: str) -> bool:
+    """Whether the attribute behind a path failed to read (its line has an error already, so a missing design
+    range there is no news: e.g. `fibers 0 design [4, 16]`)."""
+    kind, name, fld = path.split(".")[:3]
+    a = K.param_attr(kind, fld)
+    obj = getattr(res, _table(kind)).get(name) if kind != "protocol" else None
+    return a is not None and obj is not None and a.name in getattr(obj, "unread", ())
 
 
 def declared_design(res, path: str):

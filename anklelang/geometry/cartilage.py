@@ -17,6 +17,8 @@ import trimesh
 
 from anklelang.geometry.closest import SurfaceIndex
 
+MIN_THICKNESS = 0.3  # mm: an automatic layer is never thinner (a thinner max_thickness is an error in the spec)
+
 
 def auto_thickness(gap, residual: float, min_thickness: float, max_thickness: float) -> np.ndarray:
     """Half the local gap minus residual/2, clipped to [min_thickness, max_thickness]."""
@@ -56,7 +58,7 @@ def _region(mesh, opposing: SurfaceIndex, within, spacing, facing_cos, exclude_a
 
 def build_layer(mesh: trimesh.Trimesh, opposing_mesh: trimesh.Trimesh, within: float,
                 thickness: float | None = None, max_thickness: float = 3.0,
-                residual: float = 0.1, min_thickness: float = 0.3,
+                residual: float = 0.1, min_thickness: float = MIN_THICKNESS,
                 exclude_above_z: float | None = None, *, spacing: float = 1.0,
                 facing_cos: float = 0.5, opposing_thickness: float | None = None) -> dict:
     """A cartilage layer on `mesh` facing `opposing_mesh` (same coordinates, mm).

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from anklelang import model as M
+from anklelang.geometry.cartilage import MIN_THICKNESS
 from anklelang.kinds import lowered
 from anklelang.lower.build import cartilage_layer, layer_fields
 from anklelang.lower.convert import _span
@@ -34,7 +35,9 @@ class _JointsMixin:
                 if float(lay["gap_after"]) < -0.05:
                     self.sink.warning(f"cartilage '{c.name}': the layers interpenetrate by {-lay['gap_after']:.2f} mm "
                                       f"at the tightest point of the joint", c.span,
-                                      "the bones nearly touch there; a thinner minimum thickness or an offset helps")
+                                      "the bones nearly touch there and an automatic layer is at least "
+                                      f"{MIN_THICKNESS:g} mm thick; a thinner fixed 'thickness' on one side, or an "
+                                      "'offset' of a bone, helps")
                 out.append(lowered(M.CartilageLayer, c, "cartilage", self.res.defaults, name=c.name, bone=c.bone,
                                    opposing=c.opposing, material=c.material or self.res.defaults.cartilage_material,
                                    **layer_fields(lay, c.thickness is None), span=_span(c.span)))

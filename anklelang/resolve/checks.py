@@ -97,6 +97,7 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
         if c.thickness is not None and c.thickness.value > c.max_thickness:
             sink.error(f"cartilage '{c.name}': thickness {c.thickness.value:g} mm exceeds max_thickness "
                        f"{c.max_thickness:g} mm", c.thickness.span)
+        _check_layer_sizes(c, sink)
     pairs: dict[frozenset, str] = {}
     for c in res.contacts.values():
         for bone, sp in c.bones:
@@ -168,6 +169,28 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
                        st.span, "add e.g. 'protocol ER30'")
 
 
+def _check_layer_sizes(c, sink) -> None:
+    """`residual` (the gap an automatic layer pair leaves) and `max_thickness` that the layer cannot honour."""
+    from anklelang.geometry.cartilage import MIN_THICKNESS
+
+    at = getattr(c, "written", {})
+    if "max_thickness" in at and c.max_thickness < MIN_THICKNESS:
+        sink.error(f"cartilage '{c.name}': max_thickness {c.max_thickness:g} mm is below the thinnest automatic "
+                   f"layer ({MIN_THICKNESS:g} mm)", at["max_thickness"],
+                   f"give at least {MIN_THICKNESS:g} mm (articular cartilage is about 1 to 2.5 mm), or remove the layer")
+    if "residual" not in at:
+        return
+    if c.thickness is not None:
+        sink.warning(f"cartilage '{c.name}': 'residual' is read only with 'thickness auto'; this layer is "
+                     f"{c.thickness.value:g} mm thick everywhere, so the residual is ignored", at["residual"],
+                     "drop the residual line, or write 'thickness auto' to close the gap to it")
+    elif c.residual >= c.max_thickness:
+        sink.error(f"cartilage '{c.name}': residual {c.residual:g} mm is not below max_thickness "
+                   f"{c.max_thickness:g} mm", at["residual"],
+                   "the residual is the gap the layers leave once they close the joint (the thesis closes gaps to "
+                   "< 0.2 mm, e.g. 'residual 0.1 mm'); check the value and its unit")
+
+
 def _check_reached(res: Resolved, ds: DataDecl, records, sink) -> None:
     """A recording at an input angle its protocol never reaches cannot be compared (the read-out fails)."""
     import math
@@ -237,6 +260,8 @@ def _warn_shared_meshes(res: Resolved, sink) -> None:
 
 def _check_study_options(st, sink) -> None:
     """An option the study's runner does not read (a typo, or another kind's option) would be ignored."""
+    if "kind" in getattr(st, "unread", ()):  # the kind is wrong or missing (an error already): no kind to judge by
+        return
     read = STUDY_OPTIONS.get(st.kind, ())
     for key, sp in st.option_spans.items():
         if key in read:

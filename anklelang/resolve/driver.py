@@ -86,6 +86,10 @@ def _read_block(ctx: _Ctx, block: A.Block, obj, kind: str, needs_name=True, no_n
         sink.error(f"'{kind}' takes no name", block.name_span)
     readers = schema(kind)
     seen: dict[str, A.Span] = {}
+    # what the checks between attributes need: where each value is written, and which attributes could not be
+    # read (reported at their line already: a check that depends on one says nothing more)
+    written: dict[str, A.Span] = obj.__dict__.setdefault("written", {})
+    unread: set[str] = obj.__dict__.setdefault("unread", set())
     for item in block.items:
         if isinstance(item, A.Block):
             if kind == "protocol" and item.kind == "phase":
@@ -111,14 +115,17 @@ def _read_block(ctx: _Ctx, block: A.Block, obj, kind: str, needs_name=True, no_n
                        item.span, f"first given at line {seen[item.key].line}")
             continue
         seen[item.key] = item.span
+        written.setdefault(item.key, item.terms[0].span if item.terms else item.span)
         t = Terms(item.terms, item.span, item.key)
         try:
             reader(ctx, obj, t, item)
             t.end()
         except Bad as b:
+            unread.add(item.key)
             sink.error(b.message, b.span, b.hint)
     for req in required(kind):
         if req not in seen:
+            unread.add(req)
             sink.error(f"{kind} '{block.name}' is missing '{req}'", block.name_span or block.span)
 
 

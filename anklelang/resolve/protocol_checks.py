@@ -21,8 +21,9 @@ def _check_protocol(res: Resolved, sink, p: ProtocolDecl) -> None:
                    "'driven' names the bone whose rotation is the input (e.g. calcaneus); the ground never moves")
     states: dict[str, list[str]] = {}
     snapshots: list[dict[str, tuple[str, ...]]] = []  # every bone's DOF states after each phase
-    any_fixed = False
+    any_fixed = clashed = False
     for ph in p.phases:
+        _empty_phase(sink, ph)
         if ph.hold is not None and ph.duration is not None:
             sink.error(f"phase '{ph.name}': give either 'hold' or 'duration', not both", ph.span)
         if ph.hold is not None and ph.rotation is not None:
@@ -37,13 +38,18 @@ def _check_protocol(res: Resolved, sink, p: ProtocolDecl) -> None:
         for op in ph.ops:
             if not _ref(sink, res.bones, op.bone, op.bone_span, "bone"):
                 continue
+            clash = []  # one error per line, naming every DOF it contradicts (`free tibia` after `fix tibia`: six)
             for dof in op.dofs:
                 prev = written.get((op.bone, dof))
                 if prev and prev[0] != op.state:
-                    sink.error(f"{op.bone} {DOF_NAMES[dof]} is both {prev[0]} and {op.state} in phase '{ph.name}'",
-                               op.span, f"the first is at line {prev[1].line}")
+                    clash.append((dof, prev))
                 written[(op.bone, dof)] = (op.state, op.span)
                 states.setdefault(op.bone, ["free"] * 6)[dof] = op.state
+            if clash:
+                clashed = True
+                (_, (was, where)), names = clash[0], " ".join(DOF_NAMES[d] for d, _ in clash)
+                sink.error(f"{op.bone} {names} {'is' if len(clash) == 1 else 'are'} both {was} and {op.state} in "
+                           f"phase '{ph.name}'", op.span, f"the first is at line {where.line}")
         loaded: dict[str, A.Span] = {}
         for ld in ph.loads:
             if _ref(sink, res.bones, ld.bone, ld.bone_span, "bone") and ld.at is not None and ld.at.landmark:
@@ -74,9 +80,10 @@ def _check_protocol(res: Resolved, sink, p: ProtocolDecl) -> None:
             any_fixed = True
         snapshots.append({b: tuple(st) for b, st in states.items()})
     _warn_loads_on_held_bones(res, sink, p, snapshots)
-    if not any_fixed:
+    if not any_fixed and not clashed:  # after a fix/free clash the states are not what was meant: no news
         sink.error(f"protocol '{p.name}' has no fixed bone", p.span, "add e.g. 'fix tibia' to the first phase")
     rotated = list(dict.fromkeys(ph.rotation.bone for ph in p.phases if ph.rotation is not None))
+    _one_rotated_bone(sink, p)
     if p.driven is not None and p.driven in res.bones and p.driven not in rotated and \
             (res.ground is None or p.driven != res.ground.name):
         # the static driver would read the moment on this bone, the dynamic one and the decks on the rotated one
@@ -84,6 +91,32 @@ def _check_protocol(res: Resolved, sink, p: ProtocolDecl) -> None:
                    + (f" (the protocol rotates {', '.join(rotated)})" if rotated else ""), p.driven_span,
                    "'driven' names the rotated bone whose moment is the input's reaction: "
                    + (f"write 'driven {rotated[0]}' or drop the line" if rotated else "drop the line"))
+
+
+def _one_rotated_bone(sink, p: ProtocolDecl) -> None:
+    """The input angle and the reaction moment belong to one rotated bone: with two, the static driver read
+    the moment on the first about the second's axis, the dynamic driver on the second (session 7 audit)."""
+    first = None
+    for ph in p.phases:
+        rot = ph.rotation
+        if rot is None:
+            continue
+        if first is None:
+            first = (rot.bone, ph.name)
+        elif rot.bone != first[0]:
+            sink.error(f"protocol '{p.name}' rotates {rot.bone} in phase '{ph.name}' after {first[0]} in phase "
+                       f"'{first[1]}': a protocol rotates one bone (its input angle and reaction moment are that "
+                       "bone's)", rot.bone_span, f"split it into two protocols, or hold {rot.bone} with fix/prescribe; "
+                       "a fixed pose correction of a bone is `turn` in its bone block")
+            return
+
+
+def _empty_phase(sink, ph: PhaseDecl) -> None:
+    """A phase that names nothing (no DOF, load, rotation, hold or duration) only repeats the pose for 1 s:
+    most likely its lines were forgotten or went into another phase."""
+    if not set(getattr(ph, "written", {})) - {"steps"}:  # every line it has, read or not
+        sink.warning(f"phase '{ph.name}' is empty: it changes no DOF, load or rotation and holds the pose "
+                     "for 1 s", ph.span, "write its statements, 'hold T s' for a pause, or delete it")
 
 
 def _warn_loads_on_held_bones(res: Resolved, sink, p: ProtocolDecl, snapshots) -> None:

@@ -1,0 +1,113 @@
+"""Second adversarial audit of bad input (session 7): specs and command lines a new researcher could write
+that were accepted silently, or whose error came with a misleading second one.  Each case gets one located
+diagnostic saying what is wrong and what to do.  Cheap: parse/check only (no geometry unless marked)."""
+from __future__ import annotations
+
+import pytest
+
+from test_language_errors import MINI, at_new, diags, errors, sub
+
+ROTATE = "    rotate calcaneus about (0, 0, 1) through landmark talus.centroid angle 30 deg rate 10 deg/s frame tibia\n"
+HOLD_END = "  phase hold_end {\n    hold 0.5 s\n  }"
+MAT = "material m {\n  kind cartilage\n  strain [0, 0.1]\n  stress [0, 1] MPa\n}\n"
+CONTACT = "contact talocrural {"
+
+
+# ---- protocols ------------------------------------------------------------------------------------
+def test_a_protocol_that_rotates_two_bones_is_an_error():
+    """The static driver read the moment on the first rotated bone about the second's axis, the dynamic
+    driver on the second: one protocol, two answers.  A protocol rotates one bone."""
+    t = sub(HOLD_END, "  phase turn_talus {\n    rotate talus about (0, 0, 1) angle 5 deg rate 10 deg/s\n  }\n" + HOLD_END)
+    d = at_new(t, "phase turn_talus", "talus about", "protocol 'ER30' rotates talus in phase 'turn_talus' after "
+               "calcaneus in phase 'rotate': a protocol rotates one bone", hint="split it into two protocols")
+    assert [x.message for x in errors(t)] == [d.message]
+    # the same bone about a second axis stays legal (a dorsiflexion then an external rotation)
+    assert errors(sub(HOLD_END, "  phase df {\n    rotate calcaneus about (0, 1, 0) angle 5 deg rate 10 deg/s\n"
+                                "  }\n" + HOLD_END)) == []
+
+
+@pytest.mark.parametrize("body", ["", "    steps 3\n"])
+def test_an_empty_phase_warns(body):
+    t = sub(HOLD_END, "  phase hold_end {\n" + body + "  }")
+    at_new(t, "phase hold_end", "hold_end {", "phase 'hold_end' is empty: it changes no DOF, load or rotation",
+           severity="warning", hint="'hold T s' for a pause")
+    assert errors(t) == [] and not [d for d in diags(MINI) if "is empty" in d.message]
+
+
+def test_free_after_fix_is_one_error_naming_every_dof():
+    """`fix tibia` then `free tibia` gave six errors (one per DOF) and a misleading 'no fixed bone'."""
+    t = sub("    fix tibia\n", "    fix tibia\n    free tibia\n")
+    (d,) = errors(t)
+    assert d.message == "tibia tx ty tz rx ry rz are both fixed and free in phase 'preload'"
+
+
+# ---- cartilage ------------------------------------------------------------------------------------
+def _layer(lines: str) -> str:
+    return sub(CONTACT, MAT + "cartilage c1 {\n  bone talus\n  facing tibia\n  material m\n" + lines + "}\n" + CONTACT)
+
+
+@pytest.mark.parametrize("lines,needle,message,severity", [
+    ("  thickness auto\n  max_thickness 2 mm\n  residual 3 mm\n", "3 mm",
+     "cartilage 'c1': residual 3 mm is not below max_thickness 2 mm", "error"),
+    ("  thickness auto\n  residual 0.3 cm\n", "0.3 cm", "residual 3 mm is not below max_thickness 2.5 mm", "error"),
+    ("  thickness 0.8 mm\n  residual 0.5 mm\n", "0.5 mm", "cartilage 'c1': 'residual' is read only with 'thickness "
+     "auto'; this layer is 0.8 mm thick everywhere, so the residual is ignored", "warning"),
+    ("  thickness auto\n  max_thickness 0.1 mm\n", "0.1 mm", "max_thickness 0.1 mm is below the thinnest automatic "
+     "layer (0.3 mm)", "error"),  # was a ValueError text at the block name, naming an internal min_thickness
+])
+def test_cartilage_sizes_a_layer_cannot_honour(lines, needle, message, severity):
+    t = _layer(lines)
+    at_new(t, "cartilage c1", needle, message, severity=severity)
+    assert len(errors(t)) == (severity == "error")
+
+
+def test_a_small_residual_on_an_automatic_layer_is_quiet():
+    assert errors(_layer("  thickness auto\n  residual 0.1 mm\n")) == []
+
+
+# ---- one mistake, one message ---------------------------------------------------------------------
+@pytest.mark.parametrize("old,new,message", [
+    ("fibers 8 design [4, 16]", "fibers 0 design [4, 16]", "value 0 of 'fibers' is outside its design bounds"),
+    ("fibers 8 design [4, 16]", "fibers 8 design [16, 4]", "lower bound 16 must be less than upper bound 4"),
+    ("toe 1.3 mm design [0 mm, 8.3 mm]", "toe 1.3 mm design [0 N, 8.3 N]", "expected a length"),
+    ("toe 1.3 mm design", "toe nan mm design", "expected a length, got 'nan'"),
+])
+def test_a_bad_design_line_is_not_reported_again_by_the_study(old, new, message):
+    """The study that varies the attribute added "'ligament.ATiF.fibers' has no design range to vary over",
+    though the range is written: it was the line that failed."""
+    (d,) = diags(sub(old, new))
+    assert message in d.message
+
+
+def test_a_value_without_a_design_range_still_needs_one_to_vary():
+    t = sub("toe 1.3 mm design [0 mm, 8.3 mm]", "toe 1.3 mm")
+    (d,) = diags(t)
+    assert d.message == "'ligament.ATiF.toe' has no design range to vary over"
+
+
+@pytest.mark.parametrize("old,new,message", [
+    ("kind sensitivity", "kind bogus", "'kind' expects one of sensitivity"),
+    ("  kind sensitivity\n", "", "study 'sens' is missing 'kind'"),
+])
+def test_a_bad_study_kind_is_not_followed_by_option_warnings(old, new, message):
+    """'option samples is read by sensitivity studies only; study 'sens' is an evaluation study': the kind
+    had failed to read and fallen back to evaluation."""
+    (d,) = diags(sub(old, new))
+    assert message in d.message
+
+
+# ---- the command line -----------------------------------------------------------------------------
+def test_ctrl_c_inside_a_compiled_kernel_is_an_interruption_not_a_bug(capsys, monkeypatch, tmp_path):
+    """A SIGINT that lands inside a numba kernel surfaces as 'SystemError: CPUDispatcher(...) returned a result
+    with an exception set' (its cause the KeyboardInterrupt): it was reported as an internal error, exit 3."""
+    import anklelang.commands.check as check_cmd
+    from anklelang.cli import main
+
+    def interrupted_kernel(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise SystemError("CPUDispatcher(<function move_poses>) returned a result with an exception set") from exc
+    monkeypatch.setattr(check_cmd, "run", interrupted_kernel)
+    assert main(["check", str(tmp_path / "x.ankle")]) == 130
+    assert capsys.readouterr().err == "anklec: interrupted\n"
