@@ -86,7 +86,7 @@ ROWS = [
 ]
 
 
-def run_row(i: int, text: str, out: Path) -> Path:
+def run_row(i: int | str, text: str, out: Path) -> Path:
     folder = out / f"row{i}"
     spec = out / f"row{i}.ankle"
     spec.write_text(text)
@@ -135,6 +135,7 @@ def measures(folder: Path) -> dict[str, float | str]:
         "M_EV11_ER21": peak["EV11_ER21"], "M_DF17_ER23": peak["DF17_ER23"],
         "Wei_DF20_ER30": df.value("talus", "yaw", 30), "Wei_DF20_EV20_ER30": runs["DF20_EV20_ER30"].value("talus", "yaw", 30),
         **{f"ATiF_{c}": atif[c] for c in CASES}, "order": order,
+        **{f"yaw{a}_{c}": runs[c].value("talus", "yaw", a) for c in CASES for a in (20, 30)},
         "DF20_talus_yaw": phase_end(df, "dorsiflex", "talus", "yaw_deg"),
         "DF20_talus_pitch": phase_end(df, "dorsiflex", "talus", "pitch_deg"),
         "DF20_fibula_yaw": phase_end(df, "dorsiflex", "fibula", "yaw_deg"),
@@ -180,6 +181,11 @@ def markdown(rows: list[tuple[str, dict]]) -> str:
                      f"{m['DF20_fibula_dz']:+.2f} mm, {m['DF20_CF']:.0f} N | {m['EV20_talus_yaw']:+.1f} / "
                      f"{m['EV20_talus_pitch']:+.1f}, {m['EV20_fibula_yaw']:+.1f} / {m['EV20_fibula_dz']:+.2f} mm | "
                      f"{m['DF20_CF_dl']:+.1f} / {m['DF20_ATaF_dl']:+.1f} mm | {m['EV20_moment']:.1f} Nm, {m['EV20_CT']:.0f} N |")
+    lines += ["", "| variant | talus yaw at ER20, ER / DF20+ER / EV20+ER / DF20+EV20+ER | same at ER30 |", "|---|---|---|",
+              "| **thesis model** (Table 13) | 12.5 / 12.0 / 8.5 / 6.5 | 17.0 / 14.5 / 13.0 / 8.0 |"]
+    for name, m in rows:
+        lines.append(f"| {name} | " + " / ".join(f"{m['yaw20_' + c]:.1f}" for c in CASES) + " | "
+                     + " / ".join(f"{m['yaw30_' + c]:.1f}" for c in CASES) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -222,11 +228,14 @@ def main() -> int:
     ap.add_argument("--reuse", action="store_true", help="read the rows' runs instead of running them")
     ap.add_argument("--figures", type=Path, help="write Figures 35-38 of the optimized row here")
     ap.add_argument("--rows", default=",".join(str(i) for i in range(len(ROWS))), help="comma list of row numbers")
+    ap.add_argument("--variant", nargs=2, action="append", default=[], metavar=("NAME", "TEXT"),
+                    help="also a row 'optimized.ankle + TEXT' (spec text appended to its include); --rows '' for only these")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    todo = [(i, *ROWS[i]) for i in (int(x) for x in args.rows.split(",") if x)]
+    todo += [(f"v{k}", name, f'include "{SPECS}/optimized.ankle"\n' + text) for k, (name, text) in enumerate(args.variant)]
     rows = []
-    for i in (int(x) for x in args.rows.split(",")):
-        name, text = ROWS[i]
+    for i, name, text in todo:
         folder = args.out / f"row{i}" if args.reuse else run_row(i, text, args.out)
         rows.append((name, measures(folder)))
         print(f"row {i} done: {name}", file=sys.stderr)

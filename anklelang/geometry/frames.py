@@ -5,10 +5,12 @@ origin = where that axis (through the centroid) meets the plafond; Y passes
 through the apex of the medial malleolus (orthogonalised against Z); X = Y x Z.
 
 Caveat: the tibia mesh is a cropped distal tibia (about 120 mm, capped), so
-the inertia axis is that of the cropped segment, not of the whole bone.  The
-metaphyseal flare biases it by a few degrees relative to a full-length shaft
-axis; the thesis's cadaver tibiae were also potted segments, so this is the
-same kind of axis.
+the inertia axis is that of the cropped segment, not of the whole bone.  On
+BodyParts3D it is 6.3 deg from the whole tibia's inertia axis and 3.5 deg from
+the distal shaft's (benchmarks/neutral_posture.py).  The thesis's cadavers
+were legs disarticulated at the knee (3.3.1) and its model had a whole tibia,
+so their axis was the whole bone's: results that depend on the ER axis differ
+(docs/validation.md, "Session 7").
 
 All inputs and outputs are in the mesh's own coordinates (mm).  `medial` is
 the mesh direction that points medially (+X for the BodyParts3D right leg),
