@@ -27,6 +27,7 @@ ENTRY_POINTS = {
     "anklelang.physics.fiber_kernels": ("fibers", "dead_loads"),
     "anklelang.physics.friction_kernel": ("friction", "commit", "lag"),
     "anklelang.physics.newton_kernels": ("regularised_newton_step", "move_poses", "pose_increments"),
+    "anklelang.physics.newton_loop_kernel": ("newton",),
 }
 
 MESSAGE = ("compiling the numba force kernels (once after installation or a change of "

@@ -252,3 +252,41 @@ def test_with_params_variants_share_the_contact_geometry(tiny_spec):
     assert max(r["force_N"] for r in r2.contacts) > 0  # the contact is engaged
     assert [(r["force_N"], r["min_gap_mm"]) for r in r1.contacts] == [(r["force_N"], r["min_gap_mm"]) for r in r2.contacts]
     assert [r["dz_mm"] for r in r1.kinematics] == [r["dz_mm"] for r in r2.kinematics]
+
+
+PRESS = """
+protocol press {
+  phase preload {
+    fix tibia
+    free talus tx ty tz
+    fix talus rx ry rz
+    load talus 60 N direction (0.2, 0, -1)
+    duration 1 s
+    steps 4
+  }
+}
+"""
+
+
+def test_compiled_newton_loop_takes_the_python_loops_iterates(tmp_path, monkeypatch, tiny_spec_files):
+    """The compiled Newton iteration (anklelang.physics.newton_loop_kernel) against its Python
+    reference (StaticSolver._newton's own loop): a block pressed obliquely across a 2 mm gap onto
+    a bony contact with friction, its first load step a flight (the damped descent's proximal
+    term), the rest plain friction solves: the same iterates, to roundoff."""
+    from anklelang.compiler import compile_file
+    from backends.dart.static import run_static
+    from backends.dart.static_solver import StaticSolver
+
+    monkeypatch.setenv("ANKLELANG_CACHE", str(tmp_path / "cache"))
+    model = compile_file(tiny_spec_files(tmp_path, extra=PRESS))
+    fm = ForceModel(model)
+    assert fm.kernel_args() is not None  # grid fields: the compiled loop runs
+    compiled = run_static(model, "press", force_model=fm, friction=0.3)
+    assert any("flight to contact" in n for n in compiled.notes)
+    monkeypatch.setattr(StaticSolver, "_newton_compiled", lambda self, *a: None)
+    python = run_static(model, "press", force_model=fm, friction=0.3)
+    assert [r["iterations"] for r in compiled.loads] == [r["iterations"] for r in python.loads]
+    for a, b in zip(compiled.kinematics, python.kinematics):
+        for k in ("yaw_deg", "pitch_deg", "roll_deg", "dx_mm", "dy_mm", "dz_mm"):
+            assert a[k] == pytest.approx(b[k], abs=1e-9)
+    assert compiled.contacts[-1]["force_N"] > 50.0  # across the gap, onto the tibia, held there

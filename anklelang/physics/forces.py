@@ -244,6 +244,19 @@ class ForceModel:
         e, s = friction.add(np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(p, dtype=float), Q, H)
         return Evaluation(Q, E0 + e, H, s0 + s, base=(Q0, E0, H0, s0))
 
+    def kernel_args(self):
+        """The arrays `anklelang.physics.newton_loop_kernel.newton` evaluates this model from
+        (fibers, has fibers, packed sides with their Verlet lists, per-point normal-force output,
+        loads, has loads), or None where only the Python evaluation can (no packed grid fields,
+        the numpy reference).  Current: loads and the stiffness scale as set now."""
+        packed = self._packed_sides() if self.kernels else None
+        if packed is None:
+            return None
+        fib = (self.fb_o, self.fb_i, self.fl_o, self.fl_i, self.f_L0, self.f_toe, self.f_k)
+        loads = (self.load_bone, np.ascontiguousarray(self.load_local, dtype=float),
+                 np.ascontiguousarray(self.load_F, dtype=float))
+        return fib, len(self.f_L0) > 0, packed, self._normal_out, loads, len(self.load_F) > 0
+
     def _packed_sides(self):
         """kernels.all_contacts' arguments: the packed side arrays plus this model's Verlet lists
         (separate from `_cull`, same rule); None when a side's field is not a grid.  The geometry's

@@ -151,6 +151,10 @@ class Friction:
     def _args(self):
         return self.ia, self.ib, self.P, self.anchor, self.nrm, self.muN, self.slip
 
+    def kernel_args(self) -> tuple:
+        """The state as `friction_kernel.friction` takes it, plus the per-sample mu (for `lag`)."""
+        return (*self._args(), self._mu_point)
+
     def add(self, R, p, Q, H) -> tuple[float, float]:
         """Friction energy (N*mm) and sum of friction force magnitudes (N); adds to Q and H."""
         from anklelang.physics.friction_kernel import friction

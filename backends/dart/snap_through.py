@@ -71,6 +71,15 @@ class Proximal:
         for i in range(m):
             self.H[6 * i:6 * i + 6, 6 * i:6 * i + 6] = W[i]
 
+    def kernel_args(self):
+        """The wrapped model's compiled-evaluation arrays (ForceModel.kernel_args) or None."""
+        return getattr(self.fm, "kernel_args", lambda: None)()
+
+    def proximal_args(self) -> tuple:
+        """(W, centre R, centre p, tangent) as `newton_loop_kernel.newton` adds the term."""
+        c = (lambda a: np.ascontiguousarray(a, dtype=float))
+        return c(self.W), c(self.centre[0]), c(self.centre[1]), self.H
+
     def _term(self, R, p):
         """The proximal term's restoring force W d and energy 1/2 d^T W d at (R, p)."""
         d = pose_increment(*self.centre, R, p)

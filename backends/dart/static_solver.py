@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from anklelang.model import DOF_NAMES
-from anklelang.physics.forces import ForceModel
+from anklelang.physics.forces import CULL_GAP, CULL_SKIN, Evaluation, ForceModel
 from anklelang.physics.friction import DEFAULT_SLIP, Friction
 from anklelang.physics.newton_kernels import move_poses
 from anklelang.physics.newton_kernels import regularised_newton_step as _regularised_newton_step
@@ -151,6 +151,10 @@ class StaticSolver:
         if len(free) == 0:
             return R, p, 0.0, 0, ev, True
         S = self.scale[free]
+        if self.trace is None:
+            compiled = self._newton_compiled(R, p, free, max_iter, ev, follow)
+            if compiled is not None:
+                return compiled
         block = np.ix_(free, free)
         mu = 0.0
         change = np.inf if follow else 0.0  # follow: the bounds' change over the last step (N)
@@ -214,6 +218,49 @@ class StaticSolver:
         raise _NoConvergence(res, self._bodies_of(free, g), f"no convergence in {max_iter} iterations",
                              self._dof_of(free, g))
 
+    def _newton_compiled(self, R, p, free, max_iter, ev, follow):
+        """`_newton`'s loop in one compiled call (anklelang.physics.newton_loop_kernel), the same
+        iterates to roundoff; None where the force model has no compiled evaluation."""
+        fm, fr, o = self.fm, self.friction, self.opts
+        args = getattr(fm, "kernel_args", lambda: None)()
+        if args is None:
+            return None
+        from anklelang.physics.newton_loop_kernel import newton
+
+        fib, has_fib, packed, normal_out, loads, has_loads = args
+        proximal = getattr(fm, "proximal_args", None)
+        m = len(fm.bones)
+        prox = proximal() if proximal is not None else _NO_PROX.get(m) or _NO_PROX.setdefault(
+            m, (np.zeros((m, 6, 6)), np.zeros((m, 3, 3)), np.zeros((m, 3)), np.zeros((6 * m, 6 * m))))
+        fric = fr.kernel_args() if fr is not None else _NO_FRICTION
+        Q0, E0, H0, s0 = ev.base if ev.base is not None else (ev.Q, ev.E, ev.H, ev.force_scale)
+        if H0 is None:  # a base kept without its tangent: the Python loop re-evaluates it
+            return None
+        c = (lambda a: np.ascontiguousarray(a, dtype=float))
+        (status, R, p, res, it, Q, E, H, sc, Q0, E0, H0, s0, normal_here) = newton(
+            c(R), c(p), np.ascontiguousarray(free, dtype=np.int64), int(max_iter), bool(follow),
+            c(ev.Q), float(ev.E), c(ev.H), float(ev.force_scale), c(Q0), float(E0), c(H0), float(s0),
+            self.scale, float(o.tol), float(o.friction_tol), float(o.max_step),
+            fib, has_fib, packed, CULL_SKIN, CULL_GAP, normal_out, loads, has_loads, prox, proximal is not None,
+            fric, fr is not None)
+        if it > 0 or status == 2:  # where the contact pass last left its normal forces
+            owner = getattr(fm, "fm", fm)
+            owner._normal_pose = (R.copy(), p.copy()) if normal_here else None
+        base = (Q0, float(E0), H0, float(s0)) if fr is not None else None
+        ev = Evaluation(Q, float(E), H, float(sc), base=base)
+        if status == 2:
+            S = self.scale[free]
+            g = -(ev.Q.ravel()[free]) * S
+            raise _NoConvergence(res, self._bodies_of(free, g), "line search failed", self._dof_of(free, g))
+        if status == 0:
+            return R, p, float(res), int(it), ev, True
+        if fr is not None:
+            return R, p, float(res), int(it), ev, False
+        S = self.scale[free]
+        g = -(ev.Q.ravel()[free]) * S
+        raise _NoConvergence(res, self._bodies_of(free, g), f"no convergence in {max_iter} iterations",
+                             self._dof_of(free, g))
+
     def _dof_of(self, free, vec) -> str:
         """'bone dof' of the largest component of a residual vector over the free DOFs (for messages)."""
         if len(free) == 0 or not np.all(np.isfinite(vec)):
@@ -245,6 +292,11 @@ class StaticSolver:
             k = int(np.argmax(np.abs(V[:, j])))
             out.append((self.fm.bones[free[k] // 6], DOF_NAMES[free[k] % 6]))
         return out
+
+
+_NO_PROX: dict[int, tuple] = {}  # per bone count: the proximal-term arguments of a plain solve
+_NO_FRICTION = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)),
+                np.zeros(0), 0.05, np.zeros(0))  # friction_kernel's arguments of a frictionless solve
 
 
 def _trial_energy(fm, R, p, friction) -> float:
