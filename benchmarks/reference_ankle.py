@@ -95,10 +95,12 @@ def run_row(i: int | str, text: str, out: Path) -> Path:
                "-o", str(folder)]
         for p in PROTOCOLS:
             cmd += ["-p", p]
-        if subprocess.run(cmd, stdout=subprocess.DEVNULL).returncode == 0:
+        rc = subprocess.run(cmd, stdout=subprocess.DEVNULL).returncode
+        if rc == 0:
             (folder / "step_deg.txt").write_text(f"{step}\n")
             return folder
-        print(f"row {i}: no equilibrium at {step} deg steps", file=sys.stderr)
+        print(f"row {i}: anklec run failed at {step} deg steps (exit {rc}; its message is above)",
+              file=sys.stderr)
     raise SystemExit(f"row {i} did not converge at {STEPS_DEG} deg steps")
 
 
