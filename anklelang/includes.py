@@ -24,8 +24,13 @@ def _here(spec_file: str) -> str:
     return os.path.abspath(spec_file) if os.path.isabs(spec_file) else spec_file
 
 
-def include_target(item: A.Attr, spec_file: str, stack: tuple[str, ...], sink: DiagnosticSink) -> str | None:
-    """The spec file an `include` statement names (absolute, normalised), or None after a diagnostic."""
+def include_target(item: A.Attr, spec_file: str, stack: tuple[str, ...], sink: DiagnosticSink,
+                   included: dict[str, A.Span] | None = None) -> str | None:
+    """The spec file an `include` statement names (absolute, normalised), or None after a diagnostic.
+
+    `included` (target -> the include statement that brought it in) spans the whole expansion: a file
+    included twice would define each of its blocks twice (the second, "duplicate bone", pointed at the
+    included file itself, where nothing is wrong)."""
     if len(item.terms) != 1 or not isinstance(item.terms[0], A.String):
         sink.error("'include' takes one file path in double quotes", item.span)
         return None
@@ -47,7 +52,13 @@ def include_target(item: A.Attr, spec_file: str, stack: tuple[str, ...], sink: D
         sink.error(f"included file is not a .ankle spec: {target}", sp,
                    "only .ankle files can be included; meshes go in `bone NAME { mesh \"...\" }` "
                    "and recordings in `data NAME { file \"...\" }`")
+    elif included is not None and target in included:
+        first = included[target]
+        sink.error(f"{os.path.basename(target)} is included twice: its blocks would be defined twice", sp,
+                   f"it is already included at {os.path.basename(first.file)}:{first.line}; drop this include")
     else:
+        if included is not None:
+            included[target] = sp
         return target
     return None
 
@@ -67,29 +78,32 @@ def _parse_included(target: str, item: A.Attr, spec_file: str, sink: DiagnosticS
 
 
 def load_items(spec: A.Spec, sink: DiagnosticSink, sources: dict[str, list[str]],
-               stack: tuple[str, ...] = ()) -> tuple[list[A.Item], list[str]]:
+               stack: tuple[str, ...] = (), included: dict[str, A.Span] | None = None
+               ) -> tuple[list[A.Item], list[str]]:
     """The spec's items with `include "file"` replaced by that file's items (recursively).
 
     Returns (items, texts-in-order) for the source hash.  Missing files and cycles are errors.
     """
     sources.setdefault(spec.file, spec.text.splitlines())
+    included = {} if included is None else included
     items: list[A.Item] = []
     texts = [spec.text]
     for item in spec.items:
         if not (isinstance(item, A.Attr) and item.key == "include"):
             items.append(item)
             continue
-        target = include_target(item, spec.file, stack, sink)
+        target = include_target(item, spec.file, stack, sink, included)
         sub = None if target is None else _parse_included(target, item, spec.file, sink, sources)
         if sub is None:
             continue
-        sub_items, sub_texts = load_items(sub, sink, sources, stack + (_here(spec.file),))
+        sub_items, sub_texts = load_items(sub, sink, sources, stack + (_here(spec.file),), included)
         items.extend(sub_items)
         texts.extend(sub_texts)
     return items, texts
 
 
-def inline_text(path: str | os.PathLike, target_dir: str | os.PathLike, _stack: tuple[str, ...] = ()) -> str:
+def inline_text(path: str | os.PathLike, target_dir: str | os.PathLike, _stack: tuple[str, ...] = (),
+                _included: dict[str, A.Span] | None = None) -> str:
     """The spec at `path` as text with every include inlined (between `# ---- begin/end include`
     comments) and `mesh`/`file` paths relative to `target_dir`; SpecError for a bad include."""
     path = os.path.abspath(os.fspath(path))
@@ -106,6 +120,7 @@ def inline_text(path: str | os.PathLike, target_dir: str | os.PathLike, _stack: 
 
     edits: list[tuple[int, int, str]] = []
     sink = DiagnosticSink()
+    included = {} if _included is None else _included
 
     def visit(items):
         for it in items:
@@ -117,9 +132,9 @@ def inline_text(path: str | os.PathLike, target_dir: str | os.PathLike, _stack: 
             s = it.terms[0]
             end = at(s.span.end_line, s.span.end_col)
             if it.key == "include":
-                target = include_target(it, path, _stack, sink)
+                target = include_target(it, path, _stack, sink, included)
                 if target is not None:
-                    inner = inline_text(target, target_dir, _stack + (path,))
+                    inner = inline_text(target, target_dir, _stack + (path,), included)
                     edits.append((at(it.span.line, it.span.col), end, f"# ---- begin include {s.value} ----\n"
                                                                       f"{inner}# ---- end include {s.value} ----"))
             elif it.key in PATH_KEYS:

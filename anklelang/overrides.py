@@ -215,6 +215,9 @@ def _override(ov: A.Block, blocks: list[A.Item], removed, sink: DiagnosticSink) 
         sink.error(f"{kind} '{name_word.text}' is removed; it cannot be overridden", name_word.span,
                    f"removed at {_where(removed[(kind, name_word.text)])}")
         return blocks
+    if not ov.items and new_name is None:
+        sink.warning(f"override of {kind} '{name_word.text}' changes nothing: its body is empty", name_word.span,
+                     "write the attributes to change inside '{ }', or delete the override")
     merged = merge_block(target, ov.items, sink, name=new_name.text if new_name else None,
                          name_span=new_name.span if new_name else None)
     return [merged if b is target else b for b in blocks]

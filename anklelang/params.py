@@ -107,6 +107,11 @@ def check_vary(res, item, sink: DiagnosticSink) -> None:
     except PathError as exc:
         sink.error(exc.message, item.span, exc.hint)
         return
+    if any(p.startswith("bone.") and p.endswith(".density") for p in paths):
+        # ir_audit: Bone.density/mass/inertia are "N" for the static driver, which every study runs
+        sink.warning(f"'{item.path}': a bone density changes no study result: studies run the static driver, "
+                     "which is quasi-static (no inertia, gravity off)", item.span,
+                     "drop the path; the density matters only to `anklec run --driver dynamic` and the decks")
     if item.relative is not None:
         bad = [p for p in paths if not p.endswith(".toe")]
         if bad:

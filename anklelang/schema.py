@@ -160,6 +160,11 @@ class Terms:
         u = self._unit_word()
         if u is None:
             self._unknown_unit_check(dim)
+            after = self.peek(1)
+            if dim != U.DIMENSIONLESS and n.is_int and self.peek_symbol(",") and isinstance(after, A.Number):
+                example = f"{n.text}.{after.text} {U.DIM_EXAMPLE.get(dim, '')}".strip()
+                raise Bad(f"missing unit: expected {U.a_dim(dim)}; '{n.text},{after.text}' reads as {n.text} "
+                          "followed by a list", n.span, f"write decimals with '.', e.g. '{example}'")
         return _convert(n.value, u, dim, n.span), n.span
 
     def integer(self, what: str = "an integer") -> tuple[int, A.Span]:

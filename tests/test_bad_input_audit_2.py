@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import pytest
 
+from test_language_errors import FIX as HERE_DIR
 from test_language_errors import MINI, at_new, diags, errors, sub
 
 ROTATE = "    rotate calcaneus about (0, 0, 1) through landmark talus.centroid angle 30 deg rate 10 deg/s frame tibia\n"
 HOLD_END = "  phase hold_end {\n    hold 0.5 s\n  }"
 MAT = "material m {\n  kind cartilage\n  strain [0, 0.1]\n  stress [0, 1] MPa\n}\n"
 CONTACT = "contact talocrural {"
+VARY = "vary all ligaments.toe, ligament.ATiF.fibers, iom.skewness, contact.talocrural.friction [0, 0.2]"
 
 
 # ---- protocols ------------------------------------------------------------------------------------
@@ -111,3 +113,42 @@ def test_ctrl_c_inside_a_compiled_kernel_is_an_interruption_not_a_bug(capsys, mo
     monkeypatch.setattr(check_cmd, "run", interrupted_kernel)
     assert main(["check", str(tmp_path / "x.ankle")]) == 130
     assert capsys.readouterr().err == "anklec: interrupted\n"
+
+
+# ---- includes, overrides, numbers, studies ---------------------------------------------------------
+def test_a_file_included_twice_is_one_error_at_the_second_include(tmp_path):
+    """Each of its blocks was a 'duplicate bone' error pointing into the included file, 'first defined at' the
+    same line of that same file: nothing there is wrong."""
+    from anklelang.compiler import check_text
+
+    (tmp_path / "extra.ankle").write_text("material m2 {\n  kind cartilage\n  strain [0, 0.1]\n  stress [0, 1] MPa\n}\n")
+    t = MINI.replace('"../../meshes/', '"' + str(HERE_DIR / ".." / ".." / "meshes") + "/") + \
+        'include "extra.ankle"\ninclude "extra.ankle"\n'
+    spec = str(tmp_path / "case.ankle")
+    _, ds = check_text(t, spec, geometry=False)
+    (d,) = [d for d in ds if d.is_error]
+    assert d.message == "extra.ankle is included twice: its blocks would be defined twice"
+    assert (d.file, d.line) == (spec, t.count("\n")) and "already included at case.ankle:" in d.hint
+
+
+def test_an_empty_override_warns():
+    t = MINI + "override ligament ATiF {\n}\n"
+    at_new(t, "override ligament", "ATiF {", "override of ligament 'ATiF' changes nothing: its body is empty",
+           severity="warning")
+
+
+@pytest.mark.parametrize("old,new,needle,example", [
+    ("toe 1.3 mm design", "toe 1,3 mm design", "1,3", "1.3 mm"),
+    ("load calcaneus 136.1 N", "load calcaneus 136,1 N", "136,1", "136.1 N"),
+])
+def test_a_decimal_comma_is_named(old, new, needle, example):
+    d = at_new(sub(old, new), new, needle, f"'{needle}' reads as {needle.split(',')[0]} followed by a list")
+    assert d.hint == f"write decimals with '.', e.g. '{example}'"
+
+
+@pytest.mark.parametrize("path", ["bone.talus.density [1, 2] g/cm^3", "all bones.density [1, 2] g/cm^3"])
+def test_varying_a_bone_density_in_a_study_warns_it_changes_nothing(path):
+    """Studies run the static driver, which has no inertia: every sensitivity to a density was zero."""
+    t = sub(VARY, "vary " + path)
+    at_new(t, "vary " + path, path.split(" [")[0], "a bone density changes no study result", severity="warning")
+    assert errors(t) == []
