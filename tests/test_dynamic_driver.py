@@ -319,7 +319,9 @@ def test_refined_ev11_er21_drivers_agree_where_the_tissue_locates_the_bones():
     navicular moves 0.95 deg for 0.001 N*mm to within 0.2 deg / 0.1 mm of the static one, and
     the static navicular stays: the static one is at the valley bottom, the dynamic one is held
     by friction on its side, where the snap at 17-18.5 deg of ER left it (docs/validation.md,
-    "Static vs dynamic").  Static at 1 deg steps: its end equals the 0.5 deg one to 0.01 deg."""
+    "Static vs dynamic").  Static at 1 deg steps: its end equals the 0.5 deg one to 0.01 deg.
+    Both drivers say so: each run warns that the navicular ends in a flat valley (its weight
+    would move it degrees), and neither says it of the located bones."""
     if not REFINED.exists():
         pytest.skip("specs/refined.ankle is not in the tree")
     from anklelang.compiler import compile_file
@@ -344,6 +346,9 @@ def test_refined_ev11_er21_drivers_agree_where_the_tissue_locates_the_bones():
     assert at_static.moved_deg < 0.1 and at_static.moved_mm < 0.05  # the static one at its bottom
     d = pose_increment(at_dynamic.R, at_dynamic.p, Rs, ps)[nav]
     assert np.rad2deg(np.abs(d[3:]).max()) < 0.5 and np.abs(d[:3]).max() < 0.2, d
+    for res in (static, dynamic):
+        valleys = [n for n in res.notes if "flat valley" in n]
+        assert len(valleys) == 1 and "'navicular'" in valleys[0], res.notes
 
 
 # -- selective mass scaling -------------------------------------------------------------------
@@ -411,3 +416,45 @@ def test_world_attaches_each_mesh_where_the_ir_places_it(tmp_path):
     dm = build_world(model, meshes=True)
     node = dm.bodies["b"].body.getShapeNode(0)
     np.testing.assert_allclose(node.getWorldTransform().matrix(), T, atol=1e-12)
+
+
+def rig_slide_model(slide_force=10.0, k=5.0, angle_deg=20.0):
+    """Bone b on a rig slide (tx, ty free, tz fixed) pulled along +Y by `slide_force` against a
+    leash of stiffness k inserted 10 mm below its origin (a second holds X), then turned about X
+    through its neutral origin: the turn swings the leash's insertion, so the bone slides on
+    along Y while it turns."""
+    leash_y = make_ligament("Ly", "a", "b", [(0.0, -20.0, 30.0)], [(0.0, 0.0, 30.0)], k=k)
+    leash_x = make_ligament("Lx", "a", "b", [(-20.0, 0.0, 20.0)], [(0.0, 0.0, 20.0)], k=k)
+    load = Load(bone="b", force=slide_force, direction=(0.0, 1.0, 0.0))
+    slide = ("free", "free", "fixed", "fixed", "fixed", "fixed")
+    turn = ("free", "free", "fixed", "prescribed", "fixed", "fixed")
+    rot = Rotation(bone="b", axis=(1.0, 0.0, 0.0), point=(0.0, 0.0, 20.0), angle=np.deg2rad(angle_deg),
+                   rate=np.deg2rad(10.0))
+    phases = [Phase(name="preload", kind="preload", duration=1.0, steps=4, loads=[load],
+                    dofs={"a": FIXED, "b": slide}),
+              Phase(name="turn", kind="rotate", duration=angle_deg / 10.0, steps=8, loads=[load], rotation=rot,
+                    dofs={"a": FIXED, "b": turn})]
+    return Model(name="rig", ground="a", bones=[make_bone("a"), make_bone("b", origin=(0.0, 0.0, 20.0))],
+                 ligaments=[leash_y, leash_x], protocols=[Protocol(name="R", driven_bone="b", phases=phases)])
+
+
+def test_the_turn_carries_the_slide_into_the_fixed_translations_in_both_drivers():
+    """The rig turns the driven bone about a fixed axis point, and its free translations slide
+    on the rig: the turn carries the slide's offset from the point into the translations it
+    leaves fixed (about X, a Y slide into Z).  The static driver turns the whole pose about the
+    point every step; the dynamic driver commanded tz from the phase-start pose, so a slide made
+    during the turn never reached Z (the optimized spec's EV11_ER21 calcaneus ended 0.32 mm,
+    and the bones on it 0.5-0.8 deg, from the static end).  The static carry is first order in
+    the step (a step's slide is turned from the next step on): dz 1.219 / 1.281 / 1.293 mm at
+    2.5 / 0.5 / 0.125 deg steps; the dynamic driver's 2 ms steps give 1.292."""
+    model = rig_slide_model()
+    fm = ForceModel(model, contacts=False)
+    static = simulate(model, "R", "static", force_model=fm, step_deg=0.125)
+    dynamic = simulate(model, "R", "dynamic", force_model=fm)
+    slid = [r["dy_mm"] for r in static.kinematics if r["bone"] == "b"]
+    assert slid[3] == pytest.approx(2.0, rel=0.02)  # the preload: 10 N on a 5 N/mm leash
+    assert slid[-1] - slid[3] > 2.0  # and on along Y during the turn
+    # the slide of the preload alone, turned 20 deg, gives 0.68 mm; the one during the turn adds
+    assert static.value("b", "dz") - slid[3] * np.sin(np.deg2rad(20.0)) > 0.2
+    for q in ("dx", "dy", "dz"):
+        assert dynamic.value("b", q) == pytest.approx(static.value("b", q), abs=0.02), q

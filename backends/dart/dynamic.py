@@ -133,6 +133,13 @@ def run_dynamic(model: Model, protocol: Protocol | str, friction: float | None =
         run = _DynamicRun(model, proto, force_model, o, friction)
         run.progress = progress
         result = run.execute()
+        if proto.phases:
+            from backends.dart.determinacy import flat_valley_notes
+            from backends.dart.static import _free_indices
+
+            _q, _qd, R, p, _tw = run.dm.state()
+            result.notes += flat_valley_notes(model, force_model, R, p,
+                                              _free_indices(force_model, proto.phases[-1]), "dynamic")
     finally:
         force_model.set_stiffness_scale(1.0)
     from backends.dart.static import rate_note
@@ -321,7 +328,8 @@ class _DynamicRun(MassScaling):
                 n = self.names[i]
                 target = start_q[i]
                 if i == i_rot:
-                    target = self._rotated_dofs(n, (start_R[i], start_p[i]), rot, theta)
+                    target = self._rotated_dofs(n, (start_R[i], start_p[i]), rot, theta,
+                                                (R[i], p[i]), theta - theta_prev)
                 joints = self.dm.bodies[n].joints
                 for j in js:
                     joints[DOF_NAMES[j]].setCommand(0, (target[j] - q[i, j]) / o.dt)
@@ -371,25 +379,27 @@ class _DynamicRun(MassScaling):
         free_t = [j for j in range(3) if b.states[j] == "free"]
         if not free_t or dtheta == 0.0:
             return
-        axis, P = np.asarray(rot.axis, float), np.asarray(rot.point, float)
-        if rot.frame == "body":
-            D = R[i] @ R_s.T
-            axis, P = D @ axis, p[i] + D @ (P - p_s)
-        shift = axis_angle(axis, dtheta) @ (p[i] - P) - (p[i] - P)
+        shift = _rig_shift(rot, R[i], p[i], R_s, p_s, dtheta)
         for j in free_t:
             jt = b.joints[DOF_NAMES[j]]
             jt.setPosition(0, jt.getPosition(0) + float(shift[j]))
 
-    def _rotated_dofs(self, name, start_pose, rot, theta) -> np.ndarray:
+    def _rotated_dofs(self, name, start_pose, rot, theta, pose, dtheta) -> np.ndarray:
         """DOFs of the bone turned by theta about the rotation axis from its phase-start pose.
 
-        For frame='body' the axis is the bone-fixed axis that had `rot.axis` at the
-        phase start; as the prescribed bone carries only this rotation the two frames
-        give the same target."""
+        Orientation: the start's turned by theta.  Origin: the current pose's (`pose`) carried
+        by this step's turn `dtheta` about the axis point, as the static driver turns it: once
+        the bone has slid on the rig (its free translations), the turn carries the slide's
+        offset from the axis point, also into the translations it leaves fixed (EV about X
+        turns a y slide into z).  Taken from the start pose alone, those stayed put: the
+        optimized spec's EV11_ER21 calcaneus ended 0.32 mm lower in z than the static one's,
+        and fibula, talus and navicular 0.5-0.8 deg apart with it.  For frame='body' the axis
+        is the bone-fixed axis that had `rot.axis` at the phase start; as the prescribed bone
+        carries only this rotation the two frames give the same orientation."""
         R_s, p_s = start_pose
         Q = axis_angle(rot.axis, theta)
-        P = np.asarray(rot.point, float)
-        return self.dm.pose_to_dofs(name, Q @ R_s, P + Q @ (p_s - P))
+        R_now, p_now = pose
+        return self.dm.pose_to_dofs(name, Q @ R_s, p_now + _rig_shift(rot, R_now, p_now, R_s, p_s, dtheta))
 
     # -- checks and output ------------------------------------------------------------------
     def check_divergence(self, phase: Phase, q: np.ndarray) -> None:
@@ -488,3 +498,12 @@ class _DynamicRun(MassScaling):
                                  + (f", last row after a {getattr(self, 'held', self.o.relax):.3g} s hold" if self.o.relax > 0 else "")
                                  + (f", mass scaling {scales}" if scales else ""))
 
+
+def _rig_shift(rot, R, p, R_s, p_s, dtheta) -> np.ndarray:
+    """How a turn by dtheta about the rotation's axis point moves the bone's origin from (R, p)
+    (R_s, p_s: the bone's pose at the phase start, which places a frame='body' axis)."""
+    axis, P = np.asarray(rot.axis, float), np.asarray(rot.point, float)
+    if rot.frame == "body":
+        D = R @ R_s.T
+        axis, P = D @ axis, p + D @ (P - p_s)
+    return axis_angle(axis, dtheta) @ (p - P) - (p - P)
