@@ -36,6 +36,19 @@ def test_an_empty_phase_warns(body):
     assert errors(t) == [] and not [d for d in diags(MINI) if "is empty" in d.message]
 
 
+@pytest.mark.parametrize("old,new,phase", [
+    ("protocol ER30 {\n", "protocol ER30 {\n  phase settle {\n    hold 1 s\n  }\n", "settle"),  # before the first fix
+    ("    hold 0.5 s\n", "    hold 0.5 s\n    free tibia\n", "hold_end"),  # the ground let go
+])
+def test_a_phase_where_no_bone_is_fixed_is_an_error(old, new, phase):
+    """The model floats there: the static driver stopped with 'line search failed ... relative residual 0,
+    largest at tibia tx'; check said nothing (some other phase fixed a bone)."""
+    t = sub(old, new)
+    d = at_new(t, f"phase {phase}", f"{phase} {{", f"no bone is fixed in all six DOFs in phase '{phase}'",
+               hint="'fix tibia'")
+    assert [x.message for x in errors(t)] == [d.message]
+
+
 def test_free_after_fix_is_one_error_naming_every_dof():
     """`fix tibia` then `free tibia` gave six errors (one per DOF) and a misleading 'no fixed bone'."""
     t = sub("    fix tibia\n", "    fix tibia\n    free tibia\n")

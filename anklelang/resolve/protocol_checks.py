@@ -82,6 +82,15 @@ def _check_protocol(res: Resolved, sink, p: ProtocolDecl) -> None:
     _warn_loads_on_held_bones(res, sink, p, snapshots)
     if not any_fixed and not clashed:  # after a fix/free clash the states are not what was meant: no news
         sink.error(f"protocol '{p.name}' has no fixed bone", p.span, "add e.g. 'fix tibia' to the first phase")
+    elif not clashed:  # a phase before the first `fix` (or after a `free`) floats: the static solve found no
+        # equilibrium, blaming 'tibia tx' at residual 0
+        floating = next((ph for ph, snap in zip(p.phases, snapshots)
+                         if not any(all(s == "fixed" for s in st) for st in snap.values())), None)
+        if floating is not None:
+            sink.error(f"protocol '{p.name}': no bone is fixed in all six DOFs in phase '{floating.name}', so the "
+                       "model floats there (no equilibrium)", floating.span,
+                       "fix the ground bone (e.g. 'fix tibia') in the first phase; DOF states carry over to later "
+                       "phases")
     rotated = list(dict.fromkeys(ph.rotation.bone for ph in p.phases if ph.rotation is not None))
     _one_rotated_bone(sink, p)
     if p.driven is not None and p.driven in res.bones and p.driven not in rotated and \
