@@ -165,3 +165,40 @@ def test_varying_a_bone_density_in_a_study_warns_it_changes_nothing(path):
     t = sub(VARY, "vary " + path)
     at_new(t, "vary " + path, path.split(" [")[0], "a bone density changes no study result", severity="warning")
     assert errors(t) == []
+
+
+# ---- meshes ---------------------------------------------------------------------------------------
+def _tiny_with_mesh(tmp_path, tiny_spec_files, edit) -> tuple[str, list]:
+    import trimesh
+
+    from anklelang.compiler import check_file
+
+    spec = tiny_spec_files(tmp_path)
+    m = trimesh.load(tmp_path / "lower.stl")
+    edit(m).export(tmp_path / "odd.stl")
+    spec.write_text(spec.read_text().replace('mesh "lower.stl"', 'mesh "odd.stl"'))
+    _, ds = check_file(str(spec), geometry=True)
+    return str(spec), ds
+
+
+def test_a_mesh_in_metres_warns_at_its_mesh_line(tmp_path, tiny_spec_files):
+    """It was read 1000 x too small; only 'site ... is 21 mm from the surface' errors hinted at it."""
+    def metres(m):
+        m.apply_scale(0.001)
+        return m
+    spec, ds = _tiny_with_mesh(tmp_path, tiny_spec_files, metres)
+    (d,) = [d for d in ds if "across" in d.message]
+    assert d.severity == "warning" and d.file == spec and "mesh of bone 'talus' is 0.02 mm across" in d.message
+    assert "if the mesh is in metres, scale it by 1000" in d.hint
+
+
+def test_a_mesh_of_degenerate_triangles_is_one_error(tmp_path, tiny_spec_files):
+    """Was numpy 'invalid value' RuntimeWarnings and a qhull 'QH6214 ... initial simplex' error."""
+    import trimesh
+
+    def flat(m):
+        return trimesh.Trimesh(m.vertices * [1, 1, 0] * 0, m.faces, process=False)
+    _, ds = _tiny_with_mesh(tmp_path, tiny_spec_files, flat)
+    errs = [d.message for d in ds if d.is_error]
+    assert errs[0].endswith("odd.stl: the mesh has no surface area (every triangle is degenerate)"), errs
+    assert not [m for m in errs if "qhull" in m or "QH" in m]

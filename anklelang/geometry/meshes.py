@@ -65,6 +65,8 @@ def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
             raise ValueError(f"{p}: not a triangle mesh (or empty)")
         if not np.isfinite(loaded.vertices).all():
             raise ValueError(f"{p}: the mesh has non-finite (NaN or infinite) vertex coordinates")
+        if not loaded.area > 0.0:  # every triangle degenerate: no surface to find sites, frames or a hull on
+            raise ValueError(f"{p}: the mesh has no surface area (every triangle is degenerate)")
         loaded.metadata["anklelang_sha256"] = digest
         loaded.metadata["anklelang_path"] = p
         mesh = loaded

@@ -94,6 +94,7 @@ class _BonesMixin:
                 if not tight:
                     sink.warning(f"mesh of bone '{b.name}' is not watertight; mass properties use its convex hull",
                                  b.mesh_span)
+                _warn_mesh_size(sink, b, mesh)
                 lm_mesh: dict[str, np.ndarray] = {}
                 if b.ground:
                     lm_mesh.update({k: np.asarray(v, float) for k, v in tib_lm.items()})
@@ -214,3 +215,18 @@ def _fibula_shape(verts, tibia_verts) -> str:
                 f"a fibula is at least {FIBULA_MIN_SLENDERNESS:g} times as long as wide and within "
                 f"{FIBULA_MAX_TILT:g} deg of the leg")
     return ""
+
+
+MESH_SIZE_MM = (2.0, 1000.0)  # a bone's largest extent: the smallest tarsal is ~20 mm, a whole tibia ~400 mm
+
+
+def _warn_mesh_size(sink, b, mesh) -> None:
+    """Mesh coordinates are millimetres: a mesh exported in metres (or micrometres) is read 1000 x off, and
+    everything after it (sites off the surface, contacts far apart) says so only indirectly."""
+    size = float(np.ptp(mesh.vertices, axis=0).max())
+    lo, hi = MESH_SIZE_MM
+    if size < lo or size > hi:
+        unit = "metres" if size < lo else "micrometres"
+        sink.warning(f"mesh of bone '{b.name}' is {size:.3g} mm across: mesh coordinates are read as millimetres",
+                     b.mesh_span, f"a bone is {lo:g} to {hi:g} mm across; if the mesh is in {unit}, scale it by "
+                     f"{'1000' if size < lo else '0.001'} (e.g. trimesh: mesh.apply_scale(...)) and re-export it")
