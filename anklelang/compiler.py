@@ -12,10 +12,7 @@ import os
 
 from anklelang import ast as A
 from anklelang.errors import Diagnostic, DiagnosticSink, SpecError
-from anklelang.includes import load_items
 from anklelang.model import Model
-from anklelang.parser import parse_file as _parse_one
-from anklelang.parser import parse_text
 
 __all__ = ["compile_file", "compile_text", "parse_file", "check_file", "check_text", "load_items"]
 
@@ -25,7 +22,36 @@ def parse_file(path: str | os.PathLike) -> A.Spec:
     return _parse_one(path)
 
 
-def _check_spec(spec: A.Spec, *, geometry: bool = True) -> tuple[Model | None, list[Diagnostic], dict]:
+def _parse_one(path):
+    from anklelang.parser import parse_file as parse  # lark only when a spec is parsed (not on a cache hit)
+
+    return parse(path)
+
+
+def parse_text(text: str, path: str = "<spec>") -> A.Spec:
+    from anklelang.parser import parse_text as parse
+
+    return parse(text, path)
+
+
+def load_items(spec, sink, sources, stack=()):
+    """anklelang.includes.load_items (re-exported)."""
+    from anklelang.includes import load_items as load
+
+    return load(spec, sink, sources, stack)
+
+
+def _cached(path) -> tuple[Model, list[Diagnostic]] | None:
+    """The cached compilation of the spec file at `path` if it and every file it read are unchanged."""
+    from anklelang import ir_cache
+
+    return ir_cache.find_by_files(os.fspath(path))
+
+
+def _check_spec(spec: A.Spec, *, geometry: bool = True,
+                from_file: bool = False) -> tuple[Model | None, list[Diagnostic], dict]:
+    """`from_file`: `spec` was parsed from the file spec.file (its cache entry is then also found
+    by that file's bytes, without parsing: `ir_cache.find_by_files`)."""
     from anklelang import ir_cache
 
     sink = DiagnosticSink()
@@ -34,6 +60,8 @@ def _check_spec(spec: A.Spec, *, geometry: bool = True) -> tuple[Model | None, l
     cache_key = ir_cache.key(spec.file, texts) if geometry and not sink.has_errors else None
     hit = ir_cache.load(cache_key) if cache_key else None
     if hit is not None:  # the same texts, compiler and meshes/data compiled before: its IR and warnings
+        if from_file:
+            ir_cache.store_index(spec.file, cache_key, sources)
         return hit[0], hit[1], sources
     from anklelang.lower import lower
     from anklelang.overrides import apply_edits
@@ -52,6 +80,8 @@ def _check_spec(spec: A.Spec, *, geometry: bool = True) -> tuple[Model | None, l
     diags = sorted(sink.items, key=lambda d: (d.file != spec.file, d.file, d.line, d.col))
     if cache_key and model is not None and not any(d.is_error for d in diags):
         ir_cache.store(cache_key, model, diags)
+        if from_file:
+            ir_cache.store_index(spec.file, cache_key, sources)
     return model, diags, sources
 
 
@@ -67,16 +97,19 @@ def check_text(text: str, path: str = "<spec>", *, geometry: bool = True) -> tup
 
 def check_file(path: str | os.PathLike, *, geometry: bool = True) -> tuple[Model | None, list[Diagnostic]]:
     """(Model or None, diagnostics): errors and warnings, without raising for spec mistakes."""
+    hit = _cached(path) if geometry else None
+    if hit is not None:
+        return hit[0], list(hit[1])
     try:
         spec = _parse_one(path)
     except SpecError as exc:
         return None, exc.diagnostics
-    model, diags, _ = _check_spec(spec, geometry=geometry)
+    model, diags, _ = _check_spec(spec, geometry=geometry, from_file=True)
     return (model if not any(d.is_error for d in diags) else None), diags
 
 
-def _compile(spec: A.Spec) -> Model:
-    model, diags, sources = _check_spec(spec)
+def _compile(spec: A.Spec, from_file: bool = False) -> Model:
+    model, diags, sources = _check_spec(spec, from_file=from_file)
     if model is None or any(d.is_error for d in diags):
         raise SpecError(diags, sources)
     return model
@@ -90,4 +123,7 @@ def compile_text(text: str, path: str = "<spec>") -> Model:
 
 def compile_file(path: str | os.PathLike) -> Model:
     """Compile a spec file to the IR; raise SpecError listing every problem."""
-    return _compile(_parse_one(path))
+    hit = _cached(path)
+    if hit is not None:  # cached only without errors
+        return hit[0]
+    return _compile(_parse_one(path), from_file=True)

@@ -9,7 +9,13 @@ data files) still has the content it had, checked by sha256 on each load.  Only
 successful compilations are stored, with their warnings.
 
 The other files are the model's meshes and data files (`inputs`: a new kind of
-input file must be added there).  $ANKLELANG_CACHE/ir (default
+input file must be added there).
+
+A warm lookup does not parse: `find_by_files` keys a small index entry on the spec file's
+bytes (and its absolute path and the compiler fingerprint) that names the full key and
+the sha256 of every spec file the compilation read (the spec and its includes); if all of
+them are unchanged, the expansion of the includes, and so the full key, is the same, and
+the lark grammar is never built (~0.15 s of CPU per command).  $ANKLELANG_CACHE/ir (default
 ~/.cache/anklelang/ir), the 64 most recently used entries; ANKLELANG_IR_CACHE=0 turns the
 cache off.
 """
@@ -76,6 +82,55 @@ def key(spec_file: str, texts: list[str]) -> str:
     for t in texts:
         h.update(t.encode() + b"\0")
     return h.hexdigest()
+
+
+def _index_name(spec_file: str, data: bytes) -> str:
+    h = hashlib.sha256(f"index {code_fingerprint()}\0{os.path.abspath(spec_file)}\0".encode())
+    h.update(data)
+    return h.hexdigest()
+
+
+def find_by_files(spec_file: str):
+    """(model, diagnostics) of the spec at `spec_file` from the cache without parsing it, or None
+    (no entry, a spec or include file changed, a mesh/data file changed: the caller compiles)."""
+    if not enabled():
+        return None
+    try:
+        with open(spec_file, "rb") as fh:
+            data = fh.read()
+    except OSError:
+        return None
+    index = read_entry(cache_dir() / "index", _index_name(spec_file, data), FORMAT)
+    try:
+        if index is None or any(file_sha256(p) != d for p, d in index["specs"].items()):
+            return None
+        return load(index["key"])
+    except Exception:  # from another version: compile afresh
+        return None
+
+
+def store_index(spec_file: str, k: str, sources: dict[str, list[str]]) -> None:
+    """Remember which full key the spec at `spec_file` compiled to, with the sha256 of every spec file
+    it read (`sources`: path -> the lines compiled); nothing if a file no longer holds those lines."""
+    if not enabled():
+        return
+    digests = {}
+    for path, lines in sorted(sources.items()):
+        try:
+            with open(path, "rb") as fh:
+                data = fh.read()
+            text = data.decode("utf-8-sig").replace("\r\n", "\n").replace("\r", "\n")
+        except (OSError, UnicodeDecodeError):
+            return
+        if text.splitlines() != lines:  # changed since it was parsed
+            return
+        digests[os.path.abspath(path)] = hashlib.sha256(data).hexdigest()
+    try:
+        with open(spec_file, "rb") as fh:
+            name = _index_name(spec_file, fh.read())
+    except OSError:
+        return
+    write_entry(cache_dir() / "index", name, {"format": FORMAT, "key": k, "specs": digests}, MAX_ENTRIES)
 
 
 def file_sha256(path: str) -> str | None:

@@ -62,6 +62,39 @@ def test_a_changed_mesh_or_spec_text_is_compiled_afresh(cache, tmp_path, tiny_sp
     assert len(list(cache.glob("*.pkl"))) == 2  # one per spec text; the new mesh replaced the stale entry
 
 
+def _parsing_must_not_run(monkeypatch):
+    import anklelang.parser
+
+    def fail(*a, **k):
+        raise AssertionError("parsed although the cache holds this spec and every file it includes")
+
+    monkeypatch.setattr(anklelang.parser, "parse_file", fail)
+    monkeypatch.setattr(anklelang.parser, "parse_text", fail)
+
+
+def test_a_warm_compile_does_not_parse_and_an_edited_include_is_seen(cache, tmp_path, tiny_spec_files,
+                                                                    monkeypatch):
+    """The cache is found by the spec file's bytes (no lark parse); an include changed since is not
+    missed: every spec file the compilation read is checked."""
+    (tmp_path / "spec").mkdir()
+    inner = tiny_spec_files(tmp_path / "spec")
+    outer = tmp_path / "spec" / "outer.ankle"
+    outer.write_text(f'include "{inner.name}"\n')
+    first, diags = check_file(outer)
+    assert first is not None and len(list((cache / "index").glob("*.pkl"))) == 1
+    with monkeypatch.context() as m:
+        _parsing_must_not_run(m)
+        _lowering_must_not_run(m)
+        again, diags2 = check_file(outer)
+        assert compile_file(outer) == first and again == first and diags2 == diags
+    inner.write_text(inner.read_text().replace("stiffness 20 N/mm", "stiffness 25 N/mm", 1))
+    stiffer = compile_file(outer)
+    assert stiffer.ligaments[0].stiffness != first.ligaments[0].stiffness
+    with monkeypatch.context() as m:  # and the new texts are found without parsing again
+        _parsing_must_not_run(m)
+        assert compile_file(outer) == stiffer
+
+
 def test_the_cache_can_be_turned_off(cache, tmp_path, tiny_spec_files, monkeypatch):
     monkeypatch.setenv("ANKLELANG_IR_CACHE", "0")
     (tmp_path / "spec").mkdir()
