@@ -133,17 +133,20 @@ def row_sample(args) -> dict:
                          iterations=200)
     rows = design.rows()
     evaluate_task(ref, Task(0, rows[0]))  # warm: evaluator built, kernels loaded
-    walls, cpus, failed = [], [], 0
+    walls, cpus, failed, parts = [], [], 0, {}
     for i, p in enumerate(rows[:args.samples]):
         rec, cpu = _timing.cpu_timed(lambda: evaluate_task(ref, Task(i, p)))
         walls.append(rec.seconds)
         cpus.append(cpu)
         failed += rec.status != "ok"
+        for k in ("simulate", "variant", "responses"):
+            parts[k] = parts.get(k, 0.0) + rec.cpu.get(k, 0.0) / args.samples
     simulate(model, proto)  # warm
     solve, solve_cpu = _timing.cpu_timed(lambda: simulate(model, proto))
     per = statistics.mean(cpus)
     return {"wall": statistics.mean(walls), "cpu": per, "value": per,
-            "note": (f"{args.samples} samples ({failed} failed); one {proto} solve of the spec itself: "
+            "note": (f"{args.samples} samples ({failed} failed; per sample "
+                     + ", ".join(f"{k} {v:.2f}" for k, v in parts.items()) + f"); one {proto} solve of the spec itself: "
                      f"{solve_cpu:.2f} s CPU -> ratio {per / solve_cpu:.2f}; 1000 samples on 2 idle cores "
                      f"~{1000 * per / 2:.0f} s projected from the CPU")}
 

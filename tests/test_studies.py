@@ -151,6 +151,10 @@ def test_sensitivity_tables_local_pool_and_failures(tmp_path):
     assert "## Response: talus.yaw" in (tmp_path / "tables.md").read_text()
     assert (tmp_path / "figure26.png").stat().st_size > 0 and (tmp_path / "qq.png").exists()
     assert (tmp_path / "mr2.csv").read_text().splitlines()[0] == "response,mr2"
+    # every sample's worker CPU is stored, and the study says where it went
+    stored = [json.loads(line) for line in (tmp_path / "samples.jsonl").read_text().splitlines()[1:]]
+    assert all(d["cpu_s"]["total"] >= d["cpu_s"].get("setup", 0.0) >= 0.0 for d in stored if d["status"] == "ok")
+    assert res.cpu_line.startswith("CPU per sample in the workers:") and "over 36 samples" in res.cpu_line
 
 
 def test_local_worker_crash_is_recorded_as_failed():
@@ -520,6 +524,21 @@ def test_twin_identifiability_with_the_static_driver(two_bone_spec, tmp_path):
     assert ident["ligament.PTiF.toe"].error < 0.15
     assert not ident["ligament.ATiF.toe"].identifiable
     assert "slack" in ident["ligament.ATiF.toe"].reason
+
+
+def test_a_simulated_sample_stores_where_its_cpu_went(two_bone_spec):
+    """The real evaluator books a sample's CPU to the variant, the simulation and the read-out."""
+    from anklelang.compiler import compile_file
+    from anklelang.studies.execute import Task, evaluate_task
+
+    model = compile_file(two_bone_spec)
+    ref = EvaluatorRef("anklelang.studies.model_eval:model_evaluator",
+                       {"model_json": model.to_json(), "responses": ["PULL/fibula.yaw"], "driver": "static"})
+    rec = evaluate_task(ref, Task(0, {"ligament.PTiF.toe": 1.2}))
+    assert rec.status == "ok", rec.reason
+    cpu = rec.cpu
+    assert set(cpu) >= {"total", "variant", "simulate", "responses"} and cpu["simulate"] > 0
+    assert cpu["total"] >= cpu["simulate"] + cpu["variant"] + cpu["responses"] - 1e-3
 
 
 def test_fit_problem_rounds_fiber_counts_as_the_doe_does():

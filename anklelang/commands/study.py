@@ -211,6 +211,8 @@ def _sensitivity(args, model, study, out: Path) -> int:
                           report_only=args.report_only)
     print(f"{study.name}: {res.ok + res.failed} of {res.n} samples finished, {res.ok} ok, {res.failed} failed "
           f"({res.ran_now} run now); tables in {out}", file=sys.stderr)
+    if res.cpu_line:
+        print(f"  {res.cpu_line}", file=sys.stderr)
     for resp, fit in res.fits.items():
         top = ", ".join(f"{c.variable} {c.b:+.2f}{'*' if c.significant else ''}" for c in fit.top(3))
         print(f"  {resp}: mR2 {fit.mr2:.3f}; top: {top}", file=sys.stderr)

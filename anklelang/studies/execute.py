@@ -124,13 +124,18 @@ class Task:
 
 def evaluate_task(ref: EvaluatorRef, task: Task) -> SampleRecord:
     """Run one evaluation; any exception becomes a failed record (never raises)."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
-        evaluate = ref.resolve()
+        evaluate = ref.resolve()  # the first call in a process builds the evaluator: booked as "setup"
+        c1 = time.process_time()
         responses = evaluate(dict(task.params))
         out = {str(k): float(v) for k, v in responses.items()}
+        c2 = time.process_time()
+        cpu = {"total": c2 - c0, **({"setup": c1 - c0} if c1 - c0 > 0.01 else {}),
+               **(getattr(evaluate, "last_cpu", None) or {})}
         return SampleRecord(task.index, "ok", dict(task.params), out, "", time.perf_counter() - t0,
-                            dict(getattr(evaluate, "last_driver", None) or {}))
+                            dict(getattr(evaluate, "last_driver", None) or {}),
+                            {k: round(v, 4) for k, v in cpu.items()})  # as stored
     except Exception as exc:  # a failed simulation is a result, not a crash of the study
         reason = f"{type(exc).__name__}: {exc}".replace("\n", " ")
         return SampleRecord(task.index, "failed", dict(task.params), {}, reason, time.perf_counter() - t0)

@@ -5,6 +5,8 @@ needs the spec files or the compiler), then reused for every sample.
 """
 from __future__ import annotations
 
+import time
+
 from anklelang.studies.responses import ResponseKey
 
 
@@ -26,8 +28,11 @@ def model_evaluator(model_json: str, responses: list[str], protocols: list[str] 
     def evaluate(params: dict[str, float]) -> dict[str, float]:
         from backends.dart import simulate
 
+        c0 = time.process_time()
         m = model.with_params(params) if params else model
+        c1 = time.process_time()
         runs = {p: simulate(m, p, driver=driver) for p in needed}
+        c2 = time.process_time()
         evaluate.last_driver = driver_record(driver, runs)
         out = {}
         for text, k in zip(responses, keys):
@@ -36,6 +41,9 @@ def model_evaluator(model_json: str, responses: list[str], protocols: list[str] 
                 out[text] = _peak_moment(res) if k.input_deg is None else res.value(k.bone, "moment", k.input_deg)
             else:
                 out[text] = res.value(k.bone, k.quantity, k.input_deg)
+        # where the sample's CPU went: the variant (with_params), the simulations (force model and
+        # world set-up inside), reading the responses
+        evaluate.last_cpu = {"variant": c1 - c0, "simulate": c2 - c1, "responses": time.process_time() - c2}
         return out
 
     return evaluate

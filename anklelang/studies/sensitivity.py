@@ -39,6 +39,7 @@ class SensitivityOutcome:
     failed: int
     fits: dict[str, Fit]
     ran_now: int  # samples evaluated by this call (0 when everything was already stored)
+    cpu_line: str | None = None  # where the workers' CPU went (None: no sample timed)
 
 
 def study_variables(study: Study) -> list[Variable]:
@@ -94,7 +95,23 @@ def run_sensitivity(study: Study, ref: EvaluatorRef, out_dir: Path, *, samples: 
         store.close()
     fits = write_outputs(out_dir, variables, list(study.responses), records, figures=figures)
     ok = sum(r.status == "ok" for r in records)
-    return SensitivityOutcome(out_dir, n, ok, len(records) - ok, fits, len(tasks))
+    return SensitivityOutcome(out_dir, n, ok, len(records) - ok, fits, len(tasks), cpu_line(records))
+
+
+def cpu_line(records: list[SampleRecord]) -> str | None:
+    """Mean CPU seconds per sample in the workers and its parts (the simulations, building the
+    variant, reading the responses), and the one-off set-up of each worker process (imports, the
+    model, the first load of the kernels), from the stored records."""
+    timed = [r.cpu for r in records if r.cpu.get("total")]
+    if not timed:
+        return None
+    n = len(timed)
+    setup = sum(c.get("setup", 0.0) for c in timed)
+    mean = (sum(c["total"] for c in timed) - setup) / n
+    parts = ", ".join(f"{k} {sum(c.get(k, 0.0) for c in timed) / n:.2f}"
+                      for k in ("simulate", "variant", "responses") if any(k in c for c in timed))
+    return (f"CPU per sample in the workers: {mean:.2f} s" + (f" ({parts})" if parts else "")
+            + f" over {n} samples; worker set-up {setup:.1f} s in all")
 
 
 def _checked(rec: SampleRecord, responses) -> SampleRecord:
@@ -103,11 +120,11 @@ def _checked(rec: SampleRecord, responses) -> SampleRecord:
         missing = [r for r in responses if r not in rec.responses]
         if missing:
             return SampleRecord(rec.index, "failed", rec.params, {},
-                                f"evaluator returned no value for {', '.join(missing)}", rec.seconds, rec.driver)
+                                f"evaluator returned no value for {', '.join(missing)}", rec.seconds, rec.driver, rec.cpu)
         if any(not np.isfinite(rec.responses[r]) for r in responses):
             bad = [r for r in responses if not np.isfinite(rec.responses[r])]
             return SampleRecord(rec.index, "failed", rec.params, {},
-                                f"non-finite response {', '.join(bad)}", rec.seconds, rec.driver)
+                                f"non-finite response {', '.join(bad)}", rec.seconds, rec.driver, rec.cpu)
     return rec
 
 

@@ -32,18 +32,22 @@ class SampleRecord:
     reason: str = ""
     seconds: float = 0.0
     driver: dict = field(default_factory=dict)  # which driver's answer is stored and why (model_eval)
+    cpu: dict = field(default_factory=dict)  # CPU seconds of the worker: "total" and its parts (model_eval)
 
     def to_json(self) -> str:
         d = {"kind": "sample", "index": self.index, "status": self.status, "params": self.params,
              "responses": self.responses, "reason": self.reason, "seconds": round(self.seconds, 6)}
         if self.driver:
             d["driver"] = self.driver
+        if self.cpu:
+            d["cpu_s"] = {k: round(v, 4) for k, v in self.cpu.items()}
         return json.dumps(d, sort_keys=True, allow_nan=True)
 
     @classmethod
     def from_dict(cls, d: dict) -> "SampleRecord":
         return cls(int(d["index"]), str(d["status"]), dict(d["params"]), dict(d.get("responses", {})),
-                   str(d.get("reason", "")), float(d.get("seconds", 0.0)), dict(d.get("driver", {})))
+                   str(d.get("reason", "")), float(d.get("seconds", 0.0)), dict(d.get("driver", {})),
+                   {k: float(v) for k, v in d.get("cpu_s", {}).items()})
 
 
 def definition_hash(definition: Any) -> str:
