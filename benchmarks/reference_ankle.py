@@ -11,11 +11,14 @@ Each row is a cumulative variant, built as a spec that includes the shipped file
   4  + the CF fibular origin at its published footprint  = optimized.ankle without its toe values
   5  + the session-3 toe regions (fitted to EV11_ER21's eversion moment, the wrong channel)
   6  + the fibula turned 8 deg internally in its notch (`turn`)
-  7  specs/optimized.ankle (+ toe regions re-calibrated against the external-rotation torques)
-  8  specs/optimized.ankle with friction 0 at every contact (what friction changes)
-  9  (not shipped, session 5) optimized.ankle with the tibiocalcaneal band at the top of its Table-5
+  7  + toe regions re-calibrated against the external-rotation torques (session 4) = the session-4
+     optimized.ankle (rows 2-7 leave out the posterior/medial talocalcaneal ligaments of session 7)
+  8  + the posterior and medial talocalcaneal ligaments at their nominal counts (session 7)
+  9  specs/optimized.ankle (+ toe regions re-calibrated with them, session 7)
+ 10  specs/optimized.ankle with friction 0 at every contact (what friction changes)
+ 11  (not shipped, session 5) the session-4 spec with the tibiocalcaneal band at the top of its Table-5
      fiber range (15 -> 30), the one count that raises the EV11_ER21 torque without the pure-ER cases
- 10  (not shipped, session 5) row 9 with the toe regions lm re-fitted with it (all four issue bands
+ 12  (not shipped, session 5) row 11 with the toe regions lm re-fitted with it (all four issue bands
      met; its eversion moment is the reason it is not shipped, docs/validation.md)
 Every row runs the same protocols with `anklec run --step-deg 3` (static driver; the end states
 equal the spec's 0.5 deg steps to 0.1 deg / 0.5 Nm) and the table compares the published numbers:
@@ -54,7 +57,7 @@ CT_COUNT_TOES = "".join(
     for name, toe, top in (("ATaT", 3.26, 10.4), ("PTaT", 1.90, 6.0), ("CT", 0.0, 11.4), ("PTaF", 0.51, 12.5),
                            ("CF", 0.12, 7.6), ("ATiF", 0.14, 8.3)))
 CF_SITE = "override site CF_fib { at (-104.3, -52.3, 42.7) mm }\n"
-OPTIMIZED_ROW = 7
+OPTIMIZED_ROW = 9
 STEPS_DEG = (3, 5)
 FIBULA_TURN = "override bone fibula { turn angle -8 deg about (0, 0, 1) through (-4.87, -30.88, 11.33) mm }\n"
 # The toe regions of the session-3 calibration (lm on the eversion moment; docs/validation.md), with
@@ -65,8 +68,23 @@ SESSION3_TOES = "".join(
                            ("PTaF", 2.42, 12.5), ("CF", 2.10, 7.6), ("ATiF", 1.3, 8.3)))
 
 
+# Session 7 added the posterior and medial talocalcaneal ligaments to common/subtalar.ankle; the rows
+# before it leave them out.
+NO_POSTERIOR_TCL = "remove ligament PTCL, MTCL\nremove site PTCL_tal, PTCL_cal, MTCL_tal, MTCL_cal\n"
+# The toe regions of the session-4 calibration (lm on the external-rotation torques, before session 7).
+SESSION4_TOES = "".join(
+    f"override ligament {name} {{ toe {toe} mm design [0 mm, {top} mm] }}\n"
+    for name, toe, top in (("ATaT", 2.27, 10.4), ("PTaT", 1.44, 6.0), ("CT", 0.80, 11.4), ("PTaF", 1.53, 12.5),
+                           ("CF", 1.30, 7.6), ("ATiF", 0.76, 8.3)))
+
+
 def _subtalar_nominal() -> str:
-    return f'include "{SPECS}/refined.ankle"\ninclude "{SPECS}/common/mait_jig.ankle"\ninclude "{SPECS}/common/subtalar.ankle"\n'
+    return (f'include "{SPECS}/refined.ankle"\ninclude "{SPECS}/common/mait_jig.ankle"\n'
+            f'include "{SPECS}/common/subtalar.ankle"\n' + NO_POSTERIOR_TCL)
+
+
+def _session4() -> str:
+    return f'include "{SPECS}/optimized.ankle"\n' + NO_POSTERIOR_TCL + SESSION4_TOES
 
 
 ROWS = [
@@ -77,12 +95,14 @@ ROWS = [
     ("+ CF fibular origin at the published footprint", _subtalar_nominal() + COUNTS + CF_SITE),
     ("+ session-3 toe regions (fitted to the eversion moment)", _subtalar_nominal() + COUNTS + CF_SITE + SESSION3_TOES),
     ("+ fibula turned 8 deg in its notch", _subtalar_nominal() + COUNTS + CF_SITE + SESSION3_TOES + FIBULA_TURN),
-    ("+ re-calibrated toe regions = optimized.ankle", f'include "{SPECS}/optimized.ankle"\n'),
+    ("+ re-calibrated toe regions (session 4)", _session4()),
+    ("+ posterior and medial talocalcaneal ligaments (4/4 fibers)", f'include "{SPECS}/optimized.ankle"\n' + SESSION4_TOES),
+    ("+ toes re-calibrated with them = optimized.ankle", f'include "{SPECS}/optimized.ankle"\n'),
     ("optimized.ankle, friction 0", f'include "{SPECS}/optimized.ankle"\n'
      + "".join(f"override contact {c} {{ friction 0 }}\n"
                for c in ("talocrural", "talofibular", "subtalar", "talonavicular", "tibiofibular", "subfibular"))),
-    ("(not shipped) optimized.ankle + tibiocalcaneal 30 fibers", f'include "{SPECS}/optimized.ankle"\n' + CT_COUNT),
-    ("(not shipped) + toes re-fitted with it", f'include "{SPECS}/optimized.ankle"\n' + CT_COUNT + CT_COUNT_TOES),
+    ("(not shipped) session-4 spec + tibiocalcaneal 30 fibers", _session4() + CT_COUNT),
+    ("(not shipped) + toes re-fitted with it", _session4() + CT_COUNT + CT_COUNT_TOES),
 ]
 
 
@@ -211,7 +231,7 @@ def figures(folder: Path, out: Path) -> list[Path]:
     ax.set_xticks(list(x), CASES, fontsize=8), ax.set_ylabel("peak ATiF force (N)"), ax.legend(fontsize=8)
     fig.tight_layout(), fig.savefig(out / "fig35_peak_atif.png", dpi=90), plt.close(fig)
     paths.append(out / "fig35_peak_atif.png")
-    ligs = ("ATaT", "PTaT", "CT", "TiN", "ATaF", "PTaF", "CF", "ATiF", "PTiF", "ITCL", "CL")
+    ligs = ("ATaT", "PTaT", "CT", "TiN", "ATaF", "PTaF", "CF", "ATiF", "PTiF", "ITCL", "CL", "PTCL", "MTCL")
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.5), sharey=True)
     for ax, (proto, phase, title) in zip(axes, (("DF20_ER30", "dorsiflex", "DF20"), ("EV20_ER30", "evert", "EV20"))):
         forces = [phase_end(runs[proto], phase, lig, "force_N") for lig in ligs]

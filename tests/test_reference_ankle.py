@@ -69,8 +69,11 @@ def test_eversion_lowers_talus_yaw_as_in_the_cadavers(runs):
     assert runs["EV20_ER30"].value("talus", "yaw", 20.0) < runs["ER30"].value("talus", "yaw", 20.0)
 
 
-@pytest.mark.xfail(strict=True, reason="the external-rotation torque of EV11_ER21 is 15.6 Nm, not 29.6 +- 5: it is carried by the tibiocalcaneal band that the eversion (about the calcaneus centroid, tz held) has stretched, and the toes or the CT's Table-5 count reach 29.6 only with 20 deg of eversion needing 154 Nm, three times the cadavers' eversion failure moment; the everted talus plantarflexes 8.7 deg by EV11 and leaves the mortise unloaded (held at neutral pitch, a diagnostic whose hold supplies 16-82 Nm, the torque is 41.3 Nm) (docs/validation.md 'Reference ankle', sessions 5 and 6; issue 11)")
 def test_ev11_er21_peak_moment_is_743Ls(runs):
+    """Specimen 743L's 29.6 Nm after 11 deg of eversion.  A strict xfail until session 7: with nothing
+    tying the posterior talus to the calcaneus the everted talus plantarflexed 8.7 deg and left the
+    mortise unloaded (15.6 Nm); the posterior and medial talocalcaneal ligaments hold it (docs/validation.md
+    "Session 7 (anatomy)")."""
     m = _peak_moment(runs["EV11_ER21"])
     assert abs(m - 29.6) <= 5.0, m
 
@@ -93,7 +96,7 @@ def test_eversion_plus_er_peak_exceeds_dorsiflexion_plus_er_as_in_the_cadavers(r
     assert _peak_moment(runs["EV11_ER21"]) > _peak_moment(runs["DF17_ER23"])
 
 
-@pytest.mark.xfail(strict=True, reason="20 deg of eversion needs 70.7 Nm (CT 48.4 + ITCL 18.9 Nm; CT 1.76 kN): the sustentaculum is driven 9.5 mm distally by the eversion about the calcaneus centroid with tz held, and no XY slide, pivot height, CT length or sustentacular site, ITCL count or talus mobility unloads it; only the CT's fitted toe does, at the cost of the EV11_ER21 torque (docs/validation.md 'Reference ankle', sessions 5 and 6)")
+@pytest.mark.xfail(strict=True, reason="20 deg of eversion needs 82.1 Nm (CT 48.4, ITCL 12.8, MTCL 7.8, PTCL 3.6 Nm; CT 1.98 kN): the sustentaculum is driven 9.5 mm distally by the eversion about the calcaneus centroid with tz held, and no XY slide, pivot height, CT length or sustentacular site, ITCL count or talus mobility unloads it; only the CT's fitted toe does, at the cost of the EV11_ER21 torque; the session-7 posterior/medial talocalcaneal ligaments and their re-fitted toes raised it from 70.7 Nm (docs/validation.md 'Reference ankle', sessions 5-7)")
 def test_eversion_20_deg_stays_below_the_cadaver_failure_moment(runs):
     """Thesis 4.4 calls its inputs sub-injury; Parenteau et al. 1998 (J Biomech Eng 120:105, 8 cadaver
     ankle-subtalar joints rotated about a fixed centre) measured eversion failure at 48.1 +- 12.2 Nm."""
@@ -105,7 +108,7 @@ def test_eversion_20_deg_stays_below_the_cadaver_failure_moment(runs):
 def test_eversion_moment_split_balances_the_driver(model_runs):
     """Equilibrium of the driven calcaneus: the ligaments' and contacts' moments about the jig's axis,
     computed apart from the driver at its end pose, add up to the driver's reaction (the rest is
-    friction, mu 0.05: measured 69.6 of 70.7 Nm)."""
+    friction, mu 0.05: measured 80.6 of 82.1 Nm)."""
     runs, parts = model_runs
     total = sum(mc for _, mc, *_ in parts)
     m = runs["EV20"].value("calcaneus", "moment")
