@@ -20,6 +20,8 @@ Each row is a cumulative variant, built as a spec that includes the shipped file
      fiber range (15 -> 30), the one count that raises the EV11_ER21 torque without the pure-ER cases
  12  (not shipped, session 5) row 11 with the toe regions lm re-fitted with it (all four issue bands
      met; its eversion moment is the reason it is not shipped, docs/validation.md)
+ 13  (not shipped, session 7) optimized.ankle with the jig's rotations aimed along the foot
+     (specs/variants/jig_axes_foot.ankle; its toes fitted in the spec frame)
 Every row runs the same protocols with `anklec run --step-deg 3` (static driver; the end states
 equal the spec's 0.5 deg steps to 0.1 deg / 0.5 Nm) and the table compares the published numbers:
 Button et al. 2015 (talus yaw at ER20, EV20+ER20), specimen 743L (EV11_ER21 peak moment), the
@@ -103,6 +105,7 @@ ROWS = [
                for c in ("talocrural", "talofibular", "subtalar", "talonavicular", "tibiofibular", "subfibular"))),
     ("(not shipped) session-4 spec + tibiocalcaneal 30 fibers", _session4() + CT_COUNT),
     ("(not shipped) + toes re-fitted with it", _session4() + CT_COUNT + CT_COUNT_TOES),
+    ("(not shipped) optimized.ankle, jig along the foot (session 7)", f'include "{SPECS}/variants/jig_axes_foot.ankle"\n'),
 ]
 
 
