@@ -202,3 +202,50 @@ def test_a_mesh_of_degenerate_triangles_is_one_error(tmp_path, tiny_spec_files):
     errs = [d.message for d in ds if d.is_error]
     assert errs[0].endswith("odd.stl: the mesh has no surface area (every triangle is degenerate)"), errs
     assert not [m for m in errs if "qhull" in m or "QH" in m]
+
+
+# ---- studies that would compare nothing -----------------------------------------------------------
+HEADER = "case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\n"
+SENS = ("study sens {\n  kind sensitivity\n  protocol ER30\n  vary all ligaments.toe, ligament.ATiF.fibers, iom.skewness, "
+        "contact.talocrural.friction [0, 0.2]\n  responses talus.yaw, calcaneus.pitch\n  samples 20\n  seed 1\n}\n")
+
+
+def _eval_spec(tmp_path, study: str, extra_data: str = "") -> str:
+    p = tmp_path / "rec.csv"
+    p.write_text(HEADER + "ER,30,talus,yaw,18,1,,,deg\n")
+    return MINI.replace(SENS, "") + f'data D {{\n  file "{p}"\n  case ER -> ER30\n}}\n' + extra_data + study
+
+
+@pytest.mark.parametrize("body,needle,message", [
+    ("  kind evaluation\n", "ev {", "evaluation study 'ev' needs 'data' to compare with"),
+    ("  kind evaluation\n  data D\n", "ev {", "evaluation study 'ev' names no 'protocols' to compare with data 'D'"),
+    ("  kind optimization\n  data D\n  vary ligament.ATiF.toe relative [0, 0.2]\n", "ev {",
+     "optimization study 'ev' names no 'protocols' to fit against data 'D'"),
+    ("  kind evaluation\n  data D\n  protocols ER30, ER30b\n", "ER30b", "data 'D' has no case for protocol 'ER30b'"),
+])
+def test_an_evaluation_or_fit_that_compares_nothing_is_an_error(tmp_path, body, needle, message):
+    """An evaluation without protocols wrote empty tables and exited 0; one naming a protocol the data does
+    not map (the shipped potted_fibula.ankle's potted_vs_free) stopped at run time."""
+    er30b = "protocol ER30b {\n  phase p {\n    fix tibia\n    hold 1 s\n  }\n}\n"
+    t = _eval_spec(tmp_path, er30b + "study ev {\n" + body + "}\n")
+    d = at_new(t, "study ev", needle, message)
+    assert [x.message for x in errors(t)] == [d.message]
+
+
+def test_a_second_data_block_on_the_same_file_reads_its_cases(tmp_path):
+    """The potted-fibula variant maps the Wei recordings to its own protocols: 'nothing reads them' was false."""
+    t = _eval_spec(tmp_path, "")
+    (tmp_path / "rec.csv").write_text(HEADER + "ER,30,talus,yaw,18,1,,,deg\nIR,30,talus,yaw,-9,1,,,deg\n")
+    (d,) = [d for d in diags(t) if "nothing reads them" in d.message]
+    assert "recorded case(s) IR" in d.message
+    t2 = t + f'data D2 {{\n  file "{tmp_path / "rec.csv"}"\n  case IR -> ER30\n}}\n'
+    assert not [d for d in diags(t2) if "nothing reads them" in d.message]
+
+
+def test_a_sensitivity_study_with_two_protocols_warns_the_second_is_never_run():
+    """The runner reads every response from the first protocol: the second was silently not run."""
+    t = sub("  protocol ER30\n  vary", "  protocols ER30, ER30b\n  vary").replace(
+        "study sens {", "protocol ER30b {\n  phase p {\n    fix tibia\n    hold 1 s\n  }\n}\nstudy sens {")
+    at_new(t, "protocols ER30", "ER30b\n", "sensitivity study 'sens' reads its responses from its first protocol, "
+               "'ER30'; protocol 'ER30b' is never run", severity="warning", hint="a second study block")
+    assert errors(t) == []

@@ -160,13 +160,40 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
             check_vary(res, item, local)
             for d in local.items:
                 _vary_diagnostic(res, st, item, d, sink)
-        if st.kind == "optimization" and st.data is None:
-            sink.error(f"optimization study '{st.name}' needs 'data' to fit against", st.span)
+        if st.kind in ("optimization", "evaluation") and "kind" not in getattr(st, "unread", ()):
+            _check_compared_protocols(res, st, sink)
         if st.kind in ("sensitivity", "optimization") and not st.vary and not st.vary_written:
             sink.error(f"{st.kind} study '{st.name}' needs 'vary'", st.span)
+        if st.kind == "sensitivity" and len(st.protocols) > 1:  # the runner reads responses from the first only
+            first, (name, sp) = st.protocols[0][0], st.protocols[1]
+            sink.warning(f"sensitivity study '{st.name}' reads its responses from its first protocol, '{first}'; "
+                         f"protocol '{name}' is never run", sp,
+                         f"write one sensitivity study per protocol (a second study block for '{name}')")
         if st.kind == "sensitivity" and st.responses and not st.protocols:
             sink.error(f"sensitivity study '{st.name}' needs 'protocol' (the protocol its responses are read from)",
                        st.span, "add e.g. 'protocol ER30'")
+
+
+def _check_compared_protocols(res: Resolved, st, sink) -> None:
+    """An optimization or evaluation compares the runs of its `protocols` with the data's cases mapped to them:
+    without data it cannot run, and without protocols (or with one no case maps to) it compared nothing
+    (an evaluation wrote empty tables, exit 0)."""
+    verb = "fit against" if st.kind == "optimization" else "compare with"
+    if st.data is None:
+        sink.error(f"{st.kind} study '{st.name}' needs 'data' to {verb}", st.span, "add e.g. 'data NAME' (a data block)")
+        return
+    ds = res.datasets.get(st.data[0])
+    mapped = {proto: case for case, proto, _sp in ds.cases} if ds is not None else None
+    if not st.protocols:
+        some = f" (data '{ds.name}' maps {', '.join(mapped)})" if mapped else ""
+        sink.error(f"{st.kind} study '{st.name}' names no 'protocols' to {verb} data '{st.data[0]}'", st.span,
+                   f"add 'protocols P1, P2' naming protocols the data's `case` lines map to{some}")
+        return
+    for name, sp in st.protocols:
+        if mapped is not None and name in res.protocols and name not in mapped:
+            sink.error(f"{st.kind} study '{st.name}': data '{ds.name}' has no case for protocol '{name}'", sp,
+                       f"add `case CASE -> {name}` to data '{ds.name}', or drop the protocol"
+                       + (f" (its cases map to {', '.join(mapped)})" if mapped else ""))
 
 
 def _check_layer_sizes(c, sink) -> None:
@@ -349,6 +376,10 @@ def _check_recordings(res: Resolved, ds: DataDecl, sink) -> None:
                        "motion of it to compare", A.Span(ds.file, r.line, 1), "kinematics are of each bone relative "
                        "to the ground (tibia) frame; record the bone that moves")
     mapped = {case for case, _p, _sp in ds.cases}
+    # a case another data block maps from the same file is read (e.g. the same recordings against a variant's protocol)
+    same_file = [o for o in res.datasets.values() if o is not ds and o.file
+                 and os.path.realpath(o.file) == os.path.realpath(ds.file)]
+    read_elsewhere = {case for o in same_file for case, _p, _sp in o.cases}
     _check_reached(res, ds, records, sink)
     if not records:
         sink.warning(f"data '{ds.name}': {ds.file} has a header but no recordings", ds.file_span,
@@ -357,7 +388,7 @@ def _check_recordings(res: Resolved, ds: DataDecl, sink) -> None:
         sink.warning(f"data '{ds.name}' maps no case to a protocol; its recordings are not used", ds.span,
                      f"add e.g. `case {records[0].case} -> PROTOCOL`")
     else:
-        unread = sorted({r.case for r in records} - mapped)
+        unread = sorted({r.case for r in records} - mapped - read_elsewhere)
         if unread:
             sink.warning(f"data '{ds.name}': recorded case(s) {', '.join(unread)} in {os.path.basename(ds.file)} "
                          "have no `case` line, so nothing reads them", ds.span,
