@@ -249,3 +249,15 @@ def test_a_sensitivity_study_with_two_protocols_warns_the_second_is_never_run():
     at_new(t, "protocols ER30", "ER30b\n", "sensitivity study 'sens' reads its responses from its first protocol, "
                "'ER30'; protocol 'ER30b' is never run", severity="warning", hint="a second study block")
     assert errors(t) == []
+
+
+def test_an_export_warning_from_the_ir_audit_says_warning_once(capsys, tmp_path, tiny_spec_files):
+    """It printed 'anklec: warning: FILE:LINE:COL: warning: protocol turn ...'."""
+    from anklelang.cli import main
+
+    spec = tiny_spec_files(tmp_path, extra="protocol turn {\n  phase p {\n    fix tibia\n    free talus\n    steps 1\n"
+                                           "  }\n  phase twist {\n    rotate talus about (0, 0, 1) angle 5 deg rate 10 "
+                                           "deg/s frame body\n    steps 2\n  }\n}\n")
+    assert main(["export", str(spec), "--protocol", "turn", "-o", str(tmp_path / "d.k")]) == 0
+    (line,) = [x for x in capsys.readouterr().err.splitlines() if "`frame` ('body')" in x]
+    assert line.startswith(f"{spec}:") and line.count("warning:") == 1

@@ -43,8 +43,8 @@ def run(args) -> int:
         info = export_deck(model, protocol, out)
         summary = (f"{info.end_time:g} s, {info.n_nodes} nodes, {info.n_shells} bone shells, "
                    f"{info.n_solids} cartilage solids, {info.n_discrete} fiber springs")
-    for w in info.warnings:
-        print(f"anklec: warning: {w}", file=sys.stderr)
+    for w in info.warnings:  # ir_audit's are located already ('FILE:LINE:COL: warning: ...'): one 'warning:' each
+        print(w if ": warning: " in w or w.startswith("warning: ") else f"anklec: warning: {w}", file=sys.stderr)
     print(f"wrote {out}: protocol {protocol}, {summary}", file=sys.stderr)
     return 0
 
