@@ -31,7 +31,10 @@ CASES = ("tc_canal", "fibula_translation", "axial_load", "achilles", "zeroed_aft
          "tn_band", "deltoid_stiff", "navicular_clamp", "fibula_push", "calcaneus_marker",
          # session 6 (default options): a fibula DOF the library lacks, one ligament, stiffer cartilage, one
          # joint's friction, a plantar calcaneus-navicular band
-         "fibula_yaw", "ct_stiff", "stiff_cartilage", "subtalar_friction", "cn_band")
+         "fibula_yaw", "ct_stiff", "stiff_cartilage", "subtalar_friction", "cn_band",
+         # session 7 (default options, built after the per-joint friction): another joint's friction, a force on
+         # the navicular in another quadrant, a marker frame turned without an offset
+         "talocrural_friction", "navicular_push", "talus_marker_turn")
 
 
 def _fitted_vs_truth(js: dict, truth: dict) -> str:

@@ -103,6 +103,14 @@ TRUTH = {
     "subtalar_friction": {},
     # a plantar calcaneus-navicular band ~9 mm from the screened site, 10 x 30 N/mm, toe 0.5 mm
     "cn_band": {"stiffness": 30.0, "toe": 0.5},
+    # new in session 7 (built after the per-joint friction, never shown to the tool before its runs):
+    # friction 0.2 in the talocrural joint only (another joint, another value than subtalar_friction's)
+    "talocrural_friction": {"mu": 0.2},
+    # 130 N pushing the navicular anteriorly and distally, a little laterally (a forefoot fixture; another
+    # quadrant than navicular_tendon's pull, and no axis of the library)
+    "navicular_push": {"force_N": 130.0},
+    # the talus recorded through a frame turned (-5, 3, 8) deg about its origin: a rotation, no offset
+    "talus_marker_turn": {"rot_x": -5.0, "rot_y": 3.0, "rot_z": 8.0, "trans_x": 0.0, "trans_y": 0.0, "trans_z": 0.0},
 }
 TC_CANAL = _band("ITC", "talus", (-75.7, -69.5, 45.8), "calcaneus", (-74.8, -67.5, 40.6), (0, -0.88, -0.48),
                  30, 0.8)
@@ -115,7 +123,8 @@ override ligament ATiF { toe 0.8 mm design [0 mm, 8.3 mm] }
 """
 MARKER = {"bone": "talus", "rotation": (4.0, -7.0, 3.0), "translation": (6.0, -9.0, 4.0)}
 MARKERS = {"marker": MARKER,
-           "calcaneus_marker": {"bone": "calcaneus", "rotation": (-3.0, 5.0, 6.0), "translation": (-7.0, 6.0, 5.0)}}
+           "calcaneus_marker": {"bone": "calcaneus", "rotation": (-3.0, 5.0, 6.0), "translation": (-7.0, 6.0, 5.0)},
+           "talus_marker_turn": {"bone": "talus", "rotation": (-5.0, 3.0, 8.0), "translation": (0.0, 0.0, 0.0)}}
 DELTOID_STIFF = """
 override ligament CT { stiffness 90 N/mm }
 override ligament ATaT { stiffness 60 N/mm }
@@ -128,6 +137,9 @@ TN_BAND = _band("TN", "talus", (-65.5, -82.0, 58.0), "navicular", (-65.5, -89.5,
 CN_BAND = _band("CN", "calcaneus", (-91.6, -73.4, 42.3), "navicular", (-87.1, -84.0, 46.2), (0, 0.58, 0.81), 30, 0.5)
 CT_STIFF = "override ligament CT { stiffness 70 N/mm }"
 SUBTALAR_FRICTION = "override contact subtalar { friction 0.3 }"
+TALOCRURAL_FRICTION = "override contact talocrural { friction 0.2 }"
+# mostly anterior (0.68 along -posterior_world) and distal (0.62), 0.2 to the side opposite _achilles_vector's medial
+NAVICULAR_PUSH = (-0.62, 0.48, 0.62)
 
 
 NAVICULAR_PULL = (0.55, -0.35, -0.76)  # unit-ish: medial (+x of a right ankle), posterior (-y), proximal (-z)
@@ -159,7 +171,8 @@ def _truth_text(kind: str) -> str:
         return flat  # the physics is unchanged (for the last two, so is the model: only the recording)
     blocks = {"toe_null": TOE_NULL, "tc_canal": TC_CANAL, "heel_lock": HEEL_LOCK, "joint_friction": JOINT_FRICTION,
               "deltoid_stiff": DELTOID_STIFF, "tn_band": TN_BAND, "cn_band": CN_BAND, "ct_stiff": CT_STIFF,
-              "subtalar_friction": SUBTALAR_FRICTION}  # constructs appended to the spec
+              "subtalar_friction": SUBTALAR_FRICTION,
+              "talocrural_friction": TALOCRURAL_FRICTION}  # constructs appended to the spec
     held = {"fibula_translation": "fix fibula tx ty tz", "navicular_clamp": "fix navicular tx tz",
             "fibula_yaw": "fix fibula rz"}  # every phase
     if kind in blocks:
@@ -174,7 +187,7 @@ def _truth_text(kind: str) -> str:
         return spec_edit.add_force_to_loads(flat, "calcaneus", f, tuple(v / f), "", "truth Achilles")[0]
     if kind in ("soft_cartilage", "stiff_cartilage"):
         return spec_edit.scale_material(flat, "mow_mansour", TRUTH[kind]["scale"])
-    if kind in ("fibula_push", "navicular_tendon"):
+    if kind in ("fibula_push", "navicular_tendon", "navicular_push"):
         bone, v = truth_force(kind)
         f, d = float(np.linalg.norm(v)), v / np.linalg.norm(v)
         return spec_edit.insert_in_first_phase(flat, [f"load {bone} {f:g} N direction ({d[0]:.5f}, {d[1]:.5f}, {d[2]:.5f})"])
@@ -185,6 +198,8 @@ def truth_force(kind: str) -> tuple[str, np.ndarray] | None:
     """(bone, force vector in N) of a concealed force, for the comparison of the fitted direction."""
     if kind == "navicular_tendon":
         return "navicular", 180.0 * np.asarray(NAVICULAR_PULL) / np.linalg.norm(NAVICULAR_PULL)
+    if kind == "navicular_push":
+        return "navicular", 130.0 * np.asarray(NAVICULAR_PUSH) / np.linalg.norm(NAVICULAR_PUSH)
     if kind == "fibula_push":
         from anklelang.compiler import compile_file
         from anklelang.diagnose.geometry import posterior_world

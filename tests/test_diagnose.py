@@ -143,7 +143,8 @@ def test_existing_value_and_other_bone_candidates_write_what_was_searched():
     protos = ["ER30", "EV20_ER30"]
     lib = {c.key: c for c in mechanisms.library(model, protos, ["talus"], None, 1, "/tmp/r.csv", None,
                                                 {p: p for p in protos})}
-    for key, x in (("stiffness:lateral", [0.3]), ("friction:contacts", [0.21]), ("force:navicular", [30.0, -40.0, -90.0]),
+    for key, x in (("stiffness:lateral", [0.3]), ("friction:contacts", [0.21]), ("friction:subtalar", [0.33]),
+                   ("force:navicular", [30.0, -40.0, -90.0]),
                    ("boundary:fix-navicular-tz", []), ("boundary:fix-navicular-rx-ry-rz", [])):
         c = lib[key]
         written = compile_text(c.spec_text(flat, np.asarray(x, float)), spec)
@@ -182,6 +183,11 @@ def test_existing_value_and_other_bone_candidates_write_what_was_searched():
                    for a, b in zip(pw.phases, ps.phases)), c.key
     assert lib["stiffness:lateral"].describe([0.3])["scale"] == pytest.approx(10 ** 0.3)
     assert "friction coefficient is 0.21" in lib["friction:contacts"].interpret([0.21])
+    # one joint's friction: only its contact changes, the others stay as specified
+    sub = {k.name: k.friction for k in lib["friction:subtalar"].apply(model, np.array([0.33])).contacts}
+    assert sub.pop("subtalar") == pytest.approx(0.33) and all(v == pytest.approx(0.05) for v in sub.values())
+    assert lib["friction:subtalar"].bones == ["calcaneus", "talus"]
+    assert "subtalar joint's friction coefficient is 0.33" in lib["friction:subtalar"].interpret([0.33])
 
 
 def test_a_multi_dof_hold_is_refined_by_leaving_dofs_out_while_that_fits_better(monkeypatch):

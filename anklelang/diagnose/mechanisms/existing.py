@@ -8,7 +8,10 @@ the spec already has, so what they write is an `override` of it:
 * a ligament group's fiber stiffness scaled by one factor (log10, 0.1-10 x: from a
   specimen's looser ligaments to tape or scar tissue);
 * the Coulomb coefficient of every contact, set to one fitted value (0-0.6:
-  from frictionless to dry cartilage).
+  from frictionless to dry cartilage);
+* the Coulomb coefficient of ONE joint's contact (one candidate per contact): one joint's cartilage
+  degraded or dried while the others are not (measured: the subtalar joint at 0.3, the others at the
+  spec's 0.05, was missed with the all-joints candidate alone, no_evidence at fitted RMS 2.87).
 """
 from __future__ import annotations
 
@@ -99,8 +102,11 @@ class ContactFriction(Candidate):
         return spec_edit.append_blocks(text, "\n".join(lines), self.label)
 
     def interpret(self, x):
-        return (f"every joint's friction coefficient is {float(np.atleast_1d(x)[0]):.3g}, not "
-                f"{self.struct['current']:g}")
+        mu = float(np.atleast_1d(x)[0])
+        if self.struct.get("joint"):
+            return (f"the {self.struct['joint']} joint's friction coefficient is {mu:.3g}, not "
+                    f"{self.struct['current']:g} (the other joints as specified)")
+        return f"every joint's friction coefficient is {mu:.3g}, not {self.struct['current']:g}"
 
 
 def group_stiffness_candidates(model: Model) -> list[Candidate]:
@@ -122,10 +128,28 @@ def group_stiffness_candidates(model: Model) -> list[Candidate]:
 
 
 def friction_candidates(model: Model) -> list[Candidate]:
+    """Every joint's coefficient at one value, and each joint's alone (the others as specified)."""
     names = [c.name for c in model.contacts if f"contact.{c.name}.friction" in model.parameters]
     if not names:
         return []
     current = float(np.mean([c.friction for c in model.contacts if c.name in names]))
+    return _all_joints(model, names, current) + [_one_joint(c) for c in model.contacts if c.name in names]
+
+
+def _one_joint(contact) -> Candidate:
+    mu = float(contact.friction)
+    return ContactFriction(
+        key=f"friction:{contact.name}", family="friction",
+        label=f"{contact.name} joint friction other than specified", bones=sorted({contact.bone_a, contact.bone_b}),
+        params=[Param("mu", "-", 0.0, FRICTION_MAX, mu, mu + 0.1, 0.05, limit="dry, degraded cartilage")],
+        struct={"contacts": [contact.name], "current": mu, "joint": contact.name},
+        explanation=(f"The {contact.name} joint ({contact.bone_a}-{contact.bone_b}) may slide with more (or less) "
+                     "friction than specified while the other joints do not: its cartilage degraded, dried or "
+                     "damaged in the preparation. Friction holds the bones where the path put them, so it shows as "
+                     f"motion that lags the input in the bones that joint couples. Fitted: its Coulomb coefficient."))
+
+
+def _all_joints(model: Model, names: list[str], current: float) -> list[Candidate]:
     return [ContactFriction(
         key="friction:contacts", family="friction", label="joint friction other than specified",
         bones=sorted({b for c in model.contacts if c.name in names for b in (c.bone_a, c.bone_b)}),
