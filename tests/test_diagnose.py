@@ -195,7 +195,7 @@ def test_a_multi_dof_hold_is_refined_by_leaving_dofs_out_while_that_fits_better(
     from types import SimpleNamespace
 
     from anklelang.compiler import compile_file
-    from anklelang.diagnose import rank as rank_module
+    from anklelang.diagnose import refit as refit_module
     from anklelang.diagnose.mechanisms import library
     from anklelang.diagnose.refine import boundary_subsets
 
@@ -209,7 +209,7 @@ def test_a_multi_dof_hold_is_refined_by_leaving_dofs_out_while_that_fits_better(
         refitted.append(sc.cand.key)
         return fit(sc.cand, chi[sc.cand.key.split("fibula-")[1]])
 
-    monkeypatch.setattr(rank_module, "refit", fake_refit)
+    monkeypatch.setattr(refit_module, "refit", fake_refit)
     out = boundary_subsets(None, [fit(lib["boundary:fix-fibula-rotations"], 250.0), fit(lib["stiffness:lateral"], 90.0)],
                            None, None, None, 0.0, None)
     assert refitted == ["boundary:fix-fibula-ry-rz", "boundary:fix-fibula-rx-rz", "boundary:fix-fibula-rx-ry",
@@ -335,7 +335,7 @@ def _bumpy(x, obs):
 def test_refit_steps_over_a_bump_along_the_effect():
     """A local fit from a small start stops at the bump (4 of 12); the continuation along the effect's ray
     (continuation.py) probes it larger, and the fit resumes to the truth."""
-    from anklelang.diagnose import rank as R
+    from anklelang.diagnose import refit as R
 
     obs = _recordings(_bumpy, [12.0], seed=4)
     fit, _ = obs.split(["DF_ER"])
@@ -349,7 +349,7 @@ def test_refit_steps_over_a_bump_along_the_effect():
 
 def test_a_parameter_the_recordings_do_not_see_gets_no_standard_error():
     """A calcaneus marker frame's rotations move none of the recorded calcaneus dx, dy: 'not identified', not 0 +- 0."""
-    from anklelang.diagnose import rank as R
+    from anklelang.diagnose import refit as R
 
     cand = _Effect("two", [Param("a", "-", -5, 5, 0, 1, 1), Param("b", "-", -5, 5, 0, 1, 1)], _pitch_offset)
     J = np.column_stack([np.ones(10), np.zeros(10)])
@@ -373,7 +373,7 @@ def test_profile_says_whether_the_stiffness_is_pinned_down(effect, separated):
     from types import SimpleNamespace
 
     from anklelang.diagnose import identify
-    from anklelang.diagnose import rank as R
+    from anklelang.diagnose import refit as R
 
     truth = [10.0, 2.0]
     obs = _recordings(effect, truth, seed=5)

@@ -20,7 +20,7 @@ REFINE_WITHIN = 2.0
 
 def refine(ev, fits: list, obs, rc, hold, chi2_recal: float, z_hold_ref) -> list:
     """The refits of the finer forms: the best significant fit of each family that has one, if in contention."""
-    from anklelang.diagnose.rank import Screen, refit
+    from anklelang.diagnose.refit import Screen, refit
 
     out, seen = [], set()
     best = min((f.chi2_mech_recal for f in fits if f.evidence.significant), default=np.inf)
@@ -47,7 +47,7 @@ def boundary_subsets(ev, fits: list, obs, rc, hold, chi2_recal: float, z_hold_re
     better (measured: a fibula held in rz only was fitted as "fibula rotation blocked", rx ry rz: fitted RMS
     4.26 -> 2.84 but not to noise, held-out -89 %)."""
     from anklelang.diagnose.mechanisms.boundary import subsets
-    from anklelang.diagnose.rank import Screen, refit
+    from anklelang.diagnose.refit import Screen, refit
 
     have = {f.cand.key for f in fits}
     cur = min((f for f in fits if f.cand.family == "boundary" and f.evidence.significant

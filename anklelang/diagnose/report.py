@@ -11,7 +11,8 @@ from anklelang.diagnose import identify
 from anklelang.diagnose.locate import heatmap
 from anklelang.diagnose.observations import rms, unit_of
 from anklelang.diagnose.pipeline import Diagnosis
-from anklelang.diagnose.rank import Fit, Screen
+from anklelang.diagnose.refit import Fit
+from anklelang.diagnose.screen import Screen
 
 
 def _f(v, nd=3):

@@ -65,7 +65,7 @@ class Candidate:
 
     def refinement(self):
         """(a finer candidate of the same physics, start(x) mapping this fit's x to its parameters), or
-        None: once this candidate is named, the finer one is fitted too (rank.refine)."""
+        None: once this candidate is named, the finer one is fitted too (refine.py)."""
         return None
 
     # -- helpers -----------------------------------------------------------------------

@@ -53,7 +53,7 @@ class GroupStiffness(Candidate):
 
 
 class EachLigamentStiffness(GroupStiffness):
-    """The refinement of a named group (rank.refine): one log10 factor per ligament of the group.
+    """The refinement of a named group (refine.py): one log10 factor per ligament of the group.
 
     One factor for the group is the library's nearest entry; a specimen's ligaments need not stiffen
     alike (measured on a concealed deltoid with CT x 4.5, ATaT x 3, the others x 1.5: the group factor
@@ -110,7 +110,7 @@ class ContactFriction(Candidate):
 
 
 def group_stiffness_candidates(model: Model) -> list[Candidate]:
-    groups: dict[str, dict[str, float]] = {}  # (rank.refine fits each ligament of a named group)
+    groups: dict[str, dict[str, float]] = {}  # (refine.py fits each ligament of a named group)
     for lig in model.ligaments:
         if lig.group and f"ligament.{lig.name}.stiffness" in model.parameters:
             groups.setdefault(lig.group, {})[lig.name] = float(lig.stiffness)
