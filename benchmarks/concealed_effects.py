@@ -5,7 +5,12 @@ runs each case exactly as the test does (four Table 12 cases, DF20_EV20_ER30 hel
 screened site per bone pair), and writes one row per case with the named mechanism, the fitted
 physical values against the truth and the held-out change:
 
-    nice -n 10 .venv/bin/python benchmarks/concealed_effects.py [--out out/concealed] [CASE ...]
+    nice -n 10 .venv/bin/python benchmarks/concealed_effects.py [--defaults] [--check] [--out out/concealed] [CASE ...]
+
+--check asserts the issue's bar per case (tests/concealed_cases.check: the family and bones named, the
+held-out RMS halved where the held-out case sees the effect, the fitted values within 20 % of the truth's,
+no_evidence on a null); it is where the default-options proofs live (each ~600 s of CPU, too slow for
+the suite).
 
 Writes OUT/CASE/diagnosis.json and OUT/table.md (markdown, for docs/diagnosis.md).
 """
@@ -102,12 +107,15 @@ def main() -> int:
     ap.add_argument("--out", default=str(ROOT / "out" / "concealed"))
     ap.add_argument("--defaults", action="store_true",
                     help="truth at the spec's steps and default contact sampling, diagnosis with default options")
+    ap.add_argument("--check", action="store_true",
+                    help="exit 1 unless every case meets the issue's bar (concealed_cases.check)")
     a = ap.parse_args()
     import concealed_cases as T
 
     rows = ["| truth | verdict | named mechanism | fitted (truth) | on a bound | fitted RMS before → after "
             "| held-out before → after (change) | CPU s | wall s | load | runs |",
             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    failed = 0
     for kind in a.cases:
         out = Path(a.out) / kind
         out.mkdir(parents=True, exist_ok=True)
@@ -126,13 +134,16 @@ def main() -> int:
                     f"{'yes' if js.get('on_bounds') else 'no'} | {r['fitted']['before']} → {r['fitted']['after']} | "
                     f"{h0} → {h1} ({change}) | {cpu:.0f} | {wall:.0f} | {os.getloadavg()[1]:.1f} | {js['runs']} |")
         print(rows[-1], flush=True)
+        missed = T.check(kind, js)
+        failed += bool(missed)
+        print(f"  check {kind}: " + ("meets the bar" if not missed else "MISSES: " + "; ".join(missed)), flush=True)
         if js.get("search_steps"):
             print("  search steps:", json.dumps(js["search_steps"]), flush=True)
     load = os.getloadavg()[0]
     text = "\n".join(rows) + f"\n\nMeasured on {os.cpu_count()} cores, load average {load:.1f} at the end.\n"
     (Path(a.out) / "table.md").write_text(text)
     print(text)
-    return 0
+    return 1 if a.check and failed else 0
 
 
 if __name__ == "__main__":

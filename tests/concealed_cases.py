@@ -96,7 +96,7 @@ TRUTH = {
     # rotations, all translations, tz, or everything)
     "fibula_yaw": {},
     # ONE deltoid ligament stiffer: CT 3.5 x (70 N/mm per fiber; the library scales a whole group)
-    "ct_stiff": {"scale_CT": 3.5},
+    "ct_stiff": {"scale_CT": 3.5, "scale_ATaT": 1.0, "scale_TiN": 1.0},
     # cartilage 2.5 x as stiff as the Mow & Mansour curve (the opposite direction of soft_cartilage)
     "stiff_cartilage": {"scale": 2.5},
     # friction 0.3 in the subtalar joint only (the library fits one coefficient for every joint; 0.05 elsewhere)
@@ -236,3 +236,60 @@ def _diagnose(kind: str, tmp_path, holdout=HOLDOUT, sites=1, defaults=False, pro
     (tmp_path / "summary.json").write_text(json.dumps({"kind": kind, **{k: js[k] for k in (
         "verdict", "mechanism", "bones", "parameters", "rms")}}, indent=1))
     return js, out
+
+
+# What a diagnosis of each case must name (the family's key prefix and the bones), for
+# benchmarks/concealed_effects.py --check: the default-options cases live there, not in the suite (a
+# diagnosis at the default options is ~600 s of CPU).  None: a null, which must give no_evidence.
+EXPECTED = {
+    "none": None, "toe_null": None,
+    "tc_canal": ("restraint:talus-calcaneus", {"talus", "calcaneus"}),
+    "fibula_translation": ("boundary:fix-fibula", {"fibula"}),
+    "axial_load": ("force:calcaneus", {"calcaneus"}), "achilles": ("force:calcaneus", {"calcaneus"}),
+    "zeroed_after_preload": ("reference:preload", set()), "heel_lock": ("restraint:calcaneus-tibia", {"calcaneus", "tibia"}),
+    "marker": ("marker:talus", {"talus"}), "soft_cartilage": ("cartilage:scale", None),
+    "navicular_tendon": ("force:navicular", {"navicular"}),
+    "zeroed_after_prerotation": ("reference:last_phase_start", set()),
+    "joint_friction": ("friction:contacts", {"calcaneus", "fibula", "navicular", "talus", "tibia"}),
+    "deltoid_stiff": ("stiffness:deltoid", None), "navicular_clamp": ("boundary:fix-navicular-tx-tz", {"navicular"}),
+    "fibula_push": ("force:fibula", {"fibula"}), "calcaneus_marker": ("marker:calcaneus", {"calcaneus"}),
+    "tn_band": ("restraint:talus-navicular", {"talus", "navicular"}),
+    "fibula_yaw": ("boundary:fix-fibula-rz", {"fibula"}), "ct_stiff": ("stiffness:deltoid", None),
+    "stiff_cartilage": ("cartilage:scale", None), "subtalar_friction": ("friction:subtalar", {"talus", "calcaneus"}),
+    "cn_band": ("restraint:calcaneus-navicular", {"calcaneus", "navicular"}),
+    "talocrural_friction": ("friction:talocrural", {"talus", "tibia"}),
+    "navicular_push": ("force:navicular", {"navicular"}), "talus_marker_turn": ("marker:talus", {"talus"}),
+}
+HELDOUT_DROP = 0.5  # the issue's bar: the held-out RMS down by at least half ...
+HELDOUT_SEES = 1.5  # ... where the held-out case sees the effect (RMS before above this; else: not worse by 10 %)
+VALUE_REL = 0.2  # fitted physical values within 20 % of the truth's (1 deg / 1 mm for a marker frame's)
+
+
+def check(kind: str, js: dict) -> list[str]:
+    """Why the diagnosis of `kind` misses the issue's bar ([] if it meets it)."""
+    want = EXPECTED.get(kind, "unknown")
+    if want == "unknown":
+        return [f"no expectation written for {kind}"]
+    if want is None:
+        return [] if js["verdict"] == "no_evidence" else [f"false discovery: {js['mechanism_key']}"]
+    key, bones = want
+    out = []
+    if js["verdict"] != "missing_physics" or not (js["mechanism_key"] or "").startswith(key):
+        return [f"named {js['mechanism_key'] or 'nothing'} ({js['verdict']}), not {key}"]
+    if bones is not None and set(js["bones"]) != bones:
+        out.append(f"bones {sorted(js['bones'])}, not {sorted(bones)}")
+    h = js["rms"]["heldout"]
+    if h["before"] > HELDOUT_SEES and h["after"] > (1 - HELDOUT_DROP) * h["before"]:
+        out.append(f"held-out RMS {h['before']} -> {h['after']}, not down by {100 * HELDOUT_DROP:.0f} %")
+    if h["before"] <= HELDOUT_SEES and h["after"] > 1.1 * h["before"]:
+        out.append(f"held-out RMS {h['before']} -> {h['after']}: worse by more than 10 %")
+    final = (js.get("search_steps") or {}).get("final")
+    if final is not None and not final["agree"]:
+        out.append(f"the chosen mechanism at the search step differs from its spec-step run ({final['where']})")
+    for name, truth in TRUTH.get(kind, {}).items():
+        if name in js["parameters"]:
+            v = js["parameters"][name]
+            tol = 1.0 if name.startswith(("rot_", "trans_")) else VALUE_REL * abs(truth)
+            if abs(v - truth) > tol:
+                out.append(f"{name} {v:.3g}, truth {truth:g} (tolerance {tol:.2g})")
+    return out

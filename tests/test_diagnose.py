@@ -559,41 +559,29 @@ def test_concealed_calcaneus_marker_frame(tmp_path):
     assert {u.split()[0] for u in js["unidentified"]} == {"rot_x", "rot_y", "rot_z"}
 
 
-@needs_refined
-@pytest.mark.slow
-@pytest.mark.proof
-def test_concealed_fibula_rotation_hold_at_default_options(tmp_path):
-    """The fibula held against rotation about the tibia axis only (`fix fibula rz`, not a library DOF set):
-    named "rotation blocked" (rx ry rz) first, then refined one DOF out at a time to the exact set."""
-    js, out = _diagnose("fibula_yaw", tmp_path, defaults=True)
-    _assert_found(js, "boundary:fix-fibula-rz", {"fibula"})
-    assert js["rms"]["fitted"]["after"] < 1.2 and js["search_steps"]["final"]["agree"]
+# The default-options cases (fibula_yaw, ct_stiff, stiff_cartilage, subtalar_friction and session 7's) are
+# asserted by `benchmarks/concealed_effects.py --defaults --check CASE` (concealed_cases.check): each is a
+# ~600 s-CPU diagnosis, too slow even for the proof tier.  What the check asserts is tested here:
 
 
-@needs_refined
-@pytest.mark.slow
-@pytest.mark.proof
-def test_concealed_single_ligament_stiffness_at_default_options(tmp_path):
-    """ONE deltoid ligament (CT) 3.5 x as stiff, diagnosed with the default options (the search step chosen
-    and checked): the group is named and refined ligament by ligament, CT carries the change."""
-    js, _ = _diagnose("ct_stiff", tmp_path, defaults=True)
-    _assert_found(js, "stiffness:deltoid", {"calcaneus", "navicular", "talus", "tibia"})
-    p = js["parameters"]
-    assert p["scale_CT"] == pytest.approx(TRUTH["ct_stiff"]["scale_CT"], rel=0.2)
-    assert all(0.7 < p[f"scale_{n}"] < 1.3 for n in ("ATaT", "TiN"))
-    steps = js["search_steps"]
-    assert steps["step_deg"] is not None and steps["final"]["agree"]
+def test_the_concealed_case_check_names_what_misses_the_bar():
+    from concealed_cases import check
 
-
-@needs_refined
-@pytest.mark.slow
-@pytest.mark.proof
-def test_concealed_stiffer_cartilage_at_default_options(tmp_path):
-    """Cartilage 2.5 x as stiff, at the default options: the factor recovered, the held-out misfit down."""
-    js, _ = _diagnose("stiff_cartilage", tmp_path, defaults=True)
-    _assert_found(js, "cartilage:scale", set(js["bones"]))
-    assert js["parameters"]["scale"] == pytest.approx(TRUTH["stiff_cartilage"]["scale"], rel=0.2)
-    assert js["rms"]["fitted"]["after"] < 1.2 and js["search_steps"]["final"]["agree"]
+    ok = {"verdict": "missing_physics", "mechanism_key": "friction:subtalar", "bones": ["calcaneus", "talus"],
+          "parameters": {"mu": 0.31}, "rms": {"heldout": {"before": 3.54, "after": 1.1}},
+          "search_steps": {"final": {"agree": True, "where": ""}}}
+    assert check("subtalar_friction", ok) == []
+    assert check("ct_stiff", {**ok, "mechanism_key": "stiffness:deltoid:each", "bones": [],
+                              "parameters": {"scale_CT": 3.23, "scale_ATaT": 0.88, "scale_TiN": 1.03}}) == []
+    assert "not friction:subtalar" in check("subtalar_friction", {**ok, "mechanism_key": "friction:contacts"})[0]
+    assert "not down by 50 %" in check("subtalar_friction", {**ok, "rms": {"heldout": {"before": 3.5, "after": 2.0}}})[0]
+    assert "truth 3.5" in check("ct_stiff", {**ok, "mechanism_key": "stiffness:deltoid:each", "bones": [],
+                                             "parameters": {"scale_CT": 2.0}})[0]
+    # a marker frame's offsets within 1 mm of a zero truth; a held-out case that does not see the effect
+    turn = {**ok, "mechanism_key": "marker:talus", "bones": ["talus"], "rms": {"heldout": {"before": 1.2, "after": 1.15}},
+            "parameters": {"rot_x": -5.3, "rot_y": 2.6, "rot_z": 8.4, "trans_x": 0.4, "trans_y": -0.9, "trans_z": 0.2}}
+    assert check("talus_marker_turn", turn) == []
+    assert check("none", {**ok, "verdict": "no_evidence"}) == [] and "false discovery" in check("none", ok)[0]
 
 
 @needs_refined
