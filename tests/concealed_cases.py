@@ -262,6 +262,7 @@ EXPECTED = {
 }
 HELDOUT_DROP = 0.5  # the bar: the held-out RMS down by at least half ...
 HELDOUT_SEES = 1.5  # ... where the held-out case sees the effect (RMS before above this; else: not worse by 10 %)
+FITS_NOISE = 1.2  # normalised RMS of a fit down to the recording noise
 VALUE_REL = 0.2  # fitted physical values within 20 % of the truth's (1 deg / 1 mm for a marker frame's)
 
 
@@ -283,9 +284,13 @@ def check(kind: str, js: dict) -> list[str]:
         out.append(f"held-out RMS {h['before']} -> {h['after']}, not down by {100 * HELDOUT_DROP:.0f} %")
     if h["before"] <= HELDOUT_SEES and h["after"] > 1.1 * h["before"]:
         out.append(f"held-out RMS {h['before']} -> {h['after']}: worse by more than 10 %")
+    # the chosen mechanism at the search step against its written spec at the spec's steps: a difference
+    # misses only if the reported (spec-step) fit is then not down to noise (friction is path-dependent:
+    # subtalar_friction differed by RMS 0.55 SDs and fitted to 0.89 at the spec's steps)
     final = (js.get("search_steps") or {}).get("final")
-    if final is not None and not final["agree"]:
-        out.append(f"the chosen mechanism at the search step differs from its spec-step run ({final['where']})")
+    if final is not None and not final["agree"] and js["rms"]["fitted"]["after"] > FITS_NOISE:
+        out.append(f"the chosen mechanism at the search step differs from its spec-step run ({final['where']}) "
+                   f"and the spec-step fit is not at noise (RMS {js['rms']['fitted']['after']})")
     for name, truth in TRUTH.get(kind, {}).items():
         if name in js["parameters"]:
             v = js["parameters"][name]

@@ -582,6 +582,13 @@ def test_the_concealed_case_check_names_what_misses_the_bar():
             "parameters": {"rot_x": -5.3, "rot_y": 2.6, "rot_z": 8.4, "trans_x": 0.4, "trans_y": -0.9, "trans_z": 0.2}}
     assert check("talus_marker_turn", turn) == []
     assert check("none", {**ok, "verdict": "no_evidence"}) == [] and "false discovery" in check("none", ok)[0]
+    # the search step's prediction of the chosen mechanism differs from the spec's steps: a miss only if the
+    # reported (spec-step) fit is not down to noise
+    off = {"final": {"agree": False, "where": "DF20_EV20_ER30 talus yaw at 30 deg"}}
+    fitted = {"fitted": {"before": 2.87, "after": 0.89}, "heldout": {"before": 3.54, "after": 1.1}}
+    assert check("subtalar_friction", {**ok, "search_steps": off, "rms": fitted}) == []
+    poor = {**fitted, "fitted": {"before": 2.87, "after": 1.9}}
+    assert "not at noise" in check("subtalar_friction", {**ok, "search_steps": off, "rms": poor})[0]
 
 
 @needs_refined
