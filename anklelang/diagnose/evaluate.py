@@ -84,8 +84,10 @@ class Evaluator:
         return fm
 
     def _count_passes(self, fm) -> None:
-        """Count the force model's full passes (`evaluate`, `energy`) in `force_evaluations`: the work of
-        a run, deterministic where its CPU time depends on what else the machine is doing."""
+        """Count the force model's passes made from Python (`evaluate`, `energy`) in `force_evaluations`:
+        the work of a run, deterministic where its CPU time depends on what else the machine is doing.
+        The static driver's compiled Newton loop evaluates inside one call, so there this counts solves,
+        snap-through searches and restarts, not iterations (the same order of the steps, measured)."""
         for name in ("evaluate", "energy"):
             inner = getattr(fm, name)
 
