@@ -201,8 +201,9 @@ def write_entry(d: Path, name: str, entry, keep: int) -> bool:
         return False
 
 
-def prune(d: Path, keep: int) -> None:
-    """Delete all but the `keep` most recently used entries of a cache directory (and stale temporary files)."""
+def prune(d: Path, keep: int, suffix: str = ".pkl") -> None:
+    """Delete all but the `keep` most recently used entries (files ending in `suffix`) of a cache
+    directory (and stale temporary files)."""
     entries = []
     for p in d.iterdir():
         try:
@@ -210,7 +211,7 @@ def prune(d: Path, keep: int) -> None:
         except OSError:  # removed meanwhile by another process
             continue
     entries.sort(reverse=True)
-    old = [p for _t, p in entries if p.suffix == ".pkl"][keep:]
+    old = [p for _t, p in entries if p.suffix == suffix][keep:]
     old += [p for t, p in entries if p.suffix == ".tmp" and t < time.time() - 3600]
     for p in old:
         try:

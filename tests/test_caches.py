@@ -262,3 +262,28 @@ def test_the_joint_gap_table_is_computed_once(cache, tmp_path, tiny_spec_files, 
     moved = model.model_copy(update={"bones": [b if b.name != "talus" else talus.model_copy(
         update={"mesh_to_world": lower}) for b in model.bones]})
     assert abs(joint_rows(moved)[0]["gap_before"] - first[0]["gap_before"]) == pytest.approx(1.0, abs=0.05)
+
+
+def test_a_surface_index_read_back_from_disk_answers_bit_for_bit(tmp_path, monkeypatch):
+    """The closest-point index of a mesh is stored once (geometry.surface_cache) and a later process
+    (here: an emptied in-process cache) reads it back with the same answers; another mesh misses."""
+    import numpy as np
+    import trimesh
+
+    from anklelang.geometry.closest import SurfaceIndex
+
+    monkeypatch.setenv("ANKLELANG_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(SurfaceIndex, "_cache", type(SurfaceIndex._cache)())
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    built = SurfaceIndex.of(mesh)
+    assert len(list((tmp_path / "cache" / "surface").glob("*.npz"))) == 1
+    SurfaceIndex._cache.clear()
+    monkeypatch.setattr(SurfaceIndex, "__init__", lambda *a, **k: (_ for _ in ()).throw(
+        AssertionError("built again although the disk cache holds this mesh's index")))
+    read = SurfaceIndex.of(mesh)
+    assert read is not built
+    points = np.random.default_rng(1).uniform(-15, 15, (500, 3))
+    for a, b in zip(built.nearest(points), read.nearest(points)):
+        assert np.array_equal(a, b)
+    with pytest.raises(AssertionError, match="built again"):  # another mesh is not found there
+        SurfaceIndex.of(trimesh.creation.icosphere(subdivisions=3, radius=11.0))

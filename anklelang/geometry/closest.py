@@ -18,6 +18,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from anklelang.geometry import surface_cache
 from anklelang.geometry.meshes import geometry_key
 from anklelang.geometry.winding import ColumnIndex
 
@@ -115,16 +116,35 @@ class SurfaceIndex:
 
     @classmethod
     def of(cls, mesh: trimesh.Trimesh, sample_spacing: float = 1.0) -> "SurfaceIndex":
-        """A cached index for `mesh` (keyed by its geometry)."""
+        """A cached index for `mesh` (keyed by its geometry; kept in this process and on disk,
+        `anklelang.geometry.surface_cache`)."""
         key = (geometry_key(mesh), float(sample_spacing))
         idx = cls._cache.get(key)
         if idx is None:
-            idx = cls(mesh, sample_spacing)
+            stored = surface_cache.load(*key)
+            if stored is not None:
+                idx = cls._from_arrays(stored)
+            else:
+                idx = cls(mesh, sample_spacing)
+                surface_cache.store(*key, idx)
             cls._cache[key] = idx
             if len(cls._cache) > cls._cache_max:
                 cls._cache.popitem(last=False)
         else:
             cls._cache.move_to_end(key)
+        return idx
+
+    @classmethod
+    def _from_arrays(cls, a: dict) -> "SurfaceIndex":
+        """An index from the arrays `__init__` computed (surface_cache); the KD-tree and the column
+        index are rebuilt from them, so every query answers as the index built from the mesh."""
+        idx = cls.__new__(cls)
+        for name in surface_cache.ARRAYS:
+            setattr(idx, name, a[name])
+        idx.tri = idx.vertices[idx.faces]
+        idx.tree = cKDTree(idx.sample_points)
+        idx.columns = ColumnIndex(idx.tri)
+        idx.multi_shell = bool(a["multi_shell"])
         return idx
 
     def _pseudo_normals(self, mesh: trimesh.Trimesh) -> None:
