@@ -1,5 +1,6 @@
 """Printer round trip: compile(print(parse(x))) == compile(x) for every shipped spec."""
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -26,10 +27,26 @@ def _ir(model) -> dict:
     return strip(d)
 
 
+_SPAN = re.compile(r'"span":\s*(\{[^{}]*\}|null)')  # a span is a flat object (file, line, col) or null
+_HASH = re.compile(r'"source_hash":\s*"[^"]*"')
+
+
+def assert_same_ir(a, b) -> None:
+    """`_ir(a) == _ir(b)`.  First compared as the IR's JSON text with every span and the source hash
+    blanked (equal texts mean equal stripped IRs; a refined-family IR is ~8 MB of JSON, and parsing
+    and stripping it was most of this file's CPU); only if the texts differ is the stripped
+    structure compared, which decides and shows where they differ."""
+    def canonical(m) -> str:
+        return _HASH.sub('"source_hash": 0', _SPAN.sub('"span": 0', m.to_json()))
+
+    if canonical(a) != canonical(b):
+        assert _ir(a) == _ir(b)
+
+
 @pytest.mark.parametrize("spec", SPECS, ids=lambda p: p.name)
 def test_print_then_compile_is_identical(spec):
     text = print_spec(parse_file(spec))
-    assert _ir(compile_text(text, str(spec))) == _ir(compile_file(spec))
+    assert_same_ir(compile_text(text, str(spec)), compile_file(spec))
 
 
 def test_printer_is_idempotent_and_canonical():
@@ -76,7 +93,7 @@ def test_fmt_keeps_every_comment_in_order_and_is_idempotent(spec):
     assert after == before  # every comment, verbatim and in source order
     assert format_text(printed, str(spec), keep_comments=True) == printed
     if spec.parent.name not in ("docs", "common"):  # fragments and the contract do not compile alone
-        assert _ir(compile_text(printed, str(spec))) == _ir(compile_file(spec))
+        assert_same_ir(compile_text(printed, str(spec)), compile_file(spec))
 
 
 def test_fmt_places_comments_next_to_their_statements():
