@@ -66,6 +66,27 @@ class _Drive:
         p[b] = P + Q @ (p[b] - P)
         return R, p
 
+    def slide_carry(self, Rs, ps, R, p, dtheta, free):
+        """What the turn owes the translations it fixes for the slide made during its own step.
+
+        `turn` turns a step's start pose, so the driven bone's free translations slide at the
+        step's end angle and the turn carries that slide (EV about X turns a y slide into z)
+        only from the next step on: a lag of a step, first order in the step (optimized
+        DF20_EV20_ER30: calcaneus dz at the end of the eversion 0.361 mm at the jig's 2.86 deg
+        steps, 0.235 at 0.5 deg, dynamic 0.139).  A slide spread over the step is turned by half
+        of it on average (the trapezoid rule, second order): Q(dtheta/2) ds - ds in the fixed
+        translations, ds = the slide from the turned start (Rs, ps) to (R, p), the secant
+        prediction of the step's end; zero in the free ones (None when nothing is owed)."""
+        b = self.bone
+        fixed_t = [j for j in range(3) if 6 * b + j not in free]
+        if not fixed_t or len(fixed_t) == 3:
+            return None
+        ds = p[b] - ps[b]
+        c = axis_angle(self.axis_point(R, p)[0], 0.5 * dtheta) @ ds - ds
+        owed = np.zeros(3)
+        owed[fixed_t] = c[fixed_t]
+        return owed if np.abs(owed).max() > 1e-12 else None
+
 
 def _free_indices(fm: ForceModel, phase: Phase) -> np.ndarray:
     idx = []
@@ -216,6 +237,10 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
         Rs, ps = Rt, pt
         if memory.get("rate") is not None and halvings == 0:
             Rt, pt = _move(Rt, pt, free, memory["rate"] * h)
+            owed = drive.slide_carry(Rs, ps, Rt, pt, angle * h, free) if drive is not None else None
+            if owed is not None:  # the predicted slide of this step, turned by half of it
+                pt = pt.copy()
+                pt[drive.bone] += owed
         try:
             Rt, pt, res, iters, ev = solver.solve(Rt, pt, free)
         except _NoConvergence as exc:
