@@ -261,3 +261,34 @@ def test_an_export_warning_from_the_ir_audit_says_warning_once(capsys, tmp_path,
     assert main(["export", str(spec), "--protocol", "turn", "-o", str(tmp_path / "d.k")]) == 0
     (line,) = [x for x in capsys.readouterr().err.splitlines() if "`frame` ('body')" in x]
     assert line.startswith(f"{spec}:") and line.count("warning:") == 1
+
+
+@pytest.mark.parametrize("row,message", [
+    ("pull,0,talsu,dz,1.0,0.1,,,mm", "rec.csv:2: unknown bone 'talsu' in column 'bone' (dz of case pull); did you mean "
+     "'talus'?"),
+    ("pull,0,tibia,dz,1.0,0.1,,,mm", "rec.csv:2: tibia dz of case pull: 'tibia' is the ground bone"),
+])
+def test_diagnose_data_naming_a_bone_the_spec_lacks_fails_before_any_simulation(capsys, tmp_path, monkeypatch,
+                                                                                tiny_spec_files, row, message):
+    """The diagnosis ran and reported 'nan % of the misfit is talsu dz', RMS None -> None (exit 0)."""
+    import anklelang.diagnose.pipeline as pipeline
+    from anklelang.cli import main
+
+    monkeypatch.setattr(pipeline, "_diagnose", lambda *a, **k: pytest.fail("diagnosed a row of no bone"))
+    spec = tiny_spec_files(tmp_path, extra="")
+    (tmp_path / "rec.csv").write_text(HEADER + row + "\n")
+    rc = main(["diagnose", str(spec), "--data", str(tmp_path / "rec.csv"), "-o", str(tmp_path / "d")])
+    err = capsys.readouterr().err
+    assert rc == 1 and message in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("old,new,needle,message", [
+    ("stiffness 20 N/mm\n  source", "stiffness 20 N/m\n  source", "20 N/m",
+     "fiber stiffness 0.02 N/mm is implausibly small (below 0.1 N/mm)"),
+    ("bone_density 1.9e-6 kg/mm^3", "bone_density 1.9e-6 kg/m^3", "1.9e-6",
+     "bone_density 1.9e-06 kg/m^3 is implausibly small (below 100 kg/m^3)"),
+])
+def test_unit_slips_by_a_thousand_downwards_are_named(old, new, needle, message):
+    """Only the upward slips warned: 'stiffness 20 N/m' made every fiber 1000 x softer without a word."""
+    d = at_new(sub(old, new), new, needle, message, severity="warning")
+    assert "check the value and its unit" in d.hint

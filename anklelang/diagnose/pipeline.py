@@ -101,6 +101,25 @@ def _check_reached(model, records, mapping: dict[str, str], data_path: str) -> N
                                 f"{', '.join(f'{a:g}' for a in turns[mapping[r.case]]) or 'none'} deg)")
 
 
+def _check_named(model, records, data_path: str) -> None:
+    """Every row names a bone of the spec (for `force`, a ligament or IOM) that moves: the diagnosis of a row
+    of 'talsu' reported 'nan % of the misfit is talsu dz' and RMS None (a data block's rows are checked by
+    the compiler; --data is read here)."""
+    from anklelang.errors import did_you_mean
+
+    bones = {b.name for b in model.bones}
+    tissues = {x.name for x in model.ligaments} | {x.name for x in model.iom}
+    for r in records:
+        names, what = (tissues, "ligament or iom") if r.quantity == "force" else (bones, "bone")
+        if r.bone not in names:
+            hint = did_you_mean(r.bone, names)
+            raise DiagnoseError(f"{data_path}:{r.line}: unknown {what} '{r.bone}' in column 'bone' ({r.quantity} of "
+                                f"case {r.case})" + (f"; {hint}" if hint else ""))
+        if r.bone == model.ground and r.quantity != "moment":
+            raise DiagnoseError(f"{data_path}:{r.line}: {r.bone} {r.quantity} of case {r.case}: '{r.bone}' is the "
+                                "ground bone; kinematics are relative to it, so there is no motion to compare")
+
+
 def run_diagnosis(spec_path: str, data_path: str, out_dir: str, opts: Options | None = None,
                   progress=None) -> Diagnosis:
     from anklelang.data import load_recordings
@@ -114,6 +133,7 @@ def run_diagnosis(spec_path: str, data_path: str, out_dir: str, opts: Options | 
         raise DiagnoseError(f"{data_path}: no recorded values")
     cases = list(dict.fromkeys(r.case for r in records))
     mapping, dataset = case_protocols(model, data_path, cases)
+    _check_named(model, records, data_path)
     _check_reached(model, records, mapping, data_path)
     obs = Observations.from_records(records, mapping)
     holdout = default_holdout(cases) if opts.holdout is None else list(opts.holdout)

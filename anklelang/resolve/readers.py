@@ -83,18 +83,27 @@ PLAUSIBLE_MAX = {
     "duration": (600.0, "s", "a protocol phase lasts 0 to 600 s (the reference specs use 1 s)"),
     "stress": (100.0, "MPa", "cartilage carries 0 to a few tens of MPa in compression"),
 }
+# and below these (but > 0): a value a thousand or more times too small, e.g. 'stiffness 20 N/m' for N/mm
+PLAUSIBLE_MIN = {
+    "stiffness": 0.1,  # N/mm; the reference specs use 3 to 320
+    "density": 1.0e-10,  # t/mm^3 = 100 kg/m^3; '1.9e-6 kg/m^3' (for kg/mm^3) is 1.9e-18
+}
 _SHOWN = {"rate": math.degrees, "density": lambda v: v * 1e12}  # IR unit -> the unit PLAUSIBLE_MAX names
 
 
 def _plausible(c, value: float, span: A.Span, what: str, key: str) -> None:
-    """A warning naming `value` and the plausible range when it is above PLAUSIBLE_MAX[key]."""
+    """A warning naming `value` and the plausible range when it is above PLAUSIBLE_MAX[key] (or, > 0, below
+    PLAUSIBLE_MIN[key])."""
     limit, unit, why = PLAUSIBLE_MAX[key]
-    if not (math.isfinite(value) and value > limit):
+    low = PLAUSIBLE_MIN.get(key)
+    large = math.isfinite(value) and value > limit
+    small = low is not None and math.isfinite(value) and 0 < value < low
+    if not (large or small):
         return
     to = _SHOWN.get(key, lambda v: v)
-    shown, lim = to(value), to(limit)
+    shown, lim = to(value), to(limit if large else low)
     u = f" {unit}" if unit else ""
-    c.sink.warning(f"{what} {shown:g}{u} is implausibly large (above {lim:g}{u})", span,
+    c.sink.warning(f"{what} {shown:g}{u} is implausibly {'large (above' if large else 'small (below'} {lim:g}{u})", span,
                    f"{why}; check the value and its unit")
 
 
