@@ -124,3 +124,15 @@ def test_eversion_moment_is_the_tibiocalcaneal_bands(model_runs):
     share = {name: mc for name, mc, *_ in parts}
     m = runs["EV20"].value("calcaneus", "moment")
     assert share["lig CT"] > 0.5 * m and abs(share.get("contact subtalar", 0.0)) < 0.2 * m, (share, m)
+
+
+def test_bone_inside_bone_outside_the_layers_is_reported(runs):
+    """A contact with cartilage samples only its layers (docs/validation.md 'Session 7 (anatomy)'): at
+    EV20 the talar head ends inside the calcaneus's anterior facet, which carries no layer, and no force
+    acts there; the run must say so, and ER30 (no such overlap) must not."""
+    def overlaps(res):
+        return [n for n in res.notes if "outside the cartilage layers of contact 'subtalar'" in n]
+
+    ev20 = overlaps(runs["EV20"])
+    assert any(n.startswith("warning: bone 'talus' ends") and "inside 'calcaneus'" in n for n in ev20), runs["EV20"].notes
+    assert overlaps(runs["ER30"]) == []

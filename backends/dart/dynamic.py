@@ -136,10 +136,12 @@ def run_dynamic(model: Model, protocol: Protocol | str, friction: float | None =
         if proto.phases:
             from backends.dart.determinacy import flat_valley_notes
             from backends.dart.static import _free_indices
+            from backends.dart.uncovered import uncovered_overlap_notes
 
             _q, _qd, R, p, _tw = run.dm.state()
             result.notes += flat_valley_notes(model, force_model, R, p,
                                               _free_indices(force_model, proto.phases[-1]), "dynamic")
+            result.notes += uncovered_overlap_notes(model, force_model, R, p, "dynamic")
     finally:
         force_model.set_stiffness_scale(1.0)
     from backends.dart.static import rate_note

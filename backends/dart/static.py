@@ -34,6 +34,7 @@ from anklelang.physics.friction import Friction, friction_coefficients
 from anklelang.physics.kinematics import axis_angle
 from anklelang.results import RunResult, SimulationError
 from backends.dart.determinacy import flat_valley_notes
+from backends.dart.uncovered import uncovered_overlap_notes
 from backends.dart.rows import phase_steps, protocol_steps, record_step
 from backends.dart.snap_through import SnapOptions, follow_snap, mass_metric, pose_increment
 from backends.dart.static_solver import StaticOptions, StaticSolver, _move, _NoConvergence
@@ -201,6 +202,7 @@ def _run(model: Model, proto: Protocol, fm: ForceModel, dart_model, opts: Static
         prev_loads = list(phase.loads)
     if proto.phases:
         result.notes += flat_valley_notes(model, fm, R, p, free, "static")
+        result.notes += uncovered_overlap_notes(model, fm, R, p, "static")
     if fr.active:
         used = sorted({f"{v:g}" for k, v in mu.items() if v > 0})
         result.notes.append(f"friction: Coulomb mu {'/'.join(used)} at {int((fr.side_mu > 0).sum())} contact sides "
