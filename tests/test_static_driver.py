@@ -290,3 +290,32 @@ def test_compiled_newton_loop_takes_the_python_loops_iterates(tmp_path, monkeypa
         for k in ("yaw_deg", "pitch_deg", "roll_deg", "dx_mm", "dy_mm", "dz_mm"):
             assert a[k] == pytest.approx(b[k], abs=1e-9)
     assert compiled.contacts[-1]["force_N"] > 50.0  # across the gap, onto the tibia, held there
+
+
+def test_contact_read_out_from_the_last_evaluation_equals_the_full_read(tmp_path, monkeypatch, tiny_spec_files):
+    """contact_state takes a side in contact from the per-point forces and overlaps the last
+    evaluation at that pose left behind, instead of reading its field again: the same force and
+    gap as the read-out's own pass (roundoff); a side out of contact is read as before."""
+    from anklelang.compiler import compile_file
+    from backends.dart.static import run_static
+
+    monkeypatch.setenv("ANKLELANG_CACHE", str(tmp_path / "cache"))
+    model = compile_file(tiny_spec_files(tmp_path, extra=PRESS))
+    fm = ForceModel(model)
+    res = run_static(model, "press", force_model=fm)
+    from backends.dart.rows import poses_of_step
+
+    R, p = poses_of_step(fm, res)
+    fm.evaluate(R, p)
+    _F, _g, read = fm._forces_gaps_left(np.ascontiguousarray(R), np.ascontiguousarray(p))
+    assert not read.all()  # a side in contact: taken from the evaluation
+    left = fm.contact_state(R, p)
+    fm._normal_pose = None  # nothing left behind: every side read by the read-out
+    full = fm.contact_state(R, p)
+    for name, (force, gap) in full.items():
+        assert force > 50.0 and gap < 0.0
+        assert left[name] == pytest.approx((force, gap), rel=1e-9, abs=1e-12)
+    R2, p2 = fm.neutral()
+    fm.evaluate(R2, p2)  # at neutral: the gap (2 mm) needs the read-out
+    assert fm._forces_gaps_left(R2, p2)[2].all()
+    assert fm.contact_state(R2, p2)["block"][1] == pytest.approx(2.0, abs=0.05)

@@ -83,8 +83,9 @@ def _side_view(s, P, thick, side_start, side_a, side_b, side_field, corners, V_a
 @njit(cache=True)
 def all_force_gaps(P, areas, thick, side_start, side_a, side_b, side_field, side_bony, side_k,
                    law_start, law_e, law_s, law_segE, corners, V_all, f_off, f_shape, f_lo, f_h, f_margin,
-                   cand, ncand, Rrel0, prel0, skin, cull_gap, R, p):
-    """contact_state's read-out of every side in one call: (force on A, world (k, 3); min gap d - T (k,)).
+                   cand, ncand, Rrel0, prel0, skin, cull_gap, R, p, only):
+    """contact_state's read-out of the sides `only` (bool (k,)) in one call: (force on A, world
+    (k, 3); min gap d - T (k,)), zero / inf for the others.
 
     Its own Verlet lists (cand/ncand/Rrel0/prel0, the evaluation's rule: rebuilt when A moved more
     than `skin` relative to B, candidates = recorded gap <= cull_gap); a side with no candidate
@@ -93,6 +94,8 @@ def all_force_gaps(P, areas, thick, side_start, side_a, side_b, side_field, side
     F = np.zeros((k, 3))
     gaps = np.full(k, np.inf)
     for s in range(k):
+        if not only[s]:
+            continue
         a0, a1 = side_start[s], side_start[s + 1]
         ib = side_b[s]
         V, lo, h, margin, Rrel, prel = _side_view(s, P, thick, side_start, side_a, side_b, side_field, corners,
@@ -176,7 +179,7 @@ def contact_side_culled(P, idx, areas, thick, R, p, ia, ib, Rrel0, prel0, corner
     if corner_motion(corners, Rrel - Rrel0, prel - prel0) > skin:
         return 0.0, 0.0, False
     E, sc = contact_side(P, idx, areas, thick, Rrel, prel, np.ascontiguousarray(R[ib]), ia, ib, V, lo, h,
-                         margin, bony, e, s, segE, k, Q, H, tangent, np.zeros((0, 4)), False)
+                         margin, bony, e, s, segE, k, Q, H, tangent, np.zeros((0, 5)), False)
     return E, sc, True
 
 
@@ -186,8 +189,9 @@ def contact_side(P, idx, areas, thick, Rrel, prel, Rb, ia, ib, V, lo, h, margin,
     """Add one side's contact forces to Q (m, 6) and (if `tangent`) its Hessian to H (6m, 6m).
 
     Only the candidate points `idx` are read.  Returns (energy, sum of |force|).  normal_out
-    (n, 4) or (0, 4): if given, each point in contact gets (area * pressure, grad d in B's
-    frame) there (the friction law's normal forces; the caller zeroes the others).
+    (n, 5) or (0, 5): if given, each point in contact gets (area * pressure, grad d in B's
+    frame, overlap T - d) there (the friction law's normal forces, the read-outs' forces and
+    gaps; the caller zeroes the others).
     energy_only: the energy and force scale alone (Q, H, normal_out untouched), from the value
     reads only; the overlap is taken from the value read in both modes, so the energy is the
     same bit for bit (a line-search trial needs nothing else).
@@ -224,6 +228,7 @@ def contact_side(P, idx, areas, thick, Rrel, prel, Rb, ia, ib, V, lo, h, margin,
         if want_out:
             normal_out[j, 0] = ap
             normal_out[j, 1], normal_out[j, 2], normal_out[j, 3] = g[0], g[1], g[2]
+            normal_out[j, 4] = delta
         m0 = q[1] * g[2] - q[2] * g[1]
         m1 = q[2] * g[0] - q[0] * g[2]
         m2 = q[0] * g[1] - q[1] * g[0]
@@ -323,8 +328,8 @@ def all_contacts(P, areas, thick, side_start, side_a, side_b, side_field, side_b
     Side s owns points side_start[s]:side_start[s+1] of the packed arrays and reads field
     side_field[s] (flat V_all[f_off:...] of shape f_shape); its candidate list lives in
     cand[side_start[s]:side_start[s] + ncand[s]] (ncand < 0: none yet) and was made at the
-    relative pose (Rrel0[s], prel0[s]).  Returns (energy, sum of |force|).  normal_out (n, 4):
-    every point's (area * pressure, grad d in B's frame), zero where not in contact (all zero
+    relative pose (Rrel0[s], prel0[s]).  Returns (energy, sum of |force|).  normal_out (n, 5):
+    every point's (area * pressure, grad d in B's frame, overlap), zero where not in contact (all zero
     with energy_only: the energy alone, see contact_side).
     """
     normal_out[:, :] = 0.0

@@ -221,7 +221,7 @@ class ForceModel:
         return E
 
     def normal_forces(self, R, p):
-        """(n, 4): per contact sample (sides in order) area * pressure and grad d in B's frame
+        """(n, 5): per contact sample (sides in order) area * pressure, grad d in B's frame, overlap
         (0 where not in contact) at this pose, or None if only the numpy path can say.
 
         Free when the last evaluation was at this pose (the contact kernel leaves them behind)."""
@@ -272,7 +272,7 @@ class ForceModel:
         n, k = len(static[1]), len(self.sides)
         self._packed = static + (np.zeros(n, np.int64), np.full(k, -1, np.int64), np.zeros((k, 3, 3)),
                                  np.zeros((k, 3)))
-        self._normal_out = np.zeros((n, 4))  # per point (a p, grad d) of the last packed evaluation
+        self._normal_out = np.zeros((n, 5))  # per point (a p, grad d, overlap) of the last packed evaluation
         self._normal_pose = None
         # contact_state's own Verlet lists (the read-outs' history stays apart from the solver's)
         self._readout = static + (np.zeros(n, np.int64), np.full(k, -1, np.int64), np.zeros((k, 3, 3)),
@@ -438,16 +438,41 @@ class ForceModel:
             self._groups_key, self._groups = key, groups
         return self._groups
 
+    def _forces_gaps_left(self, R, p):
+        """(force on A, world; min gap; sides still to read) per side from the per-point normal
+        forces and overlaps the last evaluation left behind, if it was at this pose: a side in
+        contact there has its force (the same value and gradient reads as the read-out's, summed
+        in another order: roundoff) and its gap (minus its largest overlap); a side out of contact
+        (or every side, at another pose) is left to the read-out, which reads its candidates."""
+        k = len(self.sides)
+        F, gaps = np.zeros((k, 3)), np.full(k, np.inf)
+        pose = self._normal_pose
+        if pose is None or not ((pose[0] == R).all() and (pose[1] == p).all()):
+            return F, gaps, np.ones(k, bool)
+        out = self._normal_out
+        starts = self._packed[3]
+        if (np.diff(starts) == 0).any():
+            return F, gaps, np.ones(k, bool)
+        overlap = np.maximum.reduceat(out[:, 4], starts[:-1])
+        touching = overlap > 0.0
+        Fb = np.add.reduceat(out[:, 0:1] * out[:, 1:4], starts[:-1], axis=0)
+        F[touching] = np.einsum("sij,sj->si", R[self._packed[5][touching]], Fb[touching])
+        gaps[touching] = -overlap[touching]
+        return F, gaps, ~touching
+
     def contact_state(self, R, p) -> dict[str, tuple[float, float]]:
         """Per contact: (|resultant force on bone A| N, min residual gap mm, < 0 = overlap)."""
         out = {}
         packed = self._packed_sides() if self.kernels else None
-        if packed is not None:  # every side in one compiled call
+        if packed is not None:  # every side in one compiled call, the ones in contact from the last evaluation
             from anklelang.physics.contact_kernels import all_force_gaps
 
-            F_all, gap_all = all_force_gaps(*self._readout, CULL_SKIN, CULL_GAP,
-                                            np.ascontiguousarray(R, dtype=float),
-                                            np.ascontiguousarray(p, dtype=float))
+            R = np.ascontiguousarray(R, dtype=float)
+            p = np.ascontiguousarray(p, dtype=float)
+            F_all, gap_all, read = self._forces_gaps_left(R, p)
+            if read.any():
+                F_read, gap_read = all_force_gaps(*self._readout, CULL_SKIN, CULL_GAP, R, p, read)
+                F_all[read], gap_all[read] = F_read[read], gap_read[read]
             for name, members in self._contact_groups():
                 F = None
                 gap = np.inf
@@ -496,4 +521,4 @@ class ForceModel:
 
 
 _NO_H = np.zeros((0, 0))  # the kernels' H argument when no tangent is wanted
-_NO_OUT = np.zeros((0, 4))  # contact_side's normal_out when the per-point normal forces are not kept
+_NO_OUT = np.zeros((0, 5))  # contact_side's normal_out when the per-point normal forces are not kept
