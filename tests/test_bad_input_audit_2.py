@@ -292,3 +292,18 @@ def test_unit_slips_by_a_thousand_downwards_are_named(old, new, needle, message)
     """Only the upward slips warned: 'stiffness 20 N/m' made every fiber 1000 x softer without a word."""
     d = at_new(sub(old, new), new, needle, message, severity="warning")
     assert "check the value and its unit" in d.hint
+
+
+SITE_END = "  width 15 mm\n  along (0, 0, 1)\n}\n\nsite ATiF_fib"
+
+
+def test_a_site_along2_parallel_to_along_is_an_error_at_along2():
+    """It surfaced while spreading the fibers, at the ligament's 'origin' line."""
+    t = sub(SITE_END, "  width 15 mm\n  along (0, 0, 1)\n  width2 3 mm\n  along2 (0, 0, -2)\n}\n\nsite ATiF_fib")
+    d = at_new(t, "along2", "(0, 0, -2)", "site 'ATiF_tib': along2 is parallel to along", hint="across along")
+    assert [x.message for x in errors(t)] == [d.message]
+
+
+def test_a_zero_along_is_one_error_not_also_a_missing_along():
+    (d,) = diags(sub(SITE_END, "  width 15 mm\n  along (0, 0, 0)\n}\n\nsite ATiF_fib"))
+    assert d.message == "'along' direction has zero length"  # was + "site 'ATiF_tib' has a width but no 'along'"

@@ -57,10 +57,15 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
     for s in res.sites.values():
         if s.bone and _ref(sink, res.bones, s.bone, s.bone_span, "bone") and s.at and s.at.landmark:
             _check_landmark(res, sink, s.at, s.bone)
-        if s.width > 0 and s.along is None:
+        bad = getattr(s, "unread", ())  # an along line that failed is reported at itself already
+        if s.width > 0 and s.along is None and "along" not in bad:
             sink.error(f"site '{s.name}' has a width but no 'along' direction", s.span)
-        if s.width2 > 0 and s.along2 is None:
+        if s.width2 > 0 and s.along2 is None and "along2" not in bad:
             sink.error(f"site '{s.name}' has width2 but no 'along2' direction", s.span)
+        if s.along is not None and s.along2 is not None and \
+                float(np.linalg.norm(np.cross(s.along, s.along2))) < 1e-6 * float(np.linalg.norm(s.along)):
+            sink.error(f"site '{s.name}': along2 is parallel to along, so the site has no second direction",
+                       s.along2_span, "give along2 across along (e.g. perpendicular to it), or drop width2/along2")
     for l in res.ligaments.values():
         if l.origin:
             _ref(sink, res.sites, l.origin, l.origin_span, "site")
