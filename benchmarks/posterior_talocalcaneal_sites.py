@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/posterior_talocalcaneal_sites.py [--spec specs/refined.ankle]
 
-Gray 1918 (sec. 353): the posterior talocalcaneal ligament "connects the lateral tubercle of the talus
+Gray 1918 (20th ed., p. 353): the posterior talocalcaneal ligament "connects the lateral tubercle of the talus
 with the upper and medial part of the calcaneus; it is a short band, and its fibers radiate from their
 narrow attachment to the talus"; the medial talocalcaneal ligament "connects the medial tubercle of the
 back of the talus with the back of the sustentaculum tali".  On the meshes (offset bones, tibia frame:
