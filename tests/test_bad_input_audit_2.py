@@ -307,3 +307,11 @@ def test_a_site_along2_parallel_to_along_is_an_error_at_along2():
 def test_a_zero_along_is_one_error_not_also_a_missing_along():
     (d,) = diags(sub(SITE_END, "  width 15 mm\n  along (0, 0, 0)\n}\n\nsite ATiF_fib"))
     assert d.message == "'along' direction has zero length"  # was + "site 'ATiF_tib' has a width but no 'along'"
+
+
+def test_responses_of_an_evaluation_study_are_warned_ignored(tmp_path):
+    """An evaluation (or a fit) compares every recorded row: its 'responses' line did nothing, silently."""
+    t = _eval_spec(tmp_path, "study ev {\n  kind evaluation\n  data D\n  protocols ER30\n  responses talus.pitch\n}\n")
+    at_new(t, "study ev", "talus.pitch", "study 'ev' is an evaluation study: 'responses' is read by sensitivity "
+           "studies only", severity="warning", hint="drop the line")
+    assert errors(t) == []

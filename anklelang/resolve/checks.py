@@ -169,6 +169,11 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
             _check_compared_protocols(res, st, sink)
         if st.kind in ("sensitivity", "optimization") and not st.vary and not st.vary_written:
             sink.error(f"{st.kind} study '{st.name}' needs 'vary'", st.span)
+        if st.kind in ("optimization", "evaluation") and st.responses:  # their runners compare every recorded row
+            sink.warning(f"study '{st.name}' is {'an' if st.kind[0] in 'aeio' else 'a'} {st.kind} study: 'responses' "
+                         "is read by sensitivity studies only (this one compares every row its data records), so it "
+                         "is ignored", st.responses[0][1], "drop the line; to compare fewer channels, give a data "
+                         "file with only those rows")
         if st.kind == "sensitivity" and len(st.protocols) > 1:  # the runner reads responses from the first only
             first, (name, sp) = st.protocols[0][0], st.protocols[1]
             sink.warning(f"sensitivity study '{st.name}' reads its responses from its first protocol, '{first}'; "
