@@ -165,11 +165,11 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
             check_vary(res, item, local)
             for d in local.items:
                 _vary_diagnostic(res, st, item, d, sink)
+        kind_read = "kind" not in getattr(st, "unread", ())  # else st.kind is the table default, not the user's
         if kind_read and st.kind in ("optimization", "evaluation"):
             _check_compared_protocols(res, st, sink)
         if st.kind in ("sensitivity", "optimization") and not st.vary and not st.vary_written:
             sink.error(f"{st.kind} study '{st.name}' needs 'vary'", st.span)
-        kind_read = "kind" not in getattr(st, "unread", ())  # else st.kind is the table default, not the user's
         if kind_read and st.kind in ("optimization", "evaluation") and st.responses:  # they compare every recorded row
             sink.warning(f"study '{st.name}' is {'an' if st.kind[0] in 'aeio' else 'a'} {st.kind} study: 'responses' "
                          "is read by sensitivity studies only (this one compares every row its data records), so it "
