@@ -445,15 +445,15 @@ def test_the_turn_carries_the_slide_into_the_fixed_translations_in_both_drivers(
     point every step; the dynamic driver commanded tz from the phase-start pose, so a slide made
     during the turn never reached Z (the optimized spec's EV11_ER21 calcaneus ended 0.32 mm,
     and the bones on it 0.5-0.8 deg, from the static end).  The static driver turns a step's
-    predicted slide by half its own step (`_Drive.slide_carry`; the first step of the turn has no
-    prediction): dz 1.2867 / 1.2961 / 1.2965 mm at 2.5 / 0.5 / 0.125 deg steps (turned from the
-    next step on, as before: 1.219 / 1.281 / 1.293, first order, extrapolating to 1.2965); the
-    dynamic driver's 2 ms steps give 1.292."""
+    predicted slide by half its own step (`_Drive.slide_carry`; the turn's first step, which has
+    no prediction, its solved slide): dz 1.2962 / 1.2965 / 1.2965 mm at 2.5 / 0.5 / 0.125 deg
+    steps (turned from the next step on, as before: 1.219 / 1.281 / 1.293, first order,
+    extrapolating to 1.2965); the dynamic driver's 2 ms steps give 1.292."""
     model = rig_slide_model()
     fm = ForceModel(model, contacts=False)
     static = simulate(model, "R", "static", force_model=fm, step_deg=0.125)
     coarse = simulate(model, "R", "static", force_model=fm, step_deg=2.5)
-    assert coarse.value("b", "dz") == pytest.approx(static.value("b", "dz"), abs=0.015)  # first order: 0.074
+    assert coarse.value("b", "dz") == pytest.approx(static.value("b", "dz"), abs=2e-3)  # first order: 0.074
     dynamic = simulate(model, "R", "dynamic", force_model=fm)
     slid = [r["dy_mm"] for r in static.kinematics if r["bone"] == "b"]
     assert slid[3] == pytest.approx(2.0, rel=0.02)  # the preload: 10 N on a 5 N/mm leash

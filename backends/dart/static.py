@@ -237,7 +237,8 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
         fm.set_loads(phase.loads, factors)
         Rt, pt = (drive.turn(R, p, angle * h) if drive is not None else (R, p))
         Rs, ps = Rt, pt
-        if memory.get("rate") is not None and halvings == 0:
+        predicted = memory.get("rate") is not None and halvings == 0
+        if predicted:
             Rt, pt = _move(Rt, pt, free, memory["rate"] * h)
             owed = drive.slide_carry(Rs, ps, Rt, pt, angle * h, free) if drive is not None else None
             if owed is not None:  # the predicted slide of this step, turned by half of it
@@ -245,6 +246,13 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
                 pt[drive.bone] += owed
         try:
             Rt, pt, res, iters, ev = solver.solve(Rt, pt, free)
+            first = drive is not None and k == 1 and frac_done < 1e-12 and halvings == 0
+            owed = drive.slide_carry(Rs, ps, Rt, pt, angle * h, free) if first else None
+            if owed is not None:  # a phase's first step has no prediction: the solved slide's carry
+                pt = pt.copy()
+                pt[drive.bone] += owed
+                Rt, pt, res, it, ev = solver.solve(Rt, pt, free)
+                iters += it
         except _NoConvergence as exc:
             halvings += 1
             if halvings > opts.max_halvings:
