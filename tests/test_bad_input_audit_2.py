@@ -315,3 +315,13 @@ def test_responses_of_an_evaluation_study_are_warned_ignored(tmp_path):
     at_new(t, "study ev", "talus.pitch", "study 'ev' is an evaluation study: 'responses' is read by sensitivity "
            "studies only", severity="warning", hint="drop the line")
     assert errors(t) == []
+
+
+@pytest.mark.parametrize("old,needle,message", [
+    ("  fibers 8 design [4, 16]\n", "ATiF {", "ligament 'ATiF' has no 'fibers' line: it is modelled as one fiber"),
+    ("  fibers 10 design [5, 20]\n", "IOM {", "iom 'IOM' has no 'fibers' line: it is modelled as one fiber"),
+])
+def test_a_bundle_without_a_fiber_count_warns_it_is_one_fiber(old, needle, message):
+    t = sub(old, "").replace("ligament.ATiF.fibers, ", "")
+    at_new(t, "", needle, message, severity="warning", hint="fibers 10")
+    assert errors(t) == []

@@ -74,6 +74,10 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
         if l.origin in res.sites and l.insertion in res.sites and \
                 res.sites[l.origin].bone == res.sites[l.insertion].bone and res.sites[l.origin].bone:
             sink.error(f"ligament '{l.name}' joins bone '{res.sites[l.origin].bone}' to itself", l.span)
+    for obj, kind in [(l, "ligament") for l in res.ligaments.values()] + [(m, "iom") for m in res.ioms.values()]:
+        if "fibers" not in getattr(obj, "written", {"fibers": None}):  # the table default, 1, stood in silently
+            sink.warning(f"{kind} '{obj.name}' has no 'fibers' line: it is modelled as one fiber", obj.span,
+                         "write the fiber count, e.g. 'fibers 10' (the thesis uses 4 to 152 per bundle)")
     for m in res.ioms.values():
         for bone, sp in ((m.tibia, m.tibia_span), (m.fibula, m.fibula_span)):
             if bone:
