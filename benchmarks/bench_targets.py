@@ -4,7 +4,7 @@
 
 Rows (baseline = the issue's measurement before the work, 2-core machine):
 
-  run      warm `anklec run specs/refined.ankle -p ER30` (a subprocess, after one untimed run that
+  run      warm `anklec run SPEC -p ER30` (SPEC: --run-spec, default specs/refined.ankle; a subprocess, after one untimed run that
            fills the caches); where the time went, from the run's summary.json (the parent's parts;
            the figure processes' CPU is the rest of the command's CPU)
   check    warm `anklec check specs/refined.ankle` (IR and joint-gap caches filled by an untimed run)
@@ -67,7 +67,7 @@ def _timed_subprocess(cmd: list[str], env=None) -> tuple[float, float, subproces
 
 def row_run(args) -> dict:
     out = Path(tempfile.mkdtemp(prefix="bench-run-"))
-    cmd = [str(BIN / "anklec"), "run", SPEC, "-p", "ER30", "-o", str(out)]
+    cmd = [str(BIN / "anklec"), "run", args.run_spec, "-p", "ER30", "-o", str(out)]
     _timed_subprocess(cmd)  # fills the IR, distance-field and kernel caches
     walls, cpus, parts = [], [], None
     for _ in range(args.repeats):
@@ -160,6 +160,8 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=6, help="sensitivity samples timed (row 'sample')")
     ap.add_argument("--repeats", type=int, default=3, help="timed warm runs (rows 'run', 'check')")
     ap.add_argument("--skip-compile", action="store_true", help="leave out the ~1 min compile row")
+    ap.add_argument("--run-spec", default=SPEC, help="the spec of row 'run' (issue 16 session 6-7: "
+                                                      "specs/optimized.ankle; default: the refined spec)")
     args = ap.parse_args(argv)
     names = [r.strip() for r in args.rows.split(",") if r.strip()]
     if args.skip_compile and "compile" in names:
