@@ -3,7 +3,8 @@
 The kernels of `anklelang.physics.*_kernels` are compiled on their first call and
 cached on disk (``cache=True``, in ``anklelang/physics/__pycache__`` or
 $NUMBA_CACHE_DIR); later processes load them in well under a second.  The
-compilation itself takes ~35-45 s of CPU, so:
+compilation itself takes ~2 min of CPU (119-125 s measured in session 7, with the
+compiled Newton loop; 532 s wall at a load average of ~10), so:
 
 * `announce_compilation()` prints one line when a compilation starts (otherwise a
   first run sits silent for most of a minute) and counts its seconds;
@@ -31,7 +32,7 @@ ENTRY_POINTS = {
 }
 
 MESSAGE = ("compiling the numba force kernels (once after installation or a change of "
-           "anklelang/physics/*kernel*.py; about 40 s of CPU, cached on disk afterwards) ...")
+           "anklelang/physics/*kernel*.py; about 2 min of CPU, cached on disk afterwards) ...")
 
 
 class _Counter:
