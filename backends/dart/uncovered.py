@@ -81,6 +81,8 @@ def _disk_path(model, fm):
                        f"{geometry_digest(model, DEFAULT_SDF_SPACING, fm.contact_resolution)}".encode())
     for name in sorted(fm._sdfs):  # the fields the sets were filtered with (a custom sdf_factory differs)
         f = fm._sdfs[name]
+        if not all(hasattr(f, a) for a in ("lo", "margin", "values")):
+            return None  # an analytic field built in code: nothing worth storing
         h.update(repr((name, np.asarray(f.lo).tolist(), getattr(f, "h", getattr(f, "spacing", None)),
                        float(f.margin), np.shape(f.values))).encode())
     for b in model.bones:
