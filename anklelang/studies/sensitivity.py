@@ -102,7 +102,7 @@ def cpu_line(records: list[SampleRecord]) -> str | None:
     """Mean CPU seconds per sample in the workers and its parts (the simulations, building the
     variant, reading the responses), and the one-off set-up of each worker process (imports, the
     model, the first load of the kernels), from the stored records."""
-    timed = [r.cpu for r in records if r.cpu.get("total")]
+    timed = [r.cpu for r in records if "total" in r.cpu]  # a fast sample rounds to 0.0 s and still counts
     if not timed:
         return None
     n = len(timed)
