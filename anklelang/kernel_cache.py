@@ -27,7 +27,8 @@ ENTRY_POINTS = {
     "anklelang.physics.field_kernels": ("field_evaluate", "side_gaps", "corner_motion"),
     "anklelang.physics.fiber_kernels": ("fibers", "dead_loads"),
     "anklelang.physics.friction_kernel": ("friction", "commit", "lag"),
-    "anklelang.physics.newton_kernels": ("regularised_newton_step", "move_poses", "pose_increments"),
+    "anklelang.physics.newton_kernels": ("regularised_newton_step", "move_poses", "pose_increments",
+                                        "sufficient_decrease", "raised_damping", "damping_after_step"),
     "anklelang.physics.newton_loop_kernel": ("newton",),
 }
 

@@ -62,6 +62,28 @@ def regularised_newton_step(Hs, g, mu, hmax):
 
 
 @njit(cache=True)
+def sufficient_decrease(Et, E, alpha, slope, force_scale):
+    """Armijo's test of a trial energy, with an allowance for the roundoff of energies of order
+    force_scale (shared by the compiled Newton loop and its Python reference)."""
+    roundoff = 1e-11 * (abs(E) + force_scale + 1.0)
+    return Et <= E + 1e-4 * alpha * slope + roundoff
+
+
+@njit(cache=True)
+def raised_damping(mu, hmax):
+    """The Levenberg damping after a step that does not descend: ten times larger, and at least
+    1e-6 of the largest scaled pivot."""
+    return max(mu * 10.0, 1e-6 * hmax, 1e-6)
+
+
+@njit(cache=True)
+def damping_after_step(mu, alpha, hmax):
+    """The damping after an accepted step: a tenth after a full step, zero once negligible."""
+    mu = mu * 0.1 if alpha == 1.0 else mu
+    return 0.0 if mu < 1e-12 * hmax else mu
+
+
+@njit(cache=True)
 def move_poses(R, p, full):
     """(R', p'): every bone b moved by full[b] = (t, w) in the local chart, R' = exp([w]) R, p' = p + t."""
     R2 = R.copy()

@@ -23,7 +23,8 @@ import anklelang.physics.kernel_stamp  # noqa: F401  (first: one cache stamp for
 from anklelang.physics.contact_kernels import all_contacts
 from anklelang.physics.fiber_kernels import dead_loads, fibers
 from anklelang.physics.friction_kernel import friction, lag
-from anklelang.physics.newton_kernels import move_poses, pose_increments, regularised_newton_step
+from anklelang.physics.newton_kernels import (damping_after_step, move_poses, pose_increments, raised_damping,
+                                              regularised_newton_step, sufficient_decrease)
 
 @njit(cache=True)
 def _proximal_term(R, p, prox, Q, energy_only):
@@ -152,7 +153,7 @@ def newton(R, p, free, max_iter, follow, Q, E, H, sc, Q0, E0, H0, s0, scale, tol
             for i in range(nf):
                 slope += g[i] * y[i]
             if slope >= 0:
-                mu = max(mu * 10.0, 1e-6 * hmax, 1e-6)
+                mu = raised_damping(mu, hmax)
                 continue
             alpha = 1.0
             for _ls in range(10):
@@ -172,20 +173,17 @@ def newton(R, p, free, max_iter, follow, Q, E, H, sc, Q0, E0, H0, s0, scale, tol
                     else:
                         tQ, tE, tH, ts = tQ0, tE0, tH0, ts0
                     Et = tE
-                roundoff = 1e-11 * (abs(E) + sc + 1.0)
-                if Et <= E + 1e-4 * alpha * slope + roundoff:
+                if sufficient_decrease(Et, E, alpha, slope, sc):
                     accepted = True
                     break
                 alpha *= 0.5
             if accepted:
                 break
-            mu = max(mu * 10.0, 1e-6 * hmax, 1e-6)
+            mu = raised_damping(mu, hmax)
         if not accepted:
             return 2, R, p, res, it - 1, Q, E, H, sc, Q0, E0, H0, s0, False
         R, p = Rt, pt
-        mu = mu * 0.1 if alpha == 1.0 else mu
-        if mu < 1e-12 * hmax:
-            mu = 0.0
+        mu = damping_after_step(mu, alpha, hmax)
         if not et_full:  # a shortened step: evaluated in full now
             tQ0, tE0, tH0, ts0 = _frictionless(R, p, fib, has_fib, packed, skin, gap, normal_out, loads,
                                                has_loads, prox, has_prox, True)

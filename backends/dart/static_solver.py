@@ -32,7 +32,7 @@ import numpy as np
 from anklelang.model import DOF_NAMES
 from anklelang.physics.forces import CULL_GAP, CULL_SKIN, Evaluation, ForceModel
 from anklelang.physics.friction import DEFAULT_SLIP, Friction
-from anklelang.physics.newton_kernels import move_poses
+from anklelang.physics.newton_kernels import damping_after_step, move_poses, raised_damping, sufficient_decrease
 from anklelang.physics.newton_kernels import regularised_newton_step as _regularised_newton_step
 
 
@@ -175,7 +175,7 @@ class StaticSolver:
                     y *= o.max_step / n_inf
                 slope = float(g @ y)
                 if slope >= 0:  # not a descent direction: regularise more
-                    mu = max(mu * 10.0, 1e-6 * hmax, 1e-6)
+                    mu = raised_damping(mu, hmax)
                     continue
                 alpha = 1.0
                 for _ls in range(10):
@@ -189,20 +189,17 @@ class StaticSolver:
                     else:  # full steps are usually kept: with the tangent
                         et = fm.evaluate(Rt, pt, friction=fr)
                         Et = et.E
-                    roundoff = 1e-11 * (abs(ev.E) + ev.force_scale + 1.0)
-                    if Et <= ev.E + 1e-4 * alpha * slope + roundoff:
+                    if sufficient_decrease(Et, ev.E, alpha, slope, ev.force_scale):
                         accepted = True
                         break
                     alpha *= 0.5
                 if accepted:
                     break
-                mu = max(mu * 10.0, 1e-6 * hmax, 1e-6)
+                mu = raised_damping(mu, hmax)
             if not accepted:
                 raise _NoConvergence(res, self._bodies_of(free, g), "line search failed", self._dof_of(free, g))
             R, p = Rt, pt
-            mu = mu * 0.1 if alpha == 1.0 else mu
-            if mu < 1e-12 * hmax:
-                mu = 0.0
+            mu = damping_after_step(mu, alpha, hmax)
             if follow:
                 ev = et if et is not None else fm.evaluate(R, p)
                 change = fr.lag(R, p)  # free: the evaluation at this pose left its normal forces
