@@ -35,7 +35,7 @@ MAX_ENTRIES = 16  # most recently used entries kept (refined.ankle: ~13 MB each)
 
 
 def enabled() -> bool:
-    return os.environ.get("ANKLELANG_GEOMETRY_CACHE", "1") not in ("0", "", "no", "off")
+    return ir_cache.geometry_cache_enabled()
 
 
 def cache_dir():

@@ -201,6 +201,28 @@ def write_entry(d: Path, name: str, entry, keep: int) -> bool:
         return False
 
 
+def geometry_cache_enabled() -> bool:
+    """The geometry caches' switch (contact geometry, surface indexes, overlap sets):
+    ANKLELANG_GEOMETRY_CACHE=0 turns them all off."""
+    return os.environ.get("ANKLELANG_GEOMETRY_CACHE", "1") not in ("0", "", "no", "off")
+
+
+def write_npz(path: Path, keep: int, **arrays) -> None:
+    """Write numpy arrays to `path` atomically and prune its directory to `keep` .npz entries; a
+    cache that cannot be written is not an error."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+        with os.fdopen(fd, "wb") as fh:
+            import numpy as np
+
+            np.savez(fh, **arrays)
+        os.replace(tmp, path)
+        prune(path.parent, keep, suffix=".npz")
+    except OSError:
+        pass
+
+
 def prune(d: Path, keep: int, suffix: str = ".pkl") -> None:
     """Delete all but the `keep` most recently used entries (files ending in `suffix`) of a cache
     directory (and stale temporary files)."""

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 
 import numpy as np
 
@@ -27,7 +26,9 @@ ARRAYS = ("vertices", "faces", "face_normals", "sample_points", "sample_face", "
 
 
 def enabled() -> bool:
-    return os.environ.get("ANKLELANG_GEOMETRY_CACHE", "1") not in ("0", "", "no", "off")
+    from anklelang.ir_cache import geometry_cache_enabled
+
+    return geometry_cache_enabled()
 
 
 def _path(geometry_key: str, spacing: float):
@@ -61,13 +62,5 @@ def store(geometry_key: str, spacing: float, index) -> None:
         return
     from anklelang import ir_cache
 
-    path = _path(geometry_key, spacing)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, multi_shell=np.array(index.multi_shell), **{n: getattr(index, n) for n in ARRAYS})
-        os.replace(tmp, path)
-        ir_cache.prune(path.parent, MAX_ENTRIES, suffix=".npz")
-    except OSError:
-        pass
+    ir_cache.write_npz(_path(geometry_key, spacing), MAX_ENTRIES, multi_shell=np.array(index.multi_shell),
+                       **{n: getattr(index, n) for n in ARRAYS})

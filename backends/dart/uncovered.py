@@ -26,6 +26,7 @@ NEAR = 6.0  # mm: only vertices this close to the other bone at neutral can reac
 FORMAT = 2  # bump when the stored sets or the rule that picks them change
 _SETS: "OrderedDict[tuple, tuple]" = OrderedDict()  # contact geometry key -> (its sides, kept alive; sets)
 _KEEP = 4
+MAX_ENTRIES = 16  # overlap-set files kept on disk (most recently written), a few hundred kB each
 
 
 def _distance(field, q) -> np.ndarray:
@@ -70,12 +71,11 @@ def _uncovered_vertices(model, fm) -> list[tuple[str, str, str, np.ndarray]]:
 def _disk_path(model, fm):
     """The cache file of this model's sets (None: caching off)."""
     import hashlib
-    import os
 
     from anklelang import ir_cache
     from anklelang.physics.contact_geometry import DEFAULT_SDF_SPACING, geometry_digest
 
-    if os.environ.get("ANKLELANG_GEOMETRY_CACHE", "1") in ("0", "", "no", "off"):
+    if not ir_cache.geometry_cache_enabled():
         return None
     h = hashlib.sha256(f"uncovered {FORMAT} {COVER!r} {NEAR!r} {ir_cache.code_fingerprint()} "
                        f"{geometry_digest(model, DEFAULT_SDF_SPACING, fm.contact_resolution)}".encode())
@@ -92,8 +92,8 @@ def _disk_path(model, fm):
 
 def _cached_sets(model, fm):
     import json
-    import os
-    import tempfile
+
+    from anklelang import ir_cache
 
     path = _disk_path(model, fm)
     if path is not None:
@@ -105,14 +105,8 @@ def _cached_sets(model, fm):
             pass
     sets = _uncovered_vertices(model, fm)
     if path is not None:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, names=json.dumps([s[:3] for s in sets]), **{f"v{i}": s[3] for i, s in enumerate(sets)})
-            os.replace(tmp, path)
-        except OSError:  # a cache that cannot be written is not an error
-            pass
+        ir_cache.write_npz(path, MAX_ENTRIES, names=json.dumps([s[:3] for s in sets]),
+                           **{f"v{i}": s[3] for i, s in enumerate(sets)})
     return sets
 
 
