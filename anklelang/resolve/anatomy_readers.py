@@ -12,11 +12,22 @@ from anklelang.schema import Bad
 # model
 def _model_title(c, o, t, a): o.title = t.string().value
 def _model_side(c, o, t, a): o.side = t.keyword(("right", "left")).text
+# the units every table, figure and report is written in, whatever `units` says
+OUTPUT_UNITS = ("mm", "N", "s", "deg", "Nm")
+
+
 def _model_units(c, o, t, a):
+    """`units` documents the spec; it converts nothing (each value carries its unit), so a unit the
+    outputs are not written in is a warning, not a silent no-op."""
     while not t.done():
         w = t.word("a unit")
         if not U.is_unit(w.text):
             raise Bad(f"unknown unit '{w.text}'", w.span, did_you_mean(w.text, U.UNIT_NAMES))
+        if w.text not in OUTPUT_UNITS:
+            c.sink.warning(f"units '{w.text}': tables, figures and reports are written in mm, N, s, deg (moments "
+                           "in Nm) whatever 'units' says, and every value in the spec carries its own unit, so "
+                           "this changes nothing", w.span, "write 'units mm N s deg', or convert the results "
+                           "afterwards")
         o.units.append(w.text)
 
 

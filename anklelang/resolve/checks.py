@@ -242,7 +242,7 @@ def _check_reached(res: Resolved, ds: DataDecl, records, sink) -> None:
     protocol = {case: proto for case, proto, _sp in ds.cases}
     for r in records:
         p = res.protocols.get(protocol.get(r.case, ""))
-        if p is None:
+        if p is None or p.read_errors:  # its rejected statement is the error to fix, not every recording
             continue
         turns = [math.degrees(ph.rotation.angle) for ph in p.phases if ph.rotation is not None]
         if not angle_reached(turns, r.input_angle_deg):

@@ -180,6 +180,7 @@ class ProtocolDecl:
     name: str
     span: A.Span
     phases: list[PhaseDecl] = field(default_factory=list)
+    read_errors: bool = False  # one of its statements was rejected: checks of what it reaches would mislead
 
 
 @dataclass

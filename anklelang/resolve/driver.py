@@ -66,7 +66,10 @@ def resolve(items: list[A.Item], sink: DiagnosticSink) -> Resolved:
             obj.overridden = getattr(item, "overridden", {}) or {}  # set by overrides.merge_block
             obj.defined_at = getattr(item, "defined_at", None)
             table[item.name] = obj
+            n_before = len(sink.items)
             _read_block(ctx, item, obj, kind)
+            if kind == "protocol":  # a statement that failed to read leaves the protocol incomplete
+                obj.read_errors = any(d.is_error for d in sink.items[n_before:])
         else:
             hint = "a phase goes inside a protocol block" if kind == "phase" else did_you_mean(kind, top_kinds())
             if kind in ("include", "remove"):

@@ -1,0 +1,50 @@
+"""Third audit of bad input (session 8): a rejected protocol statement must be the one error a user reads
+(not four follow-on errors from the recordings that protocol can no longer reach), and a `units` line that
+names units the outputs are not written in must say it changes nothing.  Parse/check only."""
+from __future__ import annotations
+
+import pytest
+
+from test_bad_input_audit_2 import HEADER, SENS
+from test_language_errors import MINI, at_new, diags, errors, sub
+
+ROTATION = "rotate calcaneus about (0, 0, 1) through landmark talus.centroid angle 30 deg rate 10 deg/s frame tibia"
+
+
+def _with_recordings(tmp_path, text: str) -> str:
+    """MINI plus a data block whose recordings sit at 20 and 30 deg of ER30's rotation."""
+    p = tmp_path / "rec.csv"
+    p.write_text(HEADER + "ER,20,talus,yaw,12,1,,,deg\nER,30,talus,yaw,18,1,,,deg\n")
+    return text.replace(SENS, "") + f'data D {{\n  file "{p}"\n  case ER -> ER30\n}}\n'
+
+
+@pytest.mark.parametrize("new,needle,message", [
+    (ROTATION.replace("angle 30 deg", "angle 300 deg"), "300 deg", "rotation angle 300 deg is more than half a turn"),
+    (ROTATION.replace("(0, 0, 1)", "(0, 0, 0)"), "(0, 0, 0)", "'rotate' direction has zero length"),
+    (ROTATION.replace("rate 10 deg/s", "rate 0 deg/s"), "0 deg/s", "rotation rate must be > 0"),
+])
+def test_a_rejected_rotation_is_the_only_error(tmp_path, new, needle, message):
+    """The recordings at 20 and 30 deg were also reported, each as 'never reaches that input angle (it
+    rotates nothing)': true only of the protocol as read after its rotate line was thrown away."""
+    t = _with_recordings(tmp_path, sub(ROTATION, new))
+    d = at_new(t, new, needle, message)
+    assert [x.message for x in errors(t)] == [d.message]
+
+
+def test_a_protocol_that_really_rotates_too_little_still_names_the_recordings(tmp_path):
+    """The suppression is for rejected statements only: a valid 10-deg rotation cannot reach 20 and 30."""
+    t = _with_recordings(tmp_path, sub(ROTATION, ROTATION.replace("angle 30 deg", "angle 10 deg")))
+    found = [x.message for x in errors(t)]
+    assert len(found) == 2 and all("never reaches that input angle" in m and "0 to 10 deg" in m for m in found)
+
+
+@pytest.mark.parametrize("units,named", [("m N s deg", ["m"]), ("mm kN s rad", ["kN", "rad"])])
+def test_units_the_outputs_are_not_written_in_warn(units, named):
+    """`units` converts nothing (every value carries its own unit, tables are in mm N s deg): `units m`
+    passed without a word, as if the results would come out in metres."""
+    t = sub("units mm N s deg", f"units {units}")
+    for u in named:
+        at_new(t, f"units {units}", u if u != "m" else "m N", f"units '{u}': tables, figures and reports are "
+               "written in mm, N, s, deg", severity="warning", hint="write 'units mm N s deg'")
+    assert errors(t) == []
+    assert not [d for d in diags(MINI) if d.message.startswith("units ")]
