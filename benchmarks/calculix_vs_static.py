@@ -2,6 +2,13 @@
 
     python benchmarks/calculix_vs_static.py                       # runs both on refined ER30
     python benchmarks/calculix_vs_static.py --static DIR --calculix DIR   # compare finished runs
+    python benchmarks/calculix_vs_static.py --friction 0 --step-deg 1     # both frictionless
+    python benchmarks/calculix_vs_static.py --seat-release after          # the springs' old release step
+
+--friction MU gives every contact of both runs that coefficient (0: the frictionless pair that
+separates friction's path dependence from the rest); --seat-release LO,HI (shares of the last
+rotation) or "after" sets where the deck's seating springs go (deck.SEAT_RELEASE_WINDOW).  With
+either, the runs go through the Python API (the CLI has neither option) into the same folders.
 
 A finished run is an `anklec run` output folder (summary.json).  Prints a markdown
 table for docs/validation.md (CalculiX section): per bone the end yaw/pitch/roll (deg)
@@ -30,6 +37,32 @@ def run(spec: str, protocol: str, driver: str, out: Path, extra: list[str]) -> f
     subprocess.run([str(ROOT / ".venv" / "bin" / "anklec"), "run", spec, "-p", protocol, "--driver", driver,
                     "-o", str(out), "--no-figures", *extra], check=True)
     return time.perf_counter() - t0
+
+
+def run_api(spec: str, protocol: str, driver: str, out: Path, step_deg, friction, seat_release) -> float:
+    """One run through the API, written as `anklec run` writes it (tables + summary.json)."""
+    sys.path.insert(0, str(ROOT))
+    from anklelang.commands.run import _finite, _summary
+    from anklelang.compiler import compile_file
+
+    model = compile_file(spec)
+    t0 = time.perf_counter()
+    if driver == "calculix":
+        from backends.calculix.solve import run_calculix
+
+        opts = {} if seat_release == "default" else {"seat_release": seat_release}
+        res = run_calculix(model, protocol, workdir=out / "calculix", friction=friction, step_deg=step_deg, **opts)
+    else:
+        from backends.dart.static import run_static
+
+        res = run_static(model, protocol, friction=friction, **({"step_deg": step_deg} if step_deg else {}))
+    seconds = time.perf_counter() - t0
+    out.mkdir(parents=True, exist_ok=True)
+    res.write_csv(out)
+    summary = _summary(model, spec, driver, {protocol: res}, 0.0)
+    summary["friction_override"], summary["seat_release"] = friction, str(seat_release)
+    (out / "summary.json").write_text(json.dumps(_finite(summary), indent=1, default=float))
+    return seconds
 
 
 def end(folder: Path, protocol: str, spec: str, step_deg) -> tuple[dict, tuple | None]:
@@ -130,13 +163,27 @@ def main(argv=None) -> int:
     ap.add_argument("--calculix", type=Path, help="a finished calculix run folder")
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "calculix_vs_static")
     ap.add_argument("--step-deg", default=None, help="rotation step of both runs")
+    ap.add_argument("--friction", type=float, default=None, help="every contact's friction in both runs")
+    ap.add_argument("--seat-release", default="default",
+                    help='LO,HI: shares of the last rotation in which the seating springs go, or "after"')
     args = ap.parse_args(argv)
     extra = ["--step-deg", args.step_deg] if args.step_deg else []
+    seat = args.seat_release
+    if seat not in ("default", "after"):
+        seat = tuple(float(x) for x in seat.split(","))
+    elif seat == "after":
+        seat = None
+    api = args.friction is not None or args.seat_release != "default"
     folders = {}
     for driver, given in (("static", args.static), ("calculix", args.calculix)):
         if given is None:
             given = args.out / driver
-            print(f"{driver}: {run(args.spec, args.protocol, driver, given, extra):.1f} s", file=sys.stderr)
+            if api:
+                secs = run_api(args.spec, args.protocol, driver, given,
+                               float(args.step_deg) if args.step_deg else None, args.friction, seat)
+            else:
+                secs = run(args.spec, args.protocol, driver, given, extra)
+            print(f"{driver}: {secs:.1f} s", file=sys.stderr)
         folders[driver] = given
     static, _ = end(folders["static"], args.protocol, args.spec, args.step_deg)
     fe, where = end(folders["calculix"], args.protocol, args.spec, args.step_deg)

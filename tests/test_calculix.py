@@ -172,6 +172,34 @@ def test_deck_numbers_nodes_compactly_and_grounds_only_free_dofs(tmp_path):
     assert sum(ln.startswith("*ELEMENT, TYPE=SPRINGA, ELSET=GS") for ln in lines) == 3  # seating (ramped), tx ty tz
 
 
+def test_seating_springs_go_inside_the_last_rotation_or_in_a_step_after(tmp_path):
+    """The deck's seating springs ramp away inside the turn (the bones then turn on unbiased), their
+    share read back per increment; with seat_release=None a release step follows the protocol."""
+    from backends.calculix.results import seat_share
+
+    model = three_bone_model()
+    proto = model.protocols[0]  # cal's z stays free in the turn (a DOF fixed after the preload releases there)
+    free_z = [ph.model_copy(update={"dofs": {**ph.dofs, "cal": ph.dofs["cal"][:2] + ("free",) + ph.dofs["cal"][3:]}})
+              for ph in proto.phases]
+    model = model.model_copy(update={"protocols": [proto.model_copy(update={"phases": free_z})]})
+    info = export_deck(model, "ER", tmp_path / "in.inp", seat_release=(0.25, 0.75))
+    steps = (tmp_path / "in.inp").read_text().split("*STEP")[2:]  # [0]: header, [1]: the settle step
+    names = [name for name, _, _ in info.steps]
+    turn = names.index("rotate")
+    assert "*TEMPERATURE\nSEAT, 1." in steps[turn] and all("*TEMPERATURE" not in s for i, s in enumerate(steps)
+                                                          if i != turn)
+    assert not any(release for *_, release in info.steps)
+    shares = [seat_share(info, turn, turn + f) for f in (0.1, 0.25, 0.5, 0.75, 1.0)]
+    assert shares[:2] == [1.0, 1.0] and 0.0 < shares[2] < 0.1 and shares[3:] == [0.0, 0.0]
+    assert seat_share(info, turn - 1, turn - 0.5) == 1.0 and seat_share(info, len(names) - 1, len(names)) == 0.0
+    after = export_deck(model, "ER", tmp_path / "after.inp", seat_release=None)
+    assert after.steps[-1][2] and len(after.steps) == len(info.steps) + 1
+    assert seat_share(after, len(after.steps) - 2, len(after.steps) - 1.0) == 1.0
+    assert seat_share(after, len(after.steps) - 1, len(after.steps)) == 0.0
+    with pytest.raises(ValueError):
+        export_deck(model, "ER", tmp_path / "bad.inp", seat_release=(0.8, 0.2))
+
+
 def test_what_the_deck_only_approximates_is_a_named_warning(tmp_path):
     model = rotation_model(1.0, 10.0, 4)
     proto = model.protocols[0]

@@ -18,10 +18,12 @@ to the tangent; their forces are the part of the load the model itself does not
 carry and are reported as the residual.  ccx has no line search or trust region,
 so a bone pivoting on a first contact point is held back by these springs only:
 weaker ones (1e-5 of the fiber stiffness) let Newton throw bones tens of mm
-into the backstop and the increments diverge.  The first phase therefore runs
-with stiffer *seating* springs, which a release step after the last phase ramps
-to zero (their stiffness is a function of a temperature the step ramps: removing
-them at once is a jump no increment size can make small); see SEAT_SCHEDULE.
+into the backstop and the increments diverge.  The protocol therefore starts
+with stiffer *seating* springs, ramped to zero inside the last rotation once the
+fibers carry the bones (SEAT_RELEASE_WINDOW), or by a release step after the
+protocol when it has no rotation; their stiffness is a function of a temperature
+the step ramps: removing them at once is a jump no increment size can make small
+(SEAT_SCHEDULE).
 """
 from __future__ import annotations
 
@@ -48,11 +50,20 @@ MARKER_ARM = 10.0  # mm: pose markers at the frame origin and 10 mm along its X 
 RIGID_E, RIGID_NU = 17000.0, 0.3  # MPa: rigid-body elements need a material; it does not act
 FIRST_INCREMENT = 1.0e-2  # of the first step: the first Newton move is about load / grounding stiffness
 SEAT_ANCHOR = 1.0e4  # mm: a seating spring is a SPRINGA to an anchor this far along its DOF (acts on that DOF only)
-# (temperature, share of the seating stiffness): 0 through the protocol; a release step after the last
-# phase (or before a phase that fixes a DOF that was free, `_release_after`) ramps it to 1 (nothing left).  Releasing after the first phase instead (the fibers still slack)
+# (temperature, share of the seating stiffness): the springs' temperature is 0 through the protocol and
+# 1 (nothing left) once released.  Releasing after the first phase instead (the fibers still slack)
 # crawled: the refined talus and navicular rotations, barely held, settled at 1.25 % increments of
 # 10-27 iterations as their grounding went (measured: 10 % of the release in 8 min of CPU).
 SEAT_SCHEDULE = ((0.0, 1.0), (0.25, 0.1), (0.5, 0.01), (0.75, 0.001), (1.0, 0.0))
+# Where the seating springs go (`_release_plan`): None = a release step after the protocol (the deck the
+# refined ER30 finished with in session 6), or (lo, hi) = inside the last rotation, between these shares of
+# its angle (the temperature ramps 0 -> 1 over the rotation step and the schedule above is squeezed into the
+# window), so the bones turn the rest of the way held by the model alone and every sliding contact's friction
+# follows that unbiased path.  The static driver given the same springs (benchmarks/static_seating_bias.py,
+# refined ER30): released after the turn they leave ligament forces 14-37 % and the moment 12.5 % off its
+# plain answer (the contacts stick where the biased path left them); released at 25-75 % or 50-90 % of the
+# turn, nothing measurable (< 0.01 %).
+SEAT_RELEASE_WINDOW: tuple[float, float] | None = None
 # ccx refuses convergence while the number of contact elements changes by more than this share between
 # iterations (its default 0.001: 2 of the ~1800 active elements of the refined model)
 CONTACT_DELCON = 0.05
@@ -110,16 +121,23 @@ class DeckInfo:
     coordinates: dict[int, np.ndarray] = field(default_factory=dict)  # marker + fiber node -> xyz
     seat_nodes: list[int] = field(default_factory=list)  # the seating springs' nodes (their temperature ramps them)
     seat_anchors: list[int] = field(default_factory=list)  # their fixed ends
+    # the seating springs' (temperature, share) curve points and, per entry of `steps`, their temperature at
+    # the step's start and end (ccx ramps it linearly in the step): results.seat_share reads the two
+    seat_schedule: tuple = SEAT_SCHEDULE
+    seat_temps: list[tuple[float, float]] = field(default_factory=list)
     lead_steps: int = 0  # ccx steps before the protocol's first phase (the held settle step), not in `steps`
     warnings: list[str] = field(default_factory=list)
 
 
 def export_deck(model: Model, protocol: str, path, friction: float | None = None,
                 step_deg: float | None = None, ground_fraction: float = GROUND_FRACTION,
-                ground_arm: float = GROUND_ARM) -> DeckInfo:
+                ground_arm: float = GROUND_ARM,
+                seat_release: tuple[float, float] | None = SEAT_RELEASE_WINDOW) -> DeckInfo:
     """Write the deck for `protocol` to `path`.  friction: None = each contact's own, else that value.
     step_deg: largest rotation increment (deg) of a rotate phase (default: its angle / its steps).
-    ground_fraction: the regularisation (module docstring); the residual column reports its force."""
+    ground_fraction: the regularisation (module docstring); the residual column reports its force.
+    seat_release: the share window of the last rotation in which the seating springs go (None: a
+    release step after the protocol), SEAT_RELEASE_WINDOW."""
     proto = model.protocol(protocol)
     out = Path(path)
     w = Writer()
@@ -131,6 +149,8 @@ def export_deck(model: Model, protocol: str, path, friction: float | None = None
     warnings += layer_warnings
     body_nodes: dict[str, list[int]] = {b.name: [] for b in model.bones}
     info = DeckInfo(path=out, protocol=proto.name, n_nodes=0, n_wedges=0, n_springs=0, n_contact_pairs=0)
+    release = _release_plan(model, proto, states, seat_release)
+    info.seat_schedule = release[2]
     w.comment(f"anklelang CalculiX deck: model {model.name}, protocol {proto.name}",
               f"source {model.source_file or '(built in memory)'} sha256 {model.source_hash[:16] or '-'}",
               "units mm, tonne, s, N (MPa, N/mm, rad); world = tibia frame, +Z distal, +Y medial")
@@ -140,7 +160,7 @@ def export_deck(model: Model, protocol: str, path, friction: float | None = None
     _write_bones(w, model, proto, states, body_nodes, info, ground_fraction, ground_arm)
     write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings)
     _write_rigid_bodies(w, model, body_nodes, info)
-    _write_steps(w, model, proto, states, info, warnings, step_deg)
+    _write_steps(w, model, proto, states, info, warnings, step_deg, release)
     _unsupported(model, proto, warnings)
     warnings += ir_audit.unhonoured(model, "calculix")
     out.write_text(w.text(), encoding="ascii")
@@ -291,7 +311,7 @@ def _write_bones(w, model, proto, states, body_nodes, info, ground_fraction, gro
 def _seat_spring(w, info, elset, node, xyz, axis, k):
     """A seating spring on DOF `axis` of `node`: a SPRINGA to an anchor SEAT_ANCHOR mm away along
     that axis (so it acts on that DOF alone), stiffness k x the SEAT_SCHEDULE share at the
-    node temperature (0 through the protocol, ramped to 1 by the release step after it)."""
+    node temperature (0 through the protocol, ramped to 1 by its release: `_release_plan`)."""
     anchor = w.new_nodes(1)[0]
     at = np.asarray(xyz, float).copy()
     at[axis] -= SEAT_ANCHOR
@@ -299,7 +319,7 @@ def _seat_spring(w, info, elset, node, xyz, axis, k):
     w.nodes([(anchor, *at)])
     w.line(f"*ELEMENT, TYPE=SPRINGA, ELSET={elset}", f"{e}, {anchor}, {node}", f"*SPRING, ELSET={elset}, NONLINEAR")
     reach = SEAT_ANCHOR / 2.0
-    for temp, share in SEAT_SCHEDULE:
+    for temp, share in info.seat_schedule:
         w.lines.extend(f"{real(f)}, {real(x)}, {real(temp)}" for f, x in
                        ((-share * k * reach, -reach), (0.0, 0.0), (share * k * reach, reach)))
     info.seat_nodes += [anchor] if node in info.seat_nodes else [anchor, node]
@@ -329,13 +349,14 @@ def _write_rigid_bodies(w, model, body_nodes, info):
         w.line("*INITIAL CONDITIONS, TYPE=TEMPERATURE", "SEAT, 0.")
 
 
-def _write_steps(w, model, proto, states, info, warnings, step_deg):
+def _write_steps(w, model, proto, states, info, warnings, step_deg, release):
     windows = phase_windows(proto)
     angle_total = {b.name: np.zeros(3) for b in model.bones}  # rotation-node values so far (rad)
     moved_axes: dict[str, set[int]] = {b.name: set() for b in model.bones}
     loads_on: list = []
     steps_taken = 0
-    release_after = _release_after(model, proto, states)
+    release_after, in_phase, _, window = release
+    seat_t = 0.0  # the seating springs' temperature so far
     _settle_step(w, model, info)
     for k, ph in enumerate(proto.phases):
         n_steps = max(1, ph.steps)
@@ -413,11 +434,20 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg):
                     if abs(M[d]) > 1e-9:
                         w.line(f"{b.rot}, {d + 1}, {real(M[d])}")
             loads_on = list(ph.loads)
+        t_start = seat_t
+        if k == in_phase and info.seat_nodes:
+            lo, hi = window
+            w.comment(f"the seating springs ramp to zero between {100 * lo:g} and {100 * hi:g} % of this rotation "
+                      "(temperature 0 -> 1 over the step, their curves squeezed into that window)")
+            w.line("*TEMPERATURE", "SEAT, 1.")
+            seat_t = 1.0
         _prints(w)
         angle_deg = float(np.degrees(ph.rotation.angle)) if ph.rotation is not None else 0.0
         info.steps.append((ph.name, angle_deg, False))
+        info.seat_temps.append((t_start, seat_t))
         info.drive_dof.append((drive_bone or "", drive_dof, sign))
-        releases = [(1.0, "the seating springs ramp to zero (temperature 0 -> 1)")] if k == release_after else []
+        releases = [(1.0, "the seating springs ramp to zero (temperature 0 -> 1)")] \
+            if k == release_after and in_phase is None else []
         for temp, what in (releases if info.seat_nodes else []):
             w.comment(f"phase {ph.name}, release: {what}; the bones settle on the weak grounding springs")
             w.line("*STEP, NLGEOM, INC=100000")
@@ -425,6 +455,8 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg):
             w.line("*STATIC", "0.05, 1., 1e-09, 0.25", "*TEMPERATURE", f"SEAT, {real(temp)}")
             _prints(w)
             info.steps.append((ph.name, angle_deg, True))
+            info.seat_temps.append((seat_t, temp))
+            seat_t = temp
             info.drive_dof.append((drive_bone or "", drive_dof, sign))
         steps_taken += n_steps
 
@@ -445,6 +477,25 @@ def _settle_step(w, model, info):
     if info.seat_anchors:
         w.line("SEATANCHOR, 1, 3, 0.")
     w.line("*END STEP")
+
+
+def _release_plan(model, proto, states, window) -> tuple[int, int | None, tuple, tuple | None]:
+    """(phase after which the seating springs must be gone, the rotate phase that releases them
+    inside itself or None for a release step after that phase, their (temperature, share) curve,
+    the window).
+
+    Inside: the last rotation up to that phase, over `window` (shares of its angle), when the
+    window is set; the schedule's temperatures are then squeezed into the window."""
+    last = _release_after(model, proto, states)
+    rotating = [k for k in range(last + 1) if proto.phases[k].rotation is not None]
+    if window is None or not rotating:
+        return last, None, SEAT_SCHEDULE, None
+    lo, hi = window
+    if not 0.0 <= lo < hi <= 1.0:
+        raise ValueError(f"seat_release window {window} must be 0 <= start < end <= 1")
+    squeezed = [(lo + (hi - lo) * t, share) for t, share in SEAT_SCHEDULE]
+    schedule = ([(0.0, 1.0)] if lo > 0 else []) + squeezed + ([(1.0, 0.0)] if hi < 1 else [])
+    return last, rotating[-1], tuple(schedule), (lo, hi)
 
 
 def _release_after(model, proto, states) -> int:

@@ -18,7 +18,7 @@ from anklelang.model import Model
 from anklelang.physics.fiber import fiber_force
 from anklelang.physics.kinematics import relative_motion
 from anklelang.results import RunResult
-from backends.calculix.deck import ROT_LENGTH, SEAT_SCHEDULE, DeckInfo
+from backends.calculix.deck import ROT_LENGTH, DeckInfo
 
 _EXPONENT = re.compile(r"(\d)([+-]\d{3})$")
 _HEADER = re.compile(r"^\s*(displacements|forces) \(.*\) for set (\S+) and time\s+(\S+)")
@@ -154,12 +154,13 @@ def _ligaments(info: DeckInfo, inc: Increment) -> dict[str, tuple[float, float]]
 
 def seat_share(info: DeckInfo, k: int, time: float) -> float:
     """The seating springs' share of their stiffness in step k at ccx time `time`: all of it
-    through the protocol, ramped down (deck.SEAT_SCHEDULE) by the release step after it."""
+    through the protocol, ramped down (DeckInfo.seat_schedule) by their release: the temperature
+    goes linearly from seat_temps[k][0] to [1] over step k."""
     if not info.seat_nodes:
         return 0.0
-    if not info.steps[k][2]:
-        return 1.0
-    return float(np.interp(min(max(time - k, 0.0), 1.0), *zip(*SEAT_SCHEDULE)))
+    t0, t1 = info.seat_temps[k] if k < len(info.seat_temps) else (0.0, 0.0)
+    t = t0 + (t1 - t0) * min(max(time - k, 0.0), 1.0)
+    return float(np.interp(t, *zip(*info.seat_schedule)))
 
 
 def grounding_residual(info: DeckInfo, inc: Increment, seated: float = 0.0) -> float:
