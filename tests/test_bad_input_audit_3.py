@@ -48,3 +48,24 @@ def test_units_the_outputs_are_not_written_in_warn(units, named):
                "written in mm, N, s, deg", severity="warning", hint="write 'units mm N s deg'")
     assert errors(t) == []
     assert not [d for d in diags(MINI) if d.message.startswith("units ")]
+
+
+@pytest.mark.parametrize("argv,why", [
+    (["export", "S.ankle", "--protocol", "ER30", "--protocol", "DF20_ER30", "-o", "x.k"], "a deck holds one protocol"),
+    (["view", "S.ankle", "--protocol", "ER30", "--protocol", "EV20", "--results", "r", "-o", "v.html"],
+     "the viewer animates one protocol"),
+])
+def test_a_one_value_option_given_twice_is_a_usage_error(capsys, argv, why):
+    """`export --protocol ER30 --protocol DF20_ER30` wrote one deck of DF20_ER30, as if ER30 had not been asked
+    for (`run -p` takes several, so the habit carries over)."""
+    from anklelang.cli import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert "argument --protocol: given twice" in err and why in err
+    from anklelang.cli import build_parser
+
+    same = argv[:3] + [argv[3], argv[2], argv[3]] + argv[6:]  # the same value twice is harmless
+    assert build_parser().parse_args(same).protocol == argv[3]
