@@ -39,7 +39,9 @@ HANDLING: dict[str, str] = {
     "Frame.origin": _ALL, "Frame.axes": _ALL,
     # Bone
     "Bone.name": _ID, "Bone.mesh_file": "UUUUUU", "Bone.mesh_sha256": _ID, "Bone.mesh_to_world": "UUUUUU",
-    "Bone.watertight": _COMPILED, "Bone.density": "NCUNNN", "Bone.mass": _INERTIA, "Bone.com": "NUUNNN",
+    # mass and centre of mass: the weight under Model.gravity (both drivers, the deck's *LOAD_BODY; the
+    # CalculiX deck warns), and the dynamic driver's inertia
+    "Bone.watertight": _COMPILED, "Bone.density": "CCUNCN", "Bone.mass": "UUUNUN", "Bone.com": "UUUNUN",
     "Bone.inertia": _INERTIA, "Bone.frame": _ALL, "Bone.landmarks": "CCCUCC", "Bone.offset": _COMPILED, "Bone.turn": _COMPILED,
     "Turn.angle": _COMPILED, "Turn.axis": _COMPILED, "Turn.point": _COMPILED,
     "Bone.span": _ID,
@@ -94,6 +96,7 @@ HANDLING: dict[str, str] = {
     "Model.ligaments": _ALL, "Model.iom": _ALL, "Model.materials": _PHYS, "Model.cartilage": _ALL,
     "Model.contacts": _PHYS, "Model.protocols": _PHYS, "Model.datasets": _STUDY, "Model.studies": _STUDY,
     "Model.parameters": "NNNNUN", "Model.rate_dependence": "UUXNUU",
+    "Model.gravity": "UUUNUW", "Gravity.acceleration": "UUUNUW", "Gravity.span": _ID,
 }
 
 # why a W or X field cannot be honoured (the W text is the warning)
@@ -109,6 +112,10 @@ NOTES = {
                                 "backends.calculix.deck._unsupported warns",
     ("Rotation.frame", "calculix"): "the rotation node turns about a world axis; backends.calculix.deck "
                                     "warns for a body-frame rotation",
+    ("Gravity.acceleration", "calculix"): "the deck's bones are rigid bodies of their contact and fiber nodes, "
+                                          "without mass: no bone weight is written (the drivers and the "
+                                          "LS-DYNA deck apply it)",
+    ("Model.gravity", "calculix"): "see Gravity.acceleration",
 }
 
 
@@ -159,6 +166,10 @@ def _instances(model, cls: str):
     """(object, span, label) of every IR object of class `cls` in the model (spans: its own, else its phase's)."""
     if cls == "MaterialCurve":
         return [(m, getattr(m, "span", None), f"material {m.name}") for m in model.materials]
+    if cls == "Gravity":
+        return [(model.gravity, model.gravity.span, "model gravity")] if model.gravity is not None else []
+    if cls == "Model":  # its own fields: reported through their classes (Model.gravity through Gravity)
+        return []
     if cls == "Rotation":
         return [(ph.rotation, ph.span, f"protocol {p.name} phase {ph.name} rotation")
                 for p in model.protocols for ph in p.phases if ph.rotation is not None]

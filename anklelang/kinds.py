@@ -100,7 +100,8 @@ _STIFFNESS = Attr("stiffness", dim=U.STIFFNESS, sign=">", what="fiber stiffness"
 
 KINDS: dict[str, Kind] = {k.name: k for k in (
     Kind("model", (Attr("title", read=AR._model_title), Attr("side", read=AR._model_side),
-                   Attr("units", read=AR._model_units, repeat=True)), D.ModelDecl),
+                   Attr("units", read=AR._model_units, repeat=True), Attr("gravity", read=AR._model_gravity)),
+         D.ModelDecl),
     Kind("defaults", (
         Attr("fiber_stiffness", dim=U.STIFFNESS, sign=">", what="fiber_stiffness", plausible="stiffness", default=20.0),
         Attr("fiber_toe", dim=U.LENGTH, sign=">=", what="fiber_toe", default=0.0),

@@ -344,6 +344,20 @@ class RateDependence(Frozen):
         return max(RATE_FACTOR_FLOOR, 1.0 + self.stiffening * math.log(rate / self.reference_rate))
 
 
+class Gravity(Frozen):
+    """The rig's gravity (spec `model { gravity G m/s^2 direction (x, y, z) }`): every bone's weight,
+    its mass (Bone.mass) times `acceleration`, acts at its centre of mass (Bone.com) along it.
+
+    A cadaver ankle in a rig has weight; in a flat valley of the tissue's energy it is what decides
+    where a barely loaded bone rests (docs/validation.md, "Bone weight").  The weight of a bone
+    with fixed or prescribed DOFs is carried by the rig there; the reaction moment reported is the
+    tissue's, the driven bone's own loads and weight taken out.
+    """
+
+    acceleration: Vec3  # mm/s^2, world (tibia frame): +Z distal, so a leg hanging foot-down has (0, 0, 9810)
+    span: Span | None = None
+
+
 class Model(Frozen):
     name: str
     title: str = ""
@@ -363,6 +377,7 @@ class Model(Frozen):
     studies: list[Study] = Field(default_factory=list)
     parameters: dict[str, float] = Field(default_factory=dict)  # every addressable numeric path -> value
     rate_dependence: RateDependence | None = None  # None: fiber stiffness does not depend on the rate
+    gravity: Gravity | None = None  # None: no bone weight (the default: the spec says where down is)
 
     # -- lookup helpers -------------------------------------------------
     def bone(self, name: str) -> Bone:
@@ -394,6 +409,16 @@ class Model(Frozen):
         if self.rate_dependence is None:
             return 1.0
         return self.rate_dependence.factor(self.protocol_rate(protocol_name))
+
+    def weights(self) -> list[Load]:
+        """Every bone's weight as a dead load at its centre of mass (none without gravity; the
+        ground bone's weight is the rig's)."""
+        if self.gravity is None:
+            return []
+        g = np.asarray(self.gravity.acceleration, float)
+        n = float(np.linalg.norm(g))
+        return [Load(bone=b.name, force=float(b.mass) * n, direction=tuple(float(x) for x in g / n), point=b.com)
+                for b in self.bones if b.name != self.ground and b.mass > 0]
 
     def fiber_sets(self) -> list[tuple[str, FiberSet]]:
         """All fiber sets (ligaments then IOM sheets) with their owner names."""

@@ -107,11 +107,12 @@ def check_vary(res, item, sink: DiagnosticSink) -> None:
     except PathError as exc:
         sink.error(exc.message, item.span, exc.hint)
         return
-    if any(p.startswith("bone.") and p.endswith(".density") for p in paths):
-        # ir_audit: Bone.density/mass/inertia are "N" for the static driver, which every study runs
+    if any(p.startswith("bone.") and p.endswith(".density") for p in paths) and res.model.gravity is None:
+        # studies run the static driver, which is quasi-static: a density only matters there through the weight
         sink.warning(f"'{item.path}': a bone density changes no study result: studies run the static driver, "
-                     "which is quasi-static (no inertia, gravity off)", item.span,
-                     "drop the path; the density matters only to `anklec run --driver dynamic` and the decks")
+                     "which is quasi-static (no inertia), and the model has no `gravity` (no bone weight)", item.span,
+                     "drop the path, or give the model block a `gravity`; without it the density matters only to "
+                     "`anklec run --driver dynamic` and the decks")
     if item.relative is not None:
         bad = [p for p in paths if not p.endswith(".toe")]
         if bad:

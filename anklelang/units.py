@@ -24,19 +24,21 @@ DENSITY: Dim = (-3, 1, 0, 0)
 ANGULAR_VELOCITY: Dim = (0, 0, -1, 1)
 MOMENT: Dim = (2, 1, -2, 0)
 PENALTY: Dim = (-2, 1, -2, 0)  # pressure per length, N/mm^3
+ACCELERATION: Dim = (1, 0, -2, 0)  # mm/s^2 (gravity)
 
 DIM_NAMES: dict[Dim, str] = {
     DIMENSIONLESS: "dimensionless", LENGTH: "length", MASS: "mass", TIME: "time",
     ANGLE: "angle", FORCE: "force", STIFFNESS: "stiffness (force/length)",
     PRESSURE: "pressure", DENSITY: "density (mass/volume)",
     ANGULAR_VELOCITY: "angular velocity", MOMENT: "moment", PENALTY: "pressure per length",
+    ACCELERATION: "acceleration",
     (0, 0, -1, 0): "frequency",
 }
 
 DIM_EXAMPLE: dict[Dim, str] = {
     LENGTH: "mm", MASS: "kg", TIME: "s", ANGLE: "deg", FORCE: "N", STIFFNESS: "N/mm",
     PRESSURE: "MPa", DENSITY: "kg/m^3", ANGULAR_VELOCITY: "deg/s", MOMENT: "N*mm",
-    PENALTY: "N/mm^3",
+    PENALTY: "N/mm^3", ACCELERATION: "m/s^2",
 }
 
 # base units: name -> (factor to IR units, dimension)

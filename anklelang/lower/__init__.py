@@ -67,7 +67,9 @@ def lower(res: Resolved, sink: DiagnosticSink, source_file: str = "", source_has
                                  span=_span(m.span))
                  for m in res.materials.values()]
     rate = _rate_dependence(res, protocols, lw.sink)
-    return M.Model(rate_dependence=rate, name=res.model.name, title=res.model.title, side=res.model.side, source_file=source_file,
+    gravity = None if res.model.gravity is None else M.Gravity(
+        acceleration=tuple(float(x) for x in res.model.gravity), span=_span(res.model.gravity_span))
+    return M.Model(rate_dependence=rate, gravity=gravity, name=res.model.name, title=res.model.title, side=res.model.side, source_file=source_file,
                    source_hash=source_hash, bones=lw.bones, ground=res.ground.name, sites=list(lw.sites.values()),
                    ligaments=ligaments, iom=ioms, materials=materials, cartilage=layers, contacts=contacts,
                    protocols=protocols, datasets=datasets, studies=studies, parameters=params)

@@ -82,6 +82,7 @@ class ForceModel:
         self._geometry_key = tuple(map(id, self.sides))
         self._cull: dict[int, tuple] = {}  # id(side) -> (R_rel, p_rel, candidate indices)
         self.contact_names = [c.name for c in model.contacts] if contacts else []
+        self.weights = model.weights()  # the bones' weights (Model.gravity): dead loads in every evaluation
         self.set_loads([])
 
     # -- construction --------------------------------------------------------------
@@ -141,8 +142,15 @@ class ForceModel:
 
     # -- loads -----------------------------------------------------------------------
     def set_loads(self, loads: list[Load], factors=None) -> None:
-        """Dead loads (world direction) for the next evaluations; factors scale each (ramps)."""
+        """Dead loads (world direction) for the next evaluations; factors scale each (ramps).
+
+        The bones' weights (`weights`, from Model.gravity) follow them, unscaled: gravity is on
+        from the start of a run, whatever a phase ramps (a constant force at each centre of mass,
+        world direction: its energy, forces and rotation stiffness are the dead loads' own)."""
         factors = np.ones(len(loads)) if factors is None else np.asarray(factors, float)
+        if self.weights:
+            loads = list(loads) + self.weights
+            factors = np.r_[factors, np.ones(len(self.weights))]
         self.load_bone = np.array([self.index[l.bone] for l in loads], int)
         self.load_F = np.array([f * l.force * np.asarray(l.direction, float) for l, f in zip(loads, factors)],
                                float).reshape(-1, 3)

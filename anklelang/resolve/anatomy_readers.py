@@ -5,13 +5,32 @@ from anklelang import ast as A
 from anklelang import units as U
 from anklelang.errors import did_you_mean
 from anklelang.resolve.decls import AUTO_LANDMARKS, LandmarkDecl
-from anklelang.resolve.readers import _design_pos, _direction, _fibers, _file, _name, _plausible, _point_ref
+from anklelang.resolve.readers import (_design_pos, _direction, _fibers, _file, _name, _plausible, _point_ref,
+                                       _positive)
 from anklelang.schema import Bad
 
 
 # model
 def _model_title(c, o, t, a): o.title = t.string().value
 def _model_side(c, o, t, a): o.side = t.keyword(("right", "left")).text
+def _model_gravity(c, o, t, a):
+    """`gravity 9.81 m/s^2 direction (0, 0, 1)` (the rig's gravity in the tibia frame) or `gravity off`."""
+    if t.peek_word("off"):
+        t.word()
+        t.end()
+        o.gravity, o.gravity_span = None, a.span
+        return
+    g, sp = t.quantity(U.ACCELERATION, "an acceleration, e.g. 9.81 m/s^2 (or 'off')")
+    _positive(g, sp, "gravity", unit=" m/s^2", shown=g / 1000.0)
+    _plausible(c, g, sp, "gravity", "gravity")
+    if not t.peek_word("direction"):
+        raise Bad("'gravity' needs 'direction (x, y, z)': where down is in the tibia frame (+Z distal)",
+                  t._end_span() if t.done() else t.peek().span,
+                  "e.g. 'gravity 9.81 m/s^2 direction (0, 0, 1)' for a leg hanging foot-down")
+    t.word()
+    d, _ = _direction(t)
+    t.end()
+    o.gravity, o.gravity_span = g * d, a.span
 # the units every table, figure and report is written in, whatever `units` says
 OUTPUT_UNITS = ("mm", "N", "s", "deg", "Nm")
 

@@ -37,6 +37,8 @@ class ModelDecl:
     title: str = ""
     side: str = "right"
     units: list[str] = field(default_factory=list)
+    gravity: np.ndarray | None = None  # mm/s^2, tibia frame (`gravity G m/s^2 direction (x, y, z)`); None: off
+    gravity_span: A.Span | None = None
     span: A.Span | None = None
 
 

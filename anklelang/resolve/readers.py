@@ -82,13 +82,15 @@ PLAUSIBLE_MAX = {
     "density": (1.0e-8, "kg/m^3", "bone is about 1000 to 2000 kg/m^3 (1.9e-6 kg/mm^3), cartilage about 1000"),
     "duration": (600.0, "s", "a protocol phase lasts 0 to 600 s (the reference specs use 1 s)"),
     "stress": (100.0, "MPa", "cartilage carries 0 to a few tens of MPa in compression"),
+    "gravity": (100000.0, "m/s^2", "gravity on Earth is 9.81 m/s^2 (a centrifuge rig at most a few g)"),
 }
 # and below these (but > 0): a value a thousand or more times too small, e.g. 'stiffness 20 N/m' for N/mm
 PLAUSIBLE_MIN = {
     "stiffness": 0.1,  # N/mm; the reference specs use 3 to 320
     "density": 1.0e-10,  # t/mm^3 = 100 kg/m^3; '1.9e-6 kg/m^3' (for kg/mm^3) is 1.9e-18
+    "gravity": 1000.0,  # mm/s^2 = 1 m/s^2: '9.81 mm/s^2' (for m/s^2) is 1000 times too small
 }
-_SHOWN = {"rate": math.degrees, "density": lambda v: v * 1e12}  # IR unit -> the unit PLAUSIBLE_MAX names
+_SHOWN = {"rate": math.degrees, "density": lambda v: v * 1e12, "gravity": lambda v: v / 1000.0}  # IR unit -> the unit PLAUSIBLE_MAX names
 
 
 def _plausible(c, value: float, span: A.Span, what: str, key: str) -> None:

@@ -9,6 +9,10 @@ contact, loads; friction is what holds the rest), and the frictionless relaxatio
 alone with every other bone held: how far it moves and how much energy that releases.  A bone
 that moves far for next to no energy is not located by the mechanics to better than that
 distance (docs/validation.md, "Static vs dynamic": EV11_ER21's navicular).
+
+With `gravity` in the spec (Model.gravity) the weight is part of the loads: it tilts the valley,
+and a bone still warned about is one friction holds up the slope, away from where its weight and
+the tissue alone would put it (the frictionless relaxation, weight included, moves it).
 """
 from __future__ import annotations
 
@@ -34,7 +38,7 @@ class Valley:
     p: np.ndarray  # (m, 3)
 
 
-GRAVITY = 9810.0  # mm/s^2: a bone's weight (N) is its mass (t) times this; the model leaves it out
+GRAVITY = 9810.0  # mm/s^2: a bone's weight (N) is its mass (t) times this (the scale of the test without gravity)
 ROT_LENGTH = 30.0  # mm: torques compared with forces at this lever (the static solver's rot_length)
 
 
@@ -113,6 +117,7 @@ def flat_valley_notes(model, fm, R, p, free, driver: str, *, deg: float = 0.5, m
     p = np.ascontiguousarray(p, dtype=float)
     Q = fm.evaluate(R, p, tangent=False).Q
     by_name = {b.name: b for b in model.bones}
+    weighed = model.gravity is not None  # the weight is in the loads: no hypothetical one to push with
     notes = []
     for i in sorted({int(k) // 6 for k in free}):
         name = fm.bones[i]
@@ -125,22 +130,26 @@ def flat_valley_notes(model, fm, R, p, free, driver: str, *, deg: float = 0.5, m
             continue
         try:
             v = bone_valley(fm, R, p, name, free=mine)
-            w_deg, w_mm = weight_push(fm, model, v.R, v.p, name, mine)
+            w_deg, w_mm = (0.0, 0.0) if weighed else weight_push(fm, model, v.R, v.p, name, mine)
         except _NoConvergence:
             v, w_deg, w_mm = None, float("inf"), float("inf")
         off = v is not None and (v.moved_deg > deg or v.moved_mm > mm)
         if not off and w_deg <= deg and w_mm <= mm:
             continue
-        held = f"the tissue holds it with {force:.3g} N / {torque:.3g} N*mm net, below its weight ({weight:.3g} N, " \
-               "which the model leaves out)"
+        held = (f"the tissue and its weight leave {force:.3g} N / {torque:.3g} N*mm net for friction to hold, "
+                f"below its weight ({weight:.3g} N, in the model)") if weighed else (
+            f"the tissue holds it with {force:.3g} N / {torque:.3g} N*mm net, below its weight ({weight:.3g} N, "
+            "which the model leaves out)")
         if v is None:
             how = "it finds no frictionless equilibrium on its own"
         else:
             how = (f"relaxed alone without friction it moves {v.moved_deg:.2f} deg / {v.moved_mm:.2f} mm (for "
-                   f"{v.released:.2g} N*mm), and its own weight along its softest direction would move it "
-                   + ("off any equilibrium" if not np.isfinite(w_mm) else f"{w_deg:.2f} deg / {w_mm:.2f} mm"))
+                   f"{v.released:.2g} N*mm)" + ("" if weighed else ", and its own weight along its softest direction "
+                   "would move it " + ("off any equilibrium" if not np.isfinite(w_mm) else
+                                       f"{w_deg:.2f} deg / {w_mm:.2f} mm")))
         notes.append(f"warning: bone {name!r} ends in a flat valley ({driver} run): {held}; {how}.  Its end "
                      "pose is set by friction and by this driver's path (inertia, damping, step), not located by "
                      "the mechanics to better than that: another driver may leave it elsewhere along the valley "
-                     "(a preload or a taut restraint would locate it)")
+                     + ("(a preload or a taut restraint would locate it)" if weighed else
+                        "(a preload, a taut restraint or the rig's `gravity` (model block) would locate it)"))
     return notes

@@ -7,8 +7,9 @@ sheets 201-299.  Nodes and elements of a part are part_id * 100000 + k
 Materials reuse the part ID; sections are 1 (bone shells), 2 (cartilage
 solids), 3 (fibers).  Curves: the cartilage material curves 101-199, each
 ligament's force curve = its part ID, load ramps 1001+, rotation pulses 2001+,
-the zero curve 3001, centre-of-mass arc velocities 4001+.  Node sets for the
-extra nodes of bone part p: set p.  Segment sets for cartilage part c: set c.
+the zero curve 3001, the gravity curve (constant 1) 3002, centre-of-mass arc velocities 4001+.  Node sets for the
+extra nodes of bone part p: set p.  Segment sets for cartilage part c: set c.  Part set 1: the
+bones that carry their weight (Model.gravity).
 """
 from __future__ import annotations
 
@@ -21,6 +22,8 @@ SEC_SHELL, SEC_SOLID, SEC_DISCRETE = 1, 2, 3
 LOAD_CURVE_BASE = 1000
 ROTATION_CURVE_BASE = 2000
 ZERO_CURVE = 3001
+GRAVITY_CURVE = 3002
+GRAVITY_PART_SET = 1
 ARC_CURVE_BASE = 4000
 MOTION_BASE = 0
 

@@ -68,7 +68,7 @@ def export_deck(model: Model, protocol: str, path) -> DeckInfo:
         sec_shell=ids.SEC_SHELL, sec_solid=ids.SEC_SOLID, sec_discrete=ids.SEC_DISCRETE,
         shell_t=SHELL_THICKNESS, bones=bones, layers=layers, foams=foams, fibers=fibers,
         contacts=contacts, rate_lines=rate_lines, windows=sched.windows, vectors=sched.vectors, loads=sched.loads,
-        motions=sched.motions,
+        motions=sched.motions, gravity=_gravity(model, end),
         curves=[dict(id=c.id, title=c.title, lcint=c.lcint, points=list(zip(c.xs, c.ys)))
                 for c in sched.curves],
     )
@@ -123,6 +123,20 @@ def _rate_dependence(model: Model, protocol: str) -> tuple[list[str], str | None
         warning = (f"{head}, while `anklec run` scales them by {factor:.6g} for protocol {protocol} ({at}): the deck "
                    f"is a different model unless SFO = {factor:.6g} is set on the fiber curves (see the $ comment)")
     return lines, warning
+
+
+def _gravity(model: Model, end_time: float) -> dict | None:
+    """The bones' weights (Model.gravity) as *LOAD_BODY_PARTS on the bone parts (their *PART_INERTIA mass
+    at its centre of mass; cartilage stays weightless, as in the drivers) and *LOAD_BODY_X/Y/Z on a
+    constant curve.  LS-DYNA's body load is a base acceleration: the force acts opposite to it, so
+    the scale factors are minus the gravity vector's components."""
+    if model.gravity is None:
+        return None
+    g = np.asarray(model.gravity.acceleration, float)
+    parts = [ids.bone_part(model, b.name) for b in model.bones if b.name != model.ground and b.mass > 0]
+    rows = ["".join(fmt.integer(pid) for pid in parts[i:i + 8]) for i in range(0, len(parts), 8)]
+    return dict(psid=ids.GRAVITY_PART_SET, part_rows=rows, curve=ids.GRAVITY_CURVE, end=max(end_time, 1e-3) * 2,
+                components=[(axis, float(-g[k])) for k, axis in enumerate("XYZ") if abs(g[k]) > 0])
 
 
 def _environment() -> jinja2.Environment:
