@@ -87,6 +87,7 @@ def load_recordings(path: str | Path) -> list[Record]:
                              "is this the CSV file you meant?", path) from None
     header = None
     records: list[Record] = []
+    first_line: dict[tuple, int] = {}
     for lineno, line in _skip_comments(io.StringIO(text, newline="")):
         try:
             row = next(csv.reader([line]))
@@ -101,10 +102,23 @@ def load_recordings(path: str | Path) -> list[Record]:
             continue
         if len(row) != len(header):
             raise _err(path, lineno, f"{len(row)} fields, the header has {len(header)}")
-        records.append(_record(dict(zip(header, (c.strip() for c in row))), path, lineno))
+        r = _record(dict(zip(header, (c.strip() for c in row))), path, lineno)
+        _refuse_repeat(first_line, r, path)
+        records.append(r)
     if header is None:
         raise RecordingError(f"{path}: empty recordings file (expected a header {','.join(COLUMNS)})", path)
     return records
+
+
+def _refuse_repeat(first_line: dict, r: Record, path) -> None:
+    """One row per measured quantity: a second row of the same case, angle, bone and quantity would be
+    fitted twice (its weight doubled) or, with another value, pull the fit to their mean unannounced."""
+    key = (r.case, round(r.input_angle_deg, 6), r.bone, r.quantity)
+    if key in first_line:
+        raise _err(path, r.line, f"{r.bone} {r.quantity} of case {r.case} at {r.input_angle_deg:g} deg is also on "
+                                 f"line {first_line[key]}: give one row per case, input angle, bone and quantity "
+                                 "(several specimens: their mean in 'value' and their SD in 'sd')")
+    first_line[key] = r.line
 
 
 def _skip_comments(fh):

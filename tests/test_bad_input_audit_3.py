@@ -69,3 +69,19 @@ def test_a_one_value_option_given_twice_is_a_usage_error(capsys, argv, why):
 
     same = argv[:3] + [argv[3], argv[2], argv[3]] + argv[6:]  # the same value twice is harmless
     assert build_parser().parse_args(same).protocol == argv[3]
+
+
+@pytest.mark.parametrize("second", ["ER,30,talus,yaw,9,1,,,deg", "ER,30.0,talus,yaw,18,1,,,deg"])
+def test_a_measurement_recorded_twice_is_an_error_at_the_second_line(tmp_path, second):
+    """Two rows of one measurement were both fitted: an exact copy doubled its weight, another value pulled
+    the fit to the mean of the two; neither was said."""
+    from anklelang.data import RecordingError, load_recordings
+
+    p = tmp_path / "rec.csv"
+    p.write_text(HEADER + "ER,30,talus,yaw,18,1,,,deg\nER,30,talus,pitch,2,1,,,deg\n" + second + "\n")
+    with pytest.raises(RecordingError) as bad:
+        load_recordings(p)
+    assert bad.value.line == 4 and "talus yaw of case ER at 30 deg is also on line 2" in str(bad.value)
+    assert "one row per case, input angle, bone and quantity" in str(bad.value)
+    p.write_text(HEADER + "ER,30,talus,yaw,18,1,,,deg\nER,20,talus,yaw,12,1,,,deg\nIR,30,talus,yaw,-9,1,,,deg\n")
+    assert len(load_recordings(p)) == 3  # other angles, other cases: distinct measurements
