@@ -85,3 +85,18 @@ def test_a_measurement_recorded_twice_is_an_error_at_the_second_line(tmp_path, s
     assert "one row per case, input angle, bone and quantity" in str(bad.value)
     p.write_text(HEADER + "ER,30,talus,yaw,18,1,,,deg\nER,20,talus,yaw,12,1,,,deg\nIR,30,talus,yaw,-9,1,,,deg\n")
     assert len(load_recordings(p)) == 3  # other angles, other cases: distinct measurements
+
+
+def test_a_second_ground_bone_is_one_error_with_what_to_do():
+    """It came with 'needs frame tibia' and two 'is a landmark of the fibula; cannot be found on fibula'
+    errors: each true only because the second 'ground' was taken at its word."""
+    t = sub("  exclude_above 179 mm\n}\n\nbone talus", "  exclude_above 179 mm\n  ground\n}\n\nbone talus")
+    d = at_new(t, "bone fibula", "fibula {", "more than one ground bone ('tibia' and 'fibula')",
+               hint="remove 'ground' from 'fibula'")
+    assert [x.message for x in errors(t)] == [d.message]
+
+
+def test_no_ground_bone_points_at_the_bone_with_the_tibia_frame():
+    t = sub("  exclude_above 179 mm\n  ground\n", "  exclude_above 179 mm\n")
+    d = at_new(t, "", "tibia {", "no bone is marked 'ground'", hint="add 'ground' to bone 'tibia'")
+    assert [x.message for x in errors(t)] == [d.message]  # not also "'frame tibia' is only for the ground bone"

@@ -29,16 +29,20 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
         elif m.strain and len(m.strain) < 2:
             sink.error(f"material '{m.name}' needs at least two curve points", m.span)
     grounds = [b for b in res.bones.values() if b.ground]
+    meant = [b for b in res.bones.values() if b.frame == "tibia"] if not grounds else []
     if res.bones and not grounds:
-        first = next(iter(res.bones.values()))
+        first = meant[0] if len(meant) == 1 else next(iter(res.bones.values()))
         sink.error("no bone is marked 'ground' (the bone whose frame is the world)", first.span,
+                   f"add 'ground' to bone '{first.name}' (it has 'frame tibia')" if len(meant) == 1 else
                    "add 'ground' and 'frame tibia' to the tibia block")
     for extra in grounds[1:]:
-        sink.error(f"more than one ground bone ('{grounds[0].name}' and '{extra.name}')", extra.span)
+        sink.error(f"more than one ground bone ('{grounds[0].name}' and '{extra.name}')", extra.span,
+                   f"one bone is the world frame (the tibia); remove 'ground' from '{extra.name}' and hold it in "
+                   f"the protocols instead ('fix {extra.name}' in a phase)")
     for b in res.bones.values():
-        if b.frame == "tibia" and not b.ground:
+        if b.frame == "tibia" and not b.ground and not (len(meant) == 1 and b is meant[0]):
             sink.error(f"bone '{b.name}': 'frame tibia' is only for the ground bone", b.frame_span)
-        if b.ground and b.frame != "tibia":
+        if b.ground and b.frame != "tibia" and b is grounds[0]:  # an extra ground: its own error says it all
             sink.error(f"ground bone '{b.name}' needs 'frame tibia' (its frame is the world frame)", b.span)
         if b.ground and np.any(b.offset != 0):
             sink.error(f"ground bone '{b.name}' cannot have an offset", b.span)
@@ -351,9 +355,10 @@ def _check_auto_landmarks(res: Resolved, sink) -> None:
             if lm.point is not None:
                 continue
             hint = f"give its point in mesh coordinates: landmark {name} (x, y, z) mm"
-            if name in TIBIA_LANDMARKS and not b.ground:
+            is_ground = b.name == res.ground.name  # a second 'ground' is reported by itself
+            if name in TIBIA_LANDMARKS and not is_ground:
                 where = f"the tibia (the ground bone, '{res.ground.name}')"
-            elif name in FIBULA_LANDMARKS and b.ground:
+            elif name in FIBULA_LANDMARKS and is_ground:
                 where = "the fibula"
             elif name in FIBULA_LANDMARKS and fibulas and b.name not in fibulas:
                 fib, iom = next(iter(fibulas.items()))
