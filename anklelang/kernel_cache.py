@@ -3,8 +3,9 @@
 The kernels of `anklelang.physics.*_kernels` are compiled on their first call and
 cached on disk (``cache=True``, in ``anklelang/physics/__pycache__`` or
 $NUMBA_CACHE_DIR); later processes load them in well under a second.  The
-compilation itself takes ~2 min of CPU (119-125 s measured in session 7, with the
-compiled Newton loop; 532 s wall at a load average of ~10), so:
+compilation itself takes 1-2 min of CPU (106-125 s in session 7 with the compiled
+Newton loop; session 8: 183 -> 132 s at a load average of 9 once the Newton loop
+stopped passing literal True/False flags, each of which compiled a kernel once more), so:
 
 * `announce_compilation()` prints one line when a compilation starts (otherwise a
   first run sits silent for most of a minute) and counts its seconds;
@@ -33,7 +34,7 @@ ENTRY_POINTS = {
 }
 
 MESSAGE = ("compiling the numba force kernels (once after installation or a change of "
-           "anklelang/physics/*kernel*.py; about 2 min of CPU, cached on disk afterwards) ...")
+           "anklelang/physics/*kernel*.py; 1-2 min of CPU, cached on disk afterwards) ...")
 
 
 class _Counter:

@@ -4,7 +4,7 @@
 
 Rows (baseline = the issue's measurement before the work, 2-core machine):
 
-  run      warm `anklec run SPEC -p ER30` (SPEC: --run-spec, default specs/refined.ankle; a subprocess, after one untimed run that
+  run      warm `anklec run SPEC -p ER30` (SPEC: --run-spec, default specs/optimized.ankle; a subprocess, after one untimed run that
            fills the caches); where the time went, from the run's summary.json (the parent's parts;
            the figure processes' CPU is the rest of the command's CPU)
   check    warm `anklec check specs/refined.ankle` (IR and joint-gap caches filled by an untimed run)
@@ -14,11 +14,16 @@ Rows (baseline = the issue's measurement before the work, 2-core machine):
   sample   sensitivity samples of specs/refined.ankle's `sensitivity` study (its design rows, one
            process, warm), CPU per sample beside one solve of its protocol (ER30_sens); the
            1000-sample wall on 2 idle cores is projected from its CPU (not run: ~20 min)
+  dynamic  the dynamic driver on ER30 with friction 0.05 (in this process, force model built once), one run
+  diagnose one `anklec diagnose` (benchmarks/concealed_effects.py, case `none`: the refined spec, the
+           four chapter-4 cases, one held out); minutes of CPU: only with --rows diagnose or all
+  suite    `make test` in a fresh clone of this repository's HEAD (venv, install with the kernel
+           compile, pytest); ~8 min on 2 idle cores: only with --rows suite or all
 
 Wall seconds depend on the other processes on the machine; CPU seconds (this process and its
-waited children) much less: the load average is printed with every row.  The diagnosis, dynamic
-and test-suite rows have their own tools (benchmarks/bench_diagnose.py, bench_dynamic.py,
-`make test`); docs/performance.md lists their commands.
+waited children) much less: the load average is printed with every row (at its end).  The row
+`run` also times the command pinned to one core (`taskset -c 0`: the figure processes then share
+the parent's core, the wall of a 1-core machine).  docs/performance.md lists every row's command.
 """
 from __future__ import annotations
 
@@ -39,6 +44,7 @@ import time  # noqa: E402
 
 ROOT = _timing.ROOT
 SPEC = str(ROOT / "specs" / "refined.ankle")
+RUN_SPEC = str(ROOT / "specs" / "optimized.ankle")  # the warm-run row's spec since session 6
 BIN = Path(sys.executable).parent
 
 # (what, baseline text, baseline seconds, target seconds, unit) from the issue
@@ -48,7 +54,11 @@ BASELINES = {
     "compile": ("first run's kernel compilation", 45.0, 10.0, "s CPU (or at install)"),
     "static": ("static ER30 driver", 0.36, 0.15, "s CPU (moonshot)"),
     "sample": ("CPU per sensitivity sample", 2.37, None, "s CPU (target <= 1.5 x one solve)"),
+    "dynamic": ("dynamic ER30 with friction 0.05", 25.0, 10.0, "s CPU (baseline: issue 15)"),
+    "diagnose": ("one `anklec diagnose`, 4 cases, one held out", 250.0, 120.0, "s wall (baseline: 250-370)"),
+    "suite": ("`make test` from a fresh clone", 618.0, 480.0, "s wall (baseline: 10.3 min quiet)"),
 }
+DEFAULT_ROWS = ("run", "check", "compile", "static", "sample", "dynamic")  # the long rows only when named
 
 
 def _children_cpu() -> float:
@@ -77,8 +87,14 @@ def row_run(args) -> dict:
         parts = json.loads((out / "summary.json").read_text()).get("time", {})
     split = ", ".join(f"{k} {v['wall_s']:.2f}/{v['cpu_s']:.2f}" for k, v in parts.items())
     parent = sum(v["cpu_s"] for v in parts.values())
+    pinned = []
+    if hasattr(os, "sched_setaffinity"):  # the same command on one core (figure processes included)
+        for _ in range(args.repeats):
+            pinned.append(_timed_subprocess(["taskset", "-c", "0"] + cmd)[0])
+    one_core = f"; pinned to one core: {statistics.median(pinned):.2f} s wall" if pinned else ""
     return {"wall": statistics.median(walls), "cpu": statistics.median(cpus),
-            "note": f"median of {args.repeats}; parts wall/CPU s: {split}; parent CPU in the parts {parent:.2f}"}
+            "note": (f"median of {args.repeats}; parts wall/CPU s: {split}; parent CPU in the parts {parent:.2f}"
+                     + one_core)}
 
 
 def row_check(args) -> dict:
@@ -151,32 +167,76 @@ def row_sample(args) -> dict:
                      f"~{1000 * per / 2:.0f} s projected from the CPU")}
 
 
-ROWS = {"run": row_run, "check": row_check, "compile": row_compile, "static": row_static, "sample": row_sample}
+def row_dynamic(args) -> dict:
+    from backends.dart.dynamic import run_dynamic
+
+    s = _timing.build(SPEC)
+
+    def once():
+        return run_dynamic(s.model, "ER30", friction=0.05, force_model=s.force_model)
+
+    t = _timing.time_runs(once, 1)
+    res = t.last
+    return {"wall": t.wall_median, "cpu": t.cpu_median, "value": t.cpu_median,
+            "note": f"max KE/IE {res.energy_ratio_max:.4f}; {res.notes[-1] if res.notes else ''}"}
+
+
+def row_diagnose(args) -> dict:
+    out = Path(tempfile.mkdtemp(prefix="bench-diagnose-"))
+    wall, cpu, proc = _timed_subprocess([sys.executable, "benchmarks/concealed_effects.py", "--out", str(out),
+                                         "none"])
+    last = [ln for ln in proc.stdout.strip().splitlines() if ln.strip()][-1:] or [""]
+    return {"wall": wall, "cpu": cpu, "value": wall, "note": f"case `none`; {last[0][:200]}"}
+
+
+def row_suite(args) -> dict:
+    """`make test` in a fresh clone of HEAD (a temporary folder; the pip cache of the machine is used)."""
+    with tempfile.TemporaryDirectory(prefix="bench-suite-") as tmp:
+        clone = Path(tmp) / "clone"
+        subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
+        c0, t0 = _children_cpu(), time.perf_counter()
+        proc = subprocess.run(["make", "test"], cwd=clone, capture_output=True, text=True)
+        wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
+    tail = [ln for ln in proc.stdout.strip().splitlines() if ln.strip()][-1:] or [""]
+    compiled = [ln for ln in (proc.stdout + proc.stderr).splitlines() if "kernels compiled" in ln][-1:] or [""]
+    return {"wall": wall, "cpu": cpu, "value": wall,
+            "note": f"exit {proc.returncode}; {tail[0][:160]}; {compiled[0][:120]}"}
+
+
+ROWS = {"run": row_run, "check": row_check, "compile": row_compile, "static": row_static, "sample": row_sample,
+        "dynamic": row_dynamic, "diagnose": row_diagnose, "suite": row_suite}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rows", default=",".join(ROWS), help=f"comma-separated subset of {', '.join(ROWS)}")
+    ap.add_argument("--rows", default=",".join(DEFAULT_ROWS),
+                    help=f"comma-separated subset of {', '.join(ROWS)}, or `all` (default: {', '.join(DEFAULT_ROWS)})")
     ap.add_argument("--samples", type=int, default=6, help="sensitivity samples timed (row 'sample')")
     ap.add_argument("--repeats", type=int, default=3, help="timed warm runs (rows 'run', 'check')")
     ap.add_argument("--skip-compile", action="store_true", help="leave out the ~1 min compile row")
-    ap.add_argument("--run-spec", default=SPEC, help="the spec of row 'run' (issue 16 session 6-7: "
-                                                      "specs/optimized.ankle; default: the refined spec)")
+    ap.add_argument("--run-spec", default=RUN_SPEC, help="the spec of row 'run' (default specs/optimized.ankle, "
+                                                          "as in docs/performance.md since session 6)")
     args = ap.parse_args(argv)
-    names = [r.strip() for r in args.rows.split(",") if r.strip()]
+    names = list(ROWS) if args.rows.strip() == "all" else [r.strip() for r in args.rows.split(",") if r.strip()]
+    unknown = [n for n in names if n not in ROWS]
+    if unknown:
+        ap.error(f"unknown row(s) {', '.join(unknown)}; rows: {', '.join(ROWS)}")
     if args.skip_compile and "compile" in names:
         names.remove("compile")
     print(_timing.machine_line())
     print(f"{'row':8} {'baseline':>9} {'target':>7} {'now wall':>9} {'now CPU':>8} {'ratio':>6} {'load':>5}  what")
     for name in names:
         what, base, target, unit = BASELINES[name]
+        load0 = os.getloadavg()[0]
         r = ROWS[name](args)
         value = r.get("value", r["wall"])
         ratio = base / value if value else float("nan")
         tgt = f"{target:g}" if target is not None else "-"
         print(f"{name:8} {base:9.2f} {tgt:>7} {r['wall']:9.2f} {r['cpu']:8.2f} {ratio:5.1f}x "
-              f"{os.getloadavg()[0]:5.1f}  {what} [{unit}]; {r['note']}", flush=True)
-    print("ratio = baseline / now (now = wall for 'run', CPU for the others)")
+              f"{max(load0, os.getloadavg()[0]):5.1f}  {what} [{unit}]; {r['note']}; load {load0:.1f} -> "
+              f"{os.getloadavg()[0]:.1f}", flush=True)
+    print("ratio = baseline / now (now = wall for 'run', 'diagnose' and 'suite', CPU for the others); "
+          "load = the larger 1-min load average at the row's start and end")
     return 0
 
 

@@ -62,7 +62,7 @@ def _frictionless(R, p, fib, has_fib, packed, skin, gap, normal_out, loads, has_
         E += e
         scale += s
     if has_prox:
-        E += _proximal_term(R, p, prox, Q, False)
+        E += _proximal_term(R, p, prox, Q, bool(False))
         if tangent:
             H += prox[3]
     return Q, E, H, scale
@@ -77,15 +77,16 @@ def _energy(R, p, fib, has_fib, packed, skin, gap, normal_out, loads, has_loads,
     no_h = np.zeros((0, 0))
     E = 0.0
     if has_fib:
-        E, _s = fibers(R, p, fib[0], fib[1], fib[2], fib[3], fib[4], fib[5], fib[6], Q, no_h, False)
+        E, _s = fibers(R, p, fib[0], fib[1], fib[2], fib[3], fib[4], fib[5], fib[6], Q, no_h, bool(False))
     e, _s = all_contacts(*packed, skin, gap, R, p, Q, no_h, False, normal_out, True)
     E += e
     if has_loads:
-        E += dead_loads(R, p, loads[0], loads[1], loads[2], Q, no_h, False)[0]
+        E += dead_loads(R, p, loads[0], loads[1], loads[2], Q, no_h, bool(False))[0]
     if has_prox:
-        E += _proximal_term(R, p, prox, Q, True)
+        E += _proximal_term(R, p, prox, Q, bool(True))
     if has_fric:
-        E += friction(R, p, fric[0], fric[1], fric[2], fric[3], fric[4], fric[5], fric[6], Q, no_h, False)[0]
+        E += friction(R, p, fric[0], fric[1], fric[2], fric[3], fric[4], fric[5], fric[6], Q, no_h,
+                     bool(False))[0]
     return E
 
 
@@ -167,7 +168,7 @@ def newton(R, p, free, max_iter, follow, Q, E, H, sc, Q0, E0, H0, s0, scale, tol
                 else:
                     et_full = True
                     tQ0, tE0, tH0, ts0 = _frictionless(Rt, pt, fib, has_fib, packed, skin, gap, normal_out,
-                                                       loads, has_loads, prox, has_prox, True)
+                                                       loads, has_loads, prox, has_prox, bool(True))
                     if has_fric:
                         tQ, tE, tH, ts = _with_friction(Rt, pt, tQ0, tE0, tH0, ts0, fric, not follow)
                     else:
@@ -186,16 +187,16 @@ def newton(R, p, free, max_iter, follow, Q, E, H, sc, Q0, E0, H0, s0, scale, tol
         mu = damping_after_step(mu, alpha, hmax)
         if not et_full:  # a shortened step: evaluated in full now
             tQ0, tE0, tH0, ts0 = _frictionless(R, p, fib, has_fib, packed, skin, gap, normal_out, loads,
-                                               has_loads, prox, has_prox, True)
+                                               has_loads, prox, has_prox, bool(True))
             if has_fric and not follow:
-                tQ, tE, tH, ts = _with_friction(R, p, tQ0, tE0, tH0, ts0, fric, True)
+                tQ, tE, tH, ts = _with_friction(R, p, tQ0, tE0, tH0, ts0, fric, bool(True))
             else:
                 tQ, tE, tH, ts = tQ0, tE0, tH0, ts0
         normal_here = True
         Q0, E0, H0, s0 = tQ0, tE0, tH0, ts0
         if follow:  # the normal forces of this iterate re-taken (its contact pass left them)
             change = lag(normal_out, fric[7], fric[5], fric[4])
-            Q, E, H, sc = _with_friction(R, p, Q0, E0, H0, s0, fric, True)
+            Q, E, H, sc = _with_friction(R, p, Q0, E0, H0, s0, fric, bool(True))
         else:
             Q, E, H, sc = tQ, tE, tH, ts
     res = _residual(Q, scale, free, sc)
