@@ -319,3 +319,45 @@ def test_contact_read_out_from_the_last_evaluation_equals_the_full_read(tmp_path
     fm.evaluate(R2, p2)  # at neutral: the gap (2 mm) needs the read-out
     assert fm._forces_gaps_left(R2, p2)[2].all()
     assert fm.contact_state(R2, p2)["block"][1] == pytest.approx(2.0, abs=0.05)
+
+
+def test_the_contact_candidate_filter_gives_what_every_candidate_gives(tmp_path, monkeypatch, tiny_spec_files):
+    """all_contacts reads of a side's Verlet list only the candidates whose recorded gap the motion
+    since the list was made can have closed (CULL_LIPSCHITZ x motion): near the list's pose that is
+    little more than the points in contact.  The points left out are out of contact and add
+    nothing, so energy, forces, tangent, force scale and the per-point normal forces are the same
+    bit for bit as reading every candidate (the filter turned off by recorded gaps of -inf)."""
+    from anklelang.compiler import compile_file
+    from anklelang.physics.contact_kernels import CULL_LIPSCHITZ
+    from backends.dart.rows import poses_of_step
+    from backends.dart.static import run_static
+
+    monkeypatch.setenv("ANKLELANG_CACHE", str(tmp_path / "cache"))
+    model = compile_file(tiny_spec_files(tmp_path, extra=PRESS))
+    fm = ForceModel(model)
+    R, p = poses_of_step(fm, run_static(model, "press", force_model=fm))
+    talus = fm.index["talus"]
+    R2, p2 = R.copy(), p.copy()
+    p2[talus] += (0.03, -0.02, -0.04)  # further onto the tibia, within the Verlet skin: the lists stay
+    filtered, every = ForceModel(model), ForceModel(model)
+    for f in (filtered, every):
+        f.evaluate(R, p)
+    cand, ncand, cgap = every._packed[20], every._packed[21], every._packed[24]
+    starts = every._packed[3]
+    recorded = np.concatenate([cgap[starts[s]:starts[s] + ncand[s]] for s in range(len(ncand))])
+    reach = CULL_LIPSCHITZ * 0.06  # >= the corner motion of a 0.054 mm translation
+    assert (recorded > reach).sum() > 0 and (recorded <= 0).sum() > 0  # some left out, some in contact
+    cgap[:] = -np.inf  # every candidate passes: the reads before the filter
+    for tangent in (True, False):
+        a, b = filtered.evaluate(R2, p2, tangent=tangent), every.evaluate(R2, p2, tangent=tangent)
+        assert a.E == b.E and a.E > 0 and a.force_scale == b.force_scale
+        assert np.array_equal(a.Q, b.Q) and (not tangent or np.array_equal(a.H, b.H))
+        assert np.array_equal(filtered._normal_out, every._normal_out)
+        assert filtered.energy(R2, p2) == every.energy(R2, p2)
+    assert np.array_equal(filtered._packed[20], cand) and np.array_equal(filtered._packed[21], ncand)
+    filtered.evaluate(R2, p2)
+    gap_then = np.full(len(filtered._normal_out), np.inf)
+    for s in range(len(ncand)):
+        gap_then[starts[s] + cand[starts[s]:starts[s] + ncand[s]]] = filtered._packed[24][starts[s]:starts[s] + ncand[s]]
+    newly = (filtered._normal_out[:, 4] > 0) & (gap_then > 0)
+    assert newly.any()  # points that were apart when the list was made touch now: the filter read them

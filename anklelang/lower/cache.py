@@ -7,7 +7,10 @@ import numpy as np
 
 
 _MEMO: "OrderedDict[tuple, object]" = OrderedDict()
-_MEMO_MAX = 512
+# entries kept: a sensitivity study's variants respread every ligament whose fiber count they set
+# (refined's `sensitivity`: ~800 (site, count) pairs over its nine ligaments, each entry a few kB of
+# end points) and place a new IOM for every skewness; 512 evicted most of them before their reuse
+_MEMO_MAX = 4096
 
 
 def _memo(key: tuple, compute):

@@ -24,6 +24,12 @@ from anklelang.physics.block_kernels import add_pair_block
 from anklelang.physics.cartilage import BONY_ONSET
 from anklelang.physics.field_kernels import _bspline_point, _bspline_value, corner_motion, side_gaps
 
+# the slope bound of a distance field's B-spline read assumed by the candidate filter of
+# all_contacts: a point whose gap was g when the Verlet list was made cannot be in contact before A
+# has moved g / CULL_LIPSCHITZ relative to B.  Twice the sqrt(3) of the Verlet rule itself
+# (forces.CULL_GAP), for the fields' few steeper cells (float32 values, thin-bone interiors)
+CULL_LIPSCHITZ = 2.0 * np.sqrt(3.0)
+
 # contraction into FMAs and reassociation of the sums (no inf/nan assumptions: the margin reads stay exact)
 FAST = {"contract", "reassoc", "nsz", "arcp"}
 
@@ -56,34 +62,38 @@ def side_force_gap(P, idx, areas, thick, Rrel, prel, V, lo, h, margin, bony, e, 
 
 @njit(cache=True, inline="always")
 def _side_view(s, P, thick, side_start, side_a, side_b, side_field, corners, V_all, f_off, f_shape, f_lo, f_h,
-               f_margin, cand, ncand, Rrel0, prel0, skin, cull_gap, R, p):
-    """Side s of the packed arrays at the poses R, p: its field (V, lo, h, margin) and A's pose in B's
-    frame (Rrel, prel), its Verlet list cand[side_start[s]:][:ncand[s]] brought up to date first
-    (rebuilt when A moved more than `skin` relative to B since it was made: the points whose gap
-    d - T is <= cull_gap then)."""
+               f_margin, cand, ncand, Rrel0, prel0, cgap, skin, cull_gap, R, p):
+    """Side s of the packed arrays at the poses R, p: its field (V, lo, h, margin), A's pose in B's
+    frame (Rrel, prel) and how far A moved relative to B since its Verlet list was made (0 when it
+    is made now); the list cand[side_start[s]:][:ncand[s]] is brought up to date first (rebuilt
+    when A moved more than `skin`: the points whose gap d - T is <= cull_gap then, each gap kept
+    in cgap beside it)."""
     a0, a1 = side_start[s], side_start[s + 1]
     fi = side_field[s]
     nx, ny, nz = f_shape[fi, 0], f_shape[fi, 1], f_shape[fi, 2]
     V = V_all[f_off[fi]:f_off[fi] + nx * ny * nz].reshape((nx, ny, nz))
     lo, h, margin = f_lo[fi], f_h[fi], f_margin[fi]
     Rrel, prel = relative_pose(R, p, side_a[s], side_b[s])
-    if ncand[s] < 0 or corner_motion(corners[s], Rrel - Rrel0[s], prel - prel0[s]) > skin:
+    motion = corner_motion(corners[s], Rrel - Rrel0[s], prel - prel0[s]) if ncand[s] >= 0 else np.inf
+    if motion > skin:
         gaps = side_gaps(P[a0:a1], Rrel, prel, thick[a0:a1], V, lo, h, margin)
         n = 0
         for j in range(a1 - a0):
             if gaps[j] <= cull_gap:
                 cand[a0 + n] = j
+                cgap[a0 + n] = gaps[j]
                 n += 1
         ncand[s] = n
         Rrel0[s] = Rrel
         prel0[s] = prel
-    return V, lo, h, margin, Rrel, prel
+        motion = 0.0
+    return V, lo, h, margin, Rrel, prel, motion
 
 
 @njit(cache=True)
 def all_force_gaps(P, areas, thick, side_start, side_a, side_b, side_field, side_bony, side_k,
                    law_start, law_e, law_s, law_segE, corners, V_all, f_off, f_shape, f_lo, f_h, f_margin,
-                   cand, ncand, Rrel0, prel0, skin, cull_gap, R, p, only):
+                   cand, ncand, Rrel0, prel0, cgap, skin, cull_gap, R, p, only):
     """contact_state's read-out of the sides `only` (bool (k,)) in one call: (force on A, world
     (k, 3); min gap d - T (k,)), zero / inf for the others.
 
@@ -98,9 +108,9 @@ def all_force_gaps(P, areas, thick, side_start, side_a, side_b, side_field, side
             continue
         a0, a1 = side_start[s], side_start[s + 1]
         ib = side_b[s]
-        V, lo, h, margin, Rrel, prel = _side_view(s, P, thick, side_start, side_a, side_b, side_field, corners,
-                                                  V_all, f_off, f_shape, f_lo, f_h, f_margin, cand, ncand,
-                                                  Rrel0, prel0, skin, cull_gap, R, p)
+        V, lo, h, margin, Rrel, prel, _m = _side_view(s, P, thick, side_start, side_a, side_b, side_field,
+                                                      corners, V_all, f_off, f_shape, f_lo, f_h, f_margin, cand,
+                                                      ncand, Rrel0, prel0, cgap, skin, cull_gap, R, p)
         Pk = P[a0:a1]
         n = ncand[s]
         idx = cand[a0:a0 + n] if n > 0 else np.arange(a1 - a0)
@@ -321,32 +331,43 @@ def contact_side(P, idx, areas, thick, Rrel, prel, Rb, ia, ib, V, lo, h, margin,
 @njit(cache=True, fastmath=FAST)
 def all_contacts(P, areas, thick, side_start, side_a, side_b, side_field, side_bony, side_k,
                  law_start, law_e, law_s, law_segE, corners, V_all, f_off, f_shape, f_lo, f_h, f_margin,
-                 cand, ncand, Rrel0, prel0, skin, cull_gap, R, p, Q, H, tangent, normal_out,
+                 cand, ncand, Rrel0, prel0, cgap, skin, cull_gap, R, p, Q, H, tangent, normal_out,
                  energy_only):
     """Every contact side in one call (no per-side dispatch): Verlet culling, then contact_side.
 
     Side s owns points side_start[s]:side_start[s+1] of the packed arrays and reads field
     side_field[s] (flat V_all[f_off:...] of shape f_shape); its candidate list lives in
-    cand[side_start[s]:side_start[s] + ncand[s]] (ncand < 0: none yet) and was made at the
-    relative pose (Rrel0[s], prel0[s]).  Returns (energy, sum of |force|).  normal_out (n, 5):
-    every point's (area * pressure, grad d in B's frame, overlap), zero where not in contact (all zero
-    with energy_only: the energy alone, see contact_side).
+    cand[side_start[s]:side_start[s] + ncand[s]] (ncand < 0: none yet), with each candidate's gap
+    in cgap, and was made at the relative pose (Rrel0[s], prel0[s]).  Of the list only the
+    candidates whose recorded gap is below CULL_LIPSCHITZ x the motion since then are read: the
+    others cannot touch yet (the field's slope bound of the Verlet rule itself), and a point out of
+    contact adds nothing, so energy, forces and tangent are the same bit for bit; a Newton iterate
+    near the list's pose reads little more than the points in contact.  Returns (energy, sum of
+    |force|).  normal_out (n, 5): every point's (area * pressure, grad d in B's frame, overlap),
+    zero where not in contact (all zero with energy_only: the energy alone, see contact_side).
     """
     normal_out[:, :] = 0.0
     E = 0.0
     scale = 0.0
+    sel = np.empty(P.shape[0], np.int64)
     for s in range(side_start.shape[0] - 1):
         a0, a1 = side_start[s], side_start[s + 1]
         ia, ib = side_a[s], side_b[s]
-        V, lo, h, margin, Rrel, prel = _side_view(s, P, thick, side_start, side_a, side_b, side_field, corners,
-                                                  V_all, f_off, f_shape, f_lo, f_h, f_margin, cand, ncand,
-                                                  Rrel0, prel0, skin, cull_gap, R, p)
+        V, lo, h, margin, Rrel, prel, motion = _side_view(s, P, thick, side_start, side_a, side_b, side_field,
+                                                          corners, V_all, f_off, f_shape, f_lo, f_h, f_margin,
+                                                          cand, ncand, Rrel0, prel0, cgap, skin, cull_gap, R, p)
         Pk = P[a0:a1]
         n = ncand[s]
-        if n == 0:
+        reach = CULL_LIPSCHITZ * motion
+        m = 0
+        for jj in range(n):  # the candidates in their list order (the sums' order unchanged)
+            if cgap[a0 + jj] <= reach:
+                sel[m] = cand[a0 + jj]
+                m += 1
+        if m == 0:
             continue
         l0, l1 = law_start[s], law_start[s + 1]
-        e_s, sc = contact_side(Pk, cand[a0:a0 + n], areas[a0:a1], thick[a0:a1], Rrel, prel,
+        e_s, sc = contact_side(Pk, sel[:m], areas[a0:a1], thick[a0:a1], Rrel, prel,
                                np.ascontiguousarray(R[ib]), ia, ib, V, lo, h, margin, side_bony[s],
                                law_e[l0:l1], law_s[l0:l1], law_segE[l0:l1], side_k[s], Q, H, tangent,
                                normal_out[a0:a1], energy_only)

@@ -279,12 +279,12 @@ class ForceModel:
             return None
         n, k = len(static[1]), len(self.sides)
         self._packed = static + (np.zeros(n, np.int64), np.full(k, -1, np.int64), np.zeros((k, 3, 3)),
-                                 np.zeros((k, 3)))
+                                 np.zeros((k, 3)), np.zeros(n))
         self._normal_out = np.zeros((n, 5))  # per point (a p, grad d, overlap) of the last packed evaluation
         self._normal_pose = None
         # contact_state's own Verlet lists (the read-outs' history stays apart from the solver's)
         self._readout = static + (np.zeros(n, np.int64), np.full(k, -1, np.int64), np.zeros((k, 3, 3)),
-                                  np.zeros((k, 3)))
+                                  np.zeros((k, 3)), np.zeros(n))
         return self._packed
 
     def _fibers_kernel(self, R, p, Q, H):
