@@ -39,7 +39,11 @@ CASES = ("tc_canal", "fibula_translation", "axial_load", "achilles", "zeroed_aft
          "fibula_yaw", "ct_stiff", "stiff_cartilage", "subtalar_friction", "cn_band",
          # session 7 (default options, built after the per-joint friction): another joint's friction, a force on
          # the navicular in another quadrant, a marker frame turned without an offset
-         "talocrural_friction", "navicular_push", "talus_marker_turn")
+         "talocrural_friction", "navicular_push", "talus_marker_turn",
+         # session 8 (written before their runs, after the direction restarts): a ligament at a site the library
+         # does not reach, a proximal pull on the fibula, one looser syndesmotic ligament, the calcaneus held
+         # in tx ty, a tibia-fibula tie between the screened sites, a null with other toe regions
+         "ptcl_band", "fibula_pull", "atif_lax", "calcaneus_hold", "tf_tie", "toe_null_2")
 
 
 def _fitted_vs_truth(js: dict, truth: dict) -> str:
@@ -128,7 +132,7 @@ def main() -> int:
         h0, h1 = r["heldout"]["before"], r["heldout"]["after"]
         change = f"{100 * (h1 / h0 - 1):+.0f} %" if h0 else "—"
         named = (js["mechanism_key"] or "—") + (f" ({js['interpretation']})" if js.get("interpretation") else "")
-        sites = _site_errors(T, kind, out) if kind in ("tc_canal", "heel_lock", "tn_band", "cn_band") else ""
+        sites = _site_errors(T, kind, out) if kind in ("tc_canal", "heel_lock", "tn_band", "cn_band", "ptcl_band", "tf_tie") else ""
         sites += _direction_error(T, kind, js)
         rows.append(f"| {kind} | {js['verdict']} | {named} | {_fitted_vs_truth(js, T.TRUTH.get(kind, {}))}{sites} | "
                     f"{'yes' if js.get('on_bounds') else 'no'} | {r['fitted']['before']} → {r['fitted']['after']} | "

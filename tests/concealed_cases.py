@@ -111,6 +111,25 @@ TRUTH = {
     "navicular_push": {"force_N": 130.0},
     # the talus recorded through a frame turned (-5, 3, 8) deg about its origin: a rotation, no offset
     "talus_marker_turn": {"rot_x": -5.0, "rot_y": 3.0, "rot_z": 8.0, "trans_x": 0.0, "trans_y": 0.0, "trans_z": 0.0},
+    # new in session 8 (written before their runs, after the direction restarts; each run once, default options):
+    # a posterior talocalcaneal ligament (a site the library's tarsal-canal window does not reach, ~30 mm
+    # posterior of it), 10 x 30 N/mm, toe 0.3 mm
+    "ptcl_band": {"stiffness": 30.0, "toe": 0.3},
+    # a 110 N pull on the fibula, PROXIMAL (a biceps-femoris-like pull at the fibular head, or a fixture),
+    # tilted 35 deg from the tibia axis toward posterior and sideways: another bone's line, the opposite sense
+    # of fibula_push
+    "fibula_pull": {"force_N": 110.0},
+    # ONE syndesmotic ligament looser: ATiF at 0.3 x its stiffness (a lax anterior syndesmosis; the library
+    # scales a whole group, and no looser single ligament was tried before)
+    "atif_lax": {"scale_ATiF": 0.3},
+    # the calcaneus held against transverse translation (tx ty) by the jig in every phase (Wei's condition,
+    # thesis 4.4): a boundary on the driven bone, a DOF set the library has only one DOF at a time of
+    "calcaneus_hold": {},
+    # a tibia-fibula band (a syndesmotic screw-like tie) between the screened sites, 10 x 60 N/mm, no slack
+    "tf_tie": {"stiffness": 60.0, "toe": 0.0},
+    # a null with other toe regions changed within their recalibration bounds (CT, PTaF, PTiF; deltoid,
+    # lateral, syndesmotic) and another noise seed than toe_null's
+    "toe_null_2": {},
 }
 TC_CANAL = _band("ITC", "talus", (-75.7, -69.5, 45.8), "calcaneus", (-74.8, -67.5, 40.6), (0, -0.88, -0.48),
                  30, 0.8)
@@ -140,6 +159,18 @@ SUBTALAR_FRICTION = "override contact subtalar { friction 0.3 }"
 TALOCRURAL_FRICTION = "override contact talocrural { friction 0.2 }"
 # mostly anterior (0.68 along -posterior_world) and distal (0.62), 0.2 to the side opposite _achilles_vector's medial
 NAVICULAR_PUSH = (-0.62, 0.48, 0.62)
+
+
+# the posterior talocalcaneal ligament of specs/common/subtalar.ankle (which the diagnosed refined.ankle lacks),
+# stiffer than there (10 fibers x 30 N/mm instead of 4 x 20) so that the fitted cases see it
+PTCL_BAND = _band("PTC", "talus", (-70.8, -35.4, 47.8), "calcaneus", (-69.3, -35.6, 37.1), (1, 0, 0), 30, 0.3)
+ATIF_LAX = "override ligament ATiF { stiffness 6 N/mm }"  # 0.3 x 20 N/mm per fiber
+TOE_NULL_2 = """
+override ligament CT { toe 4.0 mm design [0 mm, 11.4 mm] }
+override ligament PTaF { toe 0.6 mm design [0 mm, 12.5 mm] }
+override ligament PTiF { toe 1.2 mm design [0 mm, 7.4 mm] }
+"""
+NULL_SEEDS = {"toe_null_2": 23}  # another noise draw than the other cases' (11)
 
 
 NAVICULAR_PULL = (0.55, -0.35, -0.76)  # unit-ish: medial (+x of a right ankle), posterior (-y), proximal (-z)
@@ -172,9 +203,12 @@ def _truth_text(kind: str) -> str:
     blocks = {"toe_null": TOE_NULL, "tc_canal": TC_CANAL, "heel_lock": HEEL_LOCK, "joint_friction": JOINT_FRICTION,
               "deltoid_stiff": DELTOID_STIFF, "tn_band": TN_BAND, "cn_band": CN_BAND, "ct_stiff": CT_STIFF,
               "subtalar_friction": SUBTALAR_FRICTION,
-              "talocrural_friction": TALOCRURAL_FRICTION}  # constructs appended to the spec
+              "talocrural_friction": TALOCRURAL_FRICTION, "ptcl_band": PTCL_BAND, "atif_lax": ATIF_LAX,
+              "toe_null_2": TOE_NULL_2}  # constructs appended to the spec
+    if kind == "tf_tie":
+        return spec_edit.append_blocks(flat, tf_tie_text(), "truth")
     held = {"fibula_translation": "fix fibula tx ty tz", "navicular_clamp": "fix navicular tx tz",
-            "fibula_yaw": "fix fibula rz"}  # every phase
+            "fibula_yaw": "fix fibula rz", "calcaneus_hold": "fix calcaneus tx ty"}  # every phase
     if kind in blocks:
         return spec_edit.append_blocks(flat, blocks[kind], "truth")
     if kind in held:
@@ -187,7 +221,7 @@ def _truth_text(kind: str) -> str:
         return spec_edit.add_force_to_loads(flat, "calcaneus", f, tuple(v / f), "", "truth Achilles")[0]
     if kind in ("soft_cartilage", "stiff_cartilage"):
         return spec_edit.scale_material(flat, "mow_mansour", TRUTH[kind]["scale"])
-    if kind in ("fibula_push", "navicular_tendon", "navicular_push"):
+    if kind in ("fibula_push", "navicular_tendon", "navicular_push", "fibula_pull"):
         bone, v = truth_force(kind)
         f, d = float(np.linalg.norm(v)), v / np.linalg.norm(v)
         return spec_edit.insert_in_first_phase(flat, [f"load {bone} {f:g} N direction ({d[0]:.5f}, {d[1]:.5f}, {d[2]:.5f})"])
@@ -208,7 +242,40 @@ def truth_force(kind: str) -> tuple[str, np.ndarray] | None:
         t = math.radians(15.0)
         d = math.cos(t) * np.array([0.0, 0.0, 1.0]) - math.sin(t) * post  # distal, tilted anteriorly
         return "fibula", 160.0 * d / np.linalg.norm(d)
+    if kind == "fibula_pull":
+        from anklelang.compiler import compile_file
+        from anklelang.diagnose.geometry import posterior_world
+
+        post = posterior_world(compile_file(REFINED))
+        up = np.array([0.0, 0.0, -1.0])  # proximal
+        side = np.cross(up, post)
+        t, a = math.radians(35.0), math.radians(50.0)  # 35 deg off the axis, 50 deg from posterior to the side
+        d = math.cos(t) * up + math.sin(t) * (math.cos(a) * post + math.sin(a) * side)
+        return "fibula", 110.0 * d / np.linalg.norm(d)
     return None
+
+
+def tf_tie_text() -> str:
+    """A tibia-fibula band halfway between the library's two screened tibia-fibula sites, shifted 4 mm
+    distally (so it sits on neither), 10 x 60 N/mm, no slack: its sites projected onto the two meshes."""
+    from anklelang.compiler import compile_file
+    from anklelang.diagnose.geometry import candidate_sites
+    from anklelang.diagnose.mechanisms.restraint import RESTRAINT_PAIRS
+    from anklelang.geometry.meshes import load_mesh, transformed
+    from anklelang.geometry.sites import project_to_surface
+
+    model = compile_file(REFINED)
+    window = next(w for a, b, w, _ in RESTRAINT_PAIRS if (a, b) == ("tibia", "fibula"))
+    s1, s2 = candidate_sites(model, "tibia", "fibula", window, 2)
+    out = []
+    for bone, key in (("tibia", "point_a"), ("fibula", "point_b")):
+        b = model.bone(bone)
+        world = [(b.T @ np.append(s[key], 1.0))[:3] for s in (s1, s2)]
+        p = 0.5 * (world[0] + world[1]) + np.array([0.0, 0.0, 4.0])
+        c, _, _ = project_to_surface(transformed(load_mesh(b.mesh_file), b.T), p)
+        out.append(tuple(round(float(v), 2) for v in np.linalg.solve(b.T, np.append(c, 1.0))[:3]))
+    along = tuple(round(float(v), 3) for v in s1["along"])
+    return _band("TF", "tibia", out[0], "fibula", out[1], along, 60, 0.0)
 
 
 ZERO_AT = {"zeroed_after_preload": "preload", "zeroed_after_prerotation": "last_phase_start"}
@@ -224,7 +291,7 @@ def _diagnose(kind: str, tmp_path, holdout=HOLDOUT, sites=1, defaults=False, pro
 
     step, res = (None, None) if defaults else (STEP_DEG, CONTACT_RES)
     truth = compile_text(_truth_text(kind), REFINED)
-    rows = recordings_from_model(truth, CASES, CHANNELS, seed=11, step_deg=step,
+    rows = recordings_from_model(truth, CASES, CHANNELS, seed=NULL_SEEDS.get(kind, 11), step_deg=step,
                                  marker=MARKERS.get(kind), contact_resolution=res,
                                  zero_at=ZERO_AT.get(kind))
     rec = write_csv(rows, tmp_path / "recordings.csv")
@@ -259,6 +326,9 @@ EXPECTED = {
     "cn_band": ("restraint:calcaneus-navicular", {"calcaneus", "navicular"}),
     "talocrural_friction": ("friction:talocrural", {"talus", "tibia"}),
     "navicular_push": ("force:navicular", {"navicular"}), "talus_marker_turn": ("marker:talus", {"talus"}),
+    "ptcl_band": ("restraint:talus-calcaneus", {"talus", "calcaneus"}), "fibula_pull": ("force:fibula", {"fibula"}),
+    "atif_lax": ("stiffness:syndesmotic", None), "calcaneus_hold": ("boundary:fix-calcaneus-tx-ty", {"calcaneus"}),
+    "tf_tie": ("restraint:tibia-fibula", {"tibia", "fibula"}), "toe_null_2": None,
 }
 HELDOUT_DROP = 0.5  # the issue's bar: the held-out RMS down by at least half ...
 HELDOUT_SEES = 1.5  # ... where the held-out case sees the effect (RMS before above this; else: not worse by 10 %)

@@ -347,6 +347,70 @@ def test_refit_steps_over_a_bump_along_the_effect():
     assert float(z @ z) < 1.5 * len(fit)  # down to the noise
 
 
+_VEC_TRUTH = np.array([60.0, 40.0, -50.0])
+_VEC_START = np.array([20.0, 80.0, -30.0])  # 40 deg off the truth, its length
+_VEC_START *= np.linalg.norm(_VEC_TRUTH) / np.linalg.norm(_VEC_START)
+
+
+def _angle_deg(a, b):
+    return math.degrees(math.acos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1)))
+
+
+def _two_basins(x, obs):
+    """A force-like vector whose response has a second basin: beyond 20 deg from the truth the bone seats
+    elsewhere (the response is that of the vector turned 25 deg toward the truth, with a pitch offset), so a
+    local fit from 40 deg off stays in that basin."""
+    from scipy.spatial.transform import Rotation
+
+    v = np.asarray(x, float)
+    pitch = 0.0
+    if _angle_deg(v, _VEC_TRUTH) > 20.0:
+        n = np.cross(_VEC_START, _VEC_TRUTH)
+        v = Rotation.from_rotvec(math.radians(25.0) * n / np.linalg.norm(n)).apply(v)
+        pitch = 3.0
+    a = obs.input_deg
+    return (np.where(obs.quantity == "yaw", 0.004 * a * v[0], 0.0) + np.where(obs.quantity == "roll", 0.004 * a * v[1], 0.0)
+            + np.where(obs.quantity == "dx", 0.004 * a * v[2], 0.0) + np.where(obs.quantity == "pitch", pitch, 0.0))
+
+
+class _VectorEffect(_Effect):
+    def vector_groups(self):
+        return ((0, 1, 2),)
+
+
+def test_refit_restarts_a_vector_turned_when_its_direction_stops_short():
+    """The local fit of a vector stops in the wrong basin (over 20 deg off); the continuation probes it turned on
+    cones around the fitted direction (directions.py) and resumes from the probe that gains, to the truth."""
+    from anklelang.diagnose import refit as R
+
+    obs = _obs(channels=(("talus", "yaw"), ("talus", "pitch"), ("talus", "roll"), ("talus", "dx")))
+    obs.value = FakeEvaluator().predict(None, None, obs) + _two_basins(_VEC_TRUTH, obs) \
+        + np.random.default_rng(6).normal(0, 0.5, len(obs))
+    fit, _ = obs.split(["DF_ER"])
+    cand = _VectorEffect("vec", [Param(f"f{a}", "N", -200, 200, 0, 20, 20) for a in "xyz"], _two_basins)
+    local, _, _ = R._least_squares(FakeEvaluator(), cand, fit, _VEC_START, [0], rounds=1)
+    assert _angle_deg(local, _VEC_TRUTH) > 20.0  # the local fit alone stops in the other basin
+    x, z, _ = R._least_squares(FakeEvaluator(), cand, fit, _VEC_START, [0])
+    assert _angle_deg(x, _VEC_TRUTH) < 3.0 and np.linalg.norm(x) == pytest.approx(np.linalg.norm(_VEC_TRUTH), rel=0.05)
+    assert float(z @ z) < 1.5 * len(fit)
+    plain = _Effect("vec", cand.params, _two_basins)  # no vector declared: scaled only, it stays in the basin
+    x, _, _ = R._least_squares(FakeEvaluator(), plain, fit, _VEC_START, [0])
+    assert _angle_deg(x, _VEC_TRUTH) > 15.0
+
+
+def test_direction_probes_turn_the_vector_at_its_length():
+    from anklelang.diagnose.directions import AZIMUTHS, RING_DEG, direction_points
+
+    cand = _VectorEffect("vec", [Param(f"f{a}", "N", -200, 200, 0, 20, 20) for a in "xyz"], _two_basins)
+    x = np.array([30.0, -40.0, 0.0])
+    pts = direction_points(cand, x)
+    assert len(pts) == AZIMUTHS * len(RING_DEG)
+    angles = sorted(round(_angle_deg(p, x), 6) for p in pts)
+    assert angles == sorted([r for r in RING_DEG for _ in range(AZIMUTHS)])
+    assert all(np.linalg.norm(p) == pytest.approx(50.0) for p in pts)
+    assert direction_points(cand, np.zeros(3)) == []  # a vector fitted to nothing has no direction
+
+
 def test_a_parameter_the_recordings_do_not_see_gets_no_standard_error():
     """A calcaneus marker frame's rotations move none of the recorded calcaneus dx, dy: 'not identified', not 0 +- 0."""
     from anklelang.diagnose import refit as R

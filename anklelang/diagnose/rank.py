@@ -22,10 +22,12 @@ from anklelang.diagnose.evaluate import Evaluator
 from anklelang.diagnose.mechanisms import Candidate
 from anklelang.diagnose.observations import Observations, rms
 from anklelang.diagnose.recalibrate import recalibration
-from anklelang.diagnose.refit import PENALTY_Z, Fit, _least_squares, refit
+from anklelang.diagnose.refit import PENALTY_Z, Fit, _least_squares, extend, finish, local_fit
 from anklelang.diagnose.screen import Screen, refit_set, screen_all
 
 __all__ = ["Ranking", "rank", "Fit", "Screen"]
+
+CONTEND = 3.0  # a local fit within this factor of the best local fit's chi-square is continued (refit.extend)
 
 
 @dataclass
@@ -79,16 +81,29 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
         z_hold_ref = z_hold_recal
     screens = screen_all(ev, cands, fit_obs, z0, rc, progress)
     screens.sort(key=lambda s: -s.score)
-    fits = []
     top = refit_set(screens, n_refit)
+    local = []
     for i, s in enumerate(top):
-        fits.append(refit(ev, s, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref))
+        local.append(local_fit(ev, s, fit_obs))
         if progress:
             progress("refit", i + 1, len(top))
+    # only a fit in contention is continued along its effect and in direction (a force refit far from the
+    # noise costs ~15 run sets a round): one that fits CONTEND x worse than the best local fit cannot
+    # become the choice by a continuation that works where the local fit stopped short
+    best_local = min((lf.chi2 for lf in local), default=np.inf)
+    for i, lf in enumerate(local):
+        if lf.chi2 <= CONTEND * best_local:
+            extend(lf)
+        if progress:
+            progress("continue", i + 1, len(local))
+    fits = [finish(ev, lf, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref) for lf in local]
     fits += refine(ev, fits, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref)
     cv_recal = cross_validate_recal(ev, fit_obs, rc, z_recal, recal_values)
     for i, f in enumerate(fits):
-        f.cv = cross_validate(ev, f, fit_obs, rc)
+        # the leave-one-out only gates a fit that passes the likelihood-ratio and BIC tests (stats.Evidence.
+        # significant needs all three): for the others it cannot change the verdict, so it is not run
+        if f.evidence.passes_lr and f.evidence.passes_bic:
+            f.cv = cross_validate(ev, f, fit_obs, rc)
         if progress:
             progress("cross-validate", i + 1, len(fits))
     rk = Ranking(screens, fits, chi0, chi_recal, recal_values, z0, z_recal, z_hold_base, z_hold_recal, None,

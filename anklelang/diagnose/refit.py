@@ -15,6 +15,7 @@ from scipy.optimize import least_squares
 
 from anklelang.diagnose import stats
 from anklelang.diagnose.continuation import RAY_ROUNDS, ray_points
+from anklelang.diagnose.directions import direction_points
 from anklelang.diagnose.mechanisms import Candidate
 from anklelang.diagnose.observations import Observations, rms
 from anklelang.diagnose.recalibrate import Recalibration
@@ -115,102 +116,184 @@ def identified(J: np.ndarray) -> np.ndarray:
     return np.linalg.norm(J, axis=0) > 1e-9 if J.size else np.zeros(J.shape[1], bool)
 
 
+class _Problem:
+    """One candidate's bounded least-squares problem: z and forward-difference Jacobians cached by x, so the
+    local fit, its continuation and the standard errors never simulate the same point twice."""
+
+    def __init__(self, ev, cand: Candidate, obs: Observations, count: list[int]):
+        self.ev, self.cand, self.obs, self.count = ev, cand, obs, count
+        self.lo, self.hi = cand.bounds()
+        self.span = self.hi - self.lo
+        self.cache: dict[bytes, np.ndarray] = {}
+        self.jacs: dict[bytes, np.ndarray] = {}
+
+    def fun(self, x):
+        key = np.asarray(x, float).tobytes()
+        if key not in self.cache:
+            self.count[0] += 1
+            z = self.ev.z_batch([(self.cand, np.asarray(x, float), self.obs, None)])[0]
+            self.cache[key] = np.full(len(self.obs), PENALTY_Z) if z is None else z
+        return self.cache[key]
+
+    def jac(self, x):
+        x = np.asarray(x, float)
+        key = x.tobytes()
+        if key not in self.jacs:
+            self.count[0] += len(x)
+            self.jacs[key] = _fd_jacobian(self.ev, self.cand, self.obs, x, self.fun(x))
+        return self.jacs[key]
+
+    def probe(self, pts: list[np.ndarray]) -> None:
+        """Simulate new points as one parallel batch."""
+        pts = [p for p in pts if p.tobytes() not in self.cache]
+        if not pts:
+            return
+        self.count[0] += len(pts)
+        for p, z in zip(pts, self.ev.z_batch([(self.cand, p, self.obs, None) for p in pts])):
+            self.cache[p.tobytes()] = np.full(len(self.obs), PENALTY_Z) if z is None else z
+
+    def best_seen(self):  # the best point so far (trf may end on a rejected step)
+        key, z = min(self.cache.items(), key=lambda kv: float(kv[1] @ kv[1]))
+        return np.frombuffer(key, float).copy(), z
+
+    def inside(self, x):
+        return np.minimum(np.maximum(x, self.lo + 1e-6 * self.span), self.hi - 1e-6 * self.span)
+
+    def trf(self, x0, max_nfev: int):
+        return least_squares(self.fun, x0, jac=self.jac, bounds=(self.lo, self.hi), x_scale=self.span / 10.0,
+                             max_nfev=max_nfev, ftol=1e-3, xtol=1e-3, gtol=1e-6)
+
+    def local(self, x0: np.ndarray, max_nfev: int = REFIT_ITERATIONS, rounds: int = 1 + EXTRA_ROUNDS):
+        """The local fit from x0: rounds of max_nfev evaluations while a round still gains much."""
+        x0 = self.inside(x0)
+        self._chi_start = float(self.fun(x0) @ self.fun(x0))
+        self._going = True
+        return self.more_rounds(x0, max_nfev, rounds)
+
+    def more_rounds(self, x0: np.ndarray, max_nfev: int = REFIT_ITERATIONS, rounds: int = EXTRA_ROUNDS):
+        """Up to `rounds` more rounds of the local fit, if the last one ran out of evaluations still gaining."""
+        zb = self.fun(x0)
+        for _round in range(rounds):
+            if not self._going:
+                break
+            sol = self.trf(x0, max_nfev)
+            self.fun(sol.x)
+            x0, zb = self.best_seen()
+            chi = float(zb @ zb)
+            # go on only while a round that ran out of evaluations still gains much and the fit is still
+            # far from the noise (a load far beyond the screen's linear estimate: the first round stopped at
+            # 69 of 180 N on a navicular pull); a wrong mechanism plateaus and stops here
+            if sol.status != 0 or chi > (1.0 - CONTINUE_GAIN) * self._chi_start or chi <= CONTINUE_ABOVE * len(self.obs):
+                self._going = False
+            self._chi_start = chi
+        return x0, zb
+
+    def extend(self, x0: np.ndarray, zb: np.ndarray):
+        """Still far from the noise: probe the same effect larger and smaller (continuation.py) and, for a
+        vector, turned (directions.py), in one batch, and resume the local fit from a probe that gains
+        much (a bump along the way, or a direction the forward differences could not see past, stopped it)."""
+        chi = float(zb @ zb)
+        for _round in range(RAY_ROUNDS):
+            if chi <= CONTINUE_ABOVE * len(self.obs):
+                break
+            pts = ray_points(self.cand, x0) + direction_points(self.cand, x0)
+            pts = [p for p in pts if p.tobytes() not in self.cache]
+            if not pts:
+                break
+            self.probe(pts)
+            xr, zr = self.best_seen()
+            if float(zr @ zr) > (1.0 - CONTINUE_GAIN) * chi:
+                break
+            self.trf(self.inside(xr), REFIT_ITERATIONS)
+            x0, zb = self.best_seen()
+            chi = float(zb @ zb)
+        return x0, zb
+
+
 def _least_squares(ev, cand: Candidate, obs: Observations, x0: np.ndarray, count: list[int],
                    max_nfev: int = REFIT_ITERATIONS, rounds: int = 1 + EXTRA_ROUNDS
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Bounded nonlinear least squares with a forward-difference Jacobian evaluated as one batch.
+    """Bounded nonlinear least squares with a forward-difference Jacobian evaluated as one batch, continued
+    along the effect and in direction while far from the noise (rounds > 1).
 
     Returns (x, z at x, the Jacobian at x if one was computed there, else None): the refit reuses
     them for the standard errors instead of simulating the same points again."""
-    lo, hi = cand.bounds()
-    span = hi - lo
-    cache: dict[bytes, np.ndarray] = {}
-    jacs: dict[bytes, np.ndarray] = {}
-
-    def fun(x):
-        key = np.asarray(x, float).tobytes()
-        if key not in cache:
-            count[0] += 1
-            cache[key] = ev.z_batch([(cand, np.asarray(x, float), obs, None)])[0]
-            if cache[key] is None:
-                cache[key] = np.full(len(obs), PENALTY_Z)
-        return cache[key]
-
-    def jac(x):
-        x = np.asarray(x, float)
-        key = x.tobytes()
-        if key not in jacs:
-            count[0] += len(x)
-            jacs[key] = _fd_jacobian(ev, cand, obs, x, fun(x))
-        return jacs[key]
-
-    def best_seen():  # the best point so far (trf may end on a rejected step)
-        key, z = min(cache.items(), key=lambda kv: float(kv[1] @ kv[1]))
-        return np.frombuffer(key, float).copy(), z
-
-    x0 = np.minimum(np.maximum(x0, lo + 1e-6 * span), hi - 1e-6 * span)
-    chi_start = float(fun(x0) @ fun(x0))
-    for _round in range(rounds):
-        sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale=span / 10.0,
-                            max_nfev=max_nfev, ftol=1e-3, xtol=1e-3, gtol=1e-6)
-        fun(sol.x)
-        x0, zb = best_seen()
-        chi = float(zb @ zb)
-        # go on only while a round that ran out of evaluations still gains much and the fit is still
-        # far from the noise (a load far beyond the screen's linear estimate: the first round stopped at
-        # 69 of 180 N on a navicular pull); a wrong mechanism plateaus and stops here
-        if sol.status != 0 or chi > (1.0 - CONTINUE_GAIN) * chi_start or chi <= CONTINUE_ABOVE * len(obs):
-            break
-        chi_start = chi
-    # still far from the noise: probe the same effect larger and smaller (continuation.py) and resume the
-    # local fit from a probe that gains much (a bump along the way stopped it)
-    for _round in range(RAY_ROUNDS if rounds > 1 else 0):
-        if chi <= CONTINUE_ABOVE * len(obs):
-            break
-        pts = [p for p in ray_points(cand, x0) if p.tobytes() not in cache]
-        if not pts:
-            break
-        count[0] += len(pts)
-        for p, z in zip(pts, ev.z_batch([(cand, p, obs, None) for p in pts])):
-            cache[p.tobytes()] = np.full(len(obs), PENALTY_Z) if z is None else z
-        xr, zr = best_seen()
-        if float(zr @ zr) > (1.0 - CONTINUE_GAIN) * chi:
-            break
-        xr = np.minimum(np.maximum(xr, lo + 1e-6 * span), hi - 1e-6 * span)
-        least_squares(fun, xr, jac=jac, bounds=(lo, hi), x_scale=span / 10.0,
-                      max_nfev=REFIT_ITERATIONS, ftol=1e-3, xtol=1e-3, gtol=1e-6)
-        x0, zb = best_seen()
-        chi = float(zb @ zb)
-    return x0, zb, jacs.get(x0.tobytes())
+    pb = _Problem(ev, cand, obs, count)
+    x, z = pb.local(x0, max_nfev, rounds)
+    if rounds > 1:
+        x, z = pb.extend(x, z)
+    return x, z, pb.jacs.get(x.tobytes())
 
 
 PENALTY_Z = 50.0  # z of a point whose run failed (as Evaluator.z)
 
 
-def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observations | None,
-          chi2_recal: float, z_hold_ref: np.ndarray | None) -> Fit:
+@dataclass
+class LocalFit:
+    """A candidate fitted locally, not yet continued (extend) nor scored (finish)."""
+    cand: Candidate
+    x: np.ndarray
+    z: np.ndarray
+    count: list[int]
+    problem: _Problem | None = None  # None: nothing to fit (k = 0)
+
+    @property
+    def chi2(self) -> float:
+        return float(self.z @ self.z)
+
+
+def local_fit(ev, sc: Screen, obs: Observations) -> LocalFit:
+    """Started from the best of a few multiples of the screen's linear estimate, the first round of the
+    local fit only (extend() goes on)."""
     cand = sc.cand
     count = [0]
     if cand.k == 0:
-        x, se, J = np.zeros(0), np.zeros(0), np.zeros((len(obs), 0))
         z = ev.z_batch([(cand, None, obs, None)])[0]
-        z = np.full(len(obs), PENALTY_Z) if z is None else z
-        count[0] = 1
+        return LocalFit(cand, np.zeros(0), np.full(len(obs), PENALTY_Z) if z is None else z, [1])
+    lo, hi = cand.bounds()
+    off = cand.x_off()
+    # try a few multiples of the linear projection in one parallel batch and start from the best
+    starts = []
+    for frac in START_FRACTIONS:
+        x0 = np.clip(off + frac * (sc.x_lin - off), lo, hi)
+        for j, p in enumerate(cand.params):
+            if not p.screened and x0[j] == p.off and p.screen != p.off:
+                x0[j] = p.screen
+        starts.append(x0)
+    zs = ev.z_batch([(cand, x0, obs, None) for x0 in starts])
+    count[0] += len(starts)
+    best = min(range(len(starts)), key=lambda i: np.inf if zs[i] is None else float(zs[i] @ zs[i]))
+    pb = _Problem(ev, cand, obs, count)
+    x, z = pb.local(starts[best], rounds=1)
+    return LocalFit(cand, x, z, count, pb)
+
+
+def extend(lf: LocalFit) -> LocalFit:
+    """The local fit's further rounds while it still gains, then its continuation along the effect and in
+    direction while far from the noise (_Problem.extend): what the refit of a candidate in contention adds
+    to local_fit, in the same order as one uninterrupted fit."""
+    if lf.problem is None:
+        return lf
+    lf.x, lf.z = lf.problem.more_rounds(lf.x)
+    lf.x, lf.z = lf.problem.extend(lf.x, lf.z)
+    return lf
+
+
+def refit(ev, sc: Screen, obs: Observations, rc: Recalibration, hold: Observations | None,
+          chi2_recal: float, z_hold_ref: np.ndarray | None) -> Fit:
+    """Local fit, continuation, scoring: one candidate end to end (refine.py's finer forms)."""
+    return finish(ev, extend(local_fit(ev, sc, obs)), obs, rc, hold, chi2_recal, z_hold_ref)
+
+
+def finish(ev, lf: LocalFit, obs: Observations, rc: Recalibration, hold: Observations | None,
+           chi2_recal: float, z_hold_ref: np.ndarray | None) -> Fit:
+    """Standard errors at the fit, the same toe recalibration chance as the model without it, the held-out
+    prediction, and the evidence against recalibration alone."""
+    cand, x, z, count = lf.cand, lf.x, lf.z, lf.count
+    if cand.k == 0:
+        se, J = np.zeros(0), np.zeros((len(obs), 0))
     else:
-        lo, hi = cand.bounds()
-        off = cand.x_off()
-        # try a few multiples of the linear projection in one parallel batch and start from the best
-        starts = []
-        for frac in START_FRACTIONS:
-            x0 = np.clip(off + frac * (sc.x_lin - off), lo, hi)
-            for j, p in enumerate(cand.params):
-                if not p.screened and x0[j] == p.off and p.screen != p.off:
-                    x0[j] = p.screen
-            starts.append(x0)
-        zs = ev.z_batch([(cand, x0, obs, None) for x0 in starts])
-        count[0] += len(starts)
-        best = min(range(len(starts)), key=lambda i: np.inf if zs[i] is None else float(zs[i] @ zs[i]))
-        x, z, J = _least_squares(ev, cand, obs, starts[best], count)
+        J = lf.problem.jacs.get(x.tobytes())
         if J is None:
             count[0] += len(x)
             J = _fd_jacobian(ev, cand, obs, x, z)

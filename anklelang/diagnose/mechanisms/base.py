@@ -63,6 +63,11 @@ class Candidate:
         """One sentence on what the fitted values mean physically ('' when the label says it)."""
         return ""
 
+    def vector_groups(self) -> tuple[tuple[int, ...], ...]:
+        """Index tuples of parameters that are one physical vector (a force's components): the refit also
+        restarts them turned in direction (directions.py), not only scaled."""
+        return ()
+
     def refinement(self):
         """(a finer candidate of the same physics, start(x) mapping this fit's x to its parameters), or
         None: once this candidate is named, the finer one is fitted too (refine.py)."""

@@ -37,6 +37,9 @@ def _existing(model: Model, bone: str, protocols: list[str]) -> Load | None:
 class AddedForce(Candidate):
     """A constant force vector (world frame, N) on a bone, added to its load from the first phase on."""
 
+    def vector_groups(self):
+        return ((0, 1, 2),)
+
     def _vector(self, x) -> np.ndarray:
         return np.asarray(x[:3], float)
 

@@ -8,6 +8,9 @@ from anklelang.diagnose.mechanisms.base import Candidate, Param
 
 
 class MarkerOffset(Candidate):
+    def vector_groups(self):  # the frame's rotation vector and its origin's offset
+        return ((0, 1, 2), (3, 4, 5))
+
     def view(self, x):
         x = np.asarray(x, float)
         return {"markers": {self.struct["bone"]: (x[:3], x[3:6])}}
