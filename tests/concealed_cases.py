@@ -208,7 +208,9 @@ def _truth_text(kind: str) -> str:
     if kind == "tf_tie":
         return spec_edit.append_blocks(flat, tf_tie_text(), "truth")
     held = {"fibula_translation": "fix fibula tx ty tz", "navicular_clamp": "fix navicular tx tz",
-            "fibula_yaw": "fix fibula rz", "calcaneus_hold": "fix calcaneus tx ty"}  # every phase
+            "fibula_yaw": "fix fibula rz"}  # every phase
+    if kind == "calcaneus_hold":  # the phases free the calcaneus translations: their own statement is replaced
+        return spec_edit.set_dof_state(flat, "calcaneus", ["tx", "ty"], "fix", None)
     if kind in blocks:
         return spec_edit.append_blocks(flat, blocks[kind], "truth")
     if kind in held:
