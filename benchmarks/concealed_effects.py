@@ -101,8 +101,19 @@ def _stage_log(t0: float):
 
 
 def _cpu() -> float:
+    """CPU s of this process, its joined children and its live ones (the diagnosis's pool workers are
+    joined only at its end, so a stage's CPU needs theirs from /proc)."""
+    import multiprocessing as mp
+
     own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+    live = 0.0
+    for child in mp.active_children():
+        try:
+            fields = Path(f"/proc/{child.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            live += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+        except (OSError, IndexError, ValueError):
+            pass
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime + live
 
 
 def main() -> int:
