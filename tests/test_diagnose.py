@@ -409,6 +409,10 @@ def test_direction_probes_turn_the_vector_at_its_length():
     assert angles == sorted([r for r in RING_DEG for _ in range(AZIMUTHS)])
     assert all(np.linalg.norm(p) == pytest.approx(50.0) for p in pts)
     assert direction_points(cand, np.zeros(3)) == []  # a vector fitted to nothing has no direction
+    from anklelang.diagnose.refit import fd_steps  # a vector's forward differences: 5 % of its length
+
+    assert fd_steps(cand, x) == pytest.approx([2.5, 2.5, 2.5])
+    assert fd_steps(_Effect("s", cand.params, _two_basins), x) == pytest.approx([4.0, 4.0, 4.0])  # 1 % of the range
 
 
 def test_a_parameter_the_recordings_do_not_see_gets_no_standard_error():

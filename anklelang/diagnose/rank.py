@@ -22,12 +22,13 @@ from anklelang.diagnose.evaluate import Evaluator
 from anklelang.diagnose.mechanisms import Candidate
 from anklelang.diagnose.observations import Observations, rms
 from anklelang.diagnose.recalibrate import recalibration
-from anklelang.diagnose.refit import PENALTY_Z, Fit, _least_squares, extend, finish, local_fit
+from anklelang.diagnose.refit import PENALTY_Z, Fit, _least_squares, extend, finish, local_fit, start_all
 from anklelang.diagnose.screen import Screen, refit_set, screen_all
 
 __all__ = ["Ranking", "rank", "Fit", "Screen"]
 
 CONTEND = 3.0  # a local fit within this factor of the best local fit's chi-square is continued (refit.extend)
+DOMINATED = 10.0  # a candidate whose best start is this factor worse than the best local fit is not fitted
 
 
 @dataclass
@@ -82,17 +83,27 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
     screens = screen_all(ev, cands, fit_obs, z0, rc, progress)
     screens.sort(key=lambda s: -s.score)
     top = refit_set(screens, n_refit)
-    local = []
-    for i, s in enumerate(top):
-        local.append(local_fit(ev, s, fit_obs))
+    # every candidate at its best start first (one batch), then the local fits from the best starts on: a
+    # candidate whose best start is DOMINATED x worse than the best local fit so far is not fitted further
+    # (measured on a concealed navicular push: the refitted bands ended at chi-square 2245-3561, 13-20 x the
+    # navicular force's 171, and cost 96 of the 215 refit run sets)
+    local = start_all(ev, top, fit_obs)
+    best_local = np.inf
+    for done, lf in enumerate(sorted(local, key=lambda lf: lf.chi2)):
+        if lf.problem is not None and lf.chi2 > DOMINATED * best_local:
+            lf.dominated = (f"not refitted: its best start (chi-square {lf.chi2:.1f}) is more than {DOMINATED:g} x "
+                            f"the best local fit's ({best_local:.1f})")
+        else:
+            local_fit(ev, None, fit_obs, start=lf)
+            best_local = min(best_local, lf.chi2)
         if progress:
-            progress("refit", i + 1, len(top))
+            progress("refit", done + 1, len(top))
     # only a fit in contention is continued along its effect and in direction (a force refit far from the
     # noise costs ~15 run sets a round): one that fits CONTEND x worse than the best local fit cannot
     # become the choice by a continuation that works where the local fit stopped short
     best_local = min((lf.chi2 for lf in local), default=np.inf)
     for i, lf in enumerate(local):
-        if lf.chi2 <= CONTEND * best_local:
+        if not lf.dominated and lf.chi2 <= CONTEND * best_local:
             extend(lf)
         if progress:
             progress("continue", i + 1, len(local))

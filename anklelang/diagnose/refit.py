@@ -74,13 +74,33 @@ START_FRACTIONS = (0.3, 1.0, 3.0)
 REFIT_STEP = 0.01  # finite-difference step as a fraction of each parameter's range
 
 
-def _fd_jacobian(ev, cand: Candidate, obs: Observations, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
-    """Forward differences of z in every parameter, the k runs as one parallel batch."""
+VECTOR_STEP = 0.05  # finite-difference step of a vector's components as a fraction of its length ...
+VECTOR_STEP_MIN = 1e-3  # ... and at least this fraction of the range (at most REFIT_STEP of it)
+
+
+def fd_steps(cand: Candidate, x: np.ndarray) -> np.ndarray:
+    """Forward-difference step per parameter: REFIT_STEP of its range, and for a vector's components
+    (Candidate.vector_groups) VECTOR_STEP of the vector's length when that is smaller.  The range of a force
+    component is 5000 N, so its step was 50 N: on a 130 N push on the navicular a third of the force, a
+    secant across the nonlinear response instead of its local slope (the fit stopped 16-19 deg off)."""
     lo, hi = cand.bounds()
     span = hi - lo
+    h = REFIT_STEP * span
+    off = cand.x_off()
+    for group in cand.vector_groups():
+        idx = np.asarray(group, int)
+        m = float(np.linalg.norm(x[idx] - off[idx]))
+        h[idx] = np.clip(VECTOR_STEP * m, VECTOR_STEP_MIN * span[idx], REFIT_STEP * span[idx])
+    return h
+
+
+def _fd_jacobian(ev, cand: Candidate, obs: Observations, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
+    """Forward differences of z in every parameter (fd_steps), the k runs as one parallel batch."""
+    lo, hi = cand.bounds()
+    steps = fd_steps(cand, x)
     pts, hs = [], []
     for j in range(len(x)):
-        h = REFIT_STEP * span[j]
+        h = steps[j]
         if x[j] + h > hi[j]:
             h = -h
         xp = x.copy()
@@ -236,23 +256,18 @@ class LocalFit:
     z: np.ndarray
     count: list[int]
     problem: _Problem | None = None  # None: nothing to fit (k = 0)
+    dominated: str = ""  # why it was not fitted beyond its start (rank.DOMINATED), else ""
 
     @property
     def chi2(self) -> float:
         return float(self.z @ self.z)
 
 
-def local_fit(ev, sc: Screen, obs: Observations) -> LocalFit:
-    """Started from the best of a few multiples of the screen's linear estimate, the first round of the
-    local fit only (extend() goes on)."""
+def start_points(sc: Screen) -> list[np.ndarray]:
+    """A few multiples of the screen's linear estimate (the fit starts from the best of them)."""
     cand = sc.cand
-    count = [0]
-    if cand.k == 0:
-        z = ev.z_batch([(cand, None, obs, None)])[0]
-        return LocalFit(cand, np.zeros(0), np.full(len(obs), PENALTY_Z) if z is None else z, [1])
     lo, hi = cand.bounds()
     off = cand.x_off()
-    # try a few multiples of the linear projection in one parallel batch and start from the best
     starts = []
     for frac in START_FRACTIONS:
         x0 = np.clip(off + frac * (sc.x_lin - off), lo, hi)
@@ -260,12 +275,37 @@ def local_fit(ev, sc: Screen, obs: Observations) -> LocalFit:
             if not p.screened and x0[j] == p.off and p.screen != p.off:
                 x0[j] = p.screen
         starts.append(x0)
-    zs = ev.z_batch([(cand, x0, obs, None) for x0 in starts])
-    count[0] += len(starts)
-    best = min(range(len(starts)), key=lambda i: np.inf if zs[i] is None else float(zs[i] @ zs[i]))
-    pb = _Problem(ev, cand, obs, count)
-    x, z = pb.local(starts[best], rounds=1)
-    return LocalFit(cand, x, z, count, pb)
+    return starts
+
+
+def start_all(ev, screens: list[Screen], obs: Observations) -> list[LocalFit]:
+    """Every candidate at the best of its start points (start_points; one run for a candidate without
+    parameters), all in one parallel batch: not yet fitted (local_fit goes on from there)."""
+    plans = [start_points(sc) if sc.cand.k else [None] for sc in screens]
+    zs = ev.z_batch([(sc.cand, x0, obs, None) for sc, xs in zip(screens, plans) for x0 in xs])
+    out, at = [], 0
+    for sc, xs in zip(screens, plans):
+        mine = [np.full(len(obs), PENALTY_Z) if z is None else z for z in zs[at:at + len(xs)]]
+        at += len(xs)
+        best = min(range(len(xs)), key=lambda i: float(mine[i] @ mine[i]))
+        x = np.zeros(0) if sc.cand.k == 0 else xs[best]
+        pb = None
+        if sc.cand.k:
+            pb = _Problem(ev, sc.cand, obs, [len(xs)])
+            if np.array_equal(pb.inside(x), x):  # the local fit starts here: no need to simulate it again
+                pb.cache[x.tobytes()] = mine[best]
+        out.append(LocalFit(sc.cand, x, mine[best], pb.count if pb else [1], pb))
+    return out
+
+
+def local_fit(ev, sc: Screen, obs: Observations, start: LocalFit | None = None) -> LocalFit:
+    """From the best of a few multiples of the screen's linear estimate, the first round of the local fit
+    only (extend() goes on)."""
+    lf = start or start_all(ev, [sc], obs)[0]
+    if lf.problem is None:
+        return lf
+    lf.x, lf.z = lf.problem.local(lf.x, rounds=1)
+    return lf
 
 
 def extend(lf: LocalFit) -> LocalFit:
@@ -292,6 +332,8 @@ def finish(ev, lf: LocalFit, obs: Observations, rc: Recalibration, hold: Observa
     cand, x, z, count = lf.cand, lf.x, lf.z, lf.count
     if cand.k == 0:
         se, J = np.zeros(0), np.zeros((len(obs), 0))
+    elif lf.dominated:  # only its start was simulated: no Jacobian, no standard errors
+        se, J = np.full(cand.k, np.nan), None
     else:
         J = lf.problem.jacs.get(x.tobytes())
         if J is None:
@@ -320,7 +362,8 @@ def finish(ev, lf: LocalFit, obs: Observations, rc: Recalibration, hold: Observa
                          rms(z_hold_ref) if z_hold is not None else None,
                          rms(z_hold) if z_hold is not None else None)
     return Fit(cand, x, z, chi_fit, chi_mr, recal, z_hold, ev_, count[0], se=se, J=J, z_mech_recal=z_mr,
-               on_bounds=cand.on_bounds(x),
-               unidentified=[f"{p.name} is not identified: the recorded values do not depend on it (left at "
-                             f"{v:.4g} {p.unit})" for p, v, ok in zip(cand.params, x, identified(J)) if not ok])
+               on_bounds=cand.on_bounds(x), note=lf.dominated,
+               unidentified=[] if J is None else
+               [f"{p.name} is not identified: the recorded values do not depend on it (left at "
+                f"{v:.4g} {p.unit})" for p, v, ok in zip(cand.params, x, identified(J)) if not ok])
 
