@@ -361,3 +361,33 @@ def test_the_contact_candidate_filter_gives_what_every_candidate_gives(tmp_path,
         gap_then[starts[s] + cand[starts[s]:starts[s] + ncand[s]]] = filtered._packed[24][starts[s]:starts[s] + ncand[s]]
     newly = (filtered._normal_out[:, 4] > 0) & (gap_then > 0)
     assert newly.any()  # points that were apart when the list was made touch now: the filter read them
+
+
+def test_a_run_of_the_last_rows_takes_the_same_path(tiny_spec, monkeypatch):
+    """rows="last" (what a study sample reads): the last step's rows alone, equal to a full run's,
+    the same loop notes; a study's evaluator asks for it when every response is read at the end."""
+    from anklelang.compiler import compile_file
+    from anklelang.studies.model_eval import model_evaluator
+
+    model = compile_file(tiny_spec)
+    full = simulate(model, "pull")
+    last = simulate(model, "pull", rows="last")
+    n = full.last_step()
+    assert n > 1 and {r["step"] for r in last.kinematics} == {n}
+    for table in ("kinematics", "ligaments", "loads"):
+        assert getattr(last, table) == [r for r in getattr(full, table) if r["step"] == n]
+    assert set(last.notes) <= set(full.notes)
+    assert [x for x in full.notes if x.startswith(("snap-through", "warning:", "friction:"))] == \
+        [x for x in last.notes if x.startswith(("snap-through", "warning:", "friction:"))]
+    import backends.dart
+
+    asked = []
+    run = backends.dart.simulate
+    monkeypatch.setattr(backends.dart, "simulate", lambda *a, **k: asked.append(k.get("rows")) or run(*a, **k))
+    evaluate = model_evaluator(model.to_json(), ["talus.z", "talus.x", "A.force"], ["pull"])
+    got = evaluate({})
+    assert asked == ["last"]
+    assert got == {"talus.z": full.value("talus", "dz"), "talus.x": full.value("talus", "dx"),
+                   "A.force": full.value("A", "force")}
+    with pytest.raises(ValueError, match="rows must be"):
+        simulate(model, "pull", rows="first")

@@ -24,6 +24,10 @@ def model_evaluator(model_json: str, responses: list[str], protocols: list[str] 
         if k.protocol is None and default is None:
             raise ValueError(f"response {k.text()!r} names no protocol and the study has none")
     needed = sorted({k.protocol or default for k in keys})
+    # the static driver records only the last step where every response of a protocol is read there
+    # (no input angle, no peak moment): the same path and answers without ~60 steps of rows
+    last_only = {p: driver == "static" and all(k.input_deg is None and k.quantity != "moment"
+                                               for k in keys if (k.protocol or default) == p) for p in needed}
 
     def evaluate(params: dict[str, float]) -> dict[str, float]:
         from backends.dart import simulate
@@ -31,7 +35,7 @@ def model_evaluator(model_json: str, responses: list[str], protocols: list[str] 
         c0 = time.process_time()
         m = model.with_params(params) if params else model
         c1 = time.process_time()
-        runs = {p: simulate(m, p, driver=driver) for p in needed}
+        runs = {p: simulate(m, p, driver=driver, **({"rows": "last"} if last_only[p] else {})) for p in needed}
         c2 = time.process_time()
         evaluate.last_driver = driver_record(driver, runs)
         out = {}

@@ -98,15 +98,21 @@ def _free_indices(fm: ForceModel, phase: Phase) -> np.ndarray:
 
 
 def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = None,
-               dart_model=None, progress=None, friction: float | None = None, **options) -> RunResult:
+               dart_model=None, progress=None, friction: float | None = None, rows: str = "all",
+               **options) -> RunResult:
     """Run one protocol with the static driver; rows as in anklelang.results.
 
     `force_model`/`dart_model` may be shared between protocols of one model (the
     distance fields are the expensive part).  `progress(done, total)` is called
     after every load step.  friction: None = each contact's Contact.friction, a
     number = that for every contact (0 = frictionless), as the dynamic driver.
+    rows: "all" (every load step's rows, and the end state's flat-valley and uncovered-overlap
+    notes) or "last" (the last step's rows alone, without those two end-of-run diagnoses: what a
+    study sample reads; the path and every other note are the same).
     Options: the fields of StaticOptions.
     """
+    if rows not in ("all", "last"):
+        raise ValueError(f"rows must be 'all' or 'last', got {rows!r}")
     unknown = set(options) - set(StaticOptions.__dataclass_fields__)
     if unknown:
         raise TypeError(f"unknown static driver option(s): {', '.join(sorted(unknown))}")
@@ -119,7 +125,8 @@ def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = 
         dart_model = build_world(model, meshes=False)
     fm.set_stiffness_scale(model.stiffness_factor(proto.name))  # rate dependence: this protocol's factor
     try:
-        result = _run(model, proto, fm, dart_model, opts, progress, friction_coefficients(model, friction))
+        result = _run(model, proto, fm, dart_model, opts, progress, friction_coefficients(model, friction),
+                      rows == "all")
     finally:
         fm.set_stiffness_scale(1.0)  # a shared ForceModel never keeps one protocol's factor
     note = rate_note(model, proto.name)
@@ -141,7 +148,7 @@ def rate_note(model: Model, protocol: str) -> str | None:
 
 
 def _run(model: Model, proto: Protocol, fm: ForceModel, dart_model, opts: StaticOptions, progress,
-         mu: dict[str, float]) -> RunResult:
+         mu: dict[str, float], every_row: bool = True) -> RunResult:
     t0 = time.perf_counter()
     solver = StaticSolver(fm, opts)
     solver.snap_metric = mass_metric(model, fm) if opts.snap_through else None
@@ -194,13 +201,14 @@ def _run(model: Model, proto: Protocol, fm: ForceModel, dart_model, opts: Static
                         f"{phase.name!r} (step {step}); it is held only by regularisation")
             _drift_check(fm, R, p, free, opts, proto.name, phase.name, step, res, ref,
                          input_deg if drive is not None else None)
-            _record(result, fm, dart_model, R, p, step, input_deg, phase, res, iters,
-                    driven, moment_drive, ev)
+            if every_row or step == total:
+                _record(result, fm, dart_model, R, p, step, input_deg, phase, res, iters,
+                        driven, moment_drive, ev)
             done += 1
             if progress is not None:
                 progress(done, total)
         prev_loads = list(phase.loads)
-    if proto.phases:
+    if proto.phases and every_row:
         result.notes += flat_valley_notes(model, fm, R, p, free, "static")
         result.notes += uncovered_overlap_notes(model, fm, R, p, "static")
     if fr.active:
