@@ -14,6 +14,11 @@ every bone that is not driven) with W scaled after every load step by the share 
 gives the next one; "after" appends a hold phase of 8 steps (the release step's 8 increments).
 The driven bone gets no spring (ccx's sit at its rotation point, not its origin).  Prints the
 end values of the plain static run and of each seated one, and their differences (markdown).
+
+The deck's other approximations, one at a time: --thickness-classes N replaces every cartilage
+contact side's combined thicknesses by the means of N quantile classes (contact_cards.THICKNESS_BINS
+= 8 in the deck; with --schedule none: no springs), --grounding keeps the deck's weak grounding
+springs (GROUND_FRACTION, GROUND_ARM) on throughout.
 """
 from __future__ import annotations
 
@@ -26,6 +31,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from dataclasses import replace  # noqa: E402
 
 from anklelang.commands.run import end_values  # noqa: E402
 from anklelang.compiler import compile_file  # noqa: E402
@@ -40,12 +47,13 @@ RELEASE_STEPS = 8
 class Seated(Proximal):
     """A ForceModel plus the seating springs at a share that can change between load steps."""
 
-    def __init__(self, fm, W, centre):
+    def __init__(self, fm, W, centre, W_floor=None):
         super().__init__(fm, W, centre)
         self.W_full = W.copy()
+        self.W_floor = np.zeros_like(W) if W_floor is None else W_floor  # the deck's weak grounding, always on
 
     def set_share(self, share: float) -> None:
-        self.W = share * self.W_full
+        self.W = share * self.W_full + self.W_floor
         for i in range(len(self.bones)):
             self.H[6 * i:6 * i + 6, 6 * i:6 * i + 6] = self.W[i]
 
@@ -53,8 +61,9 @@ class Seated(Proximal):
         return getattr(self.__dict__["fm"], name)
 
 
-def seat_stiffness(model, fm, proto) -> np.ndarray:
-    """(m, 6, 6) diagonal: the deck's seating + grounding springs on each free DOF of each bone."""
+def seat_stiffness(model, fm, proto, fraction=deck.SEAT_FRACTION, arm=deck.SEAT_ARM) -> np.ndarray:
+    """(m, 6, 6) diagonal: the deck's seating springs (or, with its GROUND_FRACTION and GROUND_ARM, its
+    grounding springs) on each free DOF of each bone."""
     fiber_k = {b: 0.0 for b in fm.bones}
     for _, fs in model.fiber_sets():
         fiber_k[fs.origin_bone] += fs.n * fs.stiffness
@@ -64,8 +73,8 @@ def seat_stiffness(model, fm, proto) -> np.ndarray:
         if name == model.ground or name == proto.driven_bone:
             continue
         free = [any(ph.dofs.get(name, ("free",) * 6)[d] == "free" for ph in proto.phases) for d in range(6)]
-        k = max(deck.SEAT_FRACTION * fiber_k[name], deck.GROUND_MIN)
-        diag = [k if d < 3 else k * deck.SEAT_ARM ** 2 for d in range(6)]
+        k = max(fraction * fiber_k[name], deck.GROUND_MIN)
+        diag = [k if d < 3 else k * arm ** 2 for d in range(6)]
         W[i] = np.diag([v if f else 0.0 for v, f in zip(diag, free)])
     return W
 
@@ -80,13 +89,43 @@ def with_release_phase(model, name):
     return model.model_copy(update={"protocols": [proto if p.name == name else p for p in model.protocols]})
 
 
-def run_seated(model, protocol, schedule, friction, step_deg):
-    """End values of the static run with the seating springs released by `schedule`."""
+def thickness_classes(fm, bins: int) -> None:
+    """Each (contact, bone) side's combined thickness T -> the mean of its quantile class, as the deck
+    takes it (contact_cards.write_classes; the deck classes its faces, here the samples)."""
+    groups: dict = {}
+    for i, sd in enumerate(fm.sides):
+        if sd.law is not None:
+            groups.setdefault((sd.contact, sd.bone_a), []).append(i)
+    sides = list(fm.sides)
+    for members in groups.values():
+        T = np.concatenate([sides[i].thickness for i in members])
+        edges = np.quantile(T, np.linspace(0.0, 1.0, bins + 1))
+        which = np.clip(np.searchsorted(edges, T, side="right") - 1, 0, bins - 1)
+        means = np.array([T[which == k].mean() if (which == k).any() else 0.0 for k in range(bins)])
+        start = 0
+        for i in members:
+            n = len(sides[i].thickness)
+            sides[i] = replace(sides[i], thickness=np.ascontiguousarray(means[which[start:start + n]]))
+            start += n
+    fm.sides = sides
+
+
+def run_seated(model, protocol, schedule, friction, step_deg, bins: int = 0, grounding: bool = False):
+    """End values of the static run with the seating springs released by `schedule` ("none": no
+    springs), the thicknesses in `bins` classes if bins > 0, the deck's weak grounding springs kept on
+    throughout if `grounding`."""
     if schedule == "after":
         model = with_release_phase(model, protocol)
     proto = model.protocol(protocol)
     fm = ForceModel(model)
-    seat = Seated(fm, seat_stiffness(model, fm, proto), fm.neutral())
+    if bins:
+        thickness_classes(fm, bins)
+    if schedule == "none":
+        opts = {"step_deg": step_deg} if step_deg else {}
+        res = run_static(model, protocol, force_model=fm, friction=friction, **opts)
+        return end_values(res), res
+    floor = seat_stiffness(model, fm, proto, deck.GROUND_FRACTION, deck.GROUND_ARM) if grounding else None
+    seat = Seated(fm, seat_stiffness(model, fm, proto), fm.neutral(), floor)
     steps = []  # per load step: (phase index, fraction of the phase at its end)
     for k, ph in enumerate(proto.phases):
         n = ph.steps if ph.rotation is None or not step_deg else \
@@ -122,18 +161,23 @@ def main(argv=None) -> int:
     ap.add_argument("--friction", type=float, default=None, help="every contact's friction (default: the spec's)")
     ap.add_argument("--step-deg", type=float, default=None)
     ap.add_argument("--schedule", action="append", default=None,
-                    help='"after" or LO,HI (repeatable; default: after and the deck\'s window)')
+                    help='"after", "none" or LO,HI (repeatable; default: after and 0.25,0.75)')
+    ap.add_argument("--thickness-classes", type=int, default=0, help="combined thicknesses in N classes")
+    ap.add_argument("--grounding", action="store_true", help="keep the deck's weak grounding springs on too")
     args = ap.parse_args(argv)
-    schedules = args.schedule or ["after", ",".join(f"{x:g}" for x in deck.SEAT_RELEASE_WINDOW)]
+    schedules = args.schedule or ["after", "0.25,0.75"]
     model = compile_file(args.spec)
     t0 = time.process_time()
     plain = end_values(run_static(model, args.protocol, friction=args.friction,
                                   **({"step_deg": args.step_deg} if args.step_deg else {})))
     runs = {}
     for s in schedules:
-        sched = "after" if s == "after" else tuple(float(x) for x in s.split(","))
-        runs[s] = run_seated(model, args.protocol, sched, args.friction, args.step_deg)[0]
-    print(f"friction {args.friction if args.friction is not None else 'spec'}, {time.process_time() - t0:.0f} s CPU")
+        sched = s if s in ("after", "none") else tuple(float(x) for x in s.split(","))
+        runs[s] = run_seated(model, args.protocol, sched, args.friction, args.step_deg, args.thickness_classes,
+                             args.grounding)[0]
+    print(f"friction {args.friction if args.friction is not None else 'spec'}, thickness classes "
+          f"{args.thickness_classes or 'none'}, grounding {'on' if args.grounding else 'off'}, "
+          f"{time.process_time() - t0:.0f} s CPU")
     head = " | ".join(f"seated {s} | diff" for s in schedules)
     print(f"| bone | quantity | static | {head} |\n|---|---|---|" + "---|---|" * len(schedules))
     for bone, kin in plain["kinematics"].items():
