@@ -9,7 +9,10 @@ projection falls inside the master and that carry pressure (overclosure past the
 zero part), and nodes that would carry pressure against the plane of the nearest master face but
 whose projection falls off the master's boundary edge (ccx gives those no contact element: their
 force vanishes when they are paired again).  It is how the session-6 diagnosis of the refined
-ER30 was made (docs/validation.md, "session 6").
+ER30 was made (docs/validation.md, "session 6").  Per surface it also sums the normal force the
+paired loaded nodes carry (table pressure at their overclosure x the node's share of its slave
+faces' area) and the force the off-edge ones would carry against the nearest face's plane: the
+share of a joint's load ccx is missing (docs/validation.md, "Session 8").
 """
 from __future__ import annotations
 
@@ -27,7 +30,7 @@ from backends.calculix.results import read_dat  # noqa: E402
 
 
 def parse_deck(text: str) -> dict:
-    d = dict(nodes={}, elems={}, elsets={}, nsets={}, surfaces={}, pairs=[], rigid=[], onset={})
+    d = dict(nodes={}, elems={}, elsets={}, nsets={}, surfaces={}, pairs=[], rigid=[], onset={}, tables={})
     mode, cur, inter, table = None, None, None, []
     for ln in text.splitlines():
         if ln.startswith("**"):
@@ -35,6 +38,7 @@ def parse_deck(text: str) -> dict:
         if ln.startswith("*"):
             if mode == "table" and inter:
                 d["onset"][inter] = max((x for p, x in table if p == 0.0), default=0.0)
+                d["tables"][inter] = np.array(sorted((x, p) for p, x in table)).T  # (overclosure, pressure)
             kw, mode = ln.upper(), None
             name = re.search(r"(?:ELSET|NSET|NAME)=(\w+)", ln)
             if kw.startswith("*NODE") and not kw.startswith(("*NODE PRINT", "*NODE FILE")):
@@ -102,15 +106,20 @@ def replay(d, incs, which):
     bone_of = {n: s for s in d["rigid"] for n in d["nsets"][s]}
     by_master: dict[str, list] = {}
     for slave, master, inter in d["pairs"]:
-        by_master.setdefault(master, []).append((slave, d["onset"].get(inter, 0.0)))
+        by_master.setdefault(master, []).append((slave, d["onset"].get(inter, 0.0), d["tables"].get(inter)))
     for master, slaves in by_master.items():
         mt = faces(d, master)
         edges = Counter(tuple(sorted((int(t[i]), int(t[(i + 1) % 3])))) for t in mt for i in range(3))
         boundary = {e for e, c in edges.items() if c == 1}
-        onset = {}
-        for slave, on in slaves:
-            for n in np.unique(faces(d, slave)):
-                onset[int(n)] = on
+        onset, table, area = {}, {}, Counter()
+        for slave, on, tab in slaves:
+            sf = faces(d, slave)
+            for tri_ids in sf:
+                a, b, c = (d["nodes"][int(k)] for k in tri_ids)
+                for k in tri_ids:
+                    area[int(k)] += np.linalg.norm(np.cross(b - a, c - a)) / 6.0
+            for n in np.unique(sf):
+                onset[int(n)], table[int(n)] = on, tab
         sn = np.array(sorted(onset))
         mb, sb = bone_of[int(mt[0, 0])], bone_of[int(sn[0])]
         print(f"master {master} ({mb}): {len(mt)} faces; {len(sn)} slave nodes of {sb} in {len(slaves)} pairs")
@@ -122,6 +131,11 @@ def replay(d, incs, which):
             pts = np.array([d["nodes"][k] for k in sn]) @ Rs.T + ps
             near = cKDTree(tri.mean(axis=1)).query(pts, k=8)[1]
             inside = loaded = off_edge = 0
+            force = {"paired": 0.0, "off": 0.0}
+
+            def pressure(node, over):
+                tab = table[node]
+                return float(np.interp(over, tab[0], tab[1])) if tab is not None else 0.0
             for j, p in enumerate(pts):
                 found, plane_over, best = False, None, (np.inf, False)
                 for t in near[j]:
@@ -138,6 +152,7 @@ def replay(d, incs, which):
                         found = True
                         inside += over > 0
                         loaded += over > onset[int(sn[j])]
+                        force["paired"] += pressure(int(sn[j]), over) * area[int(sn[j])]
                         break
                     for i0, i1 in ((0, 1), (1, 2), (2, 0)):
                         e = tri[t][i1] - tri[t][i0]
@@ -147,8 +162,10 @@ def replay(d, incs, which):
                             best = (dist, tuple(sorted((int(mt[t][i0]), int(mt[t][i1])))) in boundary)
                 if not found and best[1] and plane_over > onset[int(sn[j])]:
                     off_edge += 1
+                    force["off"] += pressure(int(sn[j]), plane_over) * area[int(sn[j])]
             print(f"  increment {ii} (time {inc.time:.4f}): paired {inside}, carrying pressure {loaded}, "
-                  f"off the master's edge but past their pressure onset {off_edge}")
+                  f"off the master's edge but past their pressure onset {off_edge}; normal force "
+                  f"{force['paired']:.1f} N paired, {force['off']:.1f} N off the edge")
 
 
 def main(argv=None) -> int:

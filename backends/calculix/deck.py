@@ -55,15 +55,16 @@ SEAT_ANCHOR = 1.0e4  # mm: a seating spring is a SPRINGA to an anchor this far a
 # crawled: the refined talus and navicular rotations, barely held, settled at 1.25 % increments of
 # 10-27 iterations as their grounding went (measured: 10 % of the release in 8 min of CPU).
 SEAT_SCHEDULE = ((0.0, 1.0), (0.25, 0.1), (0.5, 0.01), (0.75, 0.001), (1.0, 0.0))
-# Where the seating springs go (`_release_plan`): None = a release step after the protocol (the deck the
-# refined ER30 finished with in session 6), or (lo, hi) = inside the last rotation, between these shares of
-# its angle (the temperature ramps 0 -> 1 over the rotation step and the schedule above is squeezed into the
-# window), so the bones turn the rest of the way held by the model alone and every sliding contact's friction
-# follows that unbiased path.  The static driver given the same springs (benchmarks/static_seating_bias.py,
-# refined ER30): released after the turn they leave ligament forces 14-37 % and the moment 12.5 % off its
-# plain answer (the contacts stick where the biased path left them); released at 25-75 % or 50-90 % of the
-# turn, nothing measurable (< 0.01 %).
-SEAT_RELEASE_WINDOW: tuple[float, float] | None = None
+# Where the seating springs go (`_release_plan`): (lo, hi) = inside the last rotation, between these shares
+# of its angle (the temperature ramps 0 -> 1 over the rotation step and the schedule above is squeezed into
+# the window), so the bones turn the rest of the way held by the model alone and every sliding contact's
+# friction follows that unbiased path; None = a release step after the protocol (the session-6 deck).  The
+# static driver given the same springs (benchmarks/static_seating_bias.py, refined ER30): released after the
+# turn they leave ligament forces 14-37 % and the moment 12.5 % off its plain answer (the contacts stick
+# where the biased path left them); released at 25-75 % or 50-90 % of the turn, < 0.01 %.  The refined
+# ER30 in ccx with (0.25, 0.75) finishes (1 deg increments: cut back to 1/32 of a step at 22.3 deg, where
+# the last 1e-4 of the seating stiffness goes); docs/validation.md "Session 8".
+SEAT_RELEASE_WINDOW: tuple[float, float] | None = (0.25, 0.75)
 # ccx refuses convergence while the number of contact elements changes by more than this share between
 # iterations (its default 0.001: 2 of the ~1800 active elements of the refined model)
 CONTACT_DELCON = 0.05
