@@ -146,6 +146,32 @@ def test_rigid_contact_pair_through_two_layers(tmp_path, monkeypatch, once_per_i
     assert res.loads[-1]["residual"] < 1e-2  # the grounding springs carry < 1 % of the forces
 
 
+@needs_ccx
+def test_sliding_friction_torque_of_a_turned_block_matches_the_static_driver(tmp_path):
+    """50 N on the block pair, then the top block turned 5 deg about Z: every node slides, the
+    reaction moment is mu N times the mean radius of the contact (0.1 * 50 N * 3.63 mm = 0.018 Nm): ccx's
+    friction with the deck's stick slope, and the static driver's."""
+    from anklelang.model import Phase, Protocol, Rotation
+    from backends.dart import simulate
+
+    model = box_contact_model(tmp_path)
+    down = model.protocols[0].phases[0].loads
+    rot = Rotation(bone="talus", axis=(0.0, 0.0, 1.0), point=(0.0, 0.0, 7.1), angle=np.deg2rad(5.0),
+                   rate=np.deg2rad(10.0))
+    turning = TZ_ONLY[:5] + ("prescribed",)
+    proto = Protocol(name="F", driven_bone="talus", phases=[
+        Phase(name="press", kind="preload", duration=1, steps=5, loads=down, dofs={"tibia": FIXED, "talus": TZ_ONLY}),
+        Phase(name="turn", kind="rotate", duration=1, steps=10, loads=down, rotation=rot,
+              dofs={"tibia": FIXED, "talus": turning})])
+    model = model.model_copy(update={"contacts": [model.contacts[0].model_copy(update={"friction": 0.1})],
+                                     "protocols": [proto]})
+    fe, st = run(model, "F", tmp_path), simulate(model, "F")
+    # uniform pressure over the layers' meshed square (side 9.5 mm: the sample grid's hull), whose mean
+    # distance from the centre is 0.38260 x the side
+    assert fe.value(None, "moment") == pytest.approx(0.1 * 50.0 * 0.38260 * 9.5 / 1000.0, rel=0.02)
+    assert fe.value(None, "moment") == pytest.approx(st.value(None, "moment"), rel=0.02)
+
+
 def test_pressure_table_is_the_foundation_law_then_the_backstop():
     law = PiecewiseLinearPressure(np.array([0.0, 0.1, 0.4]), np.array([0.0, 0.2, 2.0]))
     table = cartilage_table(law, 2.0, 1000.0)
