@@ -12,6 +12,15 @@ The force model travels as tuples of its arrays: fibers (`fib`), the packed cont
 their Verlet lists (`packed`, mutated as in `ForceModel.evaluate`), the dead loads (`loads`), the
 friction state (`fric`, its lag `muN`/`nrm` re-taken in place in follow mode) and the proximal
 term of a damped descent (`prox`: metric W, centre pose, its tangent; `backends.dart.snap_through`).
+
+Compile time (it is part of every installation, docs/performance.md "Session 8"): the loop's
+pieces (`_frictionless`, `_energy`, `_with_friction`, `_proximal_term`, `_residual`) are inlined
+into `newton` by numba (`inline="always"`) instead of being compiled functions of their own, each
+of which LLVM re-optimised and code-generated with its own copy of every kernel it calls; and flags
+go to the other kernels as plain bools, `bool(False)` rather than `False`, because numba compiles a
+kernel once more for every literal True/False it is passed (a `Literal[bool]` signature beside
+the `bool` one of the Python callers).  The two took the install compile from 183 to 111 s of CPU
+(load 9); the arithmetic is the same (answers byte-identical).
 """
 from __future__ import annotations
 
@@ -26,7 +35,7 @@ from anklelang.physics.friction_kernel import friction, lag
 from anklelang.physics.newton_kernels import (damping_after_step, move_poses, pose_increments, raised_damping,
                                               regularised_newton_step, sufficient_decrease)
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _proximal_term(R, p, prox, Q, energy_only):
     """The proximal term 1/2 d^T W d (d: pose increment from the centre) at (R, p): subtracts its
     restoring force W d from Q (unless energy_only) and returns its energy."""
@@ -44,7 +53,7 @@ def _proximal_term(R, p, prox, Q, energy_only):
     return 0.5 * e
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _frictionless(R, p, fib, has_fib, packed, skin, gap, normal_out, loads, has_loads, prox, has_prox,
                   tangent):
     """ForceModel.evaluate without friction (and Proximal.evaluate's term): (Q, E, H, scale)."""
@@ -68,7 +77,7 @@ def _frictionless(R, p, fib, has_fib, packed, skin, gap, normal_out, loads, has_
     return Q, E, H, scale
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _energy(R, p, fib, has_fib, packed, skin, gap, normal_out, loads, has_loads, prox, has_prox, fric,
             has_fric):
     """ForceModel.energy (Proximal.energy): the energy alone of a shortened line-search trial."""
@@ -90,7 +99,7 @@ def _energy(R, p, fib, has_fib, packed, skin, gap, normal_out, loads, has_loads,
     return E
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _with_friction(R, p, Q0, E0, H0, s0, fric, tangent):
     """ForceModel.with_friction: the frictionless parts plus friction at the current lag."""
     Q = Q0.copy()
@@ -99,7 +108,7 @@ def _with_friction(R, p, Q0, E0, H0, s0, fric, tangent):
     return Q, E0 + e, H, s0 + s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _residual(Q, scale, free, force_scale):
     q = Q.ravel()
     t = 0.0
