@@ -204,12 +204,27 @@ def _draw(task) -> list[Path]:
     return got if isinstance(got, list) else [got]
 
 
+def _cores() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def _processes(processes: int | None) -> int:
     if processes is not None:
         return processes
-    import os
+    return min(_cores(), 4)
 
-    return min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1), 4)
+
+# CPU of one figure, relative (measured in a warm worker, optimized.ankle ER30: the data comparison
+# 0.54 s, a bone's three panels 0.42, ligament forces 0.31, stiffness 0.32, the moment 0.15; the
+# chapter-4 pair has five panels each); unknown drawers count as one panel
+_PANELS = {"comparison_figure": 4, "chapter4_figures": 8, "bone_figure": 3, "ligament_force_figure": 2,
+           "stiffness_figure": 2, "moment_figure": 1}
+
+
+def _cost(task) -> int:
+    return _PANELS.get(getattr(task[0], "__name__", ""), 1)
 
 
 class FigureWorkers:
@@ -222,10 +237,21 @@ class FigureWorkers:
         import multiprocessing as mp
 
         self.processes = processes
-        self._pool = mp.get_context("fork").Pool(processes, initializer=_warm_worker)
+        ctx = mp.get_context("fork")
+        # the warm-ups take turns on the cores the parent leaves free: side by side on a 2-core machine
+        # they would take ~0.3 s of CPU from the simulation, which is what the user waits for
+        turns = ctx.BoundedSemaphore(max(1, min(processes, _cores() - 1)))
+        self._pool = ctx.Pool(processes, initializer=_warm_worker, initargs=(turns,))
 
     def draw(self, tasks: list[tuple]) -> list[list[Path]]:
-        return self._pool.map(_draw, tasks, chunksize=1)
+        """The figures of `tasks`, drawn dearest first (the last one started decides when all are done),
+        returned in the order of `tasks`."""
+        order = sorted(range(len(tasks)), key=lambda i: -_cost(tasks[i]))
+        drawn = self._pool.map(_draw, [tasks[i] for i in order], chunksize=1)
+        out: list[list[Path]] = [[] for _ in tasks]
+        for i, paths in zip(order, drawn):
+            out[i] = paths
+        return out
 
     def close(self) -> None:
         self._pool.terminate()
@@ -247,11 +273,22 @@ def start_workers(processes: int | None = None) -> FigureWorkers | None:
     return FigureWorkers(n) if n > 1 and "fork" in mp.get_all_start_methods() else None
 
 
-def _warm_worker() -> None:
-    import io
+def _warm_worker(turns=None) -> None:
+    """Pool initializer: ignore Ctrl-C (the parent handles it), then warm up when it is this one's turn."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if turns is not None:
+        with turns:
+            _warm_up()
+    else:
+        _warm_up()
+
+
+def _warm_up() -> None:
+    """Import matplotlib and draw a throw-away figure (fonts, the Agg canvas)."""
+    import io
+
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(2, 2))
     ax.plot([0.0, 1.0], [0.0, 1.0], label="warm-up")
