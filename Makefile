@@ -25,13 +25,15 @@ demo: $(STAMP)
 	$(BIN)/anklec view specs/optimized.ankle --protocol ER30 --results out/demo -o out/demo/model.html
 
 # The suite runs on TEST_WORKERS processes, one test file per process at a time (module fixtures
-# are built once); `make test TEST_WORKERS=0` runs it in this process only.
+# are built once), the long files first in the order tests/conftest.py gives them (hence
+# --no-loadscope-reorder: xdist would deal out the files with the most tests first); `make test
+# TEST_WORKERS=0` runs it in this process only.
 TEST_WORKERS ?= 2
 # The concealed-effect diagnoses (tests marked `proof`: each a complete `anklec diagnose`, hundreds of
 # static solves, 2-7 min of CPU apiece) are the diagnosis's proof tier, not part of `make test`:
 # `make proof` runs them (benchmarks/concealed_effects.py measures the same cases with a table).
 test: $(STAMP) browser calculix
-	$(BIN)/python -m pytest tests -m "not proof" $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
+	$(BIN)/python -m pytest tests -m "not proof" $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder)
 
 proof: $(STAMP)
 	$(BIN)/python -m pytest tests -m proof $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist load)

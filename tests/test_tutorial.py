@@ -138,22 +138,56 @@ def test_two_cases_keeps_the_header_and_the_first_two_cases(tmp_path):
     assert (tmp_path / out).read_text() == "case,v\nA,1\nB,2\nA,3\n"
 
 
+def _small(work: Path, cmd: str) -> list[str] | None:
+    args = rewrite(cmd)
+    if args is not None and args[:2] == ["anklec", "diagnose"]:
+        args = _set_option(args, "--data", two_cases(work, args[args.index("--data") + 1]))
+    return args
+
+
+def _reads_shipped_files_only(work: Path, args: list[str], earlier_outputs: set[str]) -> bool:
+    """True if the spec and the recordings `args` (a diagnose command) read are in the copied repository
+    before any command runs and no earlier step lists them as its output: it can run beside those steps."""
+    inputs = [args[2]] + ([args[args.index("--data") + 1]] if "--data" in args else [])
+    return all((work / p).is_file() and p not in earlier_outputs for p in inputs)
+
+
 @pytest.mark.slow
 def test_every_tutorial_command_runs_and_writes_its_outputs(tmp_path):
+    """Every command in document order, except that the last step's diagnosis (the most expensive
+    command: ~3/4 of this test's CPU) starts first, beside the others, when it reads only shipped
+    files: the suite's two processes then share it instead of one waiting for it at the end."""
     work = tmp_path / "repo"
     for name in COPY:
         shutil.copytree(ROOT / name, work / name)
     env = dict(os.environ)
     env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
     env["MPLBACKEND"] = "Agg"
-    for cmds, outputs in tutorial_steps(TUTORIAL.read_text()):
-        for cmd in cmds:
-            args = rewrite(cmd)
-            if args is None:
-                continue
-            if args[:2] == ["anklec", "diagnose"]:
-                args = _set_option(args, "--data", two_cases(work, args[args.index("--data") + 1]))
-            proc = subprocess.run(args, cwd=work, env=env, capture_output=True, text=True, timeout=900)
-            assert proc.returncode == 0, f"{' '.join(args)}\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}"
-        missing = [o for o in outputs if not (work / o).exists()]
-        assert not missing, f"after {cmds}: missing {missing}"
+    steps = tutorial_steps(TUTORIAL.read_text())
+    early = None  # (args, process) of the last step's diagnosis, started before the other steps
+    last_cmds, _last_outputs = steps[-1]
+    if len(last_cmds) == 1 and last_cmds[0].startswith("anklec diagnose "):
+        args = _small(work, last_cmds[0])
+        if _reads_shipped_files_only(work, args, {o for _c, outs in steps[:-1] for o in outs}):
+            log = tmp_path / "diagnose.log"  # a file, not a pipe: nobody reads it while it runs
+            with open(log, "w") as fh:
+                early = (args, subprocess.Popen(args, cwd=work, env=env, stdout=fh, stderr=subprocess.STDOUT))
+    try:
+        for i, (cmds, outputs) in enumerate(steps):
+            for cmd in cmds:
+                if early is not None and i == len(steps) - 1:
+                    args, proc = early
+                    proc.wait(timeout=900)
+                    assert proc.returncode == 0, f"{' '.join(args)}\n{log.read_text()[-6000:]}"
+                    continue
+                args = _small(work, cmd)
+                if args is None:
+                    continue
+                proc = subprocess.run(args, cwd=work, env=env, capture_output=True, text=True, timeout=900)
+                assert proc.returncode == 0, f"{' '.join(args)}\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}"
+            missing = [o for o in outputs if not (work / o).exists()]
+            assert not missing, f"after {cmds}: missing {missing}"
+    finally:
+        if early is not None and early[1].poll() is None:
+            early[1].kill()
+            early[1].wait()
