@@ -1,0 +1,54 @@
+"""The warm run's start-up pieces: numba's BLAS without scipy.linalg, the figure workers' order."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from anklelang import figures
+
+ROOT = Path(__file__).resolve().parents[1]
+
+BLAS_CHECK = """
+import sys
+import numpy as np
+import anklelang.physics  # preloads scipy.linalg.cython_blas alone
+from numba import njit
+
+@njit
+def product(a, b):
+    return a @ b  # numba calls BLAS dgemm through cython_blas
+
+x = np.arange(9.0).reshape(3, 3)
+assert np.array_equal(product(x, x), x @ x)
+print("scipy.linalg imported:", "scipy.linalg" in sys.modules)
+import scipy.linalg  # the whole package still imports afterwards
+print("dgemm:", scipy.linalg.blas.dgemm(1.0, x, x).sum() == (x @ x).sum())
+"""
+
+
+def test_numba_gets_its_blas_without_importing_scipy_linalg():
+    proc = subprocess.run([sys.executable, "-c", BLAS_CHECK], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "scipy.linalg imported: False" in proc.stdout
+    assert "dgemm: True" in proc.stdout
+
+
+def moment_figure(out, tag):  # named like the cheap drawer: drawn last
+    return [time.monotonic(), tag]
+
+
+def comparison_figure(out, tag):  # named like the dearest drawer: drawn first
+    return [time.monotonic(), tag]
+
+
+def test_figure_workers_draw_the_dearest_first_and_return_in_task_order(tmp_path):
+    tasks = [(moment_figure, (tmp_path, "a")), (moment_figure, (tmp_path, "b")),
+             (comparison_figure, (tmp_path, "c"))]
+    with figures.FigureWorkers(1) as workers:  # one process: the drawing order is the dispatch order
+        drawn = workers.draw(tasks)
+    assert [d[1] for d in drawn] == ["a", "b", "c"]  # results in the order of the tasks
+    started = {d[1]: d[0] for d in drawn}
+    assert started["c"] < started["a"] < started["b"]  # the dearest first, the others in their order
