@@ -4,8 +4,9 @@ The kernels of `anklelang.physics.*_kernels` are compiled on their first call an
 cached on disk (``cache=True``, in ``anklelang/physics/__pycache__`` or
 $NUMBA_CACHE_DIR); later processes load them in well under a second.  The
 compilation itself takes 1-2 min of CPU (106-125 s in session 7 with the compiled
-Newton loop; session 8: 183 -> 132 s at a load average of 9 once the Newton loop
-stopped passing literal True/False flags, each of which compiled a kernel once more), so:
+Newton loop; session 8: 183 -> 107-115 s at a load average of 9-10 once the Newton loop
+stopped passing literal True/False flags, each of which compiled a kernel once more, and its glue
+was inlined into it; docs/performance.md "Session 8"), so:
 
 * `announce_compilation()` prints one line when a compilation starts (otherwise a
   first run sits silent for most of a minute) and counts its seconds;
