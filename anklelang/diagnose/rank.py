@@ -90,7 +90,8 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
     local = start_all(ev, top, fit_obs)
     best_local = np.inf
     for done, lf in enumerate(sorted(local, key=lambda lf: lf.chi2)):
-        if lf.problem is not None and lf.chi2 > DOMINATED * best_local:
+        # (a candidate that changes only what is recorded, a marker frame, is fitted anyway: it costs no run)
+        if lf.problem is not None and lf.cand.changes_physics and lf.chi2 > DOMINATED * best_local:
             lf.dominated = (f"not refitted: its best start (chi-square {lf.chi2:.1f}) is more than {DOMINATED:g} x "
                             f"the best local fit's ({best_local:.1f})")
         else:
