@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/gravity_agreement.py --spec specs/optimized.ankle \\
         [--protocols ER30,DF20_ER30,EV20_ER30,DF20_EV20_ER30,EV11_ER21] [--gravity spec|on|off|both] \\
         [--drivers static,dynamic] [--json out.json]
+    .venv/bin/python benchmarks/gravity_agreement.py --table out.json [more.json ...]   # markdown of saved runs
 
 For each protocol and gravity setting (spec: as the spec says; on: `gravity 9.81 m/s^2 direction
 (0, 0, 1)`, a leg hanging foot-down; off: none) both drivers run the protocol; the end values
@@ -60,7 +61,12 @@ def main(argv=None) -> int:
     ap.add_argument("--drivers", default="static,dynamic")
     ap.add_argument("--step-deg", type=float, default=None, help="static load steps (deg) instead of the spec's")
     ap.add_argument("--json", default=None, help="write every end value here")
+    ap.add_argument("--table", nargs="+", default=None, help="print the markdown table of saved --json runs")
     args = ap.parse_args(argv)
+    if args.table:
+        rows = [r for f in args.table for r in json.loads(Path(f).read_text())]
+        print(markdown(rows))
+        return 0
     from anklelang.physics.forces import ForceModel
     from backends.dart import simulate
 
@@ -96,6 +102,41 @@ def main(argv=None) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
     return 0
+
+
+def worst(row) -> tuple[tuple[float, str], tuple[float, str]] | None:
+    """((deg, bone), (mm, bone)): the worst static - dynamic end difference over the free bones."""
+    e = row["ends"]
+    if not (e.get("static") and e.get("dynamic")):
+        return None
+    wd, wm = (0.0, ""), (0.0, "")
+    for b in e["static"]:
+        st, dy = e["static"][b], e["dynamic"][b]
+        rot = b != "calcaneus"  # the calcaneus turns as prescribed (its rotations are inputs)
+        if rot:
+            wd = max(wd, (max(abs(dy[q] - st[q]) for q in ANGLES), b))
+        wm = max(wm, (max(abs(dy[q] - st[q]) for q in SHIFTS), b))
+    return wd, wm
+
+
+def markdown(rows) -> str:
+    """One line per (spec, protocol): worst static - dynamic without and with gravity, the moments."""
+    by = {}
+    for r in rows:
+        by.setdefault((Path(r["spec"]).name, r["protocol"]), {})[r["gravity"]] = r
+    out = ["| spec | protocol | static - dynamic, gravity off (deg / mm, bone) | gravity on | moment static / dynamic, off -> on (N*m) |",
+           "|---|---|---|---|---|"]
+    for (spec, proto), pair in by.items():
+        cells = []
+        for g in ("off", "on"):
+            r = pair.get(g)
+            w = worst(r) if r else None
+            cells.append("—" if w is None else (f"{w[0][0]:.2f} / {w[1][0]:.2f} ({w[0][1]}"
+                                                + (f"; {w[1][1]}" if w[1][1] != w[0][1] else "") + ")"))
+        mom = " -> ".join(f"{pair[g]['moment'].get('static', float('nan')):.2f} / "
+                          f"{pair[g]['moment'].get('dynamic', float('nan')):.2f}" for g in ("off", "on") if g in pair)
+        out.append(f"| {spec} | {proto} | {cells[0]} | {cells[1]} | {mom} |")
+    return "\n".join(out)
 
 
 def report(row, bones) -> str:

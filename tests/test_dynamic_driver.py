@@ -311,44 +311,46 @@ def test_refined_ev20_er30_with_friction_agrees_for_every_bone():
 
 
 @pytest.mark.slow
-def test_refined_ev11_er21_drivers_agree_where_the_tissue_locates_the_bones():
-    """EV11_ER21 as shipped (no preload).  Fibula, talus and calcaneus carry 9-20 N of tissue
-    force at the end and both drivers end them within 0.5 deg / 0.2 mm.  The navicular does not
-    meet that (0.86 deg / 0.35 mm apart): it carries 0.003 N (its weight, which the model leaves
-    out, is 0.145 N) and sits in a flat valley.  Relaxed alone without friction, the dynamic
-    navicular moves 0.95 deg for 0.001 N*mm to within 0.2 deg / 0.1 mm of the static one, and
-    the static navicular stays: the static one is at the valley bottom, the dynamic one is held
-    by friction on its side, where the snap at 17-18.5 deg of ER left it (docs/validation.md,
-    "Static vs dynamic").  Static at 1 deg steps: its end equals the 0.5 deg one to 0.01 deg.
-    Both drivers say so: each run warns that the navicular ends in a flat valley (its weight
-    would move it degrees), and neither says it of the located bones."""
+def test_refined_ev11_er21_drivers_agree_where_the_tissue_and_the_weight_locate_the_bones():
+    """EV11_ER21 as shipped (no preload, gravity on: the leg hangs foot-down).  Fibula and talus
+    carry 9-20 N of tissue force at the end and both drivers end them within 0.5 deg / 0.2 mm.
+    Without gravity the navicular (0.003 N of tissue force) sat in a flat valley and both drivers
+    warned that friction and their paths set its end (0.85 deg / 0.39 mm apart); its weight
+    (0.145 N) now locates it: neither run warns, and relaxed alone without friction (weight on)
+    the static navicular moves less than the drivers' target.  What is left of the
+    navicular's and the calcaneus's gap (0.6 deg / 0.24 mm) is the dynamic run's lag along the
+    friction path: it shrinks as the dynamic rig slows (docs/validation.md, "Bone weight"), a
+    longer end hold does not move it.  Static at 1 deg steps: its end equals the 0.5 deg one to
+    0.03 deg (step-converged)."""
     if not REFINED.exists():
         pytest.skip("specs/refined.ankle is not in the tree")
     from anklelang.compiler import compile_file
     from backends.dart.determinacy import bone_valley
     from backends.dart.rows import poses_of_step
-    from backends.dart.snap_through import pose_increment
 
     model = compile_file(REFINED)
+    assert model.gravity is not None
     fm = ForceModel(model)
     static = simulate(model, "EV11_ER21", "static", force_model=fm, step_deg=1.0)
     dynamic = simulate(model, "EV11_ER21", "dynamic", force_model=fm)
     gaps = _end_gaps(model, static, dynamic)
     for (bone, q), gap in gaps.items():
-        if bone in ("fibula", "talus") or (bone == "calcaneus" and q in ("dx", "dy", "dz")):
+        if bone in ("fibula", "talus"):
             assert gap < (0.5 if q in ("yaw", "pitch", "roll") else 0.2), (bone, q, gap)
-    nav = fm.index["navicular"]
+        elif bone == "navicular" or (bone == "calcaneus" and q in ("dx", "dy", "dz")):
+            assert gap < (0.75 if q in ("yaw", "pitch", "roll") else 0.3), (bone, q, gap)  # the rate lag
     Rs, ps = poses_of_step(fm, static)
-    Rd, pd = poses_of_step(fm, dynamic)
-    at_dynamic, at_static = bone_valley(fm, Rd, pd, "navicular"), bone_valley(fm, Rs, ps, "navicular")
-    assert at_dynamic.force < 0.05 and at_static.force < 0.05  # a third of its weight
-    assert at_dynamic.released < 0.05  # N*mm: a flat valley
-    assert at_static.moved_deg < 0.1 and at_static.moved_mm < 0.05  # the static one at its bottom
-    d = pose_increment(at_dynamic.R, at_dynamic.p, Rs, ps)[nav]
-    assert np.rad2deg(np.abs(d[3:]).max()) < 0.5 and np.abs(d[:3]).max() < 0.2, d
+    at_static = bone_valley(fm, Rs, ps, "navicular")
+    # friction holds 0.05 N of it on the slope its weight tilts the valley into; without friction
+    # it would slide 0.27 deg / 0.11 mm (spec steps): within the drivers' target, so no warning
+    assert at_static.force < 0.5 * 0.145 and at_static.moved_deg < 0.5 and at_static.moved_mm < 0.2
     for res in (static, dynamic):
-        valleys = [n for n in res.notes if "flat valley" in n]
-        assert len(valleys) == 1 and "'navicular'" in valleys[0], res.notes
+        assert not [n for n in res.notes if "flat valley" in n], res.notes
+    # what the weight did: the static navicular sank distally (tibia +Z) by about a millimetre
+    weightless = model.model_copy(update={"gravity": None})
+    off = simulate(weightless, "EV11_ER21", "static", force_model=ForceModel(weightless), step_deg=1.0)
+    assert 0.5 < static.value("navicular", "dz") - off.value("navicular", "dz") < 2.0
+    assert [n for n in off.notes if "flat valley" in n and "'navicular'" in n]  # without it: the warning
 
 
 # -- selective mass scaling -------------------------------------------------------------------
