@@ -100,3 +100,12 @@ def test_no_ground_bone_points_at_the_bone_with_the_tibia_frame():
     t = sub("  exclude_above 179 mm\n  ground\n", "  exclude_above 179 mm\n")
     d = at_new(t, "", "tibia {", "no bone is marked 'ground'", hint="add 'ground' to bone 'tibia'")
     assert [x.message for x in errors(t)] == [d.message]  # not also "'frame tibia' is only for the ground bone"
+
+
+def test_a_landmark_far_off_its_bone_warns_where_it_is_declared():
+    """Accepted without a word unless a site used it (then only the site's error named the distance)."""
+    t = sub("bone talus {\n  mesh \"../../meshes/talus.stl\"\n  frame centroid\n",
+            "bone talus {\n  mesh \"../../meshes/talus.stl\"\n  frame centroid\n  landmark pivot (0, 0, 500) mm\n")
+    d = at_new(t, "landmark pivot", "pivot", "bone 'talus': landmark 'pivot' is", severity="warning",
+               geometry=True, hint="landmark points are mesh coordinates (mm)")
+    assert "mm from the bone's surface" in d.message and errors(t, geometry=True) == []

@@ -123,6 +123,7 @@ class _BonesMixin:
                         sp = decl.span if decl is not None else b.span
                         sink.error(f"bone '{b.name}': cannot compute landmark '{name}': {exc}", sp)
                 bg.landmarks_world = {k: bg.to_world(v) for k, v in lm_mesh.items()}
+                _warn_far_landmarks(sink, b, bg, names)
                 if b.frame == "tibia":
                     origin = np.zeros(3)
                 elif b.frame == "landmark":
@@ -187,6 +188,24 @@ class _BonesMixin:
                             f"(mesh z above {bg.exclude_above:g} mm)", span)
             return None
         return c, normal
+
+
+LANDMARK_FAR = 40.0  # mm from the bone's surface: beyond the depth of any ankle bone's interior
+
+
+def _warn_far_landmarks(sink, b, bg, names) -> None:
+    """A landmark given as a point far off its bone is most often a typo (mesh coordinates in another
+    unit or frame); a jig pivot off the bone is legitimate, so it warns where it is declared."""
+    from anklelang.geometry.sites import project_to_surface
+
+    for name, decl in names.items():
+        if decl is None or decl.point is None or name not in bg.landmarks_world:
+            continue
+        _c, dist, _n = project_to_surface(bg.world, bg.landmarks_world[name])
+        if dist > LANDMARK_FAR:
+            sink.warning(f"bone '{b.name}': landmark '{name}' is {dist:.1f} mm from the bone's surface",
+                         decl.span, "landmark points are mesh coordinates (mm); check the point (a pivot "
+                         "of the rig off the bone is fine)")
 
 
 FIBULA_MIN_LATERAL = 10.0  # mm: the fibula's centroid lies at least this far lateral (-Y) of the tibia's
