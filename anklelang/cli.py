@@ -160,19 +160,19 @@ def positive_float(text: str) -> float:
 
 class GivenOnce(argparse.Action):
     """An option that takes one value: given twice with different values is a usage error, not 'the last
-    wins' (`export --protocol A --protocol B` wrote one deck of B as if A had not been asked for)."""
+    wins' (`export --protocol A --protocol B` wrote one deck of B as if A had not been asked for).
+    `why` (an add_argument keyword) says why it takes one value."""
+
+    def __init__(self, *args, why: str = "", **kwargs):
+        super().__init__(*args, **kwargs)
+        self.why = why
 
     def __call__(self, parser, namespace, values, option_string=None):
         before = getattr(namespace, self.dest, None)
         if before is not None and before != self.default and before != values:
-            why = f": {self.help_once}" if getattr(self, "help_once", "") else ""
+            why = f": {self.why}" if self.why else ""
             raise argparse.ArgumentError(self, f"given twice ({before}, {values}); it takes one value{why}")
         setattr(namespace, self.dest, values)
-
-
-def once(why: str) -> type[GivenOnce]:
-    """A GivenOnce action whose error says why the option takes one value."""
-    return type("GivenOnceBecause", (GivenOnce,), {"help_once": why})
 
 
 def _first_existing(path):

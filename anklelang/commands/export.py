@@ -9,9 +9,9 @@ def add_arguments(p) -> None:
     p.add_argument("spec", help="the .ankle file (or a compiled model .json)")
     p.add_argument("--format", choices=["lsdyna", "calculix"], default="lsdyna",
                    help="deck format: lsdyna (keyword .k) or calculix (ccx .inp)")
-    from anklelang.cli import once
+    from anklelang.cli import GivenOnce
 
-    p.add_argument("--protocol", action=once("a deck holds one protocol; export once per protocol"),
+    p.add_argument("--protocol", action=GivenOnce, why="a deck holds one protocol; export once per protocol",
                    help="protocol to export (default: the model's first protocol)")
     p.add_argument("-o", "--output", required=True, help="the deck to write (e.g. deck.k, deck.inp)")
 

@@ -12,9 +12,9 @@ _NEEDED = ("protocol", "step", "input_deg", "bone", "yaw_deg", "pitch_deg", "rol
 
 def add_arguments(p):
     p.add_argument("spec", type=Path)
-    from anklelang.cli import once
+    from anklelang.cli import GivenOnce
 
-    p.add_argument("--protocol", action=once("the viewer animates one protocol"),
+    p.add_argument("--protocol", action=GivenOnce, why="the viewer animates one protocol",
                    help="protocol whose steps to animate (needs --results)")
     p.add_argument("--results", type=Path, help="output folder of `anklec run`")
     p.add_argument("-o", "--output", type=Path, default=Path("model.html"))
