@@ -109,3 +109,13 @@ def test_a_landmark_far_off_its_bone_warns_where_it_is_declared():
     d = at_new(t, "landmark pivot", "pivot", "bone 'talus': landmark 'pivot' is", severity="warning",
                geometry=True, hint="landmark points are mesh coordinates (mm)")
     assert "mm from the bone's surface" in d.message and errors(t, geometry=True) == []
+
+
+def test_a_sensitivity_study_with_too_few_samples_is_an_error_at_its_samples_line():
+    """`anklec check` passed it and `anklec study` refused it only after building the model: the regression
+    needs more samples than design variables + 1."""
+    new = SENS.replace("samples 20", "samples 3")
+    t = sub(SENS, new)
+    d = at_new(t, new, "samples 3", "3 samples cannot fit its", geometry=True)
+    assert "design variables and the intercept" in d.message and "samples" in d.hint
+    assert not [x for x in errors(MINI, geometry=True) if "cannot fit" in x.message]  # 20 samples are enough

@@ -31,11 +31,27 @@ class _StudiesMixin:
                     var = self._variable(st, item, path, params, l0)
                     if var is not None:
                         variables.append(var)
+            self._check_sample_count(st, variables)
             out.append(M.Study(name=st.name, kind=st.kind, variables=variables,
                                protocols=[n for n, _ in st.protocols], data=st.data[0] if st.data else None,
                                responses=[r for r, _ in st.responses], options=dict(st.options),
                                span=_span(st.span)))
         return out
+
+    def _check_sample_count(self, st, variables) -> None:
+        """A sensitivity study fits one coefficient per variable plus the intercept: fewer samples than
+        that is a spec that `anklec study` would refuse only after the model is built, so say it here."""
+        if st.kind != "sensitivity" or not variables:
+            return
+        n = st.options.get("samples", 100)
+        if not isinstance(n, int) or isinstance(n, bool) or n > len(variables) + 1:
+            return  # a wrong type is reported where the option is read
+        where = st.option_spans.get("samples", st.span)
+        given = "" if "samples" in st.options else " (the default)"
+        self.sink.error(f"study '{st.name}': {n} samples{given} cannot fit its {len(variables)} design "
+                        "variables and the intercept", where,
+                        f"write 'samples {max(10 * len(variables), len(variables) + 2)}' or more "
+                        "(the thesis used 1000 samples for 20 variables)")
 
     def _path_blame(self, path: str) -> list:
         """[(decl, (field,))] of a canonical parameter path (for _BlameSink), [] for a protocol force."""
