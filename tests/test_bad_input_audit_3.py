@@ -119,3 +119,16 @@ def test_a_sensitivity_study_with_too_few_samples_is_an_error_at_its_samples_lin
     d = at_new(t, new, "samples 3", "3 samples cannot fit its", geometry=True)
     assert "design variables and the intercept" in d.message and "samples" in d.hint
     assert not [x for x in errors(MINI, geometry=True) if "cannot fit" in x.message]  # 20 samples are enough
+
+
+@pytest.mark.parametrize("between", ["between talus, fibulaX", "between talus, talus", "between talus, fibula, tibia"])
+def test_a_rejected_contact_is_one_error_not_followed_by_unused_cartilage_warnings(between):
+    """The layer facing the bone the contact meant was also reported as 'used by no contact': true only
+    of the spec after the bad contact was thrown away."""
+    from test_bad_input_audit import CONTACT, MAT
+    layer = MAT + "cartilage c1 {\n  bone talus\n  facing fibula\n  material m\n}\n"
+    t = sub(CONTACT, layer + f"contact tf {{\n  {between}\n}}\n" + CONTACT)
+    assert len(errors(t)) == 1
+    assert not [d for d in diags(t) if "used by no contact" in d.message]
+    lone = sub(CONTACT, layer + CONTACT)  # without the rejected contact the warning stays
+    assert [d for d in diags(lone) if "used by no contact" in d.message]

@@ -112,9 +112,13 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
                        f"{c.max_thickness:g} mm", c.thickness.span)
         _check_layer_sizes(c, sink)
     pairs: dict[frozenset, str] = {}
+    broken_near: set[str] = set()  # bones a rejected contact names (every bone if it names none)
     for c in res.contacts.values():
         for bone, sp in c.bones:
             _ref(sink, res.bones, bone, sp, "bone")
+        known = {b for b, _ in c.bones if b in res.bones}
+        if len(c.bones) != 2 or len(known) != 2:
+            broken_near |= known or set(res.bones)
         if len(c.bones) == 2 and c.bones[0][0] == c.bones[1][0]:
             sink.error(f"contact '{c.name}' is between a bone and itself", c.bones[1][1])
         elif len(c.bones) == 2:
@@ -124,7 +128,8 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
                            "one contact per pair of bones (a second one would double the contact forces)")
             pairs.setdefault(pair, c.name)
     for c in res.cartilage.values():
-        if c.bone in res.bones and c.opposing in res.bones and c.bone != c.opposing and \
+        follow_on = c.bone in broken_near or c.opposing in broken_near  # the rejected contact was meant for it
+        if c.bone in res.bones and c.opposing in res.bones and c.bone != c.opposing and not follow_on and \
                 frozenset((c.bone, c.opposing)) not in pairs:
             sink.warning(f"cartilage '{c.name}' on '{c.bone}' facing '{c.opposing}' is used by no contact: no contact "
                          f"is between {c.bone} and {c.opposing}", c.span,
