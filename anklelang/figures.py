@@ -67,10 +67,13 @@ def _legend(ax, **kw) -> None:
 
 
 def save_figure(fig, path: Path) -> Path:
-    """Lay out once and render once (bbox_inches="tight" would draw the figure a second time)."""
+    """Lay out once and render once.  bbox_inches="tight" would draw the figure a second time, and so
+    does the placeholder layout engine `tight_layout` leaves behind (savefig then draws once without
+    rendering "for the layout"): dropping it saves ~20 % of a figure's CPU, the PNG byte-identical."""
     with warnings.catch_warnings():  # crowded legends (many protocols): a warning, not an error
         warnings.simplefilter("ignore", UserWarning)
         fig.tight_layout()
+    fig.set_layout_engine(None)
     fig.savefig(path, dpi=120, metadata={"Software": None})
     pyplot().close(fig)
     return path

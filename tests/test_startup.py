@@ -52,3 +52,19 @@ def test_figure_workers_draw_the_dearest_first_and_return_in_task_order(tmp_path
     assert [d[1] for d in drawn] == ["a", "b", "c"]  # results in the order of the tasks
     started = {d[1]: d[0] for d in drawn}
     assert started["c"] < started["a"] < started["b"]  # the dearest first, the others in their order
+
+
+def test_a_figure_is_drawn_once_when_saved(tmp_path, monkeypatch):
+    """save_figure lays out with tight_layout, then renders once: the layout engine tight_layout leaves
+    behind would make savefig draw the whole figure once more (without rendering) before the real draw."""
+    plt = figures.pyplot()
+    fig, ax = plt.subplots(figsize=(3, 2))
+    ax.plot([0.0, 1.0], [0.0, 2.0], label="x")
+    ax.set_xlabel("deg")
+    ax.legend()
+    draws = []
+    real = type(fig).draw
+    monkeypatch.setattr(type(fig), "draw", lambda self, renderer: (draws.append(1), real(self, renderer))[1])
+    path = figures.save_figure(fig, tmp_path / "f.png")
+    assert path.is_file() and path.stat().st_size > 1000
+    assert len(draws) == 1
