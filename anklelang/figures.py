@@ -249,12 +249,13 @@ class FigureWorkers:
     def draw(self, tasks: list[tuple]) -> list[list[Path]]:
         """The figures of `tasks`, drawn dearest first (the last one started decides when all are done),
         returned in the order of `tasks`."""
+        return self.start(tasks).result()
+
+    def start(self, tasks: list[tuple]) -> "PendingFigures":
+        """Hand `tasks` to the workers (dearest first) and return at once: the caller writes its tables
+        while they draw, then asks the result."""
         order = sorted(range(len(tasks)), key=lambda i: -_cost(tasks[i]))
-        drawn = self._pool.map(_draw, [tasks[i] for i in order], chunksize=1)
-        out: list[list[Path]] = [[] for _ in tasks]
-        for i, paths in zip(order, drawn):
-            out[i] = paths
-        return out
+        return PendingFigures(order, self._pool.map_async(_draw, [tasks[i] for i in order], chunksize=1))
 
     def close(self) -> None:
         self._pool.terminate()
@@ -265,6 +266,25 @@ class FigureWorkers:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class PendingFigures:
+    """Figures being drawn: `result()` waits for them and gives each task's paths in task order."""
+
+    def __init__(self, order: list[int], pending=None, drawn: list[list[Path]] | None = None):
+        self._order, self._pending, self._drawn = order, pending, drawn
+
+    def result(self) -> list[list[Path]]:
+        if self._drawn is None:
+            drawn = self._pending.get()
+            self._drawn = [[] for _ in drawn]
+            for i, paths in zip(self._order, drawn):
+                self._drawn[i] = paths
+        return self._drawn
+
+    def paths(self) -> list[Path]:
+        """Every written figure, in task order."""
+        return [p for ps in self.result() for p in ps if p is not None]
 
 
 def start_workers(processes: int | None = None) -> FigureWorkers | None:
@@ -306,12 +326,19 @@ def _warm_up() -> None:
 def write_figures(out: Path, refined: dict[str, RunResult],
                   baseline: dict[str, RunResult] | None = None, extra: list[tuple] = (),
                   processes: int | None = None, workers: FigureWorkers | None = None) -> list[Path]:
-    """Every figure the results support (and `extra` (function, args) tasks); returns the written paths.
+    """Every figure the results support (and `extra` (function, args) tasks); returns the written paths."""
+    return start_figures(out, refined, baseline, extra, processes, workers).paths()
 
-    Matplotlib's text layout makes each figure ~0.3 s of CPU, so they are drawn side by side by
+
+def start_figures(out: Path, refined: dict[str, RunResult],
+                  baseline: dict[str, RunResult] | None = None, extra: list[tuple] = (),
+                  processes: int | None = None, workers: FigureWorkers | None = None) -> PendingFigures:
+    """The figures of `write_figures`, started: with `workers` it returns while they draw.
+
+    Matplotlib's text layout makes each figure ~0.2-0.3 s of CPU, so they are drawn side by side by
     `workers` (started before the simulation, see FigureWorkers) or, without them, by processes forked
-    now (the results reach those by fork, but each pays the matplotlib import first);
-    `processes=1`, one core, or a platform without fork draws them here.
+    now (the results reach those by fork, but each pays the matplotlib import first; drawn before this
+    returns); `processes=1`, one core, or a platform without fork draws them here.
     """
     import multiprocessing as mp
 
@@ -319,8 +346,8 @@ def write_figures(out: Path, refined: dict[str, RunResult],
     tasks = figure_tasks(out, refined, baseline) + list(extra)
     n = _processes(processes)
     if workers is not None and len(tasks) > 1:
-        drawn = workers.draw(tasks)
-    elif n > 1 and len(tasks) > 2 and "fork" in mp.get_all_start_methods():
+        return workers.start(tasks)
+    if n > 1 and len(tasks) > 2 and "fork" in mp.get_all_start_methods():
         global _TASKS
         _TASKS = tasks
         try:
@@ -330,7 +357,7 @@ def write_figures(out: Path, refined: dict[str, RunResult],
             _TASKS = []
     else:
         drawn = [_draw(t) for t in tasks]
-    return [p for ps in drawn for p in ps if p is not None]
+    return PendingFigures(list(range(len(tasks))), drawn=drawn)
 
 
 _TASKS: list[tuple] = []  # the tasks of the figures being drawn, inherited by the forked processes

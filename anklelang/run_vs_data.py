@@ -101,9 +101,10 @@ def summary_line(rows: list[Comparison]) -> str:
     return text
 
 
-def comparison_figure(out: Path, model, results: dict, rows: list[Comparison]) -> Path | None:
+def comparison_figure(out: Path, model_name: str, results: dict, rows: list[Comparison]) -> Path | None:
     """fig_vs_data.png: per recorded response, the model's curve of each compared protocol (as recorded)
-    and the published values with their ranges, in the protocol's colour; a moment is the run's peak."""
+    and the published values with their ranges, in the protocol's colour; a moment is the run's peak.
+    The model's name, not the model: the task is pickled to a figure process (the IR is ~3 MB)."""
     if not rows:
         return None
     from anklelang.figures import curve, plt, save_figure
@@ -147,7 +148,7 @@ def comparison_figure(out: Path, model, results: dict, rows: list[Comparison]) -
     for ax in list(axes.flat)[len(responses):]:
         ax.set_visible(False)
     inside = sum(c.inside for c in rows)
-    fig.suptitle(f"{model.name} against the published data: {inside} of {len(rows)} values inside their "
+    fig.suptitle(f"{model_name} against the published data: {inside} of {len(rows)} values inside their "
                  "ranges (open markers; diamonds: outside)", fontsize=10)
     return save_figure(fig, out / "fig_vs_data.png")
 

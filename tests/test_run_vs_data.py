@@ -77,5 +77,5 @@ def test_a_missing_data_file_is_a_note(tmp_path):
 def test_the_figure_is_written(tmp_path):
     model = _model(tmp_path, "EVER,20,talus,yaw,14,1,,,deg,x\nEVER,20,calcaneus,moment,20,,,,Nm,x\n")
     rows, _ = compare(model, {"EV_ER": _two_phase_run()})
-    path = comparison_figure(tmp_path, model, {"EV_ER": _two_phase_run()}, rows)
+    path = comparison_figure(tmp_path, model.name, {"EV_ER": _two_phase_run()}, rows)
     assert path.exists() and path.stat().st_size > 10_000

@@ -68,3 +68,22 @@ def test_a_figure_is_drawn_once_when_saved(tmp_path, monkeypatch):
     path = figures.save_figure(fig, tmp_path / "f.png")
     assert path.is_file() and path.stat().st_size > 1000
     assert len(draws) == 1
+
+
+def waits_for_go(out, tag):  # a drawer that finishes only once the caller has got control back
+    go = Path(out) / "go"
+    deadline = time.monotonic() + 60
+    while not go.exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return [go.exists(), tag]
+
+
+def test_started_figures_are_drawn_while_the_caller_goes_on(tmp_path):
+    """`anklec run` writes its CSVs and tables while the figure workers draw: start() hands the tasks
+    over and returns; result() waits and gives each task's result in task order."""
+    tasks = [(waits_for_go, (tmp_path, "a")), (waits_for_go, (tmp_path, "b"))]
+    with figures.FigureWorkers(2) as workers:
+        pending = workers.start(tasks)
+        (tmp_path / "go").write_text("")  # a start() that waited for the drawing would never get here
+        drawn = pending.result()
+    assert drawn == [[True, "a"], [True, "b"]]

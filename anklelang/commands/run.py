@@ -311,6 +311,16 @@ def _run(args, clock, console, workers) -> int:
             baseline = simulate_all(baseline_model, base_protocols, args.driver, args.step_deg, progress,
                                     task, baseline_model.name, workdir=out / "baseline" / "calculix",
                                     clock=clock)
+    from anklelang.run_vs_data import compare, summary_line
+
+    vs_data, data_notes = compare(model, results)  # the spec's published data, for the protocols run
+    figures = None
+    if not args.no_figures:  # drawn by the workers while the tables below are written
+        from anklelang.figures import start_figures
+        from anklelang.run_vs_data import comparison_figure
+
+        extra = [(comparison_figure, (out, model.name, results, vs_data))] if vs_data else []
+        figures = start_figures(out, results, baseline, extra=extra, workers=workers)
     for i, r in enumerate(results.values()):
         r.write_csv(out, append=i > 0)
     summary = _summary(model, args.spec, args.driver, results, setup)
@@ -323,21 +333,14 @@ def _run(args, clock, console, workers) -> int:
         for note in r.notes:
             console.print(f"[yellow]{r.protocol}:[/] {note}")
     _table(model, results, baseline, console)
-    from anklelang.run_vs_data import compare, summary_line
-
-    vs_data, data_notes = compare(model, results)  # the spec's published data, for the protocols run
     summary["data"] = [c.as_dict() for c in vs_data]
     for note in data_notes:
         console.print(f"[yellow]warning:[/] {note}")
     if vs_data:
         console.print(summary_line(vs_data))
     clock.lap("tables")
-    if not args.no_figures:
-        from anklelang.figures import write_figures
-        from anklelang.run_vs_data import comparison_figure
-
-        extra = [(comparison_figure, (out, model, results, vs_data))] if vs_data else []
-        paths = [p for p in write_figures(out, results, baseline, extra=extra, workers=workers) if p is not None]
+    if figures is not None:
+        paths = figures.paths()
         console.print(f"{len(paths)} figure(s) in {out}")
         clock.lap("figures")
     try:  # report.html (engineer H): a convenience, so a failure here never hides the results above
