@@ -43,7 +43,7 @@ DofState = Literal["fixed", "free", "prescribed"]
 class Frozen(BaseModel):
     """Base for IR objects: immutable, JSON-serialisable, arrays via properties."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", arbitrary_types_allowed=False)
+    model_config = ConfigDict(frozen=True, extra="forbid", arbitrary_types_allowed=False, defer_build=True)
 
 
 class Span(Frozen):

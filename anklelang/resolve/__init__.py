@@ -12,7 +12,19 @@ attributes each kind accepts), `driver` (`resolve`), `checks` / `protocol_checks
 """
 from anklelang.resolve.decls import *  # noqa: F403 (the declaration types are this package's API)
 from anklelang.resolve.decls import FIBULA_LANDMARKS, PointRef, Resolved
-from anklelang.resolve.driver import resolve
-from anklelang.resolve.protocol_checks import rotation_dofs
 
 __all__ = ["resolve", "Resolved", "PointRef", "FIBULA_LANDMARKS", "rotation_dofs"]
+
+_LAZY = {"resolve": "anklelang.resolve.driver", "rotation_dofs": "anklelang.resolve.protocol_checks"}
+
+
+def __getattr__(name):
+    """`resolve` and `rotation_dofs` on first use: the IR classes import this package for its
+    declarations, and a warm run (IR from the cache) never resolves a spec (~0.05 s of imports)."""
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
