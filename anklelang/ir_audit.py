@@ -39,9 +39,9 @@ HANDLING: dict[str, str] = {
     "Frame.origin": _ALL, "Frame.axes": _ALL,
     # Bone
     "Bone.name": _ID, "Bone.mesh_file": "UUUUUU", "Bone.mesh_sha256": _ID, "Bone.mesh_to_world": "UUUUUU",
-    # mass and centre of mass: the weight under Model.gravity (both drivers, the deck's *LOAD_BODY; the
-    # CalculiX deck warns), and the dynamic driver's inertia
-    "Bone.watertight": _COMPILED, "Bone.density": "CCUNCN", "Bone.mass": "UUUNUN", "Bone.com": "UUUNUN",
+    # mass and centre of mass: the weight under Model.gravity (both drivers, the deck's *LOAD_BODY, the
+    # CalculiX deck's load on a centre-of-mass node), and the dynamic driver's inertia
+    "Bone.watertight": _COMPILED, "Bone.density": "CCUNCN", "Bone.mass": "UUUNUU", "Bone.com": "UUUNUU",
     "Bone.inertia": _INERTIA, "Bone.frame": _ALL, "Bone.landmarks": "CCCUCC", "Bone.offset": _COMPILED, "Bone.turn": _COMPILED,
     "Turn.angle": _COMPILED, "Turn.axis": _COMPILED, "Turn.point": _COMPILED,
     "Bone.span": _ID,
@@ -96,7 +96,7 @@ HANDLING: dict[str, str] = {
     "Model.ligaments": _ALL, "Model.iom": _ALL, "Model.materials": _PHYS, "Model.cartilage": _ALL,
     "Model.contacts": _PHYS, "Model.protocols": _PHYS, "Model.datasets": _STUDY, "Model.studies": _STUDY,
     "Model.parameters": "NNNNUN", "Model.rate_dependence": "UUXNUU",
-    "Model.gravity": "UUUNUW", "Gravity.acceleration": "UUUNUW", "Gravity.span": _ID,
+    "Model.gravity": "UUUNUU", "Gravity.acceleration": "UUUNUU", "Gravity.span": _ID,
 }
 
 # why a W or X field cannot be honoured (the W text is the warning)
@@ -112,10 +112,6 @@ NOTES = {
                                 "backends.calculix.deck._unsupported warns",
     ("Rotation.frame", "calculix"): "the rotation node turns about a world axis; backends.calculix.deck "
                                     "warns for a body-frame rotation",
-    ("Gravity.acceleration", "calculix"): "the deck's bones are rigid bodies of their contact and fiber nodes, "
-                                          "without mass: no bone weight is written (the drivers and the "
-                                          "LS-DYNA deck apply it)",
-    ("Model.gravity", "calculix"): "see Gravity.acceleration",
 }
 
 

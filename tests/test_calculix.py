@@ -100,6 +100,22 @@ def test_prescribed_rotation_moment_and_fiber_force(tmp_path):
     assert ang[-1] == pytest.approx(-20.0) and f[-1] > 0.0 and f[0] == 0.0
 
 
+@needs_ccx
+def test_a_bone_hangs_by_its_weight_as_in_the_static_driver(tmp_path):
+    """Model.gravity: 1 kg on a 2 N/mm fiber after a 0.5 mm toe stretches it by toe + W / k (the weight on a
+    node of the rigid body at the centre of mass, given from the settle step on), within 1 % of the static driver."""
+    from backends.dart import simulate
+    from test_gravity import hanging_model
+
+    model = hanging_model(mass=1e-3, toe=0.5, k=2.0)
+    W = 1e-3 * 9810.0
+    fe, st = run(model, "P", tmp_path), simulate(model, "P")
+    assert fe.value("b", "dz") == pytest.approx(0.5 + W / (2.0 + ground_k(2.0)), rel=1e-3)
+    assert fe.value("b", "dz") == pytest.approx(st.value("b", "dz"), rel=1e-2)
+    assert fe.value("L", "force") == pytest.approx(W, rel=1e-2)
+    assert not [w for w in fe.notes if "gravity" in w]
+
+
 def box_contact_model(tmp_path, force=50.0):
     """A 10 x 10 mm block above a fixed block, 1 mm cartilage on each face, 0.1 mm apart."""
     import trimesh
@@ -151,8 +167,19 @@ def test_sliding_friction_torque_of_a_turned_block_matches_the_static_driver(tmp
     """50 N on the block pair, then the top block turned 5 deg about Z: every node slides, the
     reaction moment is mu N times the mean radius of the contact (0.1 * 50 N * 3.63 mm = 0.018 Nm): ccx's
     friction with the deck's stick slope, and the static driver's."""
-    from anklelang.model import Phase, Protocol, Rotation
     from backends.dart import simulate
+
+    model = turned_block_model(tmp_path)
+    fe, st = run(model, "F", tmp_path), simulate(model, "F")
+    # uniform pressure over the layers' meshed square (side 9.5 mm: the sample grid's hull), whose mean
+    # distance from the centre is 0.38260 x the side
+    assert fe.value(None, "moment") == pytest.approx(0.1 * 50.0 * 0.38260 * 9.5 / 1000.0, rel=0.02)
+    assert fe.value(None, "moment") == pytest.approx(st.value(None, "moment"), rel=0.02)
+
+
+def turned_block_model(tmp_path):
+    """box_contact_model with mu 0.1, pressed by 50 N, then the top block turned 5 deg about Z."""
+    from anklelang.model import Phase, Protocol, Rotation
 
     model = box_contact_model(tmp_path)
     down = model.protocols[0].phases[0].loads
@@ -163,13 +190,30 @@ def test_sliding_friction_torque_of_a_turned_block_matches_the_static_driver(tmp
         Phase(name="press", kind="preload", duration=1, steps=5, loads=down, dofs={"tibia": FIXED, "talus": TZ_ONLY}),
         Phase(name="turn", kind="rotate", duration=1, steps=10, loads=down, rotation=rot,
               dofs={"tibia": FIXED, "talus": turning})])
-    model = model.model_copy(update={"contacts": [model.contacts[0].model_copy(update={"friction": 0.1})],
-                                     "protocols": [proto]})
-    fe, st = run(model, "F", tmp_path), simulate(model, "F")
-    # uniform pressure over the layers' meshed square (side 9.5 mm: the sample grid's hull), whose mean
-    # distance from the centre is 0.38260 x the side
-    assert fe.value(None, "moment") == pytest.approx(0.1 * 50.0 * 0.38260 * 9.5 / 1000.0, rel=0.02)
-    assert fe.value(None, "moment") == pytest.approx(st.value(None, "moment"), rel=0.02)
+    return model.model_copy(update={"contacts": [model.contacts[0].model_copy(update={"friction": 0.1})],
+                                    "protocols": [proto]})
+
+
+@needs_ccx
+def test_friction_read_back_from_the_contact_tractions_balances_the_turned_block(tmp_path):
+    """ccx's printed tangential tractions (CSTR), turned into forces with the master faces' normals
+    (backends/calculix/tractions.py), carry the reaction moment of the turned block: every loaded node
+    at the Coulomb cone, N = the 50 N load, the friction moment on the block = minus the reaction."""
+    from backends.calculix.results import read_contact_stress, read_dat
+    from backends.calculix.tractions import friction_by_contact, parse_deck
+
+    model = turned_block_model(tmp_path)
+    fe = run(model, "F", tmp_path, contact_print=True)
+    deck = parse_deck(tmp_path / "F.inp")
+    stresses = read_contact_stress(tmp_path / "F.dat")
+    t = max(stresses)
+    inc = {round(i.time, 9): i for i in read_dat(tmp_path / "F.dat")}[round(t, 9)]
+    out = friction_by_contact(deck, inc, stresses[t], np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 7.1]))
+    tc = out["tc"]
+    assert out["_unassigned"] == 0
+    assert tc["N"] == pytest.approx(50.0, rel=1e-3)
+    assert tc["M"]["talus"] == pytest.approx(-fe.value(None, "moment"), rel=1e-2)
+    assert np.median(tc["use"]) == pytest.approx(1.0, abs=1e-3)
 
 
 def test_pressure_table_is_the_foundation_law_then_the_backstop():

@@ -210,15 +210,12 @@ def test_lsdyna_deck_writes_the_weights_as_a_body_load_on_the_bones(tmp_path):
     assert "*LOAD_BODY_PARTS" not in (tmp_path / "p.k").read_text()
 
 
-def test_the_audit_declares_gravity_and_the_calculix_deck_warns_with_the_spec_line():
+def test_the_audit_declares_gravity_for_every_solver():
     from anklelang.model import Span
 
-    assert ir_audit.handling("Gravity.acceleration", "static") == "U"
-    assert ir_audit.handling("Gravity.acceleration", "dynamic") == "U"
-    assert ir_audit.handling("Gravity.acceleration", "lsdyna") == "U"
-    assert ir_audit.handling("Bone.mass", "static") == "U"
+    for consumer in ("static", "dynamic", "lsdyna", "calculix"):
+        assert ir_audit.handling("Gravity.acceleration", consumer) == "U"
+        assert ir_audit.handling("Bone.mass", consumer) == "U"
     model = hanging_model(gravity=Gravity(acceleration=(0.0, 0.0, G), span=Span(file="rig.ankle", line=4, col=3)))
-    warned = ir_audit.unhonoured(model, "calculix")
-    assert len(warned) == 1 and warned[0].startswith("rig.ankle:4:3: warning: model gravity: attribute `acceleration`")
-    assert not ir_audit.unhonoured(model, "static") and not ir_audit.unhonoured(model, "dynamic")
-    assert not ir_audit.unhonoured(hanging_model(gravity=None), "calculix")
+    for consumer in ("static", "dynamic", "calculix"):  # the CalculiX deck loads a centre-of-mass node
+        assert not ir_audit.unhonoured(model, consumer)

@@ -127,18 +127,23 @@ class DeckInfo:
     seat_schedule: tuple = SEAT_SCHEDULE
     seat_temps: list[tuple[float, float]] = field(default_factory=list)
     lead_steps: int = 0  # ccx steps before the protocol's first phase (the held settle step), not in `steps`
+    contact_print: bool = False  # the steps print the contact tractions (CSTR)
+    weights: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (centre-of-mass node, weight N) per bone
     warnings: list[str] = field(default_factory=list)
 
 
 def export_deck(model: Model, protocol: str, path, friction: float | None = None,
                 step_deg: float | None = None, ground_fraction: float = GROUND_FRACTION,
                 ground_arm: float = GROUND_ARM,
-                seat_release: tuple[float, float] | None = SEAT_RELEASE_WINDOW) -> DeckInfo:
+                seat_release: tuple[float, float] | None = SEAT_RELEASE_WINDOW,
+                contact_print: bool = False) -> DeckInfo:
     """Write the deck for `protocol` to `path`.  friction: None = each contact's own, else that value.
     step_deg: largest rotation increment (deg) of a rotate phase (default: its angle / its steps).
     ground_fraction: the regularisation (module docstring); the residual column reports its force.
     seat_release: the share window of the last rotation in which the seating springs go (None: a
-    release step after the protocol), SEAT_RELEASE_WINDOW."""
+    release step after the protocol), SEAT_RELEASE_WINDOW.  contact_print: ccx also prints every
+    contact element's pressure and tangential tractions (*CONTACT PRINT, CSTR) at every increment of
+    the protocol (results.read_contact_stress; a diagnosis: ~3 000 lines per increment)."""
     proto = model.protocol(protocol)
     out = Path(path)
     w = Writer()
@@ -149,7 +154,8 @@ def export_deck(model: Model, protocol: str, path, friction: float | None = None
     layers, layer_warnings = cartilage_mesh.mesh_layers(model, meshes)
     warnings += layer_warnings
     body_nodes: dict[str, list[int]] = {b.name: [] for b in model.bones}
-    info = DeckInfo(path=out, protocol=proto.name, n_nodes=0, n_wedges=0, n_springs=0, n_contact_pairs=0)
+    info = DeckInfo(path=out, protocol=proto.name, n_nodes=0, n_wedges=0, n_springs=0, n_contact_pairs=0,
+                    contact_print=contact_print)
     release = _release_plan(model, proto, states, seat_release)
     info.seat_schedule = release[2]
     w.comment(f"anklelang CalculiX deck: model {model.name}, protocol {proto.name}",
@@ -265,6 +271,7 @@ def _ref_point(model, proto, bone):
 
 
 def _write_bones(w, model, proto, states, body_nodes, info, ground_fraction, ground_arm):
+    weights = {l.bone: l for l in model.weights()}  # Model.gravity: each free bone's weight at its centre of mass
     fiber_k = {b.name: 0.0 for b in model.bones}
     for _, fs in model.fiber_sets():
         fiber_k[fs.origin_bone] += fs.n * fs.stiffness
@@ -283,6 +290,14 @@ def _write_bones(w, model, proto, states, body_nodes, info, ground_fraction, gro
         for m, x in zip(markers, mxyz):
             info.coordinates[m] = x
         body_nodes[bone.name].extend(markers)
+        if bone.name in weights:  # a node of the rigid body at the centre of mass carries the weight (follows it)
+            com = w.new_nodes(1)[0]
+            load = weights[bone.name]
+            w.comment(f"  weight of {bone.name}: {load.force:.4g} N at its centre of mass, node {com}")
+            w.nodes([(com, *load.point)])
+            body_nodes[bone.name].append(com)
+            info.weights.append((com, load.force * np.asarray(load.direction, float)))
+            info.n_nodes += 1
         ground = bone.name == model.ground
         free_somewhere = tuple(not ground and any(st[d] == "free" for st in states[bone.name]) for d in range(6))
         ground_k = max(ground_fraction * fiber_k[bone.name], GROUND_MIN)
@@ -423,6 +438,7 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg, release):
         new_loads = [l for l in ph.loads if l not in loads_on]
         if any(l not in ph.loads for l in loads_on) or new_loads:
             w.line("*CLOAD, OP=NEW")
+            _weight_loads(w, info)
             for load in ph.loads:
                 b = info.bones[load.bone]
                 bone = model.bone(load.bone)
@@ -442,7 +458,7 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg, release):
                       "(temperature 0 -> 1 over the step, their curves squeezed into that window)")
             w.line("*TEMPERATURE", "SEAT, 1.")
             seat_t = 1.0
-        _prints(w)
+        _prints(w, info.contact_print)
         angle_deg = float(np.degrees(ph.rotation.angle)) if ph.rotation is not None else 0.0
         info.steps.append((ph.name, angle_deg, False))
         info.seat_temps.append((t_start, seat_t))
@@ -454,7 +470,7 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg, release):
             w.line("*STEP, NLGEOM, INC=100000")
             _controls(w)
             w.line("*STATIC", "0.05, 1., 1e-09, 0.25", "*TEMPERATURE", f"SEAT, {real(temp)}")
-            _prints(w)
+            _prints(w, info.contact_print)
             info.steps.append((ph.name, angle_deg, True))
             info.seat_temps.append((seat_t, temp))
             seat_t = temp
@@ -477,7 +493,16 @@ def _settle_step(w, model, info):
         w.line(f"{b.ref}, 1, 3, 0.", f"{b.rot}, 1, 3, 0.")
     if info.seat_anchors:
         w.line("SEATANCHOR, 1, 3, 0.")
+    if info.weights:  # on from the start, as the drivers' weights: held here, carried from the first phase on
+        w.line("*CLOAD")
+        _weight_loads(w, info)
     w.line("*END STEP")
+
+
+def _weight_loads(w, info):
+    """The bones' weights (Model.gravity) as fixed-direction loads on their centre-of-mass nodes."""
+    for node, F in info.weights:
+        w.lines.extend(f"{node}, {d + 1}, {real(F[d])}" for d in range(3) if abs(F[d]) > 0)
 
 
 def _release_plan(model, proto, states, window) -> tuple[int, int | None, tuple, tuple | None]:
@@ -519,9 +544,12 @@ def _controls(w):
     w.line("*CONTROLS, PARAMETERS=FIELD", f"0.005, 0.01, 0.01, {real(FORCE_REFERENCE)}, 0.02, 1.e-5, 1.e-3, 1.e-8")
 
 
-def _prints(w):
+def _prints(w, contact: bool = False):
     w.line("*NODE PRINT, NSET=POSE", "U", "*NODE PRINT, NSET=REFROT", "U, RF",
-           "*NODE PRINT, NSET=FIBERENDS", "U", "*END STEP")
+           "*NODE PRINT, NSET=FIBERENDS", "U")
+    if contact:  # per contact element: slave node, pressure, tangential tractions in ccx's local t1/t2
+        w.line("*CONTACT PRINT", "CSTR")
+    w.line("*END STEP")
 
 
 def _unsupported(model, proto, warnings):

@@ -66,6 +66,27 @@ def read_dat(path, lead: int = 0) -> list[Increment]:
     return out
 
 
+def read_contact_stress(path) -> dict[float, np.ndarray]:
+    """ccx total time -> (k, 4) rows (slave node, pressure, tangential traction 1, 2) of every contact
+    element, from the .dat of a deck written with contact_print (ccx's local t1/t2 on the master face;
+    benchmarks/calculix_friction.py rebuilds them)."""
+    out: dict[float, list] = {}
+    rows = None
+    for line in Path(path).read_text(errors="replace").splitlines():
+        if line.lstrip().startswith("contact stress"):
+            rows = out.setdefault(float(line.split()[-1]), [])
+            continue
+        parts = line.split()
+        if rows is not None and len(parts) == 4:
+            try:
+                rows.append([fortran_float(x) for x in parts])
+            except ValueError:
+                rows = None
+        elif parts:
+            rows = None
+    return {t: np.array(r).reshape(-1, 4) for t, r in out.items()}
+
+
 def read_iterations(path, lead: int = 0) -> dict[float, int]:
     """Total time (shifted by `lead` steps, as read_dat) -> Newton iterations of that increment, from the .sta."""
     out = {}
