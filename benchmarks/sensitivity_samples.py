@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/sensitivity_samples.py --samples 24 --save before.json
     .venv/bin/python benchmarks/sensitivity_samples.py --samples 24 --only 0-7 --compare before.json
+    .venv/bin/python benchmarks/sensitivity_samples.py --samples 24 --option snap_stall_pace=0 --save off.json
 
 Why: a change of the solver must leave a study's answers as they were (docs/performance.md,
 "Session 8 (perf)"), and the CPU of a study sample is noisy on a shared machine.  This evaluates
@@ -34,6 +35,31 @@ def _rows(text: str, n: int) -> list[int]:
     return out
 
 
+def _static_defaults(pairs: list[str]) -> None:
+    """Make NAME=VALUE the static driver's default for NAME (StaticOptions subclassed with it)."""
+    if not pairs:
+        return
+    import dataclasses
+
+    import backends.dart.static as static
+
+    base = static.StaticOptions
+    fields = []
+    for pair in pairs:
+        name, _, value = pair.partition("=")
+        if name not in base.__dataclass_fields__:
+            raise SystemExit(f"--option: no static driver option {name!r}")
+        default = base.__dataclass_fields__[name].default
+        if isinstance(default, bool):
+            parsed = value == "True"
+        elif isinstance(default, (int, float)):
+            parsed = type(default)(float(value))
+        else:
+            parsed = value
+        fields.append((name, type(default), dataclasses.field(default=parsed)))
+    static.StaticOptions = dataclasses.make_dataclass("StaticOptions", fields, bases=(base,))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spec", default=str(_timing.DEFAULT_SPEC))
@@ -42,8 +68,12 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="rows to run, e.g. 0-7,12 (default all)")
     ap.add_argument("--save", help="write the answers, CPU and counts here (JSON)")
     ap.add_argument("--compare", help="a --save file of the same rows to compare with")
+    ap.add_argument("--option", action="append", default=[], metavar="NAME=VALUE",
+                    help="a static driver option's default for this run (an arm of an A/B, e.g. "
+                         "snap_stall_pace=0: descents run to their last pseudo step)")
     args = ap.parse_args(argv)
     _timing.pin_one_core()
+    _static_defaults(args.option)
 
     import backends.dart.static_solver as ss
     from anklelang.compiler import compile_file

@@ -207,3 +207,22 @@ def test_a_floating_bone_flies_to_contact_along_the_load_and_sticks_where_it_lan
         assert x == pytest.approx(x_land + creep, abs=0.05), (n, x)
     plain = flight_run(5, load_descent=False).value("talus", "dx")
     assert plain < 0.2 * x_land
+
+
+def test_a_stalled_descent_gives_up_when_its_pace_cannot_reach_the_next_basin_check():
+    """After a failed basin check a descent may settle only once it has moved step_mm again, so one
+    that creeps (study sample 5: 0.014 mm in the 392 pseudo steps after its check, cycling between
+    rejected 0.45 mm jumps and steps that do not move) returns what it would at max_steps (None)
+    as soon as even four times its pace could not get there; one that moves, or has not failed a
+    check yet, goes on."""
+    from backends.dart.snap_through import _stalled
+
+    o = SnapOptions(step_mm=0.05, max_steps=400, stall_pace=4.0)
+    creep = 0.0144 / 392  # mm per pseudo step, sample 5's pace
+    assert _stalled(creep * 82, 90, 8, o)  # 0.003 mm so far; 4x the pace gives 0.048 more by step 400
+    assert not _stalled(creep * 42, 50, 8, o)  # early on, 4x the pace could still reach 0.05 mm
+    assert not _stalled(0.02, 28, 8, o)  # moving: 1 um a step
+    assert not _stalled(0.0, 200, None, o)  # no failed check yet: the settle test has not been tried
+    assert not _stalled(creep * 10, 18, 8, o)  # fewer than 20 pseudo steps since the check
+    assert not _stalled(creep * 82, 90, 8, SnapOptions(step_mm=0.05, max_steps=400, stall_pace=0.0))  # off
+    assert _stalled(0.0, 28, 8, o)  # nothing accepted in 20 steps

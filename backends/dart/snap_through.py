@@ -32,6 +32,9 @@ class SnapOptions:
     step_mm: float = 0.05  # target motion per pseudo step (mm; rotations as mm at rot_length)
     max_steps: int = 400  # pseudo steps before giving up (the plain Newton answer is kept)
     settle: float = 10.0  # done when the proximal force is below settle x the static tolerance
+    # give up early on a stalled descent (see `_stalled`): the pace it would need, as a multiple of
+    # its pace since its last failed basin check (0: run to max_steps)
+    stall_pace: float = 4.0
 
 
 def mass_metric(model, fm) -> np.ndarray:
@@ -132,7 +135,10 @@ def follow_snap(solver, metric: np.ndarray, R, p, free: np.ndarray, o: SnapOptio
     sub.__dict__.update(solver.__dict__)
     sub.trace = None
     since_check = np.inf  # mm moved since the last failed basin check
+    checked_at = None  # pseudo step of that check
     for k in range(1, o.max_steps + 1):
+        if _stalled(since_check, k, checked_at, o):
+            return None
         sub.fm = Proximal(fm, w * Dn, (R, p))
         try:
             Rn, pn, _res, _it, ev = sub.solve(R, p, free)
@@ -156,10 +162,27 @@ def follow_snap(solver, metric: np.ndarray, R, p, free: np.ndarray, o: SnapOptio
             settled = _basin_check(solver, R, p, free, 2.0 * o.step_mm, as_mm)
             if settled is not None:
                 return settled, k
-            since_check = 0.0
+            since_check, checked_at = 0.0, k
         if moved < 0.25 * o.step_mm:
             w *= 0.5
     return None
+
+
+def _stalled(since_check: float, k: int, checked_at: int | None, o: SnapOptions, window: int = 20) -> bool:
+    """True when a descent cannot settle before `max_steps` at its pace: after a failed basin
+    check it may settle only once it has moved `step_mm` again, and at `stall_pace` times its pace
+    since that check (mm per pseudo step, rejected ones counted, over at least `window` of them) it
+    would not get there.  It then returns now what it would return at `max_steps` (None: the plain
+    Newton answer is kept), without the pseudo steps in between.
+
+    Why: at a fold where the friction lag makes the pseudo-step map jump, every weak proximal term
+    takes the bones 0.45 mm (rejected, a hard friction solve of 60-140 iterations) and every stiff
+    one leaves them where they are: the descent cycles between the two until `max_steps` (study
+    sample 5 of 24: 6.1 of its 6.8 s CPU, docs/performance.md, session 9)."""
+    if checked_at is None or o.stall_pace <= 0 or k - checked_at < window:
+        return False
+    pace = since_check / (k - checked_at)
+    return since_check + o.stall_pace * pace * (o.max_steps - k) < o.step_mm
 
 
 def _basin_check(solver, R, p, free, within, as_mm):

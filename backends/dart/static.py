@@ -330,7 +330,8 @@ def _snap(solver, Rs, ps, free, opts):
         return None
     fr = solver.friction
     saved = (fr.anchor.copy(), fr.muN.copy(), fr.nrm.copy(), fr.dissipated) if fr is not None else None
-    out = follow_snap(solver, solver.snap_metric, Rs, ps, free, SnapOptions(step_mm=opts.snap_step))
+    out = follow_snap(solver, solver.snap_metric, Rs, ps, free,
+                      SnapOptions(step_mm=opts.snap_step, stall_pace=opts.snap_stall_pace))
     if out is not None:
         return (*out[0], out[1])
     if saved is not None:  # the plain Newton answer stands: the slip history as before the descent

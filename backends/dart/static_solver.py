@@ -75,6 +75,9 @@ class StaticOptions:
     load_descent: bool = True
     flight_halvings: int = 6
     snap_step: float = 0.05
+    # a descent stalled after a failed basin check gives up as soon as it could not settle before
+    # its last pseudo step even at this multiple of its pace (snap_through._stalled; 0: never)
+    snap_stall_pace: float = 4.0
 
 
 class _NoConvergence(Exception):
