@@ -31,13 +31,25 @@ class RecordingError(ValueError):
     let the compiler report it as a diagnostic at the CSV line.
     """
 
-    def __init__(self, message: str, path=None, line: int = 0, detail: str = ""):
+    def __init__(self, message: str, path=None, line: int = 0, detail: str = "", col: int = 1):
         super().__init__(message)
-        self.path, self.line, self.detail = path, line, detail or message
+        self.path, self.line, self.detail, self.col = path, line, detail or message, col
 
 
-def _err(path, lineno: int, detail: str) -> RecordingError:
-    return RecordingError(f"{path}:{lineno}: {detail}", path, lineno, detail)
+def _err(path, lineno: int, detail: str, col: int = 1) -> RecordingError:
+    return RecordingError(f"{path}:{lineno}:{col}: {detail}", path, lineno, detail, col)
+
+
+def _field_columns(line: str) -> list[int]:
+    """1-based column where each CSV field of `line` starts (a comma inside quotes is not a separator),
+    so an error can point at the field, as a spreadsheet user sees it."""
+    cols, quoted = [1], False
+    for i, ch in enumerate(line):
+        if ch == '"':
+            quoted = not quoted
+        elif ch == "," and not quoted:
+            cols.append(i + 2)
+    return cols
 
 
 @dataclass(frozen=True)
@@ -52,6 +64,11 @@ class Record:
     upper: float
     unit: str
     line: int = 0
+    columns: tuple = ()  # (column name, 1-based column of its field on `line`)
+
+    def col(self, name: str) -> int:
+        """Column of field `name` on the record's CSV line (1 if unknown)."""
+        return dict(self.columns).get(name, 1)
 
     @property
     def response(self) -> str:
@@ -102,7 +119,8 @@ def load_recordings(path: str | Path) -> list[Record]:
             continue
         if len(row) != len(header):
             raise _err(path, lineno, f"{len(row)} fields, the header has {len(header)}")
-        r = _record(dict(zip(header, (c.strip() for c in row))), path, lineno)
+        where = dict(zip(header, _field_columns(line)))
+        r = _record(dict(zip(header, (c.strip() for c in row))), path, lineno, where)
         _refuse_repeat(first_line, r, path)
         records.append(r)
     if header is None:
@@ -127,41 +145,46 @@ def _skip_comments(fh):
             yield lineno, line
 
 
-def _number(d: dict, col: str, path, lineno, required: bool) -> float | None:
+def _number(d: dict, col: str, path, lineno, required: bool, where: dict) -> float | None:
     text = d.get(col, "")
+    at = where.get(col, 1)
     if text == "":
         if required:
-            raise _err(path, lineno, f"column {col!r} is empty")
+            raise _err(path, lineno, f"column {col!r} is empty", at)
         return None
     try:
         x = float(text)
     except ValueError:
-        raise _err(path, lineno, f"column {col!r}: {text!r} is not a number") from None
+        raise _err(path, lineno, f"column {col!r}: {text!r} is not a number", at) from None
     if not math.isfinite(x):
-        raise _err(path, lineno, f"column {col!r}: {text!r} is not finite")
+        raise _err(path, lineno, f"column {col!r}: {text!r} is not finite", at)
     return x
 
 
-def _record(d: dict, path, lineno: int) -> Record:
+def _record(d: dict, path, lineno: int, where: dict) -> Record:
     for col in ("case", "bone", "quantity", "unit"):
         if not d.get(col):
-            raise _err(path, lineno, f"column {col!r} is empty")
+            raise _err(path, lineno, f"column {col!r} is empty", where.get(col, 1))
     q = d["quantity"]
     if q not in UNITS:
-        raise _err(path, lineno, f"unknown quantity {q!r} (expected one of {', '.join(UNITS)})")
+        raise _err(path, lineno, f"unknown quantity {q!r} (expected one of {', '.join(UNITS)})", where["quantity"])
     if d["unit"] != UNITS[q]:
-        raise _err(path, lineno, f"{q} is measured in {UNITS[q]}, not {d['unit']!r}")
-    angle = _number(d, "input_angle_deg", path, lineno, True)
-    value = _number(d, "value", path, lineno, True)
-    sd = _number(d, "sd", path, lineno, False)
-    lower = _number(d, "lower", path, lineno, False)
-    upper = _number(d, "upper", path, lineno, False)
+        raise _err(path, lineno, f"{q} is measured in {UNITS[q]}, not {d['unit']!r}", where["unit"])
+    angle = _number(d, "input_angle_deg", path, lineno, True, where)
+    value = _number(d, "value", path, lineno, True, where)
+    sd = _number(d, "sd", path, lineno, False, where)
+    lower = _number(d, "lower", path, lineno, False, where)
+    upper = _number(d, "upper", path, lineno, False, where)
     if sd is not None and sd < 0:
-        raise _err(path, lineno, f"sd {sd:g} is negative")
+        raise _err(path, lineno, f"sd {sd:g} is negative", where.get("sd", 1))
+    if q == "force" and value < 0:
+        raise _err(path, lineno, f"force {value:g} N is negative: a ligament's force is its tension (>= 0)",
+                   where["value"])
     if lower is None:
         lower = value - (sd or 0.0)
     if upper is None:
         upper = value + (sd or 0.0)
     if lower > upper:
-        raise _err(path, lineno, f"lower {lower:g} exceeds upper {upper:g}")
-    return Record(d["case"], angle, d["bone"], q, value, sd, lower, upper, d["unit"], lineno)
+        raise _err(path, lineno, f"lower {lower:g} exceeds upper {upper:g}", where.get("lower", 1))
+    return Record(d["case"], angle, d["bone"], q, value, sd, lower, upper, d["unit"], lineno,
+                  tuple(where.items()))

@@ -33,7 +33,7 @@ def _with_data(tmp_path, rows: str, cases: str = "  case ER -> ER30\n") -> tuple
 def test_recordings_naming_an_unknown_bone_or_ligament(tmp_path, rows, line, message, hint):
     t, p = _with_data(tmp_path, rows)
     (d,) = [d for d in errors(t) if message in d.message]
-    assert (d.file, d.line, d.col) == (p, line, 1) and hint in d.hint and "data 'D'" in d.hint
+    assert (d.file, d.line, d.col) == (p, line, 7) and hint in d.hint and "data 'D'" in d.hint  # the bone field
 
 
 def test_a_ligament_force_recording_is_known(tmp_path):
@@ -70,7 +70,7 @@ def test_a_recording_at_an_angle_the_protocol_never_reaches(tmp_path, rows, line
     """An evaluation study ended in an internal KeyError, a diagnosis in a nan % report."""
     t, p = _with_data(tmp_path, rows)
     (d,) = errors(t)
-    assert (d.file, d.line, d.col) == (p, line, 1) and message in d.message and "its sign" in d.hint
+    assert (d.file, d.line, d.col) == (p, line, 4) and message in d.message and "its sign" in d.hint  # the angle
 
 
 # ---- the command line: options that would be ignored or crash -------------------------------------
@@ -157,7 +157,7 @@ def test_diagnose_recordings_at_an_angle_the_protocol_never_reaches(capsys, tiny
     rec = tmp_path / "rec5.csv"
     rec.write_text(HEADER + "PULL,0,talus,dz,1.0,0.1,,,mm\nPULL,5,talus,dz,1.0,0.1,,,mm\n")
     rc, err = _cli(capsys, "diagnose", tiny, "--data", rec, "-o", tmp_path / "d")
-    assert rc == 1 and f"{rec}:3: case PULL at 5 deg: protocol 'pull' never reaches that input angle" in err
+    assert rc == 1 and f"{rec}:3:6: case PULL at 5 deg: protocol 'pull' never reaches that input angle" in err
 
 
 def test_diagnose_data_or_spec_that_is_a_directory(capsys, tiny, tmp_path):

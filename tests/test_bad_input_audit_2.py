@@ -264,9 +264,9 @@ def test_an_export_warning_from_the_ir_audit_says_warning_once(capsys, tmp_path,
 
 
 @pytest.mark.parametrize("row,message", [
-    ("pull,0,talsu,dz,1.0,0.1,,,mm", "rec.csv:2: unknown bone 'talsu' in column 'bone' (dz of case pull); did you mean "
+    ("pull,0,talsu,dz,1.0,0.1,,,mm", "rec.csv:2:8: unknown bone 'talsu' in column 'bone' (dz of case pull); did you mean "
      "'talus'?"),
-    ("pull,0,tibia,dz,1.0,0.1,,,mm", "rec.csv:2: tibia dz of case pull: 'tibia' is the ground bone"),
+    ("pull,0,tibia,dz,1.0,0.1,,,mm", "rec.csv:2:8: tibia dz of case pull: 'tibia' is the ground bone"),
 ])
 def test_diagnose_data_naming_a_bone_the_spec_lacks_fails_before_any_simulation(capsys, tmp_path, monkeypatch,
                                                                                 tiny_spec_files, row, message):

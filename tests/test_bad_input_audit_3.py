@@ -132,3 +132,23 @@ def test_a_rejected_contact_is_one_error_not_followed_by_unused_cartilage_warnin
     assert not [d for d in diags(t) if "used by no contact" in d.message]
     lone = sub(CONTACT, layer + CONTACT)  # without the rejected contact the warning stays
     assert [d for d in diags(lone) if "used by no contact" in d.message]
+
+
+def test_a_recording_error_points_at_its_field_and_a_negative_ligament_force_is_one(tmp_path):
+    """Errors in a recordings CSV were all at column 1; a spreadsheet user needs the field (a quoted comma
+    in an earlier field is not a separator).  A ligament force of -1321 N was accepted: the model's force
+    is a tension, so the fit could never reach it."""
+    from anklelang.data import RecordingError, load_recordings
+    p = tmp_path / "rec.csv"
+    head = "case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit,source\n"
+    for row, field, message in [('ER,30,talus,yaw,abc,1,,,deg,"a, b"', "abc", "'abc' is not a number"),
+                                ('ER,30,ATiF,force,-1321,,,,N,"thesis, Table 13"', "-1321", "force -1321 N is negative"),
+                                ('ER,30,talus,yaw,18,-1,,,deg,x', "-1", "sd -1 is negative")]:
+        p.write_text(head + row + "\n")
+        with pytest.raises(RecordingError) as e:
+            load_recordings(p)
+        assert message in e.value.detail and (e.value.line, e.value.col) == (2, row.index(field) + 1)
+    p.write_text(head + '"a, b",30,talus,yawn,18,1,,,deg,x\n')
+    with pytest.raises(RecordingError) as e:
+        load_recordings(p)
+    assert e.value.col == len('"a, b",30,talus,') + 1 and str(e.value).startswith(f"{p}:2:{e.value.col}: ")

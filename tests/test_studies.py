@@ -338,11 +338,11 @@ def test_load_recordings_and_errors(tmp_path):
     a, b = load_recordings(p)
     assert (a.lower, a.upper, a.line) == (-12.0, -8.0, 3)
     assert (b.lower, b.upper) == (0.5, 1.5)
-    bad = {"ER,21,talus,yaw,x,,,,deg": "rec.csv:2: column 'value': 'x' is not a number",
-           "ER,21,talus,yaw,1,,,,mm": "rec.csv:2: yaw is measured in deg",
-           "ER,21,talus,twist,1,,,,deg": "rec.csv:2: unknown quantity 'twist'",
-           "ER,21,talus,yaw,1,,3,2,deg": "rec.csv:2: lower 3 exceeds upper 2",
-           "ER,21,talus": "rec.csv:2: 3 fields"}
+    bad = {"ER,21,talus,yaw,x,,,,deg": "rec.csv:2:17: column 'value': 'x' is not a number",
+           "ER,21,talus,yaw,1,,,,mm": "rec.csv:2:22: yaw is measured in deg",
+           "ER,21,talus,twist,1,,,,deg": "rec.csv:2:13: unknown quantity 'twist'",
+           "ER,21,talus,yaw,1,,3,2,deg": "rec.csv:2:20: lower 3 exceeds upper 2",
+           "ER,21,talus": "rec.csv:2:1: 3 fields"}
     for row, msg in bad.items():
         p.write_text("case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\n" + row + "\n")
         with pytest.raises(RecordingError, match=msg.replace("(", r"\(")):

@@ -96,7 +96,7 @@ def _check_reached(model, records, mapping: dict[str, str], data_path: str) -> N
              for p in model.protocols}
     for r in records:
         if not angle_reached(turns[mapping[r.case]], r.input_angle_deg):
-            raise DiagnoseError(f"{data_path}:{r.line}: case {r.case} at {r.input_angle_deg:g} deg: protocol "
+            raise DiagnoseError(f"{data_path}:{r.line}:{r.col('input_angle_deg')}: case {r.case} at {r.input_angle_deg:g} deg: protocol "
                                 f"'{mapping[r.case]}' never reaches that input angle (its rotations: "
                                 f"{', '.join(f'{a:g}' for a in turns[mapping[r.case]]) or 'none'} deg)")
 
@@ -113,10 +113,10 @@ def _check_named(model, records, data_path: str) -> None:
         names, what = (tissues, "ligament or iom") if r.quantity == "force" else (bones, "bone")
         if r.bone not in names:
             hint = did_you_mean(r.bone, names)
-            raise DiagnoseError(f"{data_path}:{r.line}: unknown {what} '{r.bone}' in column 'bone' ({r.quantity} of "
+            raise DiagnoseError(f"{data_path}:{r.line}:{r.col('bone')}: unknown {what} '{r.bone}' in column 'bone' ({r.quantity} of "
                                 f"case {r.case})" + (f"; {hint}" if hint else ""))
         if r.bone == model.ground and r.quantity != "moment":
-            raise DiagnoseError(f"{data_path}:{r.line}: {r.bone} {r.quantity} of case {r.case}: '{r.bone}' is the "
+            raise DiagnoseError(f"{data_path}:{r.line}:{r.col('bone')}: {r.bone} {r.quantity} of case {r.case}: '{r.bone}' is the "
                                 "ground bone; kinematics are relative to it, so there is no motion to compare")
 
 

@@ -258,7 +258,7 @@ def _check_reached(res: Resolved, ds: DataDecl, records, sink) -> None:
             reach = (f"its rotate phases run {', '.join(f'0 to {a:g}' for a in turns)} deg" if turns
                      else "it rotates nothing: its input angle is 0")
             sink.error(f"case {r.case} at {r.input_angle_deg:g} deg: protocol '{p.name}' never reaches that input "
-                       f"angle ({reach})", A.Span(ds.file, r.line, 1),
+                       f"angle ({reach})", A.Span(ds.file, r.line, r.col("input_angle_deg")),
                        "input_angle_deg is the rotation of the protocol's rotate phase at which the value was "
                        "measured; check the angle, its sign, or the case's protocol")
 
@@ -386,7 +386,7 @@ def _check_recordings(res: Resolved, ds: DataDecl, sink) -> None:
         records = load_recordings(ds.file)
     except RecordingError as exc:
         if exc.line:
-            sink.error(exc.detail, A.Span(str(exc.path), exc.line, 1), fix)
+            sink.error(exc.detail, A.Span(str(exc.path), exc.line, exc.col), fix)
         else:
             sink.error(f"data '{ds.name}': {exc}", ds.file_span)
         return
@@ -395,10 +395,10 @@ def _check_recordings(res: Resolved, ds: DataDecl, sink) -> None:
                        else (res.bones.keys(), "bone"))
         if names and r.bone not in names:
             sink.error(f"unknown {what} '{r.bone}' in column 'bone' ({r.quantity} of case {r.case})",
-                       A.Span(ds.file, r.line, 1), " ".join(filter(None, (did_you_mean(r.bone, names), fix))))
+                       A.Span(ds.file, r.line, r.col("bone")), " ".join(filter(None, (did_you_mean(r.bone, names), fix))))
         elif res.ground is not None and r.bone == res.ground.name and r.quantity != "moment":
             sink.error(f"{r.bone} {r.quantity} of case {r.case}: '{r.bone}' is the ground bone; the results have no "
-                       "motion of it to compare", A.Span(ds.file, r.line, 1), "kinematics are of each bone relative "
+                       "motion of it to compare", A.Span(ds.file, r.line, r.col("bone")), "kinematics are of each bone relative "
                        "to the ground (tibia) frame; record the bone that moves")
     mapped = {case for case, _p, _sp in ds.cases}
     # a case another data block maps from the same file is read (e.g. the same recordings against a variant's protocol)
