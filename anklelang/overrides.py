@@ -218,9 +218,24 @@ def _override(ov: A.Block, blocks: list[A.Item], removed, sink: DiagnosticSink) 
     if not ov.items and new_name is None:
         sink.warning(f"override of {kind} '{name_word.text}' changes nothing: its body is empty", name_word.span,
                      "write the attributes to change inside '{ }', or delete the override")
+    _warn_overridden_again(target, kind, ov.items, sink)
     merged = merge_block(target, ov.items, sink, name=new_name.text if new_name else None,
                          name_span=new_name.span if new_name else None)
     return [merged if b is target else b for b in blocks]
+
+
+def _warn_overridden_again(target: A.Block, kind: str, edits: list[A.Item], sink: DiagnosticSink) -> None:
+    """An attribute overridden twice in one file: the first value is silently replaced (across files it is
+    layering -- a variant over a base -- and stays quiet)."""
+    earlier = getattr(target, "overridden", {}) or {}
+    for e in edits:
+        if not isinstance(e, A.Attr) or e.key not in earlier:
+            continue
+        same_file = [x for x in earlier[e.key] if x.span.file == e.span.file]
+        if same_file:
+            sink.warning(f"{kind} '{target.name}': '{e.key}' is overridden again (first at line "
+                         f"{same_file[0].span.line}); the earlier value has no effect", e.span,
+                         "keep one override of it, or merge the two override blocks")
 
 
 def merge_block(target: A.Block, edits: list[A.Item], sink: DiagnosticSink,

@@ -152,3 +152,22 @@ def test_a_recording_error_points_at_its_field_and_a_negative_ligament_force_is_
     with pytest.raises(RecordingError) as e:
         load_recordings(p)
     assert e.value.col == len('"a, b",30,talus,') + 1 and str(e.value).startswith(f"{p}:2:{e.value.col}: ")
+
+
+def test_a_data_case_mapped_twice_is_an_error_at_the_second_mapping(tmp_path):
+    """`case ER -> ER30` then `case ER -> IR`: the comparison kept one protocol per case, and the recordings
+    were checked against the other, so the user read four follow-on errors and never the cause."""
+    t = _with_recordings(tmp_path, MINI)
+    t = t.replace("  case ER -> ER30\n", "  case ER -> ER30\n  case ER -> ER30b\n")
+    d = at_new(t, "case ER -> ER30b", "case ER -> ER30b", "case 'ER' is already mapped to protocol 'ER30'")
+    assert "second data block" in d.hint
+
+
+def test_an_attribute_overridden_twice_in_one_file_warns_at_the_second():
+    """The second override replaced the first silently; across files (a variant over its base) it is layering."""
+    twice = "override ligament ATiF {\n  toe 2 mm\n}\noverride ligament ATiF {\n  toe 3 mm\n}\n"
+    d = at_new(MINI + twice, "override ligament ATiF {\n  toe 3", "toe 3", "'toe' is overridden again (first at line",
+               severity="warning")
+    assert d.message.startswith("ligament 'ATiF'")
+    once = "override ligament ATiF {\n  toe 2 mm\n}\noverride ligament ATiF {\n  fibers 4\n}\n"
+    assert not [x for x in diags(MINI + once) if "overridden again" in x.message]

@@ -622,21 +622,21 @@ def test_unloadable_mesh_files(tmp_path, name, content, message):
 HEADER = "case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\n"
 
 
-@pytest.mark.parametrize("content,line,message", [
-    ("case,angle,bone,quantity,value\nER,30,talus,yaw,18\n", 1, "header lacks column(s) input_angle_deg"),
-    (HEADER + "ER,30,talus,yaw,18,1,,,deg\nER,30,talus,yaw,18,1,,,rad\n", 3, "yaw is measured in deg, not 'rad'"),
-    (HEADER + "# a comment\nER,30,talus,yaw,eighteen,1,,,deg\n", 3, "column 'value': 'eighteen' is not a number"),
-    (HEADER + "ER,30,talus,yaw,nan,1,,,deg\n", 2, "is not finite"),
-    (HEADER + "ER,30,talus\n", 2, "3 fields, the header has 9"),
+@pytest.mark.parametrize("content,line,col,message", [  # col: where the offending field starts
+    ("case,angle,bone,quantity,value\nER,30,talus,yaw,18\n", 1, 1, "header lacks column(s) input_angle_deg"),
+    (HEADER + "ER,30,talus,yaw,18,1,,,deg\nER,30,talus,yaw,18,1,,,rad\n", 3, 24, "yaw is measured in deg, not 'rad'"),
+    (HEADER + "# a comment\nER,30,talus,yaw,eighteen,1,,,deg\n", 3, 17, "column 'value': 'eighteen' is not a number"),
+    (HEADER + "ER,30,talus,yaw,nan,1,,,deg\n", 2, 17, "is not finite"),
+    (HEADER + "ER,30,talus\n", 2, 1, "3 fields, the header has 9"),
 ])
-def test_bad_recordings_are_reported_at_the_csv_line(tmp_path, content, line, message):
+def test_bad_recordings_are_reported_at_the_csv_line(tmp_path, content, line, col, message):
     p = tmp_path / "rec.csv"
     p.write_bytes(content if isinstance(content, bytes) else content.encode())
     t = MINI + f'\ndata D {{\n  file "{p}"\n  case ER -> ER30\n}}\n'
     hits = [d for d in errors(t) if message in d.message]
-    assert hits and (hits[0].file, hits[0].line, hits[0].col) == (str(p), line, 1)
+    assert hits and (hits[0].file, hits[0].line, hits[0].col) == (str(p), line, col)
     assert "data 'D'" in hits[0].hint
-    assert hits[0].render().startswith(f"{p}:{line}:1: error: ")
+    assert hits[0].render().startswith(f"{p}:{line}:{col}: error: ")
 
 
 def test_recordings_edge_cases(tmp_path):

@@ -126,6 +126,11 @@ def _data_case(c, o, t, a):
     case, _ = _name(t, "a data case name")
     t.symbol("->")
     proto, psp = _name(t, "a protocol name")
+    for earlier, to, esp in o.cases:
+        if earlier == case:  # the comparison reads one protocol per case: the first mapping would be dropped
+            raise Bad(f"case '{case}' is already mapped to protocol '{to}' (line {esp.line})", a.span,
+                      "one protocol per recorded case in a data block; to compare the same recordings with "
+                      "another protocol, write a second data block with the same file")
     o.cases.append((case, proto, psp))
 
 
