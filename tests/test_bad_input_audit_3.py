@@ -171,3 +171,23 @@ def test_an_attribute_overridden_twice_in_one_file_warns_at_the_second():
     assert d.message.startswith("ligament 'ATiF'")
     once = "override ligament ATiF {\n  toe 2 mm\n}\noverride ligament ATiF {\n  fibers 4\n}\n"
     assert not [x for x in diags(MINI + once) if "overridden again" in x.message]
+
+
+@pytest.mark.parametrize("value", [0.0, -0.0, 21.2737])
+def test_a_response_that_never_varies_is_constant_not_significant(value):
+    """A sensitivity response the protocol prescribes (the driven calcaneus's pitch in ER30) printed
+    'mR2 nan' with every zero coefficient starred significant (|0| >= 0/2), and a constant of 21.27 got
+    round-off coefficients with p values of noise."""
+    import numpy as np
+    from anklelang.studies.regression import fit_response
+    from anklelang.studies.sensitivity import tables_markdown
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0, 1, (30, 3))
+    f = fit_response(x, np.full(30, value), ["a", "b", "c"], np.ones(3), response="calcaneus.pitch")
+    assert f.constant and not any(c.significant for c in f.coefficients)
+    assert all(c.b == 0 and c.p_value == 1 for c in f.coefficients)
+    varied = fit_response(x, x @ [1.0, 0.0, 0.0] + rng.normal(0, 0.01, 30), ["a", "b", "c"], np.ones(3), "talus.yaw")
+    assert not varied.constant and varied.coefficient("a").significant and 0.99 < varied.mr2 <= 1
+    md = tables_markdown({"calcaneus.pitch": f, "talus.yaw": varied}, ["calcaneus.pitch", "talus.yaw"], 30, 30)
+    assert "| calcaneus.pitch | constant |" in md and "nothing to regress" in md
+    assert f"Mean mR² = {varied.mr2:.3f}" in md  # the constant response does not make the mean nan

@@ -214,6 +214,10 @@ def _sensitivity(args, model, study, out: Path) -> int:
     if res.cpu_line:
         print(f"  {res.cpu_line}", file=sys.stderr)
     for resp, fit in res.fits.items():
+        if fit.constant:
+            from anklelang.studies.sensitivity import CONSTANT_NOTE
+            print(f"  {resp}: {CONSTANT_NOTE.format(v=fit.intercept)}", file=sys.stderr)
+            continue
         top = ", ".join(f"{c.variable} {c.b:+.2f}{'*' if c.significant else ''}" for c in fit.top(3))
         print(f"  {resp}: mR2 {fit.mr2:.3f}; top: {top}", file=sys.stderr)
     return 0

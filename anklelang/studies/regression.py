@@ -32,7 +32,8 @@ class Coefficient:
 
     @property
     def significant(self) -> bool:
-        return abs(self.b) >= 0.5 * self.delta_b
+        # strict: a coefficient of 0 with a zero-width interval (a response that never varies) is not
+        return abs(self.b) > 0.5 * self.delta_b
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,7 @@ class Fit:
     residuals: np.ndarray  # y - y_hat, one per sample used
     n: int
     alpha: float
+    constant: bool = False  # the response had one value in every sample: nothing was regressed
 
     def top(self, k: int = 6) -> list[Coefficient]:
         """The k most significant coefficients (smallest p, then largest |b|), as in Appendix 1."""
@@ -76,6 +78,11 @@ def fit_response(x: np.ndarray, y: np.ndarray, names: list[str], spans: np.ndarr
     if dof <= 0:
         raise ValueError(f"response {response!r}: {n} samples cannot fit {a.shape[1]} coefficients "
                          "(need more samples than design variables + 1)")
+    if n and np.ptp(y) <= 1e-12 * max(1.0, float(np.abs(y).max())):
+        # a prescribed DOF (e.g. the driven bone's pitch in a pure rotation): lstsq would return round-off
+        # coefficients with round-off errors, and p values of noise
+        return Fit(response, float(y.mean()), tuple(Coefficient(v, 0.0, 0.0, 1.0) for v in names), float("nan"),
+                   0.0, np.zeros(n), n, alpha, constant=True)
     beta, *_ = np.linalg.lstsq(a, y, rcond=None)
     fitted = a @ beta
     resid = y - fitted

@@ -186,6 +186,10 @@ def write_outputs(out_dir: Path, variables: list[Variable], responses: list[str]
     return fits
 
 
+CONSTANT_NOTE = ("constant across the samples ({v:.4g}): nothing to regress (a DOF the protocol prescribes, "
+             "or a response no design variable reaches)")
+
+
 def tables_markdown(fits: dict[str, Fit], responses: list[str], n: int, ok: int) -> str:
     lines = ["# Sensitivity study", "", f"{ok} of {n} samples finished normally"
              + (f"; {n - ok} failed (see samples.csv)" if n != ok else "") + ".", ""]
@@ -193,6 +197,9 @@ def tables_markdown(fits: dict[str, Fit], responses: list[str], n: int, ok: int)
         if resp not in fits:
             continue
         f = fits[resp]
+        if f.constant:
+            lines += [f"## Response: {resp}", "", f"{CONSTANT_NOTE.format(v=f.intercept)}", ""]
+            continue
         lines += [f"## Response: {resp}", "",
                   "| Variable | Coefficient | CI lower | CI upper | CI width | p value | significant |",
                   "|---|---:|---:|---:|---:|---:|:---:|"]
@@ -203,8 +210,8 @@ def tables_markdown(fits: dict[str, Fit], responses: list[str], n: int, ok: int)
     lines += ["## Table 6: accuracy of the regression models", "", "| Response | mR² |", "|---|---:|"]
     for resp in responses:
         if resp in fits:
-            lines.append(f"| {resp} | {fits[resp].mr2:.3f} |")
-    vals = [fits[r].mr2 for r in responses if r in fits]
+            lines.append(f"| {resp} | {'constant' if fits[resp].constant else f'{fits[resp].mr2:.3f}'} |")
+    vals = [fits[r].mr2 for r in responses if r in fits and not fits[r].constant]
     if vals:
         lines += ["", f"Mean mR² = {np.mean(vals):.3f}"]
     return "\n".join(lines) + "\n"
