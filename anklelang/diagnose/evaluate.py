@@ -9,6 +9,7 @@ what makes hundreds of runs affordable.
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from typing import Callable
 
 import numpy as np
@@ -37,6 +38,7 @@ def _job(args):
 
 class Evaluator:
     on_done: Callable[[], None] | None = None  # called as each job of z_batch finishes (a progress bar)
+    share_prefixes = True  # protocols of one model share their opening phases (off: every run from the start)
 
     def __init__(self, text: str, path: str, step_deg: float | None = None, workers: int = 1,
                  contact_resolution: float | None = None, recal_groups: tuple[str, ...] | None = None,
@@ -49,6 +51,7 @@ class Evaluator:
         self._pool = None
         self.base: Model = compile_text(text, path)
         self._runs: dict = {}
+        self._prefixes: OrderedDict = OrderedDict()  # model key -> its protocols' shared opening phases
         self.n_runs = 0
         self.run_seconds = 0.0
         self.force_evaluations = 0  # contact + fiber passes of the runs in this process (a work count)
@@ -97,8 +100,24 @@ class Evaluator:
 
             setattr(fm, name, counted)
 
-    def runs(self, model: Model, protocols: list[str], key) -> dict[str, RunResult] | None:
-        """RunResults per protocol, or None if any run fails (cached by `key`)."""
+    def prefix_store(self, key):
+        """The static driver's store of opening phases for the model of `key` (backends/dart/prefix.py): the
+        Table 12 protocols share their preload (gravity and the axial load: ~0.5 s of each 0.6-1.0 s run),
+        so a model's later protocols start where its first one left the preload.  A few models are kept
+        (a worker given one protocol of a model at a time meets its others soon after)."""
+        from backends.dart.prefix import PrefixStore
+
+        store = self._prefixes.get(key)
+        if store is None:
+            store = self._prefixes[key] = PrefixStore()
+            while len(self._prefixes) > PREFIX_MODELS:
+                self._prefixes.popitem(last=False)
+        self._prefixes.move_to_end(key)
+        return store
+
+    def runs(self, model: Model, protocols: list[str], key, share_prefix: bool = True) -> dict[str, RunResult] | None:
+        """RunResults per protocol, or None if any run fails (cached by `key`).  `share_prefix`: the
+        protocols are runs of this one model (`key` names it), so they may share their opening phases."""
         from backends.dart import simulate
 
         out = {}
@@ -110,6 +129,8 @@ class Evaluator:
                     fm = self.force_model(model)
                 t0 = time.perf_counter()
                 opts = {"step_deg": self.step_deg} if self.step_deg else {}
+                if share_prefix and self.share_prefixes:
+                    opts["prefix_store"] = self.prefix_store(key)
                 try:
                     self._runs[k] = simulate(model, proto, driver="static", force_model=fm, **opts)
                 except SimulationError as exc:
@@ -139,7 +160,7 @@ class Evaluator:
             runs = {}
             base = self.model(None, None, recal)
             for p in protos:
-                r = self.runs(per_protocol(base, p, x), [p], key)
+                r = self.runs(per_protocol(base, p, x), [p], key, share_prefix=False)  # a model per protocol
                 if r is None:
                     runs = None
                     break
@@ -192,10 +213,11 @@ class Evaluator:
         """z for many (cand, x, obs, recal) jobs, on forked workers when there are several;
         `on_done()`, when set, is called as each job finishes, in order (a progress bar).
 
-        Each job is split by protocol, so even one job (a refit's line-search point) runs its
-        protocols in parallel.  Workers are forked after the first runs, so they inherit the
-        compiled model and the contact geometry; what they simulate is not cached back (each job
-        is new anyway).
+        With at least as many jobs as workers each job runs on one worker, its protocols one after
+        the other, so they share their opening phases (Evaluator.prefix_store: the preload once per
+        model); fewer jobs (a refit's line-search point) are split by protocol, so they still run in
+        parallel.  Workers are forked after the first runs, so they inherit the compiled model and
+        the contact geometry; what they simulate is not cached back (each job is new anyway).
         """
         done = self.on_done or (lambda: None)
         if self.workers <= 1:
@@ -213,14 +235,19 @@ class Evaluator:
             global _ACTIVE
             _ACTIVE = self
             self._pool = mp.get_context("fork").Pool(self.workers)
+        whole = len(jobs) >= self.workers
         parts, owners = [], []
         for i, (cand, x, obs, recal) in enumerate(jobs):
+            if whole:
+                parts.append((cand, x, obs, recal))
+                owners.append((i, np.ones(len(obs), bool)))
+                continue
             for proto in obs.protocols():
                 mask = obs.protocol == proto
                 parts.append((cand, x, obs.subset(mask), recal))
                 owners.append((i, mask))
         out = [np.zeros(len(j[2])) for j in jobs]
-        left = [len(j[2].protocols()) for j in jobs]
+        left = [1 if whole else len(j[2].protocols()) for j in jobs]
         for (i, mask), z in zip(owners, self._pool.imap(_job, parts, chunksize=1)):
             if z is None or out[i] is None:
                 out[i] = None
@@ -229,7 +256,7 @@ class Evaluator:
             left[i] -= 1
             if left[i] == 0:
                 done()
-        self.n_runs += len(parts)
+        self.n_runs += sum(len(j[2].protocols()) for j in jobs)  # protocol runs, however they were split
         return out
 
     def close(self) -> None:
@@ -245,3 +272,4 @@ class Evaluator:
 
 
 PENALTY = 50.0
+PREFIX_MODELS = 8  # models whose opening phases an evaluator keeps (Evaluator.prefix_store)

@@ -113,7 +113,17 @@ def choose_step(ev, obs: Observations, work=None, clock=time.process_time) -> St
     Table 12 cases at the spec's 0.5 deg steps 5.3, at 10 / 5 / 2.5 deg 4.8 / 4.1 / 2.7).  The cost is
     the run set's *work*, its force-model passes (`work()`, default `ev.force_evaluations`), not its CPU
     time: the same spec and recordings then always get the same step, however loaded the machine is
-    (CPU seconds are kept for the report)."""
+    (CPU seconds are kept for the report).  Every run set is counted from the protocols' start (the
+    evaluator's shared opening phases are off here): the count of the first would include the preload
+    that the others restore."""
+    shared, ev.share_prefixes = getattr(ev, "share_prefixes", False), False
+    try:
+        return _choose_step(ev, obs, work, clock)
+    finally:
+        ev.share_prefixes = shared
+
+
+def _choose_step(ev, obs: Observations, work, clock) -> StepCheck:
     work = work or (lambda: ev.force_evaluations)
     ev.step_deg = None
     spec = spec_step_deg(ev.base, obs.protocols())

@@ -35,6 +35,7 @@ from anklelang.physics.kinematics import axis_angle
 from anklelang.results import RunResult, SimulationError
 from backends.dart.determinacy import flat_valley_notes
 from backends.dart.uncovered import uncovered_overlap_notes
+from backends.dart.prefix import Snapshot, StepRecord, friction_state, restore_friction
 from backends.dart.rows import phase_steps, protocol_steps, record_step
 from backends.dart.snap_through import SnapOptions, follow_snap, mass_metric, pose_increment
 from backends.dart.static_solver import StaticOptions, StaticSolver, _move, _NoConvergence
@@ -99,7 +100,7 @@ def _free_indices(fm: ForceModel, phase: Phase) -> np.ndarray:
 
 def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = None,
                dart_model=None, progress=None, friction: float | None = None, rows: str = "all",
-               **options) -> RunResult:
+               prefix_store=None, **options) -> RunResult:
     """Run one protocol with the static driver; rows as in anklelang.results.
 
     `force_model`/`dart_model` may be shared between protocols of one model (the
@@ -109,6 +110,8 @@ def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = 
     rows: "all" (every load step's rows, and the end state's flat-valley and uncovered-overlap
     notes) or "last" (the last step's rows alone, without those two end-of-run diagnoses: what a
     study sample reads; the path and every other note are the same).
+    prefix_store: a `backends.dart.prefix.PrefixStore` shared by the runs of ONE model and force model:
+    opening phases another of its protocols already ran are restored instead of run again.
     Options: the fields of StaticOptions.
     """
     if rows not in ("all", "last"):
@@ -126,7 +129,7 @@ def run_static(model: Model, protocol: str, *, force_model: ForceModel | None = 
     fm.set_stiffness_scale(model.stiffness_factor(proto.name))  # rate dependence: this protocol's factor
     try:
         result = _run(model, proto, fm, dart_model, opts, progress, friction_coefficients(model, friction),
-                      rows == "all")
+                      rows == "all", prefix_store)
     finally:
         fm.set_stiffness_scale(1.0)  # a shared ForceModel never keeps one protocol's factor
     note = rate_note(model, proto.name)
@@ -148,7 +151,7 @@ def rate_note(model: Model, protocol: str) -> str | None:
 
 
 def _run(model: Model, proto: Protocol, fm: ForceModel, dart_model, opts: StaticOptions, progress,
-         mu: dict[str, float], every_row: bool = True) -> RunResult:
+         mu: dict[str, float], every_row: bool = True, store=None) -> RunResult:
     t0 = time.perf_counter()
     solver = StaticSolver(fm, opts)
     solver.snap_metric = mass_metric(model, fm) if opts.snap_through else None
@@ -168,7 +171,19 @@ def _run(model: Model, proto: Protocol, fm: ForceModel, dart_model, opts: Static
     ref = (fm.R0.copy(), fm.p0.copy())  # neutral, carried along by the prescribed rotations (drift check)
     prev_loads: list = []
     warned: set[str] = set()
-    for phase in proto.phases:
+    keys = store.keys(proto, opts, mu, fm.stiffness_scale) if store is not None else []
+    skip, snap = store.longest(keys) if store is not None else (0, None)
+    if snap is not None:  # the opening phases as another protocol of this model ran them
+        R, p, step, done, input_deg, ref, prev_loads, warned = _restore(
+            snap, result, fr, proto, skip, total, every_row, fm, driven, moment_drive)
+        driven, moment_drive = _prefix_drives(snap, proto, skip, driven, moment_drive)
+        if progress is not None:
+            progress(done, total)
+    saved = [] if store is not None else None  # this run's own steps, while they may be a prefix
+    memory_drives: dict = {}
+    for pi, phase in enumerate(proto.phases):
+        if pi < skip:
+            continue
         free = _free_indices(fm, phase)
         n_steps = phase_steps(phase, opts.step_deg)
         new = [l not in prev_loads for l in phase.loads]
@@ -201,13 +216,26 @@ def _run(model: Model, proto: Protocol, fm: ForceModel, dart_model, opts: Static
                         f"{phase.name!r} (step {step}); it is held only by regularisation")
             _drift_check(fm, R, p, free, opts, proto.name, phase.name, step, res, ref,
                          input_deg if drive is not None else None)
-            if every_row or step == total:
+            if saved is not None and pi < len(proto.phases) - 1:  # a step of a prefix another protocol may share
+                saved.append(_step_record(fm, dart_model, R, p, step, input_deg, phase, res, iters, driven,
+                                          moment_drive, ev, pi, result.protocol))
+                if every_row or step == total:
+                    _append_rows(result, saved[-1])
+            elif every_row or step == total:
                 _record(result, fm, dart_model, R, p, step, input_deg, phase, res, iters,
                         driven, moment_drive, ev)
             done += 1
             if progress is not None:
                 progress(done, total)
         prev_loads = list(phase.loads)
+        if drive is not None and saved is not None:
+            memory_drives[pi] = drive
+        if saved is not None and pi < len(proto.phases) - 1:
+            prior = snap.steps if snap is not None else []
+            store.save(keys[pi], Snapshot(R.copy(), p.copy(), friction_state(solver.friction), step, input_deg,
+                                          (ref[0].copy(), ref[1].copy()), list(prev_loads),
+                                          {**(snap.drives if snap is not None else {}), **memory_drives},
+                                          prior + saved, list(result.notes), set(warned)))
     if proto.phases and every_row:
         result.notes += flat_valley_notes(model, fm, R, p, free, "static")
         result.notes += uncovered_overlap_notes(model, fm, R, p, "static")
@@ -383,7 +411,68 @@ def _drift_check(fm, R, p, free, opts, proto, phase, step, res, ref=None, angle_
                      "restrain it), or reduce the load that pushes it away")
 
 
-def _record(result, fm, dm, R, p, step, input_deg, phase, res, iters, driven, drive, ev):
+def _step_record(fm, dm, R, p, step, input_deg, phase, res, iters, driven, drive, ev, pi, protocol):
+    """The rows of a step of a phase other protocols may open with, kept for them (prefix.py)."""
+    tmp = RunResult(protocol=protocol, driver="static")
+    Q_loads = fm.load_forces(R, p)
+    _record(tmp, fm, dm, R, p, step, input_deg, phase, res, iters, driven, drive, ev, Q_loads)
+    return StepRecord(tmp.kinematics, tmp.ligaments, tmp.contacts, tmp.loads[0], R.copy(), p.copy(),
+                      ev.Q.copy(), Q_loads, pi, step)
+
+
+def _append_rows(result, rec: StepRecord, moment: float | None = None) -> None:
+    """A kept step's rows into `result` (its protocol's name; the reaction moment about its own axis)."""
+    name = result.protocol
+    result.kinematics += [{**r, "protocol": name} for r in rec.kinematics]
+    result.ligaments += [{**r, "protocol": name} for r in rec.ligaments]
+    result.contacts += [{**r, "protocol": name} for r in rec.contacts]
+    row = {**rec.load_row, "protocol": name}
+    if moment is not None:
+        row["moment_Nm"] = moment
+    result.loads.append(row)
+
+
+class _Forces:
+    """A kept step's converged forces where `_reaction_moment` reads an evaluation."""
+
+    def __init__(self, Q):
+        self.Q = Q
+
+
+def _drives_at(proto: Protocol, upto: int, drives: dict, driven, moment_drive):
+    """(driven bone, moment drive) per phase index < upto, as a fresh run of `proto` has them."""
+    out = []
+    for j, ph in enumerate(proto.phases[:upto]):
+        if ph.rotation is not None:
+            moment_drive = drives[j]
+            driven = driven or ph.rotation.bone
+        out.append((driven, moment_drive))
+    return out
+
+
+def _restore(snap: Snapshot, result, fr, proto, skip, total, every_row, fm, driven, moment_drive):
+    """Start `proto` from a kept prefix of `skip` phases: its rows and notes, the friction slip history,
+    the poses and counters; (R, p, step, done, input_deg, ref, prev_loads, warned)."""
+    if fr is not None and fr.active:
+        restore_friction(fr, snap.friction)
+    at = _drives_at(proto, skip, snap.drives, driven, moment_drive)
+    for rec in snap.steps:
+        if every_row or rec.step == total:
+            d_bone, d = at[rec.phase_index]
+            _append_rows(result, rec, _reaction_moment(fm, rec.R, rec.p, d_bone, d, _Forces(rec.Q), rec.Q_loads))
+    result.notes += snap.notes
+    ref = (snap.ref[0].copy(), snap.ref[1].copy())
+    return (snap.R.copy(), snap.p.copy(), snap.step, snap.step, snap.input_deg, ref, list(snap.prev_loads),
+            set(snap.warned))
+
+
+def _prefix_drives(snap: Snapshot, proto, skip, driven, moment_drive):
+    """(driven, moment_drive) after the restored phases."""
+    at = _drives_at(proto, skip, snap.drives, driven, moment_drive)
+    return at[-1] if at else (driven, moment_drive)
+
+
+def _record(result, fm, dm, R, p, step, input_deg, phase, res, iters, driven, drive, ev, Q_loads=None):
     """Append the rows of one converged step, the bone poses read back from the DART World."""
     ground = fm.model.ground
     for i, name in enumerate(fm.bones):
@@ -393,18 +482,19 @@ def _record(result, fm, dm, R, p, step, input_deg, phase, res, iters, driven, dr
         if name != ground:
             Rw[i], pw[i] = dm.pose(name)
     record_step(result, fm, R, p, step=step, input_deg=input_deg, phase=phase.name,
-                moment_Nm=_reaction_moment(fm, R, p, driven, drive, ev), residual=res, iterations=iters,
+                moment_Nm=_reaction_moment(fm, R, p, driven, drive, ev, Q_loads), residual=res, iterations=iters,
                 bone_poses=(Rw, pw))
 
 
-def _reaction_moment(fm, R, p, driven, drive, ev) -> float:
+def _reaction_moment(fm, R, p, driven, drive, ev, Q_loads=None) -> float:
     """Moment (Nm) needed to hold the driven bone: minus the ligament/contact moment about the axis.
 
-    `ev` is the converged evaluation (loads included); the loads' share is taken out."""
+    `ev` is the converged evaluation (loads included); the loads' share (`Q_loads`, else the force
+    model's loads as set now) is taken out."""
     if driven is None or drive is None:
         return 0.0
     b = fm.index[driven]
-    Q_loads = fm.load_forces(R, p)
+    Q_loads = fm.load_forces(R, p) if Q_loads is None else Q_loads
     F, tau_o = ev.Q[b, :3] - Q_loads[b, :3], ev.Q[b, 3:] - Q_loads[b, 3:]
     axis, P = drive.axis_point(R, p)
     r = p[b] - P
