@@ -116,18 +116,23 @@ def screen(ev, cand: Candidate, obs: Observations, z0: np.ndarray, rc: Recalibra
 
 
 SCREEN_FINDS = 0.02  # a family is "found" by the screen when it explains >= 2 % beyond recalibration
-CLOSE_TO_BEST = 0.5  # another bone pair of a found family is refitted too when it explains >= this x the best
-CLOSE_MAX = 2  # ... at most this many per family (each restraint refit is ~90 runs)
+# another set of bones of a found family is refitted too when the screen finds it on its own (SCREEN_FINDS,
+# a positive score), at most CLOSE_MAX per family by score: a loser costs its starts (rank.DOMINATED stops it
+# there).  Session 9 dropped the rule "at least half as much as the family's best": with gravity on, a
+# concealed 110 N pull on the fibula screened at 0.44 x the navicular force's share (0.19 against 0.44 of the
+# recalibrated misfit; a force's response is not linear, the screen probes 20 N) and was never refitted.
+CLOSE_MAX = 4
 
 
 def refit_set(screens: list[Screen], n_top: int) -> list[Screen]:
     """The best candidate of every family the screen finds, the best of each other set of bones of
-    that family that comes close to it, the n_top best overall, and every other zero-parameter choice
-    of a chosen boundary bone (which DOFs: they cost one run set each).
+    that family the screen finds too (up to CLOSE_MAX), the n_top best overall, and every other
+    zero-parameter choice of a chosen boundary bone (which DOFs: they cost one run set each).
 
-    Close seconds are refitted because a screen at the library's site and a small stiffness is not the
+    The other bones are refitted because a screen at the library's site and a small amplitude is not the
     refitted mechanism: a band 5 mm off the screened site screens below a band between other bones that
-    mimics part of its effect (measured: talus-calcaneus third in its family, 0.45 against 0.75)."""
+    mimics part of its effect (measured: talus-calcaneus third in its family, 0.45 against 0.75), and a
+    110 N pull on the fibula below a force on the navicular (0.19 against 0.44)."""
     ok = [s for s in screens if np.isfinite(s.score)]
     out: dict[str, Screen] = {}
     for s in ok[:n_top]:
@@ -144,7 +149,7 @@ def refit_set(screens: list[Screen], n_top: int) -> list[Screen]:
         sig = (s.cand.family, tuple(s.cand.bones))
         if top is None or sig in seen or s.score <= 0 or added.get(s.cand.family, 0) >= CLOSE_MAX:
             continue
-        if s.explained_beyond_recal >= max(SCREEN_FINDS, CLOSE_TO_BEST * top.explained_beyond_recal):
+        if s.explained_beyond_recal >= SCREEN_FINDS:
             seen.add(sig)
             added[s.cand.family] = added.get(s.cand.family, 0) + 1
             out.setdefault(s.cand.key, s)
