@@ -324,6 +324,36 @@ def test_choice_on_prediction_prefers_a_zero_parameter_explanation_and_lists_the
     assert rk.cv_recal["chi2"] > rk.chosen.evidence.cv_mech  # predicts the left-out cases better
 
 
+def test_a_fit_too_far_behind_the_leader_is_not_cross_validated_and_the_choice_is_the_same(monkeypatch):
+    """The leave-one-out runs only for fits that can still be chosen (BIC within INDISTINGUISHABLE of the
+    leader): a fit that passes the first two tests far behind is marked, and cross-validating every fit
+    (the rule before session 9) chooses the same."""
+    import anklelang.diagnose.rank as rank_module
+
+    obs = _recordings(_eversion_lock, [12.0])
+    fit, hold = obs.split(["DF_ER"])
+    weak = _Effect("weak_lock", [Param("k", "N/mm", 0, 6.0, 0, 1, 1)], _eversion_lock)  # half the truth at most
+    weak.family = "synthetic_weak"
+    lib = [*_library(), weak]
+    rk = rank(FakeEvaluator(), lib, fit, hold, n_refit=3)
+    assert rk.chosen is not None and rk.chosen.cand.key == "lock"
+    w = next(f for f in rk.fits if f.cand.key == "weak_lock")
+    assert w.evidence.passes_lr and w.evidence.passes_bic and w.on_bounds  # evidence, but far behind
+    assert w.cv is None and "not cross-validated" in w.cv_skipped and not w.evidence.significant
+    assert rk.chosen.cv is not None
+
+    def every_passer(ev, fits, obs, rc, chi2_base, cv, progress=None):
+        for f in fits:
+            if f.evidence.passes_lr and f.evidence.passes_bic:
+                f.cv = cv(f)
+
+    monkeypatch.setattr(rank_module, "cross_validate_contenders", every_passer)
+    all_cv = rank(FakeEvaluator(), lib, fit, hold, n_refit=3)
+    assert all_cv.chosen.cand.key == rk.chosen.cand.key and np.array_equal(all_cv.chosen.x, rk.chosen.x)
+    assert all_cv.chosen.alternatives == rk.chosen.alternatives
+    assert next(f for f in all_cv.fits if f.cand.key == "weak_lock").cv is not None
+
+
 def _bumpy(x, obs):
     """A response that is not monotone in the effect's size: up to 4, back down to 0 at 6, then up again
     (a contact that engages, a bone switching equilibrium), as measured along a navicular pull."""

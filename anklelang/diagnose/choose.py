@@ -31,6 +31,11 @@ def penalised_cv(fit, n: int) -> float:
     return fit.cv["chi2"] + fit.cand.k * math.log(max(n, 2))
 
 
+def bic_of(fit, n: int) -> float:
+    """BIC of a refit with its recalibration (chi-square + k ln n; the toes are in every model alike)."""
+    return fit.chi2_mech_recal + fit.cand.k * math.log(max(n, 2))
+
+
 def choose(ev, rk, obs) -> None:
     n = len(rk.z_base)
     cv_recal = rk.cv_recal["chi2"] if rk.cv_recal else rk.chi2_recal
@@ -39,10 +44,11 @@ def choose(ev, rk, obs) -> None:
         e.cv_recal = cv_recal
         e.cv_mech = penalised_cv(f, n)
         e.delta_cv = rk.chi2_base - e.cv_mech  # against the spec as given (its prediction has no parameter)
-        e.passes_cv = bool(e.delta_cv > 0)
+        # a fit too far behind the leader to be chosen was not cross-validated (rank.cross_validate_contenders)
+        e.passes_cv = bool(e.delta_cv > 0) and not getattr(f, "cv_skipped", "")
 
     def bic(f):
-        return f.chi2_mech_recal + f.cand.k * math.log(max(n, 2))
+        return bic_of(f, n)
 
     # among the eligible the best fit for its parameter count (BIC) is chosen: the leave-one-out cannot
     # rank a mechanism only one case shows (fitted without that case, nothing pins it down) against one

@@ -50,6 +50,33 @@ class Ranking:
 
 
 
+def cross_validate_contenders(ev, fits: list[Fit], obs: Observations, rc, chi2_base: float, cv, progress=None) -> None:
+    """The leave-one-out of the fits that can still become the choice (choose.py), in BIC order.
+
+    It gates a fit that passes the likelihood-ratio and BIC tests (stats.Evidence.significant needs all
+    three), so for the others it is not run; and among those it is run only until the leader (the first
+    that passes it) is known and the next fit's BIC is INDISTINGUISHABLE or more behind it: such a fit can
+    be neither the choice nor one answer with it, so its leave-one-out cannot change the verdict (each costs
+    a run set per fitted case; a concealed navicular push had ten far-behind fits pass the first two
+    tests).  Those are marked `cv_skipped` (reported, and not counted as passing the gate)."""
+    from anklelang.diagnose.choose import INDISTINGUISHABLE, bic_of, penalised_cv
+
+    n = len(obs)
+    contenders = sorted([f for f in fits if f.evidence.passes_lr and f.evidence.passes_bic],
+                        key=lambda f: bic_of(f, n))
+    leader = None
+    for i, f in enumerate(contenders):
+        if leader is not None and bic_of(f, n) - bic_of(leader, n) >= INDISTINGUISHABLE:
+            f.cv_skipped = (f"not cross-validated: its BIC is {bic_of(f, n) - bic_of(leader, n):.1f} behind the "
+                            f"leader's ({leader.cand.key}), so it cannot be chosen")
+        else:
+            f.cv = cv(f)
+            if leader is None and chi2_base - penalised_cv(f, n) > 0:
+                leader = f
+        if progress:
+            progress("cross-validate", i + 1, len(contenders))
+
+
 def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs: Observations | None,
          n_refit: int = 2, progress=None) -> Ranking:
     from anklelang.diagnose.choose import choose, separating_measurement
@@ -111,13 +138,7 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
     fits = [finish(ev, lf, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref) for lf in local]
     fits += refine(ev, fits, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref)
     cv_recal = cross_validate_recal(ev, fit_obs, rc, z_recal, recal_values)
-    for i, f in enumerate(fits):
-        # the leave-one-out only gates a fit that passes the likelihood-ratio and BIC tests (stats.Evidence.
-        # significant needs all three): for the others it cannot change the verdict, so it is not run
-        if f.evidence.passes_lr and f.evidence.passes_bic:
-            f.cv = cross_validate(ev, f, fit_obs, rc)
-        if progress:
-            progress("cross-validate", i + 1, len(fits))
+    cross_validate_contenders(ev, fits, fit_obs, rc, chi0, lambda f: cross_validate(ev, f, fit_obs, rc), progress)
     rk = Ranking(screens, fits, chi0, chi_recal, recal_values, z0, z_recal, z_hold_base, z_hold_recal, None,
                  cv_recal=cv_recal)
     choose(ev, rk, fit_obs)

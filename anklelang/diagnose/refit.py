@@ -38,6 +38,7 @@ class Fit:
     J: np.ndarray | None = None  # Jacobian of z in the parameters at the fit (fitted cases)
     z_mech_recal: np.ndarray | None = None  # z with the mechanism and its recalibration
     cv: dict | None = None  # leave-one-case-out prediction (crossvalidate.py)
+    cv_skipped: str = ""  # why it was not cross-validated although it passed the first two tests (rank.py)
     on_bounds: list[str] = field(default_factory=list)  # parameters that ended on a bound (sentences)
     alternatives: list[dict] = field(default_factory=list)  # fits the data cannot separate from this one
     profile: list[dict] = field(default_factory=list)  # amplitude pinned, the rest refitted (identify.py)

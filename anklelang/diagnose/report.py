@@ -69,8 +69,9 @@ def _screen_dict(s: Screen, fit: Fit | None) -> dict:
     d = {"key": c.key, "family": c.family, "mechanism": c.label, "bones": c.bones, "k": c.k,
          "explained": _f(s.explained), "explained_beyond_recalibration": _f(s.explained_beyond_recal),
          "screen_score": _f(s.score, 2), "refitted": fit is not None}
-    if s.note or (fit is not None and fit.note):
-        d["note"] = "; ".join(n for n in (s.note, fit.note if fit is not None else "") if n)
+    notes = (s.note, fit.note, fit.cv_skipped) if fit is not None else (s.note,)
+    if any(notes):
+        d["note"] = "; ".join(n for n in notes if n)
     if fit is not None:
         d["parameters"] = {k: _f(v, 4) for k, v in c.describe(fit.x).items()}
         d["parameters_se"] = _se_dict(fit)
