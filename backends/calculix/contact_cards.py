@@ -47,6 +47,15 @@ CONTACT_CLEARANCE = 0.5  # mm
 # (the master ends at the layer's edge; the refined ER30 then stopped at 2.5 deg).
 OFFSET_MASTER = True
 OVERCLOSURE_REACH = 10.0  # mm past the combined thickness covered by the pressure table
+# ccx's node-to-surface friction measures a node's slip as the change of the master's *material* point
+# under it, in the master's reference frame (springforc_n2f: slave displacement minus the interpolated
+# master displacement), so on a master that has turned by theta the friction force points up to theta
+# off the slip.  Measured in the refined ER30 (benchmarks/calculix_friction.py's read-back): at 30 deg
+# the talar nodes on the calcaneus's shell (turned 29.7 deg) pull 24 deg off their slip (median), those on
+# the navicular's (32.7 deg) 17 deg, the ones on the tibia's 0.2 deg.  So when both sides of a cartilage
+# contact have layers, the side whose master is nearer the ground (friction_shares) carries the whole
+# friction (2 mu at its weight 1/2) and the other none; True is that, False both sides at mu.
+FRICTION_ON_STEADIER_SIDE = True
 
 
 def offset_master() -> bool:
@@ -69,7 +78,42 @@ def small_sliding(model, contact) -> bool:
     return contact.bone_a in held and contact.bone_b in held
 
 
-def write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings):
+def friction_shares(model, contact, turning: set[str]) -> tuple[float, float]:
+    """Side i's share of the contact's friction (side i = bone_a's layer nodes against bone_b's shell for
+    i = 0, the reverse for 1): (1, 1) with FRICTION_ON_STEADIER_SIDE off or when both masters are equally
+    far from the ground, else 2 for the side whose master is nearer the ground and 0 for the other.
+    "Nearer": fewer joints (contacts) between it and the ground; a bone the protocol turns
+    (`turning`) counts as farthest.  In the refined ER30: the tibia before the talus before the
+    calcaneus (driven) and the navicular; the talofibular pair (talus, fibula) keeps both."""
+    if not FRICTION_ON_STEADIER_SIDE:
+        return 1.0, 1.0
+    rank = _ground_distance(model)
+    far = {b: (np.inf if b in turning else rank.get(b, np.inf)) for b in (contact.bone_a, contact.bone_b)}
+    a, b = far[contact.bone_a], far[contact.bone_b]
+    if a == b:
+        return 1.0, 1.0
+    return (2.0, 0.0) if b < a else (0.0, 2.0)  # side 0's master is bone_b
+
+
+def _ground_distance(model) -> dict[str, float]:
+    """Joints (contacts) from the ground, breadth first: a bone's motion relative to the ground adds up
+    along the joint chain; ligaments are left out (in the refined model they tie the tibia to every bone)."""
+    links = [(c.bone_a, c.bone_b) for c in model.contacts]
+    dist, frontier = {model.ground: 0.0}, [model.ground]
+    while frontier:
+        nxt = []
+        for bone in frontier:
+            for x, y in links:
+                for u, v in ((x, y), (y, x)):
+                    if u == bone and v not in dist:
+                        dist[v] = dist[bone] + 1.0
+                        nxt.append(v)
+        frontier = nxt
+    return dist
+
+
+def write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings,
+                   turning: set[str] = frozenset()):
     layer_names = {l.name for l, _ in layers}
     for ci, contact in enumerate(model.contacts):
         sides = []
@@ -82,7 +126,7 @@ def write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, fric
             law = PiecewiseLinearPressure.from_curve(model.material(model.layer((sides[0] or sides[1])[0]).material))
             write_offset_contact(w, model, meshes, contact, sides, layer_faces, body_nodes, info, mu, warnings, law,
                                  THICKNESS_BINS, CONTACT_CLEARANCE, cartilage_table, _contact_pair,
-                                 small_sliding(model, contact), tag)
+                                 small_sliding(model, contact), tag, friction_shares(model, contact, turning))
             continue
         if not sides[0] and sides[1]:  # the slave side carries the layer
             slave_bone, master_bone, slave_layers, master_layers = contact.bone_b, contact.bone_a, sides[1], sides[0]

@@ -165,7 +165,8 @@ def export_deck(model: Model, protocol: str, path, friction: float | None = None
     layer_faces = _write_layers(w, model, layers, body_nodes, info, warnings)
     _write_fibers(w, model, model.stiffness_factor(proto.name), body_nodes, info)
     _write_bones(w, model, proto, states, body_nodes, info, ground_fraction, ground_arm)
-    write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings)
+    turning = {ph.rotation.bone for ph in proto.phases if ph.rotation is not None}
+    write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings, turning)
     _write_rigid_bodies(w, model, body_nodes, info)
     _write_steps(w, model, proto, states, info, warnings, step_deg, release)
     _unsupported(model, proto, warnings)

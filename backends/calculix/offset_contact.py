@@ -103,9 +103,11 @@ def side_thickness(layer_faces, mine: list[str], opposite: list[str], at: str = 
 
 
 def write_offset_contact(w, model, meshes, contact, sides, layer_faces, body_nodes, info, mu, warnings,
-                         law, bins: int, clearance: float, cartilage_table, contact_pair, small: bool, tag: str):
+                         law, bins: int, clearance: float, cartilage_table, contact_pair, small: bool, tag: str,
+                         friction_share: tuple[float, float] = (1.0, 1.0)):
     """Both sides of a cartilage contact (each with layers) as slave layer nodes against the other
-    bone's raised shell, at weight 1 / (number of sides with layers)."""
+    bone's raised shell, at weight 1 / (number of sides with layers); side i's friction is
+    mu x friction_share[i] (contact_cards.friction_shares)."""
     bones = (contact.bone_a, contact.bone_b)
     with_layers = [i for i in (0, 1) if sides[i]]
     weight = 1.0 / len(with_layers)
@@ -115,15 +117,16 @@ def write_offset_contact(w, model, meshes, contact, sides, layer_faces, body_nod
         elems, thick, xyz = side_thickness(layer_faces, mine, other)
         H = float(thick.max()) + clearance
         name = f"{tag}{'AB'[i]}"
+        side_mu = mu * (friction_share[i] if len(with_layers) == 2 else 1.0)
         w.comment(f"contact {contact.name}: {slave_bone} ({', '.join(mine)}) inner nodes against {master_bone}'s "
-                  f"shell raised {H:.3f} mm, weight {weight:g}, friction {mu:g}")
+                  f"shell raised {H:.3f} mm, weight {weight:g}, friction {side_mu:g}")
         master = write_shell(w, master_bone, meshes[master_bone], xyz, H, body_nodes, info, name + "M", warnings)
         if master is None:
             warnings.append(f"contact {contact.name}: no face of {master_bone} faces {slave_bone}'s layers within "
                             f"{OFFSET_REACH:g} mm; that side is left out")
             continue
         k_bony = contact.bony_stiffness
-        write_classes(w, name, elems, thick, "S1", master, bins, contact_pair, mu, small, info,
+        write_classes(w, name, elems, thick, "S1", master, bins, contact_pair, side_mu, small, info,
                       lambda T, H=H: offset_table(cartilage_table(law, T, k_bony), H - T, weight))
 
 
