@@ -12,7 +12,9 @@ term 1/2 d^T W d about the neutral pose (backends.dart.snap_through.Proximal, d 
 origin's translation and world rotation vector: ccx's reference node is the frame origin for
 every bone that is not driven) with W scaled after every load step by the share the schedule
 gives the next one; "after" appends a hold phase of 8 steps (the release step's 8 increments).
-The driven bone gets no spring (ccx's sit at its rotation point, not its origin).  Prints the
+The driven bone's free translations get theirs only with --driven (ccx's sit at its rotation point,
+here the proximal term is about its origin: the two coincide in the refined ER30; otherwise an
+error).  Prints the
 end values of the plain static run and of each seated one, and their differences (markdown).
 
 The deck's other approximations, one at a time: --thickness-classes N replaces every cartilage
@@ -61,7 +63,7 @@ class Seated(Proximal):
         return getattr(self.__dict__["fm"], name)
 
 
-def seat_stiffness(model, fm, proto, fraction=deck.SEAT_FRACTION, arm=deck.SEAT_ARM) -> np.ndarray:
+def seat_stiffness(model, fm, proto, fraction=deck.SEAT_FRACTION, arm=deck.SEAT_ARM, driven=False) -> np.ndarray:
     """(m, 6, 6) diagonal: the deck's seating springs (or, with its GROUND_FRACTION and GROUND_ARM, its
     grounding springs) on each free DOF of each bone."""
     fiber_k = {b: 0.0 for b in fm.bones}
@@ -70,8 +72,14 @@ def seat_stiffness(model, fm, proto, fraction=deck.SEAT_FRACTION, arm=deck.SEAT_
         fiber_k[fs.insertion_bone] += fs.n * fs.stiffness
     W = np.zeros((len(fm.bones), 6, 6))
     for i, name in enumerate(fm.bones):
-        if name == model.ground or name == proto.driven_bone:
+        if name == model.ground or (name == proto.driven_bone and not driven):
             continue
+        if name == proto.driven_bone:
+            at = [ph.rotation.point for ph in proto.phases if ph.rotation is not None and ph.rotation.bone == name]
+            origin = np.asarray(model.bone(name).frame.origin, float)
+            if at and np.linalg.norm(np.asarray(at[0], float) - origin) > 1e-6:
+                raise SystemExit(f"--driven: {name} turns about {at[0]}, not its origin: ccx's seating springs sit "
+                                 "at the rotation point, which this proximal term cannot place")
         free = [any(ph.dofs.get(name, ("free",) * 6)[d] == "free" for ph in proto.phases) for d in range(6)]
         k = max(fraction * fiber_k[name], deck.GROUND_MIN)
         diag = [k if d < 3 else k * arm ** 2 for d in range(6)]
@@ -110,7 +118,8 @@ def thickness_classes(fm, bins: int) -> None:
     fm.sides = sides
 
 
-def run_seated(model, protocol, schedule, friction, step_deg, bins: int = 0, grounding: bool = False):
+def run_seated(model, protocol, schedule, friction, step_deg, bins: int = 0, grounding: bool = False,
+               driven: bool = False):
     """End values of the static run with the seating springs released by `schedule` ("none": no
     springs), the thicknesses in `bins` classes if bins > 0, the deck's weak grounding springs kept on
     throughout if `grounding`."""
@@ -124,8 +133,8 @@ def run_seated(model, protocol, schedule, friction, step_deg, bins: int = 0, gro
         opts = {"step_deg": step_deg} if step_deg else {}
         res = run_static(model, protocol, force_model=fm, friction=friction, **opts)
         return end_values(res), res
-    floor = seat_stiffness(model, fm, proto, deck.GROUND_FRACTION, deck.GROUND_ARM) if grounding else None
-    seat = Seated(fm, seat_stiffness(model, fm, proto), fm.neutral(), floor)
+    floor = seat_stiffness(model, fm, proto, deck.GROUND_FRACTION, deck.GROUND_ARM, driven) if grounding else None
+    seat = Seated(fm, seat_stiffness(model, fm, proto, driven=driven), fm.neutral(), floor)
     steps = []  # per load step: (phase index, fraction of the phase at its end)
     for k, ph in enumerate(proto.phases):
         n = ph.steps if ph.rotation is None or not step_deg else \
@@ -164,6 +173,7 @@ def main(argv=None) -> int:
                     help='"after", "none" or LO,HI (repeatable; default: after and 0.25,0.75)')
     ap.add_argument("--thickness-classes", type=int, default=0, help="combined thicknesses in N classes")
     ap.add_argument("--grounding", action="store_true", help="keep the deck's weak grounding springs on too")
+    ap.add_argument("--driven", action="store_true", help="the driven bone's free translations get the springs too")
     args = ap.parse_args(argv)
     schedules = args.schedule or ["after", "0.25,0.75"]
     model = compile_file(args.spec)
@@ -174,9 +184,10 @@ def main(argv=None) -> int:
     for s in schedules:
         sched = s if s in ("after", "none") else tuple(float(x) for x in s.split(","))
         runs[s] = run_seated(model, args.protocol, sched, args.friction, args.step_deg, args.thickness_classes,
-                             args.grounding)[0]
+                             args.grounding, args.driven)[0]
     print(f"friction {args.friction if args.friction is not None else 'spec'}, thickness classes "
-          f"{args.thickness_classes or 'none'}, grounding {'on' if args.grounding else 'off'}, "
+          f"{args.thickness_classes or 'none'}, grounding {'on' if args.grounding else 'off'}, driven bone's springs "
+          f"{'on' if args.driven else 'off'}, "
           f"{time.process_time() - t0:.0f} s CPU")
     head = " | ".join(f"seated {s} | diff" for s in schedules)
     print(f"| bone | quantity | static | {head} |\n|---|---|---|" + "---|---|" * len(schedules))

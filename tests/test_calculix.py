@@ -219,10 +219,12 @@ def test_friction_read_back_from_the_contact_tractions_balances_the_turned_block
 def test_friction_goes_on_the_side_whose_master_is_nearer_the_ground(tmp_path):
     """ccx measures slip in its master's reference frame (off by the master's turn), so of a contact's two
     offset sides the one against the steadier bone (fewer joints from the ground; a turned bone counts
-    as farthest) carries 2 mu and the other none; equally far: both mu.  FRICTION_ON_STEADIER_SIDE off:
-    both mu."""
+    as farthest) carries 2 mu and the other none; equally far: both mu (FRICTION_ON_STEADIER_SIDE on);
+    off: both mu."""
     import backends.calculix.contact_cards as CC
 
+    monkey = pytest.MonkeyPatch()
+    monkey.setattr(CC, "FRICTION_ON_STEADIER_SIDE", True)
     model = turned_block_model(tmp_path)
     tc = model.contacts[0]  # talus (turned) against the tibia (the ground)
     assert CC.friction_shares(model, tc, {"talus"}) == (2.0, 0.0)  # side 0: talus nodes on the tibia's shell
@@ -234,7 +236,6 @@ def test_friction_goes_on_the_side_whose_master_is_nearer_the_ground(tmp_path):
     assert text.count("*FRICTION") == 1 and "*FRICTION\n0.2, 8." in text  # 2 mu, slope x 2: the same cone slip
     assert "talus (dome) inner nodes against tibia's shell raised 2.500 mm, weight 0.5, friction 0.2" in text
     assert "tibia (plafond) inner nodes against talus's shell raised 2.500 mm, weight 0.5, friction 0\n" in text
-    monkey = pytest.MonkeyPatch()
     monkey.setattr(CC, "FRICTION_ON_STEADIER_SIDE", False)
     assert CC.friction_shares(model, tc, {"talus"}) == (1.0, 1.0)
     monkey.undo()
