@@ -3,12 +3,16 @@ PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+PIP_STAMP := $(VENV)/.pip-installed
 
-$(STAMP): pyproject.toml
-	@command -v $(PY) >/dev/null 2>&1 || { echo "error: $(PY) not found (anklelang needs Python 3.11)"; exit 1; }
-	$(PY) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[dev]'
+# (a venv installed before this stamp existed, and not older than pyproject.toml, counts as installed)
+$(PIP_STAMP): pyproject.toml
+	@if [ -f $(STAMP) ] && [ ! pyproject.toml -nt $(STAMP) ]; then touch $(PIP_STAMP); else \
+	  command -v $(PY) >/dev/null 2>&1 || { echo "error: $(PY) not found (anklelang needs Python 3.11)"; exit 1; }; \
+	  set -x; $(PY) -m venv $(VENV) && $(BIN)/pip install -q --upgrade pip && $(BIN)/pip install -q -e '.[dev]' && \
+	  touch $(PIP_STAMP); fi
+
+$(STAMP): $(PIP_STAMP)
 	$(BIN)/python -m anklelang.kernel_cache  # compile the numba kernels now, with a message, not in the first run
 	touch $(STAMP)
 
@@ -32,8 +36,20 @@ TEST_WORKERS ?= 2
 # The concealed-effect diagnoses (tests marked `proof`: each a complete `anklec diagnose`, hundreds of
 # static solves, 2-7 min of CPU apiece) are the diagnosis's proof tier, not part of `make test`:
 # `make proof` runs them (benchmarks/concealed_effects.py measures the same cases with a table).
-test: $(STAMP) browser calculix
-	$(BIN)/python -m pytest tests -m "not proof" $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder)
+#
+# On a fresh install the kernels are not compiled yet (~80 s of one core): `make test` then compiles
+# them while the test files that compile none (EARLY_TESTS: the language, the IR, the geometry, the
+# decks; no simulation) run on the other core, and runs the rest afterwards: two pytest summaries.
+EARLY_TESTS = $(CHECK_TESTS) tests/test_lsdyna.py tests/test_viewer.py tests/test_bad_input_audit_3.py \
+  tests/test_bone_turn.py tests/test_neutral_posture.py tests/test_run_vs_data.py tests/test_search_steps.py
+PYTEST_ALL = $(BIN)/python -m pytest tests -m "not proof" $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder)
+test: $(PIP_STAMP) browser calculix
+	@if [ -f $(STAMP) ]; then $(PYTEST_ALL); else \
+	  echo "compiling the numba kernels (log: $(VENV)/kernels.log) while the tests that need none run"; \
+	  ( $(BIN)/python -m anklelang.kernel_cache > $(VENV)/kernels.log 2>&1; echo $$? > $(VENV)/kernels.rc ) & \
+	  $(BIN)/python -m pytest $(EARLY_TESTS) -m "not proof" -p no:xdist; early=$$?; wait; cat $(VENV)/kernels.log; \
+	  [ "$$(cat $(VENV)/kernels.rc)" = 0 ] || { echo "error: the kernel compilation failed"; exit 1; }; \
+	  touch $(STAMP); $(PYTEST_ALL) $(foreach f,$(EARLY_TESTS),--ignore=$(f)) || exit 1; exit $$early; fi
 
 proof: $(STAMP)
 	$(BIN)/python -m pytest tests -m proof $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist load)
