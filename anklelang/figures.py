@@ -297,9 +297,14 @@ def start_workers(processes: int | None = None) -> FigureWorkers | None:
 
 
 def _warm_worker(turns=None) -> None:
-    """Pool initializer: ignore Ctrl-C (the parent handles it), then warm up when it is this one's turn."""
+    """Pool initializer: exit with the parent (a run killed with SIGKILL mid-figure left its worker
+    drawing on as an orphan), ignore Ctrl-C (the parent handles it), then warm up when it is this one's
+    turn."""
     import signal
 
+    from anklelang.studies.orphans import exit_with_parent
+
+    exit_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if turns is not None:
         with turns:

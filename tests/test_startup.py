@@ -87,3 +87,52 @@ def test_started_figures_are_drawn_while_the_caller_goes_on(tmp_path):
         (tmp_path / "go").write_text("")  # a start() that waited for the drawing would never get here
         drawn = pending.result()
     assert drawn == [[True, "a"], [True, "b"]]
+
+
+KILLED_MID_DRAW = """
+import time
+from anklelang import figures
+workers = figures.FigureWorkers(1)
+workers.start([(time.sleep, (120,))])  # a figure that takes two minutes
+time.sleep(1.0)  # the worker has warmed up and taken the task
+print("drawing", flush=True)
+time.sleep(120)
+"""
+
+
+def test_figure_workers_exit_when_the_run_is_killed():
+    """`anklec run` killed with SIGKILL (a timeout, the OOM killer) mid-figure: its figure worker must not
+    draw on for minutes as an orphan (found after a tutorial command's timeout: a worker still running
+    25 min later)."""
+    import os
+    import signal
+
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_MID_DRAW], cwd=ROOT, stdout=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    workers: list[int] = []
+    try:
+        assert proc.stdout.readline().strip() == "drawing"
+        workers = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True,
+                                                  text=True).stdout.split()]
+        assert workers, "the run should have a figure worker"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 5  # the worker checks its parent every 0.5 s; allow for a loaded machine
+
+        def alive(pid: int) -> bool:
+            try:
+                return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+            except FileNotFoundError:
+                return False
+        while any(alive(p) for p in workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(alive(p) for p in workers), "a figure worker outlived its killed run by 5 s"
+    finally:
+        for pid in workers:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
