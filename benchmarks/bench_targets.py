@@ -79,12 +79,14 @@ def row_run(args) -> dict:
     out = Path(tempfile.mkdtemp(prefix="bench-run-"))
     cmd = [str(BIN / "anklec"), "run", args.run_spec, "-p", "ER30", "-o", str(out)]
     _timed_subprocess(cmd)  # fills the IR, distance-field and kernel caches
-    walls, cpus, parts = [], [], None
+    walls, cpus, parts, to_table = [], [], None, []
     for _ in range(args.repeats):
         wall, cpu, _p = _timed_subprocess(cmd)
         walls.append(wall)
         cpus.append(cpu)
         parts = json.loads((out / "summary.json").read_text()).get("time", {})
+        # the table and the summary are printed before the figures are waited for and the report written
+        to_table.append(wall - sum(parts.get(k, {}).get("wall_s", 0.0) for k in ("figures", "report")))
     split = ", ".join(f"{k} {v['wall_s']:.2f}/{v['cpu_s']:.2f}" for k, v in parts.items())
     parent = sum(v["cpu_s"] for v in parts.values())
     pinned = []
@@ -93,7 +95,8 @@ def row_run(args) -> dict:
             pinned.append(_timed_subprocess(["taskset", "-c", "0"] + cmd)[0])
     one_core = f"; pinned to one core: {statistics.median(pinned):.2f} s wall" if pinned else ""
     return {"wall": statistics.median(walls), "cpu": statistics.median(cpus),
-            "note": (f"median of {args.repeats}; parts wall/CPU s: {split}; parent CPU in the parts {parent:.2f}"
+            "note": (f"median of {args.repeats}; the table printed after {statistics.median(to_table):.2f} s wall; "
+                     f"parts wall/CPU s: {split}; parent CPU in the parts {parent:.2f}"
                      + one_core)}
 
 
