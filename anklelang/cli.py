@@ -68,6 +68,31 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def console_main() -> None:
+    """The `anklec` script: `main()`, then end the process without the interpreter's teardown.
+
+    Tearing the interpreter down after a run took longer than the report (measured: 1.8-1.9 s at load
+    15 after refined ER30, 0.06-0.11 s with this): the LLVM modules of the loaded numba kernels and the
+    model's objects are destroyed one by one, for nothing.  What a normal exit does that matters is
+    done, in its order: non-daemon threads joined, atexit handlers (multiprocessing's children,
+    temporary directories, weakref finalizers), the streams flushed; usage errors and --help
+    (SystemExit) exit normally."""
+    import atexit
+    import os
+    import threading
+
+    code = main()
+    if hasattr(threading, "_shutdown"):
+        threading._shutdown()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed or broken stream: nothing more to say on it
+            pass
+    os._exit(code)
+
+
 def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -136,3 +136,37 @@ def test_figure_workers_exit_when_the_run_is_killed():
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+CONSOLE = """
+import atexit
+import sys
+from pathlib import Path
+
+marker = Path(sys.argv[1])
+atexit.register(lambda: marker.write_text("atexit ran"))
+sys.argv = ["anklec", "compile", sys.argv[2]]
+from anklelang.cli import console_main
+
+console_main()
+"""
+
+
+def test_the_console_script_exits_fast_but_flushes_and_runs_atexit_handlers(tmp_path, tiny_spec_files):
+    """`anklec` ends with os._exit (the interpreter's teardown of the loaded kernels cost more than the
+    report): its output into a pipe (block-buffered) must still arrive whole, atexit handlers must run
+    and the exit status must be the command's."""
+    import json
+
+    spec = tiny_spec_files(tmp_path)
+    marker = tmp_path / "marker"
+    proc = subprocess.run([sys.executable, "-c", CONSOLE, str(marker), str(spec)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads(proc.stdout)["name"]  # the whole model JSON (~100 kB) got out before the exit
+    assert marker.read_text() == "atexit ran"
+    marker.unlink()
+    proc = subprocess.run([sys.executable, "-c", CONSOLE, str(marker), str(tmp_path / "absent.ankle")], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1 and "absent.ankle" in proc.stderr
+    assert marker.read_text() == "atexit ran"
