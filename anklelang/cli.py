@@ -254,6 +254,6 @@ def _check_creatable(option: str, path, target, what: str, advice: str) -> None:
 
 
 if __name__ == "__main__":  # `python -m anklelang.cli`: run the imported module, so that the commands'
-    from anklelang.cli import main as _main_of_module  # `from anklelang.cli import UserError` is this class
+    from anklelang.cli import console_main as _main_of_module  # `from anklelang.cli import UserError` is this class
 
-    sys.exit(_main_of_module())
+    _main_of_module()
