@@ -55,17 +55,60 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+_INTERRUPTED = False  # Ctrl-C came (set by _on_sigint; see check_interrupt)
+
+
+def _on_sigint(signum, frame):
+    global _INTERRUPTED
+    _INTERRUPTED = True
+    raise KeyboardInterrupt
+
+
+def _unraisable(hook):
+    """sys.unraisablehook that keeps quiet about the Ctrl-C dropped in a callback (check_interrupt raises
+    it again at the next step) and passes everything else to `hook`."""
+    def quiet(info):
+        if isinstance(info.exc_value, KeyboardInterrupt):
+            global _INTERRUPTED
+            _INTERRUPTED = True
+            return
+        hook(info)
+    return quiet
+
+
+def check_interrupt() -> None:
+    """Raise KeyboardInterrupt if Ctrl-C came, also one that was swallowed: a SIGINT landing while numba
+    loads a kernel from its disk cache is raised inside llvmlite's ctypes callback, where ctypes prints
+    "Exception ignored" and drops it, and the run went on to its end.  Long loops call this per step."""
+    if _INTERRUPTED:
+        raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     import os
+    import signal
+    import threading
 
+    global _INTERRUPTED
     for name in ("stdout", "stderr"):  # started with a closed stream (`anklec ... >&-`): write nowhere
         if getattr(sys, name) is None:
             setattr(sys, name, open(os.devnull, "w", encoding="utf-8"))
+    _INTERRUPTED = False
+    ours = threading.current_thread() is threading.main_thread() and \
+        signal.getsignal(signal.SIGINT) is signal.default_int_handler  # not where SIGINT is ignored
+    unraisable = sys.unraisablehook
+    if ours:
+        signal.signal(signal.SIGINT, _on_sigint)
+        sys.unraisablehook = _unraisable(unraisable)
     try:
         return _main(argv)
     except KeyboardInterrupt:  # also while parsing arguments or importing a command
         print("anklec: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if ours:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+            sys.unraisablehook = unraisable
 
 
 def console_main() -> None:

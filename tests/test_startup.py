@@ -6,6 +6,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from anklelang import figures
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -170,3 +172,29 @@ def test_the_console_script_exits_fast_but_flushes_and_runs_atexit_handlers(tmp_
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 1 and "absent.ankle" in proc.stderr
     assert marker.read_text() == "atexit ran"
+
+
+def test_a_ctrl_c_dropped_in_a_ctypes_callback_is_raised_again_at_the_next_check(capsys, monkeypatch):
+    """A SIGINT landing while numba loads a kernel from its cache is raised in llvmlite's ctypes callback,
+    where ctypes reports it as unraisable and drops it: the run went on to its end (a flaky
+    test_sigint_during_run_exits_130_with_one_line).  anklec's hook keeps it quiet and remembers it;
+    check_interrupt() (per load step) raises it again.  Other unraisable errors still reach the old hook."""
+    import ctypes
+
+    from anklelang import cli
+
+    seen = []
+    monkeypatch.setattr(cli, "_INTERRUPTED", False)
+    monkeypatch.setattr(sys, "unraisablehook", cli._unraisable(lambda info: seen.append(type(info.exc_value))))
+
+    def raising(exc):
+        def callback():
+            raise exc
+        return ctypes.CFUNCTYPE(None)(callback)
+
+    raising(KeyboardInterrupt())()  # returns: ctypes drops the exception
+    assert seen == [] and capsys.readouterr().err == ""
+    with pytest.raises(KeyboardInterrupt):
+        cli.check_interrupt()
+    raising(ValueError("x"))()
+    assert seen == [ValueError]

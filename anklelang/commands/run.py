@@ -99,6 +99,7 @@ def simulate_all(model, protocols, driver, step_deg, progress, task, label, work
         if clock is not None:
             clock.lap("driver")
         return results
+    from anklelang.cli import check_interrupt
     from anklelang.physics.forces import ForceModel
     from backends.dart import simulate
 
@@ -111,7 +112,7 @@ def simulate_all(model, protocols, driver, step_deg, progress, task, label, work
         if step_deg:
             opts["step_deg"] = step_deg
         progress.update(task, description=f"{label} {name}", completed=0, total=None)
-        opts["progress"] = lambda done, total: progress.update(task, completed=done, total=total)
+        opts["progress"] = lambda done, total: (check_interrupt(), progress.update(task, completed=done, total=total))
         results[name] = simulate(model, name, driver=driver, **opts)
         if clock is not None:
             clock.lap("driver")  # the driver's own clock is RunResult.driver_seconds (wall, a part of this)
