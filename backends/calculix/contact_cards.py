@@ -54,9 +54,11 @@ OVERCLOSURE_REACH = 10.0  # mm past the combined thickness covered by the pressu
 # the talar nodes on the calcaneus's shell (turned 29.7 deg) pull 24 deg off their slip (median), those on
 # the navicular's (32.7 deg) 17 deg, the ones on the tibia's 0.2 deg.  So when both sides of a cartilage
 # contact have layers, the side whose master is nearer the ground (friction_shares) carries the whole
-# friction (2 mu at its weight 1/2) and the other none; True is that, False both sides at mu (the default
-# until a full refined ER30 in ccx has measured it: the static driver given the same redistribution ends
-# within 0.6 % (moment) / 0.8 % (CF, ATiF) of its own answer; docs/validation.md, session 9).
+# friction (2 mu at its weight 1/2) and the other none; True is that, False both sides at mu.  Off by
+# default: the refined ER30 in ccx with it (docs/validation.md, session 9) has the moment at +2.7 % of the
+# static driver's (-10.0 % without), CF/ATiF at -10.5 % (-19 %) and the calcaneus within 0.5 mm, but the
+# fibula lags more (IOM -58 %, ATaF -23 %) and 2 mu N_side is not mu (N_A + N_B) when the sides carry
+# unequal normal force (talonavicular: 18 vs 143 N in the static driver).
 FRICTION_ON_STEADIER_SIDE = False
 
 

@@ -237,14 +237,16 @@ def friction_by_contact(deck: Deck, inc, rows: np.ndarray, axis: np.ndarray, poi
         loaded = r[:, 1] > 1e-6
         use = np.linalg.norm(tau, axis=1)[loaded] / np.maximum(pr.mu * r[loaded, 1], 1e-30) if pr.mu > 0 else []
         o = out.setdefault(pr.contact, {"N": 0.0, "fric": 0.0, "M": defaultdict(float), "use": [], "w": [],
-                                        "Fn": np.zeros(3), "mu": pr.mu,
+                                        "Fn": np.zeros(3), "mu": 0.0, "muN": 0.0,
                                         "F": defaultdict(lambda: np.zeros(3))})
         o["N"] += float((r[:, 1] * a).sum())
+        o["muN"] += pr.mu * float((r[:, 1] * a).sum())
         o["fric"] += float(np.linalg.norm(f_fric, axis=1).sum())
         o["M"][slave_bone] += float(m.sum())
         o["M"][master_bone] -= float(m.sum())  # the same force, reversed, at the same point
         o["use"].extend(np.asarray(use).tolist())
-        o["w"].extend((r[loaded, 1] * a[loaded]).tolist())
+        if pr.mu > 0:  # the weights of the cone use: sides without friction have none
+            o["w"].extend((r[loaded, 1] * a[loaded]).tolist())
         o["Fn"] += f_norm.sum(axis=0)
         o["F"][slave_bone] += f_fric.sum(axis=0)
         o["F"][master_bone] -= f_fric.sum(axis=0)
@@ -265,6 +267,6 @@ def report(out: dict) -> None:
         at = f"{(use > 0.99).sum()}/{len(use)}" if len(use) else "-"
         ms = ", ".join(f"{b} {v:+.3f}" for b, v in o["M"].items())
         b, F = next(iter(o["F"].items()))
-        print(f"| {c} | {o['N']:.1f} | {o['fric']:.2f} | {o['mu'] * o['N']:.2f} | {ms} | {b} ({F[0]:+.1f}, {F[1]:+.1f}, "
+        print(f"| {c} | {o['N']:.1f} | {o['fric']:.2f} | {o['muN']:.2f} | {ms} | {b} ({F[0]:+.1f}, {F[1]:+.1f}, "
               f"{F[2]:+.1f}) | {mean:.3f} | {at} |")
     print(f"(contact elements not matched to a pair: {out['_unassigned']})")
