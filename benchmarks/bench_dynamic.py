@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/bench_dynamic.py [--spec S] [--protocol P] [--dt 0.002]
                                                   [--friction 0] [--repeats 3] [--profile]
                                                   [--compare] [--mass-scaling selective|dof]
+                                                  [--damping-model capped|rayleigh]
 
 Runs on one core (BLAS threads = 1, CPU affinity pinned).  The force model
 (distance fields, cached on disk) is built once and not timed; the timed part is
@@ -57,6 +58,8 @@ def main(argv=None) -> int:
     ap.add_argument("--dt", type=float, default=None, help="time step (s); default the driver's")
     ap.add_argument("--friction", type=float, default=0.0, help="friction for every contact (default 0)")
     ap.add_argument("--compare", action="store_true", help="static vs dynamic at the same friction")
+    ap.add_argument("--damping-model", default="capped", choices=("capped", "rayleigh"),
+                    help="selective mode: Rayleigh capped at critical per mode (default) or plain Rayleigh")
     ap.add_argument("--mass-scaling", default="selective", choices=("selective", "dof"),
                     help="the dynamic driver's mass scaling (default selective)")
     args = ap.parse_args(argv)
@@ -72,7 +75,7 @@ def main(argv=None) -> int:
 
     def once(friction=args.friction):
         return run_dynamic(model, args.protocol, friction=friction, dt=args.dt, force_model=s.force_model,
-                           mass_scaling=args.mass_scaling)
+                           mass_scaling=args.mass_scaling, damping_model=args.damping_model)
 
     t = _timing.time_runs(once, args.repeats)
     res = t.last

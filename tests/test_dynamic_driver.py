@@ -312,16 +312,17 @@ def test_refined_ev20_er30_with_friction_agrees_for_every_bone():
 
 @pytest.mark.slow
 def test_refined_ev11_er21_drivers_agree_where_the_tissue_and_the_weight_locate_the_bones():
-    """EV11_ER21 as shipped (no preload, gravity on: the leg hangs foot-down).  Fibula and talus
-    carry 9-20 N of tissue force at the end and both drivers end them within 0.5 deg / 0.2 mm.
-    Without gravity the navicular (0.003 N of tissue force) sat in a flat valley and both drivers
-    warned that friction and their paths set its end (0.85 deg / 0.39 mm apart); its weight
-    (0.145 N) now locates it: neither run warns, and relaxed alone without friction (weight on)
-    the static navicular moves less than the drivers' target.  What is left of the
-    navicular's and the calcaneus's gap (0.6 deg / 0.24 mm) is the dynamic run's lag along the
-    friction path: it shrinks as the dynamic rig slows (docs/validation.md, "Bone weight"), a
-    longer end hold does not move it.  Static at 1 deg steps: its end equals the 0.5 deg one to
-    0.03 deg (step-converged)."""
+    """EV11_ER21 as shipped (no preload, gravity on: the leg hangs foot-down): every free bone
+    (fibula, talus, navicular; the calcaneus's translations) ends within 0.5 deg / 0.2 mm in both
+    drivers (issue 15).  Without gravity the navicular (0.003 N of tissue force) sat in a flat
+    valley and both drivers warned that friction and their paths set its end (0.85 deg / 0.39 mm
+    apart); its weight (0.145 N) now locates it: neither run warns, and relaxed alone without
+    friction (weight on) the static navicular moves less than the drivers' target.  The dynamic
+    run needs the specimen hung under its weight before the rig turns and no mode damped beyond
+    critical: with Rayleigh damping (soft modes overdamped, lags of seconds) and the rig turning
+    while the bones still fall, the navicular ended 0.58 deg / 0.24 mm and the calcaneus 0.24 mm
+    away (docs/validation.md, "Issue 15, session 9").  Static at 1 deg steps: its end equals the
+    0.5 deg one to 0.03 deg (step-converged)."""
     if not REFINED.exists():
         pytest.skip("specs/refined.ankle is not in the tree")
     from anklelang.compiler import compile_file
@@ -335,10 +336,9 @@ def test_refined_ev11_er21_drivers_agree_where_the_tissue_and_the_weight_locate_
     dynamic = simulate(model, "EV11_ER21", "dynamic", force_model=fm)
     gaps = _end_gaps(model, static, dynamic)
     for (bone, q), gap in gaps.items():
-        if bone in ("fibula", "talus"):
-            assert gap < (0.5 if q in ("yaw", "pitch", "roll") else 0.2), (bone, q, gap)
-        elif bone == "navicular" or (bone == "calcaneus" and q in ("dx", "dy", "dz")):
-            assert gap < (0.75 if q in ("yaw", "pitch", "roll") else 0.3), (bone, q, gap)  # the rate lag
+        assert gap < (0.5 if q in ("yaw", "pitch", "roll") else 0.2), (bone, q, gap)
+    assert dynamic.energy_ratio_max < 0.025
+    assert any("under its weight first" in n for n in dynamic.notes)
     Rs, ps = poses_of_step(fm, static)
     at_static = bone_valley(fm, Rs, ps, "navicular")
     # friction holds 0.05 N of it on the slope its weight tilts the valley into; without friction
@@ -388,10 +388,55 @@ def test_selective_mass_bounds_every_mode_and_leaves_soft_modes_light():
     np.testing.assert_allclose(light.T, np.eye(6), atol=1e-12)
 
 
+def test_capped_damping_is_rayleigh_below_critical_and_critical_above_it():
+    """In every held mode of (K, M + A) (omega >= held) the capped damping is min(Rayleigh,
+    critical); softer modes (a bone in flight) keep Rayleigh's: an overdamped mode lags a moving
+    equilibrium by alpha / omega^2 times its rate, a critically damped one by 2 / omega
+    (docs/validation.md, "Issue 15, session 9")."""
+    import scipy.linalg
+
+    from backends.dart.selective_mass import capped_rayleigh
+
+    rng = np.random.default_rng(5)
+    V, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    Ms = (V * np.array([1e-4, 2e-4, 1e-3, 1e-2, 5e-4, 3e-4])) @ V.T
+    U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    K = (U * np.array([0.0, 1e-4, 1e-2, 1.0, 1e2, 1e4])) @ U.T
+    alpha, beta, held = 25.0, 0.0056, 2.0
+    C = capped_rayleigh(K, Ms, alpha, beta, held)
+    lam, Phi = scipy.linalg.eigh(K, Ms)
+    lam = np.maximum(lam, 0.0)
+    modal = Phi.T @ C @ Phi
+    c = np.diag(modal)  # modal damping rates (1/s)
+    np.testing.assert_allclose(modal, np.diag(c), atol=1e-9 * np.abs(c).max())  # still modal
+    w = np.sqrt(lam)
+    rayleigh, critical = alpha + beta * lam, 2.0 * w
+    capped = (w >= held) & (critical < rayleigh)
+    flight = w < held
+    assert capped.sum() >= 2 and flight.sum() >= 1 and (~capped & ~flight).sum() >= 1  # all regimes
+    np.testing.assert_allclose(c[capped], critical[capped], rtol=1e-8)
+    np.testing.assert_allclose(c[~capped], rayleigh[~capped], rtol=1e-8)
+    assert np.abs(capped_rayleigh(K, Ms, 0.0, 0.0, held)).max() < 1e-15  # undamped stays so
+
+
+def test_a_soft_mode_follows_a_ramped_load_instead_of_lagging_it():
+    """A bone on one fiber of 0.001 N/mm (omega 3.2 rad/s) pulled by a load ramped over 0.6 s,
+    then held 0.5 s, no end hold: the capped damping ends within 15 % of F/k; Rayleigh damping
+    at alpha = 25/s (damping ratio 4 in this mode) leaves it at less than half of it."""
+    F, k = 0.005, 0.001
+    model = pull_model(1, 0.0, F, k)
+    ends = {dm: run_dynamic(model, "P", force_model=ForceModel(model, contacts=False), relax=0.0,
+                            damping_model=dm).value("b", "dz") for dm in ("capped", "rayleigh")}
+    assert ends["capped"] == pytest.approx(F / k, rel=0.15), ends
+    assert ends["rayleigh"] < 0.5 * F / k, ends
+
+
 def test_unknown_mass_scaling_is_a_clear_error():
     model = pull_model()
     with pytest.raises(SimulationError, match="mass_scaling"):
         run_dynamic(model, "P", mass_scaling="modal", force_model=ForceModel(model, contacts=False))
+    with pytest.raises(SimulationError, match="damping_model"):
+        run_dynamic(model, "P", damping_model="modal", force_model=ForceModel(model, contacts=False))
 
 
 def test_per_dof_mass_scaling_is_still_available():

@@ -7,7 +7,7 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from anklelang import ir_audit
-from anklelang.model import Gravity, Model, Phase, Protocol
+from anklelang.model import Gravity, Model, Phase, Protocol, Rotation
 from anklelang.physics.forces import ForceModel
 from backends.dart import simulate
 from test_dynamic_driver import FIXED, TZ_ONLY, synthetic_ankle
@@ -88,6 +88,29 @@ def test_a_bone_on_one_fiber_hangs_at_its_weight_over_the_stiffness(driver):
     assert run.value("b", "dz") == pytest.approx(m * G / k, rel=2e-3 if driver == "dynamic" else 1e-6)
     # without gravity nothing moves it
     assert simulate(hanging_model(gravity=None), "P", driver).value("b", "dz") == pytest.approx(0.0, abs=1e-6)
+
+
+def test_a_rig_that_turns_from_the_start_turns_a_specimen_already_hanging_at_its_weight():
+    """The dynamic driver lets the specimen hang in the rig under its weight before a first phase
+    that turns the rig (as in the lab, and as the static driver's first step lands it): a 10 g
+    bone on one 0.01 N/mm fiber along the turn's axis hangs m g / k = 9.81 mm below its start at
+    every row of the turn, the first one 0.05 s in; without the hang it is still falling there."""
+    model = hanging_model(mass=1e-5, k=0.01)
+    turn = {"a": FIXED, "b": ("fixed", "fixed", "free", "fixed", "fixed", "prescribed")}
+    rot = Rotation(bone="b", axis=(0.0, 0.0, 1.0), point=(0.0, 0.0, 20.0), angle=np.deg2rad(10.0),
+                   rate=np.deg2rad(10.0))
+    phases = [Phase(name="turn", kind="rotate", duration=1.0, steps=20, rotation=rot, dofs=turn)]
+    model = model.model_copy(update={"protocols": [Protocol(name="P", phases=phases, driven_bone="b")]})
+    sag = 1e-5 * G / 0.01
+    hung = simulate(model, "P", "dynamic")
+    rows = [r["dz_mm"] for r in hung.kinematics if r["bone"] == "b"]
+    assert rows == pytest.approx([sag] * len(rows), rel=0.01)
+    assert any("under its weight first" in n for n in hung.notes)
+    falling = simulate(model, "P", "dynamic", hang_max=0.0)
+    first = next(r["dz_mm"] for r in falling.kinematics if r["bone"] == "b")
+    assert abs(first - sag) > 0.1 * sag
+    static = simulate(model, "P", "static")
+    assert static.value("b", "dz") == pytest.approx(sag, rel=1e-3)
 
 
 @pytest.mark.parametrize("driver", ["static", "dynamic"])

@@ -5,7 +5,8 @@ kinetic energy stayed below 2.5 % of internal energy.  This driver does the same
 DART, so it can check the static driver (inertia, rate, path), with the same
 forces: the same ForceModel and the same friction law.
 
-How it stays fast and quasi-static (all in protocol time, mm-t-s-N, gravity off):
+How it stays fast and quasi-static (all in protocol time, mm-t-s-N; DART's gravity off, the bones'
+weights are dead loads of the force model):
 
 * Mass scaling (`backends.dart.mass_scaling`), as in explicit FE, but selective
   (`mass_scaling="selective"`, the default; `backends.dart.selective_mass`): an added mass matrix ``A = K+ / lim``,
@@ -25,8 +26,13 @@ How it stays fast and quasi-static (all in protocol time, mm-t-s-N, gravity off)
   `soft_fraction` of the stiffest frequency, beta damps the stiffest at
   `stiffness_zeta`; K+ here leaves out the friction stick springs (`friction_damping`: as
   damping they dragged every sliding contact, a rate effect the static answer has not).  In selective mode it is taken linearly implicit in the step (see
-  selective_mass); in per-DOF mode alpha*M is DART's implicit joint damping and beta*K an
-  explicit wrench.
+  selective_mass) and capped at critical in every held mode of (K+, M + A) (`damping_model=
+  "capped"`, modes of at least `held_omega`): a mode softer than alpha/2 is otherwise
+  overdamped and lags the quasi-static path by alpha/omega^2 times its rate; in per-DOF mode alpha*M is DART's implicit joint
+  damping and beta*K an explicit wrench.
+* With gravity, a protocol whose first phase turns the rig starts with the specimen hanging
+  in the rig under its weight (`hang_max`), as in the lab and as the static driver's first
+  load step does; a first phase that ramps loads is that hang itself.
 * The driven bone's free translations are carried along its turn about the axis point
   (a slide on the turning rig), as the static driver's turn-then-equilibrate does.
 * The end pose is held `relax` s before the protocol's last row is taken: with friction a
@@ -102,6 +108,13 @@ class DynamicOptions:
     near_prior: float = 1.0  # selective mode: share of a near contact sample's stiffness in the prior
     standing_prior: float = 0.001  # selective mode: share of every contact sample's stiffness in the prior
     mass_scaling: str = "selective"  # "selective": M + K+/lim (stiff modes only); "dof": per-DOF diagonal
+    # selective mode: "capped": Rayleigh damping with no mode beyond critical (selective_mass.capped_rayleigh);
+    # "rayleigh": alpha (M + A) + beta K+ as it was (every mode softer than ~alpha/2 overdamped)
+    damping_model: str = "capped"
+    held_omega: float = 2.0  # rad/s, "capped": modes at least this stiff are capped; softer ones (a flight) keep alpha
+    # s: with gravity, a protocol whose first phase turns the rig starts with the specimen hanging
+    # under its weight, at most this long (until no free bone moves more than relax_tol in relax_chunk)
+    hang_max: float = 3.0
 
 
 def run_dynamic(model: Model, protocol: Protocol | str, friction: float | None = None,
@@ -179,6 +192,9 @@ class _DynamicRun(MassScaling):
         self.alpha = o.damping if o.damping is not None else 2.0 * o.soft_fraction * w_max
         self.beta = 2.0 * o.stiffness_zeta / w_max
         self.C_stiff = np.zeros((6 * len(self.names), 6 * len(self.names)))
+        if o.damping_model not in ("capped", "rayleigh"):
+            raise SimulationError(f"damping_model must be 'capped' or 'rayleigh', got {o.damping_model!r}",
+                                  protocol=proto.name)
         if o.mass_scaling not in ("selective", "dof"):
             raise SimulationError(f"mass_scaling must be 'selective' or 'dof', got {o.mass_scaling!r}",
                                   protocol=proto.name)
@@ -242,6 +258,8 @@ class _DynamicRun(MassScaling):
         if not self.selective:
             self.prior_mass_scaling()
         prev_loads = list(prev_loads or [])
+        if self.o.hang_max > 0 and self.fm.weights and self.proto.phases and self.proto.phases[0].rotation is not None:
+            self._hang(self.proto.phases[0], prev_loads)
         for k, phase in enumerate(self.proto.phases):
             self.dm.apply_phase(phase)
             self._prescribe_the_turn(phase)
@@ -261,6 +279,33 @@ class _DynamicRun(MassScaling):
                                                    "duration": self.o.settle, "steps": 1}), prev_loads)
         self.finish()
         return self.result
+
+    def _hang(self, first: Phase, prev_loads: list[Load]) -> None:
+        """Let the specimen hang in the rig under its weight before the jig moves: the first
+        phase's DOF states, no protocol load, prescribed DOFs still, in chunks of `relax_chunk` s
+        until no free bone moves more than `relax_tol` over a chunk or `hang_max` s have passed.
+        No rows and no energies are recorded (it is before the protocol).  The static driver's
+        first load step starts from the same state: its Newton step (or the flight) lands the
+        bones where their weights put them before the first increment does anything else; the
+        dynamic rig started turning while the mass-scaled bones were still falling (refined
+        EV11_ER21: the calcaneus slid 1 mm behind the static one through the first 4 deg of
+        eversion at any rate, and its fixed tz kept the turn's carry of that lag to the end)."""
+        hold = first.model_copy(update={"name": "hang", "kind": "hold", "rotation": None, "loads": list(prev_loads),
+                                        "duration": self.o.relax_chunk, "steps": 1})
+        self.dm.apply_phase(hold)
+        _q, _qd, R, p, tw = self.dm.state()
+        self.update_mass_scaling(R, p, tw)
+        for n in self.names:
+            self.set_damping(n)
+        hung = 0.0
+        while hung < self.o.hang_max - 1e-9:
+            _q, _qd, R0, p0, _tw = self.dm.state()
+            self.run_phase(hold, prev_loads, record=False)
+            hung += self.o.relax_chunk
+            _q, _qd, R, p, _tw = self.dm.state()
+            if _moved(R0, p0, R, p) <= self.o.relax_tol:
+                break
+        self.hung = hung
 
     def _relax_last_row(self, prev_loads: list[Load]) -> None:
         """Hold the end pose (the last phase's DOFs and loads, prescribed DOFs still) at least
@@ -282,8 +327,7 @@ class _DynamicRun(MassScaling):
                                                    "steps": 1}), prev_loads)
             held += chunk
             _q, _qd, R, p, _tw = self.dm.state()
-            ang = np.array([np.arccos(np.clip(0.5 * (np.trace(a @ b.T) - 1.0), -1.0, 1.0)) for a, b in zip(R, R0)])
-            moved = float(np.max(np.maximum(np.linalg.norm(p - p0, axis=1), 30.0 * ang)))
+            moved = _moved(R0, p0, R, p)
             if (held >= self.o.relax - 1e-9 and moved <= self.o.relax_tol) or held >= self.o.relax_max - 1e-9:
                 break
             chunk = min(self.o.relax_chunk, self.o.relax_max - held)
@@ -304,7 +348,8 @@ class _DynamicRun(MassScaling):
         if states != b.states:
             self.dm.apply_dof_states(rot.bone, states)
 
-    def run_phase(self, phase: Phase, prev_loads: list[Load]) -> None:
+    def run_phase(self, phase: Phase, prev_loads: list[Load], record: bool = True) -> None:
+        """Step through `phase`; record=False: no rows, no energies (the hang before the protocol)."""
         o, fm = self.o, self.fm
         n_steps = max(1, int(math.ceil(phase.duration / o.dt - 1e-9)))
         n_samples = phase_steps(phase, o.step_deg)
@@ -354,12 +399,14 @@ class _DynamicRun(MassScaling):
                                              theta - theta_prev)
                 theta_prev = theta
             q, qd, R, p, tw = self.dm.state()
+            self.check_divergence(phase, q)
+            if not record:
+                continue
             if len(fm.load_F):
                 self.load_work += float(np.sum(fm.load_F * self._load_point_velocities(R, tw))) * o.dt
             ke = self.dm.kinetic_energy() + (self.sel.added_kinetic_energy(qd) if self.selective else 0.0)
             self.ke.append(ke)
             self.ie.append(ev.E)
-            self.check_divergence(phase, q)
             if rot is not None:  # as the static driver: the angle reached within this phase
                 self.input_deg = math.degrees(theta)
             if s in sample_at:
@@ -494,11 +541,20 @@ class _DynamicRun(MassScaling):
                            if self.dm.bodies[n].mass_scale > 1.0)
         if self.selective:
             scales = f"selective M + K+/{(self.o.omega_dt / self.o.dt) ** 2:.3g}"
-        damping = f"{self.alpha:.3g}/s * M + {self.beta:.3g} s * K"
+        damping = (f"{self.alpha:.3g}/s * M + {self.beta:.3g} s * K" if self.o.damping_model == "rayleigh"
+                   else f"{self.alpha:.3g}/s * M + {self.beta:.3g} s * K, capped at critical in every mode "
+                        f"of at least {self.o.held_omega:g} rad/s")
         self.result.notes.append(f"dynamic: dt {self.o.dt:g} s, {self.step_global} steps, damping "
                                  f"{damping}, max KE/IE {self.result.energy_ratio_max:.3g}"
+                                 + (f", hung {self.hung:.3g} s under its weight first" if getattr(self, "hung", 0.0) else "")
                                  + (f", last row after a {getattr(self, 'held', self.o.relax):.3g} s hold" if self.o.relax > 0 else "")
                                  + (f", mass scaling {scales}" if scales else ""))
+
+
+def _moved(R0, p0, R, p) -> float:
+    """Largest motion of a bone between two poses (mm; rotations as mm at 30 mm)."""
+    ang = np.array([np.arccos(np.clip(0.5 * (np.trace(a @ b.T) - 1.0), -1.0, 1.0)) for a, b in zip(R, R0)])
+    return float(np.max(np.maximum(np.linalg.norm(p - p0, axis=1), 30.0 * ang)))
 
 
 def _rig_shift(rot, R, p, R_s, p_s, dtheta) -> np.ndarray:

@@ -84,7 +84,10 @@ class SelectiveMass:
         if H_damped is not None and H_damped is not H:
             w, V = np.linalg.eigh(0.5 * (H_damped + H_damped.T))
             K = Jf.T @ ((V * np.maximum(w, 0.0)) @ V.T) @ Jf
-        C = alpha * (M + A) + beta * K
+        if o.damping_model == "capped":
+            C = capped_rayleigh(K, M + A, alpha, beta, o.held_omega)
+        else:
+            C = alpha * (M + A) + beta * K
         sm = cls(joints, Jf, np.asarray(rows, int), A, C, M, M, o.dt)
         sm.T = sm.step_matrix(viscosity)
         return sm
@@ -113,3 +116,27 @@ class SelectiveMass:
             return 0.0
         v = qd.ravel()[self.free_rows]
         return 0.5 * float(v @ self.A @ v)
+
+
+def capped_rayleigh(K: np.ndarray, Ms: np.ndarray, alpha: float, beta: float, held: float) -> np.ndarray:
+    """Rayleigh damping alpha Ms + beta K with no held mode damped beyond critical.
+
+    In the modes of (K, Ms) (Ms = M + A) Rayleigh damping is diagonal, c_i = alpha + beta w_i^2,
+    and every mode softer than about alpha / 2 is overdamped: it follows a moving equilibrium
+    with a lag of c_i / w_i^2 (-> alpha / w_i^2) times its rate, where at critical damping the lag
+    is 2 / w_i and nothing rings.  The quasi-static answer is the lag -> 0, so every mode the
+    tissue holds (w_i >= `held`, rad/s) gets min(alpha + beta w_i^2, 2 w_i).  Modes softer than
+    that are a bone in flight (nothing holds it yet: a load or its weight carries it to contact)
+    or slower than a protocol's phase: they keep alpha, the terminal speed that keeps the flight
+    quasi-static (with the critical rate of a near-zero mode, the synthetic ankle's preload flight
+    reached KE/IE 65 %).  (Refined EV11_ER21: bones held by their weights and slack fibers have
+    w of 1-10 rad/s, Rayleigh lags of seconds at alpha = 25/s; docs/validation.md "Issue 15,
+    session 9".)"""
+    import scipy.linalg
+
+    lam, Phi = scipy.linalg.eigh(0.5 * (K + K.T), 0.5 * (Ms + Ms.T))
+    lam = np.maximum(lam, 0.0)
+    w = np.sqrt(lam)
+    c = np.where(w >= held, np.minimum(alpha + beta * lam, 2.0 * w), alpha + beta * lam)
+    B = Ms @ Phi
+    return (B * c) @ B.T
