@@ -141,7 +141,7 @@ def main() -> int:
         cpu = _cpu() - c0  # this process and its (joined) pool workers
         r = js["rms"]
         h0, h1 = r["heldout"]["before"], r["heldout"]["after"]
-        change = f"{100 * (h1 / h0 - 1):+.0f} %" if h0 else "—"
+        change = f"{100 * (h1 / h0 - 1):+.0f} %" if h0 and h1 is not None else "—"  # None: not simulated
         named = (js["mechanism_key"] or "—") + (f" ({js['interpretation']})" if js.get("interpretation") else "")
         sites = _site_errors(T, kind, out) if kind in ("tc_canal", "heel_lock", "tn_band", "cn_band", "ptcl_band", "tf_tie") else ""
         sites += _direction_error(T, kind, js)

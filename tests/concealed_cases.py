@@ -352,6 +352,8 @@ def check(kind: str, js: dict) -> list[str]:
     if bones is not None and set(js["bones"]) != bones:
         out.append(f"bones {sorted(js['bones'])}, not {sorted(bones)}")
     h = js["rms"]["heldout"]
+    if h["after"] is None or js["rms"].get("fitted", {}).get("after", 0.0) is None:
+        return out + ["the diagnosed spec could not be simulated at the spec's steps (no 'after' numbers)"]
     if h["before"] > HELDOUT_SEES and h["after"] > (1 - HELDOUT_DROP) * h["before"]:
         out.append(f"held-out RMS {h['before']} -> {h['after']}, not down by {100 * HELDOUT_DROP:.0f} %")
     if h["before"] <= HELDOUT_SEES and h["after"] > 1.1 * h["before"]:
