@@ -40,3 +40,19 @@ def pytest_collection_modifyitems(config, items):
         return group, position[f], not slow(item)
 
     items.sort(key=rank)  # stable: the test order within a file kept, but its slow tests first
+
+
+def kill_leftovers(pids, proc) -> None:
+    """After a test that killed a parent process: SIGKILL whatever of `pids` is left (also when the test
+    failed) and reap `proc`, so no worker outlives the test run."""
+    import os
+    import signal
+
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from anklelang import figures
+from conftest import kill_leftovers
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -130,14 +131,7 @@ def test_figure_workers_exit_when_the_run_is_killed():
             time.sleep(0.1)
         assert not any(alive(p) for p in workers), "a figure worker outlived its killed run by 5 s"
     finally:
-        for pid in workers:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        kill_leftovers(workers, proc)
 
 
 CONSOLE = """

@@ -17,7 +17,7 @@ from anklelang.model import DesignVariable, Study
 from anklelang.studies.evaluator import EvaluatorRef
 from anklelang.studies.sensitivity import run_sensitivity
 from anklelang.studies.store import ResultStore
-from conftest import tiny_study_block
+from conftest import kill_leftovers, tiny_study_block
 
 N = 48
 COEF = {"talus.yaw": {"ligament.L0.toe": -3.0, "ligament.L1.toe": 1.2},
@@ -304,11 +304,4 @@ def test_workers_exit_when_the_study_process_is_killed(tmp_path, tiny_spec_files
             time.sleep(0.1)
         assert survivors == [], f"worker processes {survivors} outlived their killed study by 5 s"
     finally:
-        for pid in workers:  # whatever is left, also when the test failed
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        kill_leftovers(workers, proc)
