@@ -174,9 +174,8 @@ def _run(model: Model, proto: Protocol, fm: ForceModel, dart_model, opts: Static
     keys = store.keys(proto, opts, mu, fm.stiffness_scale) if store is not None else []
     skip, snap = store.longest(keys) if store is not None else (0, None)
     if snap is not None:  # the opening phases as another protocol of this model ran them
-        R, p, step, done, input_deg, ref, prev_loads, warned = _restore(
+        R, p, step, done, input_deg, ref, prev_loads, warned, driven, moment_drive = _restore(
             snap, result, fr, proto, skip, total, every_row, fm, driven, moment_drive)
-        driven, moment_drive = _prefix_drives(snap, proto, skip, driven, moment_drive)
         if progress is not None:
             progress(done, total)
     saved = [] if store is not None else None  # this run's own steps, while they may be a prefix
@@ -452,7 +451,8 @@ def _drives_at(proto: Protocol, upto: int, drives: dict, driven, moment_drive):
 
 def _restore(snap: Snapshot, result, fr, proto, skip, total, every_row, fm, driven, moment_drive):
     """Start `proto` from a kept prefix of `skip` phases: its rows and notes, the friction slip history,
-    the poses and counters; (R, p, step, done, input_deg, ref, prev_loads, warned)."""
+    the poses and counters; (R, p, step, done, input_deg, ref, prev_loads, warned, driven, moment_drive),
+    the last two as they stand after the restored phases."""
     if fr is not None and fr.active:
         restore_friction(fr, snap.friction)
     at = _drives_at(proto, skip, snap.drives, driven, moment_drive)
@@ -462,14 +462,9 @@ def _restore(snap: Snapshot, result, fr, proto, skip, total, every_row, fm, driv
             _append_rows(result, rec, _reaction_moment(fm, rec.R, rec.p, d_bone, d, _Forces(rec.Q), rec.Q_loads))
     result.notes += snap.notes
     ref = (snap.ref[0].copy(), snap.ref[1].copy())
+    driven, moment_drive = at[-1] if at else (driven, moment_drive)
     return (snap.R.copy(), snap.p.copy(), snap.step, snap.step, snap.input_deg, ref, list(snap.prev_loads),
-            set(snap.warned))
-
-
-def _prefix_drives(snap: Snapshot, proto, skip, driven, moment_drive):
-    """(driven, moment_drive) after the restored phases."""
-    at = _drives_at(proto, skip, snap.drives, driven, moment_drive)
-    return at[-1] if at else (driven, moment_drive)
+            set(snap.warned), driven, moment_drive)
 
 
 def _record(result, fm, dm, R, p, step, input_deg, phase, res, iters, driven, drive, ev, Q_loads=None):
