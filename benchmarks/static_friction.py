@@ -26,18 +26,9 @@ sys.path.insert(0, str(ROOT))
 
 def friction_by_contact(fr, fm, R, p, axis, point) -> dict:
     """Per contact: N, sum |f|, mu N, moment about the axis per bone (Nm), sliding / engaged samples."""
-    from anklelang.physics.friction import slip_law
-
-    e = np.nonzero(fr.muN)[0]
-    ia, ib = fr.ia[e], fr.ib[e]
-    x = np.einsum("nij,nj->ni", R[ia], fr.P[e]) + p[ia]
-    q = np.einsum("nji,nj->ni", R[ib], x - p[ib])
-    u = q - fr.anchor[e]
-    nrm = fr.nrm[e]
-    s = u - np.einsum("ni,ni->n", u, nrm)[:, None] * nrm
+    e, x, s, f1, mag = fr.engaged_slips(R, p)
+    ib = fr.ib[e]
     xs = np.linalg.norm(s, axis=1)
-    f1 = slip_law(xs, fr.slip)[1]
-    mag = fr.muN[e] * f1
     F_a = -np.einsum("nij,nj->ni", R[ib], s / np.maximum(xs, 1e-15)[:, None]) * mag[:, None]  # on bone A
     m_a = np.cross(x - point, F_a) @ axis / 1000.0
     side = fr.point_side[e]
