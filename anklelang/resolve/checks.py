@@ -14,6 +14,9 @@ from anklelang.resolve.protocol_checks import _check_protocol
 from anklelang.resolve.schemas import table_of
 
 
+MARKER_TURN_PLAUSIBLE_DEG = 45.0  # a misregistered cluster is off by degrees; diagnosis fits within 20
+MARKER_SHIFT_PLAUSIBLE_MM = 200.0  # bone-pin marker arrays stand 50-150 mm off the bone
+
 def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
     d = res.defaults
     for r in res.rate_dependence.values():
@@ -66,6 +69,9 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
             sink.error(f"site '{s.name}' has a width but no 'along' direction", s.span)
         if s.width2 > 0 and s.along2 is None and "along2" not in bad:
             sink.error(f"site '{s.name}' has width2 but no 'along2' direction", s.span)
+        if s.along2 is not None and not s.width2 > 0 and "width2" not in bad:
+            sink.warning(f"site '{s.name}': along2 has no effect without a width2 > 0 (the site spreads its fibers "
+                         "along along2 over width2)", s.along2_span, "give 'width2 W mm' beside along2, or drop along2")
         if s.along is not None and s.along2 is not None and \
                 float(np.linalg.norm(np.cross(s.along, s.along2))) < 1e-6 * float(np.linalg.norm(s.along)):
             sink.error(f"site '{s.name}': along2 is parallel to along, so the site has no second direction",
@@ -270,9 +276,23 @@ def _check_reached(res: Resolved, ds: DataDecl, records, sink) -> None:
 def _check_marker_offsets(res: Resolved, ds: DataDecl, sink) -> None:
     """A marker frame applies to a recorded moving bone; of two for one bone the last applies (readout)."""
     seen: dict[str, A.Span] = {}
-    for bone, bsp, _r, _t in ds.marker_offsets:
+    for bone, bsp, rot, tr in ds.marker_offsets:
         if not _ref(sink, res.bones, bone, bsp, "bone"):
             continue
+        turn = float(np.degrees(np.linalg.norm(rot)))
+        if turn > 180.0:
+            sink.error(f"data '{ds.name}': marker_offset {bone} rotation turns {turn:g} deg; a rotation vector "
+                       "turns at most 180 deg (a longer one is the same rotation the other way)", bsp,
+                       "give the rotation vector (rx, ry, rz) deg whose length is the turn, at most 180 deg")
+        elif turn > MARKER_TURN_PLAUSIBLE_DEG:
+            sink.warning(f"data '{ds.name}': marker_offset {bone} rotation turns {turn:g} deg, more than a "
+                         f"misregistered marker frame does (above {MARKER_TURN_PLAUSIBLE_DEG:g} deg)", bsp,
+                         "check the units and that the recorded frame is this bone's")
+        shift = float(np.linalg.norm(tr))
+        if shift > MARKER_SHIFT_PLAUSIBLE_MM:
+            sink.warning(f"data '{ds.name}': marker_offset {bone} translation is {shift:g} mm from the bone's "
+                         f"origin, farther than a marker mount stands (above {MARKER_SHIFT_PLAUSIBLE_MM:g} mm)", bsp,
+                         "check the units (mm) and the frame (the bone's, in the tibia frame)")
         if res.ground is not None and bone == res.ground.name:
             sink.error(f"data '{ds.name}': marker_offset of the ground bone '{bone}' is never applied: the "
                        "recordings are motions relative to it", bsp, "give the marker frame of the bone whose "
