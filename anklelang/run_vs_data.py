@@ -86,18 +86,53 @@ def compare(model, results: dict) -> tuple[list[Comparison], list[str]]:
     return rows, notes
 
 
+def distinct(rows: list[Comparison]) -> list[tuple[Comparison, tuple[str, ...]]]:
+    """Each published value once, with the data sets that quote it: the reference spec maps Button's two
+    talus-yaw values in both its calibration targets and its Table 13 data, which counted them twice."""
+    seen: dict[tuple, list] = {}
+    for c in rows:
+        r = c.record
+        key = (c.protocol, r.response, round(r.input_angle_deg, 6), r.value, r.lower, r.upper, r.unit)
+        seen.setdefault(key, [c, []])[1].append(c.dataset)
+    return [(c, tuple(dict.fromkeys(names))) for c, names in seen.values()]
+
+
+def _ranged(c: Comparison) -> bool:
+    return c.record.upper > c.record.lower
+
+
+def tally(rows: list[Comparison]) -> str:
+    """'k of n ranged values inside their ranges; m point values (no range), median deviation p %'.
+    A value given without a range (a single specimen, another model's output) has no 'inside': it is
+    reported by its deviation, not counted as a miss of an experimental range."""
+    items = [c for c, _ in distinct(rows)]
+    ranged = [c for c in items if _ranged(c)]
+    points = [c for c in items if not _ranged(c)]
+    parts = []
+    if ranged:
+        parts.append(f"{sum(c.inside for c in ranged)} of {len(ranged)} values with a range inside it")
+    if points:
+        rel = sorted(abs(c.model - c.record.value) / max(abs(c.record.value), 1e-9) for c in points)
+        mid = len(rel) // 2
+        median = rel[mid] if len(rel) % 2 else 0.5 * (rel[mid - 1] + rel[mid])
+        parts.append(f"{len(points)} point value{'s' if len(points) != 1 else ''} without a range, median "
+                     f"deviation {100 * median:.0f} %")
+    return "; ".join(parts)
+
+
 def summary_line(rows: list[Comparison]) -> str:
-    """'published data: k of n values inside their ranges (...)' for the end of a run."""
+    """'published data: k of n values with a range inside it; ...; farthest (relative): ...' for the end
+    of a run."""
     if not rows:
         return ""
-    inside = sum(c.inside for c in rows)
     worst = max(rows, key=lambda c: c.deviation / max(abs(c.record.value), 1e-9))
-    text = f"published data: {inside} of {len(rows)} values inside their experimental ranges"
+    text = f"published data: {tally(rows)}"
     if worst.deviation > 0.0:
         r = worst.record
+        rng = f" [{r.lower:g}, {r.upper:g}]" if _ranged(worst) else ""
         text += (f"; farthest (relative): {worst.dataset} {worst.case} {r.response}"
                  f"{'' if r.quantity == 'moment' else f' at {r.input_angle_deg:g}'}"
-                 f" {worst.model:.3g} vs {r.value:g} [{r.lower:g}, {r.upper:g}] {r.unit}")
+                 f" {worst.model:.3g} vs {r.value:g}{rng} {r.unit}")
     return text
 
 
@@ -131,11 +166,11 @@ def comparison_figure(out: Path, model_name: str, results: dict, rows: list[Comp
             except KeyError:
                 continue
             ax.plot(x, y, color=colour[proto], lw=1.6, label=f"model {proto}")
-        for c in sel:
+        for c, names in distinct(sel):
             r = c.record
             ax.errorbar([r.input_angle_deg], [r.value], yerr=[[r.value - r.lower], [r.upper - r.value]],
-                        fmt="o" if c.inside else "D", color=colour[c.protocol], mfc="white", capsize=4,
-                        label=f"{c.dataset} {c.case}")
+                        fmt=("o" if c.inside else "D") if _ranged(c) else "s", color=colour[c.protocol],
+                        mfc="white", capsize=4, label=f"{' + '.join(names)} {c.case}")
             if quantity == "moment":
                 ax.axhline(c.model, color=colour[c.protocol], lw=0.8, ls=":")
         unit = sel[0].record.unit
@@ -147,9 +182,8 @@ def comparison_figure(out: Path, model_name: str, results: dict, rows: list[Comp
         ax.legend(uniq.values(), uniq.keys(), fontsize=6)
     for ax in list(axes.flat)[len(responses):]:
         ax.set_visible(False)
-    inside = sum(c.inside for c in rows)
-    fig.suptitle(f"{model_name} against the published data: {inside} of {len(rows)} values inside their "
-                 "ranges (open markers; diamonds: outside)", fontsize=10)
+    fig.suptitle(f"{model_name} against the published data: {tally(rows)}\n(circles: inside the range, "
+                 "diamonds: outside it, squares: a value given without a range)", fontsize=10)
     return save_figure(fig, out / "fig_vs_data.png")
 
 

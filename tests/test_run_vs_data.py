@@ -7,7 +7,7 @@ import pytest
 
 from anklelang.model import DataSet
 from anklelang.results import RunResult, peak_moment
-from anklelang.run_vs_data import compare, comparison_figure, summary_line
+from anklelang.run_vs_data import compare, comparison_figure, distinct, summary_line
 
 
 def _two_phase_run() -> RunResult:
@@ -58,8 +58,25 @@ def test_compare_reads_each_record_as_the_studies_do(tmp_path):
     assert got == [("talus.yaw", pytest.approx(6.0), 0.0, True), ("talus.yaw", pytest.approx(10.0), pytest.approx(3.0), False),
                    ("calcaneus.moment", pytest.approx(12.0), pytest.approx(8.0), False)]
     line = summary_line(rows)
-    assert line.startswith("published data: 1 of 3 values inside")
+    # two values with a range (one met) and one without: the latter is a deviation, not a missed range
+    assert line.startswith("published data: 1 of 2 values with a range inside it; 1 point value without a "
+                           "range, median deviation 40 %"), line
     assert "calcaneus.moment" in line  # the farthest relative to its value (8/20 > 3/14)
+
+
+def test_a_value_two_data_sets_quote_is_counted_once(tmp_path):
+    """The reference spec quotes Button's talus yaw in its calibration targets and in its Table 13 data:
+    the same measurement, which the line counted twice ('4 of 29')."""
+    rec = "case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit,source\n"
+    for name, rows in (("a", "EVER,12,talus,yaw,5,1.5,,,deg,x\nEVER,20,talus,yaw,14,1,,,deg,x\n"),
+                       ("b", "EVER,12,talus,yaw,5,1.5,,,deg,y\n")):
+        (tmp_path / f"{name}.csv").write_text(rec + rows)
+    model = SimpleNamespace(name="m", datasets=[
+        DataSet(name=n, file=str(tmp_path / f"{n}.csv"), cases={"EVER": "EV_ER"}) for n in ("a", "b")])
+    rows, _ = compare(model, {"EV_ER": _two_phase_run()})
+    assert len(rows) == 3  # every record is still compared (the report's table lists each data set's)
+    assert [names for _, names in distinct(rows)] == [("a", "b"), ("a",)]
+    assert summary_line(rows).startswith("published data: 1 of 2 values with a range inside it; farthest")
 
 
 def test_a_response_the_run_lacks_is_a_note_not_a_crash(tmp_path):
