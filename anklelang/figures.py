@@ -53,10 +53,13 @@ def curve(result: RunResult, name, quantity, include_start: bool = True) -> tupl
     return [0.0 if r["step"] == start else r["input_deg"] for r in rows], [r[col] for r in rows]
 
 
-def _pairs(refined, baseline):
-    out = [("refined", refined, REFINED_STYLE)]
+LABELS = ("refined", "baseline")  # the thesis's two models (figs. 21-24); a run passes its models' names
+
+
+def _pairs(refined, baseline, labels=LABELS):
+    out = [(labels[0], refined, REFINED_STYLE)]
     if baseline:
-        out.append(("baseline", baseline, BASELINE_STYLE))
+        out.append((labels[1], baseline, BASELINE_STYLE))
     return out
 
 
@@ -122,11 +125,11 @@ def save_figure(fig, path: Path) -> Path:
     return path
 
 
-def moment_figure(out: Path, refined: dict, baseline: dict | None = None) -> Path:
+def moment_figure(out: Path, refined: dict, baseline: dict | None = None, labels=LABELS) -> Path:
     """Fig. 21: reaction moment about the driven axis vs the input rotation."""
     nrows, ncols, kw = MOMENT_LAYOUT
     fig, ax = subplots(nrows, ncols, **kw)
-    for label, runs, style in _pairs(refined, baseline):
+    for label, runs, style in _pairs(refined, baseline, labels):
         for k, (proto, res) in enumerate(runs.items()):
             x, y = curve(res, None, "moment", include_start=False)
             ax.plot(x, y, label=f"{label} {proto}", color=f"C{k}", **style)
@@ -137,14 +140,14 @@ def moment_figure(out: Path, refined: dict, baseline: dict | None = None) -> Pat
     return save_figure(fig, out / "fig21_moment.png")
 
 
-def bone_figure(out: Path, refined: dict, baseline: dict | None, bone: str, kind: str) -> Path:
+def bone_figure(out: Path, refined: dict, baseline: dict | None, bone: str, kind: str, labels=LABELS) -> Path:
     """Fig. 22 (kind='displacement': dx, dy, dz) and fig. 23 (kind='orientation': yaw, pitch, roll)."""
     qs = ("dx", "dy", "dz") if kind == "displacement" else ("yaw", "pitch", "roll")
     unit = "mm" if kind == "displacement" else "deg"
     nrows, ncols, kw = BONE_LAYOUT
     fig, axes = subplots(nrows, ncols, **kw)
     for ax, q in zip(axes, qs):
-        for label, runs, style in _pairs(refined, baseline):
+        for label, runs, style in _pairs(refined, baseline, labels):
             for k, (proto, res) in enumerate(runs.items()):
                 x, y = curve(res, bone, q)
                 ax.plot(x, y, label=f"{label} {proto}", color=f"C{k}", **style)
@@ -156,9 +159,13 @@ def bone_figure(out: Path, refined: dict, baseline: dict | None, bone: str, kind
     return save_figure(fig, out / f"fig{number}_{bone}_{kind}.png")
 
 
-def ligament_force_figure(out: Path, refined: dict, baseline: dict | None = None) -> Path:
-    """Fig. 24: total force of each ligament vs the input rotation (refined | baseline panels)."""
-    pairs = _pairs(refined, baseline)
+def ligament_force_figure(out: Path, refined: dict, baseline: dict | None = None, labels=LABELS) -> Path:
+    """Fig. 24: total force of each ligament vs the input rotation (refined | baseline panels); a run of
+    several protocols gets one panel per ligament instead (17 ligaments x 14 protocols in one panel
+    were 238 curves under a legend larger than the plot)."""
+    if baseline is None and len(refined) > 1:
+        return _per_ligament_figure(out / "fig24_ligament_forces.png", refined, labels[0], "rotation")
+    pairs = _pairs(refined, baseline, labels)
     nrows, ncols, kw = ligament_layout(len(pairs))
     fig, axes = subplots(nrows, ncols, **kw)
     for ax, (label, runs, _style) in zip(axes[0], pairs):
@@ -175,8 +182,11 @@ def ligament_force_figure(out: Path, refined: dict, baseline: dict | None = None
     return save_figure(fig, out / "fig24_ligament_forces.png")
 
 
-def stiffness_figure(out: Path, refined: dict) -> Path:
-    """Fig. 32: in-situ ligament stiffness, total force vs mean fiber elongation (every step)."""
+def stiffness_figure(out: Path, refined: dict, labels=LABELS) -> Path:
+    """Fig. 32: in-situ ligament stiffness, total force vs mean fiber elongation (every step); one panel
+    per ligament for a run of several protocols."""
+    if len(refined) > 1:
+        return _per_ligament_figure(out / "fig32_ligament_stiffness.png", refined, labels[0], "elongation")
     nrows, ncols, kw = STIFFNESS_LAYOUT
     fig, ax = subplots(nrows, ncols, **kw)
     for proto, res in refined.items():
@@ -192,6 +202,48 @@ def stiffness_figure(out: Path, refined: dict) -> Path:
     ax.set_title("In-situ ligament stiffness (fig. 32)")
     _legend(ax, fontsize=6, ncol=2)
     return save_figure(fig, out / "fig32_ligament_stiffness.png")
+
+
+def _ligament_rows(res: RunResult, name: str) -> list[dict]:
+    return sorted((r for r in res.ligaments if r["ligament"] == name), key=lambda r: r["step"])
+
+
+def _per_ligament_figure(path: Path, runs: dict, label: str, x: str) -> Path:
+    """One panel per ligament that carries force in any protocol, a colour per protocol (the colours of
+    figs. 21-23), one legend in the last panel; x = 'rotation' (fig. 24) or 'elongation' (fig. 32)."""
+    import math
+
+    names = list(dict.fromkeys(r["ligament"] for res in runs.values() for r in res.ligaments))
+    names = [n for n in names if any(r["force_N"] > 0.0 for res in runs.values() for r in _ligament_rows(res, n))]
+    cols = 5 if len(names) + 1 > 12 else 4
+    rows = max(1, math.ceil((len(names) + 1) / cols))
+    fig, axes = subplots(rows, cols, figsize=(3.1 * cols, 2.4 * rows), squeeze=False)
+    flat = list(axes.flat)
+    handles = {}
+    for ax, n in zip(flat, names):
+        for k, (proto, res) in enumerate(runs.items()):
+            if x == "rotation":
+                xs, ys = curve(res, n, "force")
+            else:
+                rs = _ligament_rows(res, n)
+                xs, ys = [r["elongation_mm"] for r in rs], [r["force_N"] for r in rs]
+            if max(ys, default=0.0) > 0.0:
+                (line,) = ax.plot(xs, ys, color=f"C{k % 10}", lw=1.2, ls="-" if k < 10 else "--")
+                handles.setdefault(proto, line)
+        ax.set_title(n, fontsize=8)
+        ax.tick_params(labelsize=6)
+    for ax in flat[len(names):]:
+        ax.axis("off")
+    if handles and len(flat) > len(names):
+        order = [p for p in runs if p in handles]  # the run's order, as in figs. 21-23
+        flat[len(names)].legend([handles[p] for p in order], [f"{label} {p}" for p in order], loc="center",
+                                fontsize=6, ncol=1 if len(handles) <= 8 else 2, frameon=False)
+    xlabel = "calcaneus rotation (deg)" if x == "rotation" else "mean fiber elongation L - L0 (mm)"
+    fig.supxlabel(xlabel, fontsize=8)
+    fig.supylabel("total force (N)", fontsize=8)
+    fig.suptitle("Ligament forces (fig. 24)" if x == "rotation" else "In-situ ligament stiffness (fig. 32)",
+                 fontsize=10)
+    return save_figure(fig, path)
 
 
 CHAPTER4 = re.compile(r"^(DF20|EV20|DF20[_+\-]?EV20)[_+\-]?ER30$|^ER30$", re.IGNORECASE)
@@ -230,20 +282,20 @@ def chapter4_figures(out: Path, refined: dict) -> list[Path]:
 
 
 def figure_tasks(out: Path, refined: dict[str, RunResult],
-                 baseline: dict[str, RunResult] | None = None) -> list[tuple]:
+                 baseline: dict[str, RunResult] | None = None, labels=LABELS) -> list[tuple]:
     """(function, args) of every figure the results support, in the order they are listed."""
     driven = {p: r for p, r in refined.items() if any(row["moment_Nm"] != 0.0 for row in r.loads)}
     base = {p: r for p, r in (baseline or {}).items() if p in refined} or None
     tasks: list[tuple] = []
     if driven:
-        tasks.append((moment_figure, (out, driven, base)))
+        tasks.append((moment_figure, (out, driven, base, labels)))
     bones = {r["bone"] for res in refined.values() for r in res.kinematics}
     if "talus" in bones:
-        tasks.append((bone_figure, (out, refined, base, "talus", "displacement")))
-        tasks.append((bone_figure, (out, refined, base, "talus", "orientation")))
+        tasks.append((bone_figure, (out, refined, base, "talus", "displacement", labels)))
+        tasks.append((bone_figure, (out, refined, base, "talus", "orientation", labels)))
     if any(res.ligaments for res in refined.values()):
-        tasks.append((ligament_force_figure, (out, refined, base)))
-        tasks.append((stiffness_figure, (out, refined)))
+        tasks.append((ligament_force_figure, (out, refined, base, labels)))
+        tasks.append((stiffness_figure, (out, refined, labels)))
     tasks.append((chapter4_figures, (out, refined)))
     return tasks
 
@@ -392,14 +444,16 @@ def _warm_up() -> None:
 
 def write_figures(out: Path, refined: dict[str, RunResult],
                   baseline: dict[str, RunResult] | None = None, extra: list[tuple] = (),
-                  processes: int | None = None, workers: FigureWorkers | None = None) -> list[Path]:
+                  processes: int | None = None, workers: FigureWorkers | None = None,
+                  labels=LABELS) -> list[Path]:
     """Every figure the results support (and `extra` (function, args) tasks); returns the written paths."""
-    return start_figures(out, refined, baseline, extra, processes, workers).paths()
+    return start_figures(out, refined, baseline, extra, processes, workers, labels).paths()
 
 
 def start_figures(out: Path, refined: dict[str, RunResult],
                   baseline: dict[str, RunResult] | None = None, extra: list[tuple] = (),
-                  processes: int | None = None, workers: FigureWorkers | None = None) -> PendingFigures:
+                  processes: int | None = None, workers: FigureWorkers | None = None,
+                  labels=LABELS) -> PendingFigures:
     """The figures of `write_figures`, started: with `workers` it returns while they draw.
 
     Matplotlib's text layout makes each figure ~0.2-0.3 s of CPU, so they are drawn side by side by
@@ -410,7 +464,7 @@ def start_figures(out: Path, refined: dict[str, RunResult],
     import multiprocessing as mp
 
     out.mkdir(parents=True, exist_ok=True)
-    tasks = figure_tasks(out, refined, baseline) + list(extra)
+    tasks = figure_tasks(out, refined, baseline, labels) + list(extra)
     n = _processes(processes)
     if workers is not None and len(tasks) > 1:
         return workers.start(tasks)

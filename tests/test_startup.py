@@ -274,3 +274,27 @@ def test_the_run_summary_counts_from_the_process_start_when_anklec_is_the_proces
     parts = json.loads((out / "summary.json").read_text())["time"]
     assert list(parts)[:3] == ["interpreter", "start-up", "spec"]
     assert 0.0 < parts["interpreter"]["cpu_s"] <= parts["interpreter"]["wall_s"] + 0.05 < 60.0
+
+
+def test_a_run_of_several_protocols_draws_one_ligament_panel_each_with_the_models_name(tmp_path, monkeypatch):
+    """Figs. 24 and 32 of `make demo` (17 ligaments x 14 protocols) were one panel of 238 curves under a
+    legend larger than the plot, labelled 'refined' for the optimized model: several protocols now get a
+    panel per loaded ligament, one legend naming the model, and a ligament that never carries force none."""
+    runs = {"ER30": _synthetic_run("ER30"), "EV20_ER30": _synthetic_run("EV20_ER30")}
+    for r in runs["EV20_ER30"].ligaments:
+        if r["ligament"] == "CF":
+            r["force_N"] = 0.0
+    for res in runs.values():  # a third ligament slack throughout: no panel
+        res.ligaments += [dict(r, ligament="PTiF", force_N=0.0) for r in res.ligaments if r["ligament"] == "ATiF"]
+    drawn = []
+    monkeypatch.setattr(figures, "save_figure", lambda fig, path: drawn.append((fig, path)) or path)
+    figures.ligament_force_figure(tmp_path, runs, None, ("optimized", "baseline"))
+    figures.stiffness_figure(tmp_path, runs, ("optimized", "baseline"))
+    for fig, path in drawn:
+        titled = [ax.get_title() for ax in fig.axes if ax.get_title()]
+        assert titled == ["ATiF", "CF"], (path.name, titled)
+        (legend,) = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+        assert [t.get_text() for t in legend.get_texts()] == ["optimized ER30", "optimized EV20_ER30"]
+        cf = next(ax for ax in fig.axes if ax.get_title() == "CF")
+        assert len(cf.get_lines()) == 1  # EV20_ER30's CF carries nothing: not drawn
+    assert [p.name for _, p in drawn] == ["fig24_ligament_forces.png", "fig32_ligament_stiffness.png"]

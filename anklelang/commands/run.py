@@ -357,7 +357,8 @@ def _run(args, clock, console, workers) -> int:
         from anklelang.run_vs_data import comparison_figure
 
         extra = [(comparison_figure, (out, model.name, results, vs_data))] if vs_data else []
-        figures = start_figures(out, results, baseline, extra=extra, workers=workers)
+        labels = (model.name, baseline_model.name if baseline_model is not None else "baseline")
+        figures = start_figures(out, results, baseline, extra=extra, workers=workers, labels=labels)
     for i, r in enumerate(results.values()):
         r.write_csv(out, append=i > 0)
     summary = _summary(model, args.spec, args.driver, results, setup)
