@@ -107,3 +107,16 @@ def test_a_failure_with_no_finer_step_to_try_reads_as_a_sentence():
     ver = verify.Verification(spec_step_deg=0.5, failed={"ER30": "no convergence"}, unsolved=["ER30"])
     s = ver.sentence("the spec as given")
     assert "no finer step was left to try, so its recorded points have no value" in s and "( deg)" not in s
+
+
+def test_the_report_says_a_driver_failure_once():
+    """The failure at the spec's steps was the verdict's "But:" and again a note in the list below."""
+    from anklelang.diagnose.report import other_notes, verdict_note
+
+    ev = _Evaluator({"DF20_EV20_ER30": {None}}, drift=0.01)
+    _, ver = verify.simulate(ev, None, "k", _obs())
+    d = SimpleNamespace(verified_before=None, verified_after=ver)
+    said = ver.sentence("the diagnosed spec")
+    js = {"verdict_note": verdict_note(d), "notes": ["the screen left out 2 candidates", said]}
+    assert other_notes(js) == ["the screen left out 2 candidates"]
+    assert other_notes({"verdict_note": None, "notes": [said]}) == [said]

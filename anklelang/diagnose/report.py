@@ -139,6 +139,13 @@ def diagnosis_dict(d: Diagnosis) -> dict:
     }
 
 
+def other_notes(js: dict) -> list[str]:
+    """The notes the report lists under its figures: those the verdict's "But:" does not already say
+    (the driver's failures at the spec's steps are both a note and the verdict's qualification)."""
+    said = js.get("verdict_note") or ""
+    return [n for n in js["notes"] if not (n and n in said)]
+
+
 def verdict_note(d: Diagnosis) -> str | None:
     """What qualifies the verdict: a protocol the static driver cannot solve at the spec's steps (verify.py)."""
     out = [v.sentence(what) for v, what in ((d.verified_before, "the spec as given"),
@@ -272,8 +279,9 @@ def markdown(js: dict, figs: list[str]) -> str:
               _md_table(RANK_COLS, _rank_rows(js)), "", "## Fits per case", ""]
     lines += [f"![{f}]({f})" for f in figs if f.startswith("fit_")]
     lines += ["", f"{js['runs']} static runs, {js['seconds']} s."]
-    if js["notes"]:
-        lines += [""] + [f"- {n}" for n in js["notes"]]
+    notes = other_notes(js)
+    if notes:
+        lines += [""] + [f"- {n}" for n in notes]
     return "\n".join(lines) + "\n"
 
 
