@@ -43,7 +43,10 @@ CASES = ("tc_canal", "fibula_translation", "axial_load", "achilles", "zeroed_aft
          # session 8 (written before their runs, after the direction restarts): a ligament at a site the library
          # does not reach, a proximal pull on the fibula, one looser syndesmotic ligament, the calcaneus held
          # in tx ty, a tibia-fibula tie between the screened sites, a null with other toe regions
-         "ptcl_band", "fibula_pull", "atif_lax", "calcaneus_hold", "tf_tie", "toe_null_2")
+         "ptcl_band", "fibula_pull", "atif_lax", "calcaneus_hold", "tf_tie", "toe_null_2",
+         # session 11 (written before their runs): a tare part-way through the preload, a mostly horizontal
+         # push on the fibula, the fibula held in a mixed DOF set (ty rz)
+         "zeroed_seated", "fibula_side_push", "fibula_strap")
 
 
 def _fitted_vs_truth(js: dict, truth: dict) -> str:

@@ -130,6 +130,16 @@ TRUTH = {
     # a null with other toe regions changed within their recalibration bounds (CT, PTaF, PTiF; deltoid,
     # lateral, syndesmotic) and another noise seed than toe_null's
     "toe_null_2": {},
+    # new in session 11 (written before their runs, each run once, default options, gravity on):
+    # recordings tared part-way through the preload (at its 2nd of 5 steps: under gravity and 40 % of the
+    # ramped axial load, a seating load), between the library's poses (the model's neutral and the preload's end)
+    "zeroed_seated": {},
+    # 120 N on the fibula, mostly horizontal: medially toward the tibia (60 deg of the horizontal part), anteriorly
+    # (30 deg), 10 deg distal (a clamp pressing the lateral malleolus); the earlier fibula forces were near-axial
+    "fibula_side_push": {"force_N": 120.0},
+    # the fibula held against mediolateral translation (world ty) and rotation about its long axis (rz) in
+    # every phase (a strap round the malleoli): a mixed translation + rotation DOF set the library has not
+    "fibula_strap": {},
 }
 TC_CANAL = _band("ITC", "talus", (-75.7, -69.5, 45.8), "calcaneus", (-74.8, -67.5, 40.6), (0, -0.88, -0.48),
                  30, 0.8)
@@ -198,7 +208,7 @@ def _achilles_vector(force: float = 350.0, tilt: float = 25.0, medial: float = 1
 
 def _truth_text(kind: str) -> str:
     flat = spec_edit.flatten(REFINED, os.path.dirname(REFINED))
-    if kind in ("none", "zeroed_after_preload", "zeroed_after_prerotation") or kind in MARKERS:
+    if kind in ("none", "zeroed_after_preload", "zeroed_after_prerotation", "zeroed_seated") or kind in MARKERS:
         return flat  # the physics is unchanged (for the last two, so is the model: only the recording)
     blocks = {"toe_null": TOE_NULL, "tc_canal": TC_CANAL, "heel_lock": HEEL_LOCK, "joint_friction": JOINT_FRICTION,
               "deltoid_stiff": DELTOID_STIFF, "tn_band": TN_BAND, "cn_band": CN_BAND, "ct_stiff": CT_STIFF,
@@ -208,7 +218,7 @@ def _truth_text(kind: str) -> str:
     if kind == "tf_tie":
         return spec_edit.append_blocks(flat, tf_tie_text(), "truth")
     held = {"fibula_translation": "fix fibula tx ty tz", "navicular_clamp": "fix navicular tx tz",
-            "fibula_yaw": "fix fibula rz"}  # every phase
+            "fibula_yaw": "fix fibula rz", "fibula_strap": "fix fibula ty rz"}  # every phase
     if kind == "calcaneus_hold":  # the phases free the calcaneus translations: their own statement is replaced
         return spec_edit.set_dof_state(flat, "calcaneus", ["tx", "ty"], "fix", None)
     if kind in blocks:
@@ -223,7 +233,7 @@ def _truth_text(kind: str) -> str:
         return spec_edit.add_force_to_loads(flat, "calcaneus", f, tuple(v / f), "", "truth Achilles")[0]
     if kind in ("soft_cartilage", "stiff_cartilage"):
         return spec_edit.scale_material(flat, "mow_mansour", TRUTH[kind]["scale"])
-    if kind in ("fibula_push", "navicular_tendon", "navicular_push", "fibula_pull"):
+    if kind in ("fibula_push", "navicular_tendon", "navicular_push", "fibula_pull", "fibula_side_push"):
         bone, v = truth_force(kind)
         f, d = float(np.linalg.norm(v)), v / np.linalg.norm(v)
         return spec_edit.insert_in_first_phase(flat, [f"load {bone} {f:g} N direction ({d[0]:.5f}, {d[1]:.5f}, {d[2]:.5f})"])
@@ -254,6 +264,16 @@ def truth_force(kind: str) -> tuple[str, np.ndarray] | None:
         t, a = math.radians(35.0), math.radians(50.0)  # 35 deg off the axis, 50 deg from posterior to the side
         d = math.cos(t) * up + math.sin(t) * (math.cos(a) * post + math.sin(a) * side)
         return "fibula", 110.0 * d / np.linalg.norm(d)
+    if kind == "fibula_side_push":
+        from anklelang.compiler import compile_file
+        from anklelang.diagnose.geometry import posterior_world
+
+        post = posterior_world(compile_file(REFINED))
+        post_h = np.array([post[0], post[1], 0.0]) / np.linalg.norm(post[:2])
+        medial = np.cross(post_h, np.array([0.0, 0.0, -1.0]))  # toward the tibia (the fibula is lateral of it)
+        a, t = math.radians(30.0), math.radians(10.0)  # 30 deg of the horizontal part anterior, 10 deg distal
+        d = math.cos(t) * (math.cos(a) * medial - math.sin(a) * post_h) + math.sin(t) * np.array([0.0, 0.0, 1.0])
+        return "fibula", 120.0 * d / np.linalg.norm(d)
     return None
 
 
@@ -268,7 +288,8 @@ def tf_tie_text() -> str:
     return TF_TIE
 
 
-ZERO_AT = {"zeroed_after_preload": "preload", "zeroed_after_prerotation": "last_phase_start"}
+ZERO_AT = {"zeroed_after_preload": "preload", "zeroed_after_prerotation": "last_phase_start",
+           "zeroed_seated": ("preload", 2)}
 
 
 def _diagnose(kind: str, tmp_path, holdout=HOLDOUT, sites=1, defaults=False, progress=None):
@@ -319,6 +340,8 @@ EXPECTED = {
     "ptcl_band": ("restraint:talus-calcaneus", {"talus", "calcaneus"}), "fibula_pull": ("force:fibula", {"fibula"}),
     "atif_lax": ("stiffness:syndesmotic", None), "calcaneus_hold": ("boundary:fix-calcaneus-tx-ty", {"calcaneus"}),
     "tf_tie": ("restraint:tibia-fibula", {"tibia", "fibula"}), "toe_null_2": None,
+    "zeroed_seated": ("reference:", set()), "fibula_side_push": ("force:fibula", {"fibula"}),
+    "fibula_strap": ("boundary:fix-fibula-ty-rz", {"fibula"}),
 }
 HELDOUT_DROP = 0.5  # the bar: the held-out RMS down by at least half ...
 HELDOUT_SEES = 1.5  # ... where the held-out case sees the effect (RMS before above this; else: not worse by 10 %)

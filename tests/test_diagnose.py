@@ -766,3 +766,7 @@ def test_zero_at_is_read_checked_and_applied(tmp_path):
     assert readout.as_recorded(run, "talus", "yaw", 20.0) == pytest.approx(11.0)
     assert readout.as_recorded(run, "talus", "yaw", 20.0, zero="preload") == pytest.approx(10.0)
     assert readout.as_recorded(run, "talus", "dx", 10.0, zero=readout.LAST_PHASE_START) == pytest.approx(0.5)
+    # a synthetic truth's tare part-way through a phase: its k-th step
+    assert readout.as_recorded(run, "talus", "yaw", 20.0, zero=("preload", 1)) == pytest.approx(10.5)
+    with pytest.raises(KeyError, match="no step 3 in phase 'preload'"):
+        readout.as_recorded(run, "talus", "yaw", 20.0, zero=("preload", 3))

@@ -22,9 +22,16 @@ def read(run: RunResult, bone: str, quantity: str, input_deg) -> float:
     return run.value(bone, quantity, input_deg)
 
 
-def zero_step(run: RunResult, pose: str) -> int:
-    """Step at which the channels were zeroed: the last step of phase `pose` (0 = initial pose)."""
+def zero_step(run: RunResult, pose) -> int:
+    """Step at which the channels were zeroed: the last step of phase `pose` (0 = initial pose), or, for a
+    (phase, k) pair, the k-th step of that phase (a tare part-way through it: synthetic truths only)."""
     phases = [(r["step"], r["phase"]) for r in run.loads]
+    if isinstance(pose, tuple):
+        name, k = pose
+        steps = sorted(s for s, p in phases if p == name)
+        if not 1 <= k <= len(steps):
+            raise KeyError(f"protocol {run.protocol!r} has no step {k} in phase {name!r} to zero the recordings at")
+        return steps[k - 1]
     if pose == LAST_PHASE_START:
         names = list(dict.fromkeys(p for _, p in sorted(phases)))
         if len(names) < 2:

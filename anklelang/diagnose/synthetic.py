@@ -19,12 +19,12 @@ NOISE = {"deg": 0.5, "mm": 0.2}  # measurement noise SD (the issue's 0.5 deg, 0.
 def recordings_from_model(model, cases: dict[str, tuple[str, list[float]]], channels: list[tuple[str, str]],
                           seed: int = 0, noise: dict[str, float] | None = None, step_deg: float | None = None,
                           marker: dict | None = None, contact_resolution: float | None = None,
-                          zero_at: str | None = None) -> list[dict]:
+                          zero_at: str | tuple[str, int] | None = None) -> list[dict]:
     """Rows (data.COLUMNS) for each case -> (protocol, input angles) and (bone, quantity) channel.
 
     `marker` = {"bone": B, "rotation": (..) deg, "translation": (..) mm} records B through a
     misregistered frame; `zero_at` = a phase name (or last_phase_start) zeroes every channel at
-    that pose (the concealed observation effects; see readout.py).
+    that pose, (phase, k) at that phase's k-th step (the concealed observation effects; see readout.py).
     """
     from anklelang.diagnose import readout
     from backends.dart import simulate
