@@ -347,6 +347,8 @@ HELDOUT_DROP = 0.5  # the issue's bar: the held-out RMS down by at least half ..
 HELDOUT_SEES = 1.5  # ... where the held-out case sees the effect (RMS before above this; else: not worse by 10 %)
 FITS_NOISE = 1.2  # normalised RMS of a fit down to the recording noise
 VALUE_REL = 0.2  # fitted physical values within 20 % of the truth's (1 deg / 1 mm for a marker frame's)
+VALUE_ABS = 1.0  # deg or mm: a marker frame's tolerance, and any value whose truth is 0 (20 % of 0 is nothing:
+# an axial load fitted 1.3 deg off the axis, or a band's toe of 0.1 mm for a truth of 0, could never pass)
 
 
 def check(kind: str, js: dict) -> list[str]:
@@ -383,7 +385,7 @@ def check(kind: str, js: dict) -> list[str]:
     for name, truth in TRUTH.get(kind, {}).items():
         if name in js["parameters"]:
             v = js["parameters"][name]
-            tol = 1.0 if name.startswith(("rot_", "trans_")) else VALUE_REL * abs(truth)
+            tol = VALUE_ABS if name.startswith(("rot_", "trans_")) or truth == 0 else VALUE_REL * abs(truth)
             if abs(v - truth) > tol:
                 out.append(f"{name} {v:.3g}, truth {truth:g} (tolerance {tol:.2g})")
     return out

@@ -679,6 +679,12 @@ def test_the_concealed_case_check_names_what_misses_the_bar():
     turn = {**ok, "mechanism_key": "marker:talus", "bones": ["talus"], "rms": {"heldout": {"before": 1.2, "after": 1.15}},
             "parameters": {"rot_x": -5.3, "rot_y": 2.6, "rot_z": 8.4, "trans_x": 0.4, "trans_y": -0.9, "trans_z": 0.2}}
     assert check("talus_marker_turn", turn) == []
+    # a truth of 0 (the axial load's tilt) is judged with the absolute 1 deg, not 20 % of 0
+    axial = {**ok, "mechanism_key": "force:calcaneus", "bones": ["calcaneus"],
+             "parameters": {"total_N": 1244.0, "total_tilt_deg": 0.8}}
+    assert check("axial_load", axial) == []
+    assert "total_tilt_deg 1.26, truth 0 (tolerance 1)" in check(
+        "axial_load", {**axial, "parameters": {"total_N": 1244.0, "total_tilt_deg": 1.26}})[0]
     assert check("none", {**ok, "verdict": "no_evidence"}) == [] and "false discovery" in check("none", ok)[0]
     # the search step's prediction of the chosen mechanism differs from the spec's steps: a miss only if the
     # reported (spec-step) fit is not down to noise
