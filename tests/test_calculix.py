@@ -479,6 +479,34 @@ def test_contact_shell_is_the_facing_side_raised_and_the_table_starts_at_its_off
     assert table == [(0.0, 0.0), (1.5, 0.0), (1.7, 0.05), (3.5, 1.5)]
 
 
+def test_raised_shell_faces_sit_at_the_raise_from_the_faces_they_offset():
+    """A master shell raised by H along its vertex normals puts each flat face's plane only H cos(theta)
+    above the face it offsets (ccx then measured every bone-to-bone distance too long: 0.02-0.06 mm on
+    the refined shells); offset_vertices puts it at H, on convex and concave patches alike."""
+    import trimesh
+
+    from backends.calculix.offset_contact import offset_vertices
+
+    sphere = trimesh.creation.icosphere(subdivisions=1, radius=20.0)  # coarse: ~12 deg between neighbours
+    for flip in (False, True):  # outside of the ball (convex) and inside of a cavity (concave)
+        v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+        n = np.asarray(sphere.vertex_normals)
+        nf = np.asarray(sphere.face_normals)
+        if flip:
+            f, n, nf = f[:, ::-1], -n, -nf
+        H = 2.0 if flip else 4.0  # a cavity of radius 20 offset inwards
+        along_normal = np.einsum("fi,fi->f", (v + H * n)[f].mean(axis=1) - v[f].mean(axis=1), nf)
+        assert along_normal.max() < 0.99 * H  # the old raise falls short
+        top = offset_vertices(v, f, n, H)
+        height = np.einsum("fki,fi->fk", top[f] - v[f][:, :1], nf)
+        assert np.allclose(height, H, rtol=0.01)  # every corner of every raised face on its face's offset plane
+    flat = trimesh.creation.box(extents=(10.0, 10.0, 10.0))
+    top_faces = np.asarray(flat.faces)[np.asarray(flat.face_normals)[:, 2] > 0.9]
+    used, inv = np.unique(top_faces, return_inverse=True)
+    raised = offset_vertices(np.asarray(flat.vertices)[used], inv.reshape(-1, 3), np.tile([0.0, 0.0, 1.0], (len(used), 1)), 3.0)
+    assert np.allclose(raised - np.asarray(flat.vertices)[used], [0.0, 0.0, 3.0])  # a flat patch: straight up
+
+
 def test_a_newton_cycle_is_told_apart_from_a_divergence():
     """ccx's log of an increment whose iterations neither fall nor grow (the refined ER30 at 29.5 deg
     with the stiff stick slope): the failure report says the residual cycled, with its range."""

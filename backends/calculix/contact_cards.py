@@ -14,7 +14,8 @@ from scipy.spatial import cKDTree
 from anklelang.physics.cartilage import BONY_ONSET, PiecewiseLinearPressure
 from anklelang.physics.contact_geometry import BONY_SAMPLE_MARGIN
 from anklelang.physics.friction import DEFAULT_SLIP
-from backends.calculix.offset_contact import side_thickness, write_classes, write_offset_contact, write_wedges
+from backends.calculix.offset_contact import (offset_vertices, side_thickness, write_classes, write_offset_contact,
+                                              write_wedges)
 from backends.calculix.writer import wedge_jacobians, real
 from backends.fe import ids
 
@@ -224,7 +225,8 @@ def _bony_patch(w, model, meshes, bone, other, body_nodes, info, name, raise_by:
     used, inverse = np.unique(faces, return_inverse=True)
     tris = inverse.reshape(-1, 3)
     normals = np.asarray(mesh.vertex_normals)[used]
-    top = np.asarray(mesh.vertices)[used] + raise_by * normals
+    top = offset_vertices(np.asarray(mesh.vertices)[used], tris, normals, raise_by) if raise_by > 0 else \
+        np.asarray(mesh.vertices)[used]
     bottom = top - BONY_PATCH_DEPTH * normals
     tris = tris[(wedge_jacobians(bottom, top, tris) > 0).all(axis=1)]
     return write_wedges(w, bone, bottom, top, tris, body_nodes, info, name,

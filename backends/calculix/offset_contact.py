@@ -27,6 +27,12 @@ from backends.calculix.writer import wedge_jacobians
 OFFSET_REACH = 8.0  # mm: B's faces within this of A's layer nodes (the slide of a 30 deg turn is ~6 mm)
 FACING_COS = 0.3  # a face belongs to the shell if its normal is within ~73 deg of the way to A's nearest node
 SHELL_DEPTH = 1.0  # mm: the rigid shell's wedges reach this far below the raised surface
+# A vertex raised by H along its (averaged) normal puts each adjacent flat face's plane only H cos(theta) above
+# the original face (theta: vertex normal vs face normal), so ccx measured every bone-to-bone distance too long:
+# by 0.02-0.06 mm (area mean per shell at H = 3.3-4.5 mm) on the refined model's shells, 1-4 % of the cartilage
+# strain.  `offset_vertices` places each raised vertex at H from its adjacent faces' planes instead (least
+# squares, pulled towards H along the normal by this share of the faces' weight where they are nearly flat).
+OFFSET_REGULARISATION = 1.0e-2
 
 
 def shell_faces(mesh: trimesh.Trimesh, toward: np.ndarray, reach: float = OFFSET_REACH):
@@ -45,14 +51,43 @@ def shell_faces(mesh: trimesh.Trimesh, toward: np.ndarray, reach: float = OFFSET
     return np.asarray(patch.vertices), np.asarray(patch.faces), np.asarray(patch.vertex_normals)
 
 
+def offset_vertices(verts: np.ndarray, tris: np.ndarray, normals: np.ndarray, distance: float) -> np.ndarray:
+    """Each vertex moved so that it lies `distance` above the planes of its adjacent faces: the
+    minimiser of sum_f a_f (n_f . d - distance)^2 + eps A |d - distance n_v|^2 (a_f the faces' areas, A
+    their sum, eps OFFSET_REGULARISATION), so the raised flat faces are the faces' planes offset by
+    `distance`, as a distance field measures it, where raising along the vertex normal falls short by
+    distance (1 - cos theta)."""
+    verts, tris = np.asarray(verts, float), np.asarray(tris)
+    e1, e2 = verts[tris[:, 1]] - verts[tris[:, 0]], verts[tris[:, 2]] - verts[tris[:, 0]]
+    cross = np.cross(e1, e2)
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    nf = cross / np.maximum(2.0 * area[:, None], 1e-300)
+    nv = np.asarray(normals, float)
+    nf *= np.where(np.einsum("fi,fi->f", nf, nv[tris].sum(axis=1)) < 0.0, -1.0, 1.0)[:, None]  # the normals' side
+    M = np.zeros((len(verts), 3, 3))
+    rhs = np.zeros((len(verts), 3))
+    total = np.zeros(len(verts))
+    outer = area[:, None, None] * np.einsum("fi,fj->fij", nf, nf)
+    for corner in range(3):
+        np.add.at(M, tris[:, corner], outer)
+        np.add.at(rhs, tris[:, corner], distance * area[:, None] * nf)
+        np.add.at(total, tris[:, corner], area)
+    eps = OFFSET_REGULARISATION * total
+    M += eps[:, None, None] * np.eye(3)
+    rhs += (eps * distance)[:, None] * nv
+    lonely = total <= 0.0  # a vertex of no face: along its normal
+    M[lonely], rhs[lonely] = np.eye(3), distance * nv[lonely]
+    return verts + np.linalg.solve(M, rhs[:, :, None])[:, :, 0]
+
+
 def write_shell(w, bone: str, mesh, toward, raise_by: float, body_nodes, info, name: str, warnings) -> str | None:
     """The raised rigid shell of `bone` facing `toward` as surface `name` (face S2 = raised side)."""
     got = shell_faces(mesh, toward)
     if got is None:
         return None
     v, tris, n = got
-    top = v + raise_by * n
-    bottom = v + (raise_by - SHELL_DEPTH) * n
+    top = offset_vertices(v, tris, n, raise_by)
+    bottom = top - SHELL_DEPTH * n
     good = (wedge_jacobians(bottom, top, tris) > 0).all(axis=1)
     if not good.all():
         warnings.append(f"contact shell {name} of {bone}: {int((~good).sum())} of {len(good)} faces fold when "
