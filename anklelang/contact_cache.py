@@ -65,17 +65,19 @@ def _pack_field(f) -> dict | None:
             "m32": m32}
 
 
-def _unpack_field(e: dict):
+def _unpack_field(e: dict, out: np.ndarray | None = None):
+    """The field of entry `e`, its float64 values written into `out` (a 1-d slice of the right size) when
+    given: the values are the float32 ones widened, bit for bit what `astype(np.float64)` gives."""
     from anklelang.geometry.sdf import SignedDistanceGrid
     from anklelang.physics.field import SmoothDistanceField
 
     n = int(np.prod(e["shape"]))
     pos = np.unpackbits(e["pos"], count=n).view(bool)
     neg = np.unpackbits(e["neg"], count=n).view(bool)
-    v = np.empty(n, np.float32)
+    v = np.empty(n, np.float64) if out is None else out
     v[pos], v[neg] = e["m32"], -e["m32"]
     v[~(pos | neg)] = e["rest"]
-    grid = SignedDistanceGrid(e["lo"].copy(), e["h"], v.astype(np.float64).reshape(e["shape"]), e["margin"])
+    grid = SignedDistanceGrid(e["lo"].copy(), e["h"], v.reshape(e["shape"]), e["margin"])
     return SmoothDistanceField(grid)
 
 
@@ -97,17 +99,31 @@ def _entry(model, geo) -> dict | None:
             "packed": geo.packed is not None}
 
 
+def _first_use(entry: dict) -> list[str]:
+    """The entry's field names in the order its sides first use them (then any unused): `pack_sides`'s."""
+    names = list(dict.fromkeys(s["field"] for s in entry["sides"]))
+    return names + [b for b, _e in entry["fields"] if b not in names]
+
+
 def _geometry(entry: dict):
+    """The ContactGeometry of an entry.  The fields are unpacked into one float64 buffer, back to back in
+    the order the kernel's packing concatenates them, so the packing takes that buffer instead of copying
+    every field's values once more (~60 MB for refined.ankle)."""
     from anklelang.physics.cartilage import ContactSide, PiecewiseLinearPressure
     from anklelang.physics.contact_geometry import ContactGeometry, pack_sides
 
-    fields = {b: _unpack_field(e) for b, e in entry["fields"]}
+    cells = {b: int(np.prod(e["shape"])) for b, e in entry["fields"]}
+    values = np.empty(sum(cells.values()), np.float64)
+    start, at = 0, {}
+    for b in _first_use(entry):
+        at[b], start = start, start + cells[b]
+    fields = {b: _unpack_field(e, values[at[b]:at[b] + cells[b]]) for b, e in entry["fields"]}
     sides = tuple(ContactSide(contact=s["contact"], bone_a=s["bone_a"], bone_b=s["bone_b"],
                               local_points=s["local_points"], areas=s["areas"], thickness=s["thickness"],
                               sdf=fields[s["field"]],
                               law=None if s["law"] is None else PiecewiseLinearPressure(*s["law"]),
                               bony_stiffness=s["bony_stiffness"]) for s in entry["sides"])
-    return ContactGeometry(sides, fields, pack_sides(sides) if entry["packed"] else None)
+    return ContactGeometry(sides, fields, pack_sides(sides, values) if entry["packed"] else None)
 
 
 def load(model, digest: str):

@@ -203,6 +203,11 @@ def test_a_warm_process_reads_the_contact_geometry_bit_identical(cache, tmp_path
         m.setattr(cg, "_build", lambda *a, **k: pytest.fail("built again although the cache holds it"))
         again = _geometry(spec)
     assert _same_geometry(again, built) and again is not built
+    import numpy as np
+
+    values = again.packed[14]  # the kernel's fields, concatenated: the read-back fields are views of it
+    assert all(np.shares_memory(values, f.values) for f in again.fields.values())
+    assert not any(np.shares_memory(built.packed[14], f.values) for f in built.fields.values())  # built: a copy
     monkeypatch.setenv("ANKLELANG_GEOMETRY_CACHE", "0")
     assert _same_geometry(_geometry(spec), again)
 
@@ -287,3 +292,20 @@ def test_a_surface_index_read_back_from_disk_answers_bit_for_bit(tmp_path, monke
         assert np.array_equal(a, b)
     with pytest.raises(AssertionError, match="built again"):  # another mesh is not found there
         SurfaceIndex.of(trimesh.creation.icosphere(subdivisions=3, radius=11.0))
+
+
+def test_the_kernel_packing_takes_the_fields_buffer_only_when_they_lie_in_it_in_order():
+    """pack_sides uses a given buffer of the fields' values only when each field's array is the view of its
+    slice in the order the sides first use them; otherwise it concatenates copies, as without one."""
+    import numpy as np
+    from types import SimpleNamespace
+
+    from anklelang.physics.contact_geometry import _laid_out
+
+    buf = np.arange(10.0)
+    a, b = SimpleNamespace(values=buf[:4].reshape(2, 2)), SimpleNamespace(values=buf[4:].reshape(3, 2))
+    assert _laid_out(buf, [a, b], [4, 6])
+    assert not _laid_out(buf, [b, a], [6, 4])  # the other order
+    assert not _laid_out(buf.copy(), [a, b], [4, 6])  # equal values, another buffer
+    assert not _laid_out(buf, [a, SimpleNamespace(values=buf[4:9])], [4, 5])  # a buffer with more in it
+    assert not _laid_out(None, [a, b], [4, 6])

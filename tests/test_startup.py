@@ -298,3 +298,52 @@ def test_a_run_of_several_protocols_draws_one_ligament_panel_each_with_the_model
         cf = next(ax for ax in fig.axes if ax.get_title() == "CF")
         assert len(cf.get_lines()) == 1  # EV20_ER30's CF carries nothing: not drawn
     assert [p.name for _, p in drawn] == ["fig24_ligament_forces.png", "fig32_ligament_stiffness.png"]
+
+
+CACHED_KERNELS = """
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from anklelang.compiler import compile_file
+from backends.dart import simulate
+from numba.core import caching
+
+model = compile_file(sys.argv[1])
+res = simulate(model, "push", driver="static")  # every kernel the static driver calls, from the disk cache
+print("patched:", getattr(caching.Cache.load_overload, "_anklelang", False))
+print("registries loaded:", "numba.typed.typeddict" in sys.modules)
+from numba import njit
+
+@njit
+def solve(a, b):  # compiled now: numba's compile path loads the registries it needs (numba.np.linalg)
+    return np.linalg.solve(a, b)
+
+a = np.array([[4.0, 1.0], [2.0, 3.0]])
+if getattr(caching.Cache.load_overload, "_anklelang", False):  # (seconds of compiling: one side only)
+    print("compiled after:", np.allclose(solve(a, np.ones(2)), np.linalg.solve(a, np.ones(2))))
+print("rows:", repr([tuple(sorted(r.items())) for r in res.kinematics + res.ligaments + res.contacts + res.loads]))
+"""
+
+
+def test_cached_kernels_are_read_without_the_compiler_registries_and_give_the_same_results(tmp_path,
+                                                                                            tiny_spec_files):
+    """anklelang.physics makes numba read a cached kernel after `rtsys.initialize` instead of a refresh of
+    every typing and lowering registry (0.15-0.2 s of a warm run): the same rows to the bit as numba's own
+    load (ANKLELANG_NUMBA_REFRESH=1), the registries not loaded, and a function compiled afterwards still
+    gets the registries it needs."""
+    import os
+
+    spec = tiny_spec_files(tmp_path)
+    got = {}
+    for refresh in ("1", "0"):
+        env = dict(os.environ, ANKLELANG_NUMBA_REFRESH=refresh)
+        proc = subprocess.run([sys.executable, "-c", CACHED_KERNELS, str(spec)], cwd=ROOT, env=env,
+                              capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        got[refresh] = dict(line.split(": ", 1) for line in proc.stdout.splitlines() if ": " in line)
+    assert got["0"]["patched"] == "True" and got["1"]["patched"] == "False"
+    assert got["0"]["registries loaded"] == "False" and got["1"]["registries loaded"] == "True"
+    assert got["0"]["compiled after"] == "True"
+    assert got["0"]["rows"] == got["1"]["rows"] and len(got["0"]["rows"]) > 1000

@@ -190,14 +190,40 @@ def is_grid_field(sdf) -> bool:
     return isinstance(sdf, SmoothDistanceField)
 
 
-def pack_sides(sides) -> tuple:
-    """The geometry part of kernels.all_contacts' arguments: sides' points, laws and fields, concatenated."""
-    fields, f_index = [], {}
+def field_order(sides) -> list:
+    """The sides' distinct fields in order of first use: the order `pack_sides` concatenates them in."""
+    fields, seen = [], set()
     for sd in sides:
-        if id(sd.sdf) not in f_index:
-            f_index[id(sd.sdf)] = len(fields)
+        if id(sd.sdf) not in seen:
+            seen.add(id(sd.sdf))
             fields.append(sd.sdf)
+    return fields
+
+
+def _laid_out(values, fields, sizes) -> bool:
+    """True if `values` (1-d float64) holds every field's values back to back, each field's array a view
+    of its slice (a geometry read from the disk cache is unpacked that way: no second 60 MB copy)."""
+    if values is None or values.ndim != 1 or values.dtype != np.float64 or not values.flags.c_contiguous \
+            or values.size != sum(sizes):
+        return False
+    start, off = values.ctypes.data, 0
+    for f, n in zip(fields, sizes):
+        v = f.values
+        if not v.flags.c_contiguous or v.dtype != np.float64 or v.ctypes.data != start + 8 * off:
+            return False
+        off += n
+    return True
+
+
+def pack_sides(sides, field_values=None) -> tuple:
+    """The geometry part of kernels.all_contacts' arguments: sides' points, laws and fields, concatenated.
+    `field_values`: the fields' values already concatenated in `field_order` (used when every field's array
+    is a view of its slice, else copied as usual)."""
+    fields = field_order(sides)
+    f_index = {id(f): i for i, f in enumerate(fields)}
     sizes = [f.values.size for f in fields]
+    if not _laid_out(field_values, fields, sizes):
+        field_values = np.ascontiguousarray(np.concatenate([f.values.ravel() for f in fields]))
     laws = [sd.law_knots for sd in sides]
     lens = np.array([len(sd.areas) for sd in sides])
     n = int(lens.sum())
@@ -210,7 +236,7 @@ def pack_sides(sides) -> tuple:
             np.r_[0, np.cumsum([len(l[0]) for l in laws])].astype(np.int64),
             cat([l[0] for l in laws]), cat([l[1] for l in laws]), cat([l[2] for l in laws]),
             np.ascontiguousarray(np.array([sd.box_corners for sd in sides], float)),
-            cat([f.values.ravel() for f in fields]), np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int64),
+            field_values, np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int64),
             np.array([f.values.shape for f in fields], np.int64), np.array([f.lo for f in fields], float),
             np.array([f.h for f in fields], float), np.array([f.margin for f in fields], float))
 
