@@ -302,48 +302,63 @@ def test_a_run_of_several_protocols_draws_one_ligament_panel_each_with_the_model
 
 CACHED_KERNELS = """
 import sys
-from pathlib import Path
 
 import numpy as np
 
-from anklelang.compiler import compile_file
-from backends.dart import simulate
+import anklelang.physics  # noqa: F401  (numba_load installed, unless ANKLELANG_NUMBA_REFRESH=1)
+from anklelang.physics.newton_kernels import move_poses, pose_increments
+from numba import njit
 from numba.core import caching
 
-model = compile_file(sys.argv[1])
-res = simulate(model, "push", driver="static")  # every kernel the static driver calls, from the disk cache
+rng = np.random.default_rng(7)
+R, p, full = np.repeat(np.eye(3)[None], 3, 0), rng.normal(size=(3, 3)), 0.1 * rng.normal(size=(3, 6))
+R1, p1 = move_poses(R, p, full)  # two kernels read from the disk cache (compiled at install)
+out = R1.tobytes() + p1.tobytes() + pose_increments(R, p, R1, p1).tobytes()
 print("patched:", getattr(caching.Cache.load_overload, "_anklelang", False))
+print("compiled:", sum(move_poses.stats.cache_misses.values()) + sum(pose_increments.stats.cache_misses.values()))
 print("registries loaded:", "numba.typed.typeddict" in sys.modules)
-from numba import njit
+print("results:", out.hex())
+engine = move_poses.targetctx.codegen()._engine
+print("symbols:", repr(sorted(engine._defined_symbols)))
+if sys.argv[1] == "compile":
+    @njit
+    def solve(a, b):  # compiled now: numba's compile path loads the registries it needs (numba.np.linalg)
+        return np.linalg.solve(a, b)
 
-@njit
-def solve(a, b):  # compiled now: numba's compile path loads the registries it needs (numba.np.linalg)
-    return np.linalg.solve(a, b)
-
-a = np.array([[4.0, 1.0], [2.0, 3.0]])
-if getattr(caching.Cache.load_overload, "_anklelang", False):  # (seconds of compiling: one side only)
-    print("compiled after:", np.allclose(solve(a, np.ones(2)), np.linalg.solve(a, np.ones(2))))
-print("rows:", repr([tuple(sorted(r.items())) for r in res.kinematics + res.ligaments + res.contacts + res.loads]))
+    a = np.array([[4.0, 1.0], [2.0, 3.0]])
+    ok = np.allclose(solve(a, np.ones(2)), np.linalg.solve(a, np.ones(2)))
+    (sig,) = move_poses.signatures  # a function compiled now that calls a cached kernel links its bitcode
+    moved = njit(sig)(lambda R, p, full: move_poses(R, p, full))
+    same = all(np.array_equal(x, y) for x, y in zip(moved(R, p, full), (R1, p1)))
+    print("compiled after:", ok and same)
 """
 
 
-def test_cached_kernels_are_read_without_the_compiler_registries_and_give_the_same_results(tmp_path,
-                                                                                            tiny_spec_files):
-    """anklelang.physics makes numba read a cached kernel after `rtsys.initialize` instead of a refresh of
-    every typing and lowering registry (0.15-0.2 s of a warm run): the same rows to the bit as numba's own
-    load (ANKLELANG_NUMBA_REFRESH=1), the registries not loaded, and a function compiled afterwards still
-    gets the registries it needs."""
+def test_cached_kernels_are_read_without_the_compile_time_work_and_give_the_same_results(tmp_path):
+    """anklelang.physics makes numba read a cached kernel without refreshing every typing and lowering
+    registry and without parsing the library's bitcode (its defined symbols read from their own cache):
+    the same results to the bit as numba's own load (ANKLELANG_NUMBA_REFRESH=1), the JIT engine knowing the
+    same symbols, the registries not loaded; a function compiled afterwards still gets the registries it
+    needs and links a cached kernel's bitcode."""
+    import ast
     import os
 
-    spec = tiny_spec_files(tmp_path)
-    got = {}
-    for refresh in ("1", "0"):
-        env = dict(os.environ, ANKLELANG_NUMBA_REFRESH=refresh)
-        proc = subprocess.run([sys.executable, "-c", CACHED_KERNELS, str(spec)], cwd=ROOT, env=env,
+    got = []
+    for refresh, then in (("1", "-"), ("0", "-"), ("0", "compile")):  # numba's own; this (writes the symbol
+        env = dict(os.environ, ANKLELANG_NUMBA_REFRESH=refresh,  # files); this again (reads them)
+                   ANKLELANG_CACHE=str(tmp_path / "cache"))
+        proc = subprocess.run([sys.executable, "-c", CACHED_KERNELS, then], cwd=ROOT, env=env,
                               capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr[-3000:]
-        got[refresh] = dict(line.split(": ", 1) for line in proc.stdout.splitlines() if ": " in line)
-    assert got["0"]["patched"] == "True" and got["1"]["patched"] == "False"
-    assert got["0"]["registries loaded"] == "False" and got["1"]["registries loaded"] == "True"
-    assert got["0"]["compiled after"] == "True"
-    assert got["0"]["rows"] == got["1"]["rows"] and len(got["0"]["rows"]) > 1000
+        got.append(dict(ln.split(": ", 1) for ln in proc.stdout.splitlines() if ": " in ln))
+    numba_own, first, warm = got
+    assert [g["compiled"] for g in got] == ["0", "0", "0"]  # (the kernel cache is warm: `make install`)
+    assert numba_own["patched"] == "False" and first["patched"] == warm["patched"] == "True"
+    assert numba_own["registries loaded"] == "True" and warm["registries loaded"] == "False"
+    assert numba_own["results"] == first["results"] == warm["results"]
+    assert warm["compiled after"] == "True"
+    assert list((tmp_path / "cache" / "numba-symbols").glob("*.pkl"))
+    # the names read from their files are those numba's walk of the bitcode gives; numba's own load knows
+    # those too, and more (the modules its registry refresh compiles)
+    own, first, warm = (set(ast.literal_eval(g["symbols"])) for g in got)
+    assert first == warm and len(warm) > 50 and warm <= own
