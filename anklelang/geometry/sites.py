@@ -27,6 +27,55 @@ def project_points(mesh: trimesh.Trimesh, points) -> tuple[np.ndarray, np.ndarra
     return closest, d, index.face_normals[face].copy()
 
 
+def smooth_normals(mesh: trimesh.Trimesh, points) -> tuple[np.ndarray, np.ndarray]:
+    """(closest surface points (m,3), unit normals (m,3) interpolated there from the vertex normals).
+
+    A facet's own normal jumps where a point crosses an edge (20-25 deg between neighbouring facets of
+    the shipped tibia), so anything laid out in "the" tangent plane jumps with it; the barycentric blend
+    of the angle-weighted vertex normals is the same on both sides of an edge and at a vertex, so it
+    changes continuously as the point slides over the mesh."""
+    index = SurfaceIndex.of(mesh)
+    closest, _d, face, _ = index.nearest(np.asarray(points, dtype=float).reshape(-1, 3), signed=False)
+    tri = index.tri[face]
+    v0, v1, v2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], closest - tri[:, 0]
+    d00, d01, d11 = (np.einsum("ij,ij->i", a, b) for a, b in ((v0, v0), (v0, v1), (v1, v1)))
+    d20, d21 = np.einsum("ij,ij->i", v2, v0), np.einsum("ij,ij->i", v2, v1)
+    den = np.where(np.abs(d00 * d11 - d01 ** 2) > 1e-18, d00 * d11 - d01 ** 2, 1.0)
+    b1 = np.clip((d11 * d20 - d01 * d21) / den, 0.0, 1.0)
+    b2 = np.clip((d00 * d21 - d01 * d20) / den, 0.0, 1.0)
+    b0 = np.clip(1.0 - b1 - b2, 0.0, 1.0)
+    vn = index.vertex_normals / np.maximum(np.linalg.norm(index.vertex_normals, axis=1, keepdims=True), 1e-12)
+    f = index.faces[face]
+    n = b0[:, None] * vn[f[:, 0]] + b1[:, None] * vn[f[:, 1]] + b2[:, None] * vn[f[:, 2]]
+    return closest, n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+
+def smooth_tangent(mesh: trimesh.Trimesh, point, direction) -> np.ndarray:
+    """`direction` projected into the tangent plane of the interpolated normal at `point` (unit)."""
+    _, n = smooth_normals(mesh, point)
+    return _tangent(direction, n[0], "direction")
+
+
+WALK_STEP = 0.25  # mm per step of walk_on_surface: a step's query stays within ~0.01 mm of the surface
+
+
+def walk_on_surface(mesh: trimesh.Trimesh, start, displacement) -> np.ndarray:
+    """The surface point reached from `start` by following the tangential part of the constant vector
+    `displacement` (mm) in steps of <= WALK_STEP, each projected back onto the surface.
+
+    Projecting start + displacement in one go jumps wherever the offset point crosses the bone's medial
+    axis (inside a convex bone a few mm of offset is enough: 0.3 mm jumps on the fibula); small steps
+    along the interpolated tangent plane keep every query next to the surface, so the point reached
+    moves continuously with `displacement`."""
+    disp = np.asarray(displacement, dtype=float)
+    c, n = smooth_normals(mesh, start)
+    n_steps = max(1, int(np.ceil(np.linalg.norm(disp) / WALK_STEP)))
+    step = disp / n_steps
+    for _ in range(n_steps):
+        c, n = smooth_normals(mesh, c[0] + step - np.dot(step, n[0]) * n[0])
+    return c[0]
+
+
 def _tangent(d, normal, what: str) -> np.ndarray:
     d = np.asarray(d, dtype=float)
     t = d - np.dot(d, normal) * normal

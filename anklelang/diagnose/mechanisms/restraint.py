@@ -65,14 +65,13 @@ class Restraint(Candidate):
     def centres(self, model: Model, u: float, v: float, lu: float = 0.0, lv: float = 0.0
                 ) -> tuple[np.ndarray, np.ndarray]:
         """World centres of the two sites after shifting the band by (u, v) mm and its second site by a
-        further (lu, lv) mm."""
-        from anklelang.geometry.sites import project_to_surface
+        further (lu, lv) mm: each walks over its own bone's surface along the shift's tangential part
+        (geometry.sites.walk_on_surface), so a site moves continuously with the parameters."""
+        from anklelang.geometry.sites import walk_on_surface
 
         _ba, _bb, wa, wb, pa, pb, e1, e2 = self._world(model)
         shift = u * e1 + v * e2
-        ca, _, _ = project_to_surface(wa, pa + shift)
-        cb, _, _ = project_to_surface(wb, pb + shift + lu * e1 + lv * e2)
-        return ca, cb
+        return (walk_on_surface(wa, pa, shift), walk_on_surface(wb, pb, shift + lu * e1 + lv * e2))
 
     @staticmethod
     def _place(x) -> tuple[float, float, float, float]:
@@ -81,27 +80,34 @@ class Restraint(Candidate):
         return tuple(x + [0.0] * (4 - len(x)))
 
     def _geometry(self, model: Model, u: float, v: float, lu: float = 0.0, lv: float = 0.0):
-        """Sites and fiber end points as the compiler would place them (cached per placement)."""
+        """Sites, fiber end points and the mesh-frame `along` of each site, as the compiler places them from
+        the written spec (cached per placement).  A site's `along` is the region's spread direction in the
+        tangent plane of the *interpolated* surface normal at its centre: the facet's own normal turns by
+        20-25 deg from one facet to the next, and the fibers' spread with it (a short band's χ² jumped by 60
+        at a facet edge); a direction tangent to the smooth normal is laid out alike on either side of an
+        edge (see tests/test_restraint_smooth.py)."""
         key = (round(u, 6), round(v, 6), round(lu, 6), round(lv, 6))
         cache = self.struct.setdefault("_geo", {})
         if key not in cache:
-            from anklelang.geometry.sites import project_to_surface, spread_site
+            from anklelang.geometry.sites import project_to_surface, smooth_tangent, spread_site
 
             ba, bb, wa, wb, *_ = self._world(model)
             _lig, sa, sb = self._names()
-            sites, ends = [], []
+            sites, ends, alongs = [], [], []
             ca, cb = self.centres(model, u, v, lu, lv)
             for name, bone, world, c in ((sa, ba, wa, ca), (sb, bb, wb, cb)):
+                R = bone.T[:3, :3]
+                along = smooth_tangent(world, c, R @ np.asarray(self.struct["along"], float))
                 _, _, normal = project_to_surface(world, c)
-                d = bone.T[:3, :3] @ np.asarray(self.struct["along"], float)
-                d = d - np.dot(d, normal) * normal
+                d = along - np.dot(along, normal) * normal  # what the compiler makes of it (lower/fibers.py)
                 d /= np.linalg.norm(d)
                 sites.append(Site(name=name, bone=bone.name, center=tuple(map(float, c)), width=SITE_WIDTH,
                                   direction=tuple(map(float, d))))
                 ends.append(spread_site(world, c, SITE_WIDTH, d, FIBERS))
+                alongs.append(tuple(float(t) for t in R.T @ along))
             if len(cache) > 256:
                 cache.clear()
-            cache[key] = (sites, ends[0], ends[1], float(np.linalg.norm(cb - ca)))
+            cache[key] = (sites, ends[0], ends[1], float(np.linalg.norm(cb - ca)), alongs)
         return cache[key]
 
     def apply(self, model, x):
@@ -109,7 +115,7 @@ class Restraint(Candidate):
         if k <= 0:
             return model
         lig, sa, sb = self._names()
-        sites, o, i, _gap = self._geometry(model, *self._place(x))
+        sites, o, i, _gap, _along = self._geometry(model, *self._place(x))
         fs = build.fiber_set(self.struct["bone_a"], self.struct["bone_b"], o, i, toe, k)  # as the lowering
         new = Ligament(name=lig, group="other", origin_site=sa, insertion_site=sb, n_fibers=FIBERS, toe=toe,
                        stiffness=k, l0=float(np.mean(fs.rest_length)), fibers=fs,
@@ -128,13 +134,13 @@ class Restraint(Candidate):
     def spec_text(self, text, x):
         model = self.struct["_model"]  # the model the candidate was built on (same bones, same frames)
         ba, bb, *_ = self._world(model)
-        ca, cb = self.centres(model, *self._place(x))
+        sites, *_, alongs = self._geometry(model, *self._place(x))
         lig, sa, sb = self._names()
         items = []
-        for name, bone, c in ((sa, ba, ca), (sb, bb, cb)):
+        for name, bone, site, along in ((sa, ba, sites[0], alongs[0]), (sb, bb, sites[1], alongs[1])):
             items.append(S.block("site", name, [
-                S.attr("bone", bone.name), S.attr("at", self._mesh_point(bone, c), "mm"),
-                S.attr("width", SITE_WIDTH, "mm"), S.attr("along", tuple(self.struct["along"]))]))
+                S.attr("bone", bone.name), S.attr("at", self._mesh_point(bone, np.asarray(site.center)), "mm"),
+                S.attr("width", SITE_WIDTH, "mm"), S.attr("along", along)]))
         items.append(S.block("ligament", lig, [
             S.attr("group", "other"), S.attr("origin", sa), S.attr("insertion", sb),
             S.attr("fibers", FIBERS), S.attr("toe", float(x[1]), "mm"),
