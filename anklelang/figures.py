@@ -330,20 +330,26 @@ def _cost(task) -> int:
 
 
 class FigureWorkers:
-    """Processes that draw the figures, forked *before* the simulation: each imports matplotlib and draws
-    a throw-away figure (fonts, the Agg canvas: ~0.7 s of CPU) while the parent computes, so the figures
-    start at once when the results are there.  The results reach them pickled.  A context manager: the
-    processes end with it, also on an error (they ignore Ctrl-C; the parent handles it)."""
+    """Processes that draw the figures, started *before* the simulation: the first imports matplotlib,
+    draws a throw-away figure (fonts, the Agg canvas) and builds the frames of a run's figures while the
+    parent computes, then forks the others from itself, so matplotlib is imported and warmed once (~0.85 s
+    of CPU) instead of once per worker and the figures start at once when the results are there.  The
+    tasks and results travel through two pipes, pickled.  A context manager: the processes end with it,
+    also on an error (they ignore Ctrl-C; the parent handles it)."""
 
     def __init__(self, processes: int):
         import multiprocessing as mp
 
         self.processes = processes
         ctx = mp.get_context("fork")
-        # the warm-ups take turns on the cores the parent leaves free: side by side on a 2-core machine
-        # they would take ~0.3 s of CPU from the simulation, which is what the user waits for
-        turns = ctx.BoundedSemaphore(max(1, min(processes, _cores() - 1)))
-        self._pool = ctx.Pool(processes, initializer=_warm_worker, initargs=(turns,))
+        # tasks through a Queue (its feeder thread writes the ~100 kB tasks while the parent goes on), the
+        # small results through a SimpleQueue the parent reads at the end
+        self._tasks, self._results = ctx.Queue(), ctx.SimpleQueue()
+        self._first = ctx.Process(target=_first_worker, args=(processes, self._tasks, self._results),
+                                  name="anklec-figures", daemon=True)
+        self._first.start()
+        self._batches = 0
+        self._waiting: dict[int, dict] = {}  # batch -> {task index: result} received ahead of its turn
 
     def draw(self, tasks: list[tuple]) -> list[list[Path]]:
         """The figures of `tasks`, drawn dearest first (the last one started decides when all are done),
@@ -354,17 +360,108 @@ class FigureWorkers:
         """Hand `tasks` to the workers (dearest first) and return at once: the caller writes its tables
         while they draw, then asks the result."""
         order = sorted(range(len(tasks)), key=lambda i: -_cost(tasks[i]))
-        return PendingFigures(order, self._pool.map_async(_draw_timed, [tasks[i] for i in order], chunksize=1))
+        self._batches += 1
+        batch = self._batches
+        self._waiting[batch] = {}
+        for k, i in enumerate(order):
+            self._tasks.put((batch, k, tasks[i]))
+        return PendingFigures(order, _Batch(self, batch, len(order)))
+
+    def _collect(self, batch: int, n: int) -> list:
+        """The n results of `batch` in dispatch order (results of other batches are kept for them)."""
+        got = self._waiting[batch]
+        while len(got) < n:
+            if not self._results._reader.poll(1.0):
+                if not self._first.is_alive():
+                    raise RuntimeError("the figure worker process ended before drawing every figure")
+                continue
+            b, k, ok, value = self._results.get()
+            self._waiting.setdefault(b, {})[k] = (ok, value)
+        del self._waiting[batch]
+        out = []
+        for k in range(n):
+            ok, value = got[k]
+            if not ok:
+                raise value
+            out.append(value)
+        return out
 
     def close(self) -> None:
-        self._pool.terminate()
-        self._pool.join()
+        """End every worker now (mid-figure too: an error in the run stops the drawing) and wait for them."""
+        if self._first.is_alive():
+            self._first.terminate()  # it kills and reaps the workers it forked before it exits
+        self._first.join()
+        self._tasks.cancel_join_thread()  # tasks no one took: the parent's exit does not wait to feed them
+        self._tasks.close()
 
     def __enter__(self) -> "FigureWorkers":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class _Batch:
+    """The pending results of one `FigureWorkers.start` call (what PendingFigures waits for)."""
+
+    def __init__(self, workers: FigureWorkers, batch: int, n: int):
+        self._workers, self._batch, self._n = workers, batch, n
+
+    def get(self) -> list:
+        return self._workers._collect(self._batch, self._n)
+
+
+def _first_worker(processes: int, tasks, results) -> None:
+    """The first figure process: warm up and build the frames, fork the other workers from this warm state,
+    then draw like them.  On SIGTERM (FigureWorkers.close) it kills and reaps the others, then exits."""
+    import os
+    import signal
+
+    from anklelang.studies.orphans import exit_with_parent
+
+    exit_with_parent()  # a run killed with SIGKILL mid-figure left its worker drawing on as an orphan
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    children: list[int] = []
+
+    def stop(signum, frame) -> None:
+        for pid in children:
+            try:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+            except (ProcessLookupError, ChildProcessError):
+                pass
+        os._exit(0)
+
+    signal.signal(signal.SIGTERM, stop)
+    _warm_up()
+    build_frames()
+    for _ in range(processes - 1):
+        pid = os.fork()
+        if pid == 0:  # a sibling: matplotlib's own fork handler drops the fonts it opened (own file handles)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            exit_with_parent()  # (its parent is this first worker, which exits with the run)
+            _serve(tasks, results)
+            os._exit(0)
+        children.append(pid)
+    _serve(tasks, results)
+
+
+def _serve(tasks, results) -> None:
+    """Draw tasks from the `tasks` pipe until it says stop (None): (batch, index, ok, (paths, pid, CPU s) or
+    the exception) on `results`."""
+    while True:
+        item = tasks.get()
+        if item is None:
+            return
+        batch, k, task = item
+        try:
+            value, ok = _draw_timed(task), True
+        except Exception as exc:  # noqa: BLE001  (raised again in the parent, as Pool did)
+            value, ok = exc, False
+        try:
+            results.put((batch, k, ok, value))
+        except Exception as exc:  # noqa: BLE001  (an exception that cannot be pickled)
+            results.put((batch, k, False, RuntimeError(f"figure task failed: {exc!r}")))
 
 
 def _draw_timed(task) -> tuple[list[Path], int, float]:
@@ -406,25 +503,6 @@ def start_workers(processes: int | None = None) -> FigureWorkers | None:
 
     n = _processes(processes)
     return FigureWorkers(n) if n > 1 and "fork" in mp.get_all_start_methods() else None
-
-
-def _warm_worker(turns=None) -> None:
-    """Pool initializer: exit with the parent (a run killed with SIGKILL mid-figure left its worker
-    drawing on as an orphan), ignore Ctrl-C (the parent handles it), then warm up and build the frames of
-    a run's figures when it is this one's turn."""
-    import signal
-
-    from anklelang.studies.orphans import exit_with_parent
-
-    exit_with_parent()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if turns is not None:
-        with turns:
-            _warm_up()
-            build_frames()
-    else:
-        _warm_up()
-        build_frames()
 
 
 def _warm_up() -> None:

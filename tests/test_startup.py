@@ -95,18 +95,29 @@ def test_started_figures_are_drawn_while_the_caller_goes_on(tmp_path):
 KILLED_MID_DRAW = """
 import time
 from anklelang import figures
-workers = figures.FigureWorkers(1)
-workers.start([(time.sleep, (120,))])  # a figure that takes two minutes
-time.sleep(1.0)  # the worker has warmed up and taken the task
+workers = figures.FigureWorkers(2)
+workers.start([(time.sleep, (120,)), (time.sleep, (120,))])  # figures that take two minutes
+time.sleep(3.0)  # the first worker has warmed up, forked the second, and both have taken a task
 print("drawing", flush=True)
 time.sleep(120)
 """
 
 
+def _descendants(pid: int) -> list[int]:
+    """Children, grandchildren, ... of `pid` (the figure workers the first one forked are its children)."""
+    out, todo = [], [pid]
+    while todo:
+        kids = [int(p) for p in subprocess.run(["pgrep", "-P", str(todo.pop())], capture_output=True,
+                                                text=True).stdout.split()]
+        out += kids
+        todo += kids
+    return out
+
+
 def test_figure_workers_exit_when_the_run_is_killed():
-    """`anklec run` killed with SIGKILL (a timeout, the OOM killer) mid-figure: its figure worker must not
-    draw on for minutes as an orphan (found after a tutorial command's timeout: a worker still running
-    25 min later)."""
+    """`anklec run` killed with SIGKILL (a timeout, the OOM killer) mid-figure: its figure workers must not
+    draw on for minutes as orphans (found after a tutorial command's timeout: a worker still running
+    25 min later) — neither the first nor the one it forked."""
     import os
     import signal
 
@@ -115,23 +126,44 @@ def test_figure_workers_exit_when_the_run_is_killed():
     workers: list[int] = []
     try:
         assert proc.stdout.readline().strip() == "drawing"
-        workers = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True,
-                                                  text=True).stdout.split()]
-        assert workers, "the run should have a figure worker"
+        deadline = time.monotonic() + 60
+        while len(workers) < 2 and time.monotonic() < deadline:  # (the first forks the second after its warm-up)
+            workers = _descendants(proc.pid)
+            time.sleep(0.1)
+        assert len(workers) == 2, f"the run should have two figure workers, found {workers}"
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
-        deadline = time.monotonic() + 5  # the worker checks its parent every 0.5 s; allow for a loaded machine
-
-        def alive(pid: int) -> bool:
-            try:
-                return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
-            except FileNotFoundError:
-                return False
-        while any(alive(p) for p in workers) and time.monotonic() < deadline:
+        deadline = time.monotonic() + 5  # a worker checks its parent every 0.5 s; allow for a loaded machine
+        while any(_alive(p) for p in workers) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert not any(alive(p) for p in workers), "a figure worker outlived its killed run by 5 s"
+        assert not any(_alive(p) for p in workers), "a figure worker outlived its killed run by 5 s"
     finally:
         kill_leftovers(workers, proc)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def fails(message):  # a figure that raises
+    raise ValueError(message)
+
+
+def test_closed_figure_workers_end_mid_figure_and_a_figures_error_reaches_the_caller():
+    """close() (the run's end, also after an error) ends both workers at once, the one the first forked
+    too, even mid-figure: nothing is drawn after the command returns.  A figure's exception is raised by
+    result(), as the pool did."""
+    with figures.FigureWorkers(2) as workers:
+        with pytest.raises(ValueError, match="no such bone"):
+            workers.draw([(fails, ("no such bone",)), (time.sleep, (0.0,))])
+        workers.start([(time.sleep, (120,)), (time.sleep, (120,))])
+        pids = [workers._first.pid] + _descendants(workers._first.pid)
+        assert len(pids) == 2
+        t0 = time.monotonic()
+    assert time.monotonic() - t0 < 10 and not any(_alive(p) for p in pids)
 
 
 CONSOLE = """
