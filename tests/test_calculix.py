@@ -507,6 +507,31 @@ def test_raised_shell_faces_sit_at_the_raise_from_the_faces_they_offset():
     assert np.allclose(raised - np.asarray(flat.vertices)[used], [0.0, 0.0, 3.0])  # a flat patch: straight up
 
 
+def test_every_contact_pair_has_a_master_surface_of_its_own_nodes(tmp_path):
+    """ccx catalogues master-triangle neighbours by node ids over all pairs at once, so pairs sharing a
+    master surface walk off their own triangles and drop slave nodes (25-36 % of the refined model's):
+    each thickness class's pair gets its own copy of the raised shell, whose S2 nodes no other pair uses."""
+    import re
+
+    model = box_contact_model(tmp_path)
+    dome = model.layer("dome")
+    thick = [0.7 + 0.6 * (x + 4.75) / 9.5 for x, _y, _z in dome.points]  # 0.7-1.3 mm: several classes
+    model = model.model_copy(update={"cartilage": [l if l.name != "dome" else l.model_copy(update={"thickness": thick})
+                                                   for l in model.cartilage]})
+    export_deck(model, "P", tmp_path / "d.inp")
+    text = (tmp_path / "d.inp").read_text()
+    masters = re.findall(r"\*CONTACT PAIR[^\n]*\n[^,\n]+, *(\w+)", text)
+    assert len(masters) > 2 and len(set(masters)) == len(masters)
+    elsets = dict(re.findall(r"\*SURFACE, NAME=(\w+), TYPE=ELEMENT\n(\w+), S2", text))
+    top_nodes = []
+    for m in masters:
+        block = re.search(rf"\*ELEMENT, TYPE=C3D6, ELSET={elsets[m]}\n((?:\d+(?:, \d+){{6}}\n)+)", text).group(1)
+        top_nodes.append({int(x) for ln in block.splitlines() for x in ln.split(", ")[4:7]})
+    for i in range(len(top_nodes)):
+        for j in range(i):
+            assert not top_nodes[i] & top_nodes[j]
+
+
 def test_a_newton_cycle_is_told_apart_from_a_divergence():
     """ccx's log of an increment whose iterations neither fall nor grow (the refined ER30 at 29.5 deg
     with the stiff stick slope): the failure report says the residual cycled, with its range."""

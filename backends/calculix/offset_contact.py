@@ -80,8 +80,10 @@ def offset_vertices(verts: np.ndarray, tris: np.ndarray, normals: np.ndarray, di
     return verts + np.linalg.solve(M, rhs[:, :, None])[:, :, 0]
 
 
-def write_shell(w, bone: str, mesh, toward, raise_by: float, body_nodes, info, name: str, warnings) -> str | None:
-    """The raised rigid shell of `bone` facing `toward` as surface `name` (face S2 = raised side)."""
+def write_shell(w, bone: str, mesh, toward, raise_by: float, body_nodes, info, name: str, warnings,
+                copies: int = 1) -> list[str] | None:
+    """The raised rigid shell of `bone` facing `toward` as `copies` surfaces `name`1.. (one per contact pair
+    that uses it, `write_wedge_copies`; face S2 = raised side), or None if no face faces `toward`."""
     got = shell_faces(mesh, toward)
     if got is None:
         return None
@@ -93,9 +95,44 @@ def write_shell(w, bone: str, mesh, toward, raise_by: float, body_nodes, info, n
         warnings.append(f"contact shell {name} of {bone}: {int((~good).sum())} of {len(good)} faces fold when "
                         f"raised by {raise_by:.2f} mm (a concave crease) and are left out")
         tris = tris[good]
-    return write_wedges(w, bone, bottom, top, tris, body_nodes, info, name,
-                        f"contact shell {name} of {bone}: its faces within {OFFSET_REACH:g} mm of the opposing "
-                        f"layer, raised {raise_by:.3f} mm")
+    return write_wedge_copies(w, bone, bottom, top, tris, body_nodes, info, name,
+                              f"contact shell {name} of {bone}: its faces within {OFFSET_REACH:g} mm of the opposing "
+                              f"layer, raised {raise_by:.3f} mm", copies)
+
+
+def write_wedge_copies(w, bone, bottom, top, tris, body_nodes, info, name, what: str, copies: int) -> list[str]:
+    """The wedges of `write_wedges` as `copies` surfaces `name`1.., each with its own raised-face nodes.
+
+    ccx 2.20 catalogues the neighbours of master triangles by their node ids over every contact pair at
+    once (trianeighbor): pairs that share one master surface get one another's triangles as neighbours, and
+    its node-to-surface search, which walks from the nearest triangle centre across edges, leaves the pair's
+    own triangles at the first step and makes no contact element.  With the 8 thickness classes of a side
+    on one shell that lost 25-36 % of the overclosed slave nodes of every refined-model shell (ccx's
+    contact print against a replay of the search); each pair's own copy has none lost.  The bottom nodes
+    are shared (ccx's triangles are the S2 faces)."""
+    k = len(top)
+    bottom_ids = w.new_nodes(k)
+    w.comment(f"{what}: {len(tris)} rigid wedges in {copies} copies (one per contact pair), "
+              f"bottom nodes {bottom_ids[0]}-{bottom_ids[-1]}")
+    w.nodes((bottom_ids[j], *xyz) for j, xyz in enumerate(bottom))
+    body_nodes[bone].extend(bottom_ids)
+    info.n_nodes += k
+    names = []
+    for c in range(copies):
+        top_ids, elem_ids = w.new_nodes(k), w.new_elements(len(tris))
+        w.comment(f"  copy {c + 1}: raised nodes {top_ids[0]}-{top_ids[-1]}, elements {elem_ids[0]}-{elem_ids[-1]}")
+        w.nodes((top_ids[j], *xyz) for j, xyz in enumerate(top))
+        elset = f"{name}{c + 1}E"
+        w.line(f"*ELEMENT, TYPE=C3D6, ELSET={elset}")
+        for e, (a, b, cc) in zip(elem_ids, tris):
+            w.line(f"{e}, {bottom_ids[a]}, {bottom_ids[b]}, {bottom_ids[cc]}, {top_ids[a]}, {top_ids[b]}, {top_ids[cc]}")
+        w.line(f"*SOLID SECTION, ELSET={elset}, MATERIAL=RIGID")
+        w.line(f"*SURFACE, NAME={name}{c + 1}, TYPE=ELEMENT", f"{elset}, S2")
+        body_nodes[bone].extend(top_ids)
+        info.n_wedges += len(tris)
+        info.n_nodes += k
+        names.append(f"{name}{c + 1}")
+    return names
 
 
 def write_wedges(w, bone, bottom, top, tris, body_nodes, info, name, what: str) -> str:
@@ -162,7 +199,8 @@ def write_offset_contact(w, model, meshes, contact, sides, layer_faces, body_nod
         side_mu = mu * (friction_share[i] if len(with_layers) == 2 else 1.0)
         w.comment(f"contact {contact.name}: {slave_bone} ({', '.join(mine)}) inner nodes against {master_bone}'s "
                   f"shell raised {H:.3f} mm, weight {weight:g}, friction {side_mu:g}")
-        master = write_shell(w, master_bone, meshes[master_bone], xyz, H, body_nodes, info, name + "M", warnings)
+        master = write_shell(w, master_bone, meshes[master_bone], xyz, H, body_nodes, info, name + "M", warnings,
+                             copies=len(thickness_classes(thick, bins)[1]))
         if master is None:
             warnings.append(f"contact {contact.name}: no face of {master_bone} faces {slave_bone}'s layers within "
                             f"{OFFSET_REACH:g} mm; that side is left out")
@@ -172,15 +210,20 @@ def write_offset_contact(w, model, meshes, contact, sides, layer_faces, body_nod
                       lambda T, H=H: offset_table(cartilage_table(law, T, k_bony), H - T, weight))
 
 
-def write_classes(w, name, elems, thick, face, master, bins, contact_pair, mu, small, info, table_for):
-    """The slave faces `elems` (surface `face`) split into `bins` quantile classes of combined
-    thickness, one contact pair each with the table `table_for(T)` at the class's mean T."""
+def thickness_classes(thick: np.ndarray, bins: int) -> tuple[np.ndarray, list[int]]:
+    """(class of each slave face, the classes that have faces, in order): `bins` quantile classes of thickness."""
     edges = np.quantile(thick, np.linspace(0.0, 1.0, bins + 1))
     which = np.clip(np.searchsorted(edges, thick, side="right") - 1, 0, bins - 1)
-    for k in range(bins):
+    return which, [k for k in range(bins) if (which == k).any()]
+
+
+def write_classes(w, name, elems, thick, face, master, bins, contact_pair, mu, small, info, table_for):
+    """The slave faces `elems` (surface `face`) split into `bins` quantile classes of combined
+    thickness, one contact pair each with the table `table_for(T)` at the class's mean T, against
+    `master` (a surface name, or one per non-empty class: `write_wedge_copies`)."""
+    which, used = thickness_classes(thick, bins)
+    for j, k in enumerate(used):
         sel = which == k
-        if not sel.any():
-            continue
         T = float(thick[sel].mean())
         sname = f"{name}S{k + 1}"
         w.comment(f"  slave faces with combined thickness {thick[sel].min():.3f}-{thick[sel].max():.3f} mm: "
@@ -188,5 +231,5 @@ def write_classes(w, name, elems, thick, face, master, bins, contact_pair, mu, s
         w.line(f"*ELSET, ELSET={sname}E")
         w.id_list(elems[sel])
         w.line(f"*SURFACE, NAME={sname}, TYPE=ELEMENT", f"{sname}E, {face}")
-        contact_pair(w, sname, sname, master, table_for(T), mu, small)
+        contact_pair(w, sname, sname, master[j] if isinstance(master, list) else master, table_for(T), mu, small)
         info.n_contact_pairs += 1
