@@ -776,3 +776,49 @@ def test_zero_at_is_read_checked_and_applied(tmp_path):
     assert readout.as_recorded(run, "talus", "yaw", 20.0, zero=("preload", 1)) == pytest.approx(10.5)
     with pytest.raises(KeyError, match="no step 3 in phase 'preload'"):
         readout.as_recorded(run, "talus", "yaw", 20.0, zero=("preload", 3))
+
+
+def test_recordings_too_few_to_show_any_mechanism_are_said_to_be_undecidable():
+    """The four Table 13 numbers: chi-square 9.1 on three fitted values after the recalibration, below the
+    10.8 the likelihood-ratio test asks a mechanism to remove, so no_evidence there says nothing."""
+    from types import SimpleNamespace as NS
+
+    from anklelang.diagnose.choose import undecidable
+
+    def fit(key, chi2, before, after, k=1):
+        return NS(cand=NS(key=key, label=key.split(":")[0] + " change", k=k), chi2_mech_recal=chi2, on_bounds=[],
+                  evidence=NS(heldout_rms_before=before, heldout_rms_after=after))
+
+    fits = [fit("reference:last_phase_start", 2.3, 12.7, 10.0, k=0), fit("stiffness:subtalar", 2.28, 12.7, 8.66)]
+    rk = NS(chi2_recal=9.1, fits=fits, z_base=np.zeros(3))
+    note = undecidable(NS(), rk, None)
+    assert "cannot decide" in note and "chi-square 9.1 on 3 fitted values, less than the 10.8" in note
+    # the best by BIC first (k ln n: the zero-parameter tare before the one-parameter stiffening)
+    assert note.index("reference:last_phase_start") < note.index("stiffness:subtalar")
+    assert "held-out RMS 12.70 -> 8.66" in note
+    # recordings that could have shown a mechanism: nothing to say
+    assert undecidable(NS(), NS(chi2_recal=25.0, fits=fits, z_base=np.zeros(3)), None) is None
+
+
+def test_unrecorded_channels_are_read_through_the_candidates_tare():
+    """The measurement that separates two explanations is read as the lab would record it: a tare zeroes
+    every channel, the unrecorded ones too (read raw, a tare looked like no change at all there)."""
+    from types import SimpleNamespace as NS
+
+    from anklelang.diagnose.evaluate import Evaluator
+    from anklelang.diagnose.mechanisms.reference import ReferencePose
+    from anklelang.results import RunResult
+
+    kin = [{"step": s, "bone": "talus", "input_deg": a, "yaw_deg": y, "pitch_deg": p, "roll_deg": 0.0,
+            "dx_mm": 0.0, "dy_mm": 0.0, "dz_mm": 0.0} for s, a, y, p in ((1, 0, 0.5, 2.0), (2, 10, 6.0, 3.0))]
+    run = RunResult("P", "static", kinematics=kin, loads=[{"step": 1, "phase": "preload"}, {"step": 2, "phase": "turn"}])
+    ev = NS(base=NS(bones=[NS(name="tibia"), NS(name="talus")], ground="tibia", datasets=[]), data_path=None,
+            model=lambda *a: None, runs=lambda *a, **k: {"P": run})
+    obs = NS(case=np.array(["C"]), protocol=np.array(["P"]), input_deg=np.array([10.0]), protocols=lambda: ["P"])
+    tare = ReferencePose(key="reference:preload", family="reference", label="tare", bones=[], params=[],
+                         changes_physics=False, struct={"pose": "preload"}, explanation="")
+    raw = Evaluator.unrecorded(ev, None, None, obs)
+    tared = Evaluator.unrecorded(ev, tare, np.zeros(0), obs)
+    assert raw[("C", "talus", "pitch", 10.0)] == pytest.approx(3.0)
+    assert tared[("C", "talus", "pitch", 10.0)] == pytest.approx(1.0)  # zeroed at the preload's 2.0
+

@@ -103,3 +103,36 @@ def separating_measurement(ev, a, b, obs) -> str:
     c, bone, q, ang, d = where
     return (f"record {bone} {q} in case {c}: at {ang:g}° the two differ by {abs(d):.2g} {unit_of(q)} "
             f"({best:.0f}× the recording noise)")
+
+
+def undecidable(ev, rk, obs, top: int = 3) -> str | None:
+    """What recordings too few to show any mechanism cannot decide, or None if they could have shown one.
+
+    The evidence rule asks a mechanism to remove more chi-square than noise would (the likelihood-ratio
+    test, at least `lr_threshold(1)`) and 10 of BIC; a fit cannot remove more than the recalibrated
+    model's own chi-square.  When that is smaller, no explanation can pass, however right, and
+    no_evidence says nothing about the physics (the four Table 13 numbers: chi-square 9.1 on three fitted
+    values against 10.8).  Then say so, with the best fits, what they do to the held-out cases, and the
+    unrecorded channel that would separate the best two."""
+    from anklelang.diagnose.stats import DELTA_BIC_MIN, lr_threshold
+
+    need = max(lr_threshold(1), DELTA_BIC_MIN)
+    if rk.chi2_recal > need or not rk.fits:
+        return None
+    n = len(rk.z_base)
+    best = sorted(rk.fits, key=lambda f: bic_of(f, n))[:top]
+
+    def reading(f):
+        e = f.evidence
+        held = (f", held-out RMS {e.heldout_rms_before:.2f} -> {e.heldout_rms_after:.2f}"
+                if e.heldout_rms_before is not None and e.heldout_rms_after is not None else "")
+        return f"{f.cand.label} ({f.cand.key}: chi-square {f.chi2_mech_recal:.1f}{held}" + \
+            ("; on a bound" if f.on_bounds else "") + ")"
+
+    out = (f"these recordings cannot decide: after the toe recalibration their misfit is chi-square "
+           f"{rk.chi2_recal:.1f} on {n} fitted values, less than the {need:.1f} any mechanism must remove to pass "
+           f"the evidence rule, so no explanation could be shown from them, however right. The best fits: "
+           + "; ".join(reading(f) for f in best))
+    sep = separating_measurement(ev, best[0], best[1], obs) if len(best) >= 2 else ""
+    return out + (f". To separate the first two, {sep}" if sep else "")
+

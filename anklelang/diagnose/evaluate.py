@@ -204,7 +204,10 @@ class Evaluator:
 
     def unrecorded(self, cand: Candidate | None, x, obs: Observations, recal: dict | None = None) -> dict:
         """Every kinematic channel of every bone at the recorded cases and angles, for this candidate
-        (what *another* measurement would show); {(case, bone, quantity, angle): value}."""
+        (what *another* measurement would show); {(case, bone, quantity, angle): value}.  Read as the lab
+        would record it: through the data set's marker frames and zero pose and the candidate's change of
+        them (a tare zeroes every channel; read raw, a tare and a physical change were compared as if the
+        lab had tared only the recorded channels)."""
         x = np.atleast_1d(np.asarray([] if x is None else x, float))
         physics = cand is not None and cand.changes_physics
         key = (cand.key if physics else None, tuple(np.round(x, 9)) if physics else (),
@@ -213,6 +216,10 @@ class Evaluator:
         runs = self.runs(self.model(cand if physics else None, x, recal), protos, key)
         if runs is None:
             return {}
+        marks, zero = readout.dataset_view(self.base, self.data_path)
+        change = cand.view(x) if cand is not None else {}
+        marks = {**marks, **change.get("markers", {})}
+        zero = change["zero"][0] if "zero" in change else zero
         out = {}
         seen = set()
         for c, p, a in zip(obs.case, obs.protocol, obs.input_deg):
@@ -222,7 +229,8 @@ class Evaluator:
             for bone in [b.name for b in self.base.bones if b.name != self.base.ground]:
                 for q in KIN:
                     try:
-                        out[(c, bone, q, float(a))] = readout.as_recorded(runs[p], bone, q, float(a))
+                        out[(c, bone, q, float(a))] = readout.as_recorded(runs[p], bone, q, float(a),
+                                                                          marks.get(bone), zero)
                     except KeyError:
                         pass
         return out

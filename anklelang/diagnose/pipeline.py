@@ -15,6 +15,7 @@ import numpy as np
 
 from anklelang.compiler import compile_file, compile_text
 from anklelang.diagnose import mechanisms, readout, search_steps, spec_edit, verify
+from anklelang.diagnose.choose import undecidable
 from anklelang.diagnose.evaluate import Evaluator
 from anklelang.diagnose.locate import Location, locate
 from anklelang.diagnose.observations import Observations, default_holdout, rms
@@ -59,6 +60,7 @@ class Diagnosis:
     verified_before: verify.Verification | None = None  # how the spec as given was simulated (verify.py)
     verified_after: verify.Verification | None = None  # how the diagnosed spec was
     pred_after_search: np.ndarray | None = None  # the chosen fit at the search step (what was fitted)
+    undecided: str | None = None  # what recordings too few to show any mechanism cannot decide (choose.undecidable)
 
     @property
     def verdict(self) -> str:
@@ -187,7 +189,7 @@ def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold,
     notes = list(ranking.notes)
     if ver_before.failed:
         notes.append(ver_before.sentence("the spec as given"))
-    pred_after, loc_after, ver_after, pred_search = None, None, None, None
+    pred_after, loc_after, ver_after, pred_search, undecided = None, None, None, None, None
     chosen = ranking.chosen
     if chosen is not None:
         new_text = chosen.cand.spec_text(flat_out, chosen.x)
@@ -215,13 +217,15 @@ def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold,
         loc_after = locate(obs, obs.normalised(pred_after))
     else:
         notes += _unseen_misfit_note(ranking, holdout)
+        undecided = undecidable(ev, ranking, fit)
         new_text = (f"# anklec diagnose found no evidence of missing physics in {os.path.basename(spec_path)} "
                     f"against {os.path.basename(data_path)}: the spec is unchanged.\n" + flat_out)
     if steps is not None:
         notes.append(steps.sentence())
     return Diagnosis(spec_path, os.path.abspath(data_path), obs, fit.cases(), holdout, ranking, pred_before,
                      pred_after, locate(obs, obs.normalised(pred_before)), loc_after, new_text, untestable,
-                     ev.n_runs, time.perf_counter() - t0, notes, steps, ver_before, ver_after, pred_search)
+                     ev.n_runs, time.perf_counter() - t0, notes, steps, ver_before, ver_after, pred_search,
+                     undecided)
 
 
 BASE_KEY = (None, (), (), None)  # the evaluator's key of the spec as given (Evaluator.predict with no candidate)

@@ -147,9 +147,11 @@ def other_notes(js: dict) -> list[str]:
 
 
 def verdict_note(d: Diagnosis) -> str | None:
-    """What qualifies the verdict: a protocol the static driver cannot solve at the spec's steps (verify.py)."""
+    """What qualifies the verdict: a protocol the static driver cannot solve at the spec's steps (verify.py),
+    recordings too few to show any mechanism (choose.undecidable)."""
     out = [v.sentence(what) for v, what in ((d.verified_before, "the spec as given"),
                                              (d.verified_after, "the diagnosed spec")) if v is not None and v.failed]
+    out += [getattr(d, "undecided", None)] if getattr(d, "undecided", None) else []
     return "; ".join(out) or None
 
 
