@@ -241,7 +241,12 @@ def _truth_text(kind: str) -> str:
 
 
 def truth_force(kind: str) -> tuple[str, np.ndarray] | None:
-    """(bone, force vector in N) of a concealed force, for the comparison of the fitted direction."""
+    """(bone, force vector in N) of a concealed force, for the comparison of the fitted direction (on the
+    calcaneus: the force added to the spec's 136.1 N axial load)."""
+    if kind == "achilles":
+        return "calcaneus", _achilles_vector()
+    if kind == "axial_load":
+        return "calcaneus", np.array([0.0, 0.0, -(1200.0 - 136.1)])
     if kind == "navicular_tendon":
         return "navicular", 180.0 * np.asarray(NAVICULAR_PULL) / np.linalg.norm(NAVICULAR_PULL)
     if kind == "navicular_push":
