@@ -8,6 +8,7 @@ what makes hundreds of runs affordable.
 """
 from __future__ import annotations
 
+import threading
 import time
 from collections import OrderedDict
 from typing import Callable
@@ -15,7 +16,7 @@ from typing import Callable
 import numpy as np
 
 from anklelang.compiler import compile_text
-from anklelang.diagnose import readout
+from anklelang.diagnose import lanes, readout
 from anklelang.diagnose.mechanisms import Candidate
 from anklelang.diagnose.observations import Observations
 from anklelang.model import Model
@@ -36,9 +37,21 @@ def _job(args):
         return None
 
 
+def _base_run(args):
+    """One protocol of the spec as given at `step` (None: the spec's steps), in a worker (Evaluator.prefetch)."""
+    key, proto, step = args
+    return _ACTIVE.run_at(_ACTIVE.base, proto, key, step)
+
+
+def _task(t):
+    fn, args = t
+    return fn(args)
+
+
 class Evaluator:
     on_done: Callable[[], None] | None = None  # called as each job of z_batch finishes (a progress bar)
     share_prefixes = True  # protocols of one model share their opening phases (off: every run from the start)
+    side_by_side = True  # with several workers, independent stages run at once (parallel.py; off: one by one)
 
     def __init__(self, text: str, path: str, step_deg: float | None = None, workers: int = 1,
                  contact_resolution: float | None = None, recal_groups: tuple[str, ...] | None = None,
@@ -47,14 +60,24 @@ class Evaluator:
         self.data_path = data_path
         self.contact_resolution = contact_resolution
         self.recal_groups = recal_groups
-        self.workers = max(1, int(workers))
-        self._pool = None
+        self._init_work(workers)
         self.base: Model = compile_text(text, path)
         self._runs: dict = {}
         self._prefixes: OrderedDict = OrderedDict()  # model key -> its protocols' shared opening phases
-        self.n_runs = 0
         self.run_seconds = 0.0
         self.force_evaluations = 0  # contact + fiber passes of the runs in this process (a work count)
+
+    def _init_work(self, workers: int) -> None:
+        """The workers, the lanes that feed them and the run counts (no model: see tests/test_diagnose_lanes.py)."""
+        self.workers = max(1, int(workers))
+        self._pool = None
+        self._dispatch: lanes.Dispatcher | None = None
+        self._tls = threading.local()  # the calling thread's lane (in_lane)
+        self._count_lock = threading.Lock()
+        self.n_runs = 0
+        self.n_discarded = 0  # protocol runs done ahead of a decision that made them unneeded (lanes.py)
+        self._wanted: list[tuple] = []  # runs of the spec as given to do in the background (prefetch)
+        self._fetched: dict = {}  # their (key, protocol, step) -> threading.Event, and then the result
 
     # -- models ---------------------------------------------------------------------------
     def model(self, cand: Candidate | None, x=None, recal: dict | None = None) -> Model:
@@ -124,6 +147,8 @@ class Evaluator:
         fm = None
         for proto in protocols:
             k = (key, proto, self.step_deg)  # the search step and the spec's steps are different runs
+            if k not in self._runs and k in self._fetched:
+                self._take_fetched(k)
             if k not in self._runs:
                 if fm is None:
                     fm = self.force_model(model)
@@ -255,13 +280,11 @@ class Evaluator:
                     out.append(None)
                 done()
             return out
-        if self._pool is None:
-            import multiprocessing as mp
-
-            global _ACTIVE
-            _ACTIVE = self
-            self._pool = mp.get_context("fork").Pool(self.workers)
-        whole = len(jobs) >= self.workers
+        lane = self.lane()
+        dispatch = self._dispatcher()
+        # fewer jobs than workers are split by protocol, unless other lanes keep the workers busy: a job's
+        # protocols on one worker share their opening phases (prefix_store), split they run them twice
+        whole = len(jobs) >= self.workers or dispatch.busy_without(lane)
         parts, owners = [], []
         for i, (cand, x, obs, recal) in enumerate(jobs):
             if whole:
@@ -274,22 +297,139 @@ class Evaluator:
                 owners.append((i, mask))
         out = [np.zeros(len(j[2])) for j in jobs]
         left = [1 if whole else len(j[2].protocols()) for j in jobs]
-        for (i, mask), z in zip(owners, self._pool.imap(_job, parts, chunksize=1)):
-            if z is None or out[i] is None:
-                out[i] = None
-            else:
-                out[i][mask] = z
-            left[i] -= 1
-            if left[i] == 0:
-                done()
-        self.n_runs += sum(len(j[2].protocols()) for j in jobs)  # protocol runs, however they were split
+        runs = sum(len(j[2].protocols()) for j in jobs)  # protocol runs, however they were split
+        try:
+            for (i, mask), z in zip(owners, dispatch.imap([(_job, p) for p in parts], lane)):
+                if z is None or out[i] is None:
+                    out[i] = None
+                else:
+                    out[i][mask] = z
+                left[i] -= 1
+                if left[i] == 0:
+                    done()
+        finally:
+            self._book(lane, runs)
         return out
+
+    # -- lanes: stages that feed the pool side by side (lanes.py, parallel.py) ---------------------
+    @property
+    def concurrent(self) -> bool:
+        """Whether stages may run side by side (threads of this process sharing the workers)."""
+        return self.workers > 1 and self.side_by_side
+
+    def lane(self) -> lanes.Lane:
+        """The lane of the calling thread's work (lanes.MAIN outside `in_lane`)."""
+        return getattr(self._tls, "lane", lanes.MAIN)
+
+    def in_lane(self, lane: lanes.Lane):
+        """Context: this thread's batches go to the pool in `lane` (its priority; cancelled with it)."""
+        ev = self
+
+        class _In:
+            def __enter__(self):
+                ev._tls.lane = lane
+                return lane
+
+            def __exit__(self, *exc):
+                ev._tls.lane = lanes.MAIN
+                return False
+
+        return _In()
+
+    def cancel(self, lane: lanes.Lane) -> None:
+        """Stop a lane's work: its pending tasks are dropped, its thread raises lanes.Cancelled."""
+        lane.cancelled = True
+        if self._dispatch is not None:
+            self._dispatch.cancel(lane)
+
+    def commit(self, lane: lanes.Lane) -> None:
+        """A booked lane's runs were used: count them as the diagnosis's own (n_runs)."""
+        with self._count_lock:
+            self.n_runs += lane.runs
+            lane.runs = 0
+
+    def discard(self, lane: lanes.Lane) -> None:
+        """A booked lane's runs were done ahead of a decision that made them unneeded (n_discarded)."""
+        with self._count_lock:
+            self.n_discarded += lane.runs
+            lane.runs = 0
+
+    def _book(self, lane: lanes.Lane, runs: int) -> None:
+        with self._count_lock:
+            if lane.booked:
+                lane.runs += runs
+            else:
+                self.n_runs += runs
+
+    def prefetch(self, key, protocols: list[str], step_deg: float | None) -> None:
+        """Run these protocols of the spec as given (the evaluator's model of `key`) on the workers in the
+        background, at the lowest urgency, so that the parent's own later call (`runs`, `run_at`: the
+        report's simulations at the spec's steps) finds them done instead of running them one after the
+        other while the workers idle.  Only with workers; the results are the parent's own runs' (a run is
+        deterministic) and are counted when the parent takes them, as if it had run them."""
+        if self.workers <= 1:
+            return
+        self._wanted += [(key, p, step_deg) for p in protocols if (key, p, step_deg) not in self._runs]
+        if self._dispatch is not None:
+            self._start_prefetch()
+
+    def _start_prefetch(self) -> None:
+        wanted = [w for w in self._wanted if w not in self._fetched and w not in self._runs]
+        self._wanted = []
+        if not wanted:
+            return
+        for w in wanted:
+            self._fetched[w] = threading.Event()
+        lane = lanes.Lane(BACKGROUND, filler=True)
+        dispatch = self._dispatch
+
+        def fetch():
+            try:
+                for w, r in zip(wanted, dispatch.imap([(_base_run, w) for w in wanted], lane)):
+                    ready = self._fetched[w]
+                    self._fetched[w] = r
+                    ready.set()
+            except BaseException:  # (closed, or a worker's error): the parent runs what is missing itself
+                pass
+            finally:
+                for w in wanted:
+                    if isinstance(self._fetched.get(w), threading.Event):
+                        ready = self._fetched.pop(w)
+                        ready.set()
+
+        threading.Thread(target=fetch, daemon=True).start()
+
+    def _take_fetched(self, k) -> bool:
+        """The background run of `k` (prefetch), waited for and stored as the parent's own; False if there
+        is none or it failed (the parent then runs it: the driver's error is raised where it happens)."""
+        got = self._fetched.get(k)
+        if isinstance(got, threading.Event):
+            got.wait()
+            got = self._fetched.get(k)
+        if got is None or isinstance(got, (threading.Event, SimulationError)):
+            return False
+        self._runs[k] = got
+        self.n_runs += 1
+        return True
+
+    def _dispatcher(self) -> lanes.Dispatcher:
+        with self._count_lock:  # the first batch of several threads at once forks one pool
+            if self._pool is None:
+                import multiprocessing as mp
+
+                global _ACTIVE
+                _ACTIVE = self
+                self._pool = mp.get_context("fork").Pool(self.workers)
+                self._dispatch = lanes.Dispatcher(self._pool, self.workers, _task)
+                self._start_prefetch()
+            return self._dispatch
 
     def close(self) -> None:
         if self._pool is not None:
+            self._dispatch.close()
             self._pool.terminate()
             self._pool.join()
-            self._pool = None
+            self._pool = self._dispatch = None
 
     def z(self, cand, x, obs: Observations, recal: dict | None = None, **kw) -> np.ndarray:
         """Normalised residuals; failed points get a large, finite penalty."""
@@ -298,4 +438,5 @@ class Evaluator:
 
 
 PENALTY = 50.0
+BACKGROUND = 10 ** 6  # the lane of prefetched runs: after every other lane's work
 PREFIX_MODELS = 8  # models whose opening phases an evaluator keeps (Evaluator.prefix_store)

@@ -175,6 +175,7 @@ def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold,
     steps = None
     if opts.step_deg is None and not opts.spec_steps:  # before the workers fork: they inherit the step
         steps = search_steps.choose_step(ev, obs)
+    ev.prefetch(BASE_KEY, obs.protocols(), None)  # what is reported, at the spec's steps: while the workers idle
     ranking = rank(ev, cands, fit, hold if len(hold) else None, n_refit=opts.n_refit, progress=progress)
     ranking.untestable = untestable
 

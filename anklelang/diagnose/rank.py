@@ -22,7 +22,9 @@ from anklelang.diagnose.evaluate import Evaluator
 from anklelang.diagnose.mechanisms import Candidate
 from anklelang.diagnose.observations import Observations, rms
 from anklelang.diagnose.recalibrate import recalibration
-from anklelang.diagnose.refit import PENALTY_Z, Fit, _least_squares, extend, finish, local_fit, start_all
+from anklelang.diagnose import parallel
+from anklelang.diagnose.refit import (PENALTY_Z, Fit, _least_squares, commit_local, extend, finish,
+                                        private_problem, start_all)
 from anklelang.diagnose.screen import Screen, refit_set, screen_all
 
 __all__ = ["Ranking", "rank", "Fit", "Screen"]
@@ -64,17 +66,71 @@ def cross_validate_contenders(ev, fits: list[Fit], obs: Observations, rc, chi2_b
     n = len(obs)
     contenders = sorted([f for f in fits if f.evidence.passes_lr and f.evidence.passes_bic],
                         key=lambda f: bic_of(f, n))
-    leader = None
-    for i, f in enumerate(contenders):
+    state = {"leader": None}
+
+    def needed(i):
+        f, leader = contenders[i], state["leader"]
         if leader is not None and bic_of(f, n) - bic_of(leader, n) >= INDISTINGUISHABLE:
             f.cv_skipped = (f"not cross-validated: its BIC is {bic_of(f, n) - bic_of(leader, n):.1f} behind the "
                             f"leader's ({leader.cand.key}), so it cannot be chosen")
-        else:
-            f.cv = cv(f)
-            if leader is None and chi2_base - penalised_cv(f, n) > 0:
-                leader = f
+            if progress:
+                progress("cross-validate", i + 1, len(contenders))
+            return False
+        return True
+
+    def apply(i, result):
+        f = contenders[i]
+        f.cv = result
+        if state["leader"] is None and chi2_base - penalised_cv(f, n) > 0:
+            state["leader"] = f
         if progress:
             progress("cross-validate", i + 1, len(contenders))
+
+    parallel.in_order(ev, len(contenders), lambda i: cv(contenders[i]), needed, apply)
+
+
+def fit_locals(ev, local: list, progress=None, total: int = 0) -> None:
+    """The local fits from the best starts on, best start first: a candidate whose best start is DOMINATED x
+    worse than the best local fit before it is not fitted (measured on a concealed navicular push: the
+    refitted bands ended at chi-square 2245-3561, 13-20 x the navicular force's 171, and cost 96 of the
+    215 refit run sets).  The fits run side by side (parallel.in_order), decided in this order."""
+    order = sorted(local, key=lambda lf: lf.chi2)
+    start = [lf.chi2 for lf in order]
+    # (a candidate that changes only what is recorded, a marker frame, is fitted anyway: it costs no run)
+    ruled = [lf.problem is not None and lf.cand.changes_physics for lf in order]
+    private: dict[int, object] = {}
+    state = {"best": np.inf, "head": 0}
+
+    def work(i):
+        if order[i].problem is None:
+            return None
+        pb = private[i] = private_problem(order[i])  # unneeded_early reads its best point so far
+        x, z = pb.local(order[i].x, rounds=1)  # local_fit's first round
+        return pb, x, z
+
+    def needed(i):
+        if ruled[i] and start[i] > DOMINATED * state["best"]:
+            order[i].dominated = (f"not refitted: its best start (chi-square {start[i]:.1f}) is more than "
+                                  f"{DOMINATED:g} x the best local fit's ({state['best']:.1f})")
+            if progress:
+                progress("refit", i + 1, total)
+            return False
+        state["head"] = i
+        return True
+
+    def apply(i, done):
+        if done is not None:
+            commit_local(order[i], done)
+        state["best"] = min(state["best"], order[i].chi2)
+        if progress:
+            progress("refit", i + 1, total)
+
+    def unneeded_early(k):  # the fit being waited for is kept, so its best point so far bounds the best
+        h = state["head"]
+        bound = min(state["best"], getattr(private.get(h), "best_chi2", np.inf))
+        return ruled[k] and start[k] > DOMINATED * bound
+
+    parallel.in_order(ev, len(order), work, needed, apply, unneeded_early)
 
 
 def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs: Observations | None,
@@ -115,27 +171,19 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
     # (measured on a concealed navicular push: the refitted bands ended at chi-square 2245-3561, 13-20 x the
     # navicular force's 171, and cost 96 of the 215 refit run sets)
     local = start_all(ev, top, fit_obs, screens)  # from the best place of a mechanism with several (site_group)
-    best_local = np.inf
-    for done, lf in enumerate(sorted(local, key=lambda lf: lf.chi2)):
-        # (a candidate that changes only what is recorded, a marker frame, is fitted anyway: it costs no run)
-        if lf.problem is not None and lf.cand.changes_physics and lf.chi2 > DOMINATED * best_local:
-            lf.dominated = (f"not refitted: its best start (chi-square {lf.chi2:.1f}) is more than {DOMINATED:g} x "
-                            f"the best local fit's ({best_local:.1f})")
-        else:
-            local_fit(ev, None, fit_obs, start=lf)
-            best_local = min(best_local, lf.chi2)
-        if progress:
-            progress("refit", done + 1, len(top))
+    fit_locals(ev, local, progress, len(top))
     # only a fit in contention is continued along its effect and in direction (a force refit far from the
     # noise costs ~15 run sets a round): one that fits CONTEND x worse than the best local fit cannot
     # become the choice by a continuation that works where the local fit stopped short
     best_local = min((lf.chi2 for lf in local), default=np.inf)
-    for i, lf in enumerate(local):
+
+    def continued(lf):
         if not lf.dominated and lf.chi2 <= CONTEND * best_local:
             extend(lf)
-        if progress:
-            progress("continue", i + 1, len(local))
-    fits = [finish(ev, lf, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref) for lf in local]
+        return finish(ev, lf, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref)
+
+    fits = parallel.side_by_side(ev, [lambda lf=lf: continued(lf) for lf in local],
+                                 (lambda done: progress("continue", done, len(local))) if progress else None)
     fits += refine(ev, fits, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref)
     cv_recal = cross_validate_recal(ev, fit_obs, rc, z_recal, recal_values)
     cross_validate_contenders(ev, fits, fit_obs, rc, chi0, lambda f: cross_validate(ev, f, fit_obs, rc), progress)

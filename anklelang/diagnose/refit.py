@@ -8,6 +8,7 @@ do not depend on).
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -147,13 +148,18 @@ class _Problem:
         self.span = self.hi - self.lo
         self.cache: dict[bytes, np.ndarray] = {}
         self.jacs: dict[bytes, np.ndarray] = {}
+        self.best_chi2 = np.inf  # of the points simulated so far (what best_seen returns; parallel.py reads it)
+
+    def store(self, key: bytes, z: np.ndarray) -> None:
+        self.cache[key] = z
+        self.best_chi2 = min(self.best_chi2, float(z @ z))
 
     def fun(self, x):
         key = np.asarray(x, float).tobytes()
         if key not in self.cache:
             self.count[0] += 1
             z = self.ev.z_batch([(self.cand, np.asarray(x, float), self.obs, None)])[0]
-            self.cache[key] = np.full(len(self.obs), PENALTY_Z) if z is None else z
+            self.store(key, np.full(len(self.obs), PENALTY_Z) if z is None else z)
         return self.cache[key]
 
     def jac(self, x):
@@ -171,7 +177,7 @@ class _Problem:
             return
         self.count[0] += len(pts)
         for p, z in zip(pts, self.ev.z_batch([(self.cand, p, self.obs, None) for p in pts])):
-            self.cache[p.tobytes()] = np.full(len(self.obs), PENALTY_Z) if z is None else z
+            self.store(p.tobytes(), np.full(len(self.obs), PENALTY_Z) if z is None else z)
 
     def best_seen(self):  # the best point so far (trf may end on a rejected step)
         key, z = min(self.cache.items(), key=lambda kv: float(kv[1] @ kv[1]))
@@ -319,9 +325,23 @@ def start_all(ev, screens: list[Screen], obs: Observations, all_screens: list[Sc
         if cand.k:
             pb = _Problem(ev, cand, obs, [len(xs)])
             if np.array_equal(pb.inside(x), x):  # the local fit starts here: no need to simulate it again
-                pb.cache[x.tobytes()] = mine[best]
+                pb.store(x.tobytes(), mine[best])
         out.append(LocalFit(cand, x, mine[best], pb.count if pb else [1], pb))
     return out
+
+
+def private_problem(lf: LocalFit) -> _Problem:
+    """A copy of lf's problem to fit on (lf unchanged until `commit_local` adopts it): for parallel.in_order,
+    which may throw the copy away."""
+    pb = copy.copy(lf.problem)
+    pb.cache, pb.jacs, pb.count = dict(pb.cache), dict(pb.jacs), list(pb.count)
+    return pb
+
+
+def commit_local(lf: LocalFit, done: tuple[_Problem, np.ndarray, np.ndarray]) -> None:
+    """lf fitted as `done` = (its private problem, x, z at x) says: what local_fit would have made of it."""
+    lf.problem, (lf.x, lf.z) = done[0], done[1:]
+    lf.count = lf.problem.count
 
 
 def local_fit(ev, sc: Screen, obs: Observations, start: LocalFit | None = None) -> LocalFit:

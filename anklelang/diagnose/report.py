@@ -156,36 +156,77 @@ def verdict_note(d: Diagnosis) -> str | None:
 
 
 def fit_figures(d: Diagnosis, out_dir: Path) -> list[str]:
-    import matplotlib
+    return [fit_figure(d, case, out_dir) for case in d.obs.cases()]
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    obs, names = d.obs, []
-    for case in obs.cases():
-        m = obs.case == case
-        chans = list(dict.fromkeys(zip(obs.bone[m].tolist(), obs.quantity[m].tolist())))
-        fig, axes = plt.subplots(1, len(chans), figsize=(3.2 * len(chans) + 0.5, 3.0), squeeze=False)
-        for ax, (b, q) in zip(axes[0], chans):
-            mm = m & (obs.bone == b) & (obs.quantity == q)
-            x = np.where(np.isfinite(obs.input_deg[mm]), obs.input_deg[mm], 0.0)
-            o = np.argsort(x)
-            ax.errorbar(x[o], obs.value[mm][o], yerr=obs.scale[mm][o], fmt="ko", ms=3, label="recorded")
-            ax.plot(x[o], d.pred_before[mm][o], "C0--", label="as specified")
-            if d.pred_after is not None:
-                ax.plot(x[o], d.pred_after[mm][o], "C3-", label="diagnosed")
-            ax.set_title(f"{b} {q}", fontsize=9)
-            ax.set_xlabel("input (deg)")
-            ax.set_ylabel(unit_of(q))
-        axes[0][0].legend(fontsize=7)
-        held = " (held out)" if case in d.holdout_cases else ""
-        fig.suptitle(f"{case}{held}", fontsize=10)
-        fig.tight_layout()
-        name = f"fit_{case}.png"
-        fig.savefig(out_dir / name, dpi=110)
-        plt.close(fig)
-        names.append(name)
-    return names
+def fit_figure(d: Diagnosis, case: str, out_dir: Path) -> str:
+    """The recorded, as-specified and diagnosed values of one case, a panel per channel."""
+    from anklelang.figures import pyplot
+
+    plt = pyplot()
+    obs = d.obs
+    m = obs.case == case
+    chans = list(dict.fromkeys(zip(obs.bone[m].tolist(), obs.quantity[m].tolist())))
+    fig, axes = plt.subplots(1, len(chans), figsize=(3.2 * len(chans) + 0.5, 3.0), squeeze=False)
+    for ax, (b, q) in zip(axes[0], chans):
+        mm = m & (obs.bone == b) & (obs.quantity == q)
+        x = np.where(np.isfinite(obs.input_deg[mm]), obs.input_deg[mm], 0.0)
+        o = np.argsort(x)
+        ax.errorbar(x[o], obs.value[mm][o], yerr=obs.scale[mm][o], fmt="ko", ms=3, label="recorded")
+        ax.plot(x[o], d.pred_before[mm][o], "C0--", label="as specified")
+        if d.pred_after is not None:
+            ax.plot(x[o], d.pred_after[mm][o], "C3-", label="diagnosed")
+        ax.set_title(f"{b} {q}", fontsize=9)
+        ax.set_xlabel("input (deg)")
+        ax.set_ylabel(unit_of(q))
+    axes[0][0].legend(fontsize=7)
+    held = " (held out)" if case in d.holdout_cases else ""
+    fig.suptitle(f"{case}{held}", fontsize=10)
+    fig.tight_layout()
+    name = f"fit_{case}.png"
+    fig.savefig(out_dir / name, dpi=110)
+    plt.close(fig)
+    return name
+
+
+def _figure_tasks(d: Diagnosis, out: Path) -> list[tuple]:
+    """(function, arguments) of every figure, in the report's order; each returns its file name."""
+    tasks = [(_heatmap, (d, "before", out))]
+    if d.pred_after is not None:
+        tasks.append((_heatmap, (d, "after", out)))
+    return tasks + [(fit_figure, (d, case, out)) for case in d.obs.cases()]
+
+
+def _heatmap(d: Diagnosis, which: str, out: Path) -> str:
+    pred, title = ((d.pred_before, "Normalised residual, as specified") if which == "before" else
+                   (d.pred_after, "Normalised residual, diagnosed"))
+    heatmap(d.obs, d.obs.normalised(pred), out / f"residuals_{which}.png", title)
+    return f"residuals_{which}.png"
+
+
+FIGURE_PROCESSES = 2  # the figures are drawn side by side (~1 s of matplotlib each, 5-6 of them)
+_DRAWING: list = []  # the tasks a forked figure process inherits
+
+
+def _draw(i: int) -> str:
+    fn, args = _DRAWING[i]
+    return fn(*args)
+
+
+def draw_figures(d: Diagnosis, out: Path, processes: int = FIGURE_PROCESSES) -> list[str]:
+    """Every figure of the report, in FIGURE_PROCESSES forked processes when there are several (the same
+    files as drawn one after the other: each figure is drawn from the same data by the same code)."""
+    tasks = _figure_tasks(d, out)
+    if processes <= 1 or len(tasks) <= 1:
+        return [fn(*args) for fn, args in tasks]
+    import multiprocessing as mp
+
+    _DRAWING[:] = tasks
+    try:
+        with mp.get_context("fork").Pool(min(processes, len(tasks))) as pool:
+            return pool.map(_draw, range(len(tasks)), chunksize=1)
+    finally:
+        _DRAWING.clear()
 
 
 def _md_table(cols, rows) -> str:
@@ -200,14 +241,7 @@ def write(d: Diagnosis, out_dir: str | os.PathLike) -> dict:
     js = diagnosis_dict(d)
     (out / "diagnosis.json").write_text(json.dumps(js, indent=1, default=_plain))
     (out / "diagnosed.ankle").write_text(d.diagnosed_text)
-    heatmap(d.obs, d.obs.normalised(d.pred_before), out / "residuals_before.png",
-            "Normalised residual, as specified")
-    figs = ["residuals_before.png"]
-    if d.pred_after is not None:
-        heatmap(d.obs, d.obs.normalised(d.pred_after), out / "residuals_after.png",
-                "Normalised residual, diagnosed")
-        figs.append("residuals_after.png")
-    figs += fit_figures(d, out)
+    figs = draw_figures(d, out)
     md = markdown(js, figs)
     (out / "report.md").write_text(md)
     _html(js, figs, out)

@@ -32,11 +32,14 @@ def recordings_from_model(model, cases: dict[str, tuple[str, list[float]]], chan
 
     noise = dict(NOISE if noise is None else noise)
     rng = np.random.default_rng(seed)
+    from backends.dart.prefix import PrefixStore
+
     fm = ForceModel(model) if contact_resolution is None else ForceModel(model, contact_resolution=contact_resolution)
+    store = PrefixStore()  # the cases' protocols share their preload (the rows of fresh runs, bit for bit)
     rows = []
     for case, (protocol, angles) in cases.items():
         opts = {"step_deg": step_deg} if step_deg else {}
-        run = simulate(model, protocol, driver="static", force_model=fm, **opts)
+        run = simulate(model, protocol, driver="static", force_model=fm, prefix_store=store, **opts)
         for a in angles:
             for bone, q in channels:
                 mk = None
