@@ -814,6 +814,7 @@ def test_unrecorded_channels_are_read_through_the_candidates_tare():
     run = RunResult("P", "static", kinematics=kin, loads=[{"step": 1, "phase": "preload"}, {"step": 2, "phase": "turn"}])
     ev = NS(base=NS(bones=[NS(name="tibia"), NS(name="talus")], ground="tibia", datasets=[]), data_path=None,
             model=lambda *a: None, runs=lambda *a, **k: {"P": run})
+    ev.view = lambda model, change: Evaluator.view(ev, model, change)
     obs = NS(case=np.array(["C"]), protocol=np.array(["P"]), input_deg=np.array([10.0]), protocols=lambda: ["P"])
     tare = ReferencePose(key="reference:preload", family="reference", label="tare", bones=[], params=[],
                          changes_physics=False, struct={"pose": "preload"}, explanation="")

@@ -197,14 +197,18 @@ class Evaluator:
         return self.read(runs, obs, model_override or self.base,
                          cand.view(x) if cand is not None and model_override is None else {})
 
+    def view(self, model: Model, change: dict | None) -> tuple[dict, str | None]:
+        """(marker frames by bone, zero pose) through which the lab recorded: `model`'s data set view of the
+        recordings, changed by a candidate's `view` (Candidate.view)."""
+        marks, zero = readout.dataset_view(model, self.data_path)
+        change = change or {}
+        return {**marks, **change.get("markers", {})}, (change["zero"][0] if "zero" in change else zero)
+
     def read(self, runs: dict[str, RunResult], obs: Observations, model: Model, change: dict | None = None) -> np.ndarray:
         """The recorded points of `obs` read from `runs` (by protocol) through `model`'s data set view (its
         marker frames and zero pose) and a candidate's `change` of it; NaN for a protocol not in `runs`."""
         out = np.full(len(obs), np.nan)
-        marks, zero = readout.dataset_view(model, self.data_path)
-        change = change or {}
-        marks = {**marks, **change.get("markers", {})}
-        zero = change["zero"][0] if "zero" in change else zero
+        marks, zero = self.view(model, change)
         for i in range(len(obs)):
             run = runs.get(obs.protocol[i])
             if run is None:
@@ -241,10 +245,7 @@ class Evaluator:
         runs = self.runs(self.model(cand if physics else None, x, recal), protos, key)
         if runs is None:
             return {}
-        marks, zero = readout.dataset_view(self.base, self.data_path)
-        change = cand.view(x) if cand is not None else {}
-        marks = {**marks, **change.get("markers", {})}
-        zero = change["zero"][0] if "zero" in change else zero
+        marks, zero = self.view(self.base, cand.view(x) if cand is not None else {})
         out = {}
         seen = set()
         for c, p, a in zip(obs.case, obs.protocol, obs.input_deg):
