@@ -217,6 +217,42 @@ def test_a_multi_dof_hold_is_refined_by_leaving_dofs_out_while_that_fits_better(
     assert min(out, key=lambda f: f.chi2_mech_recal).cand.key == "boundary:fix-fibula-rz"
 
 
+def test_a_hold_is_refined_through_its_neighbouring_dof_sets(monkeypatch):
+    """A mixed hold (the fibula in ty rz) is not reached by leaving DOFs out of the library's holds: the
+    moves add one of the bone's other held DOFs too, when that gains more than noise would (the LR threshold
+    for one parameter), and leave one out when that gains anything."""
+    from types import SimpleNamespace
+
+    from anklelang.compiler import compile_file
+    from anklelang.diagnose import refit as refit_module
+    from anklelang.diagnose.mechanisms import library
+    from anklelang.diagnose.refine import boundary_subsets
+
+    model = compile_file(REFINED)
+    lib = {c.key: c for c in library(model, ["ER30"], ["talus", "fibula", "calcaneus", "navicular"], None, 1)}
+    chi = {"ry-rz": 700.0, "rx-rz": 600.0, "rx-ry": 900.0, "ty-rx-rz": 300.0, "ty-rz": 90.0, "rz": 650.0,
+           "tx-rx-rz": 595.0}  # tx gains 5 over rx rz: less than the 10.8 a hold added must gain
+    fit = lambda c, x: SimpleNamespace(cand=c, chi2_mech_recal=x, evidence=SimpleNamespace(significant=True))
+    refitted = []
+
+    def fake_refit(ev, sc, *a):
+        refitted.append(sc.cand.key)
+        return fit(sc.cand, chi.get(sc.cand.key.split("fibula-")[1], 2000.0))
+
+    monkeypatch.setattr(refit_module, "refit", fake_refit)
+    fits = [fit(lib["boundary:fix-fibula-rotations"], 750.0), fit(lib["boundary:fix-fibula"], 1900.0),
+            fit(lib["boundary:fix-fibula-translations"], 1400.0)]
+    out = boundary_subsets(None, fits, None, None, None, 0.0, None)
+    best = min(out, key=lambda f: f.chi2_mech_recal)
+    assert best.cand.key == "boundary:fix-fibula-ty-rz" and best.cand.struct["dofs"] == ["ty", "rz"]
+    assert "boundary:fix-fibula-rx-ry-rz" not in refitted  # the library's rotation hold is not fitted again
+    assert best.cand.explanation.count("A fixture that held") == 1
+    # a bone whose refitted holds name only rotations gets no translation added
+    refitted.clear()
+    boundary_subsets(None, fits[:1], None, None, None, 0.0, None)
+    assert not any(k.split("fibula-")[1][0] == "t" for k in refitted)
+
+
 class _Effect(Candidate):
     """An analytic mechanism: adds effect(x, obs) to the prediction."""
 

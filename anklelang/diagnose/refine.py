@@ -39,32 +39,54 @@ def refine(ev, fits: list, obs, rc, hold, chi2_recal: float, z_hold_ref) -> list
     return out
 
 
-SUBSET_LEVELS = 5  # at most this many DOFs left out one by one (each level costs one run set per DOF)
+SUBSET_LEVELS = 5  # at most this many moves (each level costs one run set per neighbouring DOF set)
 
 
 def boundary_subsets(ev, fits: list, obs, rc, hold, chi2_recal: float, z_hold_ref) -> list:
-    """From the best significant multi-DOF hold, leave one DOF out at a time while the best such subset fits
-    better (measured: a fibula held in rz only was fitted as "fibula rotation blocked", rx ry rz: fitted RMS
-    4.26 -> 2.84 but not to noise, held-out -89 %)."""
-    from anklelang.diagnose.mechanisms.boundary import subsets
+    """From the best significant hold of a bone, move through its DOF sets while the best neighbour fits
+    better: a DOF left out (any gain: a simpler hold), or one of the bone's other held DOFs added (a gain
+    above the likelihood-ratio threshold for one parameter: a hold the data ask for).  Measured: a fibula held
+    in rz only was fitted as "fibula rotation blocked", rx ry rz (fitted RMS 4.26 -> 2.84, not to noise);
+    a fibula held in ty rz (a mixed set) ended at rx rz by leaving DOFs out only (fitted RMS 1.65, held-out
+    -68 %).  "Other held DOFs" are those the bone's refitted library holds name (the fibula's: all six)."""
+    from anklelang.diagnose.mechanisms.boundary import held
+    from anklelang.model import DOF_NAMES
     from anklelang.diagnose.refit import Screen, refit
+    from anklelang.diagnose.stats import lr_threshold
 
-    have = {f.cand.key for f in fits}
-    cur = min((f for f in fits if f.cand.family == "boundary" and f.evidence.significant
-               and len(f.cand.struct.get("dofs", ())) >= 2), key=lambda f: f.chi2_mech_recal, default=None)
+    def dof_set(c):  # the library's "fibula rotation blocked" and a move's "fibula held in rx ry rz" are one hold
+        st = c.struct
+        return (st.get("bone"), st.get("state"), frozenset(st.get("dofs", ())))
+
+    bounds = [f for f in fits if f.cand.family == "boundary"]
+    have = {dof_set(f.cand) for f in bounds}
+    cur = min((f for f in bounds if f.evidence.significant and f.cand.struct.get("dofs")),
+              key=lambda f: f.chi2_mech_recal, default=None)
+    if cur is None:
+        return []
+    root = cur.cand  # the library's hold the moves start from (its explanation, not one per move)
+    s = root.struct
+    allowed = {d for f in bounds if f.cand.struct.get("bone") == s["bone"] and f.cand.struct.get("state") == s["state"]
+               for d in f.cand.struct.get("dofs", ())}
+    add_gain = lr_threshold(1)
     out = []
     for _level in range(SUBSET_LEVELS):
+        dofs = list(cur.cand.struct["dofs"])
+        moves = ([(held(s["bone"], s["state"], [d for d in dofs if d != drop], root), 0.0) for drop in dofs]
+                 if len(dofs) >= 2 else [])
+        moves += [(held(s["bone"], s["state"], dofs + [d], root), add_gain)
+                  for d in DOF_NAMES if d in allowed and d not in dofs]
+        moves = [(c, g) for c, g in moves if dof_set(c) not in have]
+        if not moves:
+            break
+        level = [(refit(ev, Screen(c, np.inf, np.inf, 0.0, 0.0, 0.0, np.zeros(0), note=f"a DOF set next to "
+                                   f"{cur.cand.key}"), obs, rc, hold, chi2_recal, z_hold_ref), g) for c, g in moves]
+        have |= {dof_set(c) for c, _ in moves}
+        out += [f for f, _ in level]
+        better = [f for f, g in level if f.chi2_mech_recal < cur.chi2_mech_recal - g]
+        cur = min(better, key=lambda f: f.chi2_mech_recal) if better else None
         if cur is None:
             break
-        new = [c for c in subsets(cur.cand) if c.key not in have]
-        if not new:
-            break
-        level = [refit(ev, Screen(c, np.inf, np.inf, 0.0, 0.0, 0.0, np.zeros(0), note=f"subset of {cur.cand.key}"),
-                       obs, rc, hold, chi2_recal, z_hold_ref) for c in new]
-        have |= {c.key for c in new}
-        out += level
-        best = min(level, key=lambda f: f.chi2_mech_recal)
-        cur = best if best.chi2_mech_recal < cur.chi2_mech_recal else None
     return out
 
 
