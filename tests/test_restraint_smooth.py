@@ -85,3 +85,51 @@ def test_the_written_band_compiles_to_the_fibers_that_were_fitted(refined, tibia
     sites_w = {s.name: s for s in written.sites}
     for name in (sa, sb):
         assert np.allclose(sites_f[name].direction, sites_w[name].direction, atol=1e-3), name
+
+
+# -- a recorded value that flips between two equilibria: the forward differences ------------------------
+_FLIP_AT, _FLIP_SD = 0.05, 6.5  # the flip's place in the second parameter, and its size in recording SDs
+
+
+def _flipping(x, obs):
+    """Smooth in both parameters (yaw with k, pitch with u), and one recorded value (the last ER yaw) that
+    jumps by _FLIP_SD SDs where u passes _FLIP_AT (ER30's calcaneus in tf_tie: a snap-through landing)."""
+    smooth = np.where(obs.quantity == "yaw", -0.01 * x[0] * obs.input_deg, 0.02 * x[1] * obs.input_deg)
+    last = (obs.case == "ER") & (obs.quantity == "yaw") & (obs.input_deg == obs.input_deg.max())
+    return smooth + np.where(last & (x[1] > _FLIP_AT), _FLIP_SD * obs.scale, 0.0)
+
+
+def test_a_forward_difference_across_a_flip_takes_the_slope_of_the_smooth_side():
+    from test_diagnose import FakeEvaluator, _Effect, _obs
+
+    from anklelang.diagnose import refit as R
+
+    class Counting(FakeEvaluator):
+        runs = 0
+
+        def z_batch(self, jobs):
+            Counting.runs += len(jobs)
+            return super().z_batch(jobs)
+
+    obs = _obs()
+    obs.value = FakeEvaluator().predict(None, None, obs)
+    c = _Effect("flip", [Param_("k", 0.0, 50.0), Param_("u", -10.0, 10.0)], _flipping)
+    ev = Counting()
+    x = np.array([5.0, 0.0])  # the forward step of u (0.2) crosses the flip, the backward one does not
+    J = R._fd_jacobian(ev, c, obs, x, ev.z(c, x, obs))
+    last = int(np.flatnonzero((obs.case == "ER") & (obs.quantity == "yaw") & (obs.input_deg == obs.input_deg.max()))[0])
+    slope = 0.02 * obs.input_deg[last] / obs.scale[last] * (obs.quantity[last] != "yaw")  # yaw: u has no smooth effect
+    assert J[last, 1] == pytest.approx(slope, abs=1e-6)  # a plain forward difference: 6.5 / 0.2 = 32 per mm
+    assert Counting.runs == 3  # two forward steps and the one backward check
+    Counting.runs = 0
+    x = np.array([5.0, 1.0])  # away from the flip: plain forward differences, no extra run
+    J = R._fd_jacobian(ev, c, obs, x, ev.z(c, x, obs))
+    assert Counting.runs == 2
+    pitch = obs.quantity == "pitch"
+    assert np.allclose(J[pitch, 1], 0.02 * obs.input_deg[pitch] / obs.scale[pitch])
+
+
+def Param_(name, lo, hi):
+    from anklelang.diagnose.mechanisms.base import Param
+
+    return Param(name, "-", lo, hi, 0.0, 0.0, 1.0)

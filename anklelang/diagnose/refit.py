@@ -111,7 +111,47 @@ def _fd_jacobian(ev, cand: Candidate, obs: Observations, x: np.ndarray, f0: np.n
         hs.append(h)
     zs = ev.z_batch([(cand, p, obs, None) for p in pts])
     zs = [np.full(len(obs), PENALTY_Z) if z is None else z for z in zs]
-    return np.column_stack([(z - f0) / h for z, h in zip(zs, hs)])
+    J = np.column_stack([(z - f0) / h for z, h in zip(zs, hs)])
+    return _limit_jumps(ev, cand, obs, x, f0, J, np.asarray(hs), zs)
+
+
+# a forward step that moves a few values by more than FD_JUMP recording SDs, and FD_JUMP_CONCENTRATION times
+# as much as it moves the 90th percentile of all values, is checked from the other side (a smooth parameter
+# moves many values alike: 0.04-0.3 SD per step for tf_tie's band, where the flip moved one by 6.5)
+FD_JUMP = 2.0
+FD_JUMP_CONCENTRATION = 5.0
+
+
+def _limit_jumps(ev, cand, obs, x, f0, J, hs, zs) -> np.ndarray:
+    """Forward differences that may straddle a jump of the response, checked by a step to the other side.
+
+    A recorded value can flip between two equilibria within a hair of a parameter (tf_tie: ER30's calcaneus
+    at 30 deg, 6.5 SDs, within 0.01 mm of a band's site: the static driver's snap-through lands on either
+    side of a marginally stable state), and a forward difference across the flip is a slope of hundreds of SDs
+    per unit that points the fit nowhere.  Where a step moved a few values that much (FD_JUMP), the parameter
+    is stepped the other way too (one batch); per value, agreeing one-sided slopes are averaged (a central
+    difference) and disagreeing ones give the smaller in magnitude, zero where they differ in sign (minmod:
+    the slope on the smooth side of a jump)."""
+    lo, hi = cand.bounds()
+    moved = [np.abs(z - f0) for z in zs]
+    cols = [j for j, d in enumerate(moved)
+            if d.max() > FD_JUMP and d.max() > FD_JUMP_CONCENTRATION * np.percentile(d, 90)]
+    back = [j for j in cols if lo[j] <= x[j] - hs[j] <= hi[j]]
+    if not back:
+        return J
+    pts = []
+    for j in back:
+        xb = x.copy()
+        xb[j] -= hs[j]
+        pts.append(xb)
+    for j, z in zip(back, ev.z_batch([(cand, p, obs, None) for p in pts])):
+        if z is None:
+            continue
+        fwd, bwd = J[:, j], (f0 - z) / hs[j]
+        agree = np.abs(fwd - bwd) <= 0.5 * np.maximum(np.abs(fwd), np.abs(bwd))
+        minmod = np.where(np.sign(fwd) == np.sign(bwd), np.where(np.abs(fwd) < np.abs(bwd), fwd, bwd), 0.0)
+        J[:, j] = np.where(agree, 0.5 * (fwd + bwd), minmod)
+    return J
 
 
 def standard_errors(cand: Candidate, x: np.ndarray, z: np.ndarray, J: np.ndarray) -> np.ndarray:
