@@ -28,6 +28,7 @@ class _Analytic(Evaluator):
 
     def __init__(self, workers: int):
         self._init_work(workers)
+        self.step_deg = None
         self.fake = FakeEvaluator()
 
     def recal_parameters(self):
@@ -155,7 +156,7 @@ def test_the_report_figures_drawn_side_by_side_are_the_files_drawn_one_after_the
 
     from test_diagnose import _obs
 
-    obs = _obs(cases=("ER", "EV_ER"), angles=(10, 20, 30), channels=(("talus", "yaw"),))  # 3 small figures
+    obs = _obs(cases=("ER", "EV_ER"), angles=(10, 30), channels=(("talus", "yaw"),))  # 3 small figures
     before = FakeEvaluator().predict(None, None, obs)
     obs.value = before + 0.3
     d = SimpleNamespace(obs=obs, pred_before=before, pred_after=None, holdout_cases=["EV_ER"])

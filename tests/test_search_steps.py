@@ -125,3 +125,34 @@ def test_cli_step_option_takes_degrees_or_spec():
     assert _step("spec") == "spec" and _step("2") == 2.0
     with pytest.raises(argparse.ArgumentTypeError):
         _step("-1")
+
+
+def test_run_sets_on_workers_count_and_keep_what_predict_would():
+    """search_steps._run_sets (the step check's run sets as worker tasks): values per set as `predict` reads
+    them, and a set whose protocol fails has no values, and neither the work nor the runs of its later
+    protocols (predict stops there)."""
+    from anklelang.results import SimulationError
+
+    obs = _obs({"ER30": [10, 20, 30], "EV20_ER30": [30]})
+    fail = SimulationError("no convergence")
+
+    class Ev:
+        adopted = []
+
+        def base_runs(self, requests):
+            return [(fail if (p, s) == ("ER30", 5.0) else f"{p}@{s}", 10 if s is None else 3, 0.5)
+                    for p, s in requests]
+
+        def adopt_run(self, p, s, r):
+            self.adopted.append((p, s))
+
+        def read(self, runs, obs, model):
+            return np.array([len(runs)] * len(obs), float)
+
+        base = None
+
+    ev = Ev()
+    (fine, w0, c0), (coarse, w1, _c1) = search_steps._run_sets(ev, obs, [None, 5.0])
+    assert np.all(fine == 2) and w0 == 20 and c0 == 1.0
+    assert np.all(np.isnan(coarse)) and w1 == 3  # ER30 (the first protocol) failed at 5 deg: EV20_ER30 not counted
+    assert ev.adopted == [("ER30", None), ("EV20_ER30", None), ("ER30", 5.0)]

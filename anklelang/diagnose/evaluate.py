@@ -30,7 +30,9 @@ _ACTIVE: "Evaluator | None" = None  # the evaluator a forked worker inherits
 
 
 def _job(args):
-    cand, x, obs, recal = args
+    cand, x, obs, recal, step_deg, share_prefixes = args
+    # the parent's step and prefix sharing when it sent the job (the pool may have forked under others)
+    _ACTIVE.step_deg, _ACTIVE.share_prefixes = step_deg, share_prefixes
     try:
         return _ACTIVE.z(cand, x, obs, recal)
     except (KeyError, ValueError):  # a parameter the model rejects: the candidate is reported
@@ -41,6 +43,13 @@ def _base_run(args):
     """One protocol of the spec as given at `step` (None: the spec's steps), in a worker (Evaluator.prefetch)."""
     key, proto, step = args
     return _ACTIVE.run_at(_ACTIVE.base, proto, key, step)
+
+
+def _counted_base_run(args):
+    """One protocol of the spec as given at `step`, from its start or sharing this process's stored
+    openings: (its result or the driver's error, the force-model passes it took, its CPU seconds)."""
+    proto, step, share = args
+    return _ACTIVE._counted_run(proto, step, share)
 
 
 def _task(t):
@@ -300,7 +309,8 @@ class Evaluator:
         left = [1 if whole else len(j[2].protocols()) for j in jobs]
         runs = sum(len(j[2].protocols()) for j in jobs)  # protocol runs, however they were split
         try:
-            for (i, mask), z in zip(owners, dispatch.imap([(_job, p) for p in parts], lane)):
+            tasks = [(_job, (*p, self.step_deg, self.share_prefixes)) for p in parts]
+            for (i, mask), z in zip(owners, dispatch.imap(tasks, lane)):
                 if z is None or out[i] is None:
                     out[i] = None
                 else:
@@ -413,6 +423,33 @@ class Evaluator:
         self.n_runs += 1
         return True
 
+    def base_runs(self, requests: list[tuple[str, float | None]], share_prefix: bool = False) -> list[tuple]:
+        """(result or SimulationError, force-model passes, CPU s) of each (protocol, step) of the spec as
+        given, every one a worker task of its own (with several workers; else here, in order, and kept).
+        What the workers ran is kept here only through `adopt_run` (search_steps decides which)."""
+        if self.workers <= 1:
+            return [self._counted_run(p, s, share_prefix) for p, s in requests]
+        return list(self._dispatcher().imap([(_counted_base_run, (p, s, share_prefix)) for p, s in requests],
+                                            self.lane()))
+
+    def adopt_run(self, proto: str, step: float | None, result) -> None:
+        """A run of the spec as given made elsewhere (base_runs) kept and counted as this evaluator's own."""
+        k = (BASE_MODEL, proto, step)
+        if k not in self._runs:
+            self._runs[k] = result
+            self.n_runs += 1
+
+    def _counted_run(self, proto: str, step: float | None, share: bool) -> tuple:
+        k = (BASE_MODEL, proto, step)
+        saved, shared = self.step_deg, self.share_prefixes
+        self.step_deg, self.share_prefixes = step, share
+        w0, t0 = self.force_evaluations, time.process_time()
+        try:
+            self.runs(self.base, [proto], BASE_MODEL)
+        finally:
+            self.step_deg, self.share_prefixes = saved, shared
+        return self._runs[k], self.force_evaluations - w0, time.process_time() - t0
+
     def _dispatcher(self) -> lanes.Dispatcher:
         with self._count_lock:  # the first batch of several threads at once forks one pool
             if self._pool is None:
@@ -439,5 +476,6 @@ class Evaluator:
 
 
 PENALTY = 50.0
+BASE_MODEL = (None, (), (), None)  # the key of the spec as given (predict with no candidate; pipeline.BASE_KEY)
 BACKGROUND = 10 ** 6  # the lane of prefetched runs: after every other lane's work
 PREFIX_MODELS = 8  # models whose opening phases an evaluator keeps (Evaluator.prefix_store)

@@ -16,7 +16,7 @@ import numpy as np
 from anklelang.compiler import compile_file, compile_text
 from anklelang.diagnose import mechanisms, readout, search_steps, spec_edit, verify
 from anklelang.diagnose.choose import undecidable
-from anklelang.diagnose.evaluate import Evaluator
+from anklelang.diagnose.evaluate import BASE_MODEL, Evaluator
 from anklelang.diagnose.locate import Location, locate
 from anklelang.diagnose.observations import Observations, default_holdout, rms
 from anklelang.diagnose.rank import Ranking, rank
@@ -173,7 +173,7 @@ def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold,
     testable, why = mechanisms.rate_status(ev.base, obs.protocols())
     untestable = [] if testable else [("rate", why)]
     steps = None
-    if opts.step_deg is None and not opts.spec_steps:  # before the workers fork: they inherit the step
+    if opts.step_deg is None and not opts.spec_steps:  # (every job sent to the workers carries the step)
         steps = search_steps.choose_step(ev, obs)
     ev.prefetch(BASE_KEY, obs.protocols(), None)  # what is reported, at the spec's steps: while the workers idle
     ranking = rank(ev, cands, fit, hold if len(hold) else None, n_refit=opts.n_refit, progress=progress)
@@ -229,7 +229,7 @@ def _diagnose(ev, spec_path, data_path, out_dir, opts, progress, obs, fit, hold,
                      undecided)
 
 
-BASE_KEY = (None, (), (), None)  # the evaluator's key of the spec as given (Evaluator.predict with no candidate)
+BASE_KEY = BASE_MODEL  # the evaluator's key of the spec as given (Evaluator.predict with no candidate)
 DIAGNOSED_KEY = ("diagnosed.ankle",)  # its key of the written, compiled diagnosed spec
 
 

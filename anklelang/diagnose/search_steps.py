@@ -91,6 +91,29 @@ def recorded_spacing(model, obs: Observations) -> float | None:
     return s / math.ceil(s / MAX_STEP_DEG - 1e-9)
 
 
+def _run_sets(ev, obs: Observations, steps: list) -> list[tuple]:
+    """What `ev.predict(None, None, obs)` and the force-model passes and CPU around it give at each step, with
+    every protocol of every step a task of its own on the workers (Evaluator.base_runs).  As `predict` does,
+    a run set whose protocol fails has no values and its later protocols are not its runs (not counted, not
+    kept), and the evaluator keeps the runs it made as its own."""
+    from anklelang.results import SimulationError
+
+    protos = obs.protocols()
+    got = ev.base_runs([(p, s) for s in steps for p in protos])
+    out = []
+    for i, step in enumerate(steps):
+        runs, work, cpu, failed = {}, 0, 0.0, False
+        for p, (r, w, c) in zip(protos, got[i * len(protos):(i + 1) * len(protos)]):
+            ev.adopt_run(p, step, r)
+            work, cpu = work + w, cpu + c
+            if isinstance(r, SimulationError):
+                failed = True
+                break
+            runs[p] = r
+        out.append((np.full(len(obs), np.nan) if failed else ev.read(runs, obs, ev.base), work, cpu))
+    return out
+
+
 def compare(obs: Observations, coarse: np.ndarray, fine: np.ndarray) -> dict:
     """RMS and max of |coarse - fine| in recording SDs over the points both runs reached."""
     d = (np.asarray(coarse) - np.asarray(fine)) / obs.scale
@@ -124,6 +147,8 @@ def choose_step(ev, obs: Observations, work=None, clock=time.process_time) -> St
 
 
 def _choose_step(ev, obs: Observations, work, clock) -> StepCheck:
+    # with workers, the run sets' protocols run side by side (each counted in the worker that ran it)
+    parallel = work is None and getattr(ev, "workers", 1) > 1 and hasattr(ev, "base_runs")
     work = work or (lambda: ev.force_evaluations)
     ev.step_deg = None
     spec = spec_step_deg(ev.base, obs.protocols())
@@ -133,17 +158,28 @@ def _choose_step(ev, obs: Observations, work, clock) -> StepCheck:
     if s <= spec * (1 + 1e-9):
         return StepCheck(None, reason=f"they are no finer than the recorded spacing, {s:g} deg")
     ev.force_model(ev.base)  # the contact geometry is built once, outside the counts
-    w0, t0 = work(), clock()
-    fine = ev.predict(None, None, obs)
-    check = StepCheck(None, spec_cpu_s=clock() - t0, spec_work=work() - w0)
+    steps = []
     for k in range(TRIES):
         step = s / 2 ** k
         if step <= spec * (1 + 1e-9):
             break
+        steps.append(step)
+    sets = iter(_run_sets(ev, obs, [None] + steps) if parallel else ())
+
+    def run_set(step):  # (values at obs, force-model passes, CPU s) of the spec as given at `step`
+        if parallel:
+            return next(sets)
         ev.step_deg = step
         w0, t0 = work(), clock()
-        c = compare(obs, ev.predict(None, None, obs), fine)
-        check.tried.append({"step_deg": step, **c, "work": work() - w0, "cpu_s": clock() - t0})
+        pred = ev.predict(None, None, obs)
+        return pred, work() - w0, clock() - t0
+
+    fine, spec_work, spec_cpu = run_set(None)
+    check = StepCheck(None, spec_cpu_s=spec_cpu, spec_work=spec_work)
+    for step in steps:
+        pred, w, cpu = run_set(step)
+        ev.step_deg = step
+        check.tried.append({"step_deg": step, **compare(obs, pred, fine), "work": w, "cpu_s": cpu})
     ok = [t for t in check.tried if t["agree"] and t["work"] < check.spec_work]
     if ok:  # ties (equal work) go to the coarser step, which comes first
         check.step_deg = ev.step_deg = min(ok, key=lambda t: t["work"])["step_deg"]
