@@ -61,11 +61,12 @@ def test_the_ranking_side_by_side_is_the_serial_ranking(truth):
         ev = _Analytic(workers)
         if not side_by_side:
             ev.side_by_side = False  # the pool, with the loops one step after the other (the code before lanes)
+        calls = []
         try:
-            rk = rank(ev, lib, fit, hold, n_refit=4)
+            rk = rank(ev, lib, fit, hold, n_refit=4, progress=lambda *a: calls.append(a))
         finally:
             ev.close()
-        out[name] = _summary(rk, ev)
+        out[name] = {**_summary(rk, ev), "progress": calls}  # the progress bar's calls, in the same order
     assert out["lanes"] == out["pool"]  # the run count too: speculative runs are booked as discarded
     out["serial"].pop("runs"), out["pool"].pop("runs")  # (one worker counts runs differently: no pool)
     assert out["pool"] == out["serial"]
