@@ -359,12 +359,23 @@ class FigureWorkers:
     def start(self, tasks: list[tuple]) -> "PendingFigures":
         """Hand `tasks` to the workers (dearest first) and return at once: the caller writes its tables
         while they draw, then asks the result."""
+        import pickle
+
         order = sorted(range(len(tasks)), key=lambda i: -_cost(tasks[i]))
+        # pickled here, every task before any is sent: the Queue's feeder thread would pickle them later, and
+        # one that does not pickle it drops with a printed traceback, leaving the caller waiting for ever
+        payloads = []
+        for i in order:
+            try:
+                payloads.append(pickle.dumps(tasks[i], protocol=pickle.HIGHEST_PROTOCOL))
+            except Exception as exc:  # noqa: BLE001  (PicklingError, or AttributeError/TypeError from pickle)
+                name = getattr(tasks[i][0], "__name__", repr(tasks[i][0]))
+                raise RuntimeError(f"figure task {name} cannot be pickled for the figure workers: {exc}") from exc
         self._batches += 1
         batch = self._batches
         self._waiting[batch] = {}
-        for k, i in enumerate(order):
-            self._tasks.put((batch, k, tasks[i]))
+        for k, payload in enumerate(payloads):
+            self._tasks.put((batch, k, payload))
         return PendingFigures(order, _Batch(self, batch, len(order)))
 
     def _collect(self, batch: int, n: int) -> list:
@@ -447,15 +458,17 @@ def _first_worker(processes: int, tasks, results) -> None:
 
 
 def _serve(tasks, results) -> None:
-    """Draw tasks from the `tasks` pipe until it says stop (None): (batch, index, ok, (paths, pid, CPU s) or
-    the exception) on `results`."""
+    """Draw tasks (pickled by FigureWorkers.start) from the `tasks` pipe until it says stop (None): (batch,
+    index, ok, (paths, pid, CPU s) or the exception) on `results`."""
+    import pickle
+
     while True:
         item = tasks.get()
         if item is None:
             return
-        batch, k, task = item
+        batch, k, payload = item
         try:
-            value, ok = _draw_timed(task), True
+            value, ok = _draw_timed(pickle.loads(payload)), True
         except Exception as exc:  # noqa: BLE001  (raised again in the parent, as Pool did)
             value, ok = exc, False
         try:

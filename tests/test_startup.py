@@ -394,3 +394,27 @@ def test_cached_kernels_are_read_without_the_compile_time_work_and_give_the_same
     # those too, and more (the modules its registry refresh compiles)
     own, first, warm = (set(ast.literal_eval(g["symbols"])) for g in got)
     assert first == warm and len(warm) > 50 and warm <= own
+
+
+def test_a_figure_task_that_cannot_be_sent_is_an_error_not_a_wait_forever():
+    """A task the workers cannot be sent (an argument that does not pickle) is raised to the caller, as the
+    pool did; sent through the Queue's feeder thread it was dropped with a printed traceback and the
+    caller waited for its result for ever."""
+    import threading
+
+    with figures.FigureWorkers(2) as workers:
+        got = {}
+
+        def draw():
+            try:
+                got["value"] = workers.draw([(time.sleep, (0.0,)), (time.sleep, (lambda: 0.0,))])
+            except Exception as exc:  # noqa: BLE001
+                got["error"] = exc
+
+        t = threading.Thread(target=draw, daemon=True)
+        t.start()
+        t.join(30)
+        waited = t.is_alive()
+    t.join(10)
+    assert not waited, "the caller was still waiting for a task that never reached a worker"
+    assert "error" in got and "pickle" in f"{type(got['error']).__name__} {got['error']}".lower()
