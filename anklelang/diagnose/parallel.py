@@ -7,9 +7,9 @@ point is three protocol runs for two workers), so the pool idled for much of the
   at once; every piece computes exactly what it computed alone.
 - `in_order`: a loop whose step i is needed only if the steps before it say so (a candidate is not fitted
   when its start is DOMINATED times worse than the best fit before it; a leave-one-out is not run for a
-  fit too far behind the leader).  Every step is started at once on private state in a lane of its own
-  (lanes.py: step i yields the workers to every step before it), and the decisions are then made in
-  order, on the main thread, from the committed results only, exactly as the loop made them: a step
+  fit too far behind the leader).  The step waited for and the AHEAD steps after it run on private state,
+  each in a lane of its own (lanes.py: step i yields the workers to every step before it), and the
+  decisions are made in order, on the main thread, from the committed results only, exactly as the loop made them: a step
   found unneeded is cancelled and its work thrown away (booked in `Evaluator.n_discarded`, not in the
   diagnosis's run count), a needed one is committed.  So the answers, the run count and the order of
   the progress calls are those of the loop; only idle workers do the speculative work.
@@ -24,6 +24,9 @@ from typing import Callable, Sequence
 
 from anklelang.diagnose import lanes
 
+AHEAD = 1  # steps started beyond the one waited for: enough to keep two workers busy (each step is a chain of
+# batches), few enough that work thrown away stays small (all at once: a concealed fibula pull's nine
+# dominated fits took 35 s of CPU on the idle slots before they were cancelled)
 POLL_S = 0.2  # how often the main thread re-checks `unneeded_early` while it waits for a step
 
 
@@ -90,8 +93,17 @@ def in_order(ev, n: int, work: Callable[[int], object], needed: Callable[[int], 
                 apply(i, work(i))
         return
     threads = [_Worker(ev, lanes.Lane(i + 1, booked=True), lambda i=i: work(i)) for i in range(n)]
-    for t in threads:
-        t.start()
+    started = [False] * n
+
+    def start_ahead(i):  # the step waited for and AHEAD after it (not one already known to be unneeded)
+        for k in range(i, min(n, i + 1 + AHEAD)):
+            if not started[k] and not threads[k].lane.cancelled:
+                if k > i and unneeded_early is not None and unneeded_early(k):
+                    ev.cancel(threads[k].lane)
+                    continue
+                started[k] = True
+                threads[k].start()
+
     try:
         for i in range(n):
             t = threads[i]
@@ -101,6 +113,7 @@ def in_order(ev, n: int, work: Callable[[int], object], needed: Callable[[int], 
             if t.lane.cancelled:
                 raise RuntimeError(f"parallel.in_order: step {i} was cancelled early but is needed "
                                    "(unneeded_early broke its contract)")
+            start_ahead(i)
             while t.is_alive():
                 t.join(POLL_S)
                 if unneeded_early is not None:
@@ -115,3 +128,5 @@ def in_order(ev, n: int, work: Callable[[int], object], needed: Callable[[int], 
         for t in threads:
             if t.is_alive():
                 ev.cancel(t.lane)  # (an error above) its thread books its runs as discarded when it ends
+            elif not t.ident:
+                t.lane.cancelled = True  # never started
