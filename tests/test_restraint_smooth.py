@@ -133,3 +133,19 @@ def Param_(name, lo, hi):
     from anklelang.diagnose.mechanisms.base import Param
 
     return Param(name, "-", lo, hi, 0.0, 0.0, 1.0)
+
+
+def test_a_fits_evaluations_count_the_backward_checks_of_its_jacobians():
+    """Fit.evaluations (diagnosis.json) counts the points a fit simulated: the backward check of a forward
+    difference across a flip is one of them (it was run but not counted)."""
+    from test_diagnose import FakeEvaluator, _Effect, _obs
+
+    from anklelang.diagnose import refit as R
+
+    obs = _obs()
+    obs.value = FakeEvaluator().predict(None, None, obs)
+    c = _Effect("flip", [Param_("k", 0.0, 50.0), Param_("u", -10.0, 10.0)], _flipping)
+    for x, checks in ((np.array([5.0, 0.0]), 1), (np.array([5.0, 1.0]), 0)):  # across the flip; away from it
+        pb = R._Problem(FakeEvaluator(), c, obs, [0])
+        pb.jac(x)
+        assert pb.count == [1 + 2 + checks]  # the point, two forward steps, the backward check(s)

@@ -96,8 +96,10 @@ def fd_steps(cand: Candidate, x: np.ndarray) -> np.ndarray:
     return h
 
 
-def _fd_jacobian(ev, cand: Candidate, obs: Observations, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
-    """Forward differences of z in every parameter (fd_steps), the k runs as one parallel batch."""
+def _fd_jacobian(ev, cand: Candidate, obs: Observations, x: np.ndarray, f0: np.ndarray,
+                 count: list[int] | None = None) -> np.ndarray:
+    """Forward differences of z in every parameter (fd_steps), the k runs as one parallel batch; the
+    backward checks of `_limit_jumps` are added to `count[0]` (the caller counts the k forward points)."""
     lo, hi = cand.bounds()
     steps = fd_steps(cand, x)
     pts, hs = [], []
@@ -112,7 +114,7 @@ def _fd_jacobian(ev, cand: Candidate, obs: Observations, x: np.ndarray, f0: np.n
     zs = ev.z_batch([(cand, p, obs, None) for p in pts])
     zs = [np.full(len(obs), PENALTY_Z) if z is None else z for z in zs]
     J = np.column_stack([(z - f0) / h for z, h in zip(zs, hs)])
-    return _limit_jumps(ev, cand, obs, x, f0, J, np.asarray(hs), zs)
+    return _limit_jumps(ev, cand, obs, x, f0, J, np.asarray(hs), zs, count)
 
 
 # a forward step that moves a few values by more than FD_JUMP recording SDs, and FD_JUMP_CONCENTRATION times
@@ -122,7 +124,7 @@ FD_JUMP = 2.0
 FD_JUMP_CONCENTRATION = 5.0
 
 
-def _limit_jumps(ev, cand, obs, x, f0, J, hs, zs) -> np.ndarray:
+def _limit_jumps(ev, cand, obs, x, f0, J, hs, zs, count: list[int] | None = None) -> np.ndarray:
     """Forward differences that may straddle a jump of the response, checked by a step to the other side.
 
     A recorded value can flip between two equilibria within a hair of a parameter (tf_tie: ER30's calcaneus
@@ -139,6 +141,8 @@ def _limit_jumps(ev, cand, obs, x, f0, J, hs, zs) -> np.ndarray:
     back = [j for j in cols if lo[j] <= x[j] - hs[j] <= hi[j]]
     if not back:
         return J
+    if count is not None:  # points simulated, as every other run set of the fit (Fit.evaluations)
+        count[0] += len(back)
     pts = []
     for j in back:
         xb = x.copy()
@@ -207,7 +211,7 @@ class _Problem:
         key = x.tobytes()
         if key not in self.jacs:
             self.count[0] += len(x)
-            self.jacs[key] = _fd_jacobian(self.ev, self.cand, self.obs, x, self.fun(x))
+            self.jacs[key] = _fd_jacobian(self.ev, self.cand, self.obs, x, self.fun(x), self.count)
         return self.jacs[key]
 
     def probe(self, pts: list[np.ndarray]) -> None:
@@ -424,7 +428,7 @@ def finish(ev, lf: LocalFit, obs: Observations, rc: Recalibration, hold: Observa
         J = lf.problem.jacs.get(x.tobytes())
         if J is None:
             count[0] += len(x)
-            J = _fd_jacobian(ev, cand, obs, x, z)
+            J = _fd_jacobian(ev, cand, obs, x, z, count)
         se = standard_errors(cand, x, z, J)
     chi_fit = float(z @ z)
     # give the mechanism the same recalibration chance as the model without it (verified)
