@@ -112,11 +112,14 @@ def tally(rows: list[Comparison]) -> str:
     if ranged:
         parts.append(f"{sum(c.inside for c in ranged)} of {len(ranged)} values with a range inside it")
     if points:
-        rel = sorted(abs(c.model - c.record.value) / max(abs(c.record.value), 1e-9) for c in points)
-        mid = len(rel) // 2
-        median = rel[mid] if len(rel) % 2 else 0.5 * (rel[mid - 1] + rel[mid])
-        parts.append(f"{len(points)} point value{'s' if len(points) != 1 else ''} without a range, median "
-                     f"deviation {100 * median:.0f} %")
+        # relative to the value: a published 0 has no relative deviation and is left out of the median
+        rel = sorted(abs(c.model - c.record.value) / abs(c.record.value) for c in points if c.record.value != 0.0)
+        text = f"{len(points)} point value{'s' if len(points) != 1 else ''} without a range"
+        if rel:
+            mid = len(rel) // 2
+            median = rel[mid] if len(rel) % 2 else 0.5 * (rel[mid - 1] + rel[mid])
+            text += f", median deviation {100 * median:.0f} %"
+        parts.append(text)
     return "; ".join(parts)
 
 

@@ -49,3 +49,8 @@ def test_a_plausible_marker_offset_is_quiet(tmp_path):
     """What `anklec diagnose` writes (within its 20 deg / 15 mm bounds) must not warn."""
     t = _marker(tmp_path, "marker_offset talus rotation (-20, 20, 20) deg translation (15, -15, 15) mm")
     assert not [d for d in diags(t) if "marker_offset" in d.message]
+
+
+def test_a_marker_rotation_of_exactly_half_a_turn_is_accepted(tmp_path):
+    t = _marker(tmp_path, "marker_offset talus rotation (180, 0, 0) deg")
+    assert not [d for d in errors(t) if "marker_offset" in d.message]

@@ -96,3 +96,11 @@ def test_the_figure_is_written(tmp_path):
     rows, _ = compare(model, {"EV_ER": _two_phase_run()})
     path = comparison_figure(tmp_path, model.name, {"EV_ER": _two_phase_run()}, rows)
     assert path.exists() and path.stat().st_size > 10_000
+
+
+def test_a_published_zero_is_left_out_of_the_median_deviation(tmp_path):
+    """A point value of 0 has no relative deviation (it gave ~1e11 %)."""
+    model = _model(tmp_path, "EVER,20,talus,pitch,0,,,,deg,x\n")
+    rows, _ = compare(model, {"EV_ER": _two_phase_run()})
+    line = summary_line(rows)
+    assert line.startswith("published data: 1 point value without a range") and "median" not in line, line

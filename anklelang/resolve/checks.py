@@ -280,7 +280,7 @@ def _check_marker_offsets(res: Resolved, ds: DataDecl, sink) -> None:
         if not _ref(sink, res.bones, bone, bsp, "bone"):
             continue
         turn = float(np.degrees(np.linalg.norm(rot)))
-        if turn > 180.0:
+        if turn > 180.0 + 1e-9:  # exactly half a turn survives the degree-radian round trip
             sink.error(f"data '{ds.name}': marker_offset {bone} rotation turns {turn:g} deg; a rotation vector "
                        "turns at most 180 deg (a longer one is the same rotation the other way)", bsp,
                        "give the rotation vector (rx, ry, rz) deg whose length is the turn, at most 180 deg")
