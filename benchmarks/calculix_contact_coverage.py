@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from backends.calculix.results import read_contact_stress, read_dat  # noqa: E402
-from calculix_pairing import faces, parse_deck, rigid_motion  # noqa: E402
+from calculix_pairing import faces, parse_deck, projected, rigid_motion  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -65,21 +65,12 @@ def main(argv=None) -> int:
         out = shells.setdefault(re.sub(r"M\d+$", "M", master), {"loaded": set(), "missing": set(), "N": 0.0})
         for n, A in area.items():
             p = d["nodes"][n] @ Rs.T + ps
-            for t in tree.query(p, k=min(10, len(tri)))[1]:
-                a, b, c = tri[t]
-                nn = np.cross(b - a, c - a)
-                nn /= np.linalg.norm(nn)
-                w = p - a
-                den = np.dot(np.cross(b - a, c - a), nn)
-                u, v = np.dot(np.cross(w, c - a), nn) / den, np.dot(np.cross(b - a, w), nn) / den
-                if u >= -1e-6 and v >= -1e-6 and u + v <= 1 + 1e-6:
-                    over = -np.dot(w, nn)
-                    if over > onset:
-                        out["loaded"].add(n)
-                        if n not in has_element:
-                            out["missing"].add(n)
-                            out["N"] += float(np.interp(over, tab[0], tab[1])) * A
-                    break
+            t, over = projected(p, tri, tree)
+            if t is not None and over > onset:
+                out["loaded"].add(n)
+                if n not in has_element:
+                    out["missing"].add(n)
+                    out["N"] += float(np.interp(over, tab[0], tab[1])) * A
     print(f"increment {args.increment} (ccx time {inc.time + lead:.4f}): {len(rows)} contact elements")
     print("| master shell | loaded slave nodes | with a ccx contact element | without | replay force of those without (N) |")
     print("|---|---|---|---|---|")

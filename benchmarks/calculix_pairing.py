@@ -100,6 +100,20 @@ def rigid_motion(d, markers, inc):
     return R, x[0] - R @ X[0]
 
 
+def projected(p, tri, tree):
+    """(face index, overclosure) of p on the first of the 10 nearest faces whose prism contains it."""
+    for t in tree.query(p, k=min(10, len(tri)))[1]:
+        a, b, c = tri[t]
+        n = np.cross(b - a, c - a)
+        n /= np.linalg.norm(n)
+        w = p - a
+        den = np.dot(np.cross(b - a, c - a), n)
+        u, v = np.dot(np.cross(w, c - a), n) / den, np.dot(np.cross(b - a, w), n) / den
+        if u >= -1e-6 and v >= -1e-6 and u + v <= 1 + 1e-6:
+            return t, -np.dot(w, n)
+    return None, None
+
+
 def replay(d, incs, which):
     pose = d["nsets"]["POSE"]
     markers = {s: pose[3 * i:3 * i + 3] for i, s in enumerate(d["rigid"])}
@@ -184,3 +198,4 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+

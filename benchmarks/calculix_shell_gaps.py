@@ -31,21 +31,7 @@ from anklelang.compiler import compile_file  # noqa: E402
 from anklelang.physics.contact_geometry import _frames, contact_geometry  # noqa: E402
 from backends.calculix.deck import export_deck  # noqa: E402
 from backends.fe import cartilage_mesh  # noqa: E402
-from calculix_pairing import faces, parse_deck  # noqa: E402
-
-
-def projected(p, tri, tree):
-    """(face index, overclosure) of p on the first of the 10 nearest faces whose prism contains it."""
-    for t in tree.query(p, k=min(10, len(tri)))[1]:
-        a, b, c = tri[t]
-        n = np.cross(b - a, c - a)
-        n /= np.linalg.norm(n)
-        w = p - a
-        den = np.dot(np.cross(b - a, c - a), n)
-        u, v = np.dot(np.cross(w, c - a), n) / den, np.dot(np.cross(b - a, w), n) / den
-        if u >= -1e-6 and v >= -1e-6 and u + v <= 1 + 1e-6:
-            return t, -np.dot(w, n)
-    return None, None
+from calculix_pairing import faces, parse_deck, projected  # noqa: E402
 
 
 def main(argv=None) -> int:
