@@ -192,7 +192,7 @@ def stiffness_figure(out: Path, refined: dict, labels=LABELS) -> Path:
     for proto, res in refined.items():
         names = list(dict.fromkeys(r["ligament"] for r in res.ligaments))
         for n in names:
-            rows = sorted((r for r in res.ligaments if r["ligament"] == n), key=lambda r: r["step"])
+            rows = _ligament_rows(res, n)
             if max((r["force_N"] for r in rows), default=0.0) <= 0.0:
                 continue
             ax.plot([r["elongation_mm"] for r in rows], [r["force_N"] for r in rows], ".-", ms=3,
