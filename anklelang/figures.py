@@ -112,13 +112,13 @@ def _legend(ax, **kw) -> None:
         ax.legend(**kw)
 
 
-def save_figure(fig, path: Path) -> Path:
+def save_figure(fig, path: Path, rect=None) -> Path:
     """Lay out once and render once.  bbox_inches="tight" would draw the figure a second time, and so
     does the placeholder layout engine `tight_layout` leaves behind (savefig then draws once without
     rendering "for the layout"): dropping it saves ~20 % of a figure's CPU, the PNG byte-identical."""
     with warnings.catch_warnings():  # crowded legends (many protocols): a warning, not an error
         warnings.simplefilter("ignore", UserWarning)
-        fig.tight_layout()
+        fig.tight_layout(rect=rect)  # rect: the part of the figure the axes fill (room for a figure legend)
     fig.set_layout_engine(None)
     fig.savefig(path, dpi=120, metadata={"Software": None})
     pyplot().close(fig)

@@ -139,12 +139,21 @@ def summary_line(rows: list[Comparison]) -> str:
     return text
 
 
+DATASET_MARKERS = "osD^vP*Xph"  # one shape per data set in a panel
+
+
 def comparison_figure(out: Path, model_name: str, results: dict, rows: list[Comparison]) -> Path | None:
     """fig_vs_data.png: per recorded response, the model's curve of each compared protocol (as recorded)
-    and the published values with their ranges, in the protocol's colour; a moment is the run's peak.
+    and the published values with their ranges; a moment is the run's peak.  Colour is the protocol
+    (one legend for the figure: a curve and the values it is compared with share it), the marker's
+    shape the data set (a small legend per panel), and a ranged value is filled when the model is
+    inside its range.  Legends this small do not cover the curves (one legend of every protocol and
+    data set per panel hid the DF20 curve in `make demo`'s figure).
     The model's name, not the model: the task is pickled to a figure process (the IR is ~3 MB)."""
     if not rows:
         return None
+    from matplotlib.lines import Line2D
+
     from anklelang.figures import curve, plt, save_figure
 
     responses = list(dict.fromkeys(c.record.response for c in rows))
@@ -152,7 +161,7 @@ def comparison_figure(out: Path, model_name: str, results: dict, rows: list[Comp
     colour = {p: f"C{k % 10}" for k, p in enumerate(protocols)}
     cols = min(3, len(responses))
     nrows = -(-len(responses) // cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(4.6 * cols, 3.5 * nrows), squeeze=False)
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.6 * cols, 3.5 * nrows + 0.8), squeeze=False)
     for ax, resp in zip(axes.flat, responses):
         sel = [c for c in rows if c.record.response == resp]
         bone, quantity = resp.split(".", 1)
@@ -168,26 +177,33 @@ def comparison_figure(out: Path, model_name: str, results: dict, rows: list[Comp
                          for a in x]
             except KeyError:
                 continue
-            ax.plot(x, y, color=colour[proto], lw=1.6, label=f"model {proto}")
+            ax.plot(x, y, color=colour[proto], lw=1.6)
+        shapes: dict[str, str] = {}
         for c, names in distinct(sel):
             r = c.record
+            source = " + ".join(names)
+            shape = shapes.setdefault(source, DATASET_MARKERS[len(shapes) % len(DATASET_MARKERS)])
+            ranged = _ranged(c)
             ax.errorbar([r.input_angle_deg], [r.value], yerr=[[r.value - r.lower], [r.upper - r.value]],
-                        fmt=("o" if c.inside else "D") if _ranged(c) else "s", color=colour[c.protocol],
-                        mfc="white", capsize=4, label=f"{' + '.join(names)} {c.case}")
+                        fmt=shape, color=colour[c.protocol], mfc=colour[c.protocol] if ranged and c.inside
+                        else "white", capsize=4 if ranged else 0, ms=6, zorder=3)
             if quantity == "moment":
                 ax.axhline(c.model, color=colour[c.protocol], lw=0.8, ls=":")
+        ax.legend([Line2D([], [], ls="", marker=m, color="0.25", mfc="white") for m in shapes.values()],
+                  list(shapes), fontsize=6, loc="best")
         unit = sel[0].record.unit
         ax.set_title(resp + (" (peak vs published)" if quantity == "moment" else ""), fontsize=9)
         ax.set_xlabel("input rotation of the last phase (deg)")
         ax.set_ylabel(unit)
-        handles, labels = ax.get_legend_handles_labels()
-        uniq = dict(zip(labels, handles))
-        ax.legend(uniq.values(), uniq.keys(), fontsize=6)
     for ax in list(axes.flat)[len(responses):]:
         ax.set_visible(False)
-    fig.suptitle(f"{model_name} against the published data: {tally(rows)}\n(circles: inside the range, "
-                 "diamonds: outside it, squares: a value given without a range)", fontsize=10)
-    return save_figure(fig, out / "fig_vs_data.png")
+    fig.legend([Line2D([], [], color=colour[p], lw=2.0) for p in protocols], protocols, loc="lower center",
+               ncol=min(len(protocols), 8), fontsize=8, frameon=False,
+               title="protocol: the model's curve and the published values it is compared with", title_fontsize=8)
+    fig.suptitle(f"{model_name} against the published data: {tally(rows)}\n(marker: data set; bar: the "
+                 "published range, the marker filled when the model is inside it; no bar: a value given "
+                 "without a range)", fontsize=10)
+    return save_figure(fig, out / "fig_vs_data.png", rect=(0, 0.8 / (3.5 * nrows + 0.8), 1, 1))
 
 
 def _at(record: Record, angle: float) -> Record:

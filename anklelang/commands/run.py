@@ -261,26 +261,36 @@ def _strongest_ligament(runs) -> str | None:
 
 
 def _table(model, results, baseline, console) -> None:
+    """End values, one row per run.  Laid out to be read whole in a log at 112 columns: protocol
+    names never cut (DF20_ER30 and DF20_EV20_ER30 differ at the end), a bone named once over its
+    columns, forces to the newton, the units in the title; a model column only beside a baseline."""
+    from rich import box
     from rich.table import Table
 
     cols = summary_columns(model)
     runs = list(results.values()) + list((baseline or {}).values())
     lig = _strongest_ligament(runs)
-    t = Table(title="end of protocol")
-    heads = ["model", "protocol"] + [f"{b} {q}" for b, q in cols] + ([f"{lig} (N)"] if lig else []) + \
-        ["moment (Nm)", "driver s"]
-    for col in heads:
-        t.add_column(col, justify="right" if col not in ("model", "protocol") else "left")
+    t = Table(title="end of protocol (angles deg, displacements mm, force N, moment Nm, driver s)",
+              box=box.SIMPLE_HEAD, padding=(0, 1), collapse_padding=True, pad_edge=False)
+    if baseline:
+        t.add_column("model", no_wrap=True)
+    t.add_column("protocol", no_wrap=True)
+    quantities = list(cols) + ([(lig, "force")] if lig else []) + [(None, "moment")]
+    for i, (b, q) in enumerate(quantities):  # a bone's name heads only the first of its columns
+        first = i == 0 or quantities[i - 1][0] != b
+        t.add_column(f"{b if first and b else ''}\n{q}", justify="right", no_wrap=True)
+    t.add_column("\ndriver", justify="right", no_wrap=True)
 
     def cell(res, bone, q):
         try:
-            return f"{res.value(bone, q):.2f}"
+            v = res.value(bone, q)
         except KeyError:
             return "-"
+        return f"{v:.0f}" if q == "force" else f"{v:.2f}"
     for label, group in ((model.name, results), ("baseline", baseline or {})):
         for name, r in group.items():
-            t.add_row(label if baseline else "", name, *(cell(r, b, q) for b, q in cols),
-                      *([cell(r, lig, "force")] if lig else []), cell(r, None, "moment"), f"{r.driver_seconds:.2f}")
+            t.add_row(*([label] if baseline else []), name, *(cell(r, b, q) for b, q in quantities),
+                      f"{r.driver_seconds:.2f}")
     console.print(t)
 
 
