@@ -107,9 +107,26 @@ def build_frames(layouts=RUN_FRAMES, ticks: int = FRAME_TICKS) -> None:
 
 
 def _legend(ax, **kw) -> None:
-    """A legend only when something is labelled (no-load runs draw no ligament curves)."""
-    if ax.get_legend_handles_labels()[0]:
+    """A legend only when something is labelled (no-load runs draw no ligament curves); more than
+    OUTSIDE_LEGEND entries go beside the axes, not over the curves (tight_layout makes room: 14
+    protocols' legend inside fig. 23's first panel hid half its curves)."""
+    n = len(ax.get_legend_handles_labels()[0])
+    if n > OUTSIDE_LEGEND:
+        kw = {**kw, "loc": "upper left", "bbox_to_anchor": (1.02, 1.0), "borderaxespad": 0.0,
+              "ncol": 1 if n <= 18 else 2}
+    if n:
         ax.legend(**kw)
+
+
+OUTSIDE_LEGEND = 5
+
+
+def protocol_colour(k: int) -> dict:
+    """Colour and line style of the k-th curve of a kind (a run's protocols, in every figure; a panel's
+    ligaments): ten colours, then the ten again dash-dotted (C{k % 10} alone gave ER21 and
+    DF20_EV20_ER30 one blue in a 14-protocol run, ATaT and bifurcate_CN one in fig. 32).  The
+    baseline's dashes are its own style."""
+    return {"color": f"C{k % 10}", "ls": "-" if k < 10 else "-."}
 
 
 def save_figure(fig, path: Path, rect=None) -> Path:
@@ -132,7 +149,7 @@ def moment_figure(out: Path, refined: dict, baseline: dict | None = None, labels
     for label, runs, style in _pairs(refined, baseline, labels):
         for k, (proto, res) in enumerate(runs.items()):
             x, y = curve(res, None, "moment", include_start=False)
-            ax.plot(x, y, label=f"{label} {proto}", color=f"C{k}", **style)
+            ax.plot(x, y, label=f"{label} {proto}", **{**protocol_colour(k), **style})
     ax.set_xlabel("calcaneus rotation (deg)")
     ax.set_ylabel("moment (Nm)")
     _legend(ax, fontsize=7)
@@ -150,11 +167,12 @@ def bone_figure(out: Path, refined: dict, baseline: dict | None, bone: str, kind
         for label, runs, style in _pairs(refined, baseline, labels):
             for k, (proto, res) in enumerate(runs.items()):
                 x, y = curve(res, bone, q)
-                ax.plot(x, y, label=f"{label} {proto}", color=f"C{k}", **style)
+                ax.plot(x, y, label=f"{label} {proto}", **{**protocol_colour(k), **style})
         ax.set_title(f"{bone} {q}")
         ax.set_xlabel("calcaneus rotation (deg)")
         ax.set_ylabel(unit)
-    _legend(axes[0], fontsize=7)
+    many = len(axes[0].get_legend_handles_labels()[0]) > OUTSIDE_LEGEND
+    _legend(axes[-1] if many else axes[0], fontsize=7)  # beside the last panel, or inside the first
     number = 22 if kind == "displacement" else 23
     return save_figure(fig, out / f"fig{number}_{bone}_{kind}.png")
 
@@ -169,12 +187,14 @@ def ligament_force_figure(out: Path, refined: dict, baseline: dict | None = None
     nrows, ncols, kw = ligament_layout(len(pairs))
     fig, axes = subplots(nrows, ncols, **kw)
     for ax, (label, runs, _style) in zip(axes[0], pairs):
+        k = 0
         for proto, res in runs.items():
             names = list(dict.fromkeys(r["ligament"] for r in res.ligaments))
             for n in names:
                 x, y = curve(res, n, "force")
                 if max(y, default=0.0) > 0.0:
-                    ax.plot(x, y, label=f"{n} ({proto})" if len(runs) > 1 else n)
+                    ax.plot(x, y, label=f"{n} ({proto})" if len(runs) > 1 else n, **protocol_colour(k))
+                    k += 1
         ax.set_title(f"{label}: ligament forces (fig. 24)")
         ax.set_xlabel("calcaneus rotation (deg)")
         ax.set_ylabel("force (N)")
@@ -189,14 +209,16 @@ def stiffness_figure(out: Path, refined: dict, labels=LABELS) -> Path:
         return _per_ligament_figure(out / "fig32_ligament_stiffness.png", refined, labels[0], "elongation")
     nrows, ncols, kw = STIFFNESS_LAYOUT
     fig, ax = subplots(nrows, ncols, **kw)
+    k = 0
     for proto, res in refined.items():
         names = list(dict.fromkeys(r["ligament"] for r in res.ligaments))
         for n in names:
             rows = _ligament_rows(res, n)
             if max((r["force_N"] for r in rows), default=0.0) <= 0.0:
                 continue
-            ax.plot([r["elongation_mm"] for r in rows], [r["force_N"] for r in rows], ".-", ms=3,
-                    label=f"{n} ({proto})" if len(refined) > 1 else n)
+            ax.plot([r["elongation_mm"] for r in rows], [r["force_N"] for r in rows], marker=".", ms=3,
+                    label=f"{n} ({proto})" if len(refined) > 1 else n, **protocol_colour(k))
+            k += 1
     ax.set_xlabel("mean fiber elongation L - L0 (mm)")
     ax.set_ylabel("total force (N)")
     ax.set_title("In-situ ligament stiffness (fig. 32)")
@@ -228,7 +250,7 @@ def _per_ligament_figure(path: Path, runs: dict, label: str, x: str) -> Path:
                 rs = _ligament_rows(res, n)
                 xs, ys = [r["elongation_mm"] for r in rs], [r["force_N"] for r in rs]
             if max(ys, default=0.0) > 0.0:
-                (line,) = ax.plot(xs, ys, color=f"C{k % 10}", lw=1.2, ls="-" if k < 10 else "--")
+                (line,) = ax.plot(xs, ys, lw=1.2, **protocol_colour(k))
                 handles.setdefault(proto, line)
         ax.set_title(n, fontsize=8)
         ax.tick_params(labelsize=6)
