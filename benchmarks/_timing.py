@@ -130,6 +130,24 @@ def time_runs(once: Callable[[], Any], repeats: int) -> Timings:
     return t
 
 
+def count_solves() -> dict:
+    """Count the static solves and their Newton iterations from here on (StaticSolver.solve wrapped):
+    the returned dict's "solves" and "iterations" grow; reset them between runs."""
+    import backends.dart.static_solver as ss
+
+    counts = {"solves": 0, "iterations": 0}
+    solve = ss.StaticSolver.solve
+
+    def counted(self, R, p, free):
+        out = solve(self, R, p, free)
+        counts["solves"] += 1
+        counts["iterations"] += out[3]
+        return out
+
+    ss.StaticSolver.solve = counted
+    return counts
+
+
 def end_values(res, bones=("talus", "fibula"), ligaments=()) -> list[str]:
     """'  talus yaw at end: ... deg' etc. for the bones/ligaments the model has, then the moment."""
     lines = []

@@ -75,7 +75,6 @@ def main(argv=None) -> int:
     _timing.pin_one_core()
     _static_defaults(args.option)
 
-    import backends.dart.static_solver as ss
     from anklelang.compiler import compile_file
     from anklelang.studies.doe import maximin_lhs
     from anklelang.studies.model_eval import model_evaluator
@@ -84,16 +83,7 @@ def main(argv=None) -> int:
     model = compile_file(args.spec)
     study = model.study(args.study)
     rows = maximin_lhs(args.samples, study_variables(study), int(study.options.get("seed", 0))).rows()
-    counts = {"solves": 0, "iterations": 0}
-    solve = ss.StaticSolver.solve
-
-    def counted(self, R, p, free):
-        out = solve(self, R, p, free)
-        counts["solves"] += 1
-        counts["iterations"] += out[3]
-        return out
-
-    ss.StaticSolver.solve = counted
+    counts = _timing.count_solves()
     evaluate = model_evaluator(model.to_json(), list(study.responses), list(study.protocols), "static")
     evaluate(rows[-1])  # warm: kernels loaded, caches read
     old = json.loads(Path(args.compare).read_text()) if args.compare else {}
