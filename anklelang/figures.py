@@ -409,6 +409,8 @@ class FigureWorkers:
                     raise RuntimeError("the figure worker process ended before drawing every figure")
                 continue
             b, k, ok, value = self._results.get()
+            if b is None:  # a sibling worker died (`_watch_siblings`): its task will not be drawn
+                raise value
             self._waiting.setdefault(b, {})[k] = (ok, value)
         del self._waiting[batch]
         out = []
@@ -476,7 +478,34 @@ def _first_worker(processes: int, tasks, results) -> None:
             _serve(tasks, results)
             os._exit(0)
         children.append(pid)
+    if children:
+        _watch_siblings(children, results)
     _serve(tasks, results)
+
+
+def _watch_siblings(children: list[int], results) -> None:
+    """In the first worker: a thread that reaps the siblings it forked and tells the parent when one dies
+    before the run ends (the OOM killer, a signal).  Its figure would never come, and the parent, which
+    watches only the first worker, waited for ever (review of session 11)."""
+    import os
+    import threading
+
+    def reap() -> None:
+        left = set(children)
+        while left:
+            try:
+                pid, status = os.wait()
+            except ChildProcessError:
+                return
+            left.discard(pid)
+            if os.WIFSIGNALED(status) or (os.WIFEXITED(status) and os.WEXITSTATUS(status) != 0):
+                how = (f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status)
+                       else f"exit status {os.WEXITSTATUS(status)}")
+                results.put((None, pid, False, RuntimeError(
+                    f"a figure worker (pid {pid}) ended by {how} before drawing every figure "
+                    "(out of memory?); the tables are written, run again with --no-figures or more memory")))
+
+    threading.Thread(target=reap, name="figure-siblings", daemon=True).start()
 
 
 def _serve(tasks, results) -> None:

@@ -418,3 +418,40 @@ def test_a_figure_task_that_cannot_be_sent_is_an_error_not_a_wait_forever():
     t.join(10)
     assert not waited, "the caller was still waiting for a task that never reached a worker"
     assert "error" in got and "pickle" in f"{type(got['error']).__name__} {got['error']}".lower()
+
+
+def dies_unless_first(first_parent: int) -> list:
+    """A figure task that the first worker (a child of the test process) draws in 2 s and that kills any
+    other worker (its parent is the first worker): a sibling ended by the OOM killer mid-figure."""
+    import os
+    import signal
+
+    if os.getppid() != first_parent:
+        os.kill(os.getpid(), signal.SIGKILL)
+    time.sleep(2.0)
+    return []
+
+
+def test_a_sibling_figure_worker_killed_mid_figure_is_an_error_not_a_wait():
+    """The parent watched only the first worker: a sibling's death left `anklec run` waiting for its figure
+    for ever.  Now the first worker reaps its siblings and says which one died and how, at once."""
+    import os
+    import threading
+
+    tasks = [(dies_unless_first, (os.getpid(),)) for _ in range(3)]
+    raised = []
+    with figures.FigureWorkers(2) as workers:
+        pending = workers.start(tasks)
+        t = threading.Thread(target=lambda: raised.append(_raises(pending.result)), daemon=True)
+        t.start()
+        t.join(60.0)
+    assert raised, "the parent still waits for the dead worker's figure after 60 s"
+    assert isinstance(raised[0], RuntimeError) and "ended by signal 9" in str(raised[0])
+
+
+def _raises(fn):
+    try:
+        fn()
+    except Exception as exc:  # noqa: BLE001
+        return exc
+    return None

@@ -396,8 +396,12 @@ def _run(args, clock, console, workers) -> int:
         console.print(f"[yellow]warning:[/] report.html not written: {exc}")
     clock.lap("report")
     if figures is not None:
-        paths = figures.paths()
-        console.print(f"{len(paths)} figure(s) in {out}")
+        try:
+            paths = figures.paths()
+        except RuntimeError as exc:  # a figure worker died (OOM killer): the tables, report and summary stand
+            console.print(f"[yellow]warning:[/] figures not drawn: {exc}")
+        else:
+            console.print(f"{len(paths)} figure(s) in {out}")
         clock.lap("figures")
         clock.workers("figures", figures.worker_cpu)
     if write_report is not None:
