@@ -1,9 +1,10 @@
 """report.html of `anklec run`: what was simulated, what came out, and how well it converged.
 
 One page next to the CSVs and figures, so a run can be read (and judged) without
-opening a notebook: the model summary (bones, ligaments, cartilage, contacts), one
-table set per protocol (end-of-protocol kinematics, ligament forces, moment), the
-convergence statistics from loads.csv and the driver's notes, the figures and links.
+opening a notebook: the comparison with the spec's published data and the figures first,
+then one table set per protocol (end-of-protocol kinematics, ligament forces, moment, the
+driver's notes), the model summary (bones, ligaments, cartilage, contacts), the
+convergence statistics from loads.csv, and links.
 """
 from __future__ import annotations
 
@@ -117,13 +118,12 @@ def convergence_section(runs: dict[str, dict]) -> Section:
             rows.append([label, name, "yes" if c["converged"] else "NO", c["steps"], c["iterations_total"],
                          _num(c["iterations_mean"], 1), c["iterations_max"], f"{c['residual_max']:.2e}",
                          _num(c["driver_seconds"], 1), len(res.notes)])
-    notes = [f"{label} {name}: {n}" for label, results in runs.items() for name, res in results.items()
-             for n in res.notes]
     return Section("Convergence", text="Per load step the static driver reports its Newton iterations and "
                                        "the final relative residual (loads.csv); the dynamic driver reports "
-                                       "its output frames.",
+                                       "its output frames.  A protocol's notes (warnings, friction, "
+                                       "snap-throughs) are listed in its own section above.",
                    tables=[Table(["model", "protocol", "converged", "steps", "iterations", "mean it/step",
-                                  "max it/step", "max residual", "driver s", "notes"], rows)], notes=notes)
+                                  "max it/step", "max residual", "driver s", "notes"], rows)])
 
 
 def data_section(model, results: dict) -> Section | None:
@@ -158,20 +158,20 @@ def prepare_run_report(out_dir, model, results: dict, baseline: dict | None = No
     blabel = f"{baseline_model.name if baseline_model is not None else 'baseline'} (baseline)"
     if baseline:
         runs[blabel] = baseline
-    sections = model_sections(model)
-    sections.append(convergence_section(runs))
+    # what a reader came for first (the published data, the figures), then each protocol's end state, the
+    # model's description and the solver's bookkeeping; a driver note is said once, in its protocol's section
     data = data_section(model, results)
-    if data is not None:
-        sections.append(data)
-    sections += [protocol_section(n, r) for n, r in results.items()]
+    first = [data] if data is not None else []
+    rest = [protocol_section(n, r) for n, r in results.items()]
     if baseline:
-        sections += [protocol_section(n, r, label=f"{blabel}: ") for n, r in baseline.items()]
+        rest += [protocol_section(n, r, label=f"{blabel}: ") for n, r in baseline.items()]
+    rest += model_sections(model) + [convergence_section(runs)]
     meta = f"{Path(model.source_file).name if model.source_file else model.name} · sha256 {model.source_hash[:12]}"
     template()
 
     def write() -> Path:
         figs = figures_in(out)
-        done = sections + ([Section("Figures", figures=figs)] if figs else [])
+        done = first + ([Section("Figures", figures=figs)] if figs else []) + rest
         links = csv_links(out)
         base_dir = out / "baseline"
         if base_dir.is_dir():

@@ -91,6 +91,17 @@ def test_report_has_protocol_tables_figures_and_links(compared_run):
     assert all((compared_run / f).is_file() for f in figs)
 
 
+def test_report_opens_with_results_and_says_each_note_once(compared_run):
+    """The figures came after the model's description and a wall of every protocol's notes, which the
+    protocol sections then repeated: now figures before the model, and each driver note once."""
+    page = (compared_run / "report.html").read_text()
+    heads = re.findall(r"<h2>(.*?)</h2>", page)
+    assert heads.index("Figures") < heads.index("pull") < heads.index("Model") < heads.index("Convergence")
+    bodies = dict(zip(heads, re.split(r"<h2>.*?</h2>", page)[1:]))
+    assert 'class="note"' in bodies["pull"], "the run's driver notes (friction) are missing from its section"
+    assert 'class="note"' not in bodies["Convergence"], "the notes are repeated under Convergence"
+
+
 def test_a_failing_report_does_not_hide_the_results(tiny_spec, tmp_path, monkeypatch, capsys):
     import anklelang.run_report as rr
     from anklelang.cli import main
