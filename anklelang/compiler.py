@@ -57,6 +57,10 @@ def _check_spec(spec: A.Spec, *, geometry: bool = True,
     sink = DiagnosticSink()
     sources: dict[str, list[str]] = {}
     items, texts = load_items(spec, sink, sources)
+    if sink.has_errors:  # an included file that did not parse or could not be read: stop here, since every
+        # reference to its blocks would be reported again as "unknown protocol ..." (one U+2212 minus sign in
+        # an included protocols file gave 20 such errors, the cause 12th among them)
+        return None, sorted(sink.items, key=lambda d: (d.file != spec.file, d.file, d.line, d.col)), sources
     cache_key = ir_cache.key(spec.file, texts) if geometry and not sink.has_errors else None
     hit = ir_cache.load(cache_key) if cache_key else None
     if hit is not None:  # the same texts, compiler and meshes/data compiled before: its IR and warnings
@@ -83,6 +87,21 @@ def _check_spec(spec: A.Spec, *, geometry: bool = True,
         if from_file:
             ir_cache.store_index(spec.file, cache_key, sources)
     return model, diags, sources
+
+
+def spec_warnings(path: str | os.PathLike) -> list[str]:
+    """The warnings of the spec file at `path`, one line each (`FILE:LINE:COL: MESSAGE (hint: ...)`), for the
+    commands that compile and then simulate: `anklec check` printed them, `anklec run` did not, so a spec
+    whose recordings no case reads (or an attribute that changes nothing) ran without a word.  Call after
+    compile_file: the compilation is then a cache hit."""
+    _model, diags = check_file(path)
+    out = []
+    for d in diags:
+        if d.is_error:
+            continue
+        where = f"{d.file}:{d.line}:{d.col}" if d.line else d.file
+        out.append(f"{where}: {d.message}" + (f" (hint: {d.hint})" if d.hint else ""))
+    return out
 
 
 def check_text(text: str, path: str = "<spec>", *, geometry: bool = True) -> tuple[Model | None, list[Diagnostic]]:

@@ -6,6 +6,7 @@ and Ctrl-C ends `anklec run` with exit 130 and one line.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -64,10 +65,12 @@ def cli(capsys, *argv) -> tuple[int, str]:
 
 def error_lines(err: str) -> list[str]:
     """The non-empty stderr lines, without the one-line notice that the numba kernels are compiling
-    (printed first whenever the kernel cache is stale: progress, not a part of the error)."""
+    (printed first whenever the kernel cache is stale: progress, not a part of the error) and without the
+    spec's own warnings `anklec run` prints first, one line each (`warning: FILE:LINE:COL: ...`)."""
     from anklelang.kernel_cache import MESSAGE
 
-    return [line for line in err.splitlines() if line.strip() and line.strip() != MESSAGE]
+    return [line for line in err.splitlines() if line.strip() and line.strip() != MESSAGE
+            and not re.match(r"warning: \S+:\d+:\d+: ", line)]
 
 
 # -- top level -------------------------------------------------------------------------------------
@@ -243,6 +246,7 @@ def test_static_non_convergence_says_where_and_why(capsys, spec, tmp_path):
                   "huge_load.ankle")
     rc, err = cli(capsys, "run", bad, "-p", "pull", "-o", tmp_path / "o", "--no-figures")
     assert rc == 1
+    assert re.search(r"^warning: \S+huge_load.ankle:\d+:\d+: load 1e\+09 N is implausibly large", err, re.M), err
     lines = error_lines(err)
     assert len(lines) == 2, err
     msg, hint = lines

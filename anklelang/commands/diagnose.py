@@ -8,6 +8,7 @@ Exit 0 whatever the verdict; 1 for a user mistake.
 from __future__ import annotations
 
 import os
+import sys
 
 FAMILIES = ("restraint", "boundary", "force", "cartilage", "stiffness", "friction", "rate", "marker", "reference")
 ALIASES = {"load": "force", "tendon": "force"}  # earlier family names: a load and a tendon are one force now
@@ -102,6 +103,11 @@ def run(args) -> int:
     from anklelang.cli import check_output_dir
 
     check_output_dir(args.out)
+    from anklelang.compiler import compile_file, spec_warnings
+
+    compile_file(args.spec)  # a spec error now, at its file:line:col (the diagnosis then reads it from the cache)
+    for text in spec_warnings(args.spec):
+        print(f"anklec: warning: {text}", file=sys.stderr)
     holdout = None
     if args.holdout is not None:
         holdout = [] if args.holdout.strip().lower() == "none" else \

@@ -294,6 +294,17 @@ def _table(model, results, baseline, console) -> None:
     console.print(t)
 
 
+def _print_spec_warnings(console, spec) -> None:
+    """The spec's own warnings (what `anklec check` says), before the run: never a silent run of a spec
+    the compiler has doubts about."""
+    from rich.markup import escape
+
+    from anklelang.compiler import spec_warnings
+
+    for text in spec_warnings(spec):
+        console.print(f"[yellow]warning:[/] {escape(text)}", soft_wrap=True)  # one line each: grep finds them
+
+
 def run(args) -> int:
     clock = _Clock()  # from here: start-up (before it: "interpreter", Python and the imports of anklec)
     from rich.console import Console
@@ -330,9 +341,12 @@ def _run(args, clock, console, workers) -> int:
 
     out = Path(args.output)
     model = compile_file(args.spec)
+    _print_spec_warnings(console, args.spec)
     protocols = _select(model, args.protocol, f"spec {args.spec}")
     _check_step_count(model, protocols, args.step_deg)
     baseline_model = compile_file(args.compare) if args.compare else None
+    if args.compare:
+        _print_spec_warnings(console, args.compare)
     base_protocols = []
     if baseline_model is not None:
         have = {p.name for p in baseline_model.protocols}

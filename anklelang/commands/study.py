@@ -177,6 +177,8 @@ def _compile(spec: str):
     model, diags = check_file(spec)
     if model is None:
         raise SpecError(diags)
+    for d in diags:  # the spec's warnings, as `anklec check` prints them: a study never runs on them silently
+        print(d.render(), file=sys.stderr)
     return model
 
 

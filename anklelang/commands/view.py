@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import sys
 from pathlib import Path
 
 from anklelang.cli import UserError
@@ -36,6 +37,10 @@ def run(args) -> int:
     if args.results is not None:
         _check_results(args.results, args.spec, args.protocol)
     model = compile_file(args.spec)
+    from anklelang.compiler import spec_warnings
+
+    for text in spec_warnings(args.spec):
+        print(f"anklec: warning: {text}", file=sys.stderr)
     if args.protocol:
         try:
             model.protocol(args.protocol)
