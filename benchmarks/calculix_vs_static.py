@@ -98,7 +98,7 @@ def end(folder: Path, protocol: str, spec: str, step_deg) -> tuple[dict, tuple |
     res = to_run_result(model, info, incs, read_iterations(work / f"{protocol}.sta", info.lead_steps), float("nan"))
     k = int(incs[-1].time - 1e-9)
     phase, _, release = info.steps[k]
-    frac = 1.0 if release else incs[-1].time - k
+    frac = 1.0 if release else info.phase_share(k, incs[-1].time - k)
     last = [r for r in res.loads if r["step"] == res.last_step()][0]
     print(f"partial ccx run: last converged increment in phase {phase} at {frac:.4f} of it "
           f"({last['input_deg']} deg)", file=sys.stderr)

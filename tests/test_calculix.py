@@ -324,8 +324,10 @@ def test_deck_numbers_nodes_compactly_and_grounds_only_free_dofs(tmp_path):
 
 def test_seating_springs_go_inside_the_last_rotation_or_in_a_step_after(tmp_path):
     """The deck's seating springs ramp away inside the turn (the bones then turn on unbiased), their
-    share read back per increment; with seat_release=None a release step follows the protocol."""
-    from backends.calculix.results import seat_share
+    share read back per increment; the turn's part after the window is a ccx step of its own (ccx
+    then starts it with its linearised first iteration, not an extrapolation of the release's last
+    drift: deck._phase_parts); with seat_release=None a release step follows the protocol."""
+    from backends.calculix.results import Increment, seat_share, to_run_result
 
     model = three_bone_model()
     proto = model.protocols[0]  # cal's z stays free in the turn (a DOF fixed after the preload releases there)
@@ -336,14 +338,30 @@ def test_seating_springs_go_inside_the_last_rotation_or_in_a_step_after(tmp_path
     steps = (tmp_path / "in.inp").read_text().split("*STEP")[2:]  # [0]: header, [1]: the settle step
     names = [name for name, _, _ in info.steps]
     turn = names.index("rotate")
-    assert "*TEMPERATURE\nSEAT, 1." in steps[turn] and all("*TEMPERATURE" not in s for i, s in enumerate(steps)
-                                                          if i != turn)
+    assert names.count("rotate") == 2 and names[turn + 1] == "rotate"
+    assert info.step_spans[turn:turn + 2] == [(0.0, 0.75), (0.75, 1.0)]
+    angle = np.radians(info.steps[turn][1])
+    rot_node = info.bones["cal"].rot
+    target = [float(ln.split(",")[3]) for s_ in steps[turn:turn + 2] for ln in s_.splitlines()
+              if ln.startswith(f"{rot_node}, 3, 3,")]
+    np.testing.assert_allclose(target, [0.75 * angle, angle], rtol=1e-9)
+    assert "*TEMPERATURE\nSEAT, 0.75" in steps[turn] and "*TEMPERATURE\nSEAT, 1." in steps[turn + 1]
+    assert all("*TEMPERATURE" not in s_ for i, s_ in enumerate(steps) if i not in (turn, turn + 1))
     assert not any(release for *_, release in info.steps)
-    shares = [seat_share(info, turn, turn + f) for f in (0.1, 0.25, 0.5, 0.75, 1.0)]
-    assert shares[:2] == [1.0, 1.0] and 0.0 < shares[2] < 0.1 and shares[3:] == [0.0, 0.0]
+    # the temperature is the share of the rotation across both steps: the schedule as one curve
+    shares = [seat_share(info, turn, turn + f / 0.75) for f in (0.1, 0.25, 0.5, 0.75)]
+    assert shares[:2] == [1.0, 1.0] and 0.0 < shares[2] < 0.1 and shares[3] == 0.0
+    assert seat_share(info, turn + 1, turn + 1.5) == 0.0
     assert seat_share(info, turn - 1, turn - 0.5) == 1.0 and seat_share(info, len(names) - 1, len(names)) == 0.0
+    # read back, the input angle runs on through the step boundary
+    incs = [Increment(time=turn + f) for f in (0.5, 1.0, 1.5, 2.0)]
+    rows = to_run_result(model, info, incs, {}, 0.0).loads
+    np.testing.assert_allclose([r["input_deg"] for r in rows],
+                               np.degrees(angle) * np.array([0.375, 0.75, 0.875, 1.0]), atol=1e-6)
+    whole = export_deck(model, "ER", tmp_path / "whole.inp", seat_release=(0.25, 1.0))
+    assert [n for n, _, _ in whole.steps].count("rotate") == 1  # a window to the turn's end: one step
     after = export_deck(model, "ER", tmp_path / "after.inp", seat_release=None)
-    assert after.steps[-1][2] and len(after.steps) == len(info.steps) + 1
+    assert after.steps[-1][2] and len(after.steps) == len(info.steps)  # the turn whole, the release after it
     assert seat_share(after, len(after.steps) - 2, len(after.steps) - 1.0) == 1.0
     assert seat_share(after, len(after.steps) - 1, len(after.steps)) == 0.0
     with pytest.raises(ValueError):

@@ -127,10 +127,19 @@ class DeckInfo:
     # the step's start and end (ccx ramps it linearly in the step): results.seat_share reads the two
     seat_schedule: tuple = SEAT_SCHEDULE
     seat_temps: list[tuple[float, float]] = field(default_factory=list)
+    # per entry of `steps`: the (start, end) shares of its phase's rotation it covers (a phase can span two
+    # ccx steps: deck._phase_parts); ccx's step time runs 0 -> 1 between them
+    step_spans: list[tuple[float, float]] = field(default_factory=list)
     lead_steps: int = 0  # ccx steps before the protocol's first phase (the held settle step), not in `steps`
     contact_print: bool = False  # the steps print the contact tractions (CSTR)
     weights: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (centre-of-mass node, weight N) per bone
     warnings: list[str] = field(default_factory=list)
+
+    def phase_share(self, k: int, frac: float) -> float:
+        """The share of its phase that ccx step k (0-based, after the lead steps) has reached at the
+        share `frac` of its own step time."""
+        s0, s1 = self.step_spans[k] if k < len(self.step_spans) else (0.0, 1.0)
+        return s0 + (s1 - s0) * frac
 
 
 def export_deck(model: Model, protocol: str, path, friction: float | None = None,
@@ -377,7 +386,6 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg, release):
     angle_total = {b.name: np.zeros(3) for b in model.bones}  # rotation-node values so far (rad)
     moved_axes: dict[str, set[int]] = {b.name: set() for b in model.bones}
     loads_on: list = []
-    steps_taken = 0
     release_after, in_phase, _, window = release
     seat_t = 0.0  # the seating springs' temperature so far
     _settle_step(w, model, info)
@@ -385,14 +393,9 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg, release):
         n_steps = max(1, ph.steps)
         if step_deg and ph.kind == "rotate" and ph.rotation is not None:
             n_steps = max(1, int(np.ceil(abs(np.degrees(ph.rotation.angle)) / step_deg - 1e-9)))
-        first = k == 0
         w.comment(f"phase {ph.name} ({ph.kind}, {windows[k][2] - windows[k][1]:g} s of the protocol)")
-        w.line("*STEP, NLGEOM, INC=100000")
-        _controls(w)
-        w.line("*STATIC")
-        inc = FIRST_INCREMENT if first else 1.0 / n_steps
-        w.line(f"{real(inc)}, 1., {real(min(inc, 1e-9))}, {real(1.0 / n_steps)}")
         drive_bone, drive_dof, sign = None, -1, 1.0
+        axis, start_angles = None, None
         if ph.rotation is not None:
             rot = ph.rotation
             axis = np.asarray(rot.axis, float) / np.linalg.norm(rot.axis)
@@ -413,63 +416,23 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg, release):
                     "fixed" in states[rot.bone][k][:3]:
                 warnings.append(f"phase {ph.name}: {rot.bone} turns about its reference node (the first rotation's "
                                 "point), not this phase's point, while a translation is held")
-            angle_total[rot.bone] = angle_total[rot.bone] + axis * rot.angle
+            start_angles = angle_total[rot.bone].copy()
             moved_axes[rot.bone] |= {d for d in range(3) if abs(axis[d]) > 1e-9}
             info.driven = info.driven or rot.bone
-        w.line("*BOUNDARY, OP=NEW")
-        if info.seat_anchors:
-            w.line("SEATANCHOR, 1, 3, 0.")
-        hold_previous = []
-        for bone in model.bones:
-            b = info.bones[bone.name]
-            for d in range(6):
-                node = b.ref if d < 3 else b.rot
-                # 'prescribed' outside its own rotation phase holds the DOF where the rotation left it
-                is_fixed = bone.name == model.ground or states[bone.name][k][d] in ("fixed", "prescribed")
-                driven_here = drive_bone == bone.name and d >= 3
-                if driven_here and (drive_dof < 0 or d - 3 == drive_dof or states[bone.name][k][d] != "free"):
-                    w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, {real(angle_total[bone.name][d - 3])}")
-                    continue
-                if not is_fixed:
-                    continue
-                ever_free = any(states[bone.name][j][d] == "free" for j in range(k))
-                if d >= 3 and (d - 3) in moved_axes[bone.name]:
-                    w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, {real(angle_total[bone.name][d - 3])}")
-                elif ever_free:
-                    hold_previous.append((node, d % 3 + 1))
-                else:
-                    w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, 0.")
-        if hold_previous:
-            w.line("*BOUNDARY, FIXED")
-            w.lines.extend(f"{n}, {d}, {d}" for n, d in hold_previous)
-        new_loads = [l for l in ph.loads if l not in loads_on]
-        if any(l not in ph.loads for l in loads_on) or new_loads:
-            w.line("*CLOAD, OP=NEW")
-            _weight_loads(w, info)
-            for load in ph.loads:
-                b = info.bones[load.bone]
-                bone = model.bone(load.bone)
-                F = load.force * np.asarray(load.direction, float)
-                at = np.asarray(load.point if load.point is not None else bone.frame.origin, float)
-                M = np.cross(at - b.ref_xyz, F)
-                for d in range(3):
-                    if abs(F[d]) > 0:
-                        w.line(f"{b.ref}, {d + 1}, {real(F[d])}")
-                    if abs(M[d]) > 1e-9:
-                        w.line(f"{b.rot}, {d + 1}, {real(M[d])}")
-            loads_on = list(ph.loads)
-        t_start = seat_t
-        if k == in_phase and info.seat_nodes:
-            lo, hi = window
-            w.comment(f"the seating springs ramp to zero between {100 * lo:g} and {100 * hi:g} % of this rotation "
-                      "(temperature 0 -> 1 over the step, their curves squeezed into that window)")
-            w.line("*TEMPERATURE", "SEAT, 1.")
-            seat_t = 1.0
-        _prints(w, info.contact_print)
-        angle_deg = float(np.degrees(ph.rotation.angle)) if ph.rotation is not None else 0.0
-        info.steps.append((ph.name, angle_deg, False))
-        info.seat_temps.append((t_start, seat_t))
-        info.drive_dof.append((drive_bone or "", drive_dof, sign))
+        releasing = k == in_phase and bool(info.seat_nodes)
+        for s0, s1 in _phase_parts(window if releasing else None):
+            if ph.rotation is not None:
+                angle_total[rot.bone] = start_angles + axis * ph.rotation.angle * s1
+            t_start = seat_t
+            if releasing:
+                seat_t = s1  # the temperature is the share of the rotation: 0 -> 1 over the phase
+            loads_on = _write_part(w, model, info, states, ph, k, n_steps, (s0, s1), angle_total, moved_axes,
+                                   drive_bone, drive_dof, loads_on, releasing, seat_t, window)
+            angle_deg = float(np.degrees(ph.rotation.angle)) if ph.rotation is not None else 0.0
+            info.steps.append((ph.name, angle_deg, False))
+            info.step_spans.append((s0, s1))
+            info.seat_temps.append((t_start, seat_t))
+            info.drive_dof.append((drive_bone or "", drive_dof, sign))
         releases = [(1.0, "the seating springs ramp to zero (temperature 0 -> 1)")] \
             if k == release_after and in_phase is None else []
         for temp, what in (releases if info.seat_nodes else []):
@@ -479,10 +442,88 @@ def _write_steps(w, model, proto, states, info, warnings, step_deg, release):
             w.line("*STATIC", "0.05, 1., 1e-09, 0.25", "*TEMPERATURE", f"SEAT, {real(temp)}")
             _prints(w, info.contact_print)
             info.steps.append((ph.name, angle_deg, True))
+            info.step_spans.append((1.0, 1.0))
             info.seat_temps.append((seat_t, temp))
             seat_t = temp
             info.drive_dof.append((drive_bone or "", drive_dof, sign))
-        steps_taken += n_steps
+
+
+def _phase_parts(window) -> list[tuple[float, float]]:
+    """The ccx steps of one phase as (start, end) shares of it: one, or, for the rotation that releases
+    the seating springs inside itself, a second step from the window's end on.  In the refined ER30 the
+    increment after the one in which the springs finish releasing (the bones' last drift to their
+    unbiased pose) diverged at any size (the fibula's rotation node at 1.5e5 N*mm, six cutbacks to 1e-3
+    of a 2 deg step), with or without friction and with the springs' last share kept; restarted from
+    the same pose as the first increment of a new step it converges.  What ccx does differently there:
+    the step's first iterate is linearised, the later increments' is the last increment's motion
+    extrapolated (docs/validation.md, session 12)."""
+    if window is None or window[1] >= 1.0:
+        return [(0.0, 1.0)]
+    return [(0.0, window[1]), (window[1], 1.0)]
+
+
+def _write_part(w, model, info, states, ph, k, n_steps, span, angle_total, moved_axes, drive_bone, drive_dof,
+                loads_on, releasing, seat_t, window):
+    """One ccx *STEP covering the shares `span` of phase k; returns the loads now on."""
+    s0, s1 = span
+    if s0 > 0:
+        w.comment(f"phase {ph.name} from {100 * s0:g} % on: a ccx step of its own (deck._phase_parts)")
+    w.line("*STEP, NLGEOM, INC=100000")
+    _controls(w)
+    w.line("*STATIC")
+    part = s1 - s0
+    inc = FIRST_INCREMENT if k == 0 and s0 == 0.0 else min(1.0, 1.0 / (n_steps * part))
+    w.line(f"{real(inc)}, 1., {real(min(inc, 1e-9))}, {real(min(1.0, 1.0 / (n_steps * part)))}")
+    w.line("*BOUNDARY, OP=NEW")
+    if info.seat_anchors:
+        w.line("SEATANCHOR, 1, 3, 0.")
+    hold_previous = []
+    for bone in model.bones:
+        b = info.bones[bone.name]
+        for d in range(6):
+            node = b.ref if d < 3 else b.rot
+            # 'prescribed' outside its own rotation phase holds the DOF where the rotation left it
+            is_fixed = bone.name == model.ground or states[bone.name][k][d] in ("fixed", "prescribed")
+            driven_here = drive_bone == bone.name and d >= 3
+            if driven_here and (drive_dof < 0 or d - 3 == drive_dof or states[bone.name][k][d] != "free"):
+                w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, {real(angle_total[bone.name][d - 3])}")
+                continue
+            if not is_fixed:
+                continue
+            ever_free = any(states[bone.name][j][d] == "free" for j in range(k))
+            if d >= 3 and (d - 3) in moved_axes[bone.name]:
+                w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, {real(angle_total[bone.name][d - 3])}")
+            elif ever_free:
+                hold_previous.append((node, d % 3 + 1))
+            else:
+                w.line(f"{node}, {d % 3 + 1}, {d % 3 + 1}, 0.")
+    if hold_previous:
+        w.line("*BOUNDARY, FIXED")
+        w.lines.extend(f"{n}, {d}, {d}" for n, d in hold_previous)
+    new_loads = [l for l in ph.loads if l not in loads_on]
+    if any(l not in ph.loads for l in loads_on) or new_loads:
+        w.line("*CLOAD, OP=NEW")
+        _weight_loads(w, info)
+        for load in ph.loads:
+            b = info.bones[load.bone]
+            bone = model.bone(load.bone)
+            F = load.force * np.asarray(load.direction, float)
+            at = np.asarray(load.point if load.point is not None else bone.frame.origin, float)
+            M = np.cross(at - b.ref_xyz, F)
+            for d in range(3):
+                if abs(F[d]) > 0:
+                    w.line(f"{b.ref}, {d + 1}, {real(F[d])}")
+                if abs(M[d]) > 1e-9:
+                    w.line(f"{b.rot}, {d + 1}, {real(M[d])}")
+        loads_on = list(ph.loads)
+    if releasing:
+        lo, hi = window
+        w.comment(f"the seating springs ramp to zero between {100 * lo:g} and {100 * hi:g} % of this rotation "
+                  f"(temperature = the share of the rotation, here {s0:g} -> {s1:g}; their curves squeezed into "
+                  "that window)")
+        w.line("*TEMPERATURE", f"SEAT, {real(seat_t)}")
+    _prints(w, info.contact_print)
+    return loads_on
 
 
 def _settle_step(w, model, info):

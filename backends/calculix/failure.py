@@ -73,9 +73,10 @@ def explain(info, log_text: str, incs) -> str:
     frac = max(0.0, done - k)
     what = f"the release of the seating springs after phase {phase}" if release else f"phase {phase}"
     lead = info.lead_steps
-    where = f"ccx stopped in {what} (ccx step {k + 1 + lead} of {len(info.steps) + lead}) at {100 * frac:.1f} % of it"
+    share = frac if release else info.phase_share(k, frac)  # of the phase, which may span two ccx steps
+    where = f"ccx stopped in {what} (ccx step {k + 1 + lead} of {len(info.steps) + lead}) at {100 * share:.1f} % of it"
     if angle and not release:
-        where += f" ({angle * frac:.2f} of {angle:g} deg)"
+        where += f" ({angle * share:.2f} of {angle:g} deg)"
     attempts = failed_attempts(log_text)
     if not attempts:
         return where + "; ccx's log names no failed attempt (see its .log)"

@@ -130,7 +130,7 @@ def to_run_result(model: Model, info: DeckInfo, incs: list[Increment], iteration
         frac = 1.0 if release else inc.time - k
         bone, dof, sign = info.drive_dof[k]
         if bone:
-            input_deg = round(angle_deg * frac, 9)
+            input_deg = round(angle_deg * info.phase_share(k, frac), 9)
             if dof >= 0:
                 moment_from = (bone, dof, sign)
         for b in model.bones:
