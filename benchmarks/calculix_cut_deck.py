@@ -48,25 +48,33 @@ def cut(deck_text: str, u: dict[int, list[float]], frictionless: bool, step_deg:
     if frictionless:
         model = re.sub(r"\*FRICTION\n[^\n]*\n", "", model)
     steps = deck_text[first_phase:].split("*STEP, NLGEOM, INC=100000\n")[1:]
-    turns = [s for s in steps if "** the seating springs ramp" in s] or [s for s in steps if "*TEMPERATURE" not in s]
-    turn = turns[-1]
-    driven = [(int(n), float(v)) for n, v in re.findall(r"^(\d+), 3, 3, ([-\d.e]+)$", turn, re.M)
-              if float(v) != 0.0]
-    if not driven:
-        raise SystemExit("no prescribed rotation found in the deck's last rotation")
-    rot_node, end_rad = driven[-1]
+    rot_nodes = {int(rot) for _, _, rot in bones}
+    targets = [{int(n): v for n, d, v in re.findall(r"^(\d+), (\d), \2, ([-\d.e]+)$", st, re.M) if int(n) in rot_nodes}
+               for st in steps]
+    turning = [k for k in range(len(steps)) if any(v != (targets[k - 1] if k else {}).get(n, "0.")
+                                                  for n, v in targets[k].items() if float(v) != 0.0)]
+    if not turning:
+        raise SystemExit("no step of the deck changes a prescribed rotation")
+    turn = steps[turning[-1]]
+    rot_node, end_rad = next((n, float(v)) for n, v in reversed(list(targets[turning[-1]].items())) if float(v) != 0.0)
     start_rad = u[rot_node][2]
     end_deg, start_deg = math.degrees(end_rad), math.degrees(start_rad)
+    in_turn = "*TEMPERATURE" in turn  # the seating springs go inside this rotation: temperature = its share
+    released_before = any("*TEMPERATURE" in st for st in steps[:turning[-1]])
+
+    def seat(deg: float) -> str:
+        return f"SEAT, {deg / end_deg:.9g}" if in_turn else f"SEAT, {1.0 if released_before else 0.0:g}"
     controls = re.search(r"(\*CONTROLS, PARAMETERS=TIME INCREMENTATION\n.*?)\*STATIC", steps[0], re.S).group(1)
     cload = re.search(r"\*CLOAD, OP=NEW\n(?:[^*][^\n]*\n)+", deck_text[first_phase:]).group(0)
-    boundary = "*BOUNDARY, OP=NEW" + turn.split("*BOUNDARY, OP=NEW")[1].split("**")[0].split("*TEMPERATURE")[0]
+    boundary = "*BOUNDARY, OP=NEW" + re.split(r"\n\*\*|\n\*TEMPERATURE|\n\*CLOAD|\n\*NODE PRINT",
+                                             turn.split("*BOUNDARY, OP=NEW")[1])[0] + "\n"
     out = [model.rstrip("\n"), f"** prescribe: every bone to its pose at {start_deg:.4f} deg",
            "*STEP, NLGEOM, INC=100000", controls.rstrip("\n"), "*STATIC", f"{1 / jump:g}, 1., 1e-09, {1 / jump:g}",
            "*BOUNDARY, OP=NEW", "SEATANCHOR, 1, 3, 0."]
     for _, ref, rot in bones:
         for node in (int(ref), int(rot)):
             out += [f"{node}, {d + 1}, {d + 1}, {u.get(node, [0.0] * 3)[d]:.9g}" for d in range(3)]
-    out += [cload.rstrip("\n"), "*TEMPERATURE", f"SEAT, {start_deg / end_deg:.9g}", *PRINTS]
+    out += [cload.rstrip("\n"), "*TEMPERATURE", seat(start_deg), *PRINTS]
     out += ["** hold there one increment (ccx pairs the contacts at the pose)", "*STEP, NLGEOM, INC=100000",
             controls.rstrip("\n"), "*STATIC", "1., 1., 1e-09, 1.", "*NODE PRINT, NSET=POSE", "U", "*END STEP"]
     ends = [new_step_at, end_deg] if new_step_at is not None else [end_deg]
@@ -77,7 +85,7 @@ def cut(deck_text: str, u: dict[int, list[float]], frictionless: bool, step_deg:
                                 f"{math.radians(stop):.10g}")
         out += [f"** released: the rotation from {at:.4f} to {stop:g} deg", "*STEP, NLGEOM, INC=100000",
                 controls.rstrip("\n"), "*STATIC", f"{inc:.6g}, 1., 1e-09, {inc:.6g}", part.rstrip("\n"),
-                "*TEMPERATURE", f"SEAT, {stop / end_deg:.9g}", *PRINTS]
+                "*TEMPERATURE", seat(stop), *PRINTS]
         at = stop
     return "\n".join(out) + "\n"
 

@@ -565,3 +565,44 @@ def test_a_newton_cycle_is_told_apart_from_a_divergence():
     assert first.outcome == "diverged" and second.outcome == "not converging"
     assert stalled(second.series) and not stalled((1e4, 3e3, 1e3, 300.0, 90.0))
     assert second.node == 11732 and second.dof == 2 and second.series[-1] == 990.0
+
+
+def test_a_cut_deck_starts_the_last_rotation_from_a_runs_pose(tmp_path):
+    """benchmarks/calculix_cut_deck.py (the reproducer of docs/validation.md "Session 12"): every bone's
+    nodes prescribed to the values a run printed at the chosen time, then the deck's last rotation from
+    the angle reached to its end (optionally in two ccx steps), the temperature the share of the rotation."""
+    import re
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from calculix_cut_deck import cut, refrot_at
+
+    model = three_bone_model()
+    proto = model.protocols[0]  # cal's z free in the turn: the seating springs go inside it
+    free_z = [ph.model_copy(update={"dofs": {**ph.dofs, "cal": ph.dofs["cal"][:2] + ("free",) + ph.dofs["cal"][3:]}})
+              for ph in proto.phases]
+    model = model.model_copy(update={"protocols": [proto.model_copy(update={"phases": free_z})]})
+    info = export_deck(model, "ER", tmp_path / "ER.inp")
+    text = (tmp_path / "ER.inp").read_text()
+    rot = info.bones["cal"].rot
+    end = [float(ln.split(",")[3]) for ln in text.splitlines() if ln.startswith(f"{rot}, 3, 3,")][-1]
+    u = {b.ref: [0.1, 0.2, 0.3] for b in info.bones.values()} | {b.rot: [0.0, 0.0, 0.0] for b in info.bones.values()}
+    u[rot] = [0.0, 0.0, 0.5 * end]
+    rows = "\n".join(f"{n:10d}  {x:.6E}  {y:.6E}  {z:.6E}" for n, (x, y, z) in sorted(u.items()))
+    (tmp_path / "ER.dat").write_text(f" displacements (vx,vy,vz) for set REFROT and time  0.2500000E+01\n\n{rows}\n\n")
+    read = refrot_at(tmp_path / "ER.dat", 2.5)
+    assert read.keys() == u.keys() and all(read[n] == pytest.approx(u[n]) for n in u)
+
+    def target(step):
+        return float(re.search(rf"^{rot}, 3, 3, (\S+)$", step, re.M).group(1))
+
+    steps = cut(text, u, False, 1.0, None).split("*STEP, NLGEOM, INC=100000")[1:]
+    assert len(steps) == 4  # settle, prescribe, hold, released
+    for b in info.bones.values():
+        assert f"\n{b.ref}, 1, 1, 0.1\n" in steps[1] and f"\n{b.ref}, 3, 3, 0.3\n" in steps[1]
+    assert target(steps[1]) == pytest.approx(0.5 * end) and "SEAT, 0.5\n" in steps[1]
+    assert target(steps[3]) == pytest.approx(end) and "SEAT, 1\n" in steps[3] and "*END STEP" in steps[3]
+    two = cut(text, u, False, 1.0, 0.75 * np.degrees(end)).split("*STEP, NLGEOM, INC=100000")[1:]
+    assert len(two) == 5 and target(two[3]) == pytest.approx(0.75 * end) and "SEAT, 0.75\n" in two[3]
+    assert target(two[4]) == pytest.approx(end)
