@@ -297,7 +297,9 @@ class DataSet(Frozen):
     cases: dict[str, str]  # data case -> protocol name
     span: Span | None = None
     marker_offsets: list[MarkerOffset] = Field(default_factory=list)  # additive (diagnosis)
-    zero_at: str | None = None  # recordings zeroed at the end of this phase (or "last_phase_start")
+    zero_at: str | None = None  # recordings zeroed at the end of this phase (or "last_phase_start") ...
+    zero_load: float | None = None  # ... or part-way through it: where its ramped load reaches this (N)
+    zero_angle: float | None = None  # ... or where its rotation has turned this (rad, signed)
 
 
 class DesignVariable(Frozen):

@@ -29,7 +29,7 @@ class Comparison:
     record: Record
     model: float
     marker: tuple | None = None  # the data set's marker frame of the record's bone (deg, mm)
-    zero: str | None = None  # the data set's zero pose
+    zero: object = None  # the data set's zero pose (a phase name, or readout.PartWay)
 
     @property
     def deviation(self) -> float:
@@ -47,7 +47,7 @@ class Comparison:
                 "deviation": self.deviation, "inside": self.inside}
 
 
-def model_value(res, record: Record, marker=None, zero: str | None = None) -> float:
+def model_value(res, record: Record, marker=None, zero=None) -> float:
     """The run read as `record` was recorded (KeyError when the run lacks that response)."""
     from anklelang.diagnose.readout import as_recorded
 
@@ -59,6 +59,8 @@ def model_value(res, record: Record, marker=None, zero: str | None = None) -> fl
 def compare(model, results: dict) -> tuple[list[Comparison], list[str]]:
     """(one Comparison per record of a protocol in `results`, notes on what could not be compared)."""
     import numpy as np
+
+    from anklelang.diagnose.readout import dataset_zero
 
     rows: list[Comparison] = []
     notes: list[str] = []
@@ -72,18 +74,40 @@ def compare(model, results: dict) -> tuple[list[Comparison], list[str]]:
             notes.append(f"data {ds.name}: not compared ({exc})")
             continue
         markers = {m.bone: (np.degrees(m.rotation), np.asarray(m.translation, float)) for m in ds.marker_offsets}
+        zero = dataset_zero(model, ds)  # a phase's end, or a PartWay pose with its fraction per protocol
+        notes += zero_notes(ds.name, zero, {p: results[p] for p in run_cases.values()})
         for case, proto in run_cases.items():
             for r in records:
                 if r.case != case:
                     continue
                 try:
-                    v = model_value(results[proto], r, markers.get(r.bone), ds.zero_at)
+                    v = model_value(results[proto], r, markers.get(r.bone), zero)
                 except KeyError as exc:
                     notes.append(f"data {ds.name}: {case} {r.response} at {r.input_angle_deg:g} not compared "
                                  f"({exc.args[0] if exc.args else exc})")
                     continue
-                rows.append(Comparison(ds.name, case, proto, r, float(v), markers.get(r.bone), ds.zero_at))
+                rows.append(Comparison(ds.name, case, proto, r, float(v), markers.get(r.bone), zero))
     return rows, notes
+
+
+def zero_notes(name: str, zero, runs: dict) -> list[str]:
+    """Where a part-way tare was read in each run: 'data d: channels zeroed at 54.4 N of phase preload
+    (ER30: step 2 of the run)' or '... (ER30: 0.35 of the way from step 1 to step 2)'."""
+    from anklelang.diagnose.readout import PartWay, zero_steps
+
+    if not isinstance(zero, PartWay):
+        return []
+    where = []
+    for proto, res in runs.items():
+        try:
+            at = zero_steps(res, zero)
+        except KeyError as exc:
+            where.append(f"{proto}: not read ({exc.args[0] if exc.args else exc})")
+            continue
+        where.append(f"{proto}: step {at[0][0]}" if len(at) == 1 else
+                     f"{proto}: {at[1][1]:.3g} of the way from step {at[0][0]} to step {at[1][0]}")
+    return [f"data {name}: kinematic channels zeroed at {zero.words()}, read between the run's steps "
+            f"by linear interpolation where none lands on it ({'; '.join(where)})"]
 
 
 def distinct(rows: list[Comparison]) -> list[tuple[Comparison, tuple[str, ...]]]:

@@ -46,7 +46,10 @@ CASES = ("tc_canal", "fibula_translation", "axial_load", "achilles", "zeroed_aft
          "ptcl_band", "fibula_pull", "atif_lax", "calcaneus_hold", "tf_tie", "toe_null_2",
          # session 11 (written before their runs): a tare part-way through the preload, a mostly horizontal
          # push on the fibula, the fibula held in a mixed DOF set (ty rz)
-         "zeroed_seated", "fibula_side_push", "fibula_strap")
+         "zeroed_seated", "fibula_side_push", "fibula_strap",
+         # session 12 (written before their runs, --defaults only): a tare between two of the spec's preload
+         # steps (98 N), a tare 3.5 deg into the external rotation
+         "zeroed_partway", "zeroed_in_rotation")
 
 
 def _fitted_vs_truth(js: dict, truth: dict) -> str:

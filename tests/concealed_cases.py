@@ -133,13 +133,19 @@ TRUTH = {
     # new in session 11 (written before their runs, each run once, default options, gravity on):
     # recordings tared part-way through the preload (at its 2nd of 5 steps: under gravity and 40 % of the
     # ramped axial load, a seating load), between the library's poses (the model's neutral and the preload's end)
-    "zeroed_seated": {},
+    "zeroed_seated": {"tare_load": 0.4 * 136.1},
     # 120 N on the fibula, mostly horizontal: medially toward the tibia (60 deg of the horizontal part), anteriorly
     # (30 deg), 10 deg distal (a clamp pressing the lateral malleolus); the earlier fibula forces were near-axial
     "fibula_side_push": {"force_N": 120.0},
     # the fibula held against mediolateral translation (world ty) and rotation about its long axis (rz) in
     # every phase (a strap round the malleoli): a mixed translation + rotation DOF set the library has not
     "fibula_strap": {},
+    # new in session 12 (written before their runs, default options only): recordings tared where the
+    # preload's ramp reached 98.0 N (the truth's preload in 25 steps, tared at its 18th: between the
+    # diagnosed spec's 3rd and 4th load steps, so its tare is read between two steps), and recordings tared
+    # 3.5 deg into the external rotation (once the rig's slack is taken up: part-way through a rotation)
+    "zeroed_partway": {"tare_load": 18 / 25 * 136.1},
+    "zeroed_in_rotation": {"tare_angle": 3.5},
 }
 TC_CANAL = _band("ITC", "talus", (-75.7, -69.5, 45.8), "calcaneus", (-74.8, -67.5, 40.6), (0, -0.88, -0.48),
                  30, 0.8)
@@ -208,7 +214,8 @@ def _achilles_vector(force: float = 350.0, tilt: float = 25.0, medial: float = 1
 
 def _truth_text(kind: str) -> str:
     flat = spec_edit.flatten(REFINED, os.path.dirname(REFINED))
-    if kind in ("none", "zeroed_after_preload", "zeroed_after_prerotation", "zeroed_seated") or kind in MARKERS:
+    if kind in ("none", "zeroed_after_preload", "zeroed_after_prerotation", "zeroed_seated", "zeroed_partway",
+                "zeroed_in_rotation") or kind in MARKERS:
         return flat  # the physics is unchanged (for the last two, so is the model: only the recording)
     blocks = {"toe_null": TOE_NULL, "tc_canal": TC_CANAL, "heel_lock": HEEL_LOCK, "joint_friction": JOINT_FRICTION,
               "deltoid_stiff": DELTOID_STIFF, "tn_band": TN_BAND, "cn_band": CN_BAND, "ct_stiff": CT_STIFF,
@@ -294,7 +301,19 @@ def tf_tie_text() -> str:
 
 
 ZERO_AT = {"zeroed_after_preload": "preload", "zeroed_after_prerotation": "last_phase_start",
-           "zeroed_seated": ("preload", 2)}
+           "zeroed_seated": ("preload", 2), "zeroed_partway": ("preload", 18),
+           "zeroed_in_rotation": ("external_rotation", 7)}  # 7 of the spec's 0.5 deg steps (--defaults only)
+PRELOAD_STEPS = {"zeroed_partway": 25}  # the truth's preload in finer steps than the spec's 5 (a real ramp)
+
+
+def _truth_model(kind: str, compile_text):
+    from anklelang.diagnose.mechanisms.base import map_phases
+
+    truth = compile_text(_truth_text(kind), REFINED)
+    if kind in PRELOAD_STEPS:
+        truth = map_phases(truth, lambda ph: ph.model_copy(update={"steps": PRELOAD_STEPS[kind]})
+                           if ph.name == "preload" else ph)
+    return truth
 
 
 def _diagnose(kind: str, tmp_path, holdout=HOLDOUT, sites=1, defaults=False, progress=None):
@@ -306,7 +325,7 @@ def _diagnose(kind: str, tmp_path, holdout=HOLDOUT, sites=1, defaults=False, pro
     from anklelang.diagnose.synthetic import recordings_from_model, write_csv
 
     step, res = (None, None) if defaults else (STEP_DEG, CONTACT_RES)
-    truth = compile_text(_truth_text(kind), REFINED)
+    truth = _truth_model(kind, compile_text)
     rows = recordings_from_model(truth, CASES, CHANNELS, seed=NULL_SEEDS.get(kind, 11), step_deg=step,
                                  marker=MARKERS.get(kind), contact_resolution=res,
                                  zero_at=ZERO_AT.get(kind))
@@ -345,7 +364,8 @@ EXPECTED = {
     "ptcl_band": ("restraint:talus-calcaneus", {"talus", "calcaneus"}), "fibula_pull": ("force:fibula", {"fibula"}),
     "atif_lax": ("stiffness:syndesmotic", None), "calcaneus_hold": ("boundary:fix-calcaneus-tx-ty", {"calcaneus"}),
     "tf_tie": ("restraint:tibia-fibula", {"tibia", "fibula"}), "toe_null_2": None,
-    "zeroed_seated": ("reference:", set()), "fibula_side_push": ("force:fibula", {"fibula"}),
+    "zeroed_seated": ("reference:preload@load", set()), "zeroed_partway": ("reference:preload@load", set()),
+    "zeroed_in_rotation": ("reference:external_rotation@angle", set()), "fibula_side_push": ("force:fibula", {"fibula"}),
     "fibula_strap": ("boundary:fix-fibula-ty-rz", {"fibula"}),
 }
 HELDOUT_DROP = 0.5  # the bar: the held-out RMS down by at least half ...

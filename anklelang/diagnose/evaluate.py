@@ -203,8 +203,20 @@ class Evaluator:
             runs = self.runs(self.model(cand if physics else None, x, recal), protos, key)
         if runs is None:
             return np.full(len(obs), np.nan)
-        return self.read(runs, obs, model_override or self.base,
-                         cand.view(x) if cand is not None and model_override is None else {})
+        change = cand.view(x) if cand is not None and model_override is None else {}
+        tare_runs = None
+        if self.step_deg and readout.in_rotation(change.get("zero", (None,))[0]):
+            # a tare part-way through a rotation is read where the spec's own steps put it (at a coarse search
+            # step the line between two steps 10 deg apart is off by up to 4 SDs, docs/diagnosis.md session 12);
+            # the recorded angles lie on the search steps (search_steps.py), so only the tare pose needs them
+            saved, self.step_deg = self.step_deg, None
+            try:
+                tare_runs = self.runs(self.model(None, None, recal), protos, key)
+            finally:
+                self.step_deg = saved
+            if tare_runs is None:
+                return np.full(len(obs), np.nan)
+        return self.read(runs, obs, model_override or self.base, change, tare_runs)
 
     def view(self, model: Model, change: dict | None) -> tuple[dict, str | None]:
         """(marker frames by bone, zero pose) through which the lab recorded: `model`'s data set view of the
@@ -213,9 +225,11 @@ class Evaluator:
         change = change or {}
         return {**marks, **change.get("markers", {})}, (change["zero"][0] if "zero" in change else zero)
 
-    def read(self, runs: dict[str, RunResult], obs: Observations, model: Model, change: dict | None = None) -> np.ndarray:
+    def read(self, runs: dict[str, RunResult], obs: Observations, model: Model, change: dict | None = None,
+             tare_runs: dict[str, RunResult] | None = None) -> np.ndarray:
         """The recorded points of `obs` read from `runs` (by protocol) through `model`'s data set view (its
-        marker frames and zero pose) and a candidate's `change` of it; NaN for a protocol not in `runs`."""
+        marker frames and zero pose) and a candidate's `change` of it; NaN for a protocol not in `runs`.
+        `tare_runs`: the runs the zero pose is read from (default `runs`)."""
         out = np.full(len(obs), np.nan)
         marks, zero = self.view(model, change)
         for i in range(len(obs)):
@@ -225,7 +239,8 @@ class Evaluator:
             xin = obs.input_deg[i]
             xin = None if not np.isfinite(xin) else float(xin)
             try:
-                out[i] = readout.as_recorded(run, obs.bone[i], obs.quantity[i], xin, marks.get(obs.bone[i]), zero)
+                out[i] = readout.as_recorded(run, obs.bone[i], obs.quantity[i], xin, marks.get(obs.bone[i]), zero,
+                                             zero_run=(tare_runs or {}).get(obs.protocol[i]))
             except KeyError:
                 out[i] = np.nan
         return out

@@ -44,6 +44,9 @@ def _screen_points(cand: Candidate) -> tuple[list[int], list[np.ndarray]]:
     """Parameter vectors whose runs give the candidate's signature (one per screened parameter)."""
     if cand.k == 0:
         return [], [np.zeros(0)]
+    scan = getattr(cand, "scan_points", None)
+    if scan is not None:  # a candidate read from the shared runs (a tare): screened at every pose of a scan
+        return [], scan()
     off = cand.x_off()
     idx = [j for j, p in enumerate(cand.params) if p.screened]
     pts = []
@@ -59,11 +62,12 @@ def _screen_from(cand: Candidate, idx, pts, zs, z0: np.ndarray, rc: Recalibratio
     n = len(z0)
     chi0 = float(z0 @ z0)
     _, chi_r = _lin(z0, rc.J, rc.lower - rc.x0, rc.upper - rc.x0)
-    if cand.k == 0:
-        z1 = zs[0]
+    if cand.k == 0 or not idx:  # no parameter, or a scan (_screen_points): the best point read
+        best = min(range(len(zs)), key=lambda i: float(zs[i] @ zs[i]))
+        z1 = zs[best]
         chi_m = float(z1 @ z1)
         _, chi_mr = _lin(z1, rc.J, rc.lower - rc.x0, rc.upper - rc.x0)
-        x_lin, k_eff = np.zeros(0), 1
+        x_lin, k_eff = pts[best], max(cand.k, 1)
     else:
         off = cand.x_off()
         lo, hi = cand.bounds()

@@ -1,6 +1,7 @@
 """Cross-reference checks after reading: names, grounds, layers, contacts, data files, study paths."""
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
@@ -154,12 +155,7 @@ def _check_references(res: Resolved, sink: DiagnosticSink) -> None:
             _ref(sink, res.protocols, proto, sp, "protocol")
         _check_marker_offsets(res, ds, sink)
         if ds.zero_at is not None and ds.zero_at != "last_phase_start":
-            for case, proto, _sp in ds.cases:
-                p = res.protocols.get(proto)
-                if p is not None and ds.zero_at not in [ph.name for ph in p.phases[:-1]]:
-                    sink.error(f"zero_at {ds.zero_at}: protocol {proto!r} (case {case}) has no phase "
-                               f"{ds.zero_at!r} before its last", ds.zero_span,
-                               "name a phase every mapped protocol passes through, or use last_phase_start")
+            _check_zero_at(res, ds, sink)
     for st in res.studies.values():
         for name, sp in st.protocols:
             _ref(sink, res.protocols, name, sp, "protocol")
@@ -450,3 +446,51 @@ def _check_recordings(res: Resolved, ds: DataDecl, sink) -> None:
             sink.warning(f"data '{ds.name}': recorded case(s) {', '.join(unread)} in {os.path.basename(ds.file)} "
                          "have no `case` line, so nothing reads them", ds.span,
                          f"add `case {unread[0]} -> PROTOCOL` (or drop the rows)")
+
+
+def _check_zero_at(res, ds, sink) -> None:
+    """`zero_at PHASE [at LOAD | ANGLE]`: every mapped protocol passes the pose (a phase before its last, or
+    for a part-way tare any phase that ramps that load or turns through that angle)."""
+    part = ds.zero_load is not None or ds.zero_angle is not None
+    for case, proto, _sp in ds.cases:
+        p = res.protocols.get(proto)
+        if p is None:
+            continue
+        names = [ph.name for ph in p.phases]
+        if ds.zero_at not in (names if part else names[:-1]):
+            sink.error(f"zero_at {ds.zero_at}: protocol {proto!r} (case {case}) has no phase {ds.zero_at!r}"
+                       + ("" if part else " before its last"), ds.zero_span,
+                       "name a phase every mapped protocol passes through, or use last_phase_start")
+            continue
+        if not part:
+            continue
+        i = names.index(ds.zero_at)
+        ph = p.phases[i]
+        if ds.zero_load is not None:
+            new = [l.force for l in ph.loads]  # a phase's own loads ramp in it (earlier ones stay on)
+            steps = ph.steps or (1 if ph.hold is not None else 5)  # lower/protocols.py's defaults
+            if not new:
+                sink.error(f"zero_at {ds.zero_at} at {ds.zero_load:g} N: phase {ds.zero_at!r} of protocol {proto!r} "
+                           f"(case {case}) ramps no load", ds.zero_value_span,
+                           "a tare by load names the phase whose load ramps (the preload); a rotation's by angle")
+            elif ds.zero_load > max(new) * (1 + 1e-9):
+                sink.error(f"zero_at {ds.zero_at} at {ds.zero_load:g} N: the load of phase {ds.zero_at!r} of protocol "
+                           f"{proto!r} (case {case}) ramps to {max(new):g} N only", ds.zero_value_span,
+                           f"give a load up to {max(new):g} N (at {max(new):g} N write 'zero_at {ds.zero_at}')")
+            elif ds.zero_load < max(new) / steps * (1 - 1e-9):
+                sink.warning(f"zero_at {ds.zero_at} at {ds.zero_load:g} N is before the first of the phase's "
+                             f"{steps} load steps ({max(new) / steps:.4g} N) in protocol {proto!r}: the "
+                             "pose is interpolated from the unloaded start, where the bones have not seated yet",
+                             ds.zero_value_span, f"raise 'steps' of phase {ds.zero_at!r} so a step lands at or "
+                             f"below {ds.zero_load:g} N")
+        else:
+            ang = ph.rotation.angle if ph.rotation is not None else None
+            deg = math.degrees(ds.zero_angle)
+            if ang is None:
+                sink.error(f"zero_at {ds.zero_at} at {deg:g} deg: phase {ds.zero_at!r} of protocol {proto!r} "
+                           f"(case {case}) rotates nothing", ds.zero_value_span,
+                           "a tare by angle names a rotate phase; one by load the phase whose load ramps")
+            elif ds.zero_angle * ang < 0 or abs(ds.zero_angle) > abs(ang) * (1 + 1e-9):
+                sink.error(f"zero_at {ds.zero_at} at {deg:g} deg: phase {ds.zero_at!r} of protocol {proto!r} "
+                           f"(case {case}) turns from 0 to {math.degrees(ang):g} deg", ds.zero_value_span,
+                           f"give an angle between 0 and {math.degrees(ang):g} deg, with the phase's sign")

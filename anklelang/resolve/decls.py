@@ -194,6 +194,9 @@ class DataDecl:
     marker_offsets: list[tuple] = field(default_factory=list)  # (bone, span, rotation rad, translation mm)
     zero_at: str | None = None  # phase at whose end the recordings were zeroed (or last_phase_start)
     zero_span: A.Span | None = None
+    zero_load: float | None = None  # `zero_at PHASE at 50 N`: part-way, where the phase's ramped load is 50 N
+    zero_angle: float | None = None  # `zero_at PHASE at 10 deg`: where its rotation has turned 10 deg (rad)
+    zero_value_span: A.Span | None = None
 
 
 @dataclass

@@ -153,9 +153,41 @@ def _data_marker(c, o, t, a):
     o.marker_offsets.append((bone, bsp, rot, tr))
 
 
+ZERO_AT_HINT = ("e.g. 'zero_at preload at 50 N' (tared where the preload's ramp reached 50 N) or "
+                "'zero_at dorsiflex at -10 deg' (tared 10 deg into a -20 deg dorsiflexion)")
+
+
 def _data_zero(c, o, t, a):
-    """`zero_at PHASE | last_phase_start`: the pose at which the laboratory zeroed its channels."""
+    """`zero_at PHASE | last_phase_start [at LOAD N | at ANGLE deg]`: the pose at which the laboratory
+    zeroed its channels: the end of the phase, or part-way through it (checks.py: the phase reaches it)."""
     o.zero_at, o.zero_span = _name(t, "a phase name (the recordings were zeroed at its end) or last_phase_start")
+    if t.done():
+        return
+    t.keyword(("at",), "'at' and a load or an angle")
+    n = t.peek()
+    u = t.peek(1)
+    if not isinstance(n, A.Number) or not (isinstance(u, A.Word) and U.is_unit(u.text)):
+        raise Bad("'zero_at PHASE at' needs a load (N) or an angle (deg) with its unit", n.span if n else t._end_span(),
+                  ZERO_AT_HINT)
+    dim = U.parse_unit(u.text).dim
+    if dim not in (U.FORCE, U.ANGLE):
+        raise Bad(f"'zero_at PHASE at' takes a load or an angle, got {U.dim_name(dim)} ('{u.text}')", u.span,
+                  ZERO_AT_HINT)
+    if o.zero_at == "last_phase_start":
+        raise Bad("last_phase_start is a pose, not a phase: 'at' needs the name of the phase the tare is in",
+                  n.span, ZERO_AT_HINT)
+    v, sp = t.quantity(dim)
+    if dim == U.FORCE and not v > 0:
+        raise Bad(f"the tare load must be > 0 N, got {n.text} {u.text}", sp,
+                  "at 0 N nothing is ramped yet: zero at the end of the phase before, or leave zero_at out")
+    if dim == U.ANGLE and v == 0:
+        raise Bad(f"the tare angle must not be 0, got {n.text} {u.text}", sp,
+                  "0 deg into a rotation is the end of the phase before it: write 'zero_at PHASE_BEFORE'")
+    if dim == U.FORCE:
+        o.zero_load = v
+    else:
+        o.zero_angle = v
+    o.zero_value_span = sp
 
 
 # rate_dependence
