@@ -5,7 +5,7 @@ runs each case exactly as the test does (four Table 12 cases, DF20_EV20_ER30 hel
 screened site per bone pair), and writes one row per case with the named mechanism, the fitted
 physical values against the truth and the held-out change:
 
-    nice -n 10 .venv/bin/python benchmarks/concealed_effects.py [--defaults] [--check] [--out out/concealed] [CASE ...]
+    nice -n 10 .venv/bin/python benchmarks/concealed_effects.py [--defaults] [--check] [--workers N] [--out out/concealed] [CASE ...]
 
 --check asserts the issue's bar per case (tests/concealed_cases.check: the family and bones named, the
 held-out RMS halved where the held-out case sees the effect, the fitted values within 20 % of the truth's,
@@ -130,6 +130,8 @@ def main() -> int:
                     help="truth at the spec's steps and default contact sampling, diagnosis with default options")
     ap.add_argument("--check", action="store_true",
                     help="exit 1 unless every case meets the issue's bar (concealed_cases.check)")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="pool workers of each diagnosis (default: the options' 2; 1 on a shared machine)")
     a = ap.parse_args()
     import concealed_cases as T
 
@@ -142,7 +144,7 @@ def main() -> int:
         out.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
         c0 = _cpu()
-        js, _ = T._diagnose(kind, out, defaults=a.defaults, progress=_stage_log(t0))
+        js, _ = T._diagnose(kind, out, defaults=a.defaults, progress=_stage_log(t0), workers=a.workers)
         wall = time.perf_counter() - t0
         cpu = _cpu() - c0  # this process and its (joined) pool workers
         r = js["rms"]

@@ -316,7 +316,7 @@ def _truth_model(kind: str, compile_text):
     return truth
 
 
-def _diagnose(kind: str, tmp_path, holdout=HOLDOUT, sites=1, defaults=False, progress=None):
+def _diagnose(kind: str, tmp_path, holdout=HOLDOUT, sites=1, defaults=False, progress=None, workers=None):
     """defaults=True: the truth recorded at the spec's steps and the default contact sampling, and the
     diagnosis run with anklec diagnose's default options (the proof tier's set-up is the coarse one)."""
     from anklelang.compiler import compile_text
@@ -333,6 +333,8 @@ def _diagnose(kind: str, tmp_path, holdout=HOLDOUT, sites=1, defaults=False, pro
     out = tmp_path / "out"
     opts = (Options(holdout=list(holdout)) if defaults else
             Options(holdout=list(holdout), step_deg=STEP_DEG, contact_resolution=CONTACT_RES, sites_per_pair=sites))
+    if workers is not None:  # forked pool workers (None: the options' default, 2)
+        opts.workers = workers
     d = run_diagnosis(REFINED, str(rec), str(out), opts, progress=progress)
     js = write(d, out)
     (tmp_path / "summary.json").write_text(json.dumps({"kind": kind, **{k: js[k] for k in (
