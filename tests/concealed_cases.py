@@ -146,6 +146,19 @@ TRUTH = {
     # 3.5 deg into the external rotation (once the rig's slack is taken up: part-way through a rotation)
     "zeroed_partway": {"tare_load": 18 / 25 * 136.1},
     "zeroed_in_rotation": {"tare_angle": 3.5},
+    # new in session 12 (restraint; written before their runs, each run once, default options, gravity on):
+    # the navicular held by a forefoot pin in ty and rx (a mixed translation + rotation set on another bone
+    # than fibula_strap's; the library holds the navicular in one translation, all translations, all
+    # rotations or everything)
+    "navicular_pin": {},
+    # a band from the lateral malleolus to the lateral talus between two regions of the fibula-talus window
+    # (its distal-posterior and distal-anterior parts), 3 mm proximal of both, 10 x 25 N/mm, toe 0.6 mm: a
+    # talofibular capsule thickening with slack (no earlier case used this pair)
+    "talofibular_band": {"stiffness": 25.0, "toe": 0.6},
+    # ONE lateral ligament stiffer: ATaF at 3.5 x (70 N/mm per fiber; the earlier single-ligament cases were
+    # deltoid and syndesmotic).  Chosen over CF x 2.75 and PTaF x 3 by the noiseless pre-check only (those move
+    # the recorded values by RMS <= 0.71 and 0.14 SDs: near-nulls); this one by 2.09 SDs in ER30
+    "ataf_stiff": {"scale_ATaF": 3.5},
 }
 TC_CANAL = _band("ITC", "talus", (-75.7, -69.5, 45.8), "calcaneus", (-74.8, -67.5, 40.6), (0, -0.88, -0.48),
                  30, 0.8)
@@ -171,6 +184,11 @@ TN_BAND = _band("TN", "talus", (-65.5, -82.0, 58.0), "navicular", (-65.5, -89.5,
 
 CN_BAND = _band("CN", "calcaneus", (-91.6, -73.4, 42.3), "navicular", (-87.1, -84.0, 46.2), (0, 0.58, 0.81), 30, 0.5)
 CT_STIFF = "override ligament CT { stiffness 70 N/mm }"
+ATAF_STIFF = "override ligament ATaF { stiffness 70 N/mm }"  # session 12: 3.5 x 20 N/mm per fiber
+# session 12: midway between restraint:fibula-talus:1 and :4 (mesh points (-104.1, -42.7, 43.5) / (-95.9, -47.2,
+# 43.3) and (-105.0, -56.7, 44.0) / (-96.6, -56.2, 43.8) on main 7f4ce33), 3 mm proximal of both
+TALOFIBULAR_BAND = _band("TFB", "fibula", (-104.5, -49.7, 46.7), "talus", (-96.2, -51.7, 46.5), (-0.2, -0.98, 0.0),
+                         25, 0.6)
 SUBTALAR_FRICTION = "override contact subtalar { friction 0.3 }"
 TALOCRURAL_FRICTION = "override contact talocrural { friction 0.2 }"
 # mostly anterior (0.68 along -posterior_world) and distal (0.62), 0.2 to the side opposite _achilles_vector's medial
@@ -221,11 +239,13 @@ def _truth_text(kind: str) -> str:
               "deltoid_stiff": DELTOID_STIFF, "tn_band": TN_BAND, "cn_band": CN_BAND, "ct_stiff": CT_STIFF,
               "subtalar_friction": SUBTALAR_FRICTION,
               "talocrural_friction": TALOCRURAL_FRICTION, "ptcl_band": PTCL_BAND, "atif_lax": ATIF_LAX,
-              "toe_null_2": TOE_NULL_2}  # constructs appended to the spec
+              "toe_null_2": TOE_NULL_2, "ataf_stiff": ATAF_STIFF,
+              "talofibular_band": TALOFIBULAR_BAND}  # constructs appended to the spec
     if kind == "tf_tie":
         return spec_edit.append_blocks(flat, tf_tie_text(), "truth")
     held = {"fibula_translation": "fix fibula tx ty tz", "navicular_clamp": "fix navicular tx tz",
-            "fibula_yaw": "fix fibula rz", "fibula_strap": "fix fibula ty rz"}  # every phase
+            "fibula_yaw": "fix fibula rz", "fibula_strap": "fix fibula ty rz",
+            "navicular_pin": "fix navicular ty rx"}  # every phase
     if kind == "calcaneus_hold":  # the phases free the calcaneus translations: their own statement is replaced
         return spec_edit.set_dof_state(flat, "calcaneus", ["tx", "ty"], "fix", None)
     if kind in blocks:
@@ -369,6 +389,9 @@ EXPECTED = {
     "zeroed_seated": ("reference:preload@load", set()), "zeroed_partway": ("reference:preload@load", set()),
     "zeroed_in_rotation": ("reference:external_rotation@angle", set()), "fibula_side_push": ("force:fibula", {"fibula"}),
     "fibula_strap": ("boundary:fix-fibula-ty-rz", {"fibula"}),
+    "navicular_pin": ("boundary:fix-navicular-ty-rx", {"navicular"}),
+    "talofibular_band": ("restraint:fibula-talus", {"fibula", "talus"}),
+    "ataf_stiff": ("stiffness:lateral", None),
 }
 HELDOUT_DROP = 0.5  # the issue's bar: the held-out RMS down by at least half ...
 HELDOUT_SEES = 1.5  # ... where the held-out case sees the effect (RMS before above this; else: not worse by 10 %)
