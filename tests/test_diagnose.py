@@ -190,67 +190,93 @@ def test_existing_value_and_other_bone_candidates_write_what_was_searched():
     assert "subtalar joint's friction coefficient is 0.33" in lib["friction:subtalar"].interpret([0.33])
 
 
-def test_a_multi_dof_hold_is_refined_by_leaving_dofs_out_while_that_fits_better(monkeypatch):
-    """refine.boundary_subsets descends from the best significant multi-DOF hold, one DOF at a time."""
+class _HoldTable:
+    """Stands in for the simulator in refine.boundary_subsets: a hold's z has the chi-square its DOF set
+    has in `table` (keys "ty-rz"; 2000 for any other set); records which holds were simulated."""
+
+    def __init__(self, table, n=90):
+        self.table, self.n, self.simulated = table, n, []
+
+    def z_batch(self, jobs):
+        out = []
+        for cand, _x, _obs, _recal in jobs:
+            key = "-".join(cand.struct["dofs"])
+            self.simulated.append(key)
+            out.append(np.full(self.n, np.sqrt(self.table.get(key, 2000.0) / self.n)))
+        return out
+
+
+def _hold_search(table, fits):
     from types import SimpleNamespace
 
-    from anklelang.compiler import compile_file
-    from anklelang.diagnose import refit as refit_module
-    from anklelang.diagnose.mechanisms import library
     from anklelang.diagnose.refine import boundary_subsets
 
+    ev = _HoldTable(table)
+    rc = SimpleNamespace(paths=[], J=np.zeros((ev.n, 0)), solve=lambda z: np.zeros(0), values=lambda d: {})
+    out = boundary_subsets(ev, fits, np.zeros(ev.n), rc, None, 3000.0, None)
+    return ev, out
+
+
+def _hold_fit(cand, chi):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(cand=cand, chi2_mech_recal=chi, evidence=SimpleNamespace(significant=True))
+
+
+def _fibula_library():
+    from anklelang.compiler import compile_file
+    from anklelang.diagnose.mechanisms import library
+
     model = compile_file(REFINED)
-    lib = {c.key: c for c in library(model, ["ER30"], ["talus", "fibula", "calcaneus", "navicular"], None, 1)}
+    return {c.key: c for c in library(model, ["ER30"], ["talus", "fibula", "calcaneus", "navicular"], None, 1)}
+
+
+def test_a_multi_dof_hold_is_refined_by_leaving_dofs_out_while_that_fits_better():
+    """refine.boundary_subsets descends from the best significant multi-DOF hold, one DOF at a time."""
+    lib = _fibula_library()
     chi = {"ry-rz": 120.0, "rx-rz": 150.0, "rx-ry": 400.0, "rz": 80.0, "ry": 300.0}  # the truth: rz alone
-    fit = lambda c, x: SimpleNamespace(cand=c, chi2_mech_recal=x, evidence=SimpleNamespace(significant=True))
-    refitted = []
-
-    def fake_refit(ev, sc, *a):
-        refitted.append(sc.cand.key)
-        return fit(sc.cand, chi[sc.cand.key.split("fibula-")[1]])
-
-    monkeypatch.setattr(refit_module, "refit", fake_refit)
-    out = boundary_subsets(None, [fit(lib["boundary:fix-fibula-rotations"], 250.0), fit(lib["stiffness:lateral"], 90.0)],
-                           None, None, None, 0.0, None)
-    assert refitted == ["boundary:fix-fibula-ry-rz", "boundary:fix-fibula-rx-rz", "boundary:fix-fibula-rx-ry",
-                        "boundary:fix-fibula-rz", "boundary:fix-fibula-ry"]
+    ev, out = _hold_search(chi, [_hold_fit(lib["boundary:fix-fibula-rotations"], 250.0),
+                                 _hold_fit(lib["stiffness:lateral"], 90.0)])
+    assert ev.simulated[:3] == ["ry-rz", "rx-rz", "rx-ry"]  # the first level: each DOF left out
+    assert {"rz", "ry"} <= set(ev.simulated) and not any(k[0] == "t" for k in ev.simulated)
     assert min(out, key=lambda f: f.chi2_mech_recal).cand.key == "boundary:fix-fibula-rz"
+    assert len(ev.simulated) == len(set(ev.simulated))  # no hold simulated twice
 
 
-def test_a_hold_is_refined_through_its_neighbouring_dof_sets(monkeypatch):
+def test_a_hold_is_refined_through_its_neighbouring_dof_sets():
     """A mixed hold (the fibula in ty rz) is not reached by leaving DOFs out of the library's holds: the
     moves add one of the bone's other held DOFs too, when that gains more than noise would (the LR threshold
     for one parameter), and leave one out when that gains anything."""
-    from types import SimpleNamespace
-
-    from anklelang.compiler import compile_file
-    from anklelang.diagnose import refit as refit_module
-    from anklelang.diagnose.mechanisms import library
-    from anklelang.diagnose.refine import boundary_subsets
-
-    model = compile_file(REFINED)
-    lib = {c.key: c for c in library(model, ["ER30"], ["talus", "fibula", "calcaneus", "navicular"], None, 1)}
+    lib = _fibula_library()
     chi = {"ry-rz": 700.0, "rx-rz": 600.0, "rx-ry": 900.0, "ty-rx-rz": 300.0, "ty-rz": 90.0, "rz": 650.0,
            "tx-rx-rz": 595.0}  # tx gains 5 over rx rz: less than the 10.8 a hold added must gain
-    fit = lambda c, x: SimpleNamespace(cand=c, chi2_mech_recal=x, evidence=SimpleNamespace(significant=True))
-    refitted = []
-
-    def fake_refit(ev, sc, *a):
-        refitted.append(sc.cand.key)
-        return fit(sc.cand, chi.get(sc.cand.key.split("fibula-")[1], 2000.0))
-
-    monkeypatch.setattr(refit_module, "refit", fake_refit)
-    fits = [fit(lib["boundary:fix-fibula-rotations"], 750.0), fit(lib["boundary:fix-fibula"], 1900.0),
-            fit(lib["boundary:fix-fibula-translations"], 1400.0)]
-    out = boundary_subsets(None, fits, None, None, None, 0.0, None)
+    fits = [_hold_fit(lib["boundary:fix-fibula-rotations"], 750.0), _hold_fit(lib["boundary:fix-fibula"], 1900.0),
+            _hold_fit(lib["boundary:fix-fibula-translations"], 1400.0)]
+    ev, out = _hold_search(chi, fits)
     best = min(out, key=lambda f: f.chi2_mech_recal)
     assert best.cand.key == "boundary:fix-fibula-ty-rz" and best.cand.struct["dofs"] == ["ty", "rz"]
-    assert "boundary:fix-fibula-rx-ry-rz" not in refitted  # the library's rotation hold is not fitted again
+    assert "rx-ry-rz" not in ev.simulated  # the library's rotation hold is not simulated again
     assert best.cand.explanation.count("A fixture that held") == 1
-    # a bone whose refitted holds name only rotations gets no translation added
-    refitted.clear()
-    boundary_subsets(None, fits[:1], None, None, None, 0.0, None)
-    assert not any(k.split("fibula-")[1][0] == "t" for k in refitted)
+    # a bone whose refitted holds name only rotations gets no translation added (nor swapped in)
+    ev, _ = _hold_search(chi, fits[:1])
+    assert not any(k[0] == "t" for k in ev.simulated)
+
+
+def test_a_hold_swaps_a_wrong_dof_for_the_right_one():
+    """A hold that holds the wrong DOF (rx rz for the truth ty rz) where adding the right one gains less than
+    the LR threshold (the wrong DOF already does part of its work) and leaving either out loses: only a swap
+    (as many DOFs held, so accepted on any gain) reaches the truth.  Session 11's fibula_strap stopped at
+    rx rz; without noise its table is rx rz 157, ty rx rz 76, ty rz 0."""
+    lib = _fibula_library()
+    chi = {"rx-rz": 150.0, "ry-rz": 400.0, "rx-ry": 900.0, "ty-rx-rz": 145.0, "rz": 160.0, "rx": 500.0,
+           "ty-rz": 90.0, "ty-tz-rz": 95.0}  # ty rx rz gains 5 over rx rz (< 10.8); ty tz rz is 5 behind ty rz
+    fits = [_hold_fit(lib["boundary:fix-fibula-rotations"], 750.0), _hold_fit(lib["boundary:fix-fibula"], 1900.0)]
+    ev, out = _hold_search(chi, fits)
+    best = min(out, key=lambda f: f.chi2_mech_recal)
+    assert best.cand.key == "boundary:fix-fibula-ty-rz"
+    # the swap within INDISTINGUISHABLE of the best is scored too (an alternative the data may not separate)
+    assert "boundary:fix-fibula-ty-tz-rz" in {f.cand.key for f in out}
+    assert len(ev.simulated) == len(set(ev.simulated)) and len(ev.simulated) < 40  # each hold once, not all 63
 
 
 class _Effect(Candidate):
@@ -358,6 +384,15 @@ def test_choice_on_prediction_prefers_a_zero_parameter_explanation_and_lists_the
     lock = next(f for f in rk.fits if f.cand.key == "lock")
     assert lock.evidence.significant and lock.on_bounds and "upper bound" in lock.on_bounds[0]
     assert rk.cv_recal["chi2"] > rk.chosen.evidence.cv_mech  # predicts the left-out cases better
+    # two holds of one bone in other DOF sets are other rigs, not variants: the other one is listed too
+    for f, dofs in zip(fixed, (["ty", "rz"], ["tz", "rz"])):
+        f.family, f.bones, f.struct = "discrete", ["fibula"], {"dofs": dofs}
+    rk = rank(FakeEvaluator(), [bounded, *fixed] + _library()[1:], fit, hold, n_refit=3)
+    assert [a["key"] for a in rk.chosen.alternatives] == ["lock_fixed_2"]
+    for f in fixed:
+        f.struct = {}  # one DOF set: variants of one reading, not listed
+    rk = rank(FakeEvaluator(), [bounded, *fixed] + _library()[1:], fit, hold, n_refit=3)
+    assert rk.chosen.alternatives == []
 
 
 def test_a_fit_too_far_behind_the_leader_is_not_cross_validated_and_the_choice_is_the_same(monkeypatch):

@@ -62,9 +62,9 @@ def choose(ev, rk, obs) -> None:
     group = [f for f in eligible if abs(f.evidence.cv_mech - top.evidence.cv_mech) < INDISTINGUISHABLE
              and bic(f) - bic(top) < INDISTINGUISHABLE]
     best = min(group, key=lambda f: (bool(f.on_bounds), f.cand.k, bic(f)))
-    seen = {(best.cand.family, tuple(best.cand.bones))}
+    seen = {reading(best.cand)}
     for f in group:
-        sig = (f.cand.family, tuple(f.cand.bones))
+        sig = reading(f.cand)
         if f is best or sig in seen or f.on_bounds:
             continue  # a fit stopped by a bound did not reach its optimum: not an equal explanation
         seen.add(sig)
@@ -80,6 +80,13 @@ def choose(ev, rk, obs) -> None:
             f"the best explanation of the fitted cases, {best.cand.label}, did not predict the held-out case(s) "
             f"(normalised RMS {h.heldout_rms_before:.2f} -> {h.heldout_rms_after:.2f}): it is not confirmed, "
             "so no missing physics is claimed")
+
+
+def reading(cand) -> tuple:
+    """What makes two candidates other physical readings (listed as alternatives) rather than variants of one
+    (a band at another place of its window, a group's stiffness and each ligament's): the family and bones,
+    and for a hold its DOF set (the fibula held in ty rz and in tz rz are other rigs)."""
+    return (cand.family, tuple(cand.bones), tuple(cand.struct.get("dofs") or ()))
 
 
 def separating_measurement(ev, a, b, obs) -> str:

@@ -1,7 +1,7 @@
 """Refine after naming: once a candidate passes the evidence tests, its finer form is fitted too.
 
 Finer forms: a ligament group's stiffness -> each ligament's; two single-DOF holds of one bone -> both; a
-multi-DOF hold -> the same hold with one DOF left out, while that fits better (descending).
+multi-DOF hold -> its neighbouring DOF sets (one DOF left out, swapped or added), while that fits better.
 
 The library's entry is the nearest menu item (one stiffness factor for a ligament group); the physics
 that was left out need not be (a specimen's deltoid ligaments need not stiffen alike).  A candidate that
@@ -40,18 +40,41 @@ def refine(ev, fits: list, obs, rc, hold, chi2_recal: float, z_hold_ref) -> list
 
 
 SUBSET_LEVELS = 5  # at most this many moves (each level costs one run set per neighbouring DOF set)
+ALSO_FINISHED = 2  # a level's moves within choose.INDISTINGUISHABLE of its best are scored too (alternatives)
+
+
+def _recalibrated_chi2(rc, z: np.ndarray) -> float:
+    """The chi-square a model's toe recalibration would leave, by the linear recalibration (rc.J, taken at
+    the spec as given): what a move is compared on before it is scored with a simulated recalibration."""
+    chi = float(z @ z)
+    if rc is None or not rc.paths:
+        return chi
+    zl = z + rc.J @ rc.solve(z)
+    return min(chi, float(zl @ zl))
 
 
 def boundary_subsets(ev, fits: list, obs, rc, hold, chi2_recal: float, z_hold_ref) -> list:
     """From the best significant hold of a bone, move through its DOF sets while the best neighbour fits
-    better: a DOF left out (any gain: a simpler hold), or one of the bone's other held DOFs added (a gain
-    above the likelihood-ratio threshold for one parameter: a hold the data ask for).  Measured: a fibula held
-    in rz only was fitted as "fibula rotation blocked", rx ry rz (fitted RMS 4.26 -> 2.84, not to noise);
-    a fibula held in ty rz (a mixed set) ended at rx rz by leaving DOFs out only (fitted RMS 1.65, held-out
-    -68 %).  "Other held DOFs" are those the bone's refitted library holds name (the fibula's: all six)."""
+    better: a DOF left out (any gain: a simpler hold), one held DOF swapped for another of the bone's (any
+    gain: as many DOFs held), or one of the bone's other held DOFs added (a gain above the likelihood-ratio
+    threshold for one parameter: a hold the data ask for).  "Other held DOFs" are those the bone's refitted
+    library holds name (the fibula's: all six).
+
+    Measured: a fibula held in rz only was fitted as "fibula rotation blocked", rx ry rz (fitted RMS 4.26 ->
+    2.84, not to noise); a fibula held in ty rz (a mixed set) ended at rx rz by leaving DOFs out only (fitted
+    RMS 1.65, held-out -68 %).  With adds and drops alone a mixed set is reached only through a longer set
+    that holds both the wrong DOF and the right one, and adding the right one to a hold whose wrong DOF
+    already does part of its work gains little (fibula_strap without noise: rx rz chi-square 157, ty rx rz
+    76, but ty rz 0): a swap is the one move that replaces the wrong DOF.
+
+    A level's moves are simulated in one batch (one run set each, no parameter) and compared on the
+    linearly recalibrated chi-square; the best (and the moves within INDISTINGUISHABLE of it, at most
+    ALSO_FINISHED more: alternatives the data may not separate) are then scored like any refit (simulated
+    recalibration, held-out prediction)."""
+    from anklelang.diagnose.choose import INDISTINGUISHABLE
     from anklelang.diagnose.mechanisms.boundary import held
     from anklelang.model import DOF_NAMES
-    from anklelang.diagnose.refit import Screen, refit
+    from anklelang.diagnose.refit import PENALTY_Z, LocalFit, finish
     from anklelang.diagnose.stats import lr_threshold
 
     def dof_set(c):  # the library's "fibula rotation blocked" and a move's "fibula held in rx ry rz" are one hold
@@ -66,25 +89,37 @@ def boundary_subsets(ev, fits: list, obs, rc, hold, chi2_recal: float, z_hold_re
         return []
     root = cur.cand  # the library's hold the moves start from (its explanation, not one per move)
     s = root.struct
-    allowed = {d for f in bounds if f.cand.struct.get("bone") == s["bone"] and f.cand.struct.get("state") == s["state"]
-               for d in f.cand.struct.get("dofs", ())}
+    allowed = [d for d in DOF_NAMES if any(
+        d in f.cand.struct.get("dofs", ()) for f in bounds
+        if f.cand.struct.get("bone") == s["bone"] and f.cand.struct.get("state") == s["state"])]
     add_gain = lr_threshold(1)
     out = []
     for _level in range(SUBSET_LEVELS):
         dofs = list(cur.cand.struct["dofs"])
-        moves = ([(held(s["bone"], s["state"], [d for d in dofs if d != drop], root), 0.0) for drop in dofs]
-                 if len(dofs) >= 2 else [])
-        moves += [(held(s["bone"], s["state"], dofs + [d], root), add_gain)
-                  for d in DOF_NAMES if d in allowed and d not in dofs]
+        others = [d for d in allowed if d not in dofs]
+        moves = [([d for d in dofs if d != drop], 0.0) for drop in dofs] if len(dofs) >= 2 else []
+        moves += [([d if d != old else new for d in dofs], 0.0) for old in dofs for new in others]
+        moves += [(dofs + [d], add_gain) for d in others]
+        moves = [(held(s["bone"], s["state"], m, root), g) for m, g in moves]
         moves = [(c, g) for c, g in moves if dof_set(c) not in have]
         if not moves:
             break
-        level = [(refit(ev, Screen(c, np.inf, np.inf, 0.0, 0.0, 0.0, np.zeros(0), note=f"a DOF set next to "
-                                   f"{cur.cand.key}"), obs, rc, hold, chi2_recal, z_hold_ref), g) for c, g in moves]
         have |= {dof_set(c) for c, _ in moves}
+        zs = ev.z_batch([(c, None, obs, None) for c, _ in moves])
+        zs = [np.full(len(obs), PENALTY_Z) if z is None else z for z in zs]
+        chis = [_recalibrated_chi2(rc, z) for z in zs]
+        order = sorted(range(len(moves)), key=lambda i: chis[i])
+        better = [i for i in order if chis[i] < cur.chi2_mech_recal - moves[i][1]]
+        if not better:
+            break
+        near = [i for i in order if i != better[0] and chis[i] - chis[better[0]] < INDISTINGUISHABLE]
+        level = []
+        for i in [better[0]] + near[:ALSO_FINISHED]:
+            lf = LocalFit(moves[i][0], np.zeros(0), zs[i], [1], None)
+            level.append((finish(ev, lf, obs, rc, hold, chi2_recal, z_hold_ref), moves[i][1]))
         out += [f for f, _ in level]
-        better = [f for f, g in level if f.chi2_mech_recal < cur.chi2_mech_recal - g]
-        cur = min(better, key=lambda f: f.chi2_mech_recal) if better else None
+        ok = [f for f, g in level if f.chi2_mech_recal < cur.chi2_mech_recal - g]
+        cur = min(ok, key=lambda f: f.chi2_mech_recal) if ok else None
         if cur is None:
             break
     return out

@@ -94,6 +94,10 @@ def diagnosis_dict(d: Diagnosis) -> dict:
     fits = {f.cand.key: f for f in rk.fits}
     ch = rk.chosen
     ranking = [_screen_dict(s, fits.get(s.cand.key)) for s in rk.screens]
+    screened = {s.cand.key for s in rk.screens}  # the finer forms fitted after naming (refine.py) have no screen
+    ranking += [_screen_dict(Screen(f.cand, np.nan, np.nan, np.nan, np.nan, np.nan, np.zeros(0),
+                                    note="a finer form fitted after naming (refine.py), not screened"), f)
+                for f in rk.fits if f.cand.key not in screened]
     ranking.sort(key=lambda r: (not r["refitted"], -(r.get("evidence", {}).get("delta_bic") or -1e18)
                                 if r["refitted"] else -(r["screen_score"] or -1e18)))
     for fam, why in d.untestable:
