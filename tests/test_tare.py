@@ -221,3 +221,33 @@ def test_anklec_run_compares_the_data_zeroed_at_the_part_way_pose_and_says_where
                for n in notes), notes
     rows, notes = compare(model, {"P": _run("dynamic")})  # no load per sample: said, not guessed
     assert not rows and any("records no load per sample" in n for n in notes), notes
+
+
+def test_a_tare_in_a_rotation_is_read_at_the_spec_steps_while_the_search_runs_coarser():
+    """Evaluator.predict: the recorded angle from the search-step run, the tare pose from the spec-step run
+    (the same model: the line between coarse steps is off by up to 4 SDs on refined.ankle)."""
+    from anklelang.diagnose.evaluate import Evaluator
+    from anklelang.diagnose.mechanisms.reference import PartWayTare
+    from anklelang.diagnose.mechanisms import Param
+    from anklelang.diagnose.observations import Observations
+
+    def run(step_deg):  # talus yaw = 0.1 a^2 (curved: a line between coarse steps misses it)
+        n = int(round(20 / step_deg))
+        ang = [0.0] * 5 + [step_deg * k for k in range(1, n + 1)]
+        kin = [{"step": s + 1, "bone": "talus", "input_deg": a, "yaw_deg": 0.1 * a * a, "pitch_deg": 0.0,
+                "roll_deg": 0.0, "dx_mm": 0.0, "dy_mm": 0.0, "dz_mm": 0.0} for s, a in enumerate(ang)]
+        loads = [{"step": s + 1, "phase": "preload" if s < 5 else "turn", "input_deg": a} for s, a in enumerate(ang)]
+        return RunResult("P", "static", kinematics=kin, loads=loads)
+
+    ev = Evaluator.__new__(Evaluator)
+    ev.step_deg, ev.base, ev.data_path = 10.0, None, None
+    ev.model = lambda cand, x, recal: "the spec"
+    ev.runs = lambda model, protos, key, share_prefix=True: {"P": run(ev.step_deg or 0.5)}
+    tare = PartWayTare("reference:turn@angle", "reference", "t", [], [Param("tare_angle", "deg", 0, 20, 0, 10, 1)], "",
+                       changes_physics=False, struct={"phase": "turn", "by": "angle", "full": {"P": math.radians(20)}})
+    obs = Observations.from_rows([{"case": "P", "input_deg": 20.0, "bone": "talus", "quantity": "yaw", "value": 0.0,
+                                   "sd": 0.5}], {"P": "P"})
+    got = ev.predict(tare, np.array([3.5]), obs)
+    assert got[0] == pytest.approx(40.0 - 0.1 * 3.5 ** 2, abs=0.02)  # the fine steps' pose (coarse: 40 - 3.5)
+    ev.step_deg = None  # at the spec's steps themselves nothing else is read
+    assert ev.predict(tare, np.array([3.5]), obs)[0] == pytest.approx(40.0 - 0.1 * 3.5 ** 2, abs=0.02)

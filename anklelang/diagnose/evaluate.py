@@ -204,19 +204,24 @@ class Evaluator:
         if runs is None:
             return np.full(len(obs), np.nan)
         change = cand.view(x) if cand is not None and model_override is None else {}
-        tare_runs = None
-        if self.step_deg and readout.in_rotation(change.get("zero", (None,))[0]):
-            # a tare part-way through a rotation is read where the spec's own steps put it (at a coarse search
-            # step the line between two steps 10 deg apart is off by up to 4 SDs, docs/diagnosis.md session 12);
-            # the recorded angles lie on the search steps (search_steps.py), so only the tare pose needs them
-            saved, self.step_deg = self.step_deg, None
-            try:
-                tare_runs = self.runs(self.model(None, None, recal), protos, key)
-            finally:
-                self.step_deg = saved
-            if tare_runs is None:
-                return np.full(len(obs), np.nan)
+        tare_runs = self.tare_runs(change, recal, protos, key)
+        if tare_runs is False:
+            return np.full(len(obs), np.nan)
         return self.read(runs, obs, model_override or self.base, change, tare_runs)
+
+    def tare_runs(self, change: dict, recal, protos: list[str], key):
+        """The runs a tare part-way through a rotation is read from: the spec's own steps (at a coarse search
+        step the line between two steps 10 deg apart is off by up to 4 SDs, docs/diagnosis.md session 12;
+        the recorded angles lie on the search steps, search_steps.py, so only the tare pose needs them).
+        None: read it from the search-step runs themselves; False: those runs failed."""
+        if not (self.step_deg and readout.in_rotation(change.get("zero", (None,))[0])):
+            return None
+        saved, self.step_deg = self.step_deg, None
+        try:
+            out = self.runs(self.model(None, None, recal), protos, key)
+        finally:
+            self.step_deg = saved
+        return False if out is None else out
 
     def view(self, model: Model, change: dict | None) -> tuple[dict, str | None]:
         """(marker frames by bone, zero pose) through which the lab recorded: `model`'s data set view of the
@@ -269,7 +274,11 @@ class Evaluator:
         runs = self.runs(self.model(cand if physics else None, x, recal), protos, key)
         if runs is None:
             return {}
-        marks, zero = self.view(self.base, cand.view(x) if cand is not None else {})
+        change = cand.view(x) if cand is not None else {}
+        marks, zero = self.view(self.base, change)
+        tare = self.tare_runs(change, recal, protos, key) if readout.in_rotation(zero) and not physics else None
+        if tare is False:
+            return {}
         out = {}
         seen = set()
         for c, p, a in zip(obs.case, obs.protocol, obs.input_deg):
@@ -280,7 +289,8 @@ class Evaluator:
                 for q in KIN:
                     try:
                         out[(c, bone, q, float(a))] = readout.as_recorded(runs[p], bone, q, float(a),
-                                                                          marks.get(bone), zero)
+                                                                          marks.get(bone), zero,
+                                                                          zero_run=(tare or {}).get(p))
                     except KeyError:
                         pass
         return out
