@@ -170,11 +170,11 @@ def test_existing_value_and_other_bone_candidates_write_what_was_searched():
     unions = boundary_unions([fit("boundary:fix-navicular-tx", 524.0), fit("boundary:fix-navicular-tz", 541.0),
                               fit("boundary:fix-navicular-ty", 900.0), fit("stiffness:lateral", 10.0)])
     assert [u.key for u in unions] == ["boundary:fix-navicular-tx-tz"]
-    from anklelang.diagnose.mechanisms.boundary import subsets
+    from anklelang.diagnose.mechanisms.boundary import held
 
-    rz = [c for c in subsets(lib["boundary:fix-fibula-rotations"]) if c.struct["dofs"] == ["ry", "rz"]][0]
-    rz = [c for c in subsets(rz) if c.struct["dofs"] == ["rz"]][0]
-    assert rz.key == "boundary:fix-fibula-rz" and subsets(rz) == []
+    # a DOF set refine.boundary_subsets reaches from the library's hold (held: what its moves build)
+    rz = held("fibula", "fix", ["rz"], lib["boundary:fix-fibula-rotations"])
+    assert rz.key == "boundary:fix-fibula-rz" and rz.struct["dofs"] == ["rz"]
     for c, x in ((each, np.array([0.6, 0.1, 0.5, 0.2])), (unions[0], np.zeros(0)), (rz, np.zeros(0))):
         written, searched = compile_text(c.spec_text(flat, x), spec), c.apply(model, x)
         assert {l.name: l.fibers.stiffness for l in written.ligaments} == pytest.approx(

@@ -150,6 +150,86 @@ def test_a_lane_cancelled_while_waiting_stops_its_thread():
         ev.close()
 
 
+def test_a_step_that_finished_before_it_was_found_unneeded_has_its_runs_discarded():
+    """parallel.in_order: a step started ahead may finish before the loop reaches it and finds it unneeded;
+    its runs are then neither the diagnosis's (n_runs) nor lost: n_discarded counts them (they were
+    counted nowhere when only a thread still running booked its runs as discarded)."""
+    from anklelang.diagnose import parallel
+
+    ev = _Analytic(2)  # concurrent; the steps book runs without the pool
+    step1_done = threading.Event()
+
+    def work(i):
+        ev._book(ev.lane(), 3)  # three protocol runs, in the step's (booked) lane
+        if i == 1:
+            step1_done.set()
+        if i == 0:
+            step1_done.wait(10)  # the step started ahead finishes first
+        return i
+
+    def needed(i):
+        if i == 1:  # decided once its thread has ended
+            for t in threading.enumerate():
+                if isinstance(t, parallel._Worker) and t.lane.priority == 2:
+                    t.join(10)
+            return False
+        return True
+
+    applied = []
+    try:
+        parallel.in_order(ev, 3, work, needed, lambda i, v: applied.append((i, v)))
+    finally:
+        ev.close()
+    assert applied == [(0, 0), (2, 2)]
+    assert (ev.n_runs, ev.n_discarded) == (6, 3)
+
+
+def test_a_run_made_in_a_booked_lane_is_booked_to_it(monkeypatch):
+    """Evaluator.runs counts through the lock and into the calling thread's lane: a stage thread's own run
+    (not a worker's) waits for its lane's commit like its batches do, and a main-thread run counts at once."""
+    import backends.dart as dart
+
+    monkeypatch.setattr(dart, "simulate", lambda model, proto, **kw: f"{proto} of {model}")
+    ev = Evaluator.__new__(Evaluator)
+    ev._init_work(2)
+    ev.step_deg, ev.share_prefixes, ev._runs = None, False, {}
+    ev.force_model = lambda model: None
+    lane = lanes.Lane(2, booked=True)
+    with ev.in_lane(lane):
+        got = ev.runs("m", ["ER30", "EV20"], key="k")
+    assert got == {"ER30": "ER30 of m", "EV20": "EV20 of m"}
+    assert (lane.runs, ev.n_runs) == (2, 0)
+    ev.cancel(lane)  # found unneeded: discarded with the lane
+    assert (lane.runs, ev.n_runs, ev.n_discarded) == (0, 0, 2)
+    ev.runs("m", ["DF20"], key="k")
+    assert ev.n_runs == 1
+
+
+class _Locking(_Analytic):
+    """A worker's runs count under the evaluator's lock (Evaluator.runs, the force-model pass counter)."""
+
+    def predict(self, cand, x, obs, recal=None, **kw):
+        with self._count_lock:
+            pass
+        return super().predict(cand, x, obs, recal)
+
+
+def test_forked_workers_count_under_a_lock_the_pool_was_forked_holding():
+    """The pool forks inside `_dispatcher`'s hold of the counters' lock: a worker that counts a run must get
+    the lock anew (evaluate._forked), or its first run waits forever on a lock no thread of it holds."""
+    ev = _Locking(2)
+    out = []
+    try:
+        t = threading.Thread(target=lambda: out.append(ev.z_batch([(None, None, _recordings(seed=1), None)] * 2)),
+                             daemon=True)
+        t.start()
+        t.join(60)
+        assert not t.is_alive(), "a forked worker blocked on the counters' lock"
+    finally:
+        ev.close()
+    assert len(out[0]) == 2 and all(np.all(np.isfinite(z)) for z in out[0])
+
+
 def test_the_report_figures_drawn_side_by_side_are_the_files_drawn_one_after_the_other(tmp_path):
     from types import SimpleNamespace
 

@@ -57,6 +57,12 @@ def _task(t):
     return fn(args)
 
 
+def _forked() -> None:
+    """A forked worker's start: the counters' lock anew (the pool forks under it, and a worker added later
+    may fork while a stage's thread holds it; the worker has one thread, and its runs count under it)."""
+    _ACTIVE._count_lock = threading.Lock()
+
+
 class Evaluator:
     on_done: Callable[[], None] | None = None  # called as each job of z_batch finishes (a progress bar)
     share_prefixes = True  # protocols of one model share their opening phases (off: every run from the start)
@@ -73,8 +79,6 @@ class Evaluator:
         self.base: Model = compile_text(text, path)
         self._runs: dict = {}
         self._prefixes: OrderedDict = OrderedDict()  # model key -> its protocols' shared opening phases
-        self.run_seconds = 0.0
-        self.force_evaluations = 0  # contact + fiber passes of the runs in this process (a work count)
 
     def _init_work(self, workers: int) -> None:
         """The workers, the lanes that feed them and the run counts (no model: see tests/test_diagnose_lanes.py)."""
@@ -85,6 +89,8 @@ class Evaluator:
         self._count_lock = threading.Lock()
         self.n_runs = 0
         self.n_discarded = 0  # protocol runs done ahead of a decision that made them unneeded (lanes.py)
+        self.run_seconds = 0.0
+        self.force_evaluations = 0  # contact + fiber passes of the runs in this process (a work count)
         self._wanted: list[tuple] = []  # runs of the spec as given to do in the background (prefetch)
         self._fetched: dict = {}  # their (key, protocol, step) -> threading.Event, and then the result
 
@@ -127,7 +133,8 @@ class Evaluator:
             inner = getattr(fm, name)
 
             def counted(*a, _inner=inner, **kw):
-                self.force_evaluations += 1
+                with self._count_lock:
+                    self.force_evaluations += 1
                 return _inner(*a, **kw)
 
             setattr(fm, name, counted)
@@ -169,8 +176,7 @@ class Evaluator:
                     self._runs[k] = simulate(model, proto, driver="static", force_model=fm, **opts)
                 except SimulationError as exc:
                     self._runs[k] = exc
-                self.n_runs += 1
-                self.run_seconds += time.perf_counter() - t0
+                self._book(self.lane(), 1, time.perf_counter() - t0)
             r = self._runs[k]
             if isinstance(r, SimulationError):
                 return None
@@ -373,10 +379,13 @@ class Evaluator:
         return _In()
 
     def cancel(self, lane: lanes.Lane) -> None:
-        """Stop a lane's work: its pending tasks are dropped, its thread raises lanes.Cancelled."""
+        """Stop a lane's work: its pending tasks are dropped, its thread raises lanes.Cancelled.  The runs
+        a booked lane holds are discarded now (its work may have finished before it was found unneeded),
+        and those it books later when its thread ends (parallel._Worker): never committed."""
         lane.cancelled = True
         if self._dispatch is not None:
             self._dispatch.cancel(lane)
+        self.discard(lane)
 
     def commit(self, lane: lanes.Lane) -> None:
         """A booked lane's runs were used: count them as the diagnosis's own (n_runs)."""
@@ -390,12 +399,16 @@ class Evaluator:
             self.n_discarded += lane.runs
             lane.runs = 0
 
-    def _book(self, lane: lanes.Lane, runs: int) -> None:
+    def _book(self, lane: lanes.Lane, runs: int, seconds: float = 0.0) -> None:
+        """Count protocol runs (and the seconds of those run here): held by a booked lane until it is
+        committed or discarded, else the diagnosis's at once.  Every counter of the evaluator is written
+        under `_count_lock`: the stages' threads (lanes) share them."""
         with self._count_lock:
             if lane.booked:
                 lane.runs += runs
             else:
                 self.n_runs += runs
+            self.run_seconds += seconds
 
     def prefetch(self, key, protocols: list[str], step_deg: float | None) -> None:
         """Run these protocols of the spec as given (the evaluator's model of `key`) on the workers in the
@@ -445,7 +458,7 @@ class Evaluator:
         if got is None or isinstance(got, (threading.Event, SimulationError)):
             return False
         self._runs[k] = got
-        self.n_runs += 1
+        self._book(self.lane(), 1)
         return True
 
     def base_runs(self, requests: list[tuple[str, float | None]], share_prefix: bool = False) -> list[tuple]:
@@ -462,7 +475,7 @@ class Evaluator:
         k = (BASE_MODEL, proto, step)
         if k not in self._runs:
             self._runs[k] = result
-            self.n_runs += 1
+            self._book(self.lane(), 1)
 
     def _counted_run(self, proto: str, step: float | None, share: bool) -> tuple:
         k = (BASE_MODEL, proto, step)
@@ -482,7 +495,7 @@ class Evaluator:
 
                 global _ACTIVE
                 _ACTIVE = self
-                self._pool = mp.get_context("fork").Pool(self.workers)
+                self._pool = mp.get_context("fork").Pool(self.workers, initializer=_forked)
                 self._dispatch = lanes.Dispatcher(self._pool, self.workers, _task)
                 self._start_prefetch()
             return self._dispatch

@@ -11,7 +11,7 @@ point is three protocol runs for two workers), so the pool idled for much of the
   each in a lane of its own (lanes.py: step i yields the workers to every step before it), and the
   decisions are made in order, on the main thread, from the committed results only, exactly as the loop made them: a step
   found unneeded is cancelled and its work thrown away (booked in `Evaluator.n_discarded`, not in the
-  diagnosis's run count), a needed one is committed.  So the answers, the run count and the order of
+  diagnosis's run count, whether it was still running or had finished), a needed one is committed.  So the answers, the run count and the order of
   the progress calls are those of the loop; only idle workers do the speculative work.
 
 With one worker (or an evaluator without lanes: the analytic stand-in of the tests) both run the loop
@@ -94,6 +94,7 @@ def in_order(ev, n: int, work: Callable[[int], object], needed: Callable[[int], 
         return
     threads = [_Worker(ev, lanes.Lane(i + 1, booked=True), lambda i=i: work(i)) for i in range(n)]
     started = [False] * n
+    committed = [False] * n
 
     def start_ahead(i):  # the step waited for and AHEAD after it (not one already known to be unneeded)
         for k in range(i, min(n, i + 1 + AHEAD)):
@@ -123,10 +124,9 @@ def in_order(ev, n: int, work: Callable[[int], object], needed: Callable[[int], 
             if t.error is not None:
                 raise t.error
             ev.commit(t.lane)
+            committed[i] = True
             apply(i, t.value)
     finally:
-        for t in threads:
-            if t.is_alive():
-                ev.cancel(t.lane)  # (an error above) its thread books its runs as discarded when it ends
-            elif not t.ident:
-                t.lane.cancelled = True  # never started
+        for t, used in zip(threads, committed):
+            if not used:  # (an error above) what it ran is discarded: now, and by its thread as it ends
+                ev.cancel(t.lane)

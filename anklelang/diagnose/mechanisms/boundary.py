@@ -114,15 +114,6 @@ def held(bone: str, state: str, dofs, base: Boundary) -> Boundary:
                                  f"refined from the fitted ones). " + base.explanation))
 
 
-def subsets(c: Boundary) -> list[Boundary]:
-    """The DOF set of a fitted multi-DOF hold with one DOF left out, each (refine after naming: a fibula held
-    against axial rotation only is neither the library's "rotation blocked" nor free)."""
-    s = c.struct
-    if len(s["dofs"]) < 2:
-        return []
-    return [held(s["bone"], s["state"], [d for d in s["dofs"] if d != drop], c) for drop in s["dofs"]]
-
-
 def union(a: Boundary, b: Boundary) -> Boundary | None:
     """The DOF set of two fitted single-DOF holds of one bone together (refine after naming: a rig that
     held the navicular in tx and tz is neither the tx nor the tz candidate); None if they do not combine."""
