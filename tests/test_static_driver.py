@@ -401,3 +401,27 @@ def test_a_run_of_the_last_rows_takes_the_same_path(tiny_spec, monkeypatch):
                    "A.force": full.value("A", "force")}
     with pytest.raises(ValueError, match="rows must be"):
         simulate(model, "pull", rows="first")
+
+
+def test_the_second_step_branch_check_can_be_left_out_as_an_a_b_arm(monkeypatch):
+    """StaticOptions.branch_from_first_step=False (off by default): a rotate phase's second step is not
+    tested against the secant of its first, which carries the bones' take-up of play.  On refined
+    ER30_sens (the sensitivity study's protocol) the test fires at step 2 and refines it for nothing: off,
+    fewer Newton iterations and the same end (docs/performance.md, "Session 12 (helper perf)")."""
+    from pathlib import Path
+
+    from anklelang.compiler import compile_file
+
+    import backends.dart.static_solver as ss
+
+    solve, iterations = ss.StaticSolver.solve, []
+    monkeypatch.setattr(ss.StaticSolver, "solve", lambda self, R, p, free: (
+        lambda out: iterations.append(out[3]) or out)(solve(self, R, p, free)))
+    model = compile_file(Path(__file__).resolve().parents[1] / "specs" / "refined.ankle")
+    on = simulate(model, "ER30_sens", rows="last")
+    n_on, iterations[:] = sum(iterations), []
+    off = simulate(model, "ER30_sens", rows="last", branch_from_first_step=False)
+    assert sum(iterations) < n_on  # every solve's iterations, the refinements' too
+    for bone in ("talus", "fibula", "navicular"):
+        for q in ("yaw", "pitch", "roll"):
+            assert off.value(bone, q) == pytest.approx(on.value(bone, q), abs=1e-4), (bone, q)

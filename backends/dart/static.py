@@ -349,6 +349,7 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
                 continue
             fm.set_loads(phase.loads, factors)
         if (memory.get("rate") is not None and halvings == 0
+                and (opts.branch_from_first_step or drive is None or k > 2)
                 and _left_the_branch(moved, memory["rate"] * h, free, opts)):
             if refinements < opts.branch_refinements:
                 refinements += 1

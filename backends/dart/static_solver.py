@@ -54,6 +54,13 @@ class StaticOptions:
     branch_rel: float = 0.5
     branch_abs: float = 0.25
     branch_refinements: int = 3
+    # whether a rotate phase's second step is branch-checked against the secant of its first (off: only
+    # from the third on).  The first step from rest carries the take-up of the bones' play (no prediction
+    # starts it), so its secant overshoots and flags most study variants at step 2; off, 8 refined
+    # sensitivity samples cost 29 % less CPU, their responses within 7e-5 deg, but 24 of the 38 protocols
+    # of the shipped specs take another path (docs/performance.md, "Session 12 (helper perf)"): an A/B
+    # arm (benchmarks/sensitivity_samples.py --option branch_from_first_step=False), not the default
+    branch_from_first_step: bool = True
     # friction: the slip (mm) at which a sticking sample reaches the Coulomb cone, and the change of
     # the lagged friction bounds (sum |mu dN| over the last Newton step, relative to the force
     # scale) below which the normal forces count as settled
