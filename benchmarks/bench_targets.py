@@ -12,8 +12,9 @@ Rows (baseline = the issue's measurement before the work, 2-core machine):
   compile  the first run's kernel compilation: `python -m anklelang.kernel_cache --force` into an
            empty NUMBA_CACHE_DIR (what `make install` now does, with a message)
   static   the static driver on ER30 (in this process, force model built once), median CPU of 3
-  sample   sensitivity samples of specs/refined.ankle's `sensitivity` study (its design rows, one
-           process, warm), CPU per sample beside one solve of its protocol (ER30_sens); the
+  sample   sensitivity samples of specs/refined.ankle's `sensitivity` study (--samples rows drawn at
+           random from its 1000-row design, one process, warm), CPU per sample beside one solve of its
+           protocol (ER30_sens; benchmarks/sample_cost.py separates a sample's parts); the
            1000-sample wall on 2 idle cores is projected from its CPU (not run: ~20 min)
   dynamic  the dynamic driver on ER30 with friction 0.05 (in this process, force model built once), one run
   diagnose one `anklec diagnose` (benchmarks/concealed_effects.py, case `none`: the refined spec, the
@@ -166,12 +167,18 @@ def row_sample(args) -> dict:
     ref = EvaluatorRef("anklelang.studies.model_eval:model_evaluator",
                        {"model_json": model.to_json(), "responses": list(study.responses),
                         "protocols": list(study.protocols), "driver": "static"})
-    design = maximin_lhs(max(args.samples, 2), study_variables(study), int(study.options.get("seed", 0)),
-                         iterations=200)
-    rows = design.rows()
-    evaluate_task(ref, Task(0, rows[0]))  # warm: evaluator built, kernels loaded
+    # --samples rows drawn at random from the design the study runs (1000 samples, the study's seed
+    # and annealing budget; sample_cost.py draws them the same way), not a design of --samples rows
+    from sample_cost import pick_rows
+
+    n = int(study.options.get("samples", 1000))
+    design = maximin_lhs(n, study_variables(study), int(study.options.get("seed", 0)))
+    picked = pick_rows(n, args.samples, 0)
+    rows = [design.rows()[i] for i in picked]
+    spare = next(i for i in range(n) if i not in picked)
+    evaluate_task(ref, Task(spare, design.rows()[spare]))  # warm: evaluator built, kernels and meshes loaded
     walls, cpus, failed, parts = [], [], 0, {}
-    for i, p in enumerate(rows[:args.samples]):
+    for i, p in zip(picked, rows):
         rec, cpu = _timing.cpu_timed(lambda: evaluate_task(ref, Task(i, p)))
         walls.append(rec.seconds)
         cpus.append(cpu)
@@ -179,11 +186,11 @@ def row_sample(args) -> dict:
         for k in ("simulate", "variant", "responses"):
             parts[k] = parts.get(k, 0.0) + rec.cpu.get(k, 0.0) / args.samples
     simulate(model, proto)  # warm
-    solve, solve_cpu = _timing.cpu_timed(lambda: simulate(model, proto))
+    solve_cpu = statistics.median(_timing.cpu_timed(lambda: simulate(model, proto))[1] for _ in range(3))
     per = statistics.mean(cpus)
     return {"wall": statistics.mean(walls), "cpu": per, "value": per,
-            "note": (f"{args.samples} samples ({failed} failed; per sample "
-                     + ", ".join(f"{k} {v:.2f}" for k, v in parts.items()) + f"); one {proto} solve of the spec itself: "
+            "note": (f"{args.samples} random rows of the {n}-sample design ({failed} failed; per sample "
+                     + ", ".join(f"{k} {v:.2f}" for k, v in parts.items()) + f"); one {proto} solve of the spec itself (median of 3): "
                      f"{solve_cpu:.2f} s CPU -> ratio {per / solve_cpu:.2f}; 1000 samples on 2 idle cores "
                      f"~{1000 * per / 2:.0f} s projected from the CPU")}
 
