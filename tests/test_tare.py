@@ -251,3 +251,37 @@ def test_a_tare_in_a_rotation_is_read_at_the_spec_steps_while_the_search_runs_co
     assert got[0] == pytest.approx(40.0 - 0.1 * 3.5 ** 2, abs=0.02)  # the fine steps' pose (coarse: 40 - 3.5)
     ev.step_deg = None  # at the spec's steps themselves nothing else is read
     assert ev.predict(tare, np.array([3.5]), obs)[0] == pytest.approx(40.0 - 0.1 * 3.5 ** 2, abs=0.02)
+
+
+def test_a_tare_on_a_bound_of_a_negative_rotation_names_the_phase_end_and_start():
+    """A rotation of -20 deg: its tare angle runs from -20 (the phase's end, the lower bound) to 0 (its start):
+    a fit on -20 is 'zero_at turn' without a parameter, one on 0 the end of the phase before."""
+    from anklelang.compiler import compile_text
+    from anklelang.diagnose.mechanisms.reference import part_way_candidates
+
+    model = compile_text(_tiny_spec(TURN.replace("angle 20 deg", "angle -20 deg")), "t.ankle")
+    tare = next(c for c in part_way_candidates(model, ["P"], {}) if c.struct["by"] == "angle")
+    assert (tare.params[0].lower, tare.params[0].upper) == pytest.approx((-20.0, 0.0))
+    (at_end,) = tare.on_bounds(np.array([-20.0]))
+    assert "lower bound, the end of phase 'turn'" in at_end and "'zero_at turn' says the same" in at_end
+    (at_start,) = tare.on_bounds(np.array([0.0]))
+    assert "upper bound, the start of phase 'turn'" in at_start
+    assert tare.on_bounds(np.array([-7.0])) == []
+
+
+def test_a_tare_by_load_in_a_phase_that_only_states_the_load_again_is_refused(tmp_path):
+    """A phase that writes the preload again carries it (nothing ramps there, the driver holds it on): a tare
+    by load in it is an error at the spec line, not a data set whose every value goes uncompared."""
+    from anklelang.compiler import check_text
+
+    rec = tmp_path / "rec.csv"
+    rec.write_text("case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\nP,10,talus,yaw,1.0,0.5,,,deg\n")
+    seat = "phase seat { load talus 10 N direction (0, 0, -1); steps 4 }\n" + TURN
+    zero = f'data d {{ file "{rec}"; case P -> P; zero_at seat at 5 N }}\n'
+    model, diags = check_text(_tiny_spec(seat, zero), str(tmp_path / "t.ankle"))
+    assert model is None and readout.ramped_load(check_text(_tiny_spec(seat), "t.ankle")[0].protocols[0], "seat") is None
+    err = [d for d in diags if d.is_error]
+    assert err and "phase 'seat' of protocol 'P' (case P) ramps no load" in err[0].message and err[0].line == 19
+    more = seat.replace("10 N", "30 N")  # a larger load: it ramps in the phase (0 -> 30 N)
+    model, diags = check_text(_tiny_spec(more, zero), str(tmp_path / "t.ankle"))
+    assert model is not None and readout.dataset_zero(model, model.datasets[0]).fraction("P") == pytest.approx(5 / 30)

@@ -45,7 +45,8 @@ class PartWay:
         for p, f in self.fractions:
             if p == protocol:
                 return f
-        raise KeyError(f"protocol {protocol!r} has no phase {self.phase!r} to zero the recordings at")
+        raise KeyError(f"protocol {protocol!r} has no phase {self.phase!r} that "
+                       f"{'ramps a load' if self.load is not None else 'rotates'} to zero the recordings at")
 
     def words(self) -> str:
         """'54.4 N of phase preload' (how a laboratory says where it tared)."""

@@ -467,7 +467,7 @@ def _check_zero_at(res, ds, sink) -> None:
         i = names.index(ds.zero_at)
         ph = p.phases[i]
         if ds.zero_load is not None:
-            new = [l.force for l in ph.loads]  # a phase's own loads ramp in it (earlier ones stay on)
+            new = _ramped_loads(p, i)
             steps = ph.steps or (1 if ph.hold is not None else 5)  # lower/protocols.py's defaults
             if not new:
                 sink.error(f"zero_at {ds.zero_at} at {ds.zero_load:g} N: phase {ds.zero_at!r} of protocol {proto!r} "
@@ -494,3 +494,24 @@ def _check_zero_at(res, ds, sink) -> None:
                 sink.error(f"zero_at {ds.zero_at} at {deg:g} deg: phase {ds.zero_at!r} of protocol {proto!r} "
                            f"(case {case}) turns from 0 to {math.degrees(ang):g} deg", ds.zero_value_span,
                            f"give an angle between 0 and {math.degrees(ang):g} deg, with the phase's sign")
+
+
+def _ramped_loads(p, i: int) -> list[float]:
+    """The forces of the loads that ramp in phase i of protocol `p`: its own loads, less one that states again
+    the load its bone already carries (lower/protocols.py carries a bone's last load on, and the static driver
+    and readout.ramped_load ramp only a load that differs from the one before)."""
+    def same(a, b) -> bool:
+        return (a is not None and a.force == b.force and np.array_equal(a.direction, b.direction)
+                and _point_key(a.at) == _point_key(b.at))
+
+    on = {}
+    for ph in p.phases[:i]:
+        for ld in ph.loads:
+            on[ld.bone] = ld
+    return [ld.force for ld in p.phases[i].loads if not same(on.get(ld.bone), ld)]
+
+
+def _point_key(at) -> tuple | None:
+    if at is None:
+        return None
+    return (None if at.point is None else tuple(np.asarray(at.point, float)), at.landmark, tuple(np.asarray(at.offset, float)))

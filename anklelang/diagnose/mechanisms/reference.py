@@ -73,15 +73,19 @@ class PartWayTare(Candidate):
         v = float(np.atleast_1d(x)[0])
         tol = rel * (p.upper - p.lower)
         phase = self.struct["phase"]
-        if abs(v - p.upper) <= tol:
-            return [f"{p.name} = {v:.4g} {p.unit} is on its upper bound, the end of phase {phase!r}: "
+        # the phase's end is the bound farther from its start: a negative rotation's is the lower bound
+        end, start = ((p.lower, p.upper) if self.struct["by"] == "angle" and abs(p.lower) > abs(p.upper)
+                      else (p.upper, p.lower))
+        side = {p.upper: "upper", p.lower: "lower"}
+        if abs(v - end) <= tol:
+            return [f"{p.name} = {v:.4g} {p.unit} is on its {side[end]} bound, the end of phase {phase!r}: "
                     f"'zero_at {phase}' says the same with no parameter"]
-        if abs(v - p.lower) <= tol:
+        if abs(v - start) <= tol:
             if self.struct["by"] == "load":
                 return [f"{p.name} = {v:.4g} {p.unit} is on its lower bound, the phase's first load step ({p.lower:.4g} "
                         f"N): below it the pose is not simulated (more steps in phase {phase!r} would reach lower)"]
-            return [f"{p.name} = {v:.4g} {p.unit} is on its lower bound, the start of phase {phase!r} (the end of the "
-                    "phase before it)"]
+            return [f"{p.name} = {v:.4g} {p.unit} is on its {side[start]} bound, the start of phase {phase!r} (the end "
+                    "of the phase before it)"]
         return []
 
 
