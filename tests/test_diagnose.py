@@ -894,3 +894,23 @@ def test_unrecorded_channels_are_read_through_the_candidates_tare():
     assert raw[("C", "talus", "pitch", 10.0)] == pytest.approx(3.0)
     assert tared[("C", "talus", "pitch", 10.0)] == pytest.approx(1.0)  # zeroed at the preload's 2.0
 
+
+
+def test_a_finer_form_fitted_after_naming_has_a_ranking_row():
+    """A hold's DOF set or a group's per-ligament stiffness is fitted after naming (refine.py) without a screen:
+    it still has its row in diagnosis.json's ranking, with its evidence (the DOF-set search was invisible)."""
+    import copy
+
+    from anklelang.diagnose.report import ranking_rows
+
+    obs = _recordings(_eversion_lock, [12.0])
+    fit, hold = obs.split(["DF_ER"])
+    rk = rank(FakeEvaluator(), _library(), fit, hold, n_refit=3)
+    finer = copy.copy(rk.chosen)
+    finer.cand = copy.copy(rk.chosen.cand)
+    finer.cand.key = "lock:finer"
+    rk.fits.append(finer)
+    rows = {r["key"]: r for r in ranking_rows(rk)}
+    assert set(rows) == {s.cand.key for s in rk.screens} | {"lock:finer"}
+    assert rows["lock:finer"]["refitted"] and "not screened" in rows["lock:finer"]["note"]
+    assert rows["lock:finer"]["evidence"]["delta_bic"] == pytest.approx(rows["lock"]["evidence"]["delta_bic"], abs=1e-3)

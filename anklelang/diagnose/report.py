@@ -89,17 +89,24 @@ def _screen_dict(s: Screen, fit: Fit | None) -> dict:
     return d
 
 
-def diagnosis_dict(d: Diagnosis) -> dict:
-    rk = d.ranking
+def ranking_rows(rk) -> list[dict]:
+    """One row per screened candidate (with its refit, if any) and per finer form fitted after naming
+    (refine.py: a hold's DOF sets, each ligament of a group), which has no screen: the refits by ΔBIC first."""
     fits = {f.cand.key: f for f in rk.fits}
-    ch = rk.chosen
     ranking = [_screen_dict(s, fits.get(s.cand.key)) for s in rk.screens]
-    screened = {s.cand.key for s in rk.screens}  # the finer forms fitted after naming (refine.py) have no screen
+    screened = {s.cand.key for s in rk.screens}
     ranking += [_screen_dict(Screen(f.cand, np.nan, np.nan, np.nan, np.nan, np.nan, np.zeros(0),
                                     note="a finer form fitted after naming (refine.py), not screened"), f)
                 for f in rk.fits if f.cand.key not in screened]
     ranking.sort(key=lambda r: (not r["refitted"], -(r.get("evidence", {}).get("delta_bic") or -1e18)
                                 if r["refitted"] else -(r["screen_score"] or -1e18)))
+    return ranking
+
+
+def diagnosis_dict(d: Diagnosis) -> dict:
+    rk = d.ranking
+    ch = rk.chosen
+    ranking = ranking_rows(rk)
     for fam, why in d.untestable:
         ranking.append({"family": fam, "mechanism": "rate / viscoelastic effects", "status": "untestable",
                         "note": why, "refitted": False})
