@@ -459,7 +459,7 @@ def _first_worker(processes: int, tasks, results) -> None:
     children: list[int] = []
 
     def stop(signum, frame) -> None:
-        for pid in children:
+        for pid in list(children):  # the live ones: _watch_siblings drops each it reaps
             try:
                 os.kill(pid, signal.SIGKILL)
                 os.waitpid(pid, 0)
@@ -498,6 +498,8 @@ def _watch_siblings(children: list[int], results) -> None:
             except ChildProcessError:
                 return
             left.discard(pid)
+            if pid in children:  # reaped, its pid is free for the system to reuse: the SIGTERM handler must
+                children.remove(pid)  # not kill it (that would be another process's)
             if os.WIFSIGNALED(status) or (os.WIFEXITED(status) and os.WEXITSTATUS(status) != 0):
                 how = (f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status)
                        else f"exit status {os.WEXITSTATUS(status)}")

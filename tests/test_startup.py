@@ -455,3 +455,31 @@ def _raises(fn):
     except Exception as exc:  # noqa: BLE001
         return exc
     return None
+
+
+def test_the_sibling_reaper_forgets_each_worker_it_reaps():
+    """A reaped sibling's pid is free for the system to reuse: the first worker's SIGTERM handler (which
+    SIGKILLs its `children`) must not hold it any longer, or closing the figures kills another process.
+    Run in a forked process whose only child is the sibling (os.wait reaps any child)."""
+    import os
+    import queue
+
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        try:
+            os.close(r)
+            sibling = os.fork()
+            if sibling == 0:
+                os._exit(3)  # a sibling that ends early (the OOM killer)
+            children, results = [sibling], queue.Queue()
+            figures._watch_siblings(children, results)
+            said = results.get(timeout=30)[3]
+            os.write(w, (f"{sibling in children} " + str(said)).encode())
+        finally:
+            os._exit(0)
+    os.close(w)
+    got = os.read(r, 4096).decode()
+    os.close(r)
+    os.waitpid(pid, 0)
+    assert got.startswith("False ") and "exit status 3" in got, got
