@@ -285,3 +285,31 @@ def test_a_tare_by_load_in_a_phase_that_only_states_the_load_again_is_refused(tm
     more = seat.replace("10 N", "30 N")  # a larger load: it ramps in the phase (0 -> 30 N)
     model, diags = check_text(_tiny_spec(more, zero), str(tmp_path / "t.ankle"))
     assert model is not None and readout.dataset_zero(model, model.datasets[0]).fraction("P") == pytest.approx(5 / 30)
+
+
+def test_the_first_load_step_a_tare_is_warned_below_is_the_drivers(tmp_path):
+    """The load steps a tare by load is compared with are those the static driver takes: a rotation that
+    ramps a load has one per degree when it gives no 'steps' (not a ramp's 5), a hold one whatever its
+    'steps' (the warning and the diagnosis's lower bound of the tare)."""
+    from anklelang.compiler import check_text
+    from anklelang.diagnose.mechanisms.reference import part_way_candidates
+
+    rec = tmp_path / "rec.csv"
+    rec.write_text("case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\nP,10,talus,yaw,1.0,0.5,,,deg\n")
+    turn = TURN.replace("phase turn {", "phase turn { load talus 30 N direction (0, 0, -1);").replace("; steps 4", "")
+
+    def warned(phases, zero):
+        data = f'data d {{ file "{rec}"; case P -> P; zero_at {zero} }}\n'
+        model, diags = check_text(_tiny_spec(phases, data), str(tmp_path / "t.ankle"))
+        assert model is not None
+        return [d.message for d in diags if "before the first" in d.message]
+
+    assert warned(turn, "turn at 3 N") == []  # 20 steps of 1.5 N: 3 N is the second
+    (msg,) = warned(turn, "turn at 1 N")
+    assert "the phase's 20 load steps (1.5 N)" in msg
+    hold = "phase seat { load talus 30 N direction (0, 0, -1); hold 1 s; steps 4 }\n" + TURN
+    (msg,) = warned(hold, "seat at 20 N")  # one step of 30 N: 20 N is interpolated from the start
+    assert "the phase's 1 load steps (30 N)" in msg
+    model = check_text(_tiny_spec(hold), "t.ankle")[0]
+    keys = {c.key for c in part_way_candidates(model, ["P"], {})}
+    assert "reference:turn@angle" in keys and "reference:seat@load" not in keys  # one step: no pose part-way

@@ -468,7 +468,7 @@ def _check_zero_at(res, ds, sink) -> None:
         ph = p.phases[i]
         if ds.zero_load is not None:
             new = _ramped_loads(p, i)
-            steps = ph.steps or (1 if ph.hold is not None else 5)  # lower/protocols.py's defaults
+            steps = _load_steps(ph)
             if not new:
                 sink.error(f"zero_at {ds.zero_at} at {ds.zero_load:g} N: phase {ds.zero_at!r} of protocol {proto!r} "
                            f"(case {case}) ramps no load", ds.zero_value_span,
@@ -515,3 +515,13 @@ def _point_key(at) -> tuple | None:
     if at is None:
         return None
     return (None if at.point is None else tuple(np.asarray(at.point, float)), at.landmark, tuple(np.asarray(at.offset, float)))
+
+
+def _load_steps(ph) -> int:
+    """The static driver's load steps of a phase: lower/protocols.py's defaults (a rotation one per degree, a
+    ramp 5) and backends/dart/rows.phase_steps (a hold in one step, whatever its 'steps')."""
+    if ph.rotation is not None:
+        return ph.steps or max(1, math.ceil(abs(math.degrees(ph.rotation.angle))))
+    if ph.hold is not None:
+        return 1
+    return ph.steps or 5

@@ -107,7 +107,8 @@ def part_way_candidates(model: Model, protocols: list[str], struct: dict) -> lis
         loads = {p.name: readout.ramped_load(p, phase) for p in protos}
         angles = {p.name: readout.turned_angle(p, phase) for p in protos}
         if all(loads.values()):
-            steps = {p.name: next(ph.steps for ph in p.phases if ph.name == phase) for p in protos}
+            steps = {p.name: next(1 if ph.kind == "hold" else ph.steps for ph in p.phases if ph.name == phase)
+                     for p in protos}  # the static driver solves a hold in one step (rows.phase_steps)
             lo = max(loads[p] / max(steps[p], 1) for p in loads)
             hi = min(loads.values())
             param = Param("tare_load", "N", lo, hi, 0.0, 0.5 * (lo + hi), 0.05 * hi,
