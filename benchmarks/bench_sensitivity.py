@@ -34,7 +34,7 @@ def main(argv=None) -> int:
 
     from anklelang.compiler import check_file
     from anklelang.studies.evaluator import EvaluatorRef
-    from anklelang.studies.sensitivity import run_sensitivity
+    from anklelang.studies.sensitivity import SAMPLE_STATIC_OPTIONS, run_sensitivity
 
     t0 = time.perf_counter()
     model, diags = check_file(args.spec)
@@ -51,7 +51,8 @@ def main(argv=None) -> int:
     else:
         ref = EvaluatorRef("anklelang.studies.model_eval:model_evaluator",
                            {"model_json": model.to_json(), "responses": list(study.responses),
-                            "protocols": list(study.protocols), "driver": "static"})
+                            "protocols": list(study.protocols), "driver": "static",
+                            "static_options": SAMPLE_STATIC_OPTIONS})  # as `anklec study` runs it
         what = "static driver"
     rows = []
     for w in [int(x) for x in args.workers.split(",")]:

@@ -158,7 +158,7 @@ def row_sample(args) -> dict:
     from anklelang.studies.doe import maximin_lhs
     from anklelang.studies.evaluator import EvaluatorRef
     from anklelang.studies.execute import Task, evaluate_task
-    from anklelang.studies.sensitivity import study_variables
+    from anklelang.studies.sensitivity import SAMPLE_STATIC_OPTIONS, study_variables
     from backends.dart import simulate
 
     model = compile_file(SPEC)
@@ -166,7 +166,8 @@ def row_sample(args) -> dict:
     proto = study.protocols[0]
     ref = EvaluatorRef("anklelang.studies.model_eval:model_evaluator",
                        {"model_json": model.to_json(), "responses": list(study.responses),
-                        "protocols": list(study.protocols), "driver": "static"})
+                        "protocols": list(study.protocols), "driver": "static",
+                        "static_options": SAMPLE_STATIC_OPTIONS})  # as `anklec study` runs it
     # --samples rows drawn at random from the design the study runs (1000 samples, the study's seed
     # and annealing budget; sample_cost.py draws them the same way), not a design of --samples rows
     from sample_cost import pick_rows

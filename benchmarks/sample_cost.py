@@ -15,10 +15,11 @@ paths, never separated cleanly.  This settles it for a random subset of the stud
       process, `evaluate_task` as a study runs it): the sample's CPU as the worker books it,
       and the whole worker process's CPU (its rusage once joined: set-up, IPC, pickling);
   (b) the same variant in this process, warm kernels: building the variant (`with_params`),
-      its force model and world, and the static driver alone (`rows="last"`, what a sample reads),
+      its force model and world, and the static driver alone (`rows="last"`, what a sample reads,
+      with the study's `SAMPLE_STATIC_OPTIONS`),
       with its Newton iterations and snap-throughs;
-  the baseline: the spec itself, its protocol's driver alone (`rows="last"` and `rows="all"`,
-      median of --repeats) and the full `simulate` (set-up and all rows: `anklec run`'s solve).
+  the baseline: the spec itself, its protocol's driver alone (`rows="last"`; default options and the
+      study's, median of --repeats) and the full `simulate` (set-up and all rows: `anklec run`'s solve).
 
 Prints one line per row, then means and medians of (a), (b) and (a)-(b) (the per-sample overhead),
 and the ratios: (a) vs the baseline solve, and (a) vs each sample's own solve alone.  The answers
@@ -68,8 +69,8 @@ def pick_rows(n: int, k: int, seed: int) -> list[int]:
     return sorted(int(i) for i in np.random.default_rng(seed).choice(n, size=min(k, n), replace=False))
 
 
-def alone(model, proto: str, counts: dict) -> dict:
-    """A model's force model, world and static driver (rows 'last') in this process, each timed."""
+def alone(model, proto: str, counts: dict, **options) -> dict:
+    """A model's force model, world and static driver (rows 'last', `options`) in this process, each timed."""
     from anklelang.physics.forces import ForceModel
     from backends.dart.static import run_static
     from backends.dart.world import build_world
@@ -79,7 +80,7 @@ def alone(model, proto: str, counts: dict) -> dict:
     dm = build_world(model, meshes=False)
     c1 = time.process_time()
     counts.update(solves=0, iterations=0)
-    res = run_static(model, proto, force_model=fm, dart_model=dm, rows="last")
+    res = run_static(model, proto, force_model=fm, dart_model=dm, rows="last", **options)
     c2 = time.process_time()
     return {"setup": c1 - c0, "driver": c2 - c1, "iterations": counts["iterations"],
             "snaps": sum(n.startswith("snap-through") for n in res.notes), "result": res}
@@ -101,7 +102,7 @@ def main(argv=None) -> int:
     from anklelang.studies.doe import maximin_lhs
     from anklelang.studies.evaluator import EvaluatorRef
     from anklelang.studies.execute import Task
-    from anklelang.studies.sensitivity import study_variables
+    from anklelang.studies.sensitivity import SAMPLE_STATIC_OPTIONS, study_variables
     from backends.dart import simulate
 
     load0 = os.getloadavg()
@@ -113,7 +114,8 @@ def main(argv=None) -> int:
     idx = [int(x) for x in args.only.split(",")] if args.only else pick_rows(args.samples, args.rows, args.pick_seed)
     ref = EvaluatorRef("anklelang.studies.model_eval:model_evaluator",
                        {"model_json": model.to_json(), "responses": list(study.responses),
-                        "protocols": list(study.protocols), "driver": "static"})
+                        "protocols": list(study.protocols), "driver": "static",
+                        "static_options": SAMPLE_STATIC_OPTIONS})  # as `anklec study` runs it
     print(_timing.machine_line(load=True), f"; {args.spec} study {args.study}, N = {args.samples}, "
           f"{len(idx)} rows: {','.join(map(str, idx))}", flush=True)
 
@@ -126,10 +128,13 @@ def main(argv=None) -> int:
         _, c = _timing.cpu_timed(lambda: simulate(model, proto))
         base_all.append(c)
     b_driver = statistics.median(b["driver"] for b in base)
+    b_study = statistics.median(alone(model, proto, counts, **SAMPLE_STATIC_OPTIONS)["driver"]
+                                for _ in range(args.repeats))
     b_full = statistics.median(base_all)
     print(f"baseline {proto} of the spec: driver alone (rows 'last') {b_driver:.3f} s CPU, "
           f"{base[0]['iterations']} iterations, {base[0]['snaps']} snap-throughs; "
-          f"full simulate (set-up, rows 'all') {b_full:.3f} s CPU (medians of {args.repeats})", flush=True)
+          f"full simulate (set-up, rows 'all') {b_full:.3f} s CPU; the driver with the study's options "
+          f"{SAMPLE_STATIC_OPTIONS} {b_study:.3f} s (medians of {args.repeats})", flush=True)
 
     # (a) one study worker, warmed by a design row not measured (its set-up, mesh loads and first
     # variant are booked apart, as a study worker's first sample);
@@ -142,7 +147,7 @@ def main(argv=None) -> int:
     spare = next(i for i in range(len(rows)) if i not in idx)
     runner.run([Task(spare, rows[spare])], got.append)
     parent_cpu = time.process_time() - p0
-    alone(model.with_params(rows[spare]), proto, counts)  # the same warm-up here
+    alone(model.with_params(rows[spare]), proto, counts, **SAMPLE_STATIC_OPTIONS)  # the same warm-up here
     warm_rec = got.pop()
     w0 = _worker_cpu(runner)  # after its imports, set-up and warm-up sample
     table, worst = [], 0.0
@@ -154,7 +159,7 @@ def main(argv=None) -> int:
         c0 = time.process_time()
         variant = model.with_params(rows[rec.index])
         var_cpu = time.process_time() - c0
-        b = alone(variant, proto, counts)
+        b = alone(variant, proto, counts, **SAMPLE_STATIC_OPTIONS)  # the study's options
         res = b.pop("result")
         diff = max(abs(res.value(*_key(k)) - v) for k, v in rec.responses.items()) if rec.status == "ok" else float("nan")
         worst = max(worst, diff)
@@ -189,9 +194,9 @@ def main(argv=None) -> int:
         f"(b) alone: variant {_stats([r['b_variant'] for r in table])}, set-up {_stats([r['setup'] for r in table])}, "
         f"driver {_stats(drv)}, all {_stats(own)} s",
         f"(a)-(b) per-sample overhead in the worker: {_stats(over)} s",
-        f"baseline driver {b_driver:.3f} s, full simulate {b_full:.3f} s",
+        f"baseline driver {b_driver:.3f} s, full simulate {b_full:.3f} s, driver with the study's options {b_study:.3f} s",
         f"ratios: (a) mean / baseline full simulate {statistics.mean(A) / b_full:.2f}, / baseline driver "
-        f"{statistics.mean(A) / b_driver:.2f}; (b) driver mean / baseline driver {statistics.mean(drv) / b_driver:.2f} "
+        f"{statistics.mean(A) / b_driver:.2f}, / baseline driver with the study's options {statistics.mean(A) / b_study:.2f}; (b) driver mean / baseline driver {statistics.mean(drv) / b_driver:.2f} "
         f"(median {statistics.median(drv) / b_driver:.2f}); (a) / own solve alone: mean of ratios "
         f"{statistics.mean(a / o for a, o in zip(A, own)):.3f}, ratio of means {sum(A) / sum(own):.3f}",
     ]

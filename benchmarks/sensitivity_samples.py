@@ -78,13 +78,16 @@ def main(argv=None) -> int:
     from anklelang.compiler import compile_file
     from anklelang.studies.doe import maximin_lhs
     from anklelang.studies.model_eval import model_evaluator
-    from anklelang.studies.sensitivity import study_variables
+    from anklelang.studies.sensitivity import SAMPLE_STATIC_OPTIONS, study_variables
 
     model = compile_file(args.spec)
     study = model.study(args.study)
     rows = maximin_lhs(args.samples, study_variables(study), int(study.options.get("seed", 0))).rows()
     counts = _timing.count_solves()
-    evaluate = model_evaluator(model.to_json(), list(study.responses), list(study.protocols), "static")
+    # the study's static options, but for those an --option arm sets (explicit options would override it)
+    named = {pair.partition("=")[0] for pair in args.option}
+    evaluate = model_evaluator(model.to_json(), list(study.responses), list(study.protocols), "static",
+                               {k: v for k, v in SAMPLE_STATIC_OPTIONS.items() if k not in named})
     evaluate(rows[-1])  # warm: kernels loaded, caches read
     old = json.loads(Path(args.compare).read_text()) if args.compare else {}
     print(_timing.machine_line(load=True))

@@ -567,3 +567,27 @@ def test_a_sample_records_which_driver_answered_and_why(two_bone_spec):
     assert isinstance(run["snap_throughs"], int) and isinstance(run["unheld"], list)
     back = SampleRecord.from_dict(json.loads(rec.to_json()))
     assert back.driver == rec.driver
+
+
+def test_sensitivity_samples_run_with_the_studys_static_options(two_bone_spec, tmp_path, monkeypatch):
+    """`anklec study ... sensitivity` evaluates every sample with sensitivity.SAMPLE_STATIC_OPTIONS (a
+    rotate phase's second step not branch-tested against its first's secant): the evaluator hands them
+    to the static driver and the sample's driver record says so; one protocol's run keeps the default."""
+    import backends.dart
+    import anklelang.studies.sensitivity as sens
+    from anklelang.cli import main
+    from anklelang.compiler import compile_file
+    from anklelang.studies.model_eval import model_evaluator
+
+    refs = []
+    monkeypatch.setattr(sens, "run_sensitivity", lambda study, ref, *a, **k: refs.append(ref) or 1 / 0)
+    main(["study", str(two_bone_spec), "sens", "-o", str(tmp_path / "o"), "--workers", "0", "--quiet"])  # stops there
+    assert refs[0].kwargs["static_options"] == sens.SAMPLE_STATIC_OPTIONS == {"branch_from_first_step": False}
+    seen = []
+    run = backends.dart.simulate
+    monkeypatch.setattr(backends.dart, "simulate", lambda *a, **k: seen.append(k) or run(*a, **k))
+    model = compile_file(two_bone_spec)
+    evaluate = model_evaluator(model.to_json(), ["PULL/fibula.yaw"], None, "static", sens.SAMPLE_STATIC_OPTIONS)
+    evaluate({"ligament.PTiF.toe": 1.2})
+    assert seen and all(k.get("branch_from_first_step") is False for k in seen)
+    assert "branch_from_first_step=False" in evaluate.last_driver["why"]

@@ -199,14 +199,15 @@ def _ref_for(args, model, study):
 
 def _sensitivity(args, model, study, out: Path) -> int:
     from anklelang.studies.evaluator import EvaluatorRef
-    from anklelang.studies.sensitivity import run_sensitivity
+    from anklelang.studies.sensitivity import SAMPLE_STATIC_OPTIONS, run_sensitivity
 
     if args.evaluator:
         ref = _ref_for(args, model, study)(list(study.responses))
     else:
         ref = EvaluatorRef("anklelang.studies.model_eval:model_evaluator",
                            {"model_json": model.to_json(), "responses": list(study.responses),
-                            "protocols": list(study.protocols), "driver": "static"})
+                            "protocols": list(study.protocols), "driver": "static",
+                            "static_options": SAMPLE_STATIC_OPTIONS})
     res = run_sensitivity(study, ref, out, samples=args.samples, seed=args.seed, workers=args.workers,
                           scheduler=args.scheduler, resume=args.resume,
                           progress=not args.quiet and sys.stderr.isatty(), figures=not args.no_figures,

@@ -11,8 +11,10 @@ from anklelang.studies.responses import ResponseKey
 
 
 def model_evaluator(model_json: str, responses: list[str], protocols: list[str] | None = None,
-                    driver: str = "static"):
-    """evaluate(params) -> {response: value}; a protocol runs once per sample for all its responses."""
+                    driver: str = "static", static_options: dict | None = None):
+    """evaluate(params) -> {response: value}; a protocol runs once per sample for all its responses.
+    `static_options`: StaticOptions fields the static driver runs every sample with (a sensitivity
+    study's: `sensitivity.SAMPLE_STATIC_OPTIONS`)."""
     from anklelang.kernel_cache import announce_compilation
     from anklelang.model import Model
 
@@ -24,6 +26,7 @@ def model_evaluator(model_json: str, responses: list[str], protocols: list[str] 
         if k.protocol is None and default is None:
             raise ValueError(f"response {k.text()!r} names no protocol and the study has none")
     needed = sorted({k.protocol or default for k in keys})
+    options = dict(static_options or {}) if driver == "static" else {}
     # the static driver records only the last step where every response of a protocol is read there
     # (no input angle, no peak moment): the same path and answers without ~60 steps of rows
     last_only = {p: driver == "static" and all(k.input_deg is None and k.quantity != "moment"
@@ -35,9 +38,10 @@ def model_evaluator(model_json: str, responses: list[str], protocols: list[str] 
         c0 = time.process_time()
         m = model.with_params(params) if params else model
         c1 = time.process_time()
-        runs = {p: simulate(m, p, driver=driver, **({"rows": "last"} if last_only[p] else {})) for p in needed}
+        runs = {p: simulate(m, p, driver=driver, **({"rows": "last"} if last_only[p] else {}), **options)
+                for p in needed}
         c2 = time.process_time()
-        evaluate.last_driver = driver_record(driver, runs)
+        evaluate.last_driver = driver_record(driver, runs, options)
         out = {}
         for text, k in zip(responses, keys):
             res = runs[k.protocol or default]
@@ -53,7 +57,7 @@ def model_evaluator(model_json: str, responses: list[str], protocols: list[str] 
     return evaluate
 
 
-def driver_record(driver: str, runs: dict) -> dict:
+def driver_record(driver: str, runs: dict, options: dict | None = None) -> dict:
     """Which driver's answer a sample stores and why, with what in each run bears on it: the
     static driver's snap-throughs (where the landing is the damped descent's, not a jump's) and
     the directions nothing held (the answer there is the regularisation's), or the dynamic
@@ -71,7 +75,8 @@ def driver_record(driver: str, runs: dict) -> dict:
         n = sum(p["snap_throughs"] for p in per.values())
         why = ("static: the quasi-static equilibrium path (no inertia, no rate), friction's slip history "
                "carried per load step" + (f"; {n} snap-through(s) followed by a damped descent, so the "
-                                          "landing is that of a slow damped process" if n else ""))
+                                          "landing is that of a slow damped process" if n else "")
+               + ("; static options " + ", ".join(f"{k}={v}" for k, v in sorted(options.items())) if options else ""))
     else:
         why = "dynamic: explicit damped, mass-scaled run; quasi-static where max KE/IE < 2.5 %"
     return {"driver": driver, "why": why, "protocols": per}

@@ -31,6 +31,16 @@ from anklelang.studies.regression import Fit, fit_response
 from anklelang.studies.store import ResultStore, SampleRecord, definition_hash, write_json_atomic
 
 
+# The static driver's options of every sample of a sensitivity study (model_eval.model_evaluator).  A rotate
+# phase's second step is not branch-tested against the secant of its first (StaticOptions.
+# branch_from_first_step): that secant carries the bones' take-up of play and flags most variants, which
+# then refine and descend for nothing.  On 200 rows of refined's 1000-sample design: 16.5 % fewer Newton
+# iterations, 19.5 % less CPU, responses within 6.4e-4 deg, every regression coefficient within 2.1e-5
+# and mR2 within 1.6e-6 of the default path (docs/performance.md, "Session 12 (helper perf)").  A run
+# of one protocol (`anklec run`) keeps the default.
+SAMPLE_STATIC_OPTIONS = {"branch_from_first_step": False}
+
+
 @dataclass
 class SensitivityOutcome:
     out_dir: Path
