@@ -313,3 +313,24 @@ def test_the_first_load_step_a_tare_is_warned_below_is_the_drivers(tmp_path):
     model = check_text(_tiny_spec(hold), "t.ankle")[0]
     keys = {c.key for c in part_way_candidates(model, ["P"], {})}
     assert "reference:turn@angle" in keys and "reference:seat@load" not in keys  # one step: no pose part-way
+
+
+def test_a_tare_fitted_at_the_end_of_a_phase_writes_a_spec_that_compiles(tmp_path):
+    """A fit on the phase's end (a 0.5 rad turn: 28.6478... deg) rounded to 5 digits was 28.648 deg, past the
+    turn, and the diagnosed spec failed its own check; rounded past a bound the value is written in full."""
+    from anklelang.compiler import check_text, compile_text
+    from anklelang.diagnose.mechanisms.reference import part_way_candidates
+
+    rec = tmp_path / "rec.csv"
+    rec.write_text("case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\nP,10,talus,yaw,1.0,0.5,,,deg\n")
+    text = _tiny_spec(TURN.replace("angle 20 deg", "angle 0.5 rad"))
+    model = compile_text(text, str(tmp_path / "t.ankle"))
+    struct = {"dataset": None, "data_file": str(rec), "cases": {"P": "P"}}
+    tare = next(c for c in part_way_candidates(model, ["P"], struct) if c.struct["by"] == "angle")
+    for v, written in ((tare.params[0].upper, None), (12.3456789, "zero_at turn at 12.346 deg")):
+        new = tare.spec_text(text, np.array([v]))
+        back, diags = check_text(new, str(tmp_path / "t.ankle"))
+        assert back is not None, [d.message for d in diags if d.is_error]
+        assert written is None or written in new
+        pose = readout.dataset_zero(back, back.datasets[0])
+        assert math.degrees(pose.angle) == pytest.approx(v, abs=1e-3) and pose.fraction("P") <= 1.0 + 1e-9

@@ -61,7 +61,11 @@ class PartWayTare(Candidate):
 
     def spec_text(self, text, x):
         v = float(np.atleast_1d(x)[0])
-        line = S.text(S.attr("zero_at", self.struct["phase"], "at", S.number(v, 5),
+        p = self.params[0]
+        num = S.number(v, 5)
+        if not p.lower <= num.value <= p.upper:  # rounded past the phase's end (its ramp's load, its angle):
+            num = S.number(min(max(v, p.lower), p.upper), 15)  # checks.py would refuse the written spec
+        line = S.text(S.attr("zero_at", self.struct["phase"], "at", num,
                              "N" if self.struct["by"] == "load" else "deg"))
         return data_block_edit(text, self.struct, line, self.label)
 
