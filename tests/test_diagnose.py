@@ -393,6 +393,12 @@ def test_choice_on_prediction_prefers_a_zero_parameter_explanation_and_lists_the
         f.struct = {}  # one DOF set: variants of one reading, not listed
     rk = rank(FakeEvaluator(), [bounded, *fixed] + _library()[1:], fit, hold, n_refit=3)
     assert rk.chosen.alternatives == []
+    # a finer form with more parameters (a group's factor and each ligament's own) is another reading: listed
+    finer = _Effect("lock_each", [Param("k", "N/mm", 0, 50, 0, 1, 1), Param("j", "-", -1, 1, 0, 0.1, 0.1)],
+                    lambda x, o: _eversion_lock([12.0], o) + 0.0 * x[1])
+    finer.family, finer.bones = "discrete", ["fibula"]
+    rk = rank(FakeEvaluator(), [bounded, fixed[0], finer] + _library()[1:], fit, hold, n_refit=3)
+    assert rk.chosen.cand.key == "lock_fixed_1" and [a["key"] for a in rk.chosen.alternatives] == ["lock_each"]
 
 
 def test_a_fit_too_far_behind_the_leader_is_not_cross_validated_and_the_choice_is_the_same(monkeypatch):

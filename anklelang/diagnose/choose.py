@@ -84,9 +84,11 @@ def choose(ev, rk, obs) -> None:
 
 def reading(cand) -> tuple:
     """What makes two candidates other physical readings (listed as alternatives) rather than variants of one
-    (a band at another place of its window, a group's stiffness and each ligament's): the family and bones,
-    and for a hold its DOF set (the fibula held in ty rz and in tz rz are other rigs)."""
-    return (cand.family, tuple(cand.bones), tuple(cand.struct.get("dofs") or ()))
+    (a band at another place of its window): the family and bones, for a hold its DOF set (the fibula held in
+    ty rz and in tz rz are other rigs), and the parameter count (a ligament group's one factor and each
+    ligament's own: "the lateral ligaments 2.4 x" and "ATaF 4.1 x, PTaF 0.5 x, CF 1.4 x" fitted a concealed
+    ATaF 3.5 x alike, session 12)."""
+    return (cand.family, tuple(cand.bones), tuple(cand.struct.get("dofs") or ()), cand.k)
 
 
 def separating_measurement(ev, a, b, obs) -> str:
