@@ -580,6 +580,9 @@ def test_sensitivity_samples_run_with_the_studys_static_options(two_bone_spec, t
     from anklelang.studies.model_eval import model_evaluator
 
     refs = []
+    # the shipped options are the driver's defaults (sample 813 of refined's study lost its path without the
+    # branch test); the plumbing is checked with the option that was tried
+    monkeypatch.setattr(sens, "SAMPLE_STATIC_OPTIONS", {"branch_from_first_step": False})
     monkeypatch.setattr(sens, "run_sensitivity", lambda study, ref, *a, **k: refs.append(ref) or 1 / 0)
     main(["study", str(two_bone_spec), "sens", "-o", str(tmp_path / "o"), "--workers", "0", "--quiet"])  # stops there
     assert refs[0].kwargs["static_options"] == sens.SAMPLE_STATIC_OPTIONS == {"branch_from_first_step": False}

@@ -31,14 +31,15 @@ from anklelang.studies.regression import Fit, fit_response
 from anklelang.studies.store import ResultStore, SampleRecord, definition_hash, write_json_atomic
 
 
-# The static driver's options of every sample of a sensitivity study (model_eval.model_evaluator).  A rotate
-# phase's second step is not branch-tested against the secant of its first (StaticOptions.
-# branch_from_first_step): that secant carries the bones' take-up of play and flags most variants, which
-# then refine and descend for nothing.  On 200 rows of refined's 1000-sample design: 16.5 % fewer Newton
-# iterations, 19.5 % less CPU, responses within 6.4e-4 deg, every regression coefficient within 2.1e-5
-# and mR2 within 1.6e-6 of the default path (docs/performance.md, "Session 12 (helper perf)").  A run
-# of one protocol (`anklec run`) keeps the default.
-SAMPLE_STATIC_OPTIONS = {"branch_from_first_step": False}
+# The static driver's options of every sample of a sensitivity study (model_eval.model_evaluator): the
+# driver's defaults.  Leaving out a rotate phase's step-2 branch test against its first step's secant
+# (StaticOptions.branch_from_first_step=False) cut a sample's CPU by ~20 % and left 998 of the 1000 samples
+# of refined's study within 2e-3 deg, but sample 813 then ended in another equilibrium (fibula yaw 12.94
+# deg instead of 6.96), one that the same sample at 4x finer steps does not reach (6.95 deg with the test and
+# without it): the test follows a fold there, and without it the coefficients moved in their printed
+# digits (c(ATiF) on fibula yaw 11.00 -> 11.03).  A speed-up that loses a sample's path is not one
+# (docs/performance.md, "Session 12, the lead").  The option stays for A/B measurements.
+SAMPLE_STATIC_OPTIONS: dict = {}
 
 
 @dataclass
