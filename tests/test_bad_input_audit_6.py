@@ -10,6 +10,7 @@ import re
 
 from anklelang.cli import main
 from anklelang.compiler import check_file
+from anklelang.tiny_model import tiny_spec_text
 
 CASES_CSV = "case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit,source\n"
 
@@ -29,17 +30,8 @@ study s {
     return spec
 
 
-TILT = """protocol tilt {
-  phase preload {
-    fix tibia
-    free talus tz
-    fix talus tx ty rx ry rz
-    load talus 20 N direction (0, 0, -1)
-    duration 1 s
-    steps 2
-  }
-}
-"""
+# the tiny model's `push` protocol under another name, in an included file (push is the template's last block)
+TILT = "protocol tilt" + tiny_spec_text().split("protocol push", 1)[1]
 
 
 def test_an_included_file_that_does_not_parse_is_the_only_error(tmp_path, tiny_spec_files):
