@@ -89,21 +89,6 @@ def _check_spec(spec: A.Spec, *, geometry: bool = True,
     return model, diags, sources
 
 
-def spec_warnings(path: str | os.PathLike) -> list[str]:
-    """The warnings of the spec file at `path`, one line each (`FILE:LINE:COL: MESSAGE (hint: ...)`), for the
-    commands that compile and then simulate: `anklec check` printed them, `anklec run` did not, so a spec
-    whose recordings no case reads (or an attribute that changes nothing) ran without a word.  Call after
-    compile_file: the compilation is then a cache hit."""
-    _model, diags = check_file(path)
-    out = []
-    for d in diags:
-        if d.is_error:
-            continue
-        where = f"{d.file}:{d.line}:{d.col}" if d.line else d.file
-        out.append(f"{where}: {d.message}" + (f" (hint: {d.hint})" if d.hint else ""))
-    return out
-
-
 def check_text(text: str, path: str = "<spec>", *, geometry: bool = True) -> tuple[Model | None, list[Diagnostic]]:
     """(Model or None, diagnostics) without raising for spec mistakes."""
     try:
@@ -142,7 +127,20 @@ def compile_text(text: str, path: str = "<spec>") -> Model:
 
 def compile_file(path: str | os.PathLike) -> Model:
     """Compile a spec file to the IR; raise SpecError listing every problem."""
+    return compile_file_warned(path)[0]
+
+
+def compile_file_warned(path: str | os.PathLike) -> tuple[Model, list[str]]:
+    """compile_file, and the spec's warnings one line each (`FILE:LINE:COL: MESSAGE (hint: ...)`) for the
+    commands that compile and then simulate: `anklec check` printed them, `anklec run` did not, so a spec
+    whose recordings no case reads (or an attribute that changes nothing) ran without a word.  One
+    compilation (or cache lookup) gives both."""
     hit = _cached(path)
     if hit is not None:  # cached only without errors
-        return hit[0]
-    return _compile(_parse_one(path), from_file=True)
+        model, diags = hit
+    else:
+        model, diags, sources = _check_spec(_parse_one(path), from_file=True)
+        if model is None or any(d.is_error for d in diags):
+            raise SpecError(diags, sources)
+    return model, [f"{f'{d.file}:{d.line}:{d.col}' if d.line else d.file}: {d.message}"
+                   + (f" (hint: {d.hint})" if d.hint else "") for d in diags if not d.is_error]

@@ -103,10 +103,10 @@ def run(args) -> int:
     from anklelang.cli import check_output_dir
 
     check_output_dir(args.out)
-    from anklelang.compiler import compile_file, spec_warnings
+    from anklelang.compiler import compile_file_warned
 
-    compile_file(args.spec)  # a spec error now, at its file:line:col (the diagnosis then reads it from the cache)
-    for text in spec_warnings(args.spec):
+    # a spec error now, at its file:line:col (the diagnosis then reads the model from the cache)
+    for text in compile_file_warned(args.spec)[1]:
         print(f"anklec: warning: {text}", file=sys.stderr)
     holdout = None
     if args.holdout is not None:

@@ -294,14 +294,12 @@ def _table(model, results, baseline, console) -> None:
     console.print(t)
 
 
-def _print_spec_warnings(console, spec) -> None:
+def _print_spec_warnings(console, warnings: list[str]) -> None:
     """The spec's own warnings (what `anklec check` says), before the run: never a silent run of a spec
     the compiler has doubts about."""
     from rich.markup import escape
 
-    from anklelang.compiler import spec_warnings
-
-    for text in spec_warnings(spec):
+    for text in warnings:
         console.print(f"[yellow]warning:[/] {escape(text)}", soft_wrap=True)  # one line each: grep finds them
 
 
@@ -337,16 +335,17 @@ def run(args) -> int:
 
 
 def _run(args, clock, console, workers) -> int:
-    from anklelang.compiler import compile_file
+    from anklelang.compiler import compile_file_warned
 
     out = Path(args.output)
-    model = compile_file(args.spec)
-    _print_spec_warnings(console, args.spec)
+    model, warnings = compile_file_warned(args.spec)
+    _print_spec_warnings(console, warnings)
     protocols = _select(model, args.protocol, f"spec {args.spec}")
     _check_step_count(model, protocols, args.step_deg)
-    baseline_model = compile_file(args.compare) if args.compare else None
+    baseline_model = None
     if args.compare:
-        _print_spec_warnings(console, args.compare)
+        baseline_model, warnings = compile_file_warned(args.compare)
+        _print_spec_warnings(console, warnings)
     base_protocols = []
     if baseline_model is not None:
         have = {p.name for p in baseline_model.protocols}

@@ -23,7 +23,7 @@ def add_arguments(p):
 
 def run(args) -> int:
     from anklelang.cli import check_output_file
-    from anklelang.compiler import compile_file
+    from anklelang.compiler import compile_file_warned
     from anklelang.viewer import write_viewer
 
     if bool(args.protocol) != bool(args.results):
@@ -36,10 +36,8 @@ def run(args) -> int:
               "opens it", file=sys.stderr)
     if args.results is not None:
         _check_results(args.results, args.spec, args.protocol)
-    model = compile_file(args.spec)
-    from anklelang.compiler import spec_warnings
-
-    for text in spec_warnings(args.spec):
+    model, warnings = compile_file_warned(args.spec)
+    for text in warnings:
         print(f"anklec: warning: {text}", file=sys.stderr)
     if args.protocol:
         try:
