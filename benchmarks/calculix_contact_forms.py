@@ -60,7 +60,7 @@ def _face_pair(kind: str, law: str):
 
 
 def _reversed_slaves():
-    """write_offset_contact with each side's slave faces as rigid wedges whose top (S2) is the layer's inner
+    """write_offset_contact with each side's slave faces as rigid wedges whose top face is the layer's inner
     face: the same place as the layer's S1, facing out of the bone (face-to-face pairs opposing faces)."""
     original = OC.write_offset_contact
 
@@ -76,7 +76,7 @@ def _reversed_slaves():
                 up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
                 ids += OC.wedge_elements(w_, lf.bone, lf.inner - SLAVE_DEPTH * up, lf.inner, lf.triangles,
                                          body_nodes, info, f"{name}{n.upper()}E", f"face-to-face slaves of {n}")
-            return base_classes(w_, name, np.array(ids), thick, "S2", master, *rest)
+            return base_classes(w_, name, np.array(ids), thick, OC.SURFACE_FACE, master, *rest)
 
         OC.write_classes = classes
         try:

@@ -27,6 +27,7 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from backends.calculix.results import read_dat  # noqa: E402
+from backends.calculix.tractions import FACE_CORNERS  # noqa: E402
 
 
 def parse_deck(text: str) -> dict:
@@ -82,12 +83,13 @@ def parse_deck(text: str) -> dict:
 
 
 def faces(d, surf) -> np.ndarray:
-    """(m, 3) node ids of a C3D6 element surface (S1 bottom, S2 top)."""
+    """(m, 3) node ids of an element surface (C3D6 S1 bottom, S2 top; C3D4 S1), ordered so that the
+    right-hand normal is ccx's outward one (tractions.FACE_CORNERS)."""
     out = []
     for es, f in d["surfaces"][surf]:
         for e in d["elsets"][es]:
             c = d["elems"][e]
-            out.append(c[3:6] if f == "S2" else c[0:3])
+            out.append([c[k] for k in FACE_CORNERS[len(c), f]])
     return np.array(out)
 
 

@@ -540,11 +540,11 @@ def test_every_contact_pair_has_a_master_surface_of_its_own_nodes(tmp_path):
     text = (tmp_path / "d.inp").read_text()
     masters = re.findall(r"\*CONTACT PAIR[^\n]*\n[^,\n]+, *(\w+)", text)
     assert len(masters) > 2 and len(set(masters)) == len(masters)
-    elsets = dict(re.findall(r"\*SURFACE, NAME=(\w+), TYPE=ELEMENT\n(\w+), S2", text))
+    elsets = dict(re.findall(r"\*SURFACE, NAME=(\w+), TYPE=ELEMENT\n(\w+), S1", text))
     top_nodes = []
-    for m in masters:
-        block = re.search(rf"\*ELEMENT, TYPE=C3D6, ELSET={elsets[m]}\n((?:\d+(?:, \d+){{6}}\n)+)", text).group(1)
-        top_nodes.append({int(x) for ln in block.splitlines() for x in ln.split(", ")[4:7]})
+    for m in masters:  # a master tet: its raised triangle (face S1, nodes 1-3), then a shared bottom node
+        block = re.search(rf"\*ELEMENT, TYPE=C3D4, ELSET={elsets[m]}\n((?:\d+(?:, \d+){{4}}\n)+)", text).group(1)
+        top_nodes.append({int(x) for ln in block.splitlines() for x in ln.split(", ")[1:4]})
     for i in range(len(top_nodes)):
         for j in range(i):
             assert not top_nodes[i] & top_nodes[j]

@@ -43,8 +43,8 @@ def run(args) -> int:
         from backends.calculix.deck import export_deck as export_inp
 
         info = export_inp(model, protocol, out, friction_side=args.friction_side or "both")
-        summary = (f"{len(info.steps)} steps, {info.n_nodes} nodes, {info.n_wedges} rigid wedges "
-                   f"(cartilage and bony-contact patches), {info.n_springs} fiber springs, "
+        summary = (f"{len(info.steps)} steps, {info.n_nodes} nodes, {info.n_wedges} rigid elements "
+                   f"(cartilage, contact shells and bony-contact patches), {info.n_springs} fiber springs, "
                    f"{info.n_contact_pairs} contact pairs; run it with `ccx -i {out.with_suffix('').name}`")
     else:
         from backends.lsdyna.export import export_deck

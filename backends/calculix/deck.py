@@ -36,7 +36,7 @@ from anklelang import ir_audit
 from anklelang.model import Model
 from backends.calculix.contact_cards import (CONTACT_CLEARANCE, FRICTION_SIDES, cartilage_table,  # noqa: F401
                                              check_friction_side, offset_master, write_contacts)
-from backends.calculix.writer import Writer, wedge_jacobians, real
+from backends.calculix.writer import RIGID_ELEMENT, Writer, real, surface_tets, tet_volumes, wedge_jacobians
 from backends.fe import cartilage_mesh, curves, ids
 from backends.fe.phases import dof_states, phase_windows
 
@@ -192,38 +192,49 @@ def export_deck(model: Model, protocol: str, path, friction: float | None = None
 
 
 def _write_layers(w, model, layers, body_nodes, info, warnings):
-    """Cartilage layers as rigid C3D6 wedges (inner face on the bone, outer face = contact face S2)."""
+    """Cartilage layers as rigid elements on their triangles: with the offset contact (the default) C3D4
+    tets whose face S1 is the inner (bone-side) triangle, the slave face, reaching to its first corner's
+    outer node (writer.RIGID_ELEMENT: 12 DOFs instead of the wedge's 18 in every ccx iteration); for the
+    layer-to-layer pairs (OFFSET_MASTER off) C3D6 wedges, whose outer face S2 is the contact face."""
     faces = {}
     w.line("*MATERIAL, NAME=RIGID", "*ELASTIC", f"{RIGID_E:g}, {RIGID_NU:g}")
+    tets = offset_master()
     for layer, lm in layers:
         pid = ids.cartilage_part(model, layer.name)
         n = len(lm.inner)
         # (layer-to-layer contact only) the contact face sits CONTACT_CLEARANCE / 2 above the cartilage surface, the pressure table starts
         # CONTACT_CLEARANCE later (contact_cards.clearance_table): same law, nodes paired before they touch
-        if not offset_master():
+        if not tets:
             up = lm.outer - lm.inner
             up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
             lm = replace(lm, outer=lm.outer + 0.5 * CONTACT_CLEARANCE * up)
+        # the wedges' test (the same faces as before the tets: ccx refused such wedges) and, for the tets, a
+        # positive volume
         good = (wedge_jacobians(lm.inner, lm.outer, lm.triangles) > 0).all(axis=1)
+        xyz = np.vstack([lm.inner, lm.outer])
+        if tets:
+            good &= tet_volumes(xyz, surface_tets(lm.triangles, lm.triangles[:, 0] + n, outward=False)) > 0
         if not good.all():
             warnings.append(f"cartilage {layer.name}: {int((~good).sum())} of {len(good)} wedges are distorted "
                             "(a non-positive Jacobian at a corner or integration point, which ccx refuses) "
                             "and are left out of the CalculiX deck")
             lm = replace(lm, triangles=lm.triangles[good])
-        xyz = np.vstack([lm.inner, lm.outer])
         node_ids = w.new_nodes(2 * n)
         elem_ids = w.new_elements(len(lm.triangles))
-        w.comment(f"cartilage {layer.name} on {layer.bone} (part {pid}): {len(lm.triangles)} rigid wedges, "
+        kind = RIGID_ELEMENT if tets else "C3D6"
+        w.comment(f"cartilage {layer.name} on {layer.bone} (part {pid}): {len(lm.triangles)} rigid {kind}, "
                   f"nodes {node_ids[0]}-{node_ids[-1]} (inner, then outer), elements {elem_ids[0]}-{elem_ids[-1]}")
         w.nodes((node_ids[k], *xyz[k]) for k in range(2 * n))
         elset = f"CART{pid}"
-        w.line(f"*ELEMENT, TYPE=C3D6, ELSET={elset}")
-        elems = []
-        for k, (a, b, c) in enumerate(lm.triangles):
-            e = elem_ids[k]
-            elems.append(e)
-            w.line(f"{e}, {node_ids[a]}, {node_ids[b]}, {node_ids[c]}, "
-                   f"{node_ids[a + n]}, {node_ids[b + n]}, {node_ids[c + n]}")
+        w.line(f"*ELEMENT, TYPE={kind}, ELSET={elset}")
+        elems = list(elem_ids[:len(lm.triangles)])
+        if tets:
+            rows = surface_tets(lm.triangles, lm.triangles[:, 0] + n, outward=False)
+            w.lines.extend(f"{e}, " + ", ".join(str(node_ids[j]) for j in row) for e, row in zip(elems, rows))
+        else:
+            w.lines.extend(f"{e}, {node_ids[a]}, {node_ids[b]}, {node_ids[c]}, "
+                           f"{node_ids[a + n]}, {node_ids[b + n]}, {node_ids[c + n]}"
+                           for e, (a, b, c) in zip(elems, lm.triangles))
         w.line(f"*SOLID SECTION, ELSET={elset}, MATERIAL=RIGID")
         body_nodes[layer.bone].extend(node_ids)
         thick = lm.thickness[lm.triangles].mean(axis=1)

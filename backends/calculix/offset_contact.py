@@ -22,7 +22,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from backends.calculix.writer import wedge_jacobians
+from backends.calculix.writer import RIGID_ELEMENT, SURFACE_FACE, surface_tets, tet_volumes, wedge_jacobians
 
 OFFSET_REACH = 8.0  # mm: B's faces within this of A's layer nodes (the slide of a 30 deg turn is ~6 mm)
 FACING_COS = 0.3  # a face belongs to the shell if its normal is within ~73 deg of the way to A's nearest node
@@ -101,7 +101,7 @@ def write_shell(w, bone: str, mesh, toward, raise_by: float, body_nodes, info, n
 
 
 def write_wedge_copies(w, bone, bottom, top, tris, body_nodes, info, name, what: str, copies: int) -> list[str]:
-    """The wedges of `write_wedges` as `copies` surfaces `name`1.., each with its own raised-face nodes.
+    """The rigid elements of `write_wedges` as `copies` surfaces `name`1.., each with its own raised-face nodes.
 
     ccx 2.20 catalogues the neighbours of master triangles by their node ids over every contact pair at
     once (trianeighbor): pairs that share one master surface get one another's triangles as neighbours, and
@@ -109,10 +109,11 @@ def write_wedge_copies(w, bone, bottom, top, tris, body_nodes, info, name, what:
     own triangles at the first step and makes no contact element.  With the 8 thickness classes of a side
     on one shell that lost 25-36 % of the overclosed slave nodes of every refined-model shell (ccx's
     contact print against a replay of the search); each pair's own copy has none lost.  The bottom nodes
-    are shared (ccx's triangles are the S2 faces)."""
+    are shared (each raised triangle's tet reaches down to the bottom node of its first corner)."""
     k = len(top)
+    tris = _positive_tets(bottom, top, tris)
     bottom_ids = w.new_nodes(k)
-    w.comment(f"{what}: {len(tris)} rigid wedges in {copies} copies (one per contact pair), "
+    w.comment(f"{what}: {len(tris)} rigid {RIGID_ELEMENT} in {copies} copies (one per contact pair), "
               f"bottom nodes {bottom_ids[0]}-{bottom_ids[-1]}")
     w.nodes((bottom_ids[j], *xyz) for j, xyz in enumerate(bottom))
     body_nodes[bone].extend(bottom_ids)
@@ -123,11 +124,8 @@ def write_wedge_copies(w, bone, bottom, top, tris, body_nodes, info, name, what:
         w.comment(f"  copy {c + 1}: raised nodes {top_ids[0]}-{top_ids[-1]}, elements {elem_ids[0]}-{elem_ids[-1]}")
         w.nodes((top_ids[j], *xyz) for j, xyz in enumerate(top))
         elset = f"{name}{c + 1}E"
-        w.line(f"*ELEMENT, TYPE=C3D6, ELSET={elset}")
-        for e, (a, b, cc) in zip(elem_ids, tris):
-            w.line(f"{e}, {bottom_ids[a]}, {bottom_ids[b]}, {bottom_ids[cc]}, {top_ids[a]}, {top_ids[b]}, {top_ids[cc]}")
-        w.line(f"*SOLID SECTION, ELSET={elset}, MATERIAL=RIGID")
-        w.line(f"*SURFACE, NAME={name}{c + 1}, TYPE=ELEMENT", f"{elset}, S2")
+        _write_tets(w, elset, elem_ids, np.concatenate([bottom_ids, top_ids]), tris, k)
+        w.line(f"*SURFACE, NAME={name}{c + 1}, TYPE=ELEMENT", f"{elset}, {SURFACE_FACE}")
         body_nodes[bone].extend(top_ids)
         info.n_wedges += len(tris)
         info.n_nodes += k
@@ -135,26 +133,43 @@ def write_wedge_copies(w, bone, bottom, top, tris, body_nodes, info, name, what:
     return names
 
 
+def _positive_tets(bottom, top, tris):
+    """The triangles whose raised-face tet (`_write_tets`) has a positive volume (the wedge checks of the
+    callers already keep almost only those: a raised face turned against its bottom corner is folded)."""
+    tets = surface_tets(np.asarray(tris) + len(top), np.asarray(tris)[:, 0], outward=True)
+    return np.asarray(tris)[tet_volumes(np.vstack([bottom, top]), tets) > 0]
+
+
+def _write_tets(w, elset, elem_ids, node_ids, tris, k):
+    """Rigid tets in `elset`: face S1 = the raised triangle (node ids node_ids[k + corner]), the fourth node
+    the bottom node of its first corner (node_ids[corner])."""
+    tets = surface_tets(np.asarray(tris) + k, np.asarray(tris)[:, 0], outward=True)
+    w.line(f"*ELEMENT, TYPE={RIGID_ELEMENT}, ELSET={elset}")
+    w.lines.extend(f"{e}, {node_ids[t[0]]}, {node_ids[t[1]]}, {node_ids[t[2]]}, {node_ids[t[3]]}"
+                   for e, t in zip(elem_ids, tets))
+    w.line(f"*SOLID SECTION, ELSET={elset}, MATERIAL=RIGID")
+
+
 def write_wedges(w, bone, bottom, top, tris, body_nodes, info, name, what: str) -> str:
-    """Rigid C3D6 wedges (bottom a b c, top a' b' c') of `bone` as surface `name` = their top faces (S2)."""
+    """Rigid elements of `bone` between bottom and top (one per triangle) as surface `name` = their top
+    faces (SURFACE_FACE)."""
     elset = f"{name}E"
     wedge_elements(w, bone, bottom, top, tris, body_nodes, info, elset, what)
-    w.line(f"*SURFACE, NAME={name}, TYPE=ELEMENT", f"{elset}, S2")
+    w.line(f"*SURFACE, NAME={name}, TYPE=ELEMENT", f"{elset}, {SURFACE_FACE}")
     return name
 
 
 def wedge_elements(w, bone, bottom, top, tris, body_nodes, info, elset: str, what: str) -> list[int]:
-    """Rigid C3D6 wedges (bottom a b c, top a' b' c') of `bone` in `elset`: their element ids, in the order of tris."""
+    """Rigid tets of `bone` in `elset`, one per triangle, face SURFACE_FACE = the top triangle (a' b' c'),
+    reaching down to the bottom node of its first corner: their element ids, in the order of the kept tris
+    (a triangle whose tet has no positive volume is left out)."""
     k = len(top)
+    tris = _positive_tets(bottom, top, tris)
     node_ids, elem_ids = w.new_nodes(2 * k), w.new_elements(len(tris))
-    w.comment(f"{what}: {len(tris)} rigid wedges, nodes {node_ids[0]}-{node_ids[-1]}, "
+    w.comment(f"{what}: {len(tris)} rigid {RIGID_ELEMENT}, nodes {node_ids[0]}-{node_ids[-1]}, "
               f"elements {elem_ids[0]}-{elem_ids[-1]}")
     w.nodes((node_ids[j], *xyz) for j, xyz in enumerate(np.vstack([bottom, top])))
-    w.line(f"*ELEMENT, TYPE=C3D6, ELSET={elset}")
-    for e, (a, b, c) in zip(elem_ids, tris):
-        w.line(f"{e}, {node_ids[a]}, {node_ids[b]}, {node_ids[c]}, "
-               f"{node_ids[a + k]}, {node_ids[b + k]}, {node_ids[c + k]}")
-    w.line(f"*SOLID SECTION, ELSET={elset}, MATERIAL=RIGID")
+    _write_tets(w, elset, elem_ids, node_ids, tris, k)
     body_nodes[bone].extend(node_ids)
     info.n_wedges += len(tris)
     info.n_nodes += 2 * k

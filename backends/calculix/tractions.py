@@ -25,7 +25,10 @@ from backends.calculix.results import fortran_float
 _BONE = re.compile(r"^\*\* bone (\S+) \(part (\d+)\): reference node (\d+) at \(([^)]*)\), rotation node (\d+), "
                    r"pose markers (\d+)-(\d+)")
 _CONTACT = re.compile(r"^\*\* contact (\S+): (\S+) ")
-_S1, _S2 = (0, 1, 2), (3, 4, 5)  # C3D6 faces S1 (the inner triangle) and S2 (the top one)
+# corners of a surface face, in the order whose right-hand normal is ccx's outward one for the deck's
+# masters: C3D6 S1 (the inner triangle), S2 (the top one); C3D4 S1 (nodes 1 2 3, node 4 on its right-hand
+# side, so the outward normal is that of 1 3 2)
+FACE_CORNERS = {(6, "S1"): (0, 1, 2), (6, "S2"): (3, 4, 5), (4, "S1"): (0, 2, 1)}
 
 
 @dataclass
@@ -73,7 +76,7 @@ def parse_deck(path) -> Deck:
             if key.startswith("*NODE") and not key.startswith("*NODE PRINT"):
                 mode = "node"
             elif key.startswith("*ELEMENT"):
-                mode = "wedge" if opts.get("TYPE") == "C3D6" else None
+                mode = "wedge" if opts.get("TYPE") in ("C3D6", "C3D4") else None
                 name = line.split("ELSET=")[1].split(",")[0].strip() if "ELSET=" in key else None
                 if mode and name:
                     d.elsets.setdefault(name, [])
@@ -105,7 +108,7 @@ def parse_deck(path) -> Deck:
         if mode == "node":
             d.xyz[int(parts[0])] = np.array([fortran_float(x) for x in parts[1:4]])
         elif mode == "wedge":
-            d.wedges[int(parts[0])] = tuple(int(x) for x in parts[1:7])
+            d.wedges[int(parts[0])] = tuple(int(x) for x in parts[1:])
             if name:
                 d.elsets[name].append(int(parts[0]))
         elif mode in ("elset", "nset"):
@@ -124,8 +127,7 @@ def parse_deck(path) -> Deck:
 def faces(deck: Deck, surface: str) -> np.ndarray:
     """(m, 3) node ids of a surface's triangles, in the order that gives ccx's outward normal."""
     elset, face = deck.surfaces[surface]
-    corner = _S1 if face == "S1" else _S2
-    return np.array([[deck.wedges[e][c] for c in corner] for e in deck.elsets[elset]])
+    return np.array([[deck.wedges[e][c] for c in FACE_CORNERS[len(deck.wedges[e]), face]] for e in deck.elsets[elset]])
 
 
 def rigid_maps(deck: Deck, inc) -> dict[str, tuple[np.ndarray, np.ndarray]]:

@@ -1,4 +1,4 @@
-"""CalculiX deck text: numbers ccx reads as reals, node and element numbering, wedge Jacobians."""
+"""CalculiX deck text: numbers ccx reads as reals, node and element numbering, wedge Jacobians, rigid tets."""
 from __future__ import annotations
 
 import numpy as np
@@ -75,3 +75,31 @@ def wedge_jacobians(bottom: np.ndarray, top: np.ndarray, tris: np.ndarray) -> np
         ds = (1 - t) / 2 * (b2 - b0) + (1 + t) / 2 * (t2 - t0)
         out.append(np.einsum("ij,ij->i", np.cross(dr, ds), dt))
     return np.column_stack(out)
+
+
+# The rigid elements that carry the deck's contact surfaces are C3D4 tets, one per surface triangle, whose
+# face S1 is that triangle and whose fourth node is an existing node of the same body beside it.  ccx 2.20
+# rebuilds the matrix structure in every Newton iteration of a step with contact (nonlinmpc keeps icascade
+# set when ncont > 0) and maps every element's stiffness through the rigid-body MPCs of its nodes, so the cost
+# of an iteration grows with the elements' (DOFs)^2: 12 for a tet against 18 for the C3D6 wedge the deck
+# wrote until session 13.  Rigid, the element's shape does not act; its face is the same triangle.
+# Measured on the refined ER30 deck (docs/performance.md, "Session 13 (calculix)"): 5.5 -> 2.9 s of ccx
+# CPU per iteration, the preload's first increment identical to the .dat's 7 digits.
+RIGID_ELEMENT = "C3D4"
+SURFACE_FACE = "S1"  # the C3D4 face (nodes 1 2 3) that is the contact surface
+
+
+def tet_volumes(xyz: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """(m,) signed volumes x 6 of tets (n1 n2 n3 n4) as ccx orders C3D4: positive when n4 lies on the
+    side of the right-hand normal of n1 n2 n3 (ccx refuses a tet with a non-positive Jacobian)."""
+    a, b, c, d = (xyz[tets[:, k]] for k in range(4))
+    return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
+
+
+def surface_tets(tris: np.ndarray, apex: np.ndarray, outward: bool) -> np.ndarray:
+    """(m, 4) tets whose face S1 is triangle tris[k] and whose fourth node is apex[k] (indices into one
+    array).  outward: the apex lies against the triangle's right-hand normal (a raised shell's face with
+    its bottom node below), so the face is written turned (a c b) for a positive volume; else (a b c)."""
+    tris = np.asarray(tris)
+    face = tris[:, [0, 2, 1]] if outward else tris
+    return np.column_stack([face, np.asarray(apex)])
