@@ -606,3 +606,36 @@ def test_a_cut_deck_starts_the_last_rotation_from_a_runs_pose(tmp_path):
     two = cut(text, u, False, 1.0, 0.75 * np.degrees(end)).split("*STEP, NLGEOM, INC=100000")[1:]
     assert len(two) == 5 and target(two[3]) == pytest.approx(0.75 * end) and "SEAT, 0.75\n" in two[3]
     assert target(two[4]) == pytest.approx(end)
+
+
+def test_contact_surfaces_are_tets_with_the_surface_triangle_as_face_s1(tmp_path):
+    """Every rigid element under a contact surface is a C3D4 tet of positive volume (ccx refuses others)
+    whose face S1 is the surface triangle: the slaves' inner (bone-side) triangles, every layer face kept,
+    and the masters' raised triangles with ccx's outward normal out of their bone (a master facing
+    into it pairs nothing).  The C3D6 wedges before session 13 gave the same faces at 1.5 x the DOFs."""
+    from backends.calculix.tractions import faces, parse_deck
+    from backends.calculix.writer import tet_volumes
+
+    model = box_contact_model(tmp_path)
+    info = export_deck(model, "P", tmp_path / "d.inp")
+    deck = parse_deck(tmp_path / "d.inp")
+    used = {e for sname, (elset, _face) in deck.surfaces.items() for e in deck.elsets[elset]}
+    assert used and all(len(deck.wedges[e]) == 4 for e in used)
+    ids = sorted(deck.xyz)
+    xyz = np.array([deck.xyz[k] for k in ids])
+    row = {k: i for i, k in enumerate(ids)}
+    tets = np.array([[row[n] for n in deck.wedges[e]] for e in sorted(used)])
+    assert (tet_volumes(xyz, tets) > 0).all()
+    from backends.fe import cartilage_mesh
+
+    meshes = {b.name: cartilage_mesh.world_mesh(b) for b in model.bones}
+    layer_faces = sum(len(lm.triangles) for _layer, lm in cartilage_mesh.mesh_layers(model, meshes)[0])
+    slave_faces = sum(len(faces(deck, p.slave)) for p in deck.pairs)
+    assert slave_faces == layer_faces > 0  # both layers are slaves (each against the other bone's shell)
+    for p in deck.pairs:
+        tri = np.array([[deck.xyz[k] for k in t] for t in faces(deck, p.master)])
+        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        bone = deck.bone_of[int(faces(deck, p.master)[0, 0])]
+        outward = tri.mean(axis=1) - np.asarray(meshes[bone].centroid)  # a box: convex
+        assert (np.einsum("ij,ij->i", normal, outward) > 0).all(), p.master
+    assert info.n_wedges == len(deck.wedges) >= len(used)

@@ -1,0 +1,93 @@
+"""The static driver moved, one step at a time, to the CalculiX deck's contact discretisation.
+
+    python benchmarks/calculix_static_variants.py [--variants default,every,classes] [--step-deg 0.5] --out DIR
+
+Both solve the same elastic-foundation law (the deck's pressure-overclosure tables are the static
+driver's law, docs/lsdyna.md "CalculiX deck"); what differs is where and how it is sampled:
+
+* default  -- the static driver as shipped: cartilage samples merged into 1.5 mm cells
+              (contact_geometry.CONTACT_RESOLUTION), each sample's own combined thickness T;
+* every    -- every cartilage sample kept (contact_resolution=None): the deck's slaves are every
+              layer node;
+* classes  -- every sample, and each contact side's T replaced by the mean of its quantile class
+              (contact_cards.THICKNESS_BINS classes, as the deck's one table per class).
+
+Each variant is written as an `anklec run` folder (tables + summary.json) in DIR/<variant>, so
+`python benchmarks/calculix_vs_static.py --static DIR/<variant> --calculix CCX_DIR` compares it with a
+ccx run.  What is left between the last variant and ccx is ccx's own: the faceted raised shells, the
+pairing once per increment, ccx's friction direction on turned masters, the seating springs.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+VARIANTS = ("default", "every", "classes")
+
+
+def class_thickness(thickness: np.ndarray, bins: int) -> np.ndarray:
+    """Each value replaced by the mean of its quantile class (offset_contact.thickness_classes)."""
+    from backends.calculix.offset_contact import thickness_classes
+
+    which, used = thickness_classes(np.asarray(thickness, float), bins)
+    out = np.array(thickness, float)
+    for k in used:
+        out[which == k] = out[which == k].mean()
+    return out
+
+
+def force_model(model, variant: str):
+    from anklelang.physics.forces import ForceModel
+    from backends.calculix.contact_cards import THICKNESS_BINS
+
+    if variant == "default":
+        return ForceModel(model)
+    fm = ForceModel(model, contact_resolution=None)
+    if variant == "classes":
+        fm.sides = [s if s.law is None else dataclasses.replace(s, thickness=class_thickness(s.thickness, THICKNESS_BINS))
+                    for s in fm.sides]
+    return fm
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--spec", default=str(ROOT / "specs" / "refined.ankle"))
+    ap.add_argument("--protocol", default="ER30")
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--step-deg", type=float, default=None)
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+    from anklelang.commands.run import _finite, _summary
+    from anklelang.compiler import compile_file
+    from backends.dart.static import run_static
+
+    model = compile_file(args.spec)
+    for variant in args.variants.split(","):
+        if variant not in VARIANTS:
+            ap.error(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
+        t0 = time.process_time()
+        fm = force_model(model, variant)
+        res = run_static(model, args.protocol, force_model=fm,
+                         **({"step_deg": args.step_deg} if args.step_deg else {}))
+        cpu = time.process_time() - t0
+        out = args.out / variant
+        out.mkdir(parents=True, exist_ok=True)
+        res.write_csv(out)
+        summary = _summary(model, args.spec, "static", {args.protocol: res}, 0.0)
+        summary["static_variant"] = variant
+        (out / "summary.json").write_text(json.dumps(_finite(summary), indent=1, default=float))
+        n = sum(len(s.areas) for s in fm.sides)
+        print(f"{variant}: {n} contact samples, {cpu:.1f} s CPU -> {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
