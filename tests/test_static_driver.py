@@ -425,3 +425,50 @@ def test_the_second_step_branch_check_can_be_left_out_as_an_a_b_arm(monkeypatch)
     for bone in ("talus", "fibula", "navicular"):
         for q in ("yaw", "pitch", "roll"):
             assert off.value(bone, q) == pytest.approx(on.value(bone, q), abs=1e-4), (bone, q)
+
+
+# row 2 of refined's 1000-sample sensitivity design (maximin_lhs(1000), the study's seed): a variant whose
+# step 2 is refined three times and then followed as a snap-through
+SENSITIVITY_ROW_2 = {
+    "ligament.ATaT.toe": 1.7742607383687246, "ligament.PTaT.toe": 5.307889368982045,
+    "ligament.CT.toe": 5.37502277317431, "ligament.TiN.toe": 14.271693166839588,
+    "ligament.ATaF.toe": 3.278408042524581, "ligament.PTaF.toe": 4.479102259216418,
+    "ligament.CF.toe": 0.7890234430846409, "ligament.ATiF.toe": 3.176807315786639,
+    "ligament.PTiF.toe": 2.8552680112876003, "ligament.ATaT.fibers": 6, "ligament.PTaT.fibers": 41,
+    "ligament.CT.fibers": 20, "ligament.TiN.fibers": 1, "ligament.ATaF.fibers": 7, "ligament.PTaF.fibers": 25,
+    "ligament.CF.fibers": 21, "ligament.ATiF.fibers": 54, "ligament.PTiF.fibers": 56, "iom.IOM.fibers": 11,
+    "iom.IOM.skewness": 1.1340134233697055}
+
+
+@pytest.mark.parametrize("variant, protocol", [(True, "ER30_sens"), (False, "EV11")])
+def test_the_second_step_starts_newton_at_the_turned_pose_and_ends_where_the_secant_start_ends(
+        variant, protocol, monkeypatch):
+    """StaticOptions.predict_from_first_step=False (the default): a rotate phase's second step (and its
+    refinements) starts Newton at the turned pose instead of at the secant of the first step, which
+    carries the take-up of the bones' play.  The branch test still reads that secant and the driven
+    bone's fixed translations are still owed its predicted slide, so the path (refinements, snap-throughs)
+    and the equilibrium are the old start's: the same ends to the solver's tolerance, fewer iterations.
+    EV11 turns the calcaneus about X with tz fixed: a step's slide is owed to tz (leaving that carry out
+    moved its end by 3.6e-3)."""
+    from pathlib import Path
+
+    from anklelang.compiler import compile_file
+
+    import backends.dart.static_solver as ss
+
+    solve, iterations = ss.StaticSolver.solve, []
+    monkeypatch.setattr(ss.StaticSolver, "solve", lambda self, R, p, free: (
+        lambda out: iterations.append(out[3]) or out)(solve(self, R, p, free)))
+    model = compile_file(Path(__file__).resolve().parents[1] / "specs" / "refined.ankle")
+    if variant:
+        model = model.with_params(SENSITIVITY_ROW_2)
+    old = simulate(model, protocol, rows="last", predict_from_first_step=True)
+    n_old, iterations[:] = sum(iterations), []
+    new = simulate(model, protocol, rows="last")
+    assert sum(iterations) < n_old
+    assert [n for n in new.notes if "snap" in n] == [n for n in old.notes if "snap" in n]
+    if variant:
+        assert any("snap-through" in n and "step 2," in n for n in new.notes)
+    for bone in ("talus", "fibula", "navicular", "calcaneus"):
+        for q in ("yaw", "pitch", "roll", "dx", "dy", "dz"):
+            assert new.value(bone, q) == pytest.approx(old.value(bone, q), abs=1e-6), (bone, q)

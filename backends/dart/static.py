@@ -259,7 +259,9 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
 
     `memory["rate"]` (free-DOF motion per unit phase fraction at the last
     converged substep of this phase) predicts the start of the next substep:
-    a secant predictor, so Newton starts close to the new equilibrium.
+    a secant predictor, so Newton starts close to the new equilibrium; except the secant of a
+    rotate phase's unpredicted first step (`memory["take_up"]`: the bones' play taken up), which
+    only the branch test reads (StaticOptions.predict_from_first_step).
     """
     frac_done, frac_goal = (k - 1) / n_steps, k / n_steps
     h = frac_goal - frac_done
@@ -277,8 +279,12 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
         Rs, ps = Rt, pt
         predicted = memory.get("rate") is not None and halvings == 0
         if predicted:
-            Rt, pt = _move(Rt, pt, free, memory["rate"] * h)
-            owed = drive.slide_carry(Rs, ps, Rt, pt, angle * h, free) if drive is not None else None
+            Rp, pp = _move(Rt, pt, free, memory["rate"] * h)
+            owed = drive.slide_carry(Rs, ps, Rp, pp, angle * h, free) if drive is not None else None
+            if not memory.get("take_up") or opts.predict_from_first_step:
+                Rt, pt = Rp, pp
+            # else: the phase's first secant carries the take-up of play; Newton starts from the turned
+            # pose (the free DOFs), the fixed translations owed the predicted slide all the same
             if owed is not None:  # the predicted slide of this step, turned by half of it
                 pt = pt.copy()
                 pt[drive.bone] += owed
@@ -366,6 +372,7 @@ def _advance(solver, fm, phase, free, drive, new, angle, n_steps, k, R, p, opts,
                 R, p, frac_done = Rt, pt, f_new
                 continue
         memory["rate"] = moved / h
+        memory["take_up"] = drive is not None and frac_done < 1e-12 and not predicted
         if solver.friction is not None:
             solver.friction.commit(Rt, pt)
         R, p, frac_done = Rt, pt, f_new

@@ -54,6 +54,13 @@ class StaticOptions:
     branch_rel: float = 0.5
     branch_abs: float = 0.25
     branch_refinements: int = 3
+    # whether Newton starts a rotate phase's second step (and its refinements) at the secant of the
+    # phase's first step.  That step has no prediction and carries the take-up of the bones' play, so its
+    # secant overshoots: refined sensitivity sample 813 started step 2 at 2.3e5 N*mm, the fibula pushed
+    # into the talus, and Newton took 30-40 iterations per solve to come back.  Off (the default), those
+    # solves start at the turned pose; the branch test still compares with the secant (its verdicts, the
+    # refinements and the snap-throughs are unchanged).  docs/performance.md "Session 13 (perf)"
+    predict_from_first_step: bool = False
     # whether a rotate phase's second step is branch-checked against the secant of its first (off: only
     # from the third on).  The first step from rest carries the take-up of the bones' play (no prediction
     # starts it), so its secant overshoots and flags most study variants at step 2; off, 8 refined
