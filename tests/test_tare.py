@@ -226,7 +226,7 @@ def test_anklec_run_compares_the_data_zeroed_at_the_part_way_pose_and_says_where
 def test_a_tare_in_a_rotation_is_read_at_the_spec_steps_while_the_search_runs_coarser():
     """Evaluator.predict: the recorded angle from the search-step run, the tare pose from the spec-step run
     (the same model: the line between coarse steps is off by up to 4 SDs on refined.ankle)."""
-    from anklelang.diagnose.evaluate import Evaluator
+    from anklelang.diagnose.evaluate import SEARCH_STEP, Evaluator
     from anklelang.diagnose.mechanisms.reference import PartWayTare
     from anklelang.diagnose.mechanisms import Param
     from anklelang.diagnose.observations import Observations
@@ -242,7 +242,9 @@ def test_a_tare_in_a_rotation_is_read_at_the_spec_steps_while_the_search_runs_co
     ev = Evaluator.__new__(Evaluator)
     ev.step_deg, ev.base, ev.data_path = 10.0, None, None
     ev.model = lambda cand, x, recal: "the spec"
-    ev.runs = lambda model, protos, key, share_prefix=True: {"P": run(ev.step_deg or 0.5)}
+    # (the step a run is made at is passed: Evaluator.runs' `step`, the evaluator's search step by default)
+    ev.runs = lambda model, protos, key, share_prefix=True, step=SEARCH_STEP: {
+        "P": run((ev.step_deg if step is SEARCH_STEP else step) or 0.5)}
     tare = PartWayTare("reference:turn@angle", "reference", "t", [], [Param("tare_angle", "deg", 0, 20, 0, 10, 1)], "",
                        changes_physics=False, struct={"phase": "turn", "by": "angle", "full": {"P": math.radians(20)}})
     obs = Observations.from_rows([{"case": "P", "input_deg": 20.0, "bone": "talus", "quantity": "yaw", "value": 0.0,

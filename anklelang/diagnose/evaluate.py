@@ -24,6 +24,7 @@ from anklelang.results import RunResult, SimulationError
 
 TOE_RELATIVE_MAX = 0.2  # toe upper bound as a fraction of l0 (thesis section 3.3)
 KIN = readout.KIN
+SEARCH_STEP = object()  # Evaluator.runs' default step: the evaluator's own (step_deg)
 
 
 _ACTIVE: "Evaluator | None" = None  # the evaluator a forked worker inherits
@@ -154,23 +155,29 @@ class Evaluator:
         self._prefixes.move_to_end(key)
         return store
 
-    def runs(self, model: Model, protocols: list[str], key, share_prefix: bool = True) -> dict[str, RunResult] | None:
+    def runs(self, model: Model, protocols: list[str], key, share_prefix: bool = True, step=SEARCH_STEP,
+             prefixes: bool | None = None) -> dict[str, RunResult] | None:
         """RunResults per protocol, or None if any run fails (cached by `key`).  `share_prefix`: the
-        protocols are runs of this one model (`key` names it), so they may share their opening phases."""
+        protocols are runs of this one model (`key` names it), so they may share their opening phases.
+        `step`: the static driver's step for rotations (None: the spec's; default: the evaluator's search
+        step), `prefixes`: share openings at all (default: the evaluator's setting) — passed, not set on the
+        evaluator, whose step and setting other threads read while this runs."""
         from backends.dart import simulate
 
+        step_deg = self.step_deg if step is SEARCH_STEP else step
+        sharing = self.share_prefixes if prefixes is None else prefixes
         out = {}
         fm = None
         for proto in protocols:
-            k = (key, proto, self.step_deg)  # the search step and the spec's steps are different runs
+            k = (key, proto, step_deg)  # the search step and the spec's steps are different runs
             if k not in self._runs and k in self._fetched:
                 self._take_fetched(k)
             if k not in self._runs:
                 if fm is None:
                     fm = self.force_model(model)
                 t0 = time.perf_counter()
-                opts = {"step_deg": self.step_deg} if self.step_deg else {}
-                if share_prefix and self.share_prefixes:
+                opts = {"step_deg": step_deg} if step_deg else {}
+                if share_prefix and sharing:
                     opts["prefix_store"] = self.prefix_store(key)
                 try:
                     self._runs[k] = simulate(model, proto, driver="static", force_model=fm, **opts)
@@ -222,11 +229,7 @@ class Evaluator:
         None: read it from the search-step runs themselves; False: those runs failed."""
         if not (self.step_deg and readout.in_rotation(change.get("zero", (None,))[0])):
             return None
-        saved, self.step_deg = self.step_deg, None
-        try:
-            out = self.runs(self.model(None, None, recal), protos, key)
-        finally:
-            self.step_deg = saved
+        out = self.runs(self.model(None, None, recal), protos, key, step=None)
         return False if out is None else out
 
     def view(self, model: Model, change: dict | None) -> tuple[dict, str | None]:
@@ -259,11 +262,7 @@ class Evaluator:
     def run_at(self, model: Model, protocol: str, key, step_deg: float | None) -> RunResult | SimulationError:
         """One protocol of the model of `key` at `step_deg` (None: the spec's steps): its result, or the
         driver's error saying where and why it failed (cached like `runs`)."""
-        saved, self.step_deg = self.step_deg, step_deg
-        try:
-            self.runs(model, [protocol], key)
-        finally:
-            self.step_deg = saved
+        self.runs(model, [protocol], key, step=step_deg)
         return self._runs[(key, protocol, step_deg)]
 
     def unrecorded(self, cand: Candidate | None, x, obs: Observations, recal: dict | None = None) -> dict:
@@ -479,13 +478,8 @@ class Evaluator:
 
     def _counted_run(self, proto: str, step: float | None, share: bool) -> tuple:
         k = (BASE_MODEL, proto, step)
-        saved, shared = self.step_deg, self.share_prefixes
-        self.step_deg, self.share_prefixes = step, share
         w0, t0 = self.force_evaluations, time.process_time()
-        try:
-            self.runs(self.base, [proto], BASE_MODEL)
-        finally:
-            self.step_deg, self.share_prefixes = saved, shared
+        self.runs(self.base, [proto], BASE_MODEL, step=step, prefixes=share)
         return self._runs[k], self.force_evaluations - w0, time.process_time() - t0
 
     def _dispatcher(self) -> lanes.Dispatcher:

@@ -49,6 +49,8 @@ def _screen_points(cand: Candidate) -> tuple[list[int], list[np.ndarray]]:
         return [], scan()
     off = cand.x_off()
     idx = [j for j, p in enumerate(cand.params) if p.screened]
+    if not idx:  # parameters, none of them screened (they matter only once another is on): read as it stands
+        return [], [off]
     pts = []
     for j in idx:
         p = cand.params[j]

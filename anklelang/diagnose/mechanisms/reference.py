@@ -65,8 +65,26 @@ class PartWayTare(Candidate):
         num = S.number(v, 5)
         if not p.lower <= num.value <= p.upper:  # rounded past the phase's end (its ramp's load, its angle):
             num = S.number(min(max(v, p.lower), p.upper), 15)  # checks.py would refuse the written spec
+        if num.value == 0:  # 0 deg into a rotation (its start bound) is refused: it is the phase before's end
+            return self._at_phase_start(text)
         line = S.text(S.attr("zero_at", self.struct["phase"], "at", num,
                              "N" if self.struct["by"] == "load" else "deg"))
+        return data_block_edit(text, self.struct, line, self.label)
+
+    def _at_phase_start(self, text):
+        """The tare at the start of the phase (`at 0 deg` is refused), written as the zero-parameter pose that
+        is the same (_phase_start_pose): `zero_at BEFORE` / `zero_at last_phase_start`, no zero_at when the
+        phase opens every protocol (the model's own neutral pose: the spec unchanged), else the smallest angle
+        into the phase that is written (1e-6 of its rotation: no recorded value moves by it)."""
+        pose = self.struct.get("before", False)
+        if pose is None:
+            return text
+        if pose is False:
+            p = self.params[0]
+            tiny = 1e-6 * (p.upper if abs(p.upper) > abs(p.lower) else p.lower)
+            line = S.text(S.attr("zero_at", self.struct["phase"], "at", S.number(tiny, 3), "deg"))
+        else:
+            line = S.text(S.attr("zero_at", pose))
         return data_block_edit(text, self.struct, line, self.label)
 
     def interpret(self, x) -> str:
@@ -101,6 +119,21 @@ def _common_phases(model: Model, protocols: list[str]) -> list[str]:
     return [n for n in lists[0] if n in common]
 
 
+def _phase_start_pose(protos, phase: str):
+    """The zero-parameter pose that is `phase`'s start in every protocol: the phase just before it when that is
+    the same in all, `last_phase_start` when it is the last phase of all, None when it opens them all (the
+    model's neutral pose); False when none is (other phases before it, and not last everywhere)."""
+    names, last = set(), True
+    for p in protos:
+        order = [ph.name for ph in p.phases]
+        i = order.index(phase)
+        names.add(order[i - 1] if i else None)
+        last = last and i == len(order) - 1
+    if len(names) == 1:
+        return names.pop()
+    return LAST_PHASE_START if last else False
+
+
 def part_way_candidates(model: Model, protocols: list[str], struct: dict) -> list[Candidate]:
     """One continuous tare per phase every recorded protocol passes that ramps a load (by the load reached,
     from its first load step: below it the bones have not seated and the pose is not simulated) or turns a
@@ -128,10 +161,11 @@ def part_way_candidates(model: Model, protocols: list[str], struct: dict) -> lis
             continue
         if not hi > lo:
             continue
+        start = {"before": _phase_start_pose(protos, phase)} if by == "angle" else {}
         out.append(PartWayTare(
             key=f"reference:{phase}@{by}", family="reference", label=f"recordings zeroed {what}", bones=[],
             params=[param], changes_physics=False,
-            struct={**struct, "phase": phase, "by": by, "full": full},
+            struct={**struct, "phase": phase, "by": by, "full": full, **start},
             explanation=(f"The laboratory may have zeroed (tared) its channels {what}, before the phase ended "
                          "(e.g. once a seating load was on), so every recorded value is motion from that pose "
                          "while the model reports motion from its neutral pose. Nothing physical is missing; the "
