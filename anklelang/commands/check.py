@@ -94,7 +94,7 @@ def run(args) -> int:
             continue
         print(f"{path}: ok ({len(model.bones)} bones, {len(model.ligaments)} ligaments, {len(model.iom)} IOM, "
               f"{len(model.cartilage)} cartilage layers, {len(model.contacts)} contacts, "
-              f"{len(model.protocols)} protocols, {len(model.studies)} studies; {n_warn} warnings)")
+              f"{len(model.protocols)} protocols, {len(model.studies)} studies; {n_warn} warning{'s' if n_warn != 1 else ''})")
         if model.contacts and not args.no_gaps:
             print(format_rows(joint_rows(model)))
     return status

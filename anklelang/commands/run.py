@@ -64,11 +64,14 @@ def _select(model, wanted, what) -> list[str]:
     return list(dict.fromkeys(wanted))
 
 
-def _check_step_count(model, protocols, step_deg) -> None:
-    """--step-deg so small that a rotation would take millions of load steps is a mistake."""
+def _check_step_count(model, protocols, step_deg, driver: str = "static") -> None:
+    """--step-deg so small that a rotation would take millions of load steps is a mistake; one so large
+    that the static driver's answer depends on it is a warning."""
     if not step_deg:
         return
     from anklelang.cli import UserError
+    from anklelang.resolve.protocol_checks import COARSE_STEP_DEG, coarse_step_advice
+    from backends.dart.rows import phase_steps
 
     for name in protocols:
         for ph in model.protocol(name).phases:
@@ -78,6 +81,17 @@ def _check_step_count(model, protocols, step_deg) -> None:
                     raise UserError(f"--step-deg {step_deg:g} would turn phase {ph.name!r} of protocol {name!r} "
                                     f"({abs(math.degrees(ph.rotation.angle)):g} deg) in {n:.3g} steps "
                                     f"(limit {MAX_STEPS}); use a larger step, e.g. --step-deg 1")
+    coarse = [(name, ph) for name in protocols for ph in model.protocol(name).phases
+              if ph.kind == "rotate" and ph.rotation is not None
+              and abs(math.degrees(ph.rotation.angle)) / phase_steps(ph, step_deg) > COARSE_STEP_DEG]
+    if coarse and driver == "static":
+        name, ph = coarse[0]
+        angle = abs(math.degrees(ph.rotation.angle))
+        n = phase_steps(ph, step_deg)
+        others = f" (and {len(coarse) - 1} more phase{'s' if len(coarse) > 2 else ''})" if len(coarse) > 1 else ""
+        print(f"anklec: warning: --step-deg {step_deg:g} turns phase {ph.name!r} of protocol {name!r} ({angle:g} deg) "
+              f"in {n} step{'s' if n > 1 else ''}{others}: the static driver's answer depends on steps coarser than "
+              f"{COARSE_STEP_DEG:g} deg; {coarse_step_advice(angle, n)}", file=sys.stderr)
     still = [n for n in protocols if not any(ph.rotation is not None for ph in model.protocol(n).phases)]
     if still:
         print(f"anklec: warning: --step-deg sets the step of rotate phases; protocol(s) {', '.join(still)} rotate "
@@ -341,7 +355,7 @@ def _run(args, clock, console, workers) -> int:
     model, warnings = compile_file_warned(args.spec)
     _print_spec_warnings(console, warnings)
     protocols = _select(model, args.protocol, f"spec {args.spec}")
-    _check_step_count(model, protocols, args.step_deg)
+    _check_step_count(model, protocols, args.step_deg, args.driver)
     baseline_model = None
     if args.compare:
         baseline_model, warnings = compile_file_warned(args.compare)

@@ -10,6 +10,21 @@ from anklelang.dofs import DOF_NAMES
 from anklelang.resolve.decls import PhaseDecl, ProtocolDecl, Resolved
 from anklelang.resolve.lookup import _check_landmark, _ref
 
+# Rotate steps coarser than this change the static driver's answer: each step is predicted from the one
+# before and checked against that prediction for a jump to another equilibrium, and a phase's first step
+# has nothing to be checked against.  Measured on refined.ankle (session 13 audit, docs/validation.md
+# "Step size of a rotate phase"): EV11 in one 11-deg step ends with a moment 40 % above the 0.5-deg
+# answer, in two 5.5-deg steps 9.5 %, in three 1.6 %; ER30 in one 30-deg step 13 % below and a ligament
+# that carries 34 N slack.  The shipped specs use 0.5-3 deg.
+COARSE_STEP_DEG = 5.0
+
+
+def coarse_step_advice(angle_deg: float, steps: int) -> str:
+    """What to write instead of a rotate phase's too coarse steps (shared by check and `run --step-deg`)."""
+    return (f"use steps of at most {COARSE_STEP_DEG:g} deg (here 'steps {math.ceil(angle_deg / COARSE_STEP_DEG)}' "
+            "or more); refined.ankle's EV11 in one 11-deg step gives a moment 40 % above its 0.5-deg answer, "
+            "in two steps 9.5 %, in three 1.6 %")
+
 
 def _check_protocol(res: Resolved, sink, p: ProtocolDecl) -> None:
     if not p.phases:
@@ -71,6 +86,7 @@ def _check_protocol(res: Resolved, sink, p: ProtocolDecl) -> None:
                 states.setdefault(rot.bone, ["free"] * 6)[dof] = "prescribed"
             if res.ground is not None and rot.bone == res.ground.name:
                 sink.error(f"phase '{ph.name}' rotates the ground bone '{rot.bone}'", rot.bone_span)
+            _warn_coarse_steps(sink, ph, rot)
         elif not ph.rotate_written:
             for (bone, dof), (state, sp) in written.items():
                 if state == "prescribed" and ph.hold is None and not _was_rotated(p, ph, bone):
@@ -100,6 +116,18 @@ def _check_protocol(res: Resolved, sink, p: ProtocolDecl) -> None:
                    + (f" (the protocol rotates {', '.join(rotated)})" if rotated else ""), p.driven_span,
                    "'driven' names the rotated bone whose moment is the input's reaction: "
                    + (f"write 'driven {rotated[0]}' or drop the line" if rotated else "drop the line"))
+
+
+def _warn_coarse_steps(sink, ph: PhaseDecl, rot) -> None:
+    """A rotate phase in steps coarser than COARSE_STEP_DEG: legal, but the static answer depends on them."""
+    angle = abs(math.degrees(rot.angle))
+    steps = ph.steps or max(1, math.ceil(angle))  # lower/protocols.py's default: one step per degree
+    if angle / steps > COARSE_STEP_DEG:
+        where = getattr(ph, "written", {}).get("steps", rot.span)
+        sink.warning(f"phase '{ph.name}' turns {angle:g} deg in {steps} step{'s' if steps > 1 else ''} "
+                     f"({angle / steps:.3g} deg a step): the static driver's answer depends on steps this coarse "
+                     "(each step is checked against a prediction from the one before, and the first has none)",
+                     where, coarse_step_advice(angle, steps))
 
 
 def _one_rotated_bone(sink, p: ProtocolDecl) -> None:

@@ -1,0 +1,67 @@
+"""Eighth audit of bad input (session 13): numbers of the shipped spec tree set to 0, negated or 1e9, one at a
+time (609 mutations, `check` with geometry), and the command lines of every command.  One finding: a rotate
+phase in steps coarser than 5 deg (`steps 1` for a 30 deg turn, or `run --step-deg 1e9`) ran without a word,
+and the static driver's answer depends on steps that coarse (refined.ankle's EV11 in one step: the moment
+40 % above its 0.5-deg answer; ER30 in one step: 13 % below, a 34 N ligament slack).  Now a warning at the
+`steps` line, and from `run --step-deg`."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from anklelang.compiler import compile_text
+from anklelang.commands.run import _check_step_count
+from anklelang.resolve.protocol_checks import COARSE_STEP_DEG
+from test_language_errors import HERE, MINI, at_new, diags, errors, sub
+
+ROTATE_STEPS = "    prescribe calcaneus rz\n    steps 60\n"
+
+
+def _coarse(ds):
+    return [d for d in ds if "depends on steps this coarse" in d.message]
+
+
+@pytest.mark.parametrize("steps", [1, 2, 5])
+def test_a_rotate_phase_in_steps_coarser_than_5_deg_warns_at_its_steps_line(steps):
+    t = sub(ROTATE_STEPS, f"    prescribe calcaneus rz\n    steps {steps}\n")
+    d = at_new(t, "prescribe calcaneus rz\n    steps", f"steps {steps}", "depends on steps", shift=len("steps "),
+               severity="warning", hint=f"'steps {math.ceil(30 / COARSE_STEP_DEG)}'")
+    assert f"turns 30 deg in {steps} step" in d.message and f"({30 / steps:.3g} deg a step)" in d.message
+    assert errors(t) == []
+
+
+@pytest.mark.parametrize("steps", [6, 10, 60])
+def test_a_rotate_phase_in_steps_of_5_deg_or_finer_says_nothing(steps):
+    t = sub(ROTATE_STEPS, f"    prescribe calcaneus rz\n    steps {steps}\n")
+    assert _coarse(diags(t)) == []
+
+
+def test_a_rotate_phase_without_steps_takes_one_a_degree_and_says_nothing():
+    assert _coarse(diags(sub(ROTATE_STEPS, "    prescribe calcaneus rz\n"))) == []
+
+
+@pytest.fixture(scope="module")
+def mini_model():
+    return compile_text(MINI, HERE)
+
+
+def _step_warnings(capsys, model, step_deg, driver="static"):
+    _check_step_count(model, ["ER30"], step_deg, driver)
+    return [l for l in capsys.readouterr().err.splitlines() if "depends on steps coarser" in l]
+
+
+def test_run_step_deg_coarser_than_5_deg_warns(capsys, mini_model):
+    (w,) = _step_warnings(capsys, mini_model, 1e9)
+    assert "--step-deg 1e+09 turns phase 'rotate' of protocol 'ER30' (30 deg) in 1 step" in w
+    assert "'steps 6'" in w
+
+
+@pytest.mark.parametrize("step_deg", [0.5, 3, 5])
+def test_run_step_deg_of_5_deg_or_finer_says_nothing(capsys, mini_model, step_deg):
+    assert _step_warnings(capsys, mini_model, step_deg) == []
+
+
+def test_run_step_deg_warning_is_for_the_static_driver_only(capsys, mini_model):
+    """The dynamic driver integrates in time: --step-deg only samples its output."""
+    assert _step_warnings(capsys, mini_model, 30, driver="dynamic") == []
