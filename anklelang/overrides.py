@@ -246,8 +246,10 @@ def merge_block(target: A.Block, edits: list[A.Item], sink: DiagnosticSink,
     for e in edits:
         if isinstance(e, A.Attr):
             by_key.setdefault(e.key, []).append(e)
+    replaced: dict[str, list[A.Attr]] = {k: list(v) for k, v in (getattr(target, "replaced", {}) or {}).items()}
     for key, new in by_key.items():
         at = next((i for i, x in enumerate(items) if isinstance(x, A.Attr) and x.key == key), len(items))
+        replaced.setdefault(key, []).extend(x for x in items if isinstance(x, A.Attr) and x.key == key)
         items = [x for x in items if not (isinstance(x, A.Attr) and x.key == key)]
         items[at:at] = new
     for e in edits:
@@ -264,6 +266,7 @@ def merge_block(target: A.Block, edits: list[A.Item], sink: DiagnosticSink,
     merged = replace(target, items=items, name=name if name is not None else target.name,
                      name_span=name_span if name_span is not None else target.name_span)
     _mark_overridden(merged, target, by_key)
+    merged.replaced = replaced  # the lines the override replaced: still checked as written (resolve.driver)
     return merged
 
 

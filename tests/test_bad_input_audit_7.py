@@ -3,7 +3,8 @@ time (609 mutations, `check` with geometry), and the command lines of every comm
 phase in steps coarser than 5 deg (`steps 1` for a 30 deg turn, or `run --step-deg 1e9`) ran without a word,
 and the static driver's answer depends on steps that coarse (refined.ankle's EV11 in one step: the moment
 40 % above its 0.5-deg answer; ER30 in one step: 13 % below, a 34 N ligament slack).  Now a warning at the
-`steps` line, and from `run --step-deg`."""
+`steps` line, and from `run --step-deg`.  A second: a wrong value in a line an `override` replaces (`fibers -20`
+in common/subtalar.ankle under optimized.ankle's override) passed check; now an error at that line."""
 from __future__ import annotations
 
 import math
@@ -65,3 +66,36 @@ def test_run_step_deg_of_5_deg_or_finer_says_nothing(capsys, mini_model, step_de
 def test_run_step_deg_warning_is_for_the_static_driver_only(capsys, mini_model):
     """The dynamic driver integrates in time: --step-deg only samples its output."""
     assert _step_warnings(capsys, mini_model, 30, driver="dynamic") == []
+
+
+# ---- a value an override replaces is still read as written ----------------------------------------------
+def _layered(tmp_path, base_line: str, override: str):
+    base = MINI.replace("  fibers 8 design [4, 16]\n", f"  {base_line}\n", 1)
+    assert base != MINI
+    (tmp_path / "base.ankle").write_text(base.replace('"../../meshes/', f'"{HERE_MESHES}/'))
+    variant = f'include "base.ankle"\noverride ligament ATiF {{\n  {override}\n}}\n'
+    path = tmp_path / "variant.ankle"
+    path.write_text(variant)
+    return path, variant
+
+
+HERE_MESHES = str(__import__("pathlib").Path(HERE).resolve().parents[2] / "meshes")
+
+
+def test_a_wrong_value_that_an_override_replaces_is_an_error_at_its_line(tmp_path):
+    """Audit: `fibers -20` in common/subtalar.ankle, overridden by optimized.ankle, passed check (the base's
+    line is never used, but it is wrong in the file a reader opens, and wrong for every spec that includes
+    it without the override)."""
+    from anklelang.compiler import check_file
+    path, _ = _layered(tmp_path, "fibers -20 design [4, 16]", "fibers 8 design [4, 16]")
+    ds = [d for d in check_file(path, geometry=False)[1] if d.is_error]
+    assert len(ds) == 1, [d.message for d in ds]
+    (d,) = ds
+    assert d.file.endswith("base.ankle") and d.line == MINI[:MINI.index("  fibers 8 design")].count("\n") + 1
+    assert "(a line the override at variant.ankle:3 replaces)" in d.message
+
+
+def test_a_valid_value_that_an_override_replaces_says_nothing(tmp_path):
+    from anklelang.compiler import check_file
+    path, _ = _layered(tmp_path, "fibers 12 design [4, 16]", "fibers 8 design [4, 16]")
+    assert [d for d in check_file(path, geometry=False)[1] if d.is_error] == []

@@ -130,6 +130,34 @@ def _read_block(ctx: _Ctx, block: A.Block, obj, kind: str, needs_name=True, no_n
         if req not in seen:
             unread.add(req)
             sink.error(f"{kind} '{block.name}' is missing '{req}'", block.name_span or block.span)
+    _check_replaced_lines(ctx, block, kind, readers)
+
+
+def _check_replaced_lines(ctx: _Ctx, block: A.Block, kind: str, readers) -> None:
+    """A line an `override` replaced is never used, but a value that is wrong as written (`fibers -20` in a base
+    file whose variant overrides it) is still a mistake in that file: the reader's own error is reported at
+    the line, saying which override replaces it.  Warnings and checks between attributes are the used
+    values' business, so only the reader's errors are kept."""
+    for key, lines in (getattr(block, "replaced", {}) or {}).items():
+        reader = readers.get(key)
+        over = (getattr(block, "overridden", {}) or {}).get(key) or []
+        if reader is None or not over:
+            continue
+        where = f"{os.path.basename(over[-1].span.file)}:{over[-1].span.line}"
+        for item in lines:
+            scratch = DiagnosticSink()
+            t = Terms(item.terms, item.span, item.key)
+            try:
+                reader(_Ctx(scratch, ctx.res, ctx.base_dir), K.new_decl(kind, block.name, block.name_span), t, item)
+                t.end()
+            except Bad as b:
+                ctx.sink.error(f"{b.message} (a line the override at {where} replaces)", b.span,
+                               b.hint or "correct the value or delete the line: the override's value is the one used")
+                continue
+            for d in scratch.items:
+                if d.is_error:
+                    ctx.sink.error(f"{d.message} (a line the override at {where} replaces)",
+                                   A.Span(d.file, d.line, d.col), d.hint)
 
 
 def _read_phase(ctx: _Ctx, proto: ProtocolDecl, block: A.Block) -> None:
