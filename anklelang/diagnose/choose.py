@@ -4,15 +4,37 @@ Every refit is scored by its fit (BIC: chi-square + k ln n, the parameter-count
 penalty) and by its leave-one-case-out chi-square plus k ln n.  A mechanism is eligible when it passes the
 likelihood-ratio and BIC tests against recalibration on the fitted cases and,
 fitted without each case in turn, still predicts the left-out cases better than
-the spec as given does after the penalty (a mechanism that one case alone shows,
-e.g. a band only external rotation loads, cannot be pinned down by the others:
-leave-one-out then only asks that it is not refuted by them).  The eligible one
-with the lowest BIC leads; eligible mechanisms whose penalised CV chi-square and
-BIC both differ from it by less than INDISTINGUISHABLE are one answer for these
-data: among them the one with no parameter on a bound, then the one with fewer
-parameters, is chosen, and the others (those not stopped by a bound) are listed
-with the unrecorded channel that differs most between them (the measurement that
-would separate them).
+the spec as given does after the penalty (the gate; unchanged by the choice below).
+
+The eligible are ranked on **prediction** (`choice_score`, session 13): the sum over the fitted cases
+of each left-out case's chi-square, predicted with the parameters re-fitted to the others, + k ln n.
+A left-out case counts as a test unless only it shows the mechanism: its leverage
+(crossvalidate.leverage: the largest share of the information on a direction of the parameters its
+prediction depends on that the case holds itself) is LEVERAGE_MAX or more, i.e. on some such direction
+the others hold less than a ninth of what it holds.  Then the others cannot pin the mechanism down, so
+its left-out chi-square says nothing about it (a band only external rotation loads, left out with
+ER30: fitted without ER30 the talocalcaneal band predicted ER30 with chi-square 484, 69 in the fit,
+and ranking on that chose a lateral stiffening, session 4): that case counts with its chi-square in
+the fit to all fitted cases, as BIC counts it.  Below that the left-out chi-square counts: the re-fit
+to the others is shrunk by how much they gain from it (crossvalidate.py), so others with little
+information leave the parameters near the fit, and what a case with a high share still loses is the
+mechanism's inconsistency (talofibular_band, session 13: fitted without EV20_ER30, which holds 0.76
+of the information on its coefficient, the talofibular friction mispredicts it by 23.7 of chi-square,
+where a right one-parameter model would lose h (2 - h) / (1 - h) = 3.9 on average at h = 0.76, unit
+noise, linear response, before the shrink).  A mechanism with no parameter to re-fit
+(a DOF set, a tare pose) is predicted by its fit in every case: its score is its BIC.  A left-out
+case never counts below its chi-square in the fit (a one-step re-fit that predicts a case better than
+the fit that saw it is the step's artefact), so every score is at least the BIC: a fit INDISTINGUISHABLE
+or more behind the best score on BIC can be neither chosen nor one answer with it (rank.py does not
+cross-validate it).  So BIC decides where the leave-one-out is undefined (one fitted case) or is no
+test (no other case shows the mechanism), the prediction wherever it is one: a fitted parameter that
+the other cases want elsewhere (each case its own friction coefficient) costs what it mispredicts.
+
+The lowest score leads; eligible mechanisms whose score and BIC both differ from it by less than
+INDISTINGUISHABLE are one answer for these data: among them the one with no parameter on a bound,
+then the one with fewer parameters, is chosen (a zero-parameter explanation that predicts as well
+beats a bound-hitting fitted one), and the others (those not stopped by a bound) are listed with the
+unrecorded channel that differs most between them (the measurement that would separate them).
 The held-out cases only confirm the choice.
 """
 from __future__ import annotations
@@ -21,6 +43,7 @@ import math
 
 from anklelang.diagnose.observations import unit_of
 
+LEVERAGE_MAX = 0.9  # a left-out case holding this share of the information its prediction needs or more: no test
 INDISTINGUISHABLE = 10.0  # penalised CV chi-square difference below which the data cannot separate two
 NOISE = {"deg": 0.5, "mm": 0.2}  # typical recording noise, to say how measurable a difference is
 
@@ -36,6 +59,32 @@ def bic_of(fit, n: int) -> float:
     return fit.chi2_mech_recal + fit.cand.k * math.log(max(n, 2))
 
 
+def cases_tested(fit) -> dict[str, bool]:
+    """For each fitted case, whether its left-out prediction tests the mechanism: nothing was re-fitted (the
+    prediction is the fit's, no parameter saw the case), or not only the case shows the mechanism (its
+    leverage below LEVERAGE_MAX).  {} when not cross-validated."""
+    cv = fit.cv or {}
+    per_case = cv.get("per_case") or {}
+    lev = cv.get("leverage")
+    if not cv.get("refitted_parameters", 1.0) or lev is None:  # (no leverage: every case counts, the harsher)
+        return {c: True for c in per_case}
+    return {c: lev.get(c, 0.0) < LEVERAGE_MAX for c in per_case}
+
+
+def choice_score(fit, n: int) -> float:
+    """The penalised prediction the choice ranks on (module docstring): each fitted case's left-out
+    chi-square where that tests the mechanism, else its chi-square in the fit; never below the fit's; + k ln n.
+    BIC where the leave-one-out is undefined (one fitted case) or was not run."""
+    cv = fit.cv or {}
+    per_case, in_fit = cv.get("per_case"), cv.get("fit_per_case")
+    if not per_case or in_fit is None:
+        return bic_of(fit, n)
+    tested = cases_tested(fit)
+    total = sum(max(per_case[c], in_fit.get(c, 0.0)) if tested[c] else in_fit.get(c, per_case[c])
+                for c in per_case)
+    return max(total, fit.chi2_mech_recal) + fit.cand.k * math.log(max(n, 2))
+
+
 def choose(ev, rk, obs) -> None:
     n = len(rk.z_base)
     cv_recal = rk.cv_recal["chi2"] if rk.cv_recal else rk.chi2_recal
@@ -46,22 +95,26 @@ def choose(ev, rk, obs) -> None:
         e.delta_cv = rk.chi2_base - e.cv_mech  # against the spec as given (its prediction has no parameter)
         # a fit too far behind the leader to be chosen was not cross-validated (rank.cross_validate_contenders)
         e.passes_cv = bool(e.delta_cv > 0) and not getattr(f, "cv_skipped", "")
+        e.bic = bic_of(f, n)
+        e.score = choice_score(f, n)
 
     def bic(f):
         return bic_of(f, n)
 
-    # among the eligible the best fit for its parameter count (BIC) is chosen: the leave-one-out cannot
-    # rank a mechanism only one case shows (fitted without that case, nothing pins it down) against one
-    # every case shows a little of; it gates (above) and groups (below)
-    eligible = sorted([f for f in rk.fits if f.evidence.significant], key=bic)
-    rk.fits.sort(key=lambda f: (not f.evidence.significant, bic(f)))
+    def score(f):
+        return f.evidence.score
+
+    # among the eligible the best prediction for its parameter count leads (choice_score: the left-out
+    # cases where they test the mechanism, the fit where nothing else shows it)
+    eligible = sorted([f for f in rk.fits if f.evidence.significant], key=lambda f: (score(f), bic(f)))
+    rk.fits.sort(key=lambda f: (not f.evidence.significant, score(f) if f.evidence.significant else bic(f)))
     if not eligible:
         return
     top = eligible[0]
-    # one answer: the data separate neither their fits nor their left-out predictions
-    group = [f for f in eligible if abs(f.evidence.cv_mech - top.evidence.cv_mech) < INDISTINGUISHABLE
-             and bic(f) - bic(top) < INDISTINGUISHABLE]
-    best = min(group, key=lambda f: (bool(f.on_bounds), f.cand.k, bic(f)))
+    # one answer: the data separate neither their predictions nor their fits
+    group = [f for f in eligible if score(f) - score(top) < INDISTINGUISHABLE
+             and abs(bic(f) - bic(top)) < INDISTINGUISHABLE]
+    best = min(group, key=lambda f: (bool(f.on_bounds), f.cand.k, score(f)))
     seen = {reading(best.cand)}
     for f in group:
         sig = reading(f.cand)
@@ -69,7 +122,7 @@ def choose(ev, rk, obs) -> None:
             continue  # a fit stopped by a bound did not reach its optimum: not an equal explanation
         seen.add(sig)
         best.alternatives.append({"key": f.cand.key, "mechanism": f.cand.label,
-                                  "score_difference": round(f.evidence.cv_mech - best.evidence.cv_mech, 2),
+                                  "score_difference": round(score(f) - score(best), 2),
                                   "separated_by": separating_measurement(ev, best, f, obs)})
     rk.best = best
     if best.evidence.passes_heldout:

@@ -10,6 +10,15 @@ noise alone).  Cases that barely see the mechanism then leave it where the full 
 put it (they carry no information about it); cases that contradict it move it.  The
 held-out cases are never used.
 
+Besides each left-out case's chi-square, the result keeps what the choice needs to tell a test from
+none (choose.choice_score): each case's chi-square in the fit to all fitted cases (`fit_per_case`) and
+each case's **leverage** (`leverage`): the largest eigenvalue of the case's block of the fit's hat
+matrix, J_c (J'J + ridge)^-1 J_c', from the Jacobian already computed (no run).  It is the share of
+the information on some direction of the parameters that case c's prediction depends on which c itself
+holds: near 1, the other cases do not see that direction, so c's left-out prediction is not a
+prediction from them (the re-fit leaves it where c's own data put it); 0, c's prediction does not
+depend on the parameters at all.
+
 The toe recalibration is a calibration both models share (the model with the
 mechanism and the model without it): it stays at each model's fit to all fitted
 cases.  Re-fitting nine collinear toe regions to two cases instead moves them
@@ -29,14 +38,30 @@ from anklelang.diagnose.observations import Observations
 RIDGE = 1e-2  # relative weight of the pull toward the full fit (per column norm)
 
 
+def leverage(J: np.ndarray, obs: Observations) -> dict[str, float]:
+    """Each fitted case's leverage (module docstring): max eigenvalue of J_c (J'J + ridge)^-1 J_c'."""
+    from scipy.linalg import eigh
+
+    A = J.T @ J + np.diag((RIDGE * (np.linalg.norm(J, axis=0) + 1e-12)) ** 2)
+    A += np.eye(len(A)) * 1e-12 * max(float(np.max(np.diag(A))), 1e-300)
+    out = {}
+    for c in obs.cases():
+        Jc = J[obs.case == c]
+        out[c] = float(min(1.0, max(0.0, eigh(Jc.T @ Jc, A, eigvals_only=True)[-1]))) if Jc.size else 0.0
+    return out
+
+
 def _loo(ev, cand, x, z, J, lo, hi, obs: Observations, recal: dict | None) -> dict | None:
     cases = obs.cases()
     if len(cases) < 2:
         return None
     k = len(x)
+    fit_per_case = {c: float(z[obs.case == c] @ z[obs.case == c]) for c in cases}
+    extra = {"fit_per_case": fit_per_case, "refitted_parameters": float(k)}
+    if k:
+        extra["leverage"] = leverage(J, obs)
     if k == 0:  # nothing to re-fit: the left-out cases are predicted by the fit itself
-        per_case = {c: float(z[obs.case == c] @ z[obs.case == c]) for c in cases}
-        return {"chi2": float(sum(per_case.values())), "per_case": per_case}
+        return {"chi2": float(sum(fit_per_case.values())), "per_case": dict(fit_per_case), **extra}
     # a small ridge toward "no change": a direction the other cases do not see stays where the full
     # fit put it instead of wandering anywhere within its bounds
     ridge = RIDGE * np.diag(np.linalg.norm(J, axis=0) + 1e-12)
@@ -55,7 +80,7 @@ def _loo(ev, cand, x, z, J, lo, hi, obs: Observations, recal: dict | None) -> di
         jobs.append((cand, np.clip(x + step, lo, hi), obs.subset(obs.case == c), recal or None))
     zs = ev.z_batch(jobs)
     per_case = {c: (float("inf") if zc is None else float(zc @ zc)) for c, zc in zip(cases, zs)}
-    return {"chi2": float(sum(per_case.values())), "per_case": per_case}
+    return {"chi2": float(sum(per_case.values())), "per_case": per_case, **extra}
 
 
 def cross_validate(ev, fit, obs: Observations, rc=None) -> dict | None:

@@ -10,7 +10,8 @@
    few overall, and every DOF set of a named boundary bone) with bounded
    nonlinear least squares over all their parameters; refine.py adds the finer
    forms of what is named, crossvalidate.py scores each by leave-one-case-out prediction.
-4. Choose (choose.py) on the fitted cases only; the held-out cases confirm.
+4. Choose (choose.py) on the fitted cases only, by penalised leave-one-out prediction where the other
+   cases inform it (by the fit where only the left-out case does); the held-out cases confirm.
 """
 from __future__ import annotations
 
@@ -56,23 +57,24 @@ def cross_validate_contenders(ev, fits: list[Fit], obs: Observations, rc, chi2_b
     """The leave-one-out of the fits that can still become the choice (choose.py), in BIC order.
 
     It gates a fit that passes the likelihood-ratio and BIC tests (stats.Evidence.significant needs all
-    three), so for the others it is not run; and among those it is run only until the leader (the first
-    that passes it) is known and the next fit's BIC is INDISTINGUISHABLE or more behind it: such a fit can
-    be neither the choice nor one answer with it, so its leave-one-out cannot change the verdict (each costs
-    a run set per fitted case; a concealed navicular push had ten far-behind fits pass the first two
-    tests).  Those are marked `cv_skipped` (reported, and not counted as passing the gate)."""
-    from anklelang.diagnose.choose import INDISTINGUISHABLE, bic_of, penalised_cv
+    three), so for the others it is not run; and among those it is run only until the next fit's BIC is
+    INDISTINGUISHABLE or more behind the best choice score of the fits that passed it so far: a score is
+    never below its BIC (choose.choice_score), so such a fit can be neither the choice nor one answer with
+    it, and its leave-one-out cannot change the verdict (each costs a run set per fitted case; a concealed
+    navicular push had ten far-behind fits pass the first two tests).  Those are marked `cv_skipped`
+    (reported, and not counted as passing the gate)."""
+    from anklelang.diagnose.choose import INDISTINGUISHABLE, bic_of, choice_score, penalised_cv
 
     n = len(obs)
     contenders = sorted([f for f in fits if f.evidence.passes_lr and f.evidence.passes_bic],
                         key=lambda f: bic_of(f, n))
-    state = {"leader": None}
+    state = {"leader": None, "score": np.inf}
 
     def needed(i):
         f, leader = contenders[i], state["leader"]
-        if leader is not None and bic_of(f, n) - bic_of(leader, n) >= INDISTINGUISHABLE:
-            f.cv_skipped = (f"not cross-validated: its BIC is {bic_of(f, n) - bic_of(leader, n):.1f} behind the "
-                            f"leader's ({leader.cand.key}), so it cannot be chosen")
+        if leader is not None and bic_of(f, n) - state["score"] >= INDISTINGUISHABLE:
+            f.cv_skipped = (f"not cross-validated: its BIC is {bic_of(f, n) - state['score']:.1f} behind the "
+                            f"best choice score ({leader.cand.key}'s), so it cannot be chosen")
             if progress:
                 progress("cross-validate", i + 1, len(contenders))
             return False
@@ -81,8 +83,8 @@ def cross_validate_contenders(ev, fits: list[Fit], obs: Observations, rc, chi2_b
     def apply(i, result):
         f = contenders[i]
         f.cv = result
-        if state["leader"] is None and chi2_base - penalised_cv(f, n) > 0:
-            state["leader"] = f
+        if chi2_base - penalised_cv(f, n) > 0 and choice_score(f, n) < state["score"]:
+            state["leader"], state["score"] = f, choice_score(f, n)
         if progress:
             progress("cross-validate", i + 1, len(contenders))
 

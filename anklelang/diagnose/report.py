@@ -131,7 +131,11 @@ def diagnosis_dict(d: Diagnosis) -> dict:
         "best_unconfirmed": (rk.best.cand.key if rk.best is not None and ch is None else None),
         "cross_validation": {"recalibrated": _f(rk.cv_recal["chi2"], 2) if rk.cv_recal else None,
                              "chosen": _f(ch.evidence.cv_mech, 2) if ch else None,
-                             "rule": "leave-one-fitted-case-out chi-square; the mechanism's with + k ln n"},
+                             "chosen_score": _f(ch.evidence.score, 2) if ch else None,
+                             "rule": "leave-one-fitted-case-out chi-square; the mechanism's with + k ln n",
+                             "choice": ("the lowest score among the eligible: the penalised left-out chi-square of "
+                                        "the cases the others test (they show the mechanism), the fit's "
+                                        "chi-square for the rest (choose.choice_score)")},
         "rms": _rms_block(d),
         "chi2": {"as_specified": _f(rk.chi2_base, 2), "recalibrated": _f(rk.chi2_recal, 2),
                  "n_fitted": int(len(rk.z_base))},
@@ -296,7 +300,7 @@ def markdown(js: dict, figs: list[str]) -> str:
             lines += ["Equivalent readings (the same change of the model; these data cannot tell them apart): "
                       + "; ".join(js["equivalents"]) + ". What would: " + (js.get("separated_by") or "") + ".", ""]
         for alt in js.get("alternatives", []):
-            lines += [f"Alternative the data cannot separate (penalised CV χ² {alt['score_difference']:+g}): "
+            lines += [f"Alternative the data cannot separate (prediction score {alt['score_difference']:+g}: penalised left-out χ²): "
                       f"{alt['mechanism']}. {alt['separated_by']}.", ""]
         if js.get("identifiability"):
             lines += [js["identifiability"], ""]
@@ -320,9 +324,10 @@ def markdown(js: dict, figs: list[str]) -> str:
               "(alone, and beyond what recalibrating the toe regions explains); the best of every family was "
               "refitted. Evidence requires Δχ² above the likelihood-ratio threshold (α = 0.001), ΔBIC > 10 against "
               "the recalibrated model and a better leave-one-case-out prediction than the spec as given after the "
-              "k ln n penalty (CV gain > 0); among those the lowest BIC is chosen (explanations within 10 in both "
-              "BIC and penalised CV are one answer: the one off its bounds with fewer parameters), and the "
-              "held-out cases confirm it.", "",
+              "k ln n penalty (CV gain > 0); among those the best prediction is chosen: the penalised left-out "
+              "χ² of every case the other cases test (they show the mechanism), the fit's χ² for a case only it "
+              "shows (explanations within 10 in both that score and BIC are one answer: the one off its bounds "
+              "with fewer parameters), and the held-out cases confirm it.", "",
               _md_table(RANK_COLS, _rank_rows(js)), "", "## Fits per case", ""]
     lines += [f"![{f}]({f})" for f in figs if f.startswith("fit_")]
     lines += ["", f"{js['runs']} static runs, {js['seconds']} s."]

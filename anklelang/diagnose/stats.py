@@ -67,6 +67,10 @@ class Evidence:
     cv_mech: float | None = None
     delta_cv: float | None = None
     passes_cv: bool = True
+    # what the choice ranks on (choose.choice_score): the penalised prediction of the left-out cases that test
+    # the mechanism, the fit's chi-square for those that do not; and the BIC (chi-square + k ln n)
+    score: float | None = None
+    bic: float | None = None
 
     @property
     def significant(self) -> bool:

@@ -1,0 +1,160 @@
+"""The choice among refits on prediction (choose.choice_score, issue 13 item 3): stand-in fits whose fit (BIC)
+and leave-one-case-out prediction disagree, a mechanism only one fitted case shows, a zero-parameter
+explanation against a bound-hitting one, the gate that keeps a null a null, and which fits rank.py still
+cross-validates.  Analytic numbers and the analytic stand-in simulator of test_diagnose; no simulation."""
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace as NS
+
+import numpy as np
+import pytest
+
+from anklelang.diagnose import stats
+from anklelang.diagnose.choose import INDISTINGUISHABLE, bic_of, choice_score, choose, cases_tested
+from anklelang.diagnose.mechanisms import Param
+from test_diagnose import FakeEvaluator, _eversion_lock, _Effect, _library, _recordings
+
+N = 90  # fitted values (three cases of 30)
+CASES = ("ER30", "EV20_ER30", "DF20_ER30")
+CHI2_BASE = 500.0  # the spec as given
+CHI2_RECAL = 266.6  # the recalibrated spec
+
+
+def _fit(key, k, per_fit, per_loo, leverage, family="f", bones=("talus",), bounds=(), refitted=None):
+    """A refit as choose() reads it: its chi-square per fitted case in the fit to all, per left-out case, and
+    each case's leverage (crossvalidate._loo's result)."""
+    chi = float(sum(per_fit))
+    cand = NS(key=key, k=k, label=key, family=family, bones=list(bones), struct={})
+    cv = {"chi2": float(sum(per_loo)), "per_case": dict(zip(CASES, per_loo)), "fit_per_case": dict(zip(CASES, per_fit)),
+          "leverage": dict(zip(CASES, leverage)), "refitted_parameters": float(k if refitted is None else refitted)}
+    ev = stats.evidence(CHI2_RECAL, chi, N, k, 9, heldout_before=2.0, heldout_after=1.0)
+    return NS(cand=cand, chi2_mech_recal=chi, cv=cv, evidence=ev, on_bounds=list(bounds), alternatives=[],
+              x=np.zeros(k), recal_values={}, cv_skipped="")
+
+
+def _choose(fits, chi2_base=CHI2_BASE):
+    rk = NS(fits=list(fits), z_base=np.zeros(N), cv_recal={"chi2": CHI2_RECAL}, chi2_recal=CHI2_RECAL,
+            chi2_base=chi2_base, notes=[], best=None, chosen=None)
+    choose(NS(), rk, None)  # (no `unrecorded`: a listed alternative gets no separating measurement)
+    return rk
+
+
+def _bic_choice(fits):
+    """The rule before session 13: the lowest BIC among the eligible (LOO only as a gate)."""
+    return min((f for f in fits if f.evidence.significant), key=lambda f: bic_of(f, N))
+
+
+def test_a_fit_the_other_cases_mispredict_loses_to_one_that_predicts_them():
+    """talofibular_band's refits (session 13's run, diagnosis.json): a one-parameter friction fits best for its
+    parameter count (BIC 113.3 against the band's 114.8), but fitted without each case it mispredicts that
+    case by 29 more (every case wants its own coefficient), while the band's parameters transfer.  Chosen on
+    prediction: the band; by BIC it was the friction."""
+    # (session 13's run: the chi-squares per case and leverages of its diagnosis.json)
+    friction = _fit("friction:talofibular", 1, [48.71, 30.25, 29.84], [53.61, 53.94, 29.87], [0.23, 0.76, 0.01])
+    band = _fit("restraint:fibula-talus:5", 6, [40.81, 21.63, 25.39], [40.81, 23.03, 25.86], [0.92, 0.85, 0.62],
+                family="restraint", bones=("fibula", "talus"))
+    assert bic_of(friction, N) < bic_of(band, N)  # the two rules disagree here
+    assert _bic_choice([friction, band]) is friction
+    rk = _choose([friction, band])
+    assert rk.best is band and rk.chosen is band
+    assert choice_score(friction, N) == pytest.approx(137.42 + math.log(N))  # every left-out case a test
+    assert cases_tested(band) == {"ER30": False, "EV20_ER30": True, "DF20_ER30": True}  # ER30 alone shows one
+    assert choice_score(band, N) == pytest.approx(40.81 + 23.03 + 25.86 + 6 * math.log(N))
+    assert choice_score(friction, N) - choice_score(band, N) >= INDISTINGUISHABLE  # not one answer: no tie-break
+    assert band.alternatives == [] and rk.fits[0] is band  # ranked by the score
+
+
+def test_a_mechanism_only_one_case_shows_is_not_judged_by_its_left_out_prediction():
+    """A band only ER30 loads (session 4's talocalcaneal band: fitted without ER30 it predicted ER30 with
+    chi-square 484, 69 in the fit): the other cases do not show it, so ER30's left-out chi-square is no test
+    and counts at its fit; EV20_ER30's and DF20_ER30's are tests (ER30 shows the band).  A lateral
+    stiffening every case shows a little predicts its left-out cases fairly but fits far worse: the band
+    is chosen, as BIC chose it; counting ER30's left-out chi-square would have chosen the stiffening."""
+    band = _fit("restraint:talus-calcaneus:3", 6, [23.0, 22.0, 22.0], [484.0, 22.5, 22.4], [0.97, 0.02, 0.01],
+                family="restraint", bones=("talus", "calcaneus"))
+    assert cases_tested(band) == {"ER30": False, "EV20_ER30": True, "DF20_ER30": True}
+    stiff = _fit("stiffness:lateral", 1, [60.0, 55.0, 54.5], [62.0, 57.0, 56.0], [0.35, 0.33, 0.32],
+                 family="stiffness", bones=())
+    naive = {f.cand.key: f.cv["chi2"] + f.cand.k * math.log(N) for f in (band, stiff)}
+    assert naive["stiffness:lateral"] < naive["restraint:talus-calcaneus:3"]  # all left-out cases counted
+    assert choice_score(band, N) == pytest.approx(23.0 + 22.5 + 22.4 + 6 * math.log(N))
+    assert _choose([band, stiff], chi2_base=1000.0).chosen is band  # (a strong effect: the gate passes)
+
+
+def test_a_left_out_case_never_scores_below_its_fit_and_nothing_refitted_scores_its_bic():
+    """A one-step re-fit that predicts a case better than the fit that saw it is the step's artefact: that
+    case counts at its fit.  A DOF set (no parameter re-fitted) is predicted by its fit: its score is its BIC."""
+    lucky = _fit("force:calcaneus", 3, [30.0, 30.0, 30.0], [25.0, 31.0, 30.0], [0.3, 0.3, 0.3])
+    assert choice_score(lucky, N) == pytest.approx(91.0 + 3 * math.log(N))
+    hold = _fit("boundary:fix-navicular-ty-rx", 1, [30.0, 22.0, 26.0], [30.0, 22.0, 26.0], [0, 0, 0], refitted=0)
+    assert all(cases_tested(hold).values()) and choice_score(hold, N) == pytest.approx(bic_of(hold, N))
+    one_case = _fit("x", 1, [30.0, 30.0, 30.0], [30.0, 30.0, 30.0], [0.3, 0.3, 0.3])
+    one_case.cv = None  # one fitted case: no leave-one-out
+    assert choice_score(one_case, N) == pytest.approx(bic_of(one_case, N))
+
+
+def test_a_zero_parameter_explanation_that_predicts_as_well_beats_a_bound_hitting_fit():
+    """Within INDISTINGUISHABLE in score and BIC the two are one answer: the one off its bounds (then the
+    one with fewer parameters) is chosen, though the bounded fit scores a little better."""
+    bounded = _fit("force:calcaneus", 3, [22.0, 21.0, 21.0], [22.5, 21.5, 21.0], [0.3, 0.3, 0.3],
+                   bounds=["fz = 800 N is on its upper bound"])
+    pose = _fit("reference:preload", 0, [28.0, 27.0, 25.0], [28.0, 27.0, 25.0], [0, 0, 0], family="reference",
+                bones=())
+    assert abs(bic_of(pose, N) - bic_of(bounded, N)) < INDISTINGUISHABLE
+    assert choice_score(bounded, N) < choice_score(pose, N) < choice_score(bounded, N) + INDISTINGUISHABLE
+    rk = _choose([bounded, pose])
+    assert rk.chosen is pose and rk.chosen.alternatives == []  # a bound-stopped fit is not listed
+
+
+def test_the_choice_never_turns_a_fit_that_fails_the_evidence_rule_into_a_discovery():
+    """The gate is unchanged: a fit whose chi-square gain is below the LR threshold, or whose left-out
+    prediction is worse than the spec as given, is not eligible however well it scores (a null's refits)."""
+    weak = _fit("stiffness:syndesmotic", 1, [88.0, 88.0, 88.0], [88.0, 88.0, 88.0], [0.3, 0.3, 0.3])
+    weak.evidence = stats.evidence(270.0, 264.0, N, 1, 9, 1.0, 0.9)  # gains 6 < 10.8
+    worse = _fit("marker:talus", 6, [20.0, 20.0, 20.0], [300.0, 250.0, 200.0], [0.3, 0.3, 0.3])
+    rk = _choose([weak, worse])
+    assert not weak.evidence.significant and not worse.evidence.passes_cv  # 750 + 27 > the spec's 500
+    assert rk.chosen is None and rk.best is None
+
+
+def test_the_synthetic_nulls_stay_nulls_under_the_choice_on_prediction():
+    """End to end on the analytic simulator: pure noise never gives a chosen mechanism; the concealed lock
+    (only EV_ER shows it) is found, and its left-out prediction of EV_ER is marked as no test."""
+    for seed in range(5):
+        obs = _recordings(seed=seed)
+        fit, hold = obs.split(["DF_ER"])
+        from anklelang.diagnose.rank import rank
+
+        assert rank(FakeEvaluator(), _library(), fit, hold, n_refit=3).chosen is None, seed
+    obs = _recordings(_eversion_lock, [12.0])
+    fit, hold = obs.split(["DF_ER"])
+    from anklelang.diagnose.rank import rank
+
+    rk = rank(FakeEvaluator(), _library(), fit, hold, n_refit=3)
+    assert rk.chosen is not None and rk.chosen.cand.key == "lock"
+    cv = rk.chosen.cv
+    assert cv["leverage"]["EV_ER"] > 0.99  # EV_ER holds all the information on the lock: ER does not see it
+    assert cv["leverage"]["ER"] == pytest.approx(0.0, abs=1e-9)  # ER's prediction does not depend on it
+    assert cases_tested(rk.chosen) == {"ER": True, "EV_ER": False}
+    assert rk.chosen.evidence.score == pytest.approx(choice_score(rk.chosen, len(fit)))
+
+
+def test_a_fit_behind_on_bic_but_within_reach_of_the_best_score_is_cross_validated():
+    """rank.cross_validate_contenders skips a fit only when its BIC is INDISTINGUISHABLE behind the best
+    *score* so far (a score is never below its BIC): behind the BIC leader by more, but the leader's
+    prediction is poor, so the fit can still be chosen and is cross-validated (the rule before skipped it)."""
+    from anklelang.diagnose.rank import cross_validate_contenders
+
+    leader = _fit("friction:talofibular", 1, [40.0, 38.8, 30.0], [60.0, 60.0, 40.0], [0.3, 0.3, 0.3])
+    near = _fit("restraint:fibula-talus:5", 6, [45.0, 26.0, 27.0], [45.5, 26.0, 27.0], [0.3, 0.3, 0.3])
+    far = _fit("marker:fibula", 6, [70.0, 60.0, 60.0], [70.0, 60.0, 60.0], [0.3, 0.3, 0.3])
+    assert bic_of(near, N) - bic_of(leader, N) > INDISTINGUISHABLE  # the old rule would not have run it
+    results = {f.cand.key: f.cv for f in (leader, near, far)}
+    for f in (leader, near, far):
+        f.cv = None
+    cross_validate_contenders(NS(), [leader, near, far], list(range(N)), None, CHI2_BASE,
+                              lambda f: results[f.cand.key])
+    assert leader.cv is not None and near.cv is not None and not near.cv_skipped
+    assert far.cv is None and "behind the best choice score" in far.cv_skipped
+    assert _choose([leader, near, far]).chosen is near
