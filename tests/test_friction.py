@@ -173,13 +173,22 @@ def bony_bowl_block(force_models: list | None = None):
     return run_static(model, "S", force_model=fm)
 
 
-def test_bony_contact_with_friction_converges_in_its_first_load_step():
+@pytest.fixture(scope="module")
+def bowl_run():
+    """One run of the bony bowl block for the tests that read it (its force model beside it): the run is
+    deterministic, and each took ~15 s of CPU (the suite's time, issue 16)."""
+    held: list = []
+    res = bony_bowl_block(held)
+    return res, held[0]
+
+
+def test_bony_contact_with_friction_converges_in_its_first_load_step(bowl_run):
     """Regression: with the friction normal forces re-taken after every Newton step, the few
     stiff bony samples engaging and leaving between iterates changed the friction law by
     ~mu N of a sample each step, Newton never settled and the step failed after 8 halvings
     (at 0.4 % of the load).  It converges now, in equilibrium, the block having slid into the
     bowl (turning in it) with its samples sliding."""
-    res = bony_bowl_block()
+    res, _fm = bowl_run
     assert res.loads[-1]["residual"] <= 1e-6
     dx = res.value("talus", "dx")
     dissipated = dissipated_of(res)
@@ -188,17 +197,16 @@ def test_bony_contact_with_friction_converges_in_its_first_load_step():
     assert dissipated > 0.0  # it slid on the bone: friction did work
 
 
-def test_an_undone_flight_leaves_the_loads_of_the_answer_it_kept():
+def test_an_undone_flight_leaves_the_loads_of_the_answer_it_kept(bowl_run):
     """Regression: the bowl block's flight to contact is undone (the rest of the step finds no path from
     its landing) and the plain Newton answer of the whole step kept; the force model's loads were left at
     the last failed substep's fraction, so the step's record (the reaction moment about an earlier
     rotation's axis, a prefix's dead-load share) read loads the kept answer was not solved with."""
-    held = []
-    res = bony_bowl_block(held)
+    res, fm = bowl_run
     assert any("undone" in n for n in res.notes)  # the path under test was taken
     th = 0.8
     press = NORMAL * np.array([np.sin(th), 0.0, -np.cos(th)])
-    assert np.allclose(held[0].load_F[0], press, rtol=1e-12, atol=1e-9)
+    assert np.allclose(fm.load_F[0], press, rtol=1e-12, atol=1e-9)
 
 
 def test_under_relaxed_lag_moves_the_normal_forces_half_way():
