@@ -52,7 +52,10 @@ CASES = ("tc_canal", "fibula_translation", "axial_load", "achilles", "zeroed_aft
          "zeroed_partway", "zeroed_in_rotation",
          # session 12 (restraint; written before their runs): a mixed DOF set on the navicular, a band with slack on
          # the fibula-talus pair, one lateral ligament stiffer
-         "navicular_pin", "talofibular_band", "ataf_stiff")
+         "navicular_pin", "talofibular_band", "ataf_stiff",
+         # session 13 (restraint; written before their runs): a short tibia-talus band midway between two regions
+         # of its window, the talonavicular joint's friction alone, one lateral ligament looser (CF 0.3 x)
+         "tibiotalar_band", "tn_friction", "cf_lax")
 
 
 def _fitted_vs_truth(js: dict, truth: dict) -> str:
@@ -154,7 +157,8 @@ def main() -> int:
         h0, h1 = r["heldout"]["before"], r["heldout"]["after"]
         change = f"{100 * (h1 / h0 - 1):+.0f} %" if h0 and h1 is not None else "—"  # None: not simulated
         named = (js["mechanism_key"] or "—") + (f" ({js['interpretation']})" if js.get("interpretation") else "")
-        sites = _site_errors(T, kind, out) if kind in ("tc_canal", "heel_lock", "tn_band", "cn_band", "ptcl_band", "tf_tie", "talofibular_band") else ""
+        sites = _site_errors(T, kind, out) if kind in ("tc_canal", "heel_lock", "tn_band", "cn_band", "ptcl_band", "tf_tie", "talofibular_band",
+                                                "tibiotalar_band") else ""
         sites += _direction_error(T, kind, js)
         rows.append(f"| {kind} | {js['verdict']} | {named} | {_fitted_vs_truth(js, T.TRUTH.get(kind, {}))}{sites} | "
                     f"{'yes' if js.get('on_bounds') else 'no'} | {r['fitted']['before']} → {r['fitted']['after']} | "

@@ -159,6 +159,11 @@ TRUTH = {
     # deltoid and syndesmotic).  Chosen over CF x 2.75 and PTaF x 3 by the noiseless pre-check only (those move
     # the recorded values by RMS <= 0.71 and 0.14 SDs: near-nulls); this one by 2.09 SDs in ER30
     "ataf_stiff": {"scale_ATaF": 3.5},
+    # session 13 (restraint; written before their runs): a short tibia-talus band midway between two regions of
+    # its window; friction at one joint no earlier case changed; one lateral ligament looser
+    "tibiotalar_band": {"stiffness": 35.0, "toe": 0.4},
+    "tn_friction": {"mu": 0.35},
+    "cf_lax": {"scale_CF": 0.3},
 }
 TC_CANAL = _band("ITC", "talus", (-75.7, -69.5, 45.8), "calcaneus", (-74.8, -67.5, 40.6), (0, -0.88, -0.48),
                  30, 0.8)
@@ -189,6 +194,14 @@ ATAF_STIFF = "override ligament ATaF { stiffness 70 N/mm }"  # session 12: 3.5 x
 # 43.3) and (-105.0, -56.7, 44.0) / (-96.6, -56.2, 43.8) on main 7f4ce33), 3 mm proximal of both
 TALOFIBULAR_BAND = _band("TFB", "fibula", (-104.5, -49.7, 46.7), "talus", (-96.2, -51.7, 46.5), (-0.2, -0.98, 0.0),
                          25, 0.6)
+# session 13: the projections onto the tibia and the talus of the midpoints of restraint:tibia-talus:2's and :4's
+# sites (mesh points (-98.4, -67.0, 71.7) / (-92.7, -64.7, 65.6) and (-78.8, -76.4, 70.9) / (-77.0, -70.9, 64.0) on
+# main 64a0f22), ~5 mm long, spread along a direction that is neither region's; a noiseless pre-check moved the
+# recordings by RMS 0.01 / 4.07 / 0.48 / 4.41 SDs (ER30 / EV20_ER30 / DF20_ER30 / held-out)
+TIBIOTALAR_BAND = _band("TTB", "tibia", (-88.83, -70.21, 68.22), "talus", (-84.88, -68.0, 65.11), (0.5, -0.5, 0.7),
+                        35, 0.4)
+TN_FRICTION = "override contact talonavicular { friction 0.35 }"  # pre-check 2.55 / 0.48 / 0.23 / 0.40 SDs
+CF_LAX = "override ligament CF { stiffness 6 N/mm }"  # 0.3 x 20 N/mm per fiber; pre-check 1.05 / 0.59 / 0.40 / 0.30
 SUBTALAR_FRICTION = "override contact subtalar { friction 0.3 }"
 TALOCRURAL_FRICTION = "override contact talocrural { friction 0.2 }"
 # mostly anterior (0.68 along -posterior_world) and distal (0.62), 0.2 to the side opposite _achilles_vector's medial
@@ -240,7 +253,8 @@ def _truth_text(kind: str) -> str:
               "subtalar_friction": SUBTALAR_FRICTION,
               "talocrural_friction": TALOCRURAL_FRICTION, "ptcl_band": PTCL_BAND, "atif_lax": ATIF_LAX,
               "toe_null_2": TOE_NULL_2, "ataf_stiff": ATAF_STIFF,
-              "talofibular_band": TALOFIBULAR_BAND}  # constructs appended to the spec
+              "talofibular_band": TALOFIBULAR_BAND, "tibiotalar_band": TIBIOTALAR_BAND, "tn_friction": TN_FRICTION,
+              "cf_lax": CF_LAX}  # constructs appended to the spec
     if kind == "tf_tie":
         return spec_edit.append_blocks(flat, tf_tie_text(), "truth")
     held = {"fibula_translation": "fix fibula tx ty tz", "navicular_clamp": "fix navicular tx tz",
@@ -392,6 +406,9 @@ EXPECTED = {
     "navicular_pin": ("boundary:fix-navicular-ty-rx", {"navicular"}),
     "talofibular_band": ("restraint:fibula-talus", {"fibula", "talus"}),
     "ataf_stiff": ("stiffness:lateral", None),
+    "tibiotalar_band": ("restraint:tibia-talus", {"tibia", "talus"}),
+    "tn_friction": ("friction:talonavicular", {"navicular", "talus"}),
+    "cf_lax": ("stiffness:lateral", None),
 }
 HELDOUT_DROP = 0.5  # the issue's bar: the held-out RMS down by at least half ...
 HELDOUT_SEES = 1.5  # ... where the held-out case sees the effect (RMS before above this; else: not worse by 10 %)

@@ -211,3 +211,123 @@ def test_a_fit_on_a_bound_is_marked_in_the_ranking_and_named_when_it_is_the_unco
     md = markdown(js, [])
     assert "not confirmed by the held-out cases: deltoid ligaments looser" in md
     assert f"**On a bound:** {bound}." in md
+
+
+# -- session 13: starts between two places, and the next starts fitted too ----------------------------------
+class _Placed:
+    """Mixin of an analytic band at `centre` + u that can be placed toward another (Candidate.toward)."""
+
+    def toward(self, other, x, t):
+        y = np.array(x, float)
+        y[1] = np.clip(t * (other.centre - self.centre), *self.bounds()[0][1:2], *self.bounds()[1][1:2])
+        return y
+
+
+def _placed_regions(centres, reach, effect_at):
+    from test_diagnose import _Effect
+
+    out = []
+    for i, centre in enumerate(centres):
+        c = type("PlacedEffect", (_Placed, _Effect), {})(
+            f"band:{i + 1}", [Param("k", "N/mm", 0, 50, 0, 5, 5), Param("u", "mm", -reach, reach, 0, 0, 1,
+                                                                        screened=False)], effect_at(centre))
+        c.site_group, c.centre = "band", centre
+        out.append(c)
+    return out
+
+
+def test_the_refit_starts_midway_between_two_regions_and_fits_a_band_that_neither_reaches():
+    """The band sits at 12 mm, midway between regions 1 (0 mm) and 2 (24 mm), 4 widths from either centre:
+    neither region's start sees it (its effect there is e^-8 of its size; session 12's talofibular band,
+    midway between two regions of its window, was fitted elsewhere).  start_all also starts each region
+    halfway toward the other (refit.midway_starts): that start is the best, the fit goes on from it and ends
+    at the true place and stiffness, and the next starts at other places are kept as the fit's alternates.
+    (Here a local fit from a region's own start also gets there, with the continuation's probes; on the
+    real meshes it did not: the landscape of a band's place is ragged, docs/diagnosis.md session 11.)"""
+    from test_diagnose import FakeEvaluator, _recordings
+
+    from anklelang.diagnose import refit as R
+
+    true_site = 12.0
+
+    def band_at(centre):
+        def effect(x, obs):
+            miss = (centre + x[1] - true_site) / 3.0
+            size = x[0] * 0.01 * obs.input_deg ** 1.5 * np.exp(-0.5 * miss ** 2)
+            return np.where(obs.quantity == "yaw", -size, 0.5 * miss * size)
+        return effect
+
+    obs = _recordings()
+    obs.value = obs.value + band_at(true_site)(np.array([_TRUE_K, 0.0]), obs)
+    fit, _ = obs.split(["DF_ER"])
+    regions = _placed_regions((0.0, 24.0), 14.0, band_at)
+    screens = [Screen(regions[0], 0.0, 0.0, 0.5, 0.5, 100.0, np.array([3.0, 0.0])),
+               Screen(regions[1], 0.0, 0.0, 0.3, 0.3, 50.0, np.array([3.0, 0.0]))]
+    lf = R.start_all(FakeEvaluator(), screens[:1], fit, screens)[0]
+    assert lf.cand.key == "band:1" and lf.x[1] == pytest.approx(12.0)  # the midway start is the best one
+    assert [(c.key, round(float(x[1]), 1)) for c, x, _ in lf.alternates] == [("band:1", 0.0), ("band:2", 0.0)]
+    lf = R.extend(R.local_fit(FakeEvaluator(), screens[0], fit, start=lf))
+    assert lf.x[1] == pytest.approx(true_site, abs=0.5) and lf.x[0] == pytest.approx(_TRUE_K, rel=0.1)
+    assert lf.chi2 < 1.5 * len(fit)
+
+
+def test_the_next_start_is_fitted_too_when_the_best_start_leads_to_a_shallower_valley():
+    """The band's signature has two valleys along its site: a decoy at -6 mm (it explains the yaw but leaves
+    a pitch misfit) and the truth at +8 mm.  The best start (-5 mm) leads into the decoy; the second (+4 mm),
+    fitted a first round too (refit.first_round), reaches the truth, and the fit goes on there."""
+    from test_diagnose import FakeEvaluator, _recordings
+
+    from anklelang.diagnose import refit as R
+
+    def pitch_of(p):
+        return 0.5 - 0.35 * np.exp(-0.5 * ((p + 6.0) / 3.0) ** 2) - 0.5 * np.exp(-0.5 * ((p - 8.0) / 3.0) ** 2)
+
+    def band_at(centre):
+        def effect(x, obs):
+            size = x[0] * 0.01 * obs.input_deg ** 1.5
+            return np.where(obs.quantity == "yaw", -size, size * pitch_of(centre + x[1]))
+        return effect
+
+    obs = _recordings()
+    obs.value = obs.value + band_at(8.0)(np.array([_TRUE_K, 0.0]), obs)
+    fit, _ = obs.split(["DF_ER"])
+    cand = _placed_regions((0.0,), 12.0, band_at)[0]
+    ev = FakeEvaluator()
+    starts = [np.array([_TRUE_K, -5.0]), np.array([_TRUE_K, 4.0])]
+    zs = [ev.z(cand, s, fit) for s in starts]
+    assert float(zs[0] @ zs[0]) < float(zs[1] @ zs[1])  # the decoy's start is the better one
+    for alternates, where in (([], -6.0), ([(cand, starts[1], zs[1])], 8.0)):
+        lf = R.LocalFit(cand, starts[0], zs[0], [2], R._Problem(ev, cand, fit, [2]), alternates=alternates)
+        lf = R.extend(R.local_fit(ev, None, fit, start=lf))
+        assert lf.x[1] == pytest.approx(where, abs=0.7)
+    assert lf.chi2 < 1.5 * len(fit) and lf.count[0] > 2
+
+
+def test_a_band_placed_toward_another_region_lands_between_them_on_both_bones(refined, windows):
+    """Restraint.toward on the meshes: from each region of the fibula-talus window, halfway toward each other
+    region (the targets: the two midpoints projected onto the fibula and the talus).  The sites walk over
+    curved surfaces across the band's fiber direction only, so a straight offset falls short; the placement
+    corrects it by where the sites land.  Over the window's 30 ordered pairs the placed sites are, in the
+    median, less than half as far from the targets as the region's own sites (many targets lie beyond a
+    region's reach, where the placement stops on its bound)."""
+    from anklelang.geometry.sites import project_to_surface
+
+    cands = windows[("fibula", "talus")]
+    own, placed = [], []
+    for c in cands:
+        _ba, _bb, wa, wb, pa, pb, _e1, _e2 = c._world(refined)
+        for o in cands:
+            if o is c:
+                continue
+            oa, ob = o._world(refined)[4:6]
+            ta = project_to_surface(wa, pa + 0.5 * (oa - pa))[0]
+            tb = project_to_surface(wb, pb + 0.5 * (ob - pb))[0]
+            y = c.toward(o, np.array([20.0, 0.3, 0.0, 0.0, 0.0, 0.0]), 0.5)
+            lo, hi = c.bounds()
+            assert np.all((lo <= y) & (y <= hi)) and y[0] == 20.0 and y[1] == 0.3
+            ca, cb = c.centres(refined, *y[2:6])
+            own.append(np.linalg.norm(ta - pa) + np.linalg.norm(tb - pb))
+            placed.append(np.linalg.norm(ta - ca) + np.linalg.norm(tb - cb))
+    assert len(own) == len(cands) * (len(cands) - 1) >= 20
+    assert np.median(placed) < 0.5 * np.median(own)
+    assert windows[("fibula", "talus")][0].toward(windows[("tibia", "talus")][0], np.zeros(6), 0.5) is None

@@ -25,7 +25,7 @@ from anklelang.diagnose.observations import Observations, rms
 from anklelang.diagnose.recalibrate import recalibration
 from anklelang.diagnose import parallel
 from anklelang.diagnose.refit import (PENALTY_Z, Fit, _least_squares, commit_local, extend, finish,
-                                        private_problem, start_all)
+                                        first_round, private_problem, start_all)
 from anklelang.diagnose.screen import Screen, refit_set, screen_all
 
 __all__ = ["Ranking", "rank", "Fit", "Screen"]
@@ -107,8 +107,7 @@ def fit_locals(ev, local: list, progress=None, total: int = 0) -> None:
         if order[i].problem is None:
             return None
         pb = private[i] = private_problem(order[i])  # unneeded_early reads its best point so far
-        x, z = pb.local(order[i].x, rounds=1)  # local_fit's first round
-        return pb, x, z
+        return first_round(ev, order[i], pb)  # local_fit's first round (and its alternates')
 
     def needed(i):
         if ruled[i] and start[i] > DOMINATED * state["best"]:

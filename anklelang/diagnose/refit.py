@@ -308,6 +308,8 @@ class LocalFit:
     count: list[int]
     problem: _Problem | None = None  # None: nothing to fit (k = 0)
     dominated: str = ""  # why it was not fitted beyond its start (rank.DOMINATED), else ""
+    # other places that started nearly as well: (candidate, x, z) each, fitted a first round too (first_round)
+    alternates: list = field(default_factory=list)
 
     @property
     def chi2(self) -> float:
@@ -330,30 +332,63 @@ def start_points(sc: Screen) -> list[np.ndarray]:
 
 
 SIBLING_STARTS = 2  # other places of the same mechanism (Candidate.site_group) a refit also starts from
+MIDWAY = 0.5  # ... and the places halfway to each of them (Candidate.toward): truths sit between regions
+ALT_FITS = 2  # the best starts at other places than the best one also get a first local round ...
+ALT_WITHIN = 2.0  # ... if their start chi-square is within this factor of the best start's
 
 
 def sibling_screens(sc: Screen, screens: list[Screen], refitted: set[str]) -> list[Screen]:
     """The SIBLING_STARTS best-screened other places of sc's mechanism (its site_group) that are not
     refitted themselves: a band screened at one region of its window may fit best from another."""
+    return [s for s in group_screens(sc, screens) if s.cand.key not in refitted][:SIBLING_STARTS]
+
+
+def group_screens(sc: Screen, screens: list[Screen]) -> list[Screen]:
+    """Every other place of sc's mechanism (its site_group), best-screened first."""
     if not sc.cand.site_group:
         return []
     same = [s for s in screens if s.cand.site_group == sc.cand.site_group and s.cand.key != sc.cand.key
-            and s.cand.key not in refitted and np.isfinite(s.score)]
-    return sorted(same, key=lambda s: -s.score)[:SIBLING_STARTS]
+            and np.isfinite(s.score)]
+    return sorted(same, key=lambda s: -s.score)
+
+
+def midway_starts(sc: Screen, screens: list[Screen]) -> list[np.ndarray]:
+    """sc's own start moved halfway toward every other place of its mechanism (Candidate.toward): a band
+    between two regions of its window (session 12's talofibular band, midway between two regions) was
+    reached from neither region's start, and the fit went on at a third place that fitted the noise."""
+    if not sc.cand.k:
+        return []
+    x1 = start_points(sc)[START_FRACTIONS.index(1.0)]
+    out = []
+    for sib in group_screens(sc, screens):
+        y = sc.cand.toward(sib.cand, x1, MIDWAY)
+        if y is not None and not any(np.array_equal(y, o) for o in out):
+            out.append(y)
+    return out
+
+
+def _place(cand: Candidate, x) -> tuple:
+    """Where a start is (the candidate and its unscreened values: a band's slack and sites); the multiples
+    of the screen's estimate (start_points) differ only in the screened amplitude: one place."""
+    if x is None:
+        return (cand.key,)
+    return (cand.key,) + tuple(round(float(v), 3) for v, p in zip(x, cand.params) if not p.screened)
 
 
 def start_all(ev, screens: list[Screen], obs: Observations, all_screens: list[Screen] | None = None
               ) -> list[LocalFit]:
     """Every candidate at the best of its start points (start_points; one run for a candidate without
-    parameters) and of its siblings' (sibling_screens, from all_screens: the fit goes on as the sibling
-    whose start is best, each sibling for one screen at most), all in one parallel batch: not yet fitted
-    (local_fit goes on from there)."""
+    parameters), its siblings' (sibling_screens, from all_screens: the fit goes on as the sibling whose
+    start is best, each sibling for one screen at most) and the places midway to them (midway_starts), all
+    in one parallel batch: not yet fitted (local_fit goes on from there).  The ALT_FITS best starts at
+    other places are kept as the fit's `alternates` (first_round fits them too)."""
     refitted = {sc.cand.key for sc in screens}
     plans = []
     for sc in screens:
         xs = [(sc.cand, x) for x in start_points(sc)] if sc.cand.k else [(sc.cand, None)]
         for sib in sibling_screens(sc, all_screens or [], refitted):
             xs.append((sib.cand, start_points(sib)[START_FRACTIONS.index(1.0)]))
+        xs += [(sc.cand, y) for y in midway_starts(sc, all_screens or [])]
         plans.append(xs)
     zs = ev.z_batch([(c, x0, obs, None) for xs in plans for c, x0 in xs])
     out, at, taken = [], 0, set()
@@ -361,7 +396,8 @@ def start_all(ev, screens: list[Screen], obs: Observations, all_screens: list[Sc
         mine = [np.full(len(obs), PENALTY_Z) if z is None else z for z in zs[at:at + len(xs)]]
         at += len(xs)
         # a sibling an earlier screen already continues as is not taken twice (its own starts never are)
-        best = min((i for i in range(len(xs)) if xs[i][0].key not in taken), key=lambda i: float(mine[i] @ mine[i]))
+        free = [i for i in range(len(xs)) if xs[i][0].key not in taken]
+        best = min(free, key=lambda i: float(mine[i] @ mine[i]))
         cand, x = xs[best]
         taken.add(cand.key)
         x = np.zeros(0) if cand.k == 0 else x
@@ -370,8 +406,46 @@ def start_all(ev, screens: list[Screen], obs: Observations, all_screens: list[Sc
             pb = _Problem(ev, cand, obs, [len(xs)])
             if np.array_equal(pb.inside(x), x):  # the local fit starts here: no need to simulate it again
                 pb.store(x.tobytes(), mine[best])
-        out.append(LocalFit(cand, x, mine[best], pb.count if pb else [1], pb))
+        lf = LocalFit(cand, x, mine[best], pb.count if pb else [1], pb)
+        places = {_place(cand, x)}
+        for i in sorted(free, key=lambda i: float(mine[i] @ mine[i])):
+            if len(lf.alternates) >= ALT_FITS or not cand.k:
+                break
+            c, xi = xs[i]
+            if _place(c, xi) in places or float(mine[i] @ mine[i]) > ALT_WITHIN * lf.chi2:
+                continue
+            places.add(_place(c, xi))
+            lf.alternates.append((c, xi, mine[i]))
+        out.append(lf)
+    # an alternate at a sibling another fit continues as (or keeps as its alternate) is dropped: two fits of
+    # one candidate would make a duplicate ranking row
+    kept = set(taken)
+    for lf in out:
+        lf.alternates = [a for a in lf.alternates if a[0].key == lf.cand.key or a[0].key not in kept]
+        kept |= {a[0].key for a in lf.alternates}
     return out
+
+
+def first_round(ev, lf: LocalFit, pb: _Problem) -> tuple[_Problem, np.ndarray, np.ndarray]:
+    """local_fit's first round from lf's best start (on pb, lf's problem or a private copy of it) and from
+    each of its alternates (other places that started nearly as well): the problem, x and z of the best.
+    A band whose best start ends in a valley at the noise level elsewhere than the truth (session 12's
+    talofibular band: χ² 87.8 on 90 values at the spec's ATaF sites, the truth's place never fitted)
+    cannot be rejected by the fitted cases; the next starts may reach a deeper one."""
+    x, z = pb.local(lf.x, rounds=1)
+    best, spent = (pb, x, z), 0
+    for cand, x0, z0 in lf.alternates:
+        alt = _Problem(ev, cand, pb.obs, [0])
+        x0 = np.asarray(x0, float)
+        if np.array_equal(alt.inside(x0), x0):  # simulated with the starts
+            alt.store(x0.tobytes(), z0)
+        xa, za = alt.local(x0, rounds=1)
+        spent += alt.count[0]
+        if float(za @ za) < float(best[2] @ best[2]):
+            spent += best[0].count[0]
+            best = (alt, xa, za)
+    best[0].count[0] += spent  # every run of every start counts as the fit's (Fit.evaluations)
+    return best
 
 
 def private_problem(lf: LocalFit) -> _Problem:
@@ -383,9 +457,10 @@ def private_problem(lf: LocalFit) -> _Problem:
 
 
 def commit_local(lf: LocalFit, done: tuple[_Problem, np.ndarray, np.ndarray]) -> None:
-    """lf fitted as `done` = (its private problem, x, z at x) says: what local_fit would have made of it."""
+    """lf fitted as `done` = (its private problem, x, z at x) says: what local_fit would have made of it
+    (the candidate is the problem's: an alternate start at a sibling place may have fitted best)."""
     lf.problem, (lf.x, lf.z) = done[0], done[1:]
-    lf.count = lf.problem.count
+    lf.cand, lf.count = lf.problem.cand, lf.problem.count
 
 
 def local_fit(ev, sc: Screen, obs: Observations, start: LocalFit | None = None) -> LocalFit:
@@ -394,7 +469,7 @@ def local_fit(ev, sc: Screen, obs: Observations, start: LocalFit | None = None) 
     lf = start or start_all(ev, [sc], obs)[0]
     if lf.problem is None:
         return lf
-    lf.x, lf.z = lf.problem.local(lf.x, rounds=1)
+    commit_local(lf, first_round(ev, lf, lf.problem))
     return lf
 
 

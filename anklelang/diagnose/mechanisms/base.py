@@ -71,6 +71,13 @@ class Candidate:
         restarts them turned in direction (directions.py), not only scaled."""
         return ()
 
+    def toward(self, other: "Candidate", x: np.ndarray, t: float) -> np.ndarray | None:
+        """x with its place moved the fraction t of the way to `other`'s place (a candidate of the same
+        site_group), its other values kept; None for a candidate without place parameters.  Concealed
+        effects sit between the library's places (a band midway between two regions of its window), so
+        the refit also starts there (refit.start_all)."""
+        return None
+
     def refinement(self):
         """(a finer candidate of the same physics, start(x) mapping this fit's x to its parameters), or
         None: once this candidate is named, the finer one is fitted too (refine.py)."""

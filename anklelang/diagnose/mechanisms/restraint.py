@@ -22,6 +22,7 @@ FIBERS = 10  # fibers of an added restraint
 SITE_WIDTH = 6.0  # mm
 STIFFNESS_MAX = 150.0  # N/mm per fiber: 10 x 150 N/mm is stiffer than any ankle ligament or tape
 
+TOWARD_STEPS = 5  # corrections of a placement between two regions (Restraint.toward)
 LEAN_MAX = 8.0  # mm the second site may move beyond the first one's shift (an oblique band)
 REACH = (5.0, 15.0)  # mm: a region's site search reaches its radius + 3 mm, within these limits (regions overlap)
 
@@ -72,6 +73,36 @@ class Restraint(Candidate):
         _ba, _bb, wa, wb, pa, pb, e1, e2 = self._world(model)
         shift = u * e1 + v * e2
         return (walk_on_surface(wa, pa, shift), walk_on_surface(wb, pb, shift + lu * e1 + lv * e2))
+
+    def toward(self, other, x, t):
+        """Both sites moved the fraction t of the way to `other`'s (another region of the same pair), each
+        target projected onto its bone: the common shift and the lean across this band's fiber direction
+        are corrected a few times by where centres() lands (a site walks over a curved surface, so the
+        straight offset's part across the fibers fell 4-5 mm short on the fibula-talus window), clipped to
+        the search's reach."""
+        from anklelang.geometry.sites import project_to_surface
+
+        s, o = self.struct, getattr(other, "struct", {})
+        if (o.get("bone_a"), o.get("bone_b")) != (s["bone_a"], s["bone_b"]) or len(x) < 6:
+            return None
+        model = s["_model"]
+        _ba, _bb, wa, wb, pa, pb, e1, e2 = self._world(model)
+        oa, ob = other._world(model)[4:6]
+        ta = project_to_surface(wa, pa + t * (oa - pa))[0]
+        tb = project_to_surface(wb, pb + t * (ob - pb))[0]
+        lo, hi = self.bounds()
+        y = np.array(x, float)
+        y[2:6] = 0.0
+        best, miss = y.copy(), np.inf
+        for _ in range(TOWARD_STEPS + 1):
+            ca, cb = self.centres(model, *y[2:6])
+            da, db = ta - ca, tb - cb
+            m = float(np.linalg.norm(da) + np.linalg.norm(db))
+            if m < miss:  # a correction may land further off (a fold of the surface): the best one is kept
+                best, miss = y.copy(), m
+            y[2:6] += (da @ e1, da @ e2, (db - da) @ e1, (db - da) @ e2)
+            y = np.clip(y, lo, hi)
+        return best
 
     @staticmethod
     def _place(x) -> tuple[float, float, float, float]:
