@@ -55,7 +55,9 @@ def _step_warnings(capsys, model, step_deg, driver="static"):
 def test_run_step_deg_coarser_than_5_deg_warns(capsys, mini_model):
     (w,) = _step_warnings(capsys, mini_model, 1e9)
     assert "--step-deg 1e+09 turns phase 'rotate' of protocol 'ER30' (30 deg) in 1 step" in w
-    assert "'steps 6'" in w
+    # --step-deg overrides the phase's `steps`: the advice is a smaller --step-deg, not a 'steps' line
+    # (review 13: it said "here 'steps 6' or more", which changes nothing in a run with --step-deg)
+    assert "use --step-deg 5 or less" in w and "'steps 6'" not in w
 
 
 @pytest.mark.parametrize("step_deg", [0.5, 3, 5])

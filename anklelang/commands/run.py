@@ -91,7 +91,7 @@ def _check_step_count(model, protocols, step_deg, driver: str = "static") -> Non
         others = f" (and {len(coarse) - 1} more phase{'s' if len(coarse) > 2 else ''})" if len(coarse) > 1 else ""
         print(f"anklec: warning: --step-deg {step_deg:g} turns phase {ph.name!r} of protocol {name!r} ({angle:g} deg) "
               f"in {n} step{'s' if n > 1 else ''}{others}: the static driver's answer depends on steps coarser than "
-              f"{COARSE_STEP_DEG:g} deg; {coarse_step_advice(angle, n)}", file=sys.stderr)
+              f"{COARSE_STEP_DEG:g} deg; {coarse_step_advice(angle, n, step_option=True)}", file=sys.stderr)
     still = [n for n in protocols if not any(ph.rotation is not None for ph in model.protocol(n).phases)]
     if still:
         print(f"anklec: warning: --step-deg sets the step of rotate phases; protocol(s) {', '.join(still)} rotate "

@@ -19,10 +19,14 @@ from anklelang.resolve.lookup import _check_landmark, _ref
 COARSE_STEP_DEG = 5.0
 
 
-def coarse_step_advice(angle_deg: float, steps: int) -> str:
-    """What to write instead of a rotate phase's too coarse steps (shared by check and `run --step-deg`)."""
-    return (f"use steps of at most {COARSE_STEP_DEG:g} deg (here 'steps {math.ceil(angle_deg / COARSE_STEP_DEG)}' "
-            "or more); refined.ankle's EV11 in one 11-deg step gives a moment 40 % above its 0.5-deg answer, "
+def coarse_step_advice(angle_deg: float, steps: int, step_option: bool = False) -> str:
+    """What to write instead of a rotate phase's too coarse steps (shared by check and `run --step-deg`).
+    `step_option`: the steps came from `--step-deg`, which overrides the phase's `steps` line, so the advice
+    is a smaller --step-deg (writing 'steps N' in the spec would change nothing in that run)."""
+    fix = (f"use --step-deg {COARSE_STEP_DEG:g} or less (it overrides the phases' 'steps')" if step_option else
+           f"use steps of at most {COARSE_STEP_DEG:g} deg (here 'steps {math.ceil(angle_deg / COARSE_STEP_DEG)}' "
+           "or more)")
+    return (fix + "; refined.ankle's EV11 in one 11-deg step gives a moment 40 % above its 0.5-deg answer, "
             "in two steps 9.5 %, in three 1.6 %")
 
 
