@@ -58,8 +58,11 @@ def _loo(ev, cand, x, z, J, lo, hi, obs: Observations, recal: dict | None) -> di
     k = len(x)
     fit_per_case = {c: float(z[obs.case == c] @ z[obs.case == c]) for c in cases}
     extra = {"fit_per_case": fit_per_case, "refitted_parameters": float(k)}
-    if k:
-        extra["leverage"] = leverage(J, obs)
+    if k and np.all(np.isfinite(J)):  # (no leverage: choose.cases_tested counts every left-out case)
+        try:
+            extra["leverage"] = leverage(J, obs)
+        except np.linalg.LinAlgError:
+            pass
     if k == 0:  # nothing to re-fit: the left-out cases are predicted by the fit itself
         return {"chi2": float(sum(fit_per_case.values())), "per_case": dict(fit_per_case), **extra}
     # a small ridge toward "no change": a direction the other cases do not see stays where the full
