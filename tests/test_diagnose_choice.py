@@ -158,3 +158,28 @@ def test_a_fit_behind_on_bic_but_within_reach_of_the_best_score_is_cross_validat
     assert leader.cv is not None and near.cv is not None and not near.cv_skipped
     assert far.cv is None and "behind the best choice score" in far.cv_skipped
     assert _choose([leader, near, far]).chosen is near
+
+
+def test_a_fit_left_at_its_start_is_never_chosen_on_an_untested_score():
+    """The review's case (session 13): a refit left at its best start (rank.DOMINATED: no Jacobian) has nothing
+    to re-fit from, so it is not cross-validated and cannot pass the gate; before, it was cross-validated as
+    if it had no parameter (its score its BIC, 659) and beat a refitted fit whose left-out cases are
+    mispredicted (score 759), a candidate never fitted."""
+    from anklelang.diagnose.crossvalidate import cross_validate
+    from anklelang.diagnose.rank import cross_validate_contenders
+
+    real = _fit("restraint:a", 2, [20.0, 20.0, 20.0], [250.0, 250.0, 250.0], [0.3, 0.3, 0.3])
+    real.evidence = stats.evidence(1000.0, 60.0, N, 2, 9, 2.0, 1.0)
+    start = _fit("force:b", 2, [216.0, 217.0, 217.0], [216.0, 217.0, 217.0], [0.3, 0.3, 0.3], family="force")
+    start.evidence = stats.evidence(1000.0, 650.0, N, 2, 9, 2.0, 1.0)
+    start.J, start.note = None, "not refitted: its best start is more than 10 x the best local fit's"
+    start.z_mech_recal = start.z_fit = np.full(N, math.sqrt(650.0 / N))
+    start.cand.bounds = lambda: (np.full(2, -1.0), np.full(2, 1.0))
+    assert cross_validate(None, start, None) is None  # nothing to re-fit: no leave-one-out
+    start.cv = None
+    results = {"restraint:a": real.cv}
+    real.cv = None
+    cross_validate_contenders(NS(), [real, start], list(range(N)), None, 3000.0, lambda f: results[f.cand.key])
+    assert "left at its best start" in start.cv_skipped and start.cv is None
+    rk = _choose([real, start], chi2_base=3000.0)
+    assert not start.evidence.significant and rk.best is real

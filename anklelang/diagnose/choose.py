@@ -59,6 +59,12 @@ def bic_of(fit, n: int) -> float:
     return fit.chi2_mech_recal + fit.cand.k * math.log(max(n, 2))
 
 
+def unrefitted(fit) -> bool:
+    """A fit with parameters that was left at its best start (rank.DOMINATED: no Jacobian): it cannot be
+    cross-validated (there is nothing to re-fit it from), so it cannot pass the gate nor be chosen."""
+    return bool(fit.cand.k) and getattr(fit, "J", True) is None
+
+
 def cases_tested(fit) -> dict[str, bool]:
     """For each fitted case, whether its left-out prediction tests the mechanism: nothing was re-fitted (the
     prediction is the fit's, no parameter saw the case), or not only the case shows the mechanism (its
@@ -94,7 +100,8 @@ def choose(ev, rk, obs) -> None:
         e.cv_mech = penalised_cv(f, n)
         e.delta_cv = rk.chi2_base - e.cv_mech  # against the spec as given (its prediction has no parameter)
         # a fit too far behind the leader to be chosen was not cross-validated (rank.cross_validate_contenders)
-        e.passes_cv = bool(e.delta_cv > 0) and not getattr(f, "cv_skipped", "")
+        # (a fit left at its start, rank.DOMINATED, has no Jacobian: nothing to re-fit it from, no test)
+        e.passes_cv = bool(e.delta_cv > 0) and not getattr(f, "cv_skipped", "") and not unrefitted(f)
         e.bic = bic_of(f, n)
         e.score = choice_score(f, n)
 

@@ -91,6 +91,8 @@ def cross_validate(ev, fit, obs: Observations, rc=None) -> dict | None:
     cand = fit.cand
     lo, hi = cand.bounds()
     z = fit.z_mech_recal if fit.z_mech_recal is not None else fit.z_fit
+    if fit.J is None and cand.k:  # left at its start (rank.DOMINATED): nothing to re-fit from (choose.unrefitted)
+        return None
     J = fit.J if fit.J is not None else np.zeros((len(z), 0))
     x = np.asarray(fit.x, float)
     if J.shape[1] != len(x):

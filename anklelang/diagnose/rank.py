@@ -63,7 +63,7 @@ def cross_validate_contenders(ev, fits: list[Fit], obs: Observations, rc, chi2_b
     it, and its leave-one-out cannot change the verdict (each costs a run set per fitted case; a concealed
     navicular push had ten far-behind fits pass the first two tests).  Those are marked `cv_skipped`
     (reported, and not counted as passing the gate)."""
-    from anklelang.diagnose.choose import INDISTINGUISHABLE, bic_of, choice_score, penalised_cv
+    from anklelang.diagnose.choose import INDISTINGUISHABLE, bic_of, choice_score, penalised_cv, unrefitted
 
     n = len(obs)
     contenders = sorted([f for f in fits if f.evidence.passes_lr and f.evidence.passes_bic],
@@ -72,6 +72,11 @@ def cross_validate_contenders(ev, fits: list[Fit], obs: Observations, rc, chi2_b
 
     def needed(i):
         f, leader = contenders[i], state["leader"]
+        if unrefitted(f):
+            f.cv_skipped = f"not cross-validated: left at its best start ({f.note})"
+            if progress:
+                progress("cross-validate", i + 1, len(contenders))
+            return False
         if leader is not None and bic_of(f, n) - state["score"] >= INDISTINGUISHABLE:
             f.cv_skipped = (f"not cross-validated: its BIC is {bic_of(f, n) - state['score']:.1f} behind the "
                             f"best choice score ({leader.cand.key}'s), so it cannot be chosen")
