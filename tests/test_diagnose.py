@@ -428,7 +428,9 @@ def test_a_fit_too_far_behind_the_leader_is_not_cross_validated_and_the_choice_i
     all_cv = rank(FakeEvaluator(), lib, fit, hold, n_refit=3)
     assert all_cv.chosen.cand.key == rk.chosen.cand.key and np.array_equal(all_cv.chosen.x, rk.chosen.x)
     assert all_cv.chosen.alternatives == rk.chosen.alternatives
-    assert next(f for f in all_cv.fits if f.cand.key == "weak_lock").cv is not None
+    weak_all = next(f for f in all_cv.fits if f.cand.key == "weak_lock")
+    # (left at its best start, rank.DOMINATED, it has nothing to re-fit from: no leave-one-out, never eligible)
+    assert (weak_all.cv is not None) == (weak_all.J is not None) and not weak_all.evidence.significant
 
 
 def _bumpy(x, obs):
