@@ -257,6 +257,7 @@ def merge_block(target: A.Block, edits: list[A.Item], sink: DiagnosticSink,
             continue
         same = [i for i, x in enumerate(items) if isinstance(x, A.Block) and x.kind == e.kind and x.name == e.name]
         if same:
+            _warn_lost_motion(target, items[same[0]], e, sink)
             items[same[0]] = e
         else:
             names = [x.name for x in items if isinstance(x, A.Block) and x.kind == e.kind and x.name]
@@ -268,6 +269,29 @@ def merge_block(target: A.Block, edits: list[A.Item], sink: DiagnosticSink,
     _mark_overridden(merged, target, by_key)
     merged.replaced = replaced  # the lines the override replaced: still checked as written (resolve.driver)
     return merged
+
+
+def _warn_lost_motion(target: A.Block, old: A.Block, new: A.Block, sink: DiagnosticSink) -> None:
+    """A nested phase replaces the phase whole, so an override phase written to change one line (a DOF state,
+    the steps) silently drops the rotation or the loads the phase had: the protocol then no longer turns or
+    loads there (audit, session 13: `override protocol DF20_ER30 { phase dorsiflex { fix calcaneus tz; steps 7 } }`
+    ran DF20_ER30 without its dorsiflexion, and check said ok)."""
+    if old.kind != "phase":
+        return
+    def keys(b):
+        return {x.key for x in b.items if isinstance(x, A.Attr)}
+    had, has = keys(old), keys(new)
+    lost = [k for k in ("rotate", "load") if k in had and k not in has and not (k == "rotate" and "hold" in has)]
+    if not lost:
+        return
+    first = next(x for x in old.items if isinstance(x, A.Attr) and x.key == lost[0])
+    what = " and ".join({"rotate": "rotation", "load": "loads"}[k] for k in lost)
+    sink.warning(f"override of phase '{new.name}' of {target.kind} '{target.name}' has no "
+                 f"{' or '.join(repr(k) for k in lost)} line: a nested phase replaces the phase whole, so its "
+                 f"{what} (at {_where(first.span)}) no longer happen{'s' if len(lost) == 1 else ''}",
+                 new.name_span or new.span,
+                 f"repeat the phase's {' and '.join(repr(k) for k in lost)} line(s) in the override, or write "
+                 "`hold T s` if a phase without motion is meant")
 
 
 def _mark_overridden(merged: A.Block, target: A.Block, by_key: dict[str, list[A.Attr]]) -> None:

@@ -4,7 +4,9 @@ phase in steps coarser than 5 deg (`steps 1` for a 30 deg turn, or `run --step-d
 and the static driver's answer depends on steps that coarse (refined.ankle's EV11 in one step: the moment
 40 % above its 0.5-deg answer; ER30 in one step: 13 % below, a 34 N ligament slack).  Now a warning at the
 `steps` line, and from `run --step-deg`.  A second: a wrong value in a line an `override` replaces (`fibers -20`
-in common/subtalar.ankle under optimized.ankle's override) passed check; now an error at that line."""
+in common/subtalar.ankle under optimized.ankle's override) passed check; now an error at that line.  A third
+(line deletions, 2495 mutations with misspellings): an override phase whose `rotate` line was deleted ran the
+protocol without that rotation, check ok; now a warning."""
 from __future__ import annotations
 
 import math
@@ -101,3 +103,40 @@ def test_a_valid_value_that_an_override_replaces_says_nothing(tmp_path):
     from anklelang.compiler import check_file
     path, _ = _layered(tmp_path, "fibers 12 design [4, 16]", "fibers 8 design [4, 16]")
     assert [d for d in check_file(path, geometry=False)[1] if d.is_error] == []
+
+
+# ---- an override phase that drops the phase's rotation or loads ---------------------------------------------
+from test_language_overrides import HEAD, HERE as EDIT_HERE  # noqa: E402
+from anklelang.compiler import check_text  # noqa: E402
+
+
+def _edit_diags(text):
+    return check_text(text, EDIT_HERE, geometry=False)[1]
+
+
+def test_an_override_phase_without_the_rotate_line_warns_that_the_rotation_is_gone():
+    """Audit: deleting the `rotate` line of a nested override phase (common/mait_jig.ankle's DF20_ER30 dorsiflex)
+    ran the protocol without its dorsiflexion, and check said ok: a nested phase replaces the phase whole."""
+    text = HEAD + "override protocol ER30 {\n  phase rotate {\n    prescribe calcaneus rz\n    steps 30\n  }\n}\n"
+    ws = [d for d in _edit_diags(text) if "no longer happens" in d.message]
+    assert len(ws) == 1 and ws[0].severity == "warning", [d.message for d in _edit_diags(text)]
+    w = ws[0]
+    assert "override of phase 'rotate' of protocol 'ER30' has no 'rotate' line" in w.message
+    assert "its rotation (at mini.ankle:" in w.message and "repeat the phase's 'rotate' line" in w.hint
+    i = text.index("phase rotate {\n    prescribe") + len("phase ")
+    assert (w.line, w.col) == (text.count("\n", 0, i) + 1, i - text.rfind("\n", 0, i))
+
+
+def test_an_override_phase_that_keeps_its_rotation_or_holds_says_nothing():
+    keep = ("override protocol ER30 {\n  phase rotate {\n    rotate calcaneus about (0, 0, 1) through landmark "
+            "talus.centroid angle 20 deg rate 10 deg/s frame tibia\n    prescribe calcaneus rz\n    steps 40\n  }\n}\n")
+    hold = "override protocol ER30 {\n  phase rotate {\n    hold 1 s\n  }\n}\n"
+    for text in (HEAD + keep, HEAD + hold):
+        assert not [d for d in _edit_diags(text) if "no longer happen" in d.message]
+
+
+def test_an_override_preload_phase_without_its_load_warns():
+    text = HEAD + "override protocol ER30 {\n  phase preload {\n    fix tibia\n    free calcaneus tx ty tz\n" \
+                  "    fix calcaneus rx ry rz\n    steps 5\n  }\n}\n"
+    (w,) = [d for d in _edit_diags(text) if "no longer happen" in d.message]
+    assert "has no 'load' line" in w.message and "its loads (at mini.ankle:" in w.message
