@@ -274,7 +274,7 @@ def test_the_refit_starts_midway_between_two_regions_and_fits_a_band_that_neithe
 def test_the_next_start_is_fitted_too_when_the_best_start_leads_to_a_shallower_valley():
     """The band's signature has two valleys along its site: a decoy at -6 mm (it explains the yaw but leaves
     a pitch misfit) and the truth at +8 mm.  The best start (-5 mm) leads into the decoy; the second (+4 mm),
-    fitted a first round too (refit.first_round), reaches the truth, and the fit goes on there."""
+    fitted a first round too (refit.other_places), reaches the truth, and the fit goes on there."""
     from test_diagnose import FakeEvaluator, _recordings
 
     from anklelang.diagnose import refit as R
@@ -298,7 +298,7 @@ def test_the_next_start_is_fitted_too_when_the_best_start_leads_to_a_shallower_v
     assert float(zs[0] @ zs[0]) < float(zs[1] @ zs[1])  # the decoy's start is the better one
     for alternates, where in (([], -6.0), ([(cand, starts[1], zs[1])], 8.0)):
         lf = R.LocalFit(cand, starts[0], zs[0], [2], R._Problem(ev, cand, fit, [2]), alternates=alternates)
-        lf = R.extend(R.local_fit(ev, None, fit, start=lf))
+        lf = R.extend(R.other_places(ev, R.local_fit(ev, None, fit, start=lf)))
         assert lf.x[1] == pytest.approx(where, abs=0.7)
     assert lf.chi2 < 1.5 * len(fit) and lf.count[0] > 2
 

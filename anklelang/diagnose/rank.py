@@ -25,7 +25,7 @@ from anklelang.diagnose.observations import Observations, rms
 from anklelang.diagnose.recalibrate import recalibration
 from anklelang.diagnose import parallel
 from anklelang.diagnose.refit import (PENALTY_Z, Fit, _least_squares, commit_local, extend, finish,
-                                        first_round, private_problem, start_all)
+                                        other_places, private_problem, start_all)
 from anklelang.diagnose.screen import Screen, refit_set, screen_all
 
 __all__ = ["Ranking", "rank", "Fit", "Screen"]
@@ -112,7 +112,8 @@ def fit_locals(ev, local: list, progress=None, total: int = 0) -> None:
         if order[i].problem is None:
             return None
         pb = private[i] = private_problem(order[i])  # unneeded_early reads its best point so far
-        return first_round(ev, order[i], pb)  # local_fit's first round (and its alternates')
+        x, z = pb.local(order[i].x, rounds=1)  # local_fit's first round
+        return pb, x, z
 
     def needed(i):
         if ruled[i] and start[i] > DOMINATED * state["best"]:
@@ -183,9 +184,9 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
     # become the choice by a continuation that works where the local fit stopped short
     best_local = min((lf.chi2 for lf in local), default=np.inf)
 
-    def continued(lf):
+    def continued(lf):  # (a band in contention also fitted from its next starts at other places first)
         if not lf.dominated and lf.chi2 <= CONTEND * best_local:
-            extend(lf)
+            extend(other_places(ev, lf))
         return finish(ev, lf, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref)
 
     fits = parallel.side_by_side(ev, [lambda lf=lf: continued(lf) for lf in local],

@@ -308,7 +308,7 @@ class LocalFit:
     count: list[int]
     problem: _Problem | None = None  # None: nothing to fit (k = 0)
     dominated: str = ""  # why it was not fitted beyond its start (rank.DOMINATED), else ""
-    # other places that started nearly as well: (candidate, x, z) each, fitted a first round too (first_round)
+    # other places that started nearly as well: (candidate, x, z) each, fitted a first round too (other_places, if in contention)
     alternates: list = field(default_factory=list)
 
     @property
@@ -333,7 +333,7 @@ def start_points(sc: Screen) -> list[np.ndarray]:
 
 SIBLING_STARTS = 2  # other places of the same mechanism (Candidate.site_group) a refit also starts from
 MIDWAY = 0.5  # ... and the places halfway to each of them (Candidate.toward): truths sit between regions
-ALT_FITS = 2  # the best starts at other places than the best one also get a first local round ...
+ALT_FITS = 2  # the best starts at other places than the best one also get a first local round (in contention)
 ALT_WITHIN = 2.0  # ... if their start chi-square is within this factor of the best start's
 
 
@@ -381,7 +381,7 @@ def start_all(ev, screens: list[Screen], obs: Observations, all_screens: list[Sc
     parameters), its siblings' (sibling_screens, from all_screens: the fit goes on as the sibling whose
     start is best, each sibling for one screen at most) and the places midway to them (midway_starts), all
     in one parallel batch: not yet fitted (local_fit goes on from there).  The ALT_FITS best starts at
-    other places are kept as the fit's `alternates` (first_round fits them too)."""
+    other places are kept as the fit's `alternates` (other_places fits them too)."""
     refitted = {sc.cand.key for sc in screens}
     plans = []
     for sc in screens:
@@ -426,16 +426,18 @@ def start_all(ev, screens: list[Screen], obs: Observations, all_screens: list[Sc
     return out
 
 
-def first_round(ev, lf: LocalFit, pb: _Problem) -> tuple[_Problem, np.ndarray, np.ndarray]:
-    """local_fit's first round from lf's best start (on pb, lf's problem or a private copy of it) and from
-    each of its alternates (other places that started nearly as well): the problem, x and z of the best.
-    A band whose best start ends in a valley at the noise level elsewhere than the truth (session 12's
-    talofibular band: χ² 87.8 on 90 values at the spec's ATaF sites, the truth's place never fitted)
-    cannot be rejected by the fitted cases; the next starts may reach a deeper one."""
-    x, z = pb.local(lf.x, rounds=1)
-    best, spent = (pb, x, z), 0
+def other_places(ev, lf: LocalFit) -> LocalFit:
+    """A first local round from each of lf's alternates (other places that started nearly as well): if one
+    ends lower than lf's own first round, lf goes on as it (candidate, problem, place).  A band whose best
+    start leads into a valley at the noise level elsewhere than the truth (session 12's talofibular band:
+    χ² 87.8 on 90 values at the spec's ATaF sites, the truth's place never fitted) cannot be rejected by the
+    fitted cases; the next starts may reach a deeper one.  Run only for a fit in contention (rank.CONTEND):
+    each round costs ~15-30 run sets."""
+    if lf.problem is None or not lf.alternates:
+        return lf
+    best, spent = (lf.problem, lf.x, lf.z), 0
     for cand, x0, z0 in lf.alternates:
-        alt = _Problem(ev, cand, pb.obs, [0])
+        alt = _Problem(ev, cand, lf.problem.obs, [0])
         x0 = np.asarray(x0, float)
         if np.array_equal(alt.inside(x0), x0):  # simulated with the starts
             alt.store(x0.tobytes(), z0)
@@ -445,7 +447,9 @@ def first_round(ev, lf: LocalFit, pb: _Problem) -> tuple[_Problem, np.ndarray, n
             spent += best[0].count[0]
             best = (alt, xa, za)
     best[0].count[0] += spent  # every run of every start counts as the fit's (Fit.evaluations)
-    return best
+    commit_local(lf, best)
+    lf.alternates = []
+    return lf
 
 
 def private_problem(lf: LocalFit) -> _Problem:
@@ -469,7 +473,7 @@ def local_fit(ev, sc: Screen, obs: Observations, start: LocalFit | None = None) 
     lf = start or start_all(ev, [sc], obs)[0]
     if lf.problem is None:
         return lf
-    commit_local(lf, first_round(ev, lf, lf.problem))
+    lf.x, lf.z = lf.problem.local(lf.x, rounds=1)
     return lf
 
 
