@@ -303,6 +303,36 @@ def test_the_next_start_is_fitted_too_when_the_best_start_leads_to_a_shallower_v
     assert lf.chi2 < 1.5 * len(fit) and lf.count[0] > 2
 
 
+def test_a_winning_alternate_counts_every_start_s_runs_once():
+    """Fit.evaluations after other_places: the runs of the first start's round and of each alternate's, each
+    once (review of 240f14a: an alternate that won was counted twice)."""
+    from test_diagnose import FakeEvaluator, _recordings
+
+    from anklelang.diagnose import refit as R
+
+    class Counting(FakeEvaluator):
+        n = 0
+
+        def z_batch(self, jobs):
+            Counting.n += len(jobs)
+            return super().z_batch(jobs)
+
+    obs = _recordings()
+    obs.value = obs.value + _band_at(0.0)(np.array([_TRUE_K, _TRUE_SITE]), obs)
+    fit, _ = obs.split(["DF_ER"])
+    cand = _placed_regions((16.0,), 12.0, _band_at)[0]  # the truth at u = 9: the last start wins
+    ev = Counting()
+    starts = [np.array([3.0, -5.0]), np.array([3.0, 4.0]), np.array([3.0, 9.0])]
+    zs = [ev.z(cand, s, fit) for s in starts]
+    lf = R.LocalFit(cand, starts[0], zs[0], [0], R._Problem(ev, cand, fit, [0]),
+                    alternates=[(cand, starts[1], zs[1]), (cand, starts[2], zs[2])])
+    lf.problem.store(starts[0].tobytes(), zs[0])
+    Counting.n = 0
+    R.other_places(ev, R.local_fit(ev, None, fit, start=lf))
+    assert lf.x[1] == pytest.approx(9.0, abs=1.0)  # an alternate won
+    assert lf.count[0] == Counting.n > 0
+
+
 def test_a_band_placed_toward_another_region_lands_between_them_on_both_bones(refined, windows):
     """Restraint.toward on the meshes: from each region of the fibula-talus window, halfway toward each other
     region (the targets: the two midpoints projected onto the fibula and the talus).  The sites walk over

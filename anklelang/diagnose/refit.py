@@ -435,18 +435,17 @@ def other_places(ev, lf: LocalFit) -> LocalFit:
     each round costs ~15-30 run sets."""
     if lf.problem is None or not lf.alternates:
         return lf
-    best, spent = (lf.problem, lf.x, lf.z), 0
+    best, problems = (lf.problem, lf.x, lf.z), [lf.problem]
     for cand, x0, z0 in lf.alternates:
         alt = _Problem(ev, cand, lf.problem.obs, [0])
         x0 = np.asarray(x0, float)
         if np.array_equal(alt.inside(x0), x0):  # simulated with the starts
             alt.store(x0.tobytes(), z0)
         xa, za = alt.local(x0, rounds=1)
-        spent += alt.count[0]
+        problems.append(alt)
         if float(za @ za) < float(best[2] @ best[2]):
-            spent += best[0].count[0]
             best = (alt, xa, za)
-    best[0].count[0] += spent  # every run of every start counts as the fit's (Fit.evaluations)
+    best[0].count[0] = sum(p.count[0] for p in problems)  # every start's runs are the fit's (Fit.evaluations)
     commit_local(lf, best)
     lf.alternates = []
     return lf
