@@ -35,13 +35,14 @@ def stand_in_fits(js: dict) -> list:
             continue
         ev = stats.Evidence(**{k: v for k, v in e.items() if k in EVIDENCE_FIELDS})
         cv = r.get("cross_validation")
-        if cv is not None and "fit_per_case" not in cv:  # before session 13: each left-out case counts
+        old = cv is not None and "fit_per_case" not in cv
+        if old:  # before session 13: each left-out case counts
             cv = {**cv, "fit_per_case": {c: 0.0 for c in cv["per_case"]}}
         skipped = "" if cv is not None or not (ev.passes_lr and ev.passes_bic) else "not cross-validated"
         cand = NS(key=r["key"], k=r["k"], label=r.get("mechanism", r["key"]), family=r["family"],
                   bones=r.get("bones", []), struct={})
         out.append(NS(cand=cand, chi2_mech_recal=ev.chi2_mech, cv=cv, evidence=ev, on_bounds=r.get("on_bounds") or [],
-                      alternatives=[], x=[], recal_values={}, cv_skipped=skipped))
+                      alternatives=[], x=[], recal_values={}, cv_skipped=skipped, stored_before_13=old))
     return out
 
 
@@ -54,7 +55,7 @@ def rechoose(js: dict) -> dict:
     choose(NS(), rk, None)  # sets every fit's gate (passes_cv) and score, and the choice on prediction
     eligible = [f for f in fits if f.evidence.significant]
     return {"bic": bic_rule(eligible, n), "prediction": rk.best, "n": n,
-            "old_cv": any("leverage" not in (f.cv or {"leverage": 1}) for f in eligible)}
+            "old_cv": any(f.stored_before_13 for f in eligible)}
 
 
 def bic_rule(eligible: list, n: int):
