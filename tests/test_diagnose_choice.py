@@ -183,3 +183,24 @@ def test_a_fit_left_at_its_start_is_never_chosen_on_an_untested_score():
     assert "left at its best start" in start.cv_skipped and start.cv is None
     rk = _choose([real, start], chi2_base=3000.0)
     assert not start.evidence.significant and rk.best is real
+
+
+def test_the_reports_ranking_lists_the_eligible_by_the_score_the_choice_ranks_on():
+    """report.md's ranking (the review's point, session 13): the eligible refits first, by their score, so the
+    chosen one heads the table even where another fits better for its parameter count, with the score shown."""
+    from anklelang.diagnose.rank import rank
+    from anklelang.diagnose.report import RANK_COLS, _rank_rows, ranking_rows
+
+    obs = _recordings(_eversion_lock, [12.0])
+    fit, hold = obs.split(["DF_ER"])
+    rk = rank(FakeEvaluator(), _library(), fit, hold, n_refit=3)
+    rows = ranking_rows(rk)
+    eligible = [r for r in rows if r.get("evidence", {}).get("significant")]
+    assert rows[0]["key"] == rk.chosen.cand.key and rows[:len(eligible)] == eligible
+    scores = [r["evidence"]["score"] for r in eligible]
+    assert scores == sorted(scores)
+    col = RANK_COLS.index("score (the choice: lowest first)")
+    table = _rank_rows({"ranking": [{**r, "evidence": {k: v for k, v in r.get("evidence", {}).items()}}
+                                    for r in rows]})
+    assert table[0][col] == pytest.approx(rk.chosen.evidence.score, abs=1e-3)
+    assert all(t[col] is None for t, r in zip(table, rows) if not r.get("evidence", {}).get("significant"))

@@ -91,15 +91,23 @@ def _screen_dict(s: Screen, fit: Fit | None) -> dict:
 
 def ranking_rows(rk) -> list[dict]:
     """One row per screened candidate (with its refit, if any) and per finer form fitted after naming
-    (refine.py: a hold's DOF sets, each ligament of a group), which has no screen: the refits by ΔBIC first."""
+    (refine.py: a hold's DOF sets, each ligament of a group), which has no screen: the eligible refits first,
+    by the score the choice ranks them on (choose.choice_score, lower first), then the other refits by ΔBIC."""
     fits = {f.cand.key: f for f in rk.fits}
     ranking = [_screen_dict(s, fits.get(s.cand.key)) for s in rk.screens]
     screened = {s.cand.key for s in rk.screens}
     ranking += [_screen_dict(Screen(f.cand, np.nan, np.nan, np.nan, np.nan, np.nan, np.zeros(0),
                                     note="a finer form fitted after naming (refine.py), not screened"), f)
                 for f in rk.fits if f.cand.key not in screened]
-    ranking.sort(key=lambda r: (not r["refitted"], -(r.get("evidence", {}).get("delta_bic") or -1e18)
-                                if r["refitted"] else -(r["screen_score"] or -1e18)))
+    def order(r):
+        e = r.get("evidence", {})
+        if not r["refitted"]:
+            return (2, -(r["screen_score"] or -1e18))
+        if e.get("significant") and e.get("score") is not None:
+            return (0, e["score"])
+        return (1, -(e.get("delta_bic") or -1e18))
+
+    ranking.sort(key=order)
     return ranking
 
 
@@ -269,13 +277,15 @@ def _rank_rows(js):
         e = r.get("evidence", {})
         rows.append([r.get("mechanism"), ", ".join(r.get("bones", [])), r.get("k", "—"),
                      r.get("explained"), r.get("explained_beyond_recalibration"),
-                     e.get("delta_chi2"), e.get("delta_bic"), e.get("delta_cv"), e.get("heldout_gain"),
+                     e.get("delta_chi2"), e.get("delta_bic"), e.get("delta_cv"),
+                     e.get("score") if e.get("significant") else None, e.get("heldout_gain"),
                      (("yes" if e.get("significant") else "no") if e else r.get("status", "screened only"))
                      + ("; on a bound" if r.get("on_bounds") else "")])  # never silently accepted (issue 13)
     return rows
 
 
-RANK_COLS = ["mechanism", "bones", "k", "explained", "beyond recal.", "Δχ²", "ΔBIC", "CV gain", "held-out gain",
+RANK_COLS = ["mechanism", "bones", "k", "explained", "beyond recal.", "Δχ²", "ΔBIC", "CV gain",
+             "score (the choice: lowest first)", "held-out gain",
              "evidence"]
 
 
