@@ -21,6 +21,7 @@ from dataclasses import replace
 from anklelang import ast as A
 from anklelang import kinds as K
 from anklelang.errors import DiagnosticSink, did_you_mean
+from anklelang.printer import terms_text
 from anklelang.references import references
 
 EDITABLE = tuple(K.NAMED)  # every named block kind (kinds.py)
@@ -257,7 +258,8 @@ def merge_block(target: A.Block, edits: list[A.Item], sink: DiagnosticSink,
             continue
         same = [i for i, x in enumerate(items) if isinstance(x, A.Block) and x.kind == e.kind and x.name == e.name]
         if same:
-            _warn_lost_motion(target, items[same[0]], e, sink)
+            earlier = [x for x in items[:same[0]] if isinstance(x, A.Block) and x.kind == e.kind]
+            _warn_lost_motion(target, items[same[0]], e, sink, earlier)
             items[same[0]] = e
         else:
             names = [x.name for x in items if isinstance(x, A.Block) and x.kind == e.kind and x.name]
@@ -271,7 +273,8 @@ def merge_block(target: A.Block, edits: list[A.Item], sink: DiagnosticSink,
     return merged
 
 
-def _warn_lost_motion(target: A.Block, old: A.Block, new: A.Block, sink: DiagnosticSink) -> None:
+def _warn_lost_motion(target: A.Block, old: A.Block, new: A.Block, sink: DiagnosticSink,
+                      earlier: list[A.Block] = ()) -> None:
     """A nested phase replaces the phase whole, so an override phase written to change one line (a DOF state,
     the steps) silently drops the rotation or the loads the phase had: the protocol then no longer turns or
     loads there (audit, session 13: `override protocol DF20_ER30 { phase dorsiflex { fix calcaneus tz; steps 7 } }`
@@ -281,7 +284,12 @@ def _warn_lost_motion(target: A.Block, old: A.Block, new: A.Block, sink: Diagnos
     def keys(b):
         return {x.key for x in b.items if isinstance(x, A.Attr)}
     had, has = keys(old), keys(new)
-    lost = [k for k in ("rotate", "load") if k in had and k not in has and not (k == "rotate" and "hold" in has)]
+    # a load stays on in later phases (a later load on the bone replaces it): a phase's load line that only
+    # restates the load an earlier phase put on is not lost with the line (review, session 13)
+    on_before = {terms_text(x.terms) for b in earlier for x in b.items if isinstance(x, A.Attr) and x.key == "load"}
+    restated_only = all(terms_text(x.terms) in on_before for x in old.items if isinstance(x, A.Attr) and x.key == "load")
+    lost = [k for k in ("rotate", "load") if k in had and k not in has and not (k == "rotate" and "hold" in has)
+            and not (k == "load" and restated_only)]
     if not lost:
         return
     first = next(x for x in old.items if isinstance(x, A.Attr) and x.key == lost[0])

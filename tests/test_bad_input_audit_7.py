@@ -140,3 +140,50 @@ def test_an_override_preload_phase_without_its_load_warns():
                   "    fix calcaneus rx ry rz\n    steps 5\n  }\n}\n"
     (w,) = [d for d in _edit_diags(text) if "no longer happen" in d.message]
     assert "has no 'load' line" in w.message and "its loads (at mini.ankle:" in w.message
+
+
+TWO_LOADS = """protocol P {
+  phase seat {
+    fix tibia
+    free calcaneus tx ty tz
+    fix calcaneus rx ry rz
+    load calcaneus 100 N direction (0, 0, -1)
+    steps 2
+  }
+  phase again {
+    load calcaneus LOAD N direction (0, 0, -1)
+    steps 2
+  }
+}
+override protocol P {
+  phase again {
+    steps 3
+  }
+}
+"""
+
+
+def test_an_override_phase_dropping_a_load_that_only_restates_an_earlier_one_says_nothing():
+    """Review 13: a load stays on in later phases, so a phase's load line that restates the load an earlier phase
+    put on is not lost with the line; one that changes it is."""
+    restated = HEAD + TWO_LOADS.replace("LOAD", "100")
+    assert not [d for d in _edit_diags(restated) if "no longer happen" in d.message], _edit_diags(restated)
+    changed = HEAD + TWO_LOADS.replace("LOAD", "300")
+    assert [d for d in _edit_diags(changed) if "has no 'load' line" in d.message]
+
+
+def test_run_with_step_deg_drops_checks_coarse_steps_warning(tmp_path):
+    """Review 13: with --step-deg the phases' `steps` are not run, so check's warning about them is moot."""
+    import io
+
+    from rich.console import Console
+
+    from anklelang.commands.run import _print_spec_warnings
+
+    t = sub(ROTATE_STEPS, "    prescribe calcaneus rz\n    steps 1\n")
+    texts = [d.message for d in diags(t) if d.severity == "warning"]
+    assert any("depends on steps this coarse" in w for w in texts)
+    for step_deg, shown in ((None, True), (0.5, False)):
+        out = io.StringIO()
+        _print_spec_warnings(Console(file=out, width=200), texts, step_deg)
+        assert ("depends on steps this coarse" in out.getvalue()) is shown

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 
+COARSE_STEPS_WARNING = "depends on steps this coarse"  # check's warning at a coarse `steps` line (protocol_checks)
 MAX_STEPS = 100_000  # load steps of one run: more is a typo in --step-deg, not a simulation
 
 
@@ -308,12 +309,15 @@ def _table(model, results, baseline, console) -> None:
     console.print(t)
 
 
-def _print_spec_warnings(console, warnings: list[str]) -> None:
+def _print_spec_warnings(console, warnings: list[str], step_deg: float | None = None) -> None:
     """The spec's own warnings (what `anklec check` says), before the run: never a silent run of a spec
-    the compiler has doubts about."""
+    the compiler has doubts about.  With --step-deg the phases' own steps are not run, so check's warning
+    about coarse `steps` lines does not apply (the run's own step check speaks for --step-deg)."""
     from rich.markup import escape
 
     for text in warnings:
+        if step_deg and COARSE_STEPS_WARNING in text:
+            continue
         console.print(f"[yellow]warning:[/] {escape(text)}", soft_wrap=True)  # one line each: grep finds them
 
 
@@ -353,13 +357,13 @@ def _run(args, clock, console, workers) -> int:
 
     out = Path(args.output)
     model, warnings = compile_file_warned(args.spec)
-    _print_spec_warnings(console, warnings)
+    _print_spec_warnings(console, warnings, args.step_deg)
     protocols = _select(model, args.protocol, f"spec {args.spec}")
     _check_step_count(model, protocols, args.step_deg, args.driver)
     baseline_model = None
     if args.compare:
         baseline_model, warnings = compile_file_warned(args.compare)
-        _print_spec_warnings(console, warnings)
+        _print_spec_warnings(console, warnings, args.step_deg)
     base_protocols = []
     if baseline_model is not None:
         have = {p.name for p in baseline_model.protocols}
