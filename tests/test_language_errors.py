@@ -213,11 +213,12 @@ def test_unreadable_mesh_is_an_error(tmp_path):
 
 
 def test_open_mesh_is_a_warning(tmp_path):
-    m = trimesh.load(FIX.parents[1] / "meshes" / "talus.stl")
+    """Where no contact needs the bone closed (the mini spec's fibula); test_bad_input_audit_8: where one does."""
+    m = trimesh.load(FIX.parents[1] / "meshes" / "fibula.stl")
     open_mesh = trimesh.Trimesh(m.vertices, m.faces[:-20], process=False)
-    p = tmp_path / "open_talus.stl"
+    p = tmp_path / "open_fibula.stl"
     open_mesh.export(p)
-    t = sub('"../../meshes/talus.stl"', f'"{p}"')
+    t = sub('"../../meshes/fibula.stl"', f'"{p}"')
     d = assert_error_at(t, f'"{p}"', "not watertight", geometry=True, severity="warning")
     assert d.severity == "warning"
 

@@ -204,6 +204,9 @@ def mass_properties(mesh: trimesh.Trimesh, density: float):
     if density <= 0:
         raise ValueError(f"density must be > 0, got {density}")
     vol = float(mesh.volume)
+    if mesh.is_watertight and vol < 0:
+        raise ValueError(f"the mesh is wound inside out (its enclosed volume is {vol:.4g} mm^3, negative): "
+                         "flip its faces (e.g. trimesh: mesh.invert()) and export it again")
     if not mesh.is_watertight or vol <= 0:
         raise ValueError("mass properties need a closed, outward-wound mesh")
     inertia_unit = np.asarray(mesh.moment_inertia, float) / float(mesh.density)

@@ -42,7 +42,9 @@ def mesh_sha256(path: str | os.PathLike) -> str:
 def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
     """The mesh at `path` (mm), loaded once per content hash.
 
-    The object is shared process-wide: do not mutate it.  Raises
+    The object is shared process-wide: do not mutate it.  A mesh that is not closed is repaired where that
+    is safe (repeated faces removed, small holes closed: geometry/mesh_repair.py); what was done is listed in
+    ``mesh.metadata["anklelang_repairs"]``.  Raises
     FileNotFoundError for a missing file and ValueError if the file holds no
     triangle mesh.
     """
@@ -67,6 +69,11 @@ def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
             raise ValueError(f"{p}: the mesh has non-finite (NaN or infinite) vertex coordinates")
         if not loaded.area > 0.0:  # every triangle degenerate: no surface to find sites, frames or a hull on
             raise ValueError(f"{p}: the mesh has no surface area (every triangle is degenerate)")
+        if not is_watertight(loaded):  # repeated faces or small holes would corrupt the contact's inside test
+            from anklelang.geometry.mesh_repair import repair
+
+            loaded, notes = repair(loaded)
+            loaded.metadata["anklelang_repairs"] = notes
         loaded.metadata["anklelang_sha256"] = digest
         loaded.metadata["anklelang_path"] = p
         mesh = loaded

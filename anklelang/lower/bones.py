@@ -47,11 +47,39 @@ def turn_matrix(turn) -> np.ndarray:
     return A
 
 
+def _check_closed(sink, res, b, mesh) -> bool:
+    """Whether the bone's mesh encloses its volume; what loading repaired is a warning, and a mesh still open
+    is an error where a contact's inside test relies on it (a hole lets the opposing bone through unopposed)."""
+    from anklelang.geometry.mesh_repair import MAX_HOLE_EDGES, open_edges
+    from anklelang.geometry.meshes import is_watertight
+
+    repairs = mesh.metadata.get("anklelang_repairs") or []
+    if repairs:
+        sink.warning(f"mesh of bone '{b.name}' was repaired when loaded: {'; '.join(repairs)} (the file is "
+                     f"unchanged)", b.mesh_span, "export a closed mesh with each triangle once to silence this")
+    if is_watertight(mesh):
+        return True
+    n_open = open_edges(mesh)
+    what = (f"{n_open} edges of its surface border a hole larger than {MAX_HOLE_EDGES} edges" if n_open else
+            "its faces are not wound consistently, or edges are shared by more than two faces")
+    users = [f"contact '{c.name}'" for c in res.contacts.values() if b.name in [n for n, _ in c.bones]]
+    users += [f"cartilage '{c.name}'" for c in res.cartilage.values() if b.name in (c.bone, c.opposing)]
+    if users:
+        sink.error(f"mesh of bone '{b.name}' is not a closed surface ({what}); {users[0]} needs one: its inside "
+                   f"test would let the opposing bone pass through the bone wherever a ray meets the defect",
+                   b.mesh_span, "close the mesh (e.g. MeshLab 'Close Holes', or trimesh.repair.fill_holes and "
+                   "fix_normals) and export it again")
+    else:
+        sink.warning(f"mesh of bone '{b.name}' is not watertight ({what}); mass properties use its convex hull",
+                     b.mesh_span)
+    return False
+
+
 class _BonesMixin:
     # -- bones ---------------------------------------------------------------------------
     def lower_bones(self) -> bool:
         from anklelang.geometry.frames import auto_landmark, mass_properties, tibia_frame
-        from anklelang.geometry.meshes import is_watertight, load_mesh, mesh_sha256, transformed
+        from anklelang.geometry.meshes import load_mesh, mesh_sha256, transformed
 
         res, sink = self.res, self.sink
         meshes = {}
@@ -94,10 +122,7 @@ class _BonesMixin:
                 world = transformed(mesh, T)
                 bg = _BoneGeo(b.name, mesh, world, T, exclude_above=b.exclude_above)
                 self.geo[b.name] = bg
-                tight = is_watertight(mesh)
-                if not tight:
-                    sink.warning(f"mesh of bone '{b.name}' is not watertight; mass properties use its convex hull",
-                                 b.mesh_span)
+                tight = _check_closed(sink, res, b, mesh)
                 lm_mesh: dict[str, np.ndarray] = {}
                 if b.ground:
                     lm_mesh.update({k: np.asarray(v, float) for k, v in tib_lm.items()})
@@ -141,6 +166,7 @@ class _BonesMixin:
                 except GEOMETRY_ERRORS as exc:  # an open or flat mesh may have no usable hull
                     first = (str(exc).strip().splitlines() or [""])[0]
                     sink.error(f"bone '{b.name}': cannot compute mass properties: {first}", b.mesh_span,
+                               "the faces' normals must point out of the bone" if "inside out" in first else
                                "the mesh must enclose a volume (a closed surface, or at least a 3-D convex hull)")
                     continue
                 self.bones.append(M.Bone(

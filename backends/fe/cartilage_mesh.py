@@ -125,8 +125,11 @@ def hexa_volumes(xyz: np.ndarray) -> np.ndarray:
 
 
 def world_mesh(bone) -> trimesh.Trimesh:
-    """The bone's mesh in world coordinates (mesh_to_world applied)."""
-    mesh = trimesh.load(bone.mesh_file, force="mesh", process=True)
+    """The bone's mesh in world coordinates (mesh_to_world applied), as the compiler read it (repaired the same
+    way: geometry/meshes.load_mesh), so the deck's surfaces are the static driver's."""
+    from anklelang.geometry.meshes import load_mesh
+
+    mesh = load_mesh(bone.mesh_file).copy()
     mesh.apply_transform(bone.T)
     return mesh
 
