@@ -1,7 +1,7 @@
 """Ninth audit of bad input (session 14): the bone mesh files.  A talus stored in metres, mirrored, swapped for
 the calcaneus, shifted 40 mm, empty or garbage was already refused at the mesh or the sites; three were not:
-a talus with holes (every 10th face lost) ran with a mass-properties warning only and turned its ER20 yaw from
-+12 to -2 deg (the contact's inside test counts ray crossings, so a hole opens a column of the bone to the
+a talus with holes (every 10th face lost) ran refined.ankle's ER30 with a mass-properties warning only, its
+talus yaw at 20 deg -1.8 instead of +5.6 deg and bones 4-6 mm inside it (the contact's inside test counts ray crossings, so a hole opens a column of the bone to the
 opposing one); the same talus stored twice ran silently 10 % off in ATiF (every cartilage sample doubled); a
 talus wound inside out said "needs a closed, outward-wound mesh" with a hint to close it.  Now repeated faces
 are removed and small holes closed on loading (a warning says so), a bone that a contact or cartilage needs

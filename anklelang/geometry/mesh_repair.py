@@ -2,8 +2,8 @@
 
 Why: the contact's inside test counts signed ray crossings (geometry/winding.py).  A hole lets every ray
 through it miss a crossing, so a whole column of the bone reads as outside and the opposing bone sinks into it
-unopposed (a talus with 10 % of its faces missing turned its ER20 yaw from +12 to -2 deg, with only a
-mass-properties warning).  A surface stored twice (two copies of the bone in one file) doubles the cartilage
+unopposed (refined.ankle's talus with 10 % of its faces missing: yaw at ER20 -1.8 instead of +5.6 deg, the tibia
+4 mm inside it, with only a mass-properties warning).  A surface stored twice (two copies of the bone in one file) doubles the cartilage
 samples' area and stiffness.  Repeated faces are removed and holes of at most `MAX_HOLE_EDGES` boundary edges
 are closed by a fan around the hole's centroid; what is left open is the caller's to reject where it matters.
 """
