@@ -1,5 +1,7 @@
 """Re-choose from the refits a diagnosis stored: the rule before session 13 (the lowest BIC among the eligible,
-leave-one-out only as a gate) against today's choice on prediction (choose.choice_score), on the same fits.
+leave-one-out only as a gate), session 13's choice on prediction (choose.choice_score, the gate against the spec
+as given) and today's (session 14: the prediction must beat the recalibrated model's by DELTA_BIC_MIN, and a fit
+on a bound is confirmed only by a better held-out prediction), on the same fits.
 
     .venv/bin/python benchmarks/rechoose.py OUT/CASE/diagnosis.json ...
 
@@ -49,13 +51,27 @@ def stand_in_fits(js: dict) -> list:
 def rechoose(js: dict) -> dict:
     fits = stand_in_fits(js)
     n = js["chi2"]["n_fitted"]
-    rk = NS(fits=list(fits), z_base=[0.0] * n, cv_recal={"chi2": js["cross_validation"]["recalibrated"]},
+    rk = NS(fits=list(fits), z_base=[0.0] * n, cv_recal=({"chi2": js["cross_validation"]["recalibrated"]}
+                                             if js["cross_validation"].get("recalibrated") is not None else None),
             chi2_recal=js["chi2"]["recalibrated"], chi2_base=js["chi2"]["as_specified"], notes=[], best=None,
             chosen=None)
     choose(NS(), rk, None)  # sets every fit's gate (passes_cv) and score, and the choice on prediction
     eligible = [f for f in fits if f.evidence.significant]
-    return {"bic": bic_rule(eligible, n), "prediction": rk.best, "n": n,
-            "old_cv": any(f.stored_before_13 for f in eligible)}
+    before14 = [f for f in fits if f.evidence.passes_lr and f.evidence.passes_bic and f.evidence.passes_cv]
+    return {"bic": bic_rule(before14, n), "prediction": session13_rule(before14, n), "today": rk.best,
+            "today_chosen": rk.chosen, "n": n, "notes": rk.notes,
+            "old_cv": any(f.stored_before_13 for f in before14)}
+
+
+def session13_rule(eligible: list, n: int):
+    """choose.py of session 13: the lowest score among those passing the gate against the spec as given; one
+    answer within INDISTINGUISHABLE in score and BIC, off its bounds, then fewer parameters."""
+    if not eligible:
+        return None
+    top = min(eligible, key=lambda f: (choice_score(f, n), bic_of(f, n)))
+    group = [f for f in eligible if choice_score(f, n) - choice_score(top, n) < INDISTINGUISHABLE
+             and abs(bic_of(f, n) - bic_of(top, n)) < INDISTINGUISHABLE]
+    return min(group, key=lambda f: (bool(f.on_bounds), f.cand.k, choice_score(f, n)))
 
 
 def bic_rule(eligible: list, n: int):
@@ -69,23 +85,27 @@ def bic_rule(eligible: list, n: int):
     return min(group, key=lambda f: (bool(f.on_bounds), f.cand.k, bic_of(f, n)))
 
 
-def _cell(f, n) -> str:
+def _cell(f, n, confirmed=None) -> str:
     if f is None:
         return "— (nothing eligible)"
-    ok = "confirmed" if f.evidence.passes_heldout else "not confirmed"
+    ok = "confirmed" if (f.evidence.passes_heldout if confirmed is None else confirmed) else "not confirmed"
     return (f"`{f.cand.key}` (BIC {bic_of(f, n):.1f}, score {choice_score(f, n):.1f}; held-out "
             f"{f.evidence.heldout_rms_before:.2f} → {f.evidence.heldout_rms_after:.2f}, {ok})")
 
 
 def main(paths: list[str]) -> None:
-    print("| diagnosis.json | stored verdict | BIC rule (before) | prediction rule (session 13) |")
-    print("|---|---|---|---|")
+    print("| diagnosis.json | stored verdict | BIC rule (before 13) | prediction rule (session 13) | "
+          "today's rule (session 14) |")
+    print("|---|---|---|---|---|")
     for p in paths:
         js = json.loads(Path(p).read_text())
         got = rechoose(js)
         note = " (stored before session 13: every left-out case counted)" if got["old_cv"] else ""
+        rejected = "; ".join(x for x in got["notes"] if x.startswith("best rejected"))
+        today = _cell(got["today"], got["n"], got["today_chosen"] is not None) if got["today"] is not None else \
+            "— (nothing eligible)"
         print(f"| {p} | {js['verdict']} {js.get('mechanism_key') or ''} | {_cell(got['bic'], got['n'])} | "
-              f"{_cell(got['prediction'], got['n'])}{note} |")
+              f"{_cell(got['prediction'], got['n'])}{note} | {today}" + (f"; {rejected}" if rejected else "") + " |")
 
 
 if __name__ == "__main__":

@@ -419,7 +419,7 @@ def test_a_fit_too_far_behind_the_leader_is_not_cross_validated_and_the_choice_i
     assert w.cv is None and "not cross-validated" in w.cv_skipped and not w.evidence.significant
     assert rk.chosen.cv is not None
 
-    def every_passer(ev, fits, obs, rc, chi2_base, cv, progress=None):
+    def every_passer(ev, fits, obs, rc, chi2_base, cv, progress=None, cv_recal=None):
         for f in fits:
             if f.evidence.passes_lr and f.evidence.passes_bic:
                 f.cv = cv(f)

@@ -33,8 +33,8 @@ def _fit(key, k, per_fit, per_loo, leverage, family="f", bones=("talus",), bound
               x=np.zeros(k), recal_values={}, cv_skipped="")
 
 
-def _choose(fits, chi2_base=CHI2_BASE):
-    rk = NS(fits=list(fits), z_base=np.zeros(N), cv_recal={"chi2": CHI2_RECAL}, chi2_recal=CHI2_RECAL,
+def _choose(fits, chi2_base=CHI2_BASE, chi2_recal=CHI2_RECAL):
+    rk = NS(fits=list(fits), z_base=np.zeros(N), cv_recal={"chi2": chi2_recal}, chi2_recal=chi2_recal,
             chi2_base=chi2_base, notes=[], best=None, chosen=None)
     choose(NS(), rk, None)  # (no `unrecorded`: a listed alternative gets no separating measurement)
     return rk
@@ -181,7 +181,7 @@ def test_a_fit_left_at_its_start_is_never_chosen_on_an_untested_score():
     real.cv = None
     cross_validate_contenders(NS(), [real, start], list(range(N)), None, 3000.0, lambda f: results[f.cand.key])
     assert "left at its best start" in start.cv_skipped and start.cv is None
-    rk = _choose([real, start], chi2_base=3000.0)
+    rk = _choose([real, start], chi2_base=3000.0, chi2_recal=1000.0)  # (its evidence: recalibrated 1000)
     assert not start.evidence.significant and rk.best is real
 
 
@@ -204,3 +204,63 @@ def test_the_reports_ranking_lists_the_eligible_by_the_score_the_choice_ranks_on
                                     for r in rows]})
     assert table[0][col] == pytest.approx(rk.chosen.evidence.score, abs=1e-3)
     assert all(t[col] is None for t, r in zip(table, rows) if not r.get("evidence", {}).get("significant"))
+
+
+# ---- session 14 (nullguard): the recalibrated model is the zero-parameter explanation to beat -------------------
+# toe_null's shape (the proof test test_no_false_discovery_with_changed_toe_regions): toe regions changed within
+# their bounds make the spec as given misfit (chi-square 500), one linearised toe step leaves the recalibrated
+# model at 90 on 90 values, and a one-parameter stiffening at its 10 x bound fits 65.9, a held-out case within
+# noise barely changed (1.103 -> 1.099)
+TOE_BASE, TOE_RECAL = 500.0, 90.0
+
+
+def _toe_null_fit(per_loo, bounds=("log10_factor = 1 is on its upper bound (1)",), held=(1.103, 1.099)):
+    f = _fit("stiffness:syndesmotic", 1, [22.0, 22.0, 21.9], per_loo, [0.4, 0.35, 0.3], family="stiffness",
+             bones=(), bounds=bounds)
+    f.evidence = stats.evidence(TOE_RECAL, 65.9, N, 1, 9, *held)
+    return f
+
+
+def test_a_fit_that_predicts_no_better_than_the_recalibrated_model_is_no_evidence():
+    """It passes the likelihood-ratio test (24.1 > 10.8), BIC (19.6 > 10) and the old gate (its penalised
+    left-out chi-square 93.5 against the spec as given's 500), but predicted without each case it is no better
+    than the recalibrated model (score 93.5 against 90): not eligible, reported as the best rejected.  Before
+    session 14 it was chosen (the gate compared the prediction with the spec as given only)."""
+    f = _toe_null_fit([30.0, 31.0, 28.0], bounds=())
+    e = f.evidence
+    assert e.passes_lr and e.passes_bic
+    rk = _choose([f], chi2_base=TOE_BASE, chi2_recal=TOE_RECAL)
+    assert rk.chosen is None and rk.best is None
+    assert f.evidence.passes_cv and not f.evidence.passes_pred  # the old gate passes, the new one does not
+    assert f.evidence.delta_pred == pytest.approx(TOE_RECAL - (89.0 + math.log(N)))
+    assert any(n.startswith("best rejected: stiffness:syndesmotic") and "recalibrated" in n for n in rk.notes)
+
+
+def test_the_prediction_gate_asks_the_bic_margin_of_the_prediction():
+    """Where every left-out case tests the mechanism the score is its penalised left-out chi-square: it passes
+    at more than DELTA_BIC_MIN below the recalibrated model's, not at less; where none does (each case alone
+    shows it) the score is the BIC, and the gate is the BIC test the fit already passed."""
+    from anklelang.diagnose.stats import DELTA_BIC_MIN
+
+    margin = TOE_RECAL - math.log(N) - DELTA_BIC_MIN  # left-out chi-square total at which the gate is met
+    just = _toe_null_fit([22.0, 22.0, margin - 44.0 - 0.5], bounds=())
+    short = _toe_null_fit([22.0, 22.0, margin - 44.0 + 0.5], bounds=())
+    assert _choose([just], TOE_BASE, TOE_RECAL).chosen is just
+    assert _choose([short], TOE_BASE, TOE_RECAL).chosen is None
+    alone = _toe_null_fit([30.0, 30.0, 30.0], bounds=())
+    alone.cv["leverage"] = {c: 0.95 for c in CASES}  # no left-out case is a test: the BIC decides
+    assert choice_score(alone, N) == pytest.approx(bic_of(alone, N))
+    assert _choose([alone], TOE_BASE, TOE_RECAL).chosen is alone
+
+
+def test_a_fit_on_its_bound_is_confirmed_only_by_a_better_held_out_prediction():
+    """toe_null's refit at its 10 x bound, given left-out predictions that pass the prediction gate: its held-out
+    case fits within noise and is not worse (1.103 -> 1.099), which confirms a fit off its bounds (a band the
+    held-out case hardly loads, tc_canal) but not one stopped by a bound: best rejected, no_evidence.  The same
+    fit with its held-out RMS halved is confirmed, and so is the same fit off its bounds."""
+    rk = _choose([_toe_null_fit([22.0, 22.0, 22.0])], TOE_BASE, TOE_RECAL)
+    assert rk.best is not None and rk.best.evidence.passes_heldout  # what confirmed it before session 14
+    assert rk.chosen is None
+    assert any("best rejected" in n and "at its bound" in n and "does not predict" in n for n in rk.notes)
+    assert _choose([_toe_null_fit([22.0, 22.0, 22.0], held=(2.0, 1.0))], TOE_BASE, TOE_RECAL).chosen is not None
+    assert _choose([_toe_null_fit([22.0, 22.0, 22.0], bounds=())], TOE_BASE, TOE_RECAL).chosen is not None

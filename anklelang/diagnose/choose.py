@@ -36,12 +36,30 @@ then the one with fewer parameters, is chosen (a zero-parameter explanation that
 beats a bound-hitting fitted one), and the others (those not stopped by a bound) are listed with the
 unrecorded channel that differs most between them (the measurement that would separate them).
 The held-out cases only confirm the choice.
+
+**The zero-parameter explanation is the recalibrated model** (session 14, `beats_recalibration`): a
+mechanism is eligible only if its score is below the recalibrated model's leave-one-out chi-square (its
+toes held, so its fit: nothing of it is re-fitted) by more than DELTA_BIC_MIN, the margin the fit must
+already show on BIC.  The score is a BIC whose chi-square counts the left-out predictions where they test
+the mechanism, so this asks the mechanism to stay decisive evidence when judged by what it predicts.  The
+gate before compared the prediction with the spec *as given* only: a toe change alone makes that misfit
+large, so a mechanism that fitted part of what one linearised toe step leaves (toe_null: the syndesmotic
+ligaments 10 x stiffer) passed it however little it predicted.
+
+**A fit on a bound is confirmed only by a better prediction** (session 14, `bound_unconfirmed`): its
+parameter did not reach its optimum (the data want more than the mechanism allows, or another mechanism is
+at work), so it is no estimate whose small effect on an already-fitting held-out case could explain why
+that case does not improve.  The held-out branch "within noise and not worse" does not confirm it; its
+held-out RMS must fall by stats.HELDOUT_GAIN_MIN against the better of the spec as given and the
+recalibrated model, else the verdict is no_evidence and it is reported as the best rejected: at its bound,
+it does not predict better than the recalibrated model.
 """
 from __future__ import annotations
 
 import math
 
 from anklelang.diagnose.observations import unit_of
+from anklelang.diagnose.stats import DELTA_BIC_MIN, HELDOUT_GAIN_MIN
 
 LEVERAGE_MAX = 0.9  # a left-out case holding this share of the information its prediction needs or more: no test
 INDISTINGUISHABLE = 10.0  # penalised CV chi-square difference below which the data cannot separate two
@@ -91,9 +109,27 @@ def choice_score(fit, n: int) -> float:
     return max(total, fit.chi2_mech_recal) + fit.cand.k * math.log(max(n, 2))
 
 
+def beats_recalibration(fit, n: int, cv_recal: float) -> bool:
+    """The prediction gate against the zero-parameter explanation (module docstring): the recalibrated model's
+    leave-one-out chi-square minus the fit's choice score above DELTA_BIC_MIN."""
+    return bool(cv_recal - choice_score(fit, n) > DELTA_BIC_MIN)
+
+
+def bound_unconfirmed(fit) -> bool:
+    """A fit on a bound whose held-out cases do not show a better prediction (module docstring): only a drop of
+    the held-out RMS by HELDOUT_GAIN_MIN confirms it (no held-out cases: the fitted cases' gates decide)."""
+    gain = fit.evidence.heldout_gain
+    return bool(fit.on_bounds) and gain is not None and not gain >= HELDOUT_GAIN_MIN
+
+
+def recalibrated_cv(rk) -> float:
+    """The recalibrated model's leave-one-out chi-square (its fit: its toes are held, nothing re-fitted)."""
+    return rk.cv_recal["chi2"] if rk.cv_recal else rk.chi2_recal
+
+
 def choose(ev, rk, obs) -> None:
     n = len(rk.z_base)
-    cv_recal = rk.cv_recal["chi2"] if rk.cv_recal else rk.chi2_recal
+    cv_recal = recalibrated_cv(rk)
     for f in rk.fits:
         e = f.evidence
         e.cv_recal = cv_recal
@@ -104,6 +140,8 @@ def choose(ev, rk, obs) -> None:
         e.passes_cv = bool(e.delta_cv > 0) and not getattr(f, "cv_skipped", "") and not unrefitted(f)
         e.bic = bic_of(f, n)
         e.score = choice_score(f, n)
+        e.delta_pred = cv_recal - e.score  # against the recalibrated model (session 14)
+        e.passes_pred = beats_recalibration(f, n, cv_recal)
 
     def bic(f):
         return bic_of(f, n)
@@ -115,6 +153,16 @@ def choose(ev, rk, obs) -> None:
     # cases where they test the mechanism, the fit where nothing else shows it)
     eligible = sorted([f for f in rk.fits if f.evidence.significant], key=lambda f: (score(f), bic(f)))
     rk.fits.sort(key=lambda f: (not f.evidence.significant, score(f) if f.evidence.significant else bic(f)))
+    # the best fit that passes every test but the prediction against the recalibrated model: reported
+    rejected = sorted([f for f in rk.fits if f.evidence.passes_lr and f.evidence.passes_bic and f.evidence.passes_cv
+                       and not f.evidence.passes_pred], key=score)
+    if rejected and (not eligible or score(rejected[0]) < score(eligible[0])):
+        r = rejected[0]
+        rk.notes.append(
+            f"best rejected: {r.cand.label} ({r.cand.key}) fits better than the recalibrated model (ΔBIC "
+            f"{r.evidence.delta_bic:.1f}) but does not predict the left-out fitted cases better than it by more than "
+            f"{DELTA_BIC_MIN:g} (score {score(r):.1f} against the recalibrated model's leave-one-out chi-square "
+            f"{cv_recal:.1f})" + ("; at its bound: " + r.on_bounds[0] if r.on_bounds else ""))
     if not eligible:
         return
     top = eligible[0]
@@ -132,7 +180,14 @@ def choose(ev, rk, obs) -> None:
                                   "score_difference": round(score(f) - score(best), 2),
                                   "separated_by": separating_measurement(ev, best, f, obs)})
     rk.best = best
-    if best.evidence.passes_heldout:
+    if best.evidence.passes_heldout and bound_unconfirmed(best):
+        h = best.evidence
+        rk.notes.append(
+            f"best rejected: {best.cand.label} ({best.cand.key}) is at its bound ({best.on_bounds[0]}) and does not "
+            f"predict the held-out case(s) better than the recalibrated model (normalised RMS "
+            f"{h.heldout_rms_before:.2f} -> {h.heldout_rms_after:.2f}, a drop of {100 * (h.heldout_gain or 0):.0f} % "
+            f"where a fit on a bound must show {100 * HELDOUT_GAIN_MIN:.0f} %): no missing physics is claimed")
+    elif best.evidence.passes_heldout:
         rk.chosen = best
     else:
         h = best.evidence

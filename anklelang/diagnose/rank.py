@@ -53,7 +53,8 @@ class Ranking:
 
 
 
-def cross_validate_contenders(ev, fits: list[Fit], obs: Observations, rc, chi2_base: float, cv, progress=None) -> None:
+def cross_validate_contenders(ev, fits: list[Fit], obs: Observations, rc, chi2_base: float, cv, progress=None,
+                              cv_recal: float | None = None) -> None:
     """The leave-one-out of the fits that can still become the choice (choose.py), in BIC order.
 
     It gates a fit that passes the likelihood-ratio and BIC tests (stats.Evidence.significant needs all
@@ -62,8 +63,11 @@ def cross_validate_contenders(ev, fits: list[Fit], obs: Observations, rc, chi2_b
     never below its BIC (choose.choice_score), so such a fit can be neither the choice nor one answer with
     it, and its leave-one-out cannot change the verdict (each costs a run set per fitted case; a concealed
     navicular push had ten far-behind fits pass the first two tests).  Those are marked `cv_skipped`
-    (reported, and not counted as passing the gate)."""
-    from anklelang.diagnose.choose import INDISTINGUISHABLE, bic_of, choice_score, penalised_cv, unrefitted
+    (reported, and not counted as passing the gate).  Only a fit that passes the whole gate can lead (with
+    cv_recal, the recalibrated model's leave-one-out chi-square: choose.beats_recalibration too), so no fit is
+    skipped behind one that cannot be chosen."""
+    from anklelang.diagnose.choose import (INDISTINGUISHABLE, beats_recalibration, bic_of, choice_score,
+                                           penalised_cv, unrefitted)
 
     n = len(obs)
     contenders = sorted([f for f in fits if f.evidence.passes_lr and f.evidence.passes_bic],
@@ -88,7 +92,8 @@ def cross_validate_contenders(ev, fits: list[Fit], obs: Observations, rc, chi2_b
     def apply(i, result):
         f = contenders[i]
         f.cv = result
-        if chi2_base - penalised_cv(f, n) > 0 and choice_score(f, n) < state["score"]:
+        gated = chi2_base - penalised_cv(f, n) > 0 and (cv_recal is None or beats_recalibration(f, n, cv_recal))
+        if gated and choice_score(f, n) < state["score"]:
             state["leader"], state["score"] = f, choice_score(f, n)
         if progress:
             progress("cross-validate", i + 1, len(contenders))
@@ -193,7 +198,8 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
                                  (lambda done: progress("continue", done, len(local))) if progress else None)
     fits += refine(ev, fits, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref)
     cv_recal = cross_validate_recal(ev, fit_obs, rc, z_recal, recal_values)
-    cross_validate_contenders(ev, fits, fit_obs, rc, chi0, lambda f: cross_validate(ev, f, fit_obs, rc), progress)
+    cross_validate_contenders(ev, fits, fit_obs, rc, chi0, lambda f: cross_validate(ev, f, fit_obs, rc), progress,
+                              cv_recal=cv_recal["chi2"] if cv_recal else chi_recal)
     rk = Ranking(screens, fits, chi0, chi_recal, recal_values, z0, z_recal, z_hold_base, z_hold_recal, None,
                  cv_recal=cv_recal)
     choose(ev, rk, fit_obs)

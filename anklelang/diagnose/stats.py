@@ -71,11 +71,16 @@ class Evidence:
     # the mechanism, the fit's chi-square for those that do not; and the BIC (chi-square + k ln n)
     score: float | None = None
     bic: float | None = None
+    # the prediction gate (session 14, choose.beats_recalibration): the recalibrated model's leave-one-out
+    # chi-square (the zero-parameter explanation: its toes held, so its fit) minus the score; passes when above
+    # DELTA_BIC_MIN, the margin the fit must show (a BIC difference with the left-out predictions in the fit's place)
+    delta_pred: float | None = None
+    passes_pred: bool = True
 
     @property
     def significant(self) -> bool:
         """Evidence on the fitted cases (the held-out cases only confirm: `passes_heldout`)."""
-        return self.passes_lr and self.passes_bic and self.passes_cv
+        return self.passes_lr and self.passes_bic and self.passes_cv and self.passes_pred
 
     def to_dict(self) -> dict:
         d = asdict(self)
