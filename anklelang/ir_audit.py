@@ -84,7 +84,7 @@ HANDLING: dict[str, str] = {
     "MarkerOffset.bone": _STUDY, "MarkerOffset.rotation": _STUDY, "MarkerOffset.translation": _STUDY,
     "DataSet.name": _ID, "DataSet.file": _STUDY, "DataSet.cases": _STUDY, "DataSet.span": _ID,
     "DataSet.marker_offsets": _STUDY, "DataSet.zero_at": _STUDY,
-    "DataSet.zero_load": _STUDY, "DataSet.zero_angle": _STUDY,
+    "DataSet.zero_load": _STUDY, "DataSet.zero_angle": _STUDY, "DataSet.side": _STUDY,
     "DesignVariable.path": _STUDY, "DesignVariable.lower": _STUDY, "DesignVariable.upper": _STUDY,
     "DesignVariable.default": _STUDY, "DesignVariable.integer": _STUDY,
     "Study.name": _ID, "Study.kind": _STUDY, "Study.variables": _STUDY, "Study.protocols": _STUDY,

@@ -168,7 +168,7 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
                    Attr("hold", read=PR._phase_hold), Attr("steps", read=PR._phase_steps)), D.PhaseDecl),
     Kind("data", (Attr("file", read=PR._data_file, required=True, spanned=True, default=""), Attr("case", read=PR._data_case, repeat=True),
                   Attr("marker_offset", read=PR._data_marker, refers="bone", repeat=True),
-                  Attr("zero_at", read=PR._data_zero)),
+                  Attr("zero_at", read=PR._data_zero), Attr("side", read=PR._data_side)),
          D.DataDecl, "datasets", "datasets"),
     Kind("study", (Attr("kind", read=PR._study_kind, required=True),
                    Attr("protocol", read=PR._study_protocols, refers="protocol", every=True),

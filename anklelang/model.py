@@ -300,6 +300,7 @@ class DataSet(Frozen):
     zero_at: str | None = None  # recordings zeroed at the end of this phase (or "last_phase_start") ...
     zero_load: float | None = None  # ... or part-way through it: where its ramped load reaches this (N)
     zero_angle: float | None = None  # ... or where its rotation has turned this (rad, signed)
+    side: Literal["right", "left"] | None = None  # the recorded foot; the other one than Model.side is mirrored
 
 
 class DesignVariable(Frozen):

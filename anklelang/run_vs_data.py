@@ -15,7 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from anklelang.data import Record, RecordingError, load_recordings
+from anklelang.data import Record, RecordingError
+from anklelang.data_side import dataset_records
 from anklelang.results import peak_moment
 
 
@@ -69,7 +70,7 @@ def compare(model, results: dict) -> tuple[list[Comparison], list[str]]:
         if not run_cases:
             continue
         try:
-            records = load_recordings(ds.file)
+            records = dataset_records(model, ds)  # mirrored into the model's side if `side` says so
         except RecordingError as exc:
             notes.append(f"data {ds.name}: not compared ({exc})")
             continue

@@ -227,7 +227,7 @@ def _sensitivity(args, model, study, out: Path) -> int:
 
 
 def _cases(model, study):
-    from anklelang.data import load_recordings
+    from anklelang.data_side import dataset_records
     from anklelang.studies.errors import StudyError
 
     if not study.data:
@@ -238,7 +238,7 @@ def _cases(model, study):
     if ds.marker_offsets or ds.zero_at:
         print(f"warning: study {study.name!r} compares the raw simulation with data set {ds.name!r}; its "
               "marker_offset / zero_at (read by anklec diagnose) are not applied here", file=sys.stderr)
-    records = load_recordings(ds.file)
+    records = dataset_records(model, ds)  # in the model's convention (a `side` of the other foot is mirrored)
     by_proto = {p: c for c, p in ds.cases.items()}
     missing = [p for p in study.protocols if p not in by_proto]
     if missing:

@@ -95,5 +95,6 @@ class _ProtocolsMixin:
                 cases[case] = proto
             markers = [M.MarkerOffset(bone=b, rotation=_v(r), translation=_v(t)) for b, _sp, r, t in ds.marker_offsets]
             out.append(M.DataSet(name=ds.name, file=ds.file, cases=cases, span=_span(ds.span), marker_offsets=markers,
-                                  zero_at=ds.zero_at, zero_load=ds.zero_load, zero_angle=ds.zero_angle))
+                                  zero_at=ds.zero_at, zero_load=ds.zero_load, zero_angle=ds.zero_angle,
+                                  side=ds.side))
         return out

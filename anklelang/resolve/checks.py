@@ -420,6 +420,7 @@ def _check_recordings(res: Resolved, ds: DataDecl, sink) -> None:
             sink.error(f"{r.bone} {r.quantity} of case {r.case}: '{r.bone}' is the ground bone; the results have no "
                        "motion of it to compare", A.Span(ds.file, r.line, r.col("bone")), "kinematics are of each bone relative "
                        "to the ground (tibia) frame; record the bone that moves")
+    _check_mirror(res, ds, records, sink)
     mapped = {case for case, _p, _sp in ds.cases}
     # a case another data block maps from the same file is read (e.g. the same recordings against a variant's protocol)
     same_file = [o for o in res.datasets.values() if o is not ds and o.file
@@ -446,6 +447,28 @@ def _check_recordings(res: Resolved, ds: DataDecl, sink) -> None:
             sink.warning(f"data '{ds.name}': recorded case(s) {', '.join(unread)} in {os.path.basename(ds.file)} "
                          "have no `case` line, so nothing reads them", ds.span,
                          f"add `case {unread[0]} -> PROTOCOL` (or drop the rows)")
+
+
+def _check_mirror(res, ds, records, sink) -> None:
+    """Recordings of the other foot (`side`) are mirrored when read; a moment row about an axis with no
+    mirror image is an error at its CSV line now, not when a study reads it."""
+    from anklelang.data_side import MirrorError, mirror_records, needs_mirror
+
+    model_side = res.model.side if res.model is not None else "right"
+    if not needs_mirror(model_side, ds.side):
+        return
+    axes = {}
+    for case, proto, _sp in ds.cases:
+        p = res.protocols.get(proto)
+        rots = [ph.rotation for ph in (p.phases if p is not None else []) if ph.rotation is not None]
+        axes[case] = tuple(rots[-1].axis) if rots else None
+    try:
+        mirror_records(records, axes)
+    except MirrorError as exc:
+        r = exc.record
+        sink.error(str(exc), A.Span(ds.file, r.line, r.col("quantity")),
+                   f"data '{ds.name}' says side {ds.side} (the model is {model_side}); record that case's moment "
+                   "about X or an axis in the Y-Z plane, or compare it on a model of that side")
 
 
 def _check_zero_at(res, ds, sink) -> None:

@@ -197,6 +197,8 @@ class DataDecl:
     zero_load: float | None = None  # `zero_at PHASE at 50 N`: part-way, where the phase's ramped load is 50 N
     zero_angle: float | None = None  # `zero_at PHASE at 10 deg`: where its rotation has turned 10 deg (rad)
     zero_value_span: A.Span | None = None
+    side: str | None = None  # `side left`: recordings of the other foot than the model's (mirrored on reading)
+    side_span: A.Span | None = None
 
 
 @dataclass

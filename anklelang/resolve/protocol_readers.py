@@ -153,6 +153,12 @@ def _data_marker(c, o, t, a):
     o.marker_offsets.append((bone, bsp, rot, tr))
 
 
+def _data_side(c, o, t, a):
+    """`side left | right`: the foot the recordings are of (mirrored into the model's side: data_side.py)."""
+    kw = t.keyword(("right", "left"))
+    o.side, o.side_span = kw.text, kw.span
+
+
 ZERO_AT_HINT = ("e.g. 'zero_at preload at 50 N' (tared where the preload's ramp reached 50 N) or "
                 "'zero_at dorsiflex at -10 deg' (tared 10 deg into a -20 deg dorsiflexion)")
 
