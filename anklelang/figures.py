@@ -367,11 +367,19 @@ class FigureWorkers:
         # tasks through a Queue (its feeder thread writes the ~100 kB tasks while the parent goes on), the
         # small results through a SimpleQueue the parent reads at the end
         self._tasks, self._results = ctx.Queue(), ctx.SimpleQueue()
-        self._first = ctx.Process(target=_first_worker, args=(processes, self._tasks, self._results),
+        self._data_figure = ctx.Event()  # set by the parent once it knows the data comparison will be drawn
+        self._first = ctx.Process(target=_first_worker, args=(processes, self._tasks, self._results,
+                                                              self._data_figure),
                                   name="anklec-figures", daemon=True)
         self._first.start()
         self._batches = 0
         self._waiting: dict[int, dict] = {}  # batch -> {task index: result} received ahead of its turn
+
+    def expect_data_figure(self) -> None:
+        """The run will draw the data comparison: the first worker imports its modules (DRAWING_MODULES) after
+        its warm-up, while the simulation runs, if this comes before the warm-up ends (else the figure
+        imports them itself, as without the call)."""
+        self._data_figure.set()
 
     def draw(self, tasks: list[tuple]) -> list[list[Path]]:
         """The figures of `tasks`, drawn dearest first (the last one started decides when all are done),
@@ -446,8 +454,8 @@ class _Batch:
         return self._workers._collect(self._batch, self._n)
 
 
-def _first_worker(processes: int, tasks, results) -> None:
-    """The first figure process: warm up and build the frames, fork the other workers from this warm state,
+def _first_worker(processes: int, tasks, results, data_figure) -> None:
+    """The first figure process: warm up, build the frames and import the drawing modules, fork the other workers from this warm state,
     then draw like them.  On SIGTERM (FigureWorkers.close) it kills and reaps the others, then exits."""
     import os
     import signal
@@ -470,6 +478,8 @@ def _first_worker(processes: int, tasks, results) -> None:
     signal.signal(signal.SIGTERM, stop)
     _warm_up()
     build_frames()
+    if data_figure.is_set():  # the run said it will draw the data comparison (FigureWorkers.expect_data_figure)
+        import_drawing_modules()
     for _ in range(processes - 1):
         pid = os.fork()
         if pid == 0:  # a sibling: matplotlib's own fork handler drops the fonts it opened (own file handles)
@@ -569,6 +579,23 @@ def start_workers(processes: int | None = None) -> FigureWorkers | None:
 
     n = _processes(processes)
     return FigureWorkers(n) if n > 1 and "fork" in mp.get_all_start_methods() else None
+
+
+# modules the data comparison (fig_vs_data.png) imports when it draws: it reads the run as recorded through
+# the marker frames of `anklelang.diagnose.readout`, whose package imports numba (~0.3 s of CPU), and the
+# workers are forked before the run imports numba, so that figure paid the import after the driver, on the
+# critical path.  The first worker imports them while the simulation runs when the run expects that figure
+# (not for every run: most draw no data comparison).
+DRAWING_MODULES = ("anklelang.run_vs_data", "anklelang.diagnose.readout")
+
+
+def import_drawing_modules(names=None) -> None:
+    """Import `names` (default DRAWING_MODULES) now: in the first figure worker, before it forks the others,
+    which inherit them."""
+    import importlib
+
+    for name in names or DRAWING_MODULES:
+        importlib.import_module(name)
 
 
 def _warm_up() -> None:

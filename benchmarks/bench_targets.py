@@ -81,7 +81,7 @@ def row_run(args) -> dict:
     out = Path(tempfile.mkdtemp(prefix="bench-run-"))
     cmd = [str(BIN / "anklec"), "run", args.run_spec, "-p", "ER30", "-o", str(out)]
     _timed_subprocess(cmd)  # fills the IR, distance-field and kernel caches
-    walls, cpus, parts, to_table, quiet = [], [], None, [], []
+    walls, cpus, parts, to_table, quiet, after, drawing = [], [], None, [], [], [], []
     for _ in range(args.repeats):
         wall, cpu, _p = _timed_subprocess(cmd)
         walls.append(wall)
@@ -89,7 +89,9 @@ def row_run(args) -> dict:
         parts = json.loads((out / "summary.json").read_text()).get("time", {})
         quiet.append(quiet_estimate(parts))
         # the table and the summary are printed before the figures are waited for and the report written
-        to_table.append(wall - sum(parts.get(k, {}).get("wall_s", 0.0) for k in ("figures", "report")))
+        after.append(sum(parts.get(k, {}).get("wall_s", 0.0) for k in ("figures", "report")))
+        to_table.append(wall - after[-1])
+        drawing.append(parts.get("figures", {}).get("workers_cpu_s") or [0.0])
     split = ", ".join(f"{k} {v['wall_s']:.2f}/{v['cpu_s']:.2f}" for k, v in parts.items())
     parent = sum(v["cpu_s"] for v in parts.values())
     quiet = statistics.median(quiet) if None not in quiet else None
@@ -99,8 +101,11 @@ def row_run(args) -> dict:
             pinned.append(_timed_subprocess(["taskset", "-c", "0"] + cmd)[0])
     one_core = f"; pinned to one core: {statistics.median(pinned):.2f} s wall" if pinned else ""
     return {"wall": statistics.median(walls), "cpu": statistics.median(cpus),
-            "note": (f"median of {args.repeats}; the table printed after {statistics.median(to_table):.2f} s wall; "
-                     f"parts wall/CPU s: {split}; parent CPU in the parts {parent:.2f}"
+            "note": (f"median of {args.repeats} (walls {', '.join(f'{w:.2f}' for w in walls)}); the table printed after "
+                     f"{statistics.median(to_table):.2f} s wall, then figures and report {statistics.median(after):.2f} s "
+                     f"wall (the figure workers' drawing CPU, busier / both: {statistics.median(max(d) for d in drawing):.2f}"
+                     f" / {statistics.median(sum(d) for d in drawing):.2f} s); "
+                     f"last run's parts wall/CPU s: {split}; parent CPU in the parts {parent:.2f}"
                      + (f"; quiet 2-core estimate (CPU on the critical path, median) {quiet:.2f} s" if quiet else "")
                      + one_core)}
 

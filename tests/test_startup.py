@@ -483,3 +483,29 @@ def test_the_sibling_reaper_forgets_each_worker_it_reaps():
     os.close(r)
     os.waitpid(pid, 0)
     assert got.startswith("False ") and "exit status 3" in got, got
+
+
+def modules_seen(names: tuple, pause: float) -> list:
+    """A figure task: (this worker's pid, which of `names` it has imported when it draws)."""
+    import os
+
+    time.sleep(pause)  # long enough that both workers take one
+    return [os.getpid(), [n in sys.modules for n in names]]
+
+
+@pytest.mark.parametrize("expected", [True, False])
+def test_a_run_that_expects_the_data_comparison_has_its_modules_imported_before_it_draws(monkeypatch, expected):
+    """The data comparison imports anklelang.diagnose.readout (and with it numba, ~0.3 s of CPU) when it draws,
+    after the driver, in workers forked before the run imported numba.  A run with recorded data says so
+    once its spec is compiled and the first worker imports those modules while the simulation runs, before it
+    forks the others; a run without data does not pay for them.  (A stdlib module stands in for them here:
+    this test process may have imported the real ones already.)"""
+    stand_in = ("wave",)
+    assert not any(n in sys.modules for n in stand_in)
+    monkeypatch.setattr(figures, "DRAWING_MODULES", stand_in)
+    with figures.FigureWorkers(2) as workers:
+        if expected:
+            workers.expect_data_figure()  # as `anklec run` does after compiling (the warm-up takes longer)
+        drawn = workers.draw([(modules_seen, (stand_in, 0.5)), (modules_seen, (stand_in, 0.5))])
+    assert len({pid for pid, _ in drawn}) == 2  # both workers drew: the forked one inherited the imports
+    assert all(seen == [expected] for _pid, seen in drawn)

@@ -360,6 +360,8 @@ def _run(args, clock, console, workers) -> int:
     _print_spec_warnings(console, warnings, args.step_deg)
     protocols = _select(model, args.protocol, f"spec {args.spec}")
     _check_step_count(model, protocols, args.step_deg, args.driver)
+    if workers is not None and any(p in protocols for ds in model.datasets for p in ds.cases.values()):
+        workers.expect_data_figure()  # the data comparison's modules are imported while the driver runs
     baseline_model = None
     if args.compare:
         baseline_model, warnings = compile_file_warned(args.compare)
