@@ -309,6 +309,23 @@ def _table(model, results, baseline, console) -> None:
     console.print(t)
 
 
+def _print_notes(console, model, results, baseline, out) -> None:
+    """Every driver note to OUT/notes.txt; on screen one line per kind of note (anklelang/note_digest.py)."""
+    from rich.markup import escape
+
+    from anklelang.note_digest import digest, lines
+
+    by_protocol = {r.protocol: list(r.notes) for r in results.values() if r.notes}
+    by_protocol.update({f"{r.protocol} (baseline)": list(r.notes) for r in (baseline or {}).values() if r.notes})
+    total = sum(map(len, by_protocol.values()))
+    if not total:
+        return
+    (out / "notes.txt").write_text("".join(f"{p}: {n}\n" for p, notes in by_protocol.items() for n in notes))
+    names = {b.name for b in model.bones} | {c.name for c in model.contacts} | {x.name for x in model.ligaments}
+    for label, text in lines(digest(by_protocol, names), str(out / "notes.txt"), total):
+        console.print(f"[yellow]{escape(label)}:[/] {escape(text)}")
+
+
 def _print_spec_warnings(console, warnings: list[str], step_deg: float | None = None) -> None:
     """The spec's own warnings (what `anklec check` says), before the run: never a silent run of a spec
     the compiler has doubts about.  With --step-deg the phases' own steps are not run, so check's warning
@@ -410,9 +427,7 @@ def _run(args, clock, console, workers) -> int:
             r.write_csv(out / "baseline", append=i > 0)
         summary["baseline"] = _summary(baseline_model, args.compare, args.driver, baseline, None)
     (out / "summary.json").write_text(json.dumps(_finite(summary), indent=1, default=float))
-    for r in list(results.values()) + list((baseline or {}).values()):
-        for note in r.notes:
-            console.print(f"[yellow]{r.protocol}:[/] {note}")
+    _print_notes(console, model, results, baseline, out)
     _table(model, results, baseline, console)
     summary["data"] = [c.as_dict() for c in vs_data]
     for note in data_notes:
