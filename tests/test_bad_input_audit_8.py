@@ -5,7 +5,9 @@ talus yaw at 20 deg -1.8 instead of +5.6 deg and bones 4-6 mm inside it (the con
 opposing one); the same talus stored twice ran silently 10 % off in ATiF (every cartilage sample doubled); a
 talus wound inside out said "needs a closed, outward-wound mesh" with a hint to close it.  Now repeated faces
 are removed and small holes closed on loading (a warning says so), a bone that a contact or cartilage needs
-closed is an error if it is still open, and an inside-out mesh says so."""
+closed is an error if it is still open, and an inside-out mesh says so.  And the right meshes compiled as `side
+left` passed check with layer-interpenetration warnings only (the tibia frame turned 180 deg about Z): now an error
+at the `side` word when the fibula lies medial of the tibia."""
 from __future__ import annotations
 
 import numpy as np
@@ -115,3 +117,23 @@ def test_an_inside_out_mesh_says_so(tmp_path):
     hits = [d for d in diags(t, geometry=True) if d.is_error and "inside out" in d.message]
     assert hits and (hits[0].line, hits[0].col) == pos(t, needle)
     assert "normals must point out" in hits[0].hint
+
+
+def test_a_right_ankle_compiled_as_side_left_is_an_error_at_the_side_word():
+    """The right meshes under `side left` passed check with layer-interpenetration warnings only (the frame
+    turned 180 deg about Z, the fibula at +18.5 mm on the 'medial' side)."""
+    t = sub("  side right", "  side left")
+    errs = [d for d in diags(t, geometry=True) if d.is_error]
+    hits = [d for d in errs if "lies medial of the tibia" in d.message]
+    assert hits, [d.message for d in errs]
+    assert (hits[0].line, hits[0].col) == pos(t, "side left", shift=len("side "))
+    assert "write `side right`" in hits[0].hint
+
+
+def test_a_mirrored_leg_compiled_as_side_left_has_its_fibula_lateral(tmp_path):
+    t = sub("  side right", "  side left")
+    for name in ("tibia", "fibula", "talus", "calcaneus"):
+        m = trimesh.load(FIX.parents[1] / "meshes" / f"{name}.stl")
+        trimesh.Trimesh(m.vertices * [-1.0, 1.0, 1.0], m.faces[:, ::-1], process=False).export(tmp_path / f"{name}.stl")
+        t = t.replace(f'"../../meshes/{name}.stl"', f'"{tmp_path / (name + ".stl")}"')
+    assert not [d for d in diags(t, geometry=True) if "lies medial of the tibia" in d.message]

@@ -75,6 +75,26 @@ def _check_closed(sink, res, b, mesh) -> bool:
     return False
 
 
+def _check_side(sink, res, geo) -> None:
+    """The fibula must lie lateral of the tibia in the tibia frame (whose +Y points to the medial malleolus).
+
+    Why: `side` decides which way the mesh's X axis is medial (BodyParts3D's LPS: +X is anatomical left).  A right
+    ankle compiled as `side left` found its medial malleolus on the fibular side, turned the frame 180 deg about Z
+    and placed the bones' offsets the wrong way (1-1.6 mm of layer interpenetration, the only sign): every angle
+    but yaw and every displacement but Z would then be reported with the wrong sign."""
+    names = {getattr(i, "fibula", "") for i in res.ioms.values()} | ({"fibula"} & set(geo))
+    for name in sorted(n for n in names if n in geo and n != getattr(res.ground, "name", None)):
+        y = float(np.mean(geo[name].world.vertices[:, 1]))
+        if y > 0.0:
+            m = res.model
+            other = "left" if m.side == "right" else "right"
+            span = getattr(m, "side_span", None) or m.span or res.bones[name].mesh_span
+            sink.error(f"the fibula '{name}' lies medial of the tibia ({y:+.1f} mm along the tibia frame's Y, which "
+                       f"points to the medial malleolus): the meshes are not of a {m.side} ankle as `side "
+                       f"{m.side}` says, or their coordinates are not LPS (+X anatomical left)", span,
+                       f"if the meshes are a {other} ankle, write `side {other}` in the model block")
+
+
 class _BonesMixin:
     # -- bones ---------------------------------------------------------------------------
     def lower_bones(self) -> bool:
@@ -180,6 +200,7 @@ class _BonesMixin:
                     span=_span(b.span)))
             except GEOMETRY_ERRORS as exc:  # degenerate input; anything else is a bug and propagates
                 self._failed("bone", b, exc)
+        _check_side(sink, res, self.geo)
         return not oversized
 
     def _failed(self, what: str, decl, exc: Exception) -> None:

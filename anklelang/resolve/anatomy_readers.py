@@ -12,7 +12,9 @@ from anklelang.schema import Bad
 
 # model
 def _model_title(c, o, t, a): o.title = t.string().value
-def _model_side(c, o, t, a): o.side = t.keyword(("right", "left")).text
+def _model_side(c, o, t, a):
+    kw = t.keyword(("right", "left"))
+    o.side, o.side_span = kw.text, kw.span
 def _model_gravity(c, o, t, a):
     """`gravity 9.81 m/s^2 direction (0, 0, 1)` (the rig's gravity in the tibia frame) or `gravity off`."""
     if t.peek_word("off"):

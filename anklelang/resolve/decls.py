@@ -36,6 +36,7 @@ class ModelDecl:
     name: str = "model"
     title: str = ""
     side: str = "right"
+    side_span: A.Span | None = None
     units: list[str] = field(default_factory=list)
     gravity: np.ndarray | None = None  # mm/s^2, tibia frame (`gravity G m/s^2 direction (x, y, z)`); None: off
     gravity_span: A.Span | None = None
