@@ -28,7 +28,11 @@ def repeated_faces(faces: np.ndarray) -> np.ndarray:
 
 def boundary_loops(faces: np.ndarray) -> tuple[list[list[int]], int]:
     """Closed loops of edges used by exactly one face, each in the direction opposite to its face's winding
-    (the order a face closing the hole must use), and the number of open edges on no simple loop."""
+    (the order a face closing the hole must use), and the number of open edges on no closed loop.
+
+    A vertex two holes share (two lost triangles that touch at a corner) has two open edges out of it: the
+    walk takes either and cuts the loop off where it comes back to a vertex already on its path, so each
+    hole is its own loop (a walk that stopped there left both holes open and called them large)."""
     count: dict[tuple[int, int], int] = defaultdict(int)
     directed: dict[tuple[int, int], tuple[int, int]] = {}
     for f in np.asarray(faces):
@@ -42,27 +46,22 @@ def boundary_loops(faces: np.ndarray) -> tuple[list[list[int]], int]:
             a, b = directed[k]
             nxt[a].append(b)
     loops, stray = [], 0
-    used: set[tuple[int, int]] = set()
     for start in list(nxt):
-        for b0 in nxt[start]:
-            if (start, b0) in used:
-                continue
-            loop, a, b = [start], start, b0
-            ok = True
-            while True:
-                used.add((a, b))
-                if b == start:
-                    break
-                loop.append(b)
-                choices = [c for c in nxt.get(b, []) if (b, c) not in used]
-                if len(choices) != 1 or len(loop) > 10 * MAX_HOLE_EDGES:
-                    ok = False
-                    break
-                a, b = b, choices[0]
-            if ok:
-                loops.append(loop)
-            else:
-                stray += len(loop)
+        while nxt[start]:
+            path, at, v = [start], {start: 0}, start
+            while nxt.get(v):
+                w = nxt[v].pop()
+                if w in at:  # back on the path: what lies between is one closed loop
+                    i = at[w]
+                    loops.append(path[i:])
+                    for u in path[i + 1:]:
+                        del at[u]
+                    del path[i + 1:]
+                else:
+                    at[w] = len(path)
+                    path.append(w)
+                v = w
+            stray += len(path) - 1  # open edges that lead nowhere (faces wound against their neighbours)
     return loops, stray
 
 

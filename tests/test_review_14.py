@@ -1,0 +1,51 @@
+"""Bugs found by reading the code (session 14's review); each test fails on the code before its fix."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from anklelang.geometry.mesh_repair import boundary_loops, repair
+from anklelang.geometry.meshes import is_watertight
+
+TALUS = Path(__file__).resolve().parents[1] / "meshes" / "talus.stl"
+
+
+def _talus():
+    return trimesh.load(TALUS, force="mesh", process=True)
+
+
+def test_holes_that_share_a_vertex_are_closed_each():
+    """Every 10th face of the talus lost (the 9th audit's case): many lost triangles touch at a corner, and the
+    boundary walk stopped at such a vertex, left both holes open and the bone was refused as having 'a hole
+    larger than 12 edges' (572 open edges left; every hole is at most 5 edges)."""
+    m = _talus()
+    keep = np.ones(len(m.faces), bool)
+    keep[::10] = False
+    holed = trimesh.Trimesh(m.vertices, m.faces[keep], process=True)
+    loops, stray = boundary_loops(holed.faces)
+    assert stray == 0 and max(len(lp) for lp in loops) <= 5
+    fixed, notes = repair(holed)
+    assert is_watertight(fixed), notes
+    assert fixed.volume == pytest.approx(m.volume, rel=1e-3)
+    pts = m.sample(300, return_index=False)
+    for s in (0.97, 1.03):  # just inside and just outside the surface
+        p = pts * s + m.centroid * (1 - s)
+        assert fixed.contains(p).tolist() == m.contains(p).tolist()
+
+
+def test_two_triangles_touching_at_a_corner_whichever_vertex_the_walk_starts_at():
+    """An octahedron without two faces that meet only at its top vertex: two 3-edge holes sharing that vertex.
+    The walk starts at the first open edge in the face list; from anywhere but the top it stopped there."""
+    top, bottom, ring = 0, 5, [1, 2, 3, 4]
+    faces = [(top, ring[i], ring[(i + 1) % 4]) for i in range(4)] + \
+            [(bottom, ring[(i + 1) % 4], ring[i]) for i in range(4)]
+    faces = np.asarray([f for j, f in enumerate(faces) if j not in (0, 2)])  # T-1-2 and T-3-4 lost
+    for shift in range(len(faces)):
+        loops, stray = boundary_loops(np.roll(faces, shift, axis=0))
+        assert stray == 0 and sorted(sorted(lp) for lp in loops) == [[0, 1, 2], [0, 3, 4]], shift
+    verts = np.array([(0, 0, 1), (1, 0, 0), (0, 1, 0), (-1, 0, 0), (0, -1, 0), (0, 0, -1)], float)
+    fixed, _ = repair(trimesh.Trimesh(verts, faces, process=False))
+    assert is_watertight(fixed) and fixed.volume == pytest.approx(4 / 3)  # the fills wound as the mesh is
