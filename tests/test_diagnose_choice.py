@@ -264,3 +264,45 @@ def test_a_fit_on_its_bound_is_confirmed_only_by_a_better_held_out_prediction():
     assert any("best rejected" in n and "at its bound" in n and "does not predict" in n for n in rk.notes)
     assert _choose([_toe_null_fit([22.0, 22.0, 22.0], held=(2.0, 1.0))], TOE_BASE, TOE_RECAL).chosen is not None
     assert _choose([_toe_null_fit([22.0, 22.0, 22.0], bounds=())], TOE_BASE, TOE_RECAL).chosen is not None
+
+
+class _SlackToeEvaluator(FakeEvaluator):
+    """The analytic simulator with a toe region whose response is not linear (slack, then taut): yaw also
+    moves by 0.0008 a^2 s^2 for a toe change s, so one linearised toe step leaves a residual."""
+
+    def predict(self, cand, x, obs, recal=None):
+        y = super().predict(cand, x, obs, recal)
+        s = (recal or {}).get("ligament.A.toe", 1.0) - 1.0
+        return y + np.where(obs.quantity == "yaw", 0.0008 * obs.input_deg ** 2 * s * s, 0.0)
+
+
+def _yaw_squared(x, obs):  # a stiffening: grows with the square of the input
+    return np.where(obs.quantity == "yaw", x[0] * 1e-3 * obs.input_deg ** 2, 0.0)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_an_analytic_toe_null_is_no_evidence_once_the_recalibration_is_iterated(seed):
+    """toe_null on the analytic simulator: the recordings are the spec with its toe at 2.5 (spec 1.0, bounds
+    0-3) and noise.  One linearised toe step leaves chi-square 52-69 on 24 values, and a mechanism that mimics
+    part of what it leaves ('uniform', the recalibration's own direction at its bound) was chosen in 4 of these 5
+    seeds before session 14; iterated (recalibrate.iterate: chord steps, each verified) the toes reach
+    2.49-2.54 and chi-square 10-33, and nothing is evidence."""
+    from anklelang.diagnose.rank import rank
+
+    obs = _obs_of(seed)
+    fit, hold = obs.split(["DF_ER"])
+    lib = [*_library(), _Effect("stiff", [Param("c", "-", -5, 5, 0, 0.5, 0.5)], _yaw_squared)]
+    rk = rank(_SlackToeEvaluator(), lib, fit, hold, n_refit=3)
+    assert rk.chosen is None, (rk.chosen.cand.key, rk.chi2_recal)
+    assert rk.recal_values["ligament.A.toe"] == pytest.approx(2.5, abs=0.1)
+    assert rk.chi2_recal < 2.0 * len(fit)  # the null model at its optimum fits to the noise
+    assert any("toe recalibration iterated" in n for n in rk.notes)
+
+
+def _obs_of(seed):
+    from test_diagnose import _obs
+
+    obs = _obs()
+    obs.value = _SlackToeEvaluator().predict(None, None, obs, {"ligament.A.toe": 2.5}) + \
+        np.random.default_rng(seed).normal(0, 0.5, len(obs))
+    return obs

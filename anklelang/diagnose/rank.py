@@ -22,7 +22,7 @@ import numpy as np
 from anklelang.diagnose.evaluate import Evaluator
 from anklelang.diagnose.mechanisms import Candidate
 from anklelang.diagnose.observations import Observations, rms
-from anklelang.diagnose.recalibrate import recalibration
+from anklelang.diagnose.recalibrate import iterate, recalibration, same_chance
 from anklelang.diagnose import parallel
 from anklelang.diagnose.refit import (PENALTY_Z, Fit, _least_squares, commit_local, extend, finish,
                                         other_places, private_problem, start_all)
@@ -171,6 +171,17 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
     chi_recal = min(chi0, float(z_recal @ z_recal))
     if chi_recal == chi0:
         recal_values, z_recal, z_hold_recal = {}, z0, z_hold_base
+    chi_one_step, chord_note = chi_recal, []
+    if recal_values:  # the null model at its optimum: the toe step iterated (recalibrate.iterate, session 14)
+        (d_it, z_it, steps), = iterate(ev, rc, fit_obs, [(None, None, d, z_recal)])
+        if steps:
+            recal_values, z_recal, chi_recal = rc.values(d_it), z_it, float(z_it @ z_it)
+            if has_hold:
+                zh = ev.z(None, None, hold_obs, recal_values)
+                z_hold_recal = np.full(len(hold_obs), PENALTY_Z) if zh is None else zh
+            chord_note = [f"the toe recalibration iterated ({steps} more verified step(s) on its Jacobian): the "
+                          f"fitted cases' chi-square {chi_one_step:.1f} after one step, {chi_recal:.1f} after them; "
+                          "every mechanism is tested against the latter"]
     # held-out reference: the better of the as-specified and the recalibrated model
     z_hold_ref = z_hold_base
     if has_hold and rms(z_hold_recal) < rms(z_hold_base):
@@ -196,12 +207,15 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
 
     fits = parallel.side_by_side(ev, [lambda lf=lf: continued(lf) for lf in local],
                                  (lambda done: progress("continue", done, len(local))) if progress else None)
-    fits += refine(ev, fits, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref)
+    same_chance(ev, rc, fit_obs, fits, chi_one_step, chi_recal, len(rc.paths))  # its iterations too (recalibrate.py)
+    refined = refine(ev, fits, fit_obs, rc, hold_obs if has_hold else None, chi_recal, z_hold_ref)
+    same_chance(ev, rc, fit_obs, refined, chi_one_step, chi_recal, len(rc.paths))
+    fits += refined
     cv_recal = cross_validate_recal(ev, fit_obs, rc, z_recal, recal_values)
     cross_validate_contenders(ev, fits, fit_obs, rc, chi0, lambda f: cross_validate(ev, f, fit_obs, rc), progress,
                               cv_recal=cv_recal["chi2"] if cv_recal else chi_recal)
     rk = Ranking(screens, fits, chi0, chi_recal, recal_values, z0, z_recal, z_hold_base, z_hold_recal, None,
-                 cv_recal=cv_recal)
+                 cv_recal=cv_recal, notes=chord_note)
     choose(ev, rk, fit_obs)
     if rk.chosen is not None:  # can the data separate its stiffness from its slack and place?
         rk.chosen.profile = profile(ev, rk.chosen, fit_obs, _least_squares, separating_measurement)
