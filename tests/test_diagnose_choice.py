@@ -306,3 +306,4 @@ def _obs_of(seed):
     obs.value = _SlackToeEvaluator().predict(None, None, obs, {"ligament.A.toe": 2.5}) + \
         np.random.default_rng(seed).normal(0, 0.5, len(obs))
     return obs
+

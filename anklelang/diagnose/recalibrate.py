@@ -9,9 +9,9 @@ simulation, while the fitted cases' chi-square falls by CHORD_GAIN or more.  A t
 from linear (slack, then taut), so one linearised step leaves part of what the toes can absorb, and the
 likelihood-ratio test of a mechanism is then made against a null model short of its own optimum: on toe_null
 (proof tier) one step left chi-square 83.2, two more 66.7 (the truth's own toes: 72.6), and the syndesmotic
-stiffening at its 10 x bound, 65.9, had "gained" 17.3 of what the toes alone reach.  A mechanism whose fit
-passes against the one-step model gets the same iterations (`same_chance`), so the two are compared at the
-same recalibration effort.
+stiffening at its 10 x bound, 65.9, had "gained" 17.3 of what the toes alone reach.  A mechanism that passes
+against the one-step model and not against the iterated one gets the same iterations (`same_chance`), so its
+verdict is decided at the same recalibration effort.
 """
 from __future__ import annotations
 
@@ -81,15 +81,21 @@ def iterate(ev, rc: Recalibration, obs: Observations, starts: list[tuple]) -> li
 
 def same_chance(ev, rc: Recalibration, obs: Observations, fits: list, chi2_one_step: float, chi2_recal: float,
                 k_recal: int) -> None:
-    """Give each fit that passes the likelihood-ratio and BIC tests against the one-step recalibrated model
-    (chi2_one_step) the iterations the model without it had, then score every fit against chi2_recal (the
-    iterated model's): the mechanism's chi-square, its toes and its evidence are updated in place."""
+    """Give each fit whose verdict the iterations decide (it passes the likelihood-ratio and BIC tests against
+    the one-step recalibrated model, chi2_one_step, and not against the iterated one, chi2_recal) the
+    iterations the model without it had, then score every fit against chi2_recal: the mechanism's chi-square,
+    its toes and its evidence are updated in place.  A fit that passes against the iterated model with one
+    step is not iterated (it would only gain: a run set a step spared for every strong fit)."""
     from anklelang.diagnose import stats
 
     n = len(obs)
+
+    def passes(chi_null, f):
+        e = stats.evidence(chi_null, f.chi2_mech_recal, n, max(f.cand.k, 1), k_recal)
+        return e.passes_lr and e.passes_bic
+
     todo = [f for f in fits if f.z_mech_recal is not None and getattr(f, "chord_steps", None) is None
-            and (lambda e: e.passes_lr and e.passes_bic)(stats.evidence(chi2_one_step, f.chi2_mech_recal, n,
-                                                                        max(f.cand.k, 1), k_recal))]
+            and passes(chi2_one_step, f) and not passes(chi2_recal, f)]
     if todo and rc.paths:
         done = iterate(ev, rc, obs, [(f.cand, f.x, rc.offsets(f.recal_values) if f.recal_values else
                                       np.zeros(len(rc.paths)), f.z_mech_recal) for f in todo])
