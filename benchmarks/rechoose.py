@@ -101,7 +101,7 @@ def main(paths: list[str]) -> None:
         js = json.loads(Path(p).read_text())
         got = rechoose(js)
         note = " (stored before session 13: every left-out case counted)" if got["old_cv"] else ""
-        rejected = "; ".join(x for x in got["notes"] if x.startswith("best rejected"))
+        rejected = "; ".join(x for x in got["notes"] if x.startswith("best rejected") or "at its bound" in x)
         today = _cell(got["today"], got["n"], got["today_chosen"] is not None) if got["today"] is not None else \
             "— (nothing eligible)"
         print(f"| {p} | {js['verdict']} {js.get('mechanism_key') or ''} | {_cell(got['bic'], got['n'])} | "

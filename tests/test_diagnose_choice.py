@@ -253,18 +253,17 @@ def test_the_prediction_gate_asks_the_bic_margin_of_the_prediction():
     assert _choose([alone], TOE_BASE, TOE_RECAL).chosen is alone
 
 
-def test_a_fit_on_its_bound_is_confirmed_only_by_a_better_held_out_prediction():
-    """toe_null's refit at its 10 x bound, given left-out predictions that pass the prediction gate: its held-out
-    case fits within noise and is not worse (1.103 -> 1.099), which confirms a fit off its bounds (a band the
-    held-out case hardly loads, tc_canal) but not one stopped by a bound: best rejected, no_evidence.  The same
-    fit with its held-out RMS halved is confirmed, and so is the same fit off its bounds."""
+def test_a_fit_on_its_bound_that_nothing_but_its_fit_supports_is_said_to_be_so():
+    """toe_null's refit at its 10 x bound, given left-out predictions that pass the prediction gate and a held-out
+    case within noise that is not worse (1.103 -> 1.099): chosen (the held-out cases confirm, they do not
+    choose: the lead's ruling), and the verdict says that only the fitted cases' fit supports it.  The same fit
+    with its held-out RMS halved, or off its bounds, carries no such note."""
     rk = _choose([_toe_null_fit([22.0, 22.0, 22.0])], TOE_BASE, TOE_RECAL)
-    assert rk.best is not None and rk.best.evidence.passes_heldout  # what confirmed it before session 14
-    assert rk.chosen is None
-    assert any("best rejected" in n and "at its bound" in n and "does not predict" in n for n in rk.notes)
-    assert _choose([_toe_null_fit([22.0, 22.0, 22.0], held=(2.0, 1.0))], TOE_BASE, TOE_RECAL).chosen is not None
-    assert _choose([_toe_null_fit([22.0, 22.0, 22.0], bounds=())], TOE_BASE, TOE_RECAL).chosen is not None
-
+    assert rk.chosen is not None
+    assert any("at its bound" in n and "only the fitted cases" in n for n in rk.notes)
+    for f in (_toe_null_fit([22.0, 22.0, 22.0], held=(2.0, 1.0)), _toe_null_fit([22.0, 22.0, 22.0], bounds=())):
+        rk = _choose([f], TOE_BASE, TOE_RECAL)
+        assert rk.chosen is f and not any("at its bound" in n for n in rk.notes)
 
 class _SlackToeEvaluator(FakeEvaluator):
     """The analytic simulator with a toe region whose response is not linear (slack, then taut): yaw also

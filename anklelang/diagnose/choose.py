@@ -46,13 +46,12 @@ gate before compared the prediction with the spec *as given* only: a toe change 
 large, so a mechanism that fitted part of what one linearised toe step leaves (toe_null: the syndesmotic
 ligaments 10 x stiffer) passed it however little it predicted.
 
-**A fit on a bound is confirmed only by a better prediction** (session 14, `bound_unconfirmed`): its
-parameter did not reach its optimum (the data want more than the mechanism allows, or another mechanism is
-at work), so it is no estimate whose small effect on an already-fitting held-out case could explain why
-that case does not improve.  The held-out branch "within noise and not worse" does not confirm it; its
-held-out RMS must fall by stats.HELDOUT_GAIN_MIN against the better of the spec as given and the
-recalibrated model, else the verdict is no_evidence and it is reported as the best rejected: at its bound,
-it does not predict better than the recalibrated model.
+**A fit on a bound is reported with what supports it** (session 14, `bound_unconfirmed`): its parameter did
+not reach its optimum (the data want more than the mechanism allows, or another mechanism is at work), the
+leave-one-out re-fit cannot move it outward (each left-out chi-square then equals the fit's: no test), and a
+held-out case within noise that does not improve (the confirmation's "within noise and not worse") cannot
+test it either; when all three hold, the verdict says so: only the fitted cases' fit supports it.  It is not
+a gate: the held-out cases stay a confirmation, not a part of the choice (the lead's ruling, session 14).
 """
 from __future__ import annotations
 
@@ -116,8 +115,8 @@ def beats_recalibration(fit, n: int, cv_recal: float) -> bool:
 
 
 def bound_unconfirmed(fit) -> bool:
-    """A fit on a bound whose held-out cases do not show a better prediction (module docstring): only a drop of
-    the held-out RMS by HELDOUT_GAIN_MIN confirms it (no held-out cases: the fitted cases' gates decide)."""
+    """A fit on a bound whose held-out cases do not show a better prediction (module docstring: a drop of the
+    held-out RMS by HELDOUT_GAIN_MIN; no held-out cases: nothing to say)."""
     gain = fit.evidence.heldout_gain
     return bool(fit.on_bounds) and gain is not None and not gain >= HELDOUT_GAIN_MIN
 
@@ -180,15 +179,15 @@ def choose(ev, rk, obs) -> None:
                                   "score_difference": round(score(f) - score(best), 2),
                                   "separated_by": separating_measurement(ev, best, f, obs)})
     rk.best = best
-    if best.evidence.passes_heldout and bound_unconfirmed(best):
-        h = best.evidence
-        rk.notes.append(
-            f"best rejected: {best.cand.label} ({best.cand.key}) is at its bound ({best.on_bounds[0]}) and does not "
-            f"predict the held-out case(s) better than the recalibrated model (normalised RMS "
-            f"{h.heldout_rms_before:.2f} -> {h.heldout_rms_after:.2f}, a drop of {100 * (h.heldout_gain or 0):.0f} % "
-            f"where a fit on a bound must show {100 * HELDOUT_GAIN_MIN:.0f} %): no missing physics is claimed")
-    elif best.evidence.passes_heldout:
+    if best.evidence.passes_heldout:
         rk.chosen = best
+        if bound_unconfirmed(best):
+            h = best.evidence
+            rk.notes.append(
+                f"{best.cand.label} is at its bound ({best.on_bounds[0]}) and does not predict the held-out case(s) "
+                f"better (normalised RMS {h.heldout_rms_before:.2f} -> {h.heldout_rms_after:.2f}, a drop of "
+                f"{100 * (h.heldout_gain or 0):.0f} %): neither they nor the leave-one-out (which cannot move a "
+                "parameter on its bound) test it, so only the fitted cases' fit supports it")
     else:
         h = best.evidence
         rk.notes.append(
