@@ -49,3 +49,24 @@ def test_two_triangles_touching_at_a_corner_whichever_vertex_the_walk_starts_at(
     verts = np.array([(0, 0, 1), (1, 0, 0), (0, 1, 0), (-1, 0, 0), (0, -1, 0), (0, 0, -1)], float)
     fixed, _ = repair(trimesh.Trimesh(verts, faces, process=False))
     assert is_watertight(fixed) and fixed.volume == pytest.approx(4 / 3)  # the fills wound as the mesh is
+
+
+def test_a_world_mesh_of_the_fe_decks_is_indexed_by_its_own_geometry(monkeypatch):
+    """backends/fe/cartilage_mesh.world_mesh moved a copy of the loaded mesh, and the copy kept the loaded mesh's
+    geometry key (set by any earlier `transformed`, as lowering does): the CalculiX bony patch's
+    SurfaceIndex.of(world mesh) then found the index of the same file at another placement (another spec's, in
+    this process or on disk) and measured the patch's distances against a bone somewhere else."""
+    from types import SimpleNamespace
+
+    from anklelang.geometry.closest import SurfaceIndex
+    from anklelang.geometry.meshes import load_mesh, transformed
+    from backends.fe.cartilage_mesh import world_mesh
+
+    monkeypatch.setenv("ANKLELANG_GEOMETRY_CACHE", "0")
+    transformed(load_mesh(TALUS), np.eye(4))  # what lowering does first: the loaded mesh gets its key
+    moved = np.eye(4)
+    moved[:3, 3] = (0.0, 0.0, 25.0)
+    first, second = (world_mesh(SimpleNamespace(mesh_file=str(TALUS), T=T)) for T in (np.eye(4), moved))
+    SurfaceIndex.of(first)
+    d = SurfaceIndex.of(second).nearest(np.asarray(second.vertices)[:100], signed=False)[1]
+    assert float(np.max(d)) < 1e-9  # its own vertices lie on its surface (25 mm off with the stale key)

@@ -131,6 +131,7 @@ def world_mesh(bone) -> trimesh.Trimesh:
 
     mesh = load_mesh(bone.mesh_file).copy()
     mesh.apply_transform(bone.T)
+    mesh.metadata.pop("anklelang_geometry_key", None)  # the copy's key is the unmoved mesh's (caches key on it)
     return mesh
 
 
