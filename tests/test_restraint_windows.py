@@ -361,3 +361,40 @@ def test_a_band_placed_toward_another_region_lands_between_them_on_both_bones(re
     assert len(own) == len(cands) * (len(cands) - 1) >= 20
     assert np.median(placed) < 0.5 * np.median(own)
     assert windows[("fibula", "talus")][0].toward(windows[("tibia", "talus")][0], np.zeros(6), 0.5) is None
+
+
+def test_a_refit_books_its_run_sets_by_stage():
+    """Fit.stages (diagnosis.json's evaluations_by_stage): the run sets of a band's refit booked by stage, every
+    one once, so a diagnosis says where a refit's cost went (session 14: tn_friction's five bands cost 531 of its
+    709 refit run sets, and the total could not say how much of it their next starts were)."""
+    from test_diagnose import FakeEvaluator, _recordings
+
+    from anklelang.diagnose import refit as R
+    from anklelang.diagnose.recalibrate import recalibration
+
+    class Counting(FakeEvaluator):
+        n = 0
+
+        def z_batch(self, jobs):
+            Counting.n += len(jobs)
+            return super().z_batch(jobs)
+
+    obs = _recordings()
+    obs.value = obs.value + _band_at(0.0)(np.array([_TRUE_K, _TRUE_SITE]), obs)
+    fit, _ = obs.split(["DF_ER"])
+    regions = _placed_regions((16.0, 40.0), 12.0, _band_at)
+    screens = [Screen(regions[0], 0.0, 0.0, 0.5, 0.5, 100.0, np.array([3.0, 0.0])),
+               Screen(regions[1], 0.0, 0.0, 0.3, 0.3, 50.0, np.array([3.0, 0.0]))]
+    ev = Counting()
+    z0 = ev.z(None, None, fit)
+    rc = recalibration(ev, fit, z0)
+    Counting.n = 0
+    lf = R.start_all(ev, screens[:1], fit, screens)[0]
+    assert lf.alternates and lf.stages == {"starts": Counting.n}
+    lf = R.extend(R.other_places(ev, R.local_fit(ev, None, fit, start=lf)))
+    done = Counting.n
+    f = R.finish(ev, lf, fit, rc, None, float(z0 @ z0), None)
+    assert list(f.stages)[:3] == ["starts", "first round", "next starts"]  # (a continuation only if it ran)
+    assert all(v > 0 for v in f.stages.values()) and sum(f.stages.values()) == f.evaluations
+    # every run set the refit simulated is booked once (finish's recalibrated run is the evidence's, not the fit's)
+    assert f.evaluations == done + f.stages.get("final Jacobian", 0)

@@ -25,7 +25,7 @@ from anklelang.diagnose.observations import Observations, rms
 from anklelang.diagnose.recalibrate import iterate, recalibration, same_chance
 from anklelang.diagnose import parallel
 from anklelang.diagnose.refit import (PENALTY_Z, Fit, _least_squares, commit_local, extend, finish,
-                                        other_places, private_problem, start_all)
+                                        mark_stage, other_places, private_problem, start_all)
 from anklelang.diagnose.screen import Screen, refit_set, screen_all
 
 __all__ = ["Ranking", "rank", "Fit", "Screen"]
@@ -133,6 +133,7 @@ def fit_locals(ev, local: list, progress=None, total: int = 0) -> None:
     def apply(i, done):
         if done is not None:
             commit_local(order[i], done)
+            mark_stage(order[i], "first round")
         state["best"] = min(state["best"], order[i].chi2)
         if progress:
             progress("refit", i + 1, total)

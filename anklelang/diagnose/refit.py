@@ -44,6 +44,7 @@ class Fit:
     alternatives: list[dict] = field(default_factory=list)  # fits the data cannot separate from this one
     profile: list[dict] = field(default_factory=list)  # amplitude pinned, the rest refitted (identify.py)
     unidentified: list[str] = field(default_factory=list)  # parameters the recorded values do not depend on
+    stages: dict[str, int] = field(default_factory=dict)  # its run sets by stage of the refit (mark_stage)
 
     def describe_with_se(self) -> dict[str, tuple[float, float]]:
         """Reported parameters (cand.describe) with SEs propagated through describe() linearly."""
@@ -310,10 +311,21 @@ class LocalFit:
     dominated: str = ""  # why it was not fitted beyond its start (rank.DOMINATED), else ""
     # other places that started nearly as well: (candidate, x, z) each, fitted a first round too (other_places, if in contention)
     alternates: list = field(default_factory=list)
+    stages: dict[str, int] = field(default_factory=dict)  # run sets by stage so far (mark_stage)
 
     @property
     def chi2(self) -> float:
         return float(self.z @ self.z)
+
+
+def mark_stage(lf: LocalFit, stage: str) -> None:
+    """Book the run sets lf's fit made since its last mark under `stage` (Fit.stages, in diagnosis.json): where
+    a refit's cost goes (its starts, first round, next starts at other places, continuation, final Jacobian).
+    Session 14: a concealed talonavicular friction cost 986 s CPU, 531 of its refits' 709 run sets in five bands
+    that ended 25-45 of BIC behind, and the total alone could not say which stage of theirs cost it."""
+    done = sum(lf.stages.values())
+    if lf.count[0] > done:
+        lf.stages[stage] = lf.stages.get(stage, 0) + lf.count[0] - done
 
 
 def start_points(sc: Screen) -> list[np.ndarray]:
@@ -407,6 +419,7 @@ def start_all(ev, screens: list[Screen], obs: Observations, all_screens: list[Sc
             if np.array_equal(pb.inside(x), x):  # the local fit starts here: no need to simulate it again
                 pb.store(x.tobytes(), mine[best])
         lf = LocalFit(cand, x, mine[best], pb.count if pb else [1], pb)
+        mark_stage(lf, "starts")
         places = {_place(cand, x)}
         for i in sorted(free, key=lambda i: float(mine[i] @ mine[i])):
             if len(lf.alternates) >= ALT_FITS or not cand.k:
@@ -448,6 +461,7 @@ def other_places(ev, lf: LocalFit) -> LocalFit:
     best[0].count[0] = sum(p.count[0] for p in problems)  # every start's runs are the fit's (Fit.evaluations)
     commit_local(lf, best)
     lf.alternates = []
+    mark_stage(lf, "next starts")
     return lf
 
 
@@ -473,6 +487,7 @@ def local_fit(ev, sc: Screen, obs: Observations, start: LocalFit | None = None) 
     if lf.problem is None:
         return lf
     lf.x, lf.z = lf.problem.local(lf.x, rounds=1)
+    mark_stage(lf, "first round")
     return lf
 
 
@@ -484,6 +499,7 @@ def extend(lf: LocalFit) -> LocalFit:
         return lf
     lf.x, lf.z = lf.problem.more_rounds(lf.x)
     lf.x, lf.z = lf.problem.extend(lf.x, lf.z)
+    mark_stage(lf, "continuation")
     return lf
 
 
@@ -507,6 +523,7 @@ def finish(ev, lf: LocalFit, obs: Observations, rc: Recalibration, hold: Observa
         if J is None:
             count[0] += len(x)
             J = _fd_jacobian(ev, cand, obs, x, z, count)
+            mark_stage(lf, "final Jacobian")
         se = standard_errors(cand, x, z, J)
     chi_fit = float(z @ z)
     # give the mechanism the same recalibration chance as the model without it (verified)
@@ -530,7 +547,7 @@ def finish(ev, lf: LocalFit, obs: Observations, rc: Recalibration, hold: Observa
                          rms(z_hold_ref) if z_hold is not None else None,
                          rms(z_hold) if z_hold is not None else None)
     return Fit(cand, x, z, chi_fit, chi_mr, recal, z_hold, ev_, count[0], se=se, J=J, z_mech_recal=z_mr,
-               on_bounds=cand.on_bounds(x), note=lf.dominated,
+               on_bounds=cand.on_bounds(x), note=lf.dominated, stages=dict(lf.stages),
                unidentified=[] if J is None else
                [f"{p.name} is not identified: the recorded values do not depend on it (left at "
                 f"{v:.4g} {p.unit})" for p, v, ok in zip(cand.params, x, identified(J)) if not ok])

@@ -82,6 +82,8 @@ def _screen_dict(s: Screen, fit: Fit | None) -> dict:
         d["chi2_fit"] = _f(fit.chi2_fit, 2)
         d["evidence"] = {k: (_f(v, 3) if isinstance(v, float) else v) for k, v in fit.evidence.to_dict().items()}
         d["evaluations"] = fit.evaluations
+        if fit.stages:  # where its run sets went (refit.mark_stage)
+            d["evaluations_by_stage"] = dict(fit.stages)
         d["on_bounds"] = fit.on_bounds
         if fit.cv:
             d["cross_validation"] = {k: (_f(v, 2) if isinstance(v, float) else
