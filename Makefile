@@ -42,7 +42,9 @@ TEST_WORKERS ?= 2
 # decks; no simulation) run on the other core, and runs the rest afterwards: two pytest summaries.
 EARLY_TESTS = $(CHECK_TESTS) tests/test_lsdyna.py tests/test_viewer.py tests/test_bad_input_audit_3.py \
   tests/test_bone_turn.py tests/test_neutral_posture.py tests/test_run_vs_data.py tests/test_search_steps.py
-PYTEST_ALL = $(BIN)/python -m pytest tests -m "not proof" $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder)
+# --durations: the suite's slowest tests are printed with every run (issue 16: the suite's time is measured
+# from a fresh clone, and that log says where it went)
+PYTEST_ALL = $(BIN)/python -m pytest tests -m "not proof" --durations=30 $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder)
 test: $(PIP_STAMP) browser calculix
 	@if [ -f $(STAMP) ]; then $(PYTEST_ALL); else \
 	  echo "compiling the numba kernels (log: $(VENV)/kernels.log) while the tests that need none run"; \
