@@ -325,7 +325,10 @@ def test_absurd_magnitudes_are_warnings_naming_value_and_range(old, new, needle,
 def test_plausible_magnitudes_at_the_limits_do_not_warn():
     t = sub("136.1 N", "10 kN", sub("steps 60", "steps 10000", sub("rate 10 deg/s", "rate 2000 deg/s")))
     assert [d for d in diags(t) if "implausibly" in d.message] == []
-    assert [d for d in diags(MINI, geometry=True) if d.severity == "warning"] == []
+    # the fixture's one warning: its wide ATiF sites (15 mm) send 3 of 8 straight fibers 2.3 mm through the talus
+    # (test_bad_input_audit_8: the through-bone check); nothing about magnitudes
+    warned = [d.message for d in diags(MINI, geometry=True) if d.severity == "warning"]
+    assert [m for m in warned if "inside bone 'talus'" not in m] == [] and len(warned) == 1, warned
 
 
 # ---- studies ----------------------------------------------------------------------------------------------

@@ -12,6 +12,8 @@ from anklelang.lower.build import fiber_set, iom_fibers, spread_ends
 from anklelang.lower.convert import _span, _v
 from anklelang.lower.errors import GEOMETRY_ERRORS
 
+THROUGH_BONE_MM = 2.0  # deeper than a ligament's own thickness on the bone and the mesh's faceting
+
 
 class _FibersMixin:
     # -- sites & ligaments ------------------------------------------------------------------
@@ -78,6 +80,40 @@ class _FibersMixin:
                             blame=[b for b in blame if b[0] is not None])
             return None
 
+    def _warn_through_bone(self, what: str, o, i, span) -> None:
+        """A fiber is a straight line between its sites; where that line runs deep inside a bone, the ligament
+        would wrap around it, so the fiber's line of action is not the ligament's (the shipped MTCL ran 5.3 mm
+        through the talus, found only by this check).  Grazing within THROUGH_BONE_MM is the ligament lying on
+        the bone and the faceting of the mesh, not this."""
+        from anklelang.geometry.closest import SurfaceIndex
+
+        o, i = np.asarray(o, float), np.asarray(i, float)
+        t = np.linspace(0.05, 0.95, 19)
+        pts = (o[:, None, :] + (i - o)[:, None, :] * t[None, :, None]).reshape(-1, 3)
+        worst = None
+        for name, g in self.geo.items():
+            lo, hi = g.world.bounds
+            near = np.all((pts > lo) & (pts < hi), axis=1)
+            if not near.any():
+                continue
+            index = SurfaceIndex.of(g.world)  # the sites' own index
+            inside = np.zeros(len(pts), bool)
+            inside[near] = index.columns.inside(pts[near])
+            if not inside.any():
+                continue
+            depth = np.zeros(len(pts))
+            depth[inside] = index.nearest(pts[inside], signed=False)[1]
+            per_fiber = depth.reshape(len(o), -1).max(axis=1)
+            deep = int((per_fiber > THROUGH_BONE_MM).sum())
+            if deep and (worst is None or per_fiber.max() > worst[1]):
+                worst = (name, float(per_fiber.max()), deep)
+        if worst is not None:
+            name, d, deep = worst
+            self.sink.warning(f"{what}: {deep} of {len(o)} fibers run up to {d:.1f} mm inside bone '{name}' in the "
+                              "neutral pose; a straight fiber does not wrap around bone, so its line of action there "
+                              "is not the ligament's", span,
+                              "move the sites (or narrow their widths) so the fibers clear the bone")
+
     def lower_ligaments(self) -> list[M.Ligament]:
         d = self.res.defaults
         out = []
@@ -102,6 +138,7 @@ class _FibersMixin:
                                         (l.origin, l.insertion) if self.res.sites.get(x) is not None])
                     continue
                 fs = fiber_set(so.bone, si.bone, o, i, toe, k)
+                self._warn_through_bone(f"ligament '{l.name}'", o, i, l.origin_span)
                 out.append(lowered(M.Ligament, l, "ligament", d, name=l.name, group=l.group, origin_site=l.origin,
                                    insertion_site=l.insertion, n_fibers=n, toe=toe, stiffness=k,
                                    l0=float(rest.mean()), fibers=fs, source=l.source, span=_span(l.span)))
