@@ -1,7 +1,8 @@
 """A cut deck: a CalculiX run replayed from one of its converged increments, in minutes instead of an hour.
 
     python benchmarks/calculix_cut_deck.py DIR/calculix/ER30.inp --time 2.685417 -o CUT/ER30.inp
-        [--frictionless] [--new-step-at DEG] [--step-deg 2]
+        [--frictionless] [--new-step-at DEG] [--step-deg 2] [--large-sliding] [--end-deg DEG]
+    python benchmarks/calculix_cut_deck.py DECK.inp --from-static STATIC_DIR --at-deg 22.5 -o CUT/ER30.inp
     cd CUT && OMP_NUM_THREADS=1 ccx -i ER30
 
 The deck's model is kept; its protocol steps are replaced by: every bone's reference and rotation node
@@ -12,13 +13,27 @@ share of the rotation as in the deck.  The friction history up to TIME is not re
 increment starts it afresh); --frictionless drops every *FRICTION card.  --new-step-at DEG ends
 the released rotation at DEG and turns the rest in a ccx step of its own.  How the refined ER30's
 stop at 22.56 deg was reproduced and located with it: docs/validation.md, "Session 12".
+
+--from-static DIR --at-deg A takes the start pose from a static run folder (its kinematics.csv at input
+angle A) instead of a ccx .dat: no ccx run is needed to reach the start, and every increment size of an
+increment study (docs/validation.md, "Session 14") starts from the same converged pose.  The deck is
+then only `anklec export`'s.  --large-sliding drops SMALL SLIDING from every *CONTACT PAIR (ccx 2.20
+pairs the nodes anew in every Newton iteration up to the 8th, then freezes them; with it, once per
+increment); --end-deg ends the released rotation there (one or a few increments of a costly variant).
 """
 from __future__ import annotations
 
 import argparse
+import csv
 import math
 import re
+import sys
 from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from backends.calculix.writer import real  # noqa: E402
 
 PRINTS = ["*NODE PRINT, NSET=POSE", "U", "*NODE PRINT, NSET=REFROT", "U, RF", "*NODE PRINT, NSET=FIBERENDS", "U",
           "*END STEP"]
@@ -40,13 +55,69 @@ def refrot_at(dat: Path, time: float) -> dict[int, list[float]]:
     raise SystemExit(f"{dat}: no REFROT print at time {time}")
 
 
+def deck_bones(deck_text: str) -> list[tuple[str, int, int, int]]:
+    """(bone, reference node, rotation node, first pose marker = frame origin) from the deck's comments."""
+    return [(b, int(ref), int(rot), int(m0)) for b, ref, rot, m0 in re.findall(
+        r"\*\* bone (\w+) \(part \d+\): reference node (\d+) at .*rotation node (\d+), pose markers (\d+)-",
+        deck_text)]
+
+
+def node_xyz(deck_text: str, nodes) -> dict[int, np.ndarray]:
+    """Coordinates of `nodes` from the deck's *NODE blocks."""
+    want, out, in_nodes = set(nodes), {}, False
+    for line in deck_text.splitlines():
+        if line.startswith("**"):
+            continue
+        if line.startswith("*"):
+            in_nodes = line.split(",")[0].strip().upper() == "*NODE"
+            continue
+        if in_nodes:
+            n, *x = line.split(",")
+            if int(n) in want:
+                out[int(n)] = np.array([float(v) for v in x])
+    missing = want - out.keys()
+    if missing:
+        raise SystemExit(f"deck: no *NODE line for node(s) {sorted(missing)}")
+    return out
+
+
+def refrot_from_static(deck_text: str, folder: Path, at_deg: float, protocol: str | None = None
+                       ) -> dict[int, list[float]]:
+    """Node -> U of every bone's reference and rotation node at the static run's pose at input angle
+    `at_deg` (kinematics.csv: R_rel = Rz Ry Rx of yaw/pitch/roll, the frame origin moved by dx/dy/dz).
+    ccx's rotation node holds the rotation vector (nonlinmpc.f, RIGID: Rodrigues), the reference node
+    the motion of its own point: R_rel (ref - origin) + origin + d - ref."""
+    from anklelang.physics.kinematics import matrix_to_rotvec, zyx_matrix
+
+    rows = [r for r in csv.DictReader(open(folder / "kinematics.csv"))
+            if (protocol is None or r["protocol"] == protocol) and abs(float(r["input_deg"]) - at_deg) < 1e-6]
+    if not rows:
+        raise SystemExit(f"{folder}/kinematics.csv: no step at input angle {at_deg:g} deg")
+    step = max(int(r["step"]) for r in rows)
+    kin = {r["bone"]: r for r in rows if int(r["step"]) == step}
+    bones = deck_bones(deck_text)
+    xyz = node_xyz(deck_text, [n for _, ref, _, m0 in bones for n in (ref, m0)])
+    out = {}
+    for name, ref, rot, m0 in bones:
+        r = kin.get(name)
+        angles = np.radians([float(r[q]) for q in ("yaw_deg", "pitch_deg", "roll_deg")]) if r else np.zeros(3)
+        d = np.array([float(r[q]) for q in ("dx_mm", "dy_mm", "dz_mm")]) if r else np.zeros(3)
+        R = zyx_matrix(*angles)
+        o = xyz[m0]
+        out[ref] = list(R @ (xyz[ref] - o) + o + d - xyz[ref])
+        out[rot] = list(matrix_to_rotvec(R))
+    return out
+
+
 def cut(deck_text: str, u: dict[int, list[float]], frictionless: bool, step_deg: float,
-        new_step_at: float | None, jump: int = 4) -> str:
+        new_step_at: float | None, jump: int = 4, large_sliding: bool = False, end_at: float | None = None) -> str:
     bones = re.findall(r"\*\* bone (\w+) \(part \d+\): reference node (\d+) at .*rotation node (\d+)", deck_text)
     first_phase = deck_text.index("** phase ")
     model = deck_text[:first_phase]
     if frictionless:
         model = re.sub(r"\*FRICTION\n[^\n]*\n", "", model)
+    if large_sliding:
+        model = model.replace(", SMALL SLIDING\n", "\n")
     steps = deck_text[first_phase:].split("*STEP, NLGEOM, INC=100000\n")[1:]
     rot_nodes = {int(rot) for _, _, rot in bones}
     targets = [{int(n): v for n, d, v in re.findall(r"^(\d+), (\d), \2, ([-\d.e]+)$", st, re.M) if int(n) in rot_nodes}
@@ -77,14 +148,16 @@ def cut(deck_text: str, u: dict[int, list[float]], frictionless: bool, step_deg:
     out += [cload.rstrip("\n"), "*TEMPERATURE", seat(start_deg), *PRINTS]
     out += ["** hold there one increment (ccx pairs the contacts at the pose)", "*STEP, NLGEOM, INC=100000",
             controls.rstrip("\n"), "*STATIC", "1., 1., 1e-09, 1.", "*NODE PRINT, NSET=POSE", "U", "*END STEP"]
-    ends = [new_step_at, end_deg] if new_step_at is not None else [end_deg]
+    last = end_deg if end_at is None else end_at
+    ends = [new_step_at, last] if new_step_at is not None else [last]
     at = start_deg
     for stop in ends:
-        inc = min(1.0, step_deg / (stop - at))
+        n = round((stop - at) / step_deg)  # a whole number of increments when the span allows it
+        inc = 1.0 / n if n >= 1 and abs(n * step_deg - (stop - at)) < 1e-6 else min(1.0, step_deg / (stop - at))
         part = boundary.replace(f"{rot_node}, 3, 3, {_number(turn, rot_node)}", f"{rot_node}, 3, 3, "
                                 f"{math.radians(stop):.10g}")
         out += [f"** released: the rotation from {at:.4f} to {stop:g} deg", "*STEP, NLGEOM, INC=100000",
-                controls.rstrip("\n"), "*STATIC", f"{inc:.6g}, 1., 1e-09, {inc:.6g}", part.rstrip("\n"),
+                controls.rstrip("\n"), "*STATIC", f"{real(inc)}, 1., 1e-09, {real(inc)}", part.rstrip("\n"),
                 "*TEMPERATURE", seat(stop), *PRINTS]
         at = stop
     return "\n".join(out) + "\n"
@@ -97,16 +170,28 @@ def _number(step_text: str, node: int) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("deck", type=Path)
-    ap.add_argument("--time", type=float, required=True, help="ccx total time of a converged increment (its .dat)")
+    start = ap.add_mutually_exclusive_group(required=True)
+    start.add_argument("--time", type=float, help="ccx total time of a converged increment (the deck's .dat)")
+    start.add_argument("--from-static", type=Path, help="a static run folder: start at its pose at --at-deg")
+    ap.add_argument("--at-deg", type=float, help="with --from-static: the input angle of the start pose")
+    ap.add_argument("--protocol", help="with --from-static: the protocol's rows of kinematics.csv (default: all)")
     ap.add_argument("-o", "--out", type=Path, required=True)
     ap.add_argument("--frictionless", action="store_true")
     ap.add_argument("--step-deg", type=float, default=2.0)
     ap.add_argument("--new-step-at", type=float, help="deg: the released rotation continues in a new ccx step there")
+    ap.add_argument("--large-sliding", action="store_true", help="pair the contacts in every iteration (<= 8)")
+    ap.add_argument("--end-deg", type=float, help="end the released rotation at this angle (default: the deck's)")
     args = ap.parse_args(argv)
     text = args.deck.read_text()
-    u = refrot_at(args.deck.with_suffix(".dat"), args.time)
+    if args.from_static is not None:
+        if args.at_deg is None:
+            ap.error("--from-static needs --at-deg")
+        u = refrot_from_static(text, args.from_static, args.at_deg, args.protocol)
+    else:
+        u = refrot_at(args.deck.with_suffix(".dat"), args.time)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(cut(text, u, args.frictionless, args.step_deg, args.new_step_at))
+    args.out.write_text(cut(text, u, args.frictionless, args.step_deg, args.new_step_at,
+                            large_sliding=args.large_sliding, end_at=args.end_deg))
     print(f"wrote {args.out}")
     return 0
 

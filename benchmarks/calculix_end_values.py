@@ -1,6 +1,7 @@
 """The last converged increment of a ccx .dat (a full run or a cut deck) against static run folders.
 
     python benchmarks/calculix_end_values.py CUT/ER30.dat STATIC_DIR [STATIC_DIR ...] [--spec S --protocol P]
+        [--time T --at-deg A]      # another increment (ccx total time T) against the static runs at angle A
 
 For a cut deck (benchmarks/calculix_cut_deck.py), whose read-back `anklec run` cannot do: the bones'
 poses from the printed pose markers and the fibers' forces from the printed fiber ends (the deck's
@@ -25,16 +26,24 @@ QUANTITIES = ("yaw_deg", "pitch_deg", "roll_deg", "dx_mm", "dy_mm", "dz_mm")
 MIN_FORCE = 5.0
 
 
-def ccx_end(dat: Path, spec: str, protocol: str) -> dict:
+def ccx_end(dat: Path, spec: str, protocol: str, time: float | None = None, model=None) -> dict:
+    """The ccx increment at total time `time` (default: the last converged one)."""
     from anklelang.compiler import compile_file
     from anklelang.physics.kinematics import relative_motion
     from backends.calculix.deck import export_deck
     from backends.calculix.results import _ligaments, pose, read_dat
 
-    model = compile_file(spec)
+    model = model or compile_file(spec)
     with tempfile.TemporaryDirectory() as tmp:
         info = export_deck(model, protocol, Path(tmp) / "d.inp")
-    inc = read_dat(dat, 0)[-1]
+    incs = read_dat(dat, 0)
+    if time is None:
+        inc = incs[-1]
+    else:
+        found = [i for i in incs if abs(i.time - time) < 1e-6]
+        if not found:
+            raise SystemExit(f"{dat}: no converged increment at time {time:g} (have {incs[0].time:g} .. {incs[-1].time:g})")
+        inc = found[0]
     kin = {}
     for b in model.bones:
         if b.name == model.ground:
@@ -48,14 +57,18 @@ def ccx_end(dat: Path, spec: str, protocol: str) -> dict:
     return {"time": inc.time, "kinematics": kin, "ligaments": forces, "moment_Nm": moment}
 
 
-def static_end(folder: Path) -> dict:
+def static_end(folder: Path, at: float | None = None) -> dict:
+    """The static run's values at input angle `at` (default: its last)."""
     kin_rows = list(csv.DictReader(open(folder / "kinematics.csv")))
-    last = max(float(r["input_deg"]) for r in kin_rows)
-    kin = {r["bone"]: [float(r[q]) for q in QUANTITIES] for r in kin_rows if float(r["input_deg"]) == last}
+    last = max(float(r["input_deg"]) for r in kin_rows) if at is None else at
+    kin = {r["bone"]: [float(r[q]) for q in QUANTITIES] for r in kin_rows if abs(float(r["input_deg"]) - last) < 1e-6}
     forces = {r["ligament"]: float(r["force_N"]) for r in csv.DictReader(open(folder / "ligaments.csv"))
-              if float(r["input_deg"]) == last}
-    moment = [float(r["moment_Nm"]) for r in csv.DictReader(open(folder / "loads.csv"))
-              if float(r["input_deg"]) == last][-1]
+              if abs(float(r["input_deg"]) - last) < 1e-6}
+    moments = [float(r["moment_Nm"]) for r in csv.DictReader(open(folder / "loads.csv"))
+               if abs(float(r["input_deg"]) - last) < 1e-6]
+    if not kin or not moments:
+        raise SystemExit(f"{folder}: no step at input angle {last:g} deg")
+    moment = moments[-1]
     return {"angle": last, "kinematics": kin, "ligaments": forces, "moment_Nm": moment}
 
 
@@ -89,10 +102,12 @@ def main(argv=None) -> int:
     ap.add_argument("static", type=Path, nargs="+")
     ap.add_argument("--spec", default=str(ROOT / "specs" / "refined.ankle"))
     ap.add_argument("--protocol", default="ER30")
+    ap.add_argument("--time", type=float, help="ccx total time of the increment (default: the last)")
+    ap.add_argument("--at-deg", type=float, help="the static runs' input angle (default: their last)")
     args = ap.parse_args(argv)
-    c = ccx_end(args.dat, args.spec, args.protocol)
+    c = ccx_end(args.dat, args.spec, args.protocol, args.time)
     for folder in args.static:
-        compare(c, static_end(folder), str(folder))
+        compare(c, static_end(folder, args.at_deg), str(folder))
     return 0
 
 

@@ -639,3 +639,59 @@ def test_contact_surfaces_are_tets_with_the_surface_triangle_as_face_s1(tmp_path
         outward = tri.mean(axis=1) - np.asarray(meshes[bone].centroid)  # a box: convex
         assert (np.einsum("ij,ij->i", normal, outward) > 0).all(), p.master
     assert info.n_wedges == len(deck.wedges) >= len(used)
+
+
+def test_a_cut_deck_can_start_from_a_static_runs_pose(tmp_path):
+    """benchmarks/calculix_cut_deck.py --from-static (docs/validation.md "Session 14"): the reference and
+    rotation nodes' values that ccx's rigid bodies (rotation vector, Rodrigues; the reference node's own
+    motion) turn into the static run's pose, read back from the pose markers exactly as a ccx run is."""
+    import csv
+    import sys
+    from pathlib import Path
+
+    from anklelang.physics.kinematics import relative_motion, rotvec_to_matrix
+    from backends.calculix.results import Increment, pose
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from calculix_cut_deck import cut, node_xyz, refrot_from_static
+
+    model = three_bone_model()
+    proto = model.protocols[0]  # the turn about a point off cal's frame origin: its reference node sits there
+    off = [ph.model_copy(update={"rotation": ph.rotation.model_copy(update={"point": (3.0, -2.0, 16.0)})})
+           if ph.rotation is not None else ph for ph in proto.phases]
+    model = model.model_copy(update={"protocols": [proto.model_copy(update={"phases": off})]})
+    info = export_deck(model, "ER", tmp_path / "ER.inp")
+    assert np.linalg.norm(info.bones["cal"].ref_xyz - np.asarray(model.bone("cal").frame.origin)) > 1.0
+    text = (tmp_path / "ER.inp").read_text()
+    kin = {"mid": (4.0, -3.0, 2.5, 0.3, -0.2, 0.4), "cal": (12.0, 0.0, 0.0, 1.1, 0.6, -0.7)}
+    cols = ("protocol", "step", "input_deg", "bone", "yaw_deg", "pitch_deg", "roll_deg", "dx_mm", "dy_mm", "dz_mm")
+    with open(tmp_path / "kinematics.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for step, at in ((7, 10.0), (8, 12.0)):  # the pose at 12 deg is the one asked for
+            for bone, v in kin.items():
+                w.writerow(["ER", step, at, bone, *(x * at / 12.0 for x in v)])
+    u = refrot_from_static(text, tmp_path, 12.0)
+    assert set(u) == {k for b in info.bones.values() for k in (b.ref, b.rot)}
+    xyz = node_xyz(text, [k for b in info.bones.values() for k in b.markers])
+    inc = Increment(time=0.0)
+    for name, b in info.bones.items():  # ccx's rigid body: x' = ref + u_ref + R(u_rot) (x - ref)
+        R = rotvec_to_matrix(u[b.rot])
+        for m in b.markers:
+            inc.u[m] = b.ref_xyz + np.asarray(u[b.ref]) + R @ (xyz[m] - b.ref_xyz) - xyz[m]
+    for bone in model.bones:
+        R, x = pose(info, bone.name, inc)
+        yaw, pitch, roll, d = relative_motion(R, x, bone.frame.R, np.asarray(bone.frame.origin, float))
+        want = kin.get(bone.name, (0.0,) * 6)
+        np.testing.assert_allclose(np.degrees([yaw, pitch, roll]), want[:3], atol=1e-9)
+        np.testing.assert_allclose(d, want[3:], atol=1e-9)
+    # the released rotation starts from the static angle; --large-sliding pairs in every iteration
+    rot = info.bones["cal"].rot
+    steps = cut(text, u, False, 1.0, None).split("*STEP, NLGEOM, INC=100000")[1:]
+    assert f"\n{rot}, 3, 3, {u[rot][2]:.9g}\n" in steps[1]
+    paired = text.replace("** phase ", "*CONTACT PAIR, INTERACTION=IX, TYPE=NODE TO SURFACE, SMALL SLIDING\nS, M\n"
+                          "** phase ", 1)
+    assert "SMALL SLIDING" in cut(paired, u, False, 1.0, None)
+    large = cut(paired, u, False, 1.0, None, large_sliding=True, end_at=13.0)
+    assert "SMALL SLIDING" not in large and "TYPE=NODE TO SURFACE\nS, M" in large
+    assert large.split("*STEP, NLGEOM, INC=100000")[-1].count(f"{rot}, 3, 3, {np.radians(13.0):.10g}") == 1
