@@ -16,8 +16,10 @@ stop at 22.56 deg was reproduced and located with it: docs/validation.md, "Sessi
 
 --from-static DIR --at-deg A takes the start pose from a static run folder (its kinematics.csv at input
 angle A) instead of a ccx .dat: no ccx run is needed to reach the start, and every increment size of an
-increment study (docs/validation.md, "Session 14") starts from the same converged pose.  The deck is
-then only `anklec export`'s.  --large-sliding drops SMALL SLIDING from every *CONTACT PAIR (ccx 2.20
+increment study (docs/validation.md, "Session 14") starts from the same pose.  The deck is then only
+`anklec export`'s.  That pose is the static driver's equilibrium, not ccx's: a step with the bones released
+at the start angle lets them find ccx's first (started as the turn's first increment, the jump was
+extrapolated into its second: 1.3e5 N*mm on the fibula's rotation node, diverging).  --large-sliding drops SMALL SLIDING from every *CONTACT PAIR (ccx 2.20
 pairs the nodes anew in every Newton iteration up to the 8th, then freezes them; with it, once per
 increment); --end-deg ends the released rotation there (one or a few increments of a costly variant).
 """
@@ -110,7 +112,8 @@ def refrot_from_static(deck_text: str, folder: Path, at_deg: float, protocol: st
 
 
 def cut(deck_text: str, u: dict[int, list[float]], frictionless: bool, step_deg: float,
-        new_step_at: float | None, jump: int = 4, large_sliding: bool = False, end_at: float | None = None) -> str:
+        new_step_at: float | None, jump: int = 4, large_sliding: bool = False, end_at: float | None = None,
+        settle_free: bool = False) -> str:
     bones = re.findall(r"\*\* bone (\w+) \(part \d+\): reference node (\d+) at .*rotation node (\d+)", deck_text)
     first_phase = deck_text.index("** phase ")
     model = deck_text[:first_phase]
@@ -148,6 +151,12 @@ def cut(deck_text: str, u: dict[int, list[float]], frictionless: bool, step_deg:
     out += [cload.rstrip("\n"), "*TEMPERATURE", seat(start_deg), *PRINTS]
     out += ["** hold there one increment (ccx pairs the contacts at the pose)", "*STEP, NLGEOM, INC=100000",
             controls.rstrip("\n"), "*STATIC", "1., 1., 1e-09, 1.", "*NODE PRINT, NSET=POSE", "U", "*END STEP"]
+    if settle_free:
+        part = boundary.replace(f"{rot_node}, 3, 3, {_number(turn, rot_node)}", f"{rot_node}, 3, 3, {start_rad:.10g}")
+        out += [f"** released at {start_deg:.4f} deg: the bones find ccx's equilibrium there (a step of its own, so the "
+                "turn's second increment does not extrapolate that jump)", "*STEP, NLGEOM, INC=100000",
+                controls.rstrip("\n"), "*STATIC", "1., 1., 1e-09, 1.", part.rstrip("\n"),
+                "*TEMPERATURE", seat(start_deg), *PRINTS]
     last = end_deg if end_at is None else end_at
     ends = [new_step_at, last] if new_step_at is not None else [last]
     at = start_deg
@@ -191,7 +200,8 @@ def main(argv=None) -> int:
         u = refrot_at(args.deck.with_suffix(".dat"), args.time)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(cut(text, u, args.frictionless, args.step_deg, args.new_step_at,
-                            large_sliding=args.large_sliding, end_at=args.end_deg))
+                            large_sliding=args.large_sliding, end_at=args.end_deg,
+                            settle_free=args.from_static is not None))
     print(f"wrote {args.out}")
     return 0
 

@@ -78,6 +78,38 @@ def table(runs: dict[float, dict], statics: dict[str, dict]) -> list[str]:
     return rows
 
 
+def counts(c: dict, s: dict) -> tuple[int, int, int, int, float, str]:
+    """(kinematic values within 1 deg / 0.5 mm, of, ligaments of >= 5 N within 10 %, of, moment %, the largest
+    kinematic difference) of one ccx end against one static end, as calculix_end_values.compare counts them."""
+    import numpy as np
+
+    nin = nk = w10 = n5 = 0
+    worst = (0.0, "")
+    for bone, cv in c["kinematics"].items():
+        diff = np.array(cv) - np.array(s["kinematics"][bone])
+        for i, v in enumerate(diff):
+            tol = 1.0 if i < 3 else 0.5
+            nk, nin = nk + 1, nin + (abs(v) <= tol)
+            if abs(v) / tol > worst[0]:
+                worst = (abs(v) / tol, f"{bone} {('yaw', 'pitch', 'roll', 'dx', 'dy', 'dz')[i]} {v:+.2f}")
+    for name, f in c["ligaments"].items():
+        sf = s["ligaments"].get(name, 0.0)
+        if sf >= MIN_FORCE:
+            n5 += 1
+            w10 += abs(f / sf - 1.0) <= 0.10
+    return nin, nk, w10, n5, 100.0 * (c["moment_Nm"] / s["moment_Nm"] - 1.0), worst[1]
+
+
+def count_table(runs: dict[float, dict], statics: dict[str, dict]) -> list[str]:
+    rows = ["| ccx increment | reference | kinematics within 1° / 0.5 mm | largest (° / mm) | ligaments ≥ 5 N within 10 % "
+            "| moment |", "|---|---|---|---|---|---|"]
+    for h in sorted(runs, reverse=True):
+        for name, s in statics.items():
+            nin, nk, w10, n5, m, worst = counts(runs[h], s)
+            rows.append(f"| {h:g}° | {name} | {nin} / {nk} | {worst} | {w10} / {n5} | {m:+.1f} % |")
+    return rows
+
+
 def main(argv=None) -> int:
     from anklelang.compiler import compile_file
     from calculix_end_values import ccx_end, compare, static_end
@@ -105,6 +137,8 @@ def main(argv=None) -> int:
                 print(f"\n# ccx at {h:g} deg increments")
                 compare(r, statics[folder.name], str(folder))
     print("\n".join(table(runs, statics)))
+    print()
+    print("\n".join(count_table(runs, statics)))
     return 0
 
 

@@ -1,6 +1,7 @@
 """The static driver moved, one step at a time, to the CalculiX deck's contact discretisation.
 
     python benchmarks/calculix_static_variants.py [--variants default,every,classes] [--step-deg 0.5] --out DIR
+        [--friction MU]     # every contact at MU (0: frictionless) instead of the spec's: DIR/<variant>_mu<MU>
 
 Both solve the same elastic-foundation law (the deck's pressure-overclosure tables are the static
 driver's law, docs/lsdyna.md "CalculiX deck"); what differs is where and how it is sampled:
@@ -63,6 +64,7 @@ def main(argv=None) -> int:
     ap.add_argument("--protocol", default="ER30")
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--step-deg", type=float, default=None)
+    ap.add_argument("--friction", type=float, help="every contact's friction (default: the spec's)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
     from anklelang.commands.run import _finite, _summary
@@ -75,14 +77,15 @@ def main(argv=None) -> int:
             ap.error(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
         t0 = time.process_time()
         fm = force_model(model, variant)
-        res = run_static(model, args.protocol, force_model=fm,
+        res = run_static(model, args.protocol, force_model=fm, friction=args.friction,
                          **({"step_deg": args.step_deg} if args.step_deg else {}))
         cpu = time.process_time() - t0
-        out = args.out / variant
+        out = args.out / (variant if args.friction is None else f"{variant}_mu{args.friction:g}")
         out.mkdir(parents=True, exist_ok=True)
         res.write_csv(out)
         summary = _summary(model, args.spec, "static", {args.protocol: res}, 0.0)
         summary["static_variant"] = variant
+        summary["friction_override"] = args.friction
         (out / "summary.json").write_text(json.dumps(_finite(summary), indent=1, default=float))
         n = sum(len(s.areas) for s in fm.sides)
         print(f"{variant}: {n} contact samples, {cpu:.1f} s CPU -> {out}")

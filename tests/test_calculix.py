@@ -689,6 +689,9 @@ def test_a_cut_deck_can_start_from_a_static_runs_pose(tmp_path):
     rot = info.bones["cal"].rot
     steps = cut(text, u, False, 1.0, None).split("*STEP, NLGEOM, INC=100000")[1:]
     assert f"\n{rot}, 3, 3, {u[rot][2]:.9g}\n" in steps[1]
+    free = cut(text, u, False, 1.0, None, settle_free=True).split("*STEP, NLGEOM, INC=100000")[1:]
+    assert len(free) == len(steps) + 1  # the bones released at the start angle in a step of their own
+    assert f"\n{rot}, 3, 3, {u[rot][2]:.10g}\n" in free[3] and f"\n{info.bones['mid'].ref}, 1, 1," not in free[3]
     paired = text.replace("** phase ", "*CONTACT PAIR, INTERACTION=IX, TYPE=NODE TO SURFACE, SMALL SLIDING\nS, M\n"
                           "** phase ", 1)
     assert "SMALL SLIDING" in cut(paired, u, False, 1.0, None)
