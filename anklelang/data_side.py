@@ -41,11 +41,14 @@ def moment_sign(axis) -> int | None:
 
 def mirror_records(records, moment_axes: dict[str, object]):
     """`records` of the other side in the model's convention.  `moment_axes` maps a case to the axis about which
-    its protocol's last rotation turns (the axis its `moment` rows are about; None where it has none)."""
+    its protocol's last rotation turns (the axis its `moment` rows are about; None where it has none).  A moment
+    row of a case not in it (no `case` line maps it, so nothing compares it) stays as written."""
     out = []
     for r in records:
         if r.quantity in FLIPPED:
             s = -1
+        elif r.quantity == "moment" and r.case not in moment_axes:
+            s = 1
         elif r.quantity == "moment":
             axis = moment_axes.get(r.case)
             s = None if axis is None else moment_sign(axis)
@@ -75,11 +78,12 @@ def dataset_records(model, ds):
     return in_model_convention(model, ds, load_recordings(ds.file))
 
 
-def in_model_convention(model, ds, records):
-    """`records` read from data set `ds`'s file, mirrored if they are of the other foot (else as they are)."""
+def in_model_convention(model, ds, records, cases: dict[str, str] | None = None):
+    """`records` read from data set `ds`'s file, mirrored if they are of the other foot (else as they are).
+    `cases`: the case -> protocol map the reader compares by (default: the data block's `case` lines)."""
     if ds is None or not needs_mirror(getattr(model, "side", "right"), getattr(ds, "side", None)):
         return records
-    axes = {case: last_rotation_axis(model, proto) for case, proto in ds.cases.items()}
+    axes = {case: last_rotation_axis(model, proto) for case, proto in (ds.cases if cases is None else cases).items()}
     return mirrored_or_error(records, axes, ds.file)
 
 

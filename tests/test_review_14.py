@@ -70,3 +70,44 @@ def test_a_world_mesh_of_the_fe_decks_is_indexed_by_its_own_geometry(monkeypatch
     SurfaceIndex.of(first)
     d = SurfaceIndex.of(second).nearest(np.asarray(second.vertices)[:100], signed=False)[1]
     assert float(np.max(d)) < 1e-9  # its own vertices lie on its surface (25 mm off with the stale key)
+
+
+def _left_csv(path, extra_rows):
+    rows = ["case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\n",
+            "ER,30,talus,yaw,-17,1.8,,,deg\n", "ER,30,calcaneus,moment,-30,3,,,Nm\n"] + extra_rows
+    path.write_text("".join(rows))
+    return path
+
+
+def test_a_moment_row_no_case_line_reads_does_not_stop_the_other_foots_data(tmp_path):
+    """`side left` mirrors a moment by the axis of the protocol its case maps to; a moment row of a case no `case`
+    line of the block maps (the same file read by another block, or rows not yet used: a warning) has no such axis
+    and was refused as 'about no rotation': an error at check, and `anklec run` dropped the whole data set."""
+    from anklelang.compiler import compile_text
+    from anklelang.data_side import dataset_records
+    from test_language_errors import HERE, MINI, diags
+
+    csv = _left_csv(tmp_path / "left.csv", ["EV,20,calcaneus,moment,12,1,,,Nm\n"])
+    spec = MINI + f'\ndata lab {{\n  file "{csv}"\n  case ER -> ER30\n  side left\n}}\n'
+    errs = [d.message for d in diags(spec) if d.is_error]
+    assert errs == [], errs
+    model = compile_text(spec, HERE)
+    got = {(r.case, r.quantity): r.value for r in dataset_records(model, model.datasets[0])}
+    assert got == {("ER", "yaw"): 17.0, ("ER", "moment"): 30.0, ("EV", "moment"): 12.0}  # EV: read by nothing
+
+
+def test_the_diagnosis_mirrors_a_moment_of_a_case_named_like_its_protocol(tmp_path):
+    """`anklec diagnose` maps a recorded case with no `case` line to the protocol of its name; its moment row was
+    refused as 'about no rotation' though the protocol turns about Z."""
+    from anklelang.compiler import compile_text
+    from anklelang.data import load_recordings
+    from anklelang.diagnose.pipeline import _in_model_convention, case_protocols
+    from test_language_errors import HERE, MINI
+
+    csv = _left_csv(tmp_path / "left.csv", ["ER30,30,calcaneus,moment,-25,1,,,Nm\n"])
+    model = compile_text(MINI + f'\ndata lab {{\n  file "{csv}"\n  case ER -> ER30\n  side left\n}}\n', HERE)
+    records = load_recordings(csv)
+    mapping, dataset = case_protocols(model, str(csv), ["ER", "ER30"])
+    assert mapping == {"ER": "ER30", "ER30": "ER30"} and dataset == "lab"
+    got = {r.case: r.value for r in _in_model_convention(model, dataset, records, mapping) if r.quantity == "moment"}
+    assert got == {"ER": 30.0, "ER30": 25.0}
