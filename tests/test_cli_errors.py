@@ -338,3 +338,12 @@ def test_an_os_error_is_a_one_line_error_not_a_crash(capsys, spec, tmp_path, mon
     assert rc == 1
     assert error_lines(err)[0] == f"anklec: error: cannot access {tmp_path / 'm.json'}: Permission denied"
     assert error_lines(err)[1].startswith("hint: ")
+
+
+def test_view_of_a_spec_with_warnings_prints_them_and_writes_the_page(capsys, spec, tmp_path):
+    """`import sys` inside the `-o` suffix branch made sys local to run(): a spec with any warning and an .html
+    output ended in an internal error (UnboundLocalError), so `make demo` failed once the reference spec warned."""
+    warned = spec.parent / "warned_view.ankle"
+    warned.write_text(spec.read_text().replace("load talus 20 N", "load tibia 20 N", 1))  # loads the ground: a warning
+    rc, err = cli(capsys, "view", warned, "-o", tmp_path / "v.html")
+    assert rc == 0 and "warning:" in err and "ground bone" in err and (tmp_path / "v.html").is_file()

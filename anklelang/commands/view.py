@@ -30,8 +30,6 @@ def run(args) -> int:
         raise UserError("--protocol and --results go together (animate a protocol from a run's results)")
     check_output_file(args.output, create_parents=True, example="model.html")
     if Path(args.output).suffix.lower() not in (".html", ".htm"):
-        import sys
-
         print(f"anklec: warning: -o {args.output}: the viewer is an HTML page; name it .html so that a browser "
               "opens it", file=sys.stderr)
     if args.results is not None:
