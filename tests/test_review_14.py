@@ -111,3 +111,25 @@ def test_the_diagnosis_mirrors_a_moment_of_a_case_named_like_its_protocol(tmp_pa
     assert mapping == {"ER": "ER30", "ER30": "ER30"} and dataset == "lab"
     got = {r.case: r.value for r in _in_model_convention(model, dataset, records, mapping) if r.quantity == "moment"}
     assert got == {"ER": 30.0, "ER30": 25.0}
+
+
+def test_the_diagnosis_of_another_file_is_not_mirrored_by_a_block_that_reads_its_cases(tmp_path):
+    """`anklec diagnose --data FILE` with FILE in no data block takes its case map from a block whose cases it
+    covers (the concealed-effect cases diagnose synthetic recordings, in the model's convention, this way); that
+    block's `side` is of its own file, as its marker_offset and zero_at are (not applied to FILE either), so FILE is
+    read as written: mirrored, every yaw of the synthetic recordings was compared with its negative."""
+    from anklelang.compiler import compile_text
+    from anklelang.data import load_recordings
+    from anklelang.diagnose.pipeline import _in_model_convention, case_protocols
+    from test_language_errors import HERE, MINI
+
+    lab = _left_csv(tmp_path / "left.csv", [])
+    model = compile_text(MINI + f'\ndata lab {{\n  file "{lab}"\n  case ER -> ER30\n  side left\n}}\n', HERE)
+    other = tmp_path / "synthetic.csv"
+    other.write_text("case,input_angle_deg,bone,quantity,value,sd,lower,upper,unit\nER,30,talus,yaw,17,1.8,,,deg\n")
+    mapping, dataset = case_protocols(model, str(other), ["ER"])
+    assert mapping == {"ER": "ER30"}  # the block's case map is used
+    got = _in_model_convention(model, dataset, load_recordings(other), mapping, str(other))
+    assert [r.value for r in got] == [17.0]
+    mirrored = _in_model_convention(model, dataset, load_recordings(lab), mapping, str(lab))
+    assert [r.value for r in mirrored if r.quantity == "yaw"] == [17.0]  # its own file: mirrored

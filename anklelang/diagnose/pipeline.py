@@ -93,14 +93,19 @@ def case_protocols(model, data_path: str, cases: list[str]) -> tuple[dict[str, s
     return out, (chosen.name if chosen is not None else None)
 
 
-def _in_model_convention(model, dataset: str | None, records, mapping: dict[str, str] | None = None):
+def _in_model_convention(model, dataset: str | None, records, mapping: dict[str, str] | None = None,
+                         data_path: str | None = None):
     """The recordings mirrored into the model's side where the spec's data block for them says `side` of the
     other foot (a row that cannot be is a DiagnoseError at its line); `mapping`: case -> protocol as the
-    diagnosis reads them (a case with no `case` line is its protocol's namesake)."""
+    diagnosis reads them (a case with no `case` line is its protocol's namesake).  Only the block that reads
+    `data_path` says its side: one that lent its case map to another file does not (as its marker_offset and
+    zero_at do not: readout.dataset_view)."""
     from anklelang.data import RecordingError
     from anklelang.data_side import in_model_convention
 
     ds = next((d for d in model.datasets if d.name == dataset), None)
+    if ds is not None and data_path is not None and os.path.abspath(ds.file) != os.path.abspath(data_path):
+        ds = None
     try:
         return in_model_convention(model, ds, records, mapping)
     except RecordingError as exc:
@@ -152,7 +157,7 @@ def run_diagnosis(spec_path: str, data_path: str, out_dir: str, opts: Options | 
         raise DiagnoseError(f"{data_path}: no recorded values")
     cases = list(dict.fromkeys(r.case for r in records))
     mapping, dataset = case_protocols(model, data_path, cases)
-    records = _in_model_convention(model, dataset, records, mapping)
+    records = _in_model_convention(model, dataset, records, mapping, data_path)
     _check_named(model, records, data_path)
     _check_reached(model, records, mapping, data_path)
     obs = Observations.from_records(records, mapping)
