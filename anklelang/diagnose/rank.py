@@ -172,7 +172,7 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
     chi_recal = min(chi0, float(z_recal @ z_recal))
     if chi_recal == chi0:
         recal_values, z_recal, z_hold_recal = {}, z0, z_hold_base
-    chi_one_step, chord_note = chi_recal, []
+    chi_one_step, chord_note, z_hold_one_step = chi_recal, [], z_hold_recal
     if recal_values:  # the null model at its optimum: the toe step iterated (recalibrate.iterate, session 14)
         (d_it, z_it, steps), = iterate(ev, rc, fit_obs, [(None, None, d, z_recal)])
         if steps:
@@ -183,10 +183,12 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
             chord_note = [f"the toe recalibration iterated ({steps} more verified step(s) on its Jacobian): the "
                           f"fitted cases' chi-square {chi_one_step:.1f} after one step, {chi_recal:.1f} after them; "
                           "every mechanism is tested against the latter"]
-    # held-out reference: the better of the as-specified and the recalibrated model
+    # held-out reference: the better of the as-specified and the recalibrated model (one step or iterated: the
+    # iterations fit the fitted cases better and can predict the held-out ones worse, toe_null 1.23 -> 1.27)
     z_hold_ref = z_hold_base
-    if has_hold and rms(z_hold_recal) < rms(z_hold_base):
-        z_hold_ref = z_hold_recal
+    for z_h in (z_hold_one_step, z_hold_recal):
+        if has_hold and z_h is not None and rms(z_h) < rms(z_hold_ref):
+            z_hold_ref = z_h
     screens = screen_all(ev, cands, fit_obs, z0, rc, progress)
     screens.sort(key=lambda s: -s.score)
     top = refit_set(screens, n_refit)
