@@ -306,3 +306,33 @@ def _obs_of(seed):
         np.random.default_rng(seed).normal(0, 0.5, len(obs))
     return obs
 
+
+
+def test_a_fit_the_iterated_null_would_reject_gets_the_same_iterations():
+    """recalibrate.same_chance: recordings with the toe change and a real pitch offset (0.8 deg, noise 0.5).  With
+    its one toe step the offset's fit keeps the residual one linearised step leaves, so against the iterated null
+    it would fail the likelihood-ratio test; given the null's iterations from its own toes it passes."""
+    from anklelang.diagnose.recalibrate import iterate, recalibration, same_chance
+    from test_diagnose import _pitch_offset
+
+    ev, pitch = _SlackToeEvaluator(), _Effect("pitch", [Param("p", "deg", -10, 10, 0, 0.5, 0.5)], _pitch_offset)
+    obs = _obs_of(1)
+    obs.value = obs.value + _pitch_offset(np.array([0.8]), obs)
+    fit, _ = obs.split(["DF_ER"])
+    n, c2 = len(fit), lambda z: float(z @ z)
+    z0 = ev.z(None, None, fit)
+    rc = recalibration(ev, fit, z0)
+    d1 = rc.solve(z0)
+    z1 = ev.z(None, None, fit, rc.values(d1))
+    (d_it, z_it, steps), = iterate(ev, rc, fit, [(None, None, d1, z1)])
+    assert steps >= 1 and c2(z_it) < c2(z1) - 20  # the null gains much from its iterations
+    x = np.array([0.8])
+    zm0 = ev.z(pitch, x, fit)
+    zm1 = ev.z(pitch, x, fit, rc.values(rc.solve(zm0)))
+    f = NS(cand=pitch, x=x, z_mech_recal=zm1, chi2_mech_recal=c2(zm1), recal_values=rc.values(rc.solve(zm0)),
+           evidence=stats.evidence(c2(z1), c2(zm1), n, 1, 1))
+    assert f.evidence.passes_lr and f.evidence.passes_bic  # against the one-step null
+    assert not stats.evidence(c2(z_it), c2(zm1), n, 1, 1).passes_lr  # its one step against the iterated null
+    same_chance(ev, rc, fit, [f], c2(z1), c2(z_it), 1)
+    assert f.chord_steps >= 1 and f.chi2_mech_recal < c2(zm1) - 20
+    assert f.evidence.passes_lr and f.evidence.chi2_recal == pytest.approx(c2(z_it))
