@@ -133,3 +133,22 @@ def test_the_diagnosis_of_another_file_is_not_mirrored_by_a_block_that_reads_its
     assert [r.value for r in got] == [17.0]
     mirrored = _in_model_convention(model, dataset, load_recordings(lab), mapping, str(lab))
     assert [r.value for r in mirrored if r.quantity == "yaw"] == [17.0]  # its own file: mirrored
+
+
+def test_a_toe_step_whose_run_fails_is_left_out_of_the_recalibration():
+    """recalibrate.recalibration took (z1 - z0) / h for every toe step, and Evaluator.z_batch gives None for a run
+    that fails (a response not reached: KeyError/ValueError): the diagnosis ended in a TypeError traceback."""
+    from anklelang.diagnose.recalibrate import recalibration
+
+    z0 = np.array([1.0, -2.0, 0.5])
+
+    class Ev:
+        def recal_parameters(self):
+            return [("ligament.A.toe", 1.0, 0.0, 2.0), ("ligament.B.toe", 1.0, 0.0, 2.0)]
+
+        def z_batch(self, jobs):
+            return [None, z0 + np.array([0.3, 0.0, -0.3])]
+
+    rc = recalibration(Ev(), None, z0)
+    assert rc.paths == ["ligament.B.toe"] and rc.J.shape == (3, 1)
+    assert rc.J[:, 0] == pytest.approx([1.0, 0.0, -1.0])

@@ -173,6 +173,9 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
     if chi_recal == chi0:
         recal_values, z_recal, z_hold_recal = {}, z0, z_hold_base
     chi_one_step, chord_note, z_hold_one_step = chi_recal, [], z_hold_recal
+    if rc.failed:  # (recalibrate.recalibration: a toe step whose run failed has no derivative)
+        chord_note.append(f"the toe recalibration leaves out {', '.join(rc.failed)}: its finite-difference run "
+                          "failed, so the model without a mechanism was not recalibrated there")
     if recal_values:  # the null model at its optimum: the toe step iterated (recalibrate.iterate, session 14)
         (d_it, z_it, steps), = iterate(ev, rc, fit_obs, [(None, None, d, z_recal)])
         if steps:
@@ -180,7 +183,7 @@ def rank(ev: Evaluator, cands: list[Candidate], fit_obs: Observations, hold_obs:
             if has_hold:
                 zh = ev.z(None, None, hold_obs, recal_values)
                 z_hold_recal = np.full(len(hold_obs), PENALTY_Z) if zh is None else zh
-            chord_note = [f"the toe recalibration iterated ({steps} more verified step(s) on its Jacobian): the "
+            chord_note += [f"the toe recalibration iterated ({steps} more verified step(s) on its Jacobian): the "
                           f"fitted cases' chi-square {chi_one_step:.1f} after one step, {chi_recal:.1f} after them; "
                           "every mechanism is tested against the latter"]
     # held-out reference: the better of the as-specified and the recalibrated model (one step or iterated: the

@@ -15,7 +15,7 @@ verdict is decided at the same recalibration effort.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import lsq_linear
@@ -34,6 +34,7 @@ class Recalibration:
     lower: np.ndarray
     upper: np.ndarray
     J: np.ndarray  # (n_fit, m)
+    failed: list[str] = field(default_factory=list)  # toe regions whose finite-difference run failed (left out)
 
     def solve(self, z: np.ndarray) -> np.ndarray:
         """Toe changes minimising ||z + J d|| within bounds (linearised)."""
@@ -119,8 +120,11 @@ def recalibration(ev, obs: Observations, z0: np.ndarray) -> Recalibration:
         if abs(h) >= 1e-3:  # else no room to recalibrate within the bounds
             steps.append((path, value, lower, upper, h))
     zs = ev.z_batch([(None, None, obs, {path: value + h}) for path, value, _, _, h in steps])
-    paths, x0, lo, hi, cols = [], [], [], [], []
+    paths, x0, lo, hi, cols, failed = [], [], [], [], [], []
     for (path, value, lower, upper, h), z1 in zip(steps, zs):
+        if z1 is None:  # its run failed (z_batch: a response not reached): no derivative, not recalibrated
+            failed.append(path)
+            continue
         col = (z1 - z0) / h
         if not np.any(np.abs(col) > 1e-6):
             continue  # this toe region does not touch the recorded responses
@@ -130,5 +134,5 @@ def recalibration(ev, obs: Observations, z0: np.ndarray) -> Recalibration:
         hi.append(upper)
         cols.append(col)
     J = np.column_stack(cols) if cols else np.zeros((len(z0), 0))
-    return Recalibration(paths, np.array(x0), np.array(lo), np.array(hi), J)
+    return Recalibration(paths, np.array(x0), np.array(lo), np.array(hi), J, failed)
 
