@@ -55,7 +55,10 @@ CASES = ("tc_canal", "fibula_translation", "axial_load", "achilles", "zeroed_aft
          "navicular_pin", "talofibular_band", "ataf_stiff",
          # session 13 (restraint; written before their runs): a short tibia-talus band midway between two regions
          # of its window, the talonavicular joint's friction alone, one lateral ligament looser (CF 0.3 x)
-         "tibiotalar_band", "tn_friction", "cf_lax")
+         "tibiotalar_band", "tn_friction", "cf_lax",
+         # session 14 (restraint; written before its run): one deltoid ligament looser (ATaT 0.3 x), the held-out
+         # case sees it
+         "atat_lax")
 
 
 def _fitted_vs_truth(js: dict, truth: dict) -> str:

@@ -164,6 +164,11 @@ TRUTH = {
     "tibiotalar_band": {"stiffness": 35.0, "toe": 0.4},
     "tn_friction": {"mu": 0.35},
     "cf_lax": {"scale_CF": 0.3},
+    # session 14 (restraint; written before its run): ONE deltoid ligament looser, ATaT at 0.3 x (6 N/mm per fiber):
+    # the opposite sense of ct_stiff, another ligament; chosen over TiN 0.3 x by the noiseless pre-check only (TiN
+    # moves the recordings by RMS 0.73 / 0.24 / 0.01 / 0.83 SDs, a near-null), ATaT by 0.44 / 2.87 / 0.00 / 3.77
+    # (ER30 / EV20_ER30 / DF20_ER30 / held-out): the held-out case sees it, one fitted case does
+    "atat_lax": {"scale_ATaT": 0.3},
 }
 TC_CANAL = _band("ITC", "talus", (-75.7, -69.5, 45.8), "calcaneus", (-74.8, -67.5, 40.6), (0, -0.88, -0.48),
                  30, 0.8)
@@ -201,7 +206,8 @@ TALOFIBULAR_BAND = _band("TFB", "fibula", (-104.5, -49.7, 46.7), "talus", (-96.2
 TIBIOTALAR_BAND = _band("TTB", "tibia", (-88.83, -70.21, 68.22), "talus", (-84.88, -68.0, 65.11), (0.5, -0.5, 0.7),
                         35, 0.4)
 TN_FRICTION = "override contact talonavicular { friction 0.35 }"  # pre-check 2.55 / 0.48 / 0.23 / 0.40 SDs
-CF_LAX = "override ligament CF { stiffness 6 N/mm }"  # 0.3 x 20 N/mm per fiber; pre-check 1.05 / 0.59 / 0.40 / 0.30
+CF_LAX = "override ligament CF { stiffness 6 N/mm }"
+ATAT_LAX = "override ligament ATaT { stiffness 6 N/mm }"  # 0.3 x 20 N/mm per fiber; pre-check 0.44 / 2.87 / 0.00 / 3.77  # 0.3 x 20 N/mm per fiber; pre-check 1.05 / 0.59 / 0.40 / 0.30
 SUBTALAR_FRICTION = "override contact subtalar { friction 0.3 }"
 TALOCRURAL_FRICTION = "override contact talocrural { friction 0.2 }"
 # mostly anterior (0.68 along -posterior_world) and distal (0.62), 0.2 to the side opposite _achilles_vector's medial
@@ -254,7 +260,7 @@ def _truth_text(kind: str) -> str:
               "talocrural_friction": TALOCRURAL_FRICTION, "ptcl_band": PTCL_BAND, "atif_lax": ATIF_LAX,
               "toe_null_2": TOE_NULL_2, "ataf_stiff": ATAF_STIFF,
               "talofibular_band": TALOFIBULAR_BAND, "tibiotalar_band": TIBIOTALAR_BAND, "tn_friction": TN_FRICTION,
-              "cf_lax": CF_LAX}  # constructs appended to the spec
+              "cf_lax": CF_LAX, "atat_lax": ATAT_LAX}  # constructs appended to the spec
     if kind == "tf_tie":
         return spec_edit.append_blocks(flat, tf_tie_text(), "truth")
     held = {"fibula_translation": "fix fibula tx ty tz", "navicular_clamp": "fix navicular tx tz",
@@ -409,6 +415,7 @@ EXPECTED = {
     "tibiotalar_band": ("restraint:tibia-talus", {"tibia", "talus"}),
     "tn_friction": ("friction:talonavicular", {"navicular", "talus"}),
     "cf_lax": ("stiffness:lateral", None),
+    "atat_lax": ("stiffness:deltoid", None),
 }
 HELDOUT_DROP = 0.5  # the bar: the held-out RMS down by at least half ...
 HELDOUT_SEES = 1.5  # ... where the held-out case sees the effect (RMS before above this; else: not worse by 10 %)
