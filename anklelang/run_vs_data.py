@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from anklelang.data import Record, RecordingError
-from anklelang.data_side import dataset_records
+from anklelang.data_side import dataset_records, needs_mirror
 from anklelang.results import peak_moment
 
 
@@ -77,6 +77,9 @@ def compare(model, results: dict) -> tuple[list[Comparison], list[str]]:
         markers = {m.bone: (np.degrees(m.rotation), np.asarray(m.translation, float)) for m in ds.marker_offsets}
         zero = dataset_zero(model, ds)  # a phase's end, or a PartWay pose with its fraction per protocol
         notes += zero_notes(ds.name, zero, {p: results[p] for p in run_cases.values()})
+        if needs_mirror(getattr(model, "side", "right"), getattr(ds, "side", None)):
+            notes.append(f"data {ds.name}: recordings of the {ds.side} foot, read mirrored into this {model.side} "
+                         "model's convention (yaw, pitch, dx and moments about Y or Z negated)")
         for case, proto in run_cases.items():
             for r in records:
                 if r.case != case:

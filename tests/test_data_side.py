@@ -98,3 +98,20 @@ def test_the_diagnosis_reads_the_other_foot_mirrored_too(tmp_path):
     model = compile_text(_spec(left_csv, "  side left\n"), HERE)
     got = _in_model_convention(model, "lab", load_recordings(left_csv))
     assert [r.value for r in got] == [r[4] for r in RIGHT]
+
+
+def test_the_run_comparison_says_the_recordings_were_mirrored(tmp_path):
+    from anklelang.run_vs_data import compare
+
+    left_csv = _csv(tmp_path / "left.csv", RIGHT, mirrored=True)
+    model = compile_text(_spec(left_csv, "  side left\n"), HERE)
+    _rows, notes = compare(model, {})  # no protocol run: nothing compared, the data set not read
+    assert not [n for n in notes if "mirrored" in n]
+    class NoResponses:  # a run that lacks every response: each record becomes a note, the data set is read
+        protocol = "ER30"
+
+        def __getattr__(self, name):
+            raise KeyError(name)
+
+    _rows, notes = compare(model, {"ER30": NoResponses()})
+    assert [n for n in notes if "recordings of the left foot, read mirrored into this right model" in n], notes

@@ -53,3 +53,10 @@ def test_no_notes_prints_and_writes_nothing(tmp_path):
     console = Console(record=True)
     _print_notes(console, NS(bones=[], contacts=[], ligaments=[]), {"P": NS(protocol="P", notes=[])}, None, tmp_path)
     assert console.export_text() == "" and not (tmp_path / "notes.txt").exists()
+
+
+def test_a_run_without_notes_leaves_no_earlier_runs_notes(tmp_path):
+    (tmp_path / "notes.txt").write_text("ER30: friction: an earlier run's note\n")
+    _print_notes(Console(record=True), NS(bones=[], contacts=[], ligaments=[]), {"P": NS(protocol="P", notes=[])},
+                 None, tmp_path)
+    assert not (tmp_path / "notes.txt").exists()

@@ -319,6 +319,7 @@ def _print_notes(console, model, results, baseline, out) -> None:
     by_protocol.update({f"{r.protocol} (baseline)": list(r.notes) for r in (baseline or {}).values() if r.notes})
     total = sum(map(len, by_protocol.values()))
     if not total:
+        (out / "notes.txt").unlink(missing_ok=True)  # an earlier run's notes in the same folder are not this run's
         return
     (out / "notes.txt").write_text("".join(f"{p}: {n}\n" for p, notes in by_protocol.items() for n in notes))
     names = {b.name for b in model.bones} | {c.name for c in model.contacts} | {x.name for x in model.ligaments}
