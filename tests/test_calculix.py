@@ -155,15 +155,16 @@ def box_contact_model(tmp_path, force=50.0):
 
 
 @needs_ccx
-@pytest.mark.parametrize("once_per_increment", [False, True])
-def test_rigid_contact_pair_through_two_layers(tmp_path, monkeypatch, once_per_increment):
+@pytest.mark.parametrize("once_per_increment, pairing", [(False, "increment"), (True, "increment"), (True, "iteration")])
+def test_rigid_contact_pair_through_two_layers(tmp_path, monkeypatch, once_per_increment, pairing):
     """50 N over 100 mm^2: p = 0.5 MPa at strain 0.1636 of the 2 mm combined layers, after the 0.1 mm gap
-    (also with pairing once per increment: the contact clearance pairs the nodes before they touch)."""
+    (also with pairing once per increment: the contact clearance pairs the nodes before they touch; and with
+    export_deck's contact_pairing="iteration" overriding it)."""
     import backends.calculix.contact_cards as CC
 
     monkeypatch.setattr(CC, "SMALL_SLIDING", once_per_increment)
     model = box_contact_model(tmp_path)
-    res = run(model, "P", tmp_path)
+    res = run(model, "P", tmp_path, contact_pairing=pairing)
     law = PiecewiseLinearPressure.from_curve(model.materials[0])
     strain = brentq(lambda e: float(law.evaluate(np.array([e]))[0][0]) - 0.5, 0.0, 0.3)
     assert res.value("talus", "dz") == pytest.approx(-(0.1 + 2.0 * strain), rel=1e-2)
@@ -698,3 +699,21 @@ def test_a_cut_deck_can_start_from_a_static_runs_pose(tmp_path):
     large = cut(paired, u, False, 1.0, None, large_sliding=True, end_at=13.0)
     assert "SMALL SLIDING" not in large and "TYPE=NODE TO SURFACE\nS, M" in large
     assert large.split("*STEP, NLGEOM, INC=100000")[-1].count(f"{rot}, 3, 3, {np.radians(13.0):.10g}") == 1
+
+
+def test_contact_pairing_every_iteration_drops_small_sliding_from_every_pair(tmp_path, monkeypatch):
+    """export_deck(contact_pairing="iteration"): no *CONTACT PAIR keeps SMALL SLIDING (ccx then pairs in every
+    Newton iteration up to the 8th), the rest of the deck is the default's; an unknown pairing is refused."""
+    import backends.calculix.contact_cards as cards
+
+    monkeypatch.setattr(cards, "SMALL_SLIDING", True)  # the default rule would pair this pair once per increment
+    model = box_contact_model(tmp_path)
+    export_deck(model, "P", tmp_path / "once.inp")
+    export_deck(model, "P", tmp_path / "every.inp", contact_pairing="iteration")
+    once, every = (tmp_path / "once.inp").read_text(), (tmp_path / "every.inp").read_text()
+    pairs = [ln for ln in once.splitlines() if ln.startswith("*CONTACT PAIR")]
+    assert pairs and all(ln.endswith(", SMALL SLIDING") for ln in pairs)
+    assert "SMALL SLIDING" not in every
+    assert every == once.replace(", SMALL SLIDING\n", "\n")
+    with pytest.raises(ValueError, match="contact_pairing"):
+        export_deck(model, "P", tmp_path / "bad.inp", contact_pairing="sometimes")

@@ -65,8 +65,24 @@ def offset_master() -> bool:
     return OFFSET_MASTER
 
 
-def small_sliding(model, contact) -> bool:
-    """Whether `contact` pairs its nodes once per increment (SMALL_SLIDING).
+# How often ccx pairs the slave nodes with master faces (export_deck's contact_pairing): "increment" = the
+# rule above (SMALL SLIDING where small_sliding says so); "iteration" = no SMALL SLIDING on any pair: ccx 2.20
+# pairs anew in every Newton iteration up to the 8th, then freezes the pairs (its manual, *CONTACT PAIR; one
+# flag for the whole deck, allocont.f).  Over the refined ER30's last 7.5 deg at 0.5 deg the latter ended with
+# the moment +1.4 % over the every-sample static driver instead of +9.7 % at 1.36 x the CPU (docs/validation.md,
+# session 14); a whole run with it was not made (the preload did not converge that way in session 5's deck).
+CONTACT_PAIRINGS = ("increment", "iteration")
+
+
+def check_contact_pairing(contact_pairing: str) -> None:
+    """A clear error for an unknown pairing (export_deck, run_calculix)."""
+    if contact_pairing not in CONTACT_PAIRINGS:
+        raise ValueError(f"contact_pairing must be one of {', '.join(CONTACT_PAIRINGS)}, not {contact_pairing!r}")
+
+
+def small_sliding(model, contact, contact_pairing: str = "increment") -> bool:
+    """Whether `contact` pairs its nodes once per increment (SMALL_SLIDING; never with contact_pairing
+    "iteration").
 
     Re-pairing inside Newton lets the set of contact elements change between iterations; in
     the refined model's preload that chatter kept the increments from converging.  Pairing
@@ -74,6 +90,8 @@ def small_sliding(model, contact) -> bool:
     (a share of the fibers' stiffness) give a bone held by fibers; a bone held by none has
     only GROUND_MIN and can cross its gap in one increment with nothing paired to stop it.
     """
+    if contact_pairing == "iteration":
+        return False
     if SMALL_SLIDING is not None:
         return SMALL_SLIDING
     held = {model.ground} | {b for _, fs in model.fiber_sets() for b in (fs.origin_bone, fs.insertion_bone)}
@@ -122,7 +140,7 @@ def _ground_distance(model) -> dict[str, float]:
 
 
 def write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings,
-                   turning: set[str] = frozenset(), friction_side: str = "both"):
+                   turning: set[str] = frozenset(), friction_side: str = "both", contact_pairing: str = "increment"):
     layer_names = {l.name for l, _ in layers}
     for ci, contact in enumerate(model.contacts):
         sides = []
@@ -135,7 +153,8 @@ def write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, fric
             law = PiecewiseLinearPressure.from_curve(model.material(model.layer((sides[0] or sides[1])[0]).material))
             write_offset_contact(w, model, meshes, contact, sides, layer_faces, body_nodes, info, mu, warnings, law,
                                  THICKNESS_BINS, CONTACT_CLEARANCE, cartilage_table, _contact_pair,
-                                 small_sliding(model, contact), tag, friction_shares(model, contact, turning, friction_side))
+                                 small_sliding(model, contact, contact_pairing), tag,
+                                 friction_shares(model, contact, turning, friction_side))
             continue
         if not sides[0] and sides[1]:  # the slave side carries the layer
             slave_bone, master_bone, slave_layers, master_layers = contact.bone_b, contact.bone_a, sides[1], sides[0]
@@ -159,14 +178,14 @@ def write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, fric
             continue
         if not slave_layers:
             _contact_pair(w, f"{tag}", slave, master, clearance_table(bony_table(contact.bony_stiffness)), mu,
-                          small_sliding(model, contact))
+                          small_sliding(model, contact, contact_pairing))
             info.n_contact_pairs += 1
             continue
         elems, thick, _ = side_thickness(layer_faces, slave_layers, master_layers, at="outer")
         law = PiecewiseLinearPressure.from_curve(model.material(model.layer(slave_layers[0]).material))
         k_bony = contact.bony_stiffness
         write_classes(w, tag, elems, thick, "S2", master, THICKNESS_BINS, _contact_pair, mu,
-                      small_sliding(model, contact), info,
+                      small_sliding(model, contact, contact_pairing), info,
                       lambda T: clearance_table(_cartilage_table(law, T, k_bony)))
 
 

@@ -35,7 +35,8 @@ import numpy as np
 from anklelang import ir_audit
 from anklelang.model import Model
 from backends.calculix.contact_cards import (CONTACT_CLEARANCE, FRICTION_SIDES, cartilage_table,  # noqa: F401
-                                             check_friction_side, offset_master, write_contacts)
+                                             check_contact_pairing, check_friction_side, offset_master,
+                                             write_contacts)
 from backends.calculix.writer import RIGID_ELEMENT, Writer, real, surface_tets, tet_volumes, wedge_jacobians
 from backends.fe import cartilage_mesh, curves, ids
 from backends.fe.phases import dof_states, phase_windows
@@ -146,7 +147,8 @@ def export_deck(model: Model, protocol: str, path, friction: float | None = None
                 step_deg: float | None = None, ground_fraction: float = GROUND_FRACTION,
                 ground_arm: float = GROUND_ARM,
                 seat_release: tuple[float, float] | None = SEAT_RELEASE_WINDOW,
-                contact_print: bool = False, friction_side: str = "both") -> DeckInfo:
+                contact_print: bool = False, friction_side: str = "both",
+                contact_pairing: str = "increment") -> DeckInfo:
     """Write the deck for `protocol` to `path`.  friction: None = each contact's own, else that value.
     step_deg: largest rotation increment (deg) of a rotate phase (default: its angle / its steps).
     ground_fraction: the regularisation (module docstring); the residual column reports its force.
@@ -156,9 +158,11 @@ def export_deck(model: Model, protocol: str, path, friction: float | None = None
     the protocol (results.read_contact_stress; a diagnosis: ~3 000 lines per increment).
     friction_side: "both" (default) or "steadier", which offset side of a two-layer cartilage contact
     carries the friction (contact_cards.FRICTION_SIDES: ccx measures slip in a turned master's reference
-    frame)."""
+    frame).  contact_pairing: "increment" (default: ccx's SMALL SLIDING, the pairs fixed within an increment)
+    or "iteration" (paired in every Newton iteration up to the 8th; contact_cards.CONTACT_PAIRINGS)."""
     proto = model.protocol(protocol)
     check_friction_side(friction_side)
+    check_contact_pairing(contact_pairing)
     out = Path(path)
     w = Writer()
     warnings: list[str] = []
@@ -181,7 +185,7 @@ def export_deck(model: Model, protocol: str, path, friction: float | None = None
     _write_bones(w, model, proto, states, body_nodes, info, ground_fraction, ground_arm)
     turning = {ph.rotation.bone for ph in proto.phases if ph.rotation is not None}
     write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, friction, warnings, turning,
-                   friction_side)
+                   friction_side, contact_pairing)
     _write_rigid_bodies(w, model, body_nodes, info)
     _write_steps(w, model, proto, states, info, warnings, step_deg, release)
     _unsupported(model, proto, warnings)
