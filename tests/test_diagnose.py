@@ -143,7 +143,8 @@ def test_existing_value_and_other_bone_candidates_write_what_was_searched():
     protos = ["ER30", "EV20_ER30"]
     lib = {c.key: c for c in mechanisms.library(model, protos, ["talus"], None, 1, "/tmp/r.csv", None,
                                                 {p: p for p in protos})}
-    for key, x in (("stiffness:lateral", [0.3]), ("friction:contacts", [0.21]), ("friction:subtalar", [0.33]),
+    for key, x in (("stiffness:lateral", [0.3]), ("stiffness:deltoid:ATaT", [-0.52]), ("friction:contacts", [0.21]),
+                   ("friction:subtalar", [0.33]),
                    ("force:navicular", [30.0, -40.0, -90.0]),
                    ("boundary:fix-navicular-tz", []), ("boundary:fix-navicular-rx-ry-rz", [])):
         c = lib[key]
@@ -188,6 +189,13 @@ def test_existing_value_and_other_bone_candidates_write_what_was_searched():
     assert sub.pop("subtalar") == pytest.approx(0.33) and all(v == pytest.approx(0.05) for v in sub.values())
     assert lib["friction:subtalar"].bones == ["calcaneus", "talus"]
     assert "subtalar joint's friction coefficient is 0.33" in lib["friction:subtalar"].interpret([0.33])
+    # one ligament's stiffness (session 14: a loose ATaT alone was out of the library's reach): only it changes
+    one = {l.name: l.fibers.stiffness for l in lib["stiffness:deltoid:ATaT"].apply(model, np.array([-0.52])).ligaments}
+    spec_k = {l.name: l.fibers.stiffness for l in model.ligaments}
+    assert one.pop("ATaT") == pytest.approx(10 ** -0.52 * spec_k.pop("ATaT")) and one == pytest.approx(spec_k)
+    assert lib["stiffness:deltoid:ATaT"].bones == ["talus", "tibia"] and lib["stiffness:deltoid:ATaT"].refinement() is None
+    assert "ATaT is 0.302 x as stiff" in lib["stiffness:deltoid:ATaT"].interpret([-0.52])
+    assert lib["stiffness:deltoid:ATaT"].describe([-0.52])["scale_ATaT"] == pytest.approx(10 ** -0.52)
 
 
 class _HoldTable:

@@ -110,6 +110,56 @@ class ContactFriction(Candidate):
 
 
 def group_stiffness_candidates(model: Model) -> list[Candidate]:
+    """One factor per ligament group, and one per ligament of a group of two or more (the others as specified)."""
+    return _group_factors(model) + _one_ligament_factors(model)
+
+
+def _one_ligament_factors(model: Model) -> list[Candidate]:
+    """ONE ligament stiffer or looser, the rest of its group as specified (key stiffness:GROUP:LIGAMENT).
+
+    The group's per-ligament refinement (refine.py) is fitted only once the group's one factor is significant,
+    and one factor for a group cannot express one loose ligament: session 14's concealed ATaT at 0.3 x (the
+    other deltoid ligaments as specified) fitted the deltoid factor 0.60 at chi-square 170.6 against the
+    recalibrated model's 172.4, so nothing was refined and the diagnosis said no_evidence with the held-out
+    case at RMS 4.18.  As the friction of one joint beside every joint's, each ligament is its own candidate."""
+    sizes: dict[str, int] = {}
+    for lig in model.ligaments:
+        if lig.group and f"ligament.{lig.name}.stiffness" in model.parameters:
+            sizes[lig.group] = sizes.get(lig.group, 0) + 1
+    out = []
+    for lig in model.ligaments:
+        if not lig.group or sizes.get(lig.group, 0) < 2 or f"ligament.{lig.name}.stiffness" not in model.parameters:
+            continue
+        out.append(OneLigamentStiffness(
+            key=f"stiffness:{lig.group}:{lig.name}", family="stiffness",
+            label=f"{lig.name} stiffer or looser than specified (the other {lig.group} ligaments as specified)",
+            bones=sorted({lig.fibers.origin_bone, lig.fibers.insertion_bone}),
+            params=[Param("log10_scale", "log10", -1.0, 1.0, 0.0, 0.15, 0.1, limit="a factor of 10 either way")],
+            struct={"group": lig.group, "stiffness": {lig.name: float(lig.stiffness)}, "ligament": lig.name},
+            explanation=(f"One {lig.group} ligament, {lig.name}, may be stiffer or looser than the spec's value while "
+                         "the others are not (a sprain or a tear of that ligament, scar tissue, its own literature "
+                         "source). Re-fitting its slack (toe region) cannot change how stiff it is once taut; a factor "
+                         "on its fiber stiffness can. Fitted: that factor.")))
+    return out
+
+
+class OneLigamentStiffness(GroupStiffness):
+    """Parameter: log10 of the factor on one ligament's fiber stiffness (the rest of its group as specified)."""
+
+    def refinement(self):
+        return None
+
+    def describe(self, x):
+        v = float(np.atleast_1d(x)[0])
+        return {"log10_scale": v, f"scale_{self.struct['ligament']}": 10.0 ** v}
+
+    def interpret(self, x):
+        s = 10.0 ** float(np.atleast_1d(x)[0])
+        return (f"{self.struct['ligament']} is {s:.3g} x as stiff as specified (the other {self.struct['group']} "
+                "ligaments as specified)")
+
+
+def _group_factors(model: Model) -> list[Candidate]:
     groups: dict[str, dict[str, float]] = {}  # (refine.py fits each ligament of a named group)
     for lig in model.ligaments:
         if lig.group and f"ligament.{lig.name}.stiffness" in model.parameters:
