@@ -323,6 +323,19 @@ class FakeEvaluator:
         return [self.z(*j) for j in jobs]
 
 
+def counting_evaluator():
+    """A FakeEvaluator class that counts every run it is asked for (in `n`), for tests of a refit's cost; a new
+    class per call, so each test's count starts at 0."""
+    class Counting(FakeEvaluator):
+        n = 0
+
+        def z_batch(self, jobs):
+            Counting.n += len(jobs)
+            return super().z_batch(jobs)
+
+    return Counting
+
+
 def _eversion_lock(x, obs):  # grows with input in the everted case only (a restraint-like signature)
     return np.where((obs.case == "EV_ER") & (obs.quantity == "yaw"), -x[0] * 0.01 * obs.input_deg ** 1.5, 0.0)
 

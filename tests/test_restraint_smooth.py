@@ -100,16 +100,11 @@ def _flipping(x, obs):
 
 
 def test_a_forward_difference_across_a_flip_takes_the_slope_of_the_smooth_side():
-    from test_diagnose import FakeEvaluator, _Effect, _obs
+    from test_diagnose import FakeEvaluator, _Effect, _obs, counting_evaluator
 
     from anklelang.diagnose import refit as R
 
-    class Counting(FakeEvaluator):
-        runs = 0
-
-        def z_batch(self, jobs):
-            Counting.runs += len(jobs)
-            return super().z_batch(jobs)
+    Counting = counting_evaluator()
 
     obs = _obs()
     obs.value = FakeEvaluator().predict(None, None, obs)
@@ -120,11 +115,11 @@ def test_a_forward_difference_across_a_flip_takes_the_slope_of_the_smooth_side()
     last = int(np.flatnonzero((obs.case == "ER") & (obs.quantity == "yaw") & (obs.input_deg == obs.input_deg.max()))[0])
     slope = 0.02 * obs.input_deg[last] / obs.scale[last] * (obs.quantity[last] != "yaw")  # yaw: u has no smooth effect
     assert J[last, 1] == pytest.approx(slope, abs=1e-6)  # a plain forward difference: 6.5 / 0.2 = 32 per mm
-    assert Counting.runs == 3  # two forward steps and the one backward check
-    Counting.runs = 0
+    assert Counting.n == 3  # two forward steps and the one backward check
+    Counting.n = 0
     x = np.array([5.0, 1.0])  # away from the flip: plain forward differences, no extra run
     J = R._fd_jacobian(ev, c, obs, x, ev.z(c, x, obs))
-    assert Counting.runs == 2
+    assert Counting.n == 2
     pitch = obs.quantity == "pitch"
     assert np.allclose(J[pitch, 1], 0.02 * obs.input_deg[pitch] / obs.scale[pitch])
 

@@ -303,28 +303,14 @@ def test_the_next_start_is_fitted_too_when_the_best_start_leads_to_a_shallower_v
     assert lf.chi2 < 1.5 * len(fit) and lf.count[0] > 2
 
 
-def _counting_evaluator():
-    """A FakeEvaluator class that counts every run it is asked for (in `n`), for tests of a refit's cost."""
-    from test_diagnose import FakeEvaluator
-
-    class Counting(FakeEvaluator):
-        n = 0
-
-        def z_batch(self, jobs):
-            Counting.n += len(jobs)
-            return super().z_batch(jobs)
-
-    return Counting
-
-
 def test_a_winning_alternate_counts_every_start_s_runs_once():
     """Fit.evaluations after other_places: the runs of the first start's round and of each alternate's, each
     once (review of 240f14a: an alternate that won was counted twice)."""
-    from test_diagnose import _recordings
+    from test_diagnose import _recordings, counting_evaluator
 
     from anklelang.diagnose import refit as R
 
-    Counting = _counting_evaluator()
+    Counting = counting_evaluator()
 
     obs = _recordings()
     obs.value = obs.value + _band_at(0.0)(np.array([_TRUE_K, _TRUE_SITE]), obs)
@@ -376,12 +362,12 @@ def test_a_refit_books_its_run_sets_by_stage():
     """Fit.stages (diagnosis.json's evaluations_by_stage): the run sets of a band's refit booked by stage, every
     one once, so a diagnosis says where a refit's cost went (session 14: tn_friction's five bands cost 531 of its
     709 refit run sets, and the total could not say how much of it their next starts were)."""
-    from test_diagnose import _recordings
+    from test_diagnose import _recordings, counting_evaluator
 
     from anklelang.diagnose import refit as R
     from anklelang.diagnose.recalibrate import recalibration
 
-    Counting = _counting_evaluator()
+    Counting = counting_evaluator()
 
     obs = _recordings()
     obs.value = obs.value + _band_at(0.0)(np.array([_TRUE_K, _TRUE_SITE]), obs)
