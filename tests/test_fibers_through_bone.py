@@ -2,8 +2,9 @@
 
 A fiber is a straight line between its two sites; a real ligament wraps around bone, so where the line runs
 deep inside one its line of action is not the ligament's.  Found by this check in the shipped reference model:
-the ATiF's lower fibers cut up to 3.6 mm through the tibia, the MTCL's up to 5.3 mm through the talus
-(docs/validation.md "What is weak").  Geometry only, no simulation."""
+the ATiF's fibers cut up to 3.6 mm through the tibia, the MTCL's up to 5.3 mm through the talus; session 15 moved
+those sites to where the bands leave the bone (docs/validation.md "Session 15 (model)"; the shipped specs are held
+clear by tests/test_reference_ankle.py).  Geometry only, no simulation."""
 from __future__ import annotations
 
 import re

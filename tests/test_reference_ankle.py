@@ -96,7 +96,7 @@ def test_eversion_plus_er_peak_exceeds_dorsiflexion_plus_er_as_in_the_cadavers(r
     assert _peak_moment(runs["EV11_ER21"]) > _peak_moment(runs["DF17_ER23"])
 
 
-@pytest.mark.xfail(strict=True, reason="20 deg of eversion needs 82.1 Nm (CT 48.4, ITCL 12.8, MTCL 7.8, PTCL 3.6 Nm; CT 1.98 kN): the sustentaculum is driven 9.5 mm distally by the eversion about the calcaneus centroid with tz held, and no XY slide, pivot height, CT length or sustentacular site, ITCL count or talus mobility unloads it; only the CT's fitted toe does, at the cost of the EV11_ER21 torque; the session-7 posterior/medial talocalcaneal ligaments and their re-fitted toes raised it from 70.7 Nm (docs/validation.md 'Reference ankle', sessions 5-7)")
+@pytest.mark.xfail(strict=True, reason="20 deg of eversion needs 81.6 Nm (CT 48.7, ITCL 13.1, MTCL 6.8, PTCL 3.7 Nm; CT 1.97 kN): the sustentaculum is driven 9.5 mm distally by the eversion about the calcaneus centroid with tz held, and no XY slide, pivot height, CT length or sustentacular site, ITCL count or talus mobility unloads it; only the CT's fitted toe does, at the cost of the EV11_ER21 torque; the session-7 posterior/medial talocalcaneal ligaments and their re-fitted toes raised it from 70.7 Nm; session 15's moved ATiF/MTCL sites left it (82.1 -> 81.6) (docs/validation.md 'Reference ankle', sessions 5-7 and 15)")
 def test_eversion_20_deg_stays_below_the_cadaver_failure_moment(runs):
     """Thesis 4.4 calls its inputs sub-injury; Parenteau et al. 1998 (J Biomech Eng 120:105, 8 cadaver
     ankle-subtalar joints rotated about a fixed centre) measured eversion failure at 48.1 +- 12.2 Nm."""
@@ -136,3 +136,16 @@ def test_bone_inside_bone_outside_the_layers_is_reported(runs):
     ev20 = overlaps(runs["EV20"])
     assert any(n.startswith("warning: bone 'talus' ends") and "inside 'calcaneus'" in n for n in ev20), runs["EV20"].notes
     assert overlaps(runs["ER30"]) == []
+
+
+@pytest.mark.parametrize("spec", ["optimized.ankle", "refined.ankle"])
+def test_no_shipped_fiber_runs_through_bone(spec):
+    """Session 15: every straight fiber of the reference models clears the bones in the neutral pose (the
+    through-bone check's 2 mm).  Sessions 7-14 shipped the ATiF from the tubercle's anterior face (30 of 76
+    fibers up to 3.6 mm through the tibia) and the MTCL from the tubercle's tip (all 4 up to 5.3 mm through the
+    talus); the sites are now where those bands leave the bone (docs/validation.md "Session 15 (model)")."""
+    from anklelang.compiler import check_file
+
+    model, diags = check_file(ROOT / "specs" / spec)
+    assert model is not None
+    assert [d.message for d in diags if "inside bone" in d.message] == []
