@@ -11,7 +11,22 @@ driver's law, docs/lsdyna.md "CalculiX deck"); what differs is where and how it 
 * every    -- every cartilage sample kept (contact_resolution=None): the deck's slaves are every
               layer node;
 * classes  -- every sample, and each contact side's T replaced by the mean of its quantile class
-              (contact_cards.THICKNESS_BINS classes, as the deck's one table per class).
+              (contact_cards.THICKNESS_BINS classes, as the deck's one table per class);
+* facets   -- every sample, the distance measured exactly to bone B's faceted mesh instead of its
+              B-spline field (benchmarks/calculix_surface_fields.py);
+* shells   -- every sample, the distance read off the deck's raised shells as ccx reads it (H minus
+              the distance below the shell, the facet's normal);
+* cells_facets, cells_shells -- the same with the shipped 1.5 mm cells;
+* deck_shells -- every sample against an exported deck's own raised shells (--deck), read as ccx reads
+              them: the first nearest face whose prism holds the sample, d = H - overclosure along
+              that face's normal, no contact where no face holds it;
+* deck     -- the deck's contact entirely: its slave nodes (node areas x weight, each class's T)
+              against its shells: ccx's contact discretisation solved by the static driver (its shadows,
+              where no face holds a node, make the energy jump: the line search stops in the preload);
+* deck_nodes -- the deck's slave nodes, node areas and class T on the static driver's own field;
+* deck_nodes_own_T -- the same with each node the static driver's T at it (no classes);
+* every_sdf0.25, default_sdf0.25 -- every sample / the shipped cells on a 0.25 mm distance field (0.5 mm
+              shipped, contact_geometry.DEFAULT_SDF_SPACING): the static driver's own surface resolution.
 
 Each variant is written as an `anklec run` folder (tables + summary.json) in DIR/<variant>, so
 `python benchmarks/calculix_vs_static.py --static DIR/<variant> --calculix CCX_DIR` compares it with a
@@ -31,7 +46,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-VARIANTS = ("default", "every", "classes")
+sys.path.insert(0, str(ROOT / "benchmarks"))
+VARIANTS = ("default", "every", "classes", "facets", "shells", "cells_facets", "cells_shells", "deck_shells", "deck", "deck_nodes", "deck_nodes_own_T", "every_sdf0.25", "default_sdf0.25")
 
 
 def class_thickness(thickness: np.ndarray, bins: int) -> np.ndarray:
@@ -45,13 +61,28 @@ def class_thickness(thickness: np.ndarray, bins: int) -> np.ndarray:
     return out
 
 
-def force_model(model, variant: str):
+def force_model(model, variant: str, deck=None):
     from anklelang.physics.forces import ForceModel
     from backends.calculix.contact_cards import THICKNESS_BINS
 
     if variant == "default":
         return ForceModel(model)
+    if variant.endswith("_sdf0.25"):  # the static driver's own surface on a finer B-spline grid (0.5 mm shipped)
+        return ForceModel(model, sdf_spacing=0.25,
+                          **({} if variant.startswith("default") else {"contact_resolution": None}))
+    if variant.startswith("cells_"):  # the shipped 1.5 mm cells on ccx's surfaces
+        from calculix_surface_fields import with_deck_surfaces
+
+        return with_deck_surfaces(ForceModel(model), model, variant[len("cells_"):])
     fm = ForceModel(model, contact_resolution=None)
+    if variant in ("deck_shells", "deck", "deck_nodes", "deck_nodes_own_T", "every_sdf0.25", "default_sdf0.25"):  # an exported deck's own shells (and slaves)
+        from calculix_surface_fields import with_deck
+
+        return with_deck(fm, model, deck, "static" if variant == "deck_shells" else "deck")
+    if variant in ("facets", "shells"):
+        from calculix_surface_fields import with_deck_surfaces
+
+        return with_deck_surfaces(fm, model, variant)
     if variant == "classes":
         fm.sides = [s if s.law is None else dataclasses.replace(s, thickness=class_thickness(s.thickness, THICKNESS_BINS))
                     for s in fm.sides]
@@ -66,6 +97,7 @@ def main(argv=None) -> int:
     ap.add_argument("--step-deg", type=float, default=None)
     ap.add_argument("--friction", type=float, help="every contact's friction (default: the spec's)")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--deck", type=Path, help="an exported CalculiX deck of the same spec (variants deck_shells, deck)")
     args = ap.parse_args(argv)
     from anklelang.commands.run import _finite, _summary
     from anklelang.compiler import compile_file
@@ -76,7 +108,9 @@ def main(argv=None) -> int:
         if variant not in VARIANTS:
             ap.error(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
         t0 = time.process_time()
-        fm = force_model(model, variant)
+        if variant.startswith("deck") and args.deck is None:
+            ap.error(f"variant {variant} needs --deck DECK.inp (anklec export ... --format calculix)")
+        fm = force_model(model, variant, args.deck)
         res = run_static(model, args.protocol, force_model=fm, friction=args.friction,
                          **({"step_deg": args.step_deg} if args.step_deg else {}))
         cpu = time.process_time() - t0

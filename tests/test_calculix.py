@@ -551,6 +551,55 @@ def test_every_contact_pair_has_a_master_surface_of_its_own_nodes(tmp_path):
             assert not top_nodes[i] & top_nodes[j]
 
 
+def test_each_thickness_class_has_its_shell_raised_the_clearance_above_its_own_thickest_node(tmp_path, monkeypatch):
+    """With offset_contact.RAISE_PER_CLASS (an option, off by default) each class's copy of a raised shell sits at H = (the class's largest combined T) + the contact clearance
+    above the bone face, and its table starts at H - T(class mean): a node is then at most the clearance plus its
+    class's spread below its master at pressure onset, not the whole side's spread of T (the depth under a
+    concave crease at which ccx's face prisms leave a node unpaired, docs/validation.md session 15)."""
+    import re
+
+    import backends.calculix.offset_contact as OC
+    from backends.calculix.contact_cards import CONTACT_CLEARANCE
+
+    model = box_contact_model(tmp_path)
+    dome = model.layer("dome")
+    thick = [0.7 + 0.6 * (x + 4.75) / 9.5 for x, _y, _z in dome.points]  # 0.7-1.3 mm: several classes
+    model = model.model_copy(update={"cartilage": [l if l.name != "dome" else l.model_copy(update={"thickness": thick})
+                                                   for l in model.cartilage]})
+    export_deck(model, "P", tmp_path / "side.inp")
+    side = (tmp_path / "side.inp").read_text()
+    his = [float(hi) for _lo, hi, _T, _b, _s, master in re.findall(
+        r"slave faces with combined thickness ([\d.]+)-([\d.]+) mm: law at T = ([\d.]+) mm\n"
+        r"(.*?)\*CONTACT PAIR[^\n]*\n(\w+), (\w+)", side, re.S) if master.startswith("C1AM")]
+    raised = re.findall(r"contact shell C1AM of tibia: .*?, raised ([\d.]+) mm:", side)  # the default: one raise,
+    assert len(raised) == 1 and float(raised[0]) == pytest.approx(max(his) + CONTACT_CLEARANCE, abs=2e-3)  # the side's
+    monkeypatch.setattr(OC, "RAISE_PER_CLASS", True)
+    export_deck(model, "P", tmp_path / "d.inp")
+    text = (tmp_path / "d.inp").read_text()
+    nodes = {}
+    for block in re.findall(r"\*NODE(?:, NSET=\w+)?\n((?:\d+, [^\n]+\n)+)", text):
+        for ln in block.splitlines():
+            i, x, y, z = ln.split(", ")
+            nodes[int(i)] = float(z)
+    elsets = dict(re.findall(r"\*SURFACE, NAME=(\w+), TYPE=ELEMENT\n(\w+), S1", text))
+    classes = re.findall(r"slave faces with combined thickness ([\d.]+)-([\d.]+) mm: law at T = ([\d.]+) mm\n"
+                         r"(.*?)\*CONTACT PAIR[^\n]*\n(\w+), (\w+)", text, re.S)
+    tops = []
+    for lo, hi, T, between, _slave, master in classes:
+        if not master.startswith("C1AM"):  # the talar nodes against the tibia's shell (its face at z = 0)
+            continue
+        block = re.search(rf"\*ELEMENT, TYPE=C3D4, ELSET={elsets[master]}\n((?:\d+(?:, \d+){{4}}\n)+)", text).group(1)
+        z = {round(nodes[int(x)], 9) for ln in block.splitlines() for x in ln.split(", ")[1:4]}
+        assert len(z) == 1  # a flat face: every raised node at the same height
+        H = z.pop()
+        assert H == pytest.approx(float(hi) + CONTACT_CLEARANCE, abs=2e-3)  # the comment's 3 decimals
+        rows = [tuple(map(float, r.split(", "))) for r in re.findall(r"^[-\d.e+]+, [-\d.e+]+$", between, re.M)]
+        onset = max(d for p, d in rows if p == 0.0)
+        assert onset == pytest.approx(H - float(T), abs=2e-3)
+        tops.append(H)
+    assert len(tops) > 2 and len(set(tops)) == len(tops)  # one raise per class, not the side's largest for all
+
+
 def test_a_newton_cycle_is_told_apart_from_a_divergence():
     """ccx's log of an increment whose iterations neither fall nor grow (the refined ER30 at 29.5 deg
     with the stiff stick slope): the failure report says the residual cycled, with its range."""

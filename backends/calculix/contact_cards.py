@@ -186,7 +186,7 @@ def write_contacts(w, model, meshes, layers, layer_faces, body_nodes, info, fric
         k_bony = contact.bony_stiffness
         write_classes(w, tag, elems, thick, "S2", master, THICKNESS_BINS, _contact_pair, mu,
                       small_sliding(model, contact, contact_pairing), info,
-                      lambda T: clearance_table(_cartilage_table(law, T, k_bony)))
+                      lambda T, j: clearance_table(_cartilage_table(law, T, k_bony)))
 
 
 def _contact_pair(w, name, slave, master, table, mu, once_per_increment):

@@ -33,6 +33,17 @@ SHELL_DEPTH = 1.0  # mm: the rigid shell's wedges reach this far below the raise
 # strain.  `offset_vertices` places each raised vertex at H from its adjacent faces' planes instead (least
 # squares, pulled towards H along the normal by this share of the faces' weight where they are nearly flat).
 OFFSET_REGULARISATION = 1.0e-2
+# RAISE_PER_CLASS: each thickness class's copy of a shell raised by that class's own largest T + the clearance
+# instead of the side's largest T, so a node sits the clearance (not up to the side's spread of T more) below its
+# master at its pressure onset.  Below a concave crease of the raised faces the prisms of two neighbours leave a
+# wedge-shaped shadow in which a node projects into neither (ccx gives it no contact element), and it grows with
+# that depth: at neutral the per-class raise halves the refined ER30's loaded slave area in shadows (14.8 -> 7.7 %
+# on the tibia's shell, 18.3 -> 7.6 % on the navicular's) and brings ccx's distances nearer the static driver's
+# field.  Not the default: over the refined ER30's last 7.5 deg (paired every iteration) it ends FARTHER from the
+# static driver (ATaT 45.6 -> 58.8 N against 36.2, moment +1.4 -> +10.5 % of the every-sample reference;
+# docs/validation.md, session 15): both shells agree with the field to ~0.01 mm and the stiff fibers move by
+# 10-30 % between them.
+RAISE_PER_CLASS = False
 
 
 def shell_faces(mesh: trimesh.Trimesh, toward: np.ndarray, reach: float = OFFSET_REACH):
@@ -80,28 +91,35 @@ def offset_vertices(verts: np.ndarray, tris: np.ndarray, normals: np.ndarray, di
     return verts + np.linalg.solve(M, rhs[:, :, None])[:, :, 0]
 
 
-def write_shell(w, bone: str, mesh, toward, raise_by: float, body_nodes, info, name: str, warnings,
+def write_shell(w, bone: str, mesh, toward, raise_by, body_nodes, info, name: str, warnings,
                 copies: int = 1) -> list[str] | None:
     """The raised rigid shell of `bone` facing `toward` as `copies` surfaces `name`1.. (one per contact pair
-    that uses it, `write_wedge_copies`; face S2 = raised side), or None if no face faces `toward`."""
+    that uses it, `write_wedge_copies`; face S2 = raised side), or None if no face faces `toward`.
+    `raise_by`: one raise for every copy, or one per copy (each thickness class's own, RAISE_PER_CLASS)."""
     got = shell_faces(mesh, toward)
     if got is None:
         return None
     v, tris, n = got
-    top = offset_vertices(v, tris, n, raise_by)
-    bottom = top - SHELL_DEPTH * n
-    good = (wedge_jacobians(bottom, top, tris) > 0).all(axis=1)
-    if not good.all():
-        warnings.append(f"contact shell {name} of {bone}: {int((~good).sum())} of {len(good)} faces fold when "
-                        f"raised by {raise_by:.2f} mm (a concave crease) and are left out")
-        tris = tris[good]
-    return write_wedge_copies(w, bone, bottom, top, tris, body_nodes, info, name,
+    raises = [float(raise_by)] * copies if np.isscalar(raise_by) else [float(h) for h in raise_by]
+    tops = {h: offset_vertices(v, tris, n, h) for h in set(raises)}
+    bottom = tops[min(raises)] - SHELL_DEPTH * n
+    kept = []
+    for h in raises:
+        good = (wedge_jacobians(bottom, tops[h], tris) > 0).all(axis=1)
+        if not good.all():
+            warnings.append(f"contact shell {name} of {bone}: {int((~good).sum())} of {len(good)} faces fold when "
+                            f"raised by {h:.2f} mm (a concave crease) and are left out")
+        kept.append(tris[good])
+    what = (f"raised {raises[0]:.3f} mm" if len(set(raises)) == 1 else
+            "raised " + ", ".join(f"{h:.3f}" for h in raises) + " mm (one per copy)")
+    return write_wedge_copies(w, bone, bottom, [tops[h] for h in raises], kept, body_nodes, info, name,
                               f"contact shell {name} of {bone}: its faces within {OFFSET_REACH:g} mm of the opposing "
-                              f"layer, raised {raise_by:.3f} mm", copies)
+                              f"layer, {what}", copies)
 
 
-def write_wedge_copies(w, bone, bottom, top, tris, body_nodes, info, name, what: str, copies: int) -> list[str]:
-    """The rigid elements of `write_wedges` as `copies` surfaces `name`1.., each with its own raised-face nodes.
+def write_wedge_copies(w, bone, bottom, tops, tris_list, body_nodes, info, name, what: str, copies: int) -> list[str]:
+    """The rigid elements of `write_wedges` as `copies` surfaces `name`1.., each with its own raised-face nodes
+    (copy c: the raised vertices tops[c], the triangles tris_list[c]).
 
     ccx 2.20 catalogues the neighbours of master triangles by their node ids over every contact pair at
     once (trianeighbor): pairs that share one master surface get one another's triangles as neighbours, and
@@ -110,16 +128,18 @@ def write_wedge_copies(w, bone, bottom, top, tris, body_nodes, info, name, what:
     on one shell that lost 25-36 % of the overclosed slave nodes of every refined-model shell (ccx's
     contact print against a replay of the search); each pair's own copy has none lost.  The bottom nodes
     are shared (each raised triangle's tet reaches down to the bottom node of its first corner)."""
-    k = len(top)
-    tris = _positive_tets(bottom, top, tris)
+    k = len(bottom)
+    tris_list = [_positive_tets(bottom, tops[c], tris_list[c]) for c in range(copies)]
+    sizes = sorted({len(t) for t in tris_list})
     bottom_ids = w.new_nodes(k)
-    w.comment(f"{what}: {len(tris)} rigid {RIGID_ELEMENT} in {copies} copies (one per contact pair), "
-              f"bottom nodes {bottom_ids[0]}-{bottom_ids[-1]}")
+    w.comment(f"{what}: {'-'.join(map(str, sizes))} rigid {RIGID_ELEMENT} in {copies} copies (one per contact "
+              f"pair), bottom nodes {bottom_ids[0]}-{bottom_ids[-1]}")
     w.nodes((bottom_ids[j], *xyz) for j, xyz in enumerate(bottom))
     body_nodes[bone].extend(bottom_ids)
     info.n_nodes += k
     names = []
     for c in range(copies):
+        top, tris = tops[c], tris_list[c]
         top_ids, elem_ids = w.new_nodes(k), w.new_elements(len(tris))
         w.comment(f"  copy {c + 1}: raised nodes {top_ids[0]}-{top_ids[-1]}, elements {elem_ids[0]}-{elem_ids[-1]}")
         w.nodes((top_ids[j], *xyz) for j, xyz in enumerate(top))
@@ -209,20 +229,24 @@ def write_offset_contact(w, model, meshes, contact, sides, layer_faces, body_nod
         mine, other = sides[i], sides[1 - i]
         slave_bone, master_bone = bones[i], bones[1 - i]
         elems, thick, xyz = side_thickness(layer_faces, mine, other)
-        H = float(thick.max()) + clearance
+        which, used = thickness_classes(thick, bins)
+        # each class's copy of the shell raised by its own H (RAISE_PER_CLASS), or all by the side's largest
+        raises = [float(thick[which == k].max()) + clearance if RAISE_PER_CLASS else float(thick.max()) + clearance
+                  for k in used]
         name = f"{tag}{'AB'[i]}"
         side_mu = mu * (friction_share[i] if len(with_layers) == 2 else 1.0)
+        what = f"{raises[0]:.3f}" if len(set(raises)) == 1 else f"{min(raises):.3f}-{max(raises):.3f}"
         w.comment(f"contact {contact.name}: {slave_bone} ({', '.join(mine)}) inner nodes against {master_bone}'s "
-                  f"shell raised {H:.3f} mm, weight {weight:g}, friction {side_mu:g}")
-        master = write_shell(w, master_bone, meshes[master_bone], xyz, H, body_nodes, info, name + "M", warnings,
-                             copies=len(thickness_classes(thick, bins)[1]))
+                  f"shell raised {what} mm, weight {weight:g}, friction {side_mu:g}")
+        master = write_shell(w, master_bone, meshes[master_bone], xyz, raises, body_nodes, info, name + "M", warnings,
+                             copies=len(used))
         if master is None:
             warnings.append(f"contact {contact.name}: no face of {master_bone} faces {slave_bone}'s layers within "
                             f"{OFFSET_REACH:g} mm; that side is left out")
             continue
         k_bony = contact.bony_stiffness
         write_classes(w, name, elems, thick, "S1", master, bins, contact_pair, side_mu, small, info,
-                      lambda T, H=H: offset_table(cartilage_table(law, T, k_bony), H - T, weight))
+                      lambda T, j: offset_table(cartilage_table(law, T, k_bony), raises[j] - T, weight))
 
 
 def thickness_classes(thick: np.ndarray, bins: int) -> tuple[np.ndarray, list[int]]:
@@ -234,7 +258,7 @@ def thickness_classes(thick: np.ndarray, bins: int) -> tuple[np.ndarray, list[in
 
 def write_classes(w, name, elems, thick, face, master, bins, contact_pair, mu, small, info, table_for):
     """The slave faces `elems` (surface `face`) split into `bins` quantile classes of combined
-    thickness, one contact pair each with the table `table_for(T)` at the class's mean T, against
+    thickness, one contact pair each with the table `table_for(T, j)` at the class's mean T (j: the class's order), against
     `master` (a surface name, or one per non-empty class: `write_wedge_copies`)."""
     which, used = thickness_classes(thick, bins)
     for j, k in enumerate(used):
@@ -246,5 +270,5 @@ def write_classes(w, name, elems, thick, face, master, bins, contact_pair, mu, s
         w.line(f"*ELSET, ELSET={sname}E")
         w.id_list(elems[sel])
         w.line(f"*SURFACE, NAME={sname}, TYPE=ELEMENT", f"{sname}E, {face}")
-        contact_pair(w, sname, sname, master[j] if isinstance(master, list) else master, table_for(T), mu, small)
+        contact_pair(w, sname, sname, master[j] if isinstance(master, list) else master, table_for(T, j), mu, small)
         info.n_contact_pairs += 1
