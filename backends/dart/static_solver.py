@@ -38,6 +38,11 @@ from anklelang.physics.newton_kernels import damping_after_step, move_poses, rai
 from anklelang.physics.newton_kernels import regularised_newton_step as _regularised_newton_step
 
 
+# a friction solve the mixed lags leave unconverged goes on with the damped lags only this near equilibrium
+# (residual <= NEAR * tol): farther out the failure stands, and the driver halves the step as before
+NEAR = 1000.0
+
+
 @dataclass
 class StaticOptions:
     tol: float = 1e-6  # relative residual
@@ -151,22 +156,34 @@ class StaticSolver:
         lags = 0
         mixer = None
         damped = o.friction_plain_lags + o.friction_relaxed_lags
+        mixing = True
         while iters < budget:
             R, p, res, it, ev, _ = self._newton(R, p, free, min(o.friction_relag, budget - iters), ev)
             iters += it
             lags += 1
             before = mixer.state() if mixer is not None else None
-            change = fr.lag(R, p, 1.0 if lags <= o.friction_plain_lags or lags > damped else 0.5)
+            plain = lags <= o.friction_plain_lags or (lags > damped and mixing)
+            change = fr.lag(R, p, 1.0 if plain else 0.5)
             ev = self.fm.with_friction(ev, R, p, fr)
             res = self.residual(ev, free)
             if change <= o.friction_tol * (ev.force_scale + 1.0) and res <= o.tol:
                 return R, p, res, iters, ev  # at the plain lag: the Coulomb answer at these normal forces
-            if lags >= damped:  # the damped lags did not settle: mix the lags from here on
+            if lags >= damped and mixing:  # the damped lags did not settle: mix the lags from here on
                 if mixer is None:
                     mixer = LagAccelerator(fr)
                 else:
                     mixer.step(before)
                     ev = self.fm.with_friction(ev, R, p, fr)
+            if iters >= budget and mixer is not None and mixing and res <= NEAR * o.tol:
+                # the mixed lags did not settle either, near equilibrium: they can stall on a residual
+                # floor where the half-damped lags contract (refined + every joint's friction 0.25,
+                # DF20_EV20_ER30 at 10 deg steps: mixed ~1e-5 after the budget; damped alone 6e-7 in 17
+                # lags), so go on from here with the half-damped lags alone for one more budget.  Only a
+                # solve that would have failed takes this path (every converged solve is as before), and
+                # only near equilibrium (NEAR): farther out (the bony bowl block, residual 1.3) the
+                # continued lags let Newton carry a bone off (13 mm / 130 deg), where halving the step finds it.
+                mixing = False
+                budget += o.friction_max_iter
         S = self.scale[free]
         g = -(ev.Q.ravel()[free]) * S
         raise _NoConvergence(res, self._bodies_of(free, g), f"no convergence in {iters} iterations",
