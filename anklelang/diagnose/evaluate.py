@@ -8,6 +8,8 @@ what makes hundreds of runs affordable.
 """
 from __future__ import annotations
 
+import io
+import pickle
 import threading
 import time
 from collections import OrderedDict
@@ -58,6 +60,39 @@ def _task(t):
     return fn(args)
 
 
+class _ForkedPickler(pickle.Pickler):
+    """Pickles a job with the objects the workers inherited at the fork (`Evaluator._inherited`: the spec's
+    compiled model) written as references.  Why: a restraint candidate carries the model it was built on
+    (its struct's "_model", 2.8 MB pickled), so each of its tasks was pickled in the parent and unpickled in
+    a worker for a model the worker already holds: 34 ms of CPU a task against 0.3 ms by reference (session
+    15, at load 11), ~170 such tasks in the benchmark's null diagnosis, the worker idle while it came."""
+
+    def __init__(self, f, inherited: dict[int, str]):
+        super().__init__(f, protocol=pickle.HIGHEST_PROTOCOL)
+        self._inherited = inherited
+
+    def persistent_id(self, obj):
+        return self._inherited.get(id(obj))  # None: pickled as usual
+
+
+class _ForkedUnpickler(pickle.Unpickler):
+    def persistent_load(self, token):
+        return _ACTIVE._inherited_objects[token]
+
+
+def pack_job(args, inherited: dict[int, str]) -> bytes:
+    """`args` as bytes, the inherited objects by reference (_ForkedPickler)."""
+    buf = io.BytesIO()
+    _ForkedPickler(buf, inherited).dump(args)
+    return buf.getvalue()
+
+
+def _packed_job(blob: bytes):
+    """A z_batch job packed by pack_job, in a worker: its references resolved to this process's inherited
+    objects (the same content: they are immutable and were copied by the fork)."""
+    return _job(_ForkedUnpickler(io.BytesIO(blob)).load())
+
+
 def _forked() -> None:
     """A forked worker's start: the counters' lock anew (the pool forks under it, and a worker added later
     may fork while a stage's thread holds it; the worker has one thread, and its runs count under it)."""
@@ -91,7 +126,10 @@ class Evaluator:
         self.n_runs = 0
         self.n_discarded = 0  # protocol runs done ahead of a decision that made them unneeded (lanes.py)
         self.run_seconds = 0.0
+        self.protocol_seconds: dict[str, float] = {}  # protocol -> wall s of its last run here (z_batch's order)
         self.force_evaluations = 0  # contact + fiber passes of the runs in this process (a work count)
+        self._inherited: dict[int, str] = {}  # id -> token of the objects the workers inherit (pack_job)
+        self._inherited_objects: dict[str, object] = {}
         self._wanted: list[tuple] = []  # runs of the spec as given to do in the background (prefetch)
         self._fetched: dict = {}  # their (key, protocol, step) -> threading.Event, and then the result
 
@@ -183,7 +221,10 @@ class Evaluator:
                     self._runs[k] = simulate(model, proto, driver="static", force_model=fm, **opts)
                 except SimulationError as exc:
                     self._runs[k] = exc
-                self._book(self.lane(), 1, time.perf_counter() - t0)
+                seconds = time.perf_counter() - t0
+                if step_deg == self.step_deg:  # what a split job's part costs: the dearest go out first
+                    self.protocol_seconds[proto] = seconds
+                self._book(self.lane(), 1, seconds)
             r = self._runs[k]
             if isinstance(r, SimulationError):
                 return None
@@ -304,11 +345,12 @@ class Evaluator:
         """z for many (cand, x, obs, recal) jobs, on forked workers when there are several;
         `on_done()`, when set, is called as each job finishes, in order (a progress bar).
 
-        With at least as many jobs as workers each job runs on one worker, its protocols one after
-        the other, so they share their opening phases (Evaluator.prefix_store: the preload once per
-        model); fewer jobs (a refit's line-search point) are split by protocol, so they still run in
-        parallel.  Workers are forked after the first runs, so they inherit the compiled model and
-        the contact geometry; what they simulate is not cached back (each job is new anyway).
+        A job runs on one worker, its protocols one after the other, so they share their opening phases
+        (Evaluator.prefix_store: the preload once per model); the jobs that would leave a worker idle
+        (`split_jobs`: a refit's line-search point, the last of an odd batch) are split by protocol, the
+        dearest protocol first, so they still run in parallel.  Workers are forked after the first runs, so
+        they inherit the compiled model and the contact geometry; what they simulate is not cached back
+        (each job is new anyway).
         """
         done = self.on_done or (lambda: None)
         if self.workers <= 1:
@@ -322,24 +364,28 @@ class Evaluator:
             return out
         lane = self.lane()
         dispatch = self._dispatcher()
-        # fewer jobs than workers are split by protocol, unless other lanes keep the workers busy: a job's
-        # protocols on one worker share their opening phases (prefix_store), split they run them twice
-        whole = len(jobs) >= self.workers or dispatch.busy_without(lane)
+        split = self.split_jobs(len(jobs), dispatch.busy_without(lane))
         parts, owners = [], []
         for i, (cand, x, obs, recal) in enumerate(jobs):
-            if whole:
+            if i < len(jobs) - split:
                 parts.append((cand, x, obs, recal))
                 owners.append((i, np.ones(len(obs), bool)))
-                continue
+        tail = []  # the split jobs' protocols, the dearest first (the whole jobs are already on their way)
+        for i in range(len(jobs) - split, len(jobs)):
+            cand, x, obs, recal = jobs[i]
             for proto in obs.protocols():
-                mask = obs.protocol == proto
-                parts.append((cand, x, obs.subset(mask), recal))
-                owners.append((i, mask))
+                tail.append((-self.protocol_seconds.get(proto, 0.0), len(tail), i, proto))
+        for _cost, _seq, i, proto in sorted(tail):
+            cand, x, obs, recal = jobs[i]
+            mask = obs.protocol == proto
+            parts.append((cand, x, obs.subset(mask), recal))
+            owners.append((i, mask))
         out = [np.zeros(len(j[2])) for j in jobs]
-        left = [1 if whole else len(j[2].protocols()) for j in jobs]
+        left = [1 if i < len(jobs) - split else len(j[2].protocols()) for i, j in enumerate(jobs)]
         runs = sum(len(j[2].protocols()) for j in jobs)  # protocol runs, however they were split
         try:
-            tasks = [(_job, (*p, self.step_deg, self.share_prefixes)) for p in parts]
+            tasks = [(_packed_job, pack_job((*p, self.step_deg, self.share_prefixes), self._inherited))
+                     for p in parts]
             for (i, mask), z in zip(owners, dispatch.imap(tasks, lane)):
                 if z is None or out[i] is None:
                     out[i] = None
@@ -351,6 +397,20 @@ class Evaluator:
         finally:
             self._book(lane, runs)
         return out
+
+    def split_jobs(self, n: int, busy: bool) -> int:
+        """How many of a batch's n jobs (the last ones) go to the workers split by protocol.
+
+        A job on one worker runs its protocols one after the other and shares their opening phases
+        (prefix_store: the preload once); split, each worker that takes a part runs the preload again, but
+        the parts run side by side.  So only jobs that would leave a worker idle are split: all of them when
+        there are fewer jobs than workers (a refit's line-search point), else the last round's remainder
+        (3 or 9 jobs on 2 workers: the last job alone on one worker while the other idles), and none while
+        other lanes' work keeps the workers busy.  What a job computes does not depend on how it was
+        split (each protocol run is deterministic, and a restored opening is the same computation)."""
+        if busy or self.workers <= 1:
+            return 0
+        return n if n < self.workers else n % self.workers
 
     # -- lanes: stages that feed the pool side by side (lanes.py, parallel.py) ---------------------
     @property
@@ -489,6 +549,12 @@ class Evaluator:
 
                 global _ACTIVE
                 _ACTIVE = self
+                # what the workers hold from the fork, sent by reference (pack_job): the compiled spec, an
+                # immutable IR object (Frozen); a model made later is pickled by value
+                base = getattr(self, "base", None)  # (none in the tests' analytic stand-in)
+                if base is not None:
+                    self._inherited_objects = {"base": base}
+                    self._inherited = {id(base): "base"}
                 self._pool = mp.get_context("fork").Pool(self.workers, initializer=_forked)
                 self._dispatch = lanes.Dispatcher(self._pool, self.workers, _task)
                 self._start_prefetch()

@@ -446,15 +446,22 @@ def other_places(ev, lf: LocalFit) -> LocalFit:
     χ² 87.8 on 90 values at the spec's ATaF sites, the truth's place never fitted) cannot be rejected by the
     fitted cases; the next starts may reach a deeper one.  Run only for a fit in contention (rank.CONTEND):
     each round costs ~15-30 run sets."""
+    from anklelang.diagnose import parallel
+
     if lf.problem is None or not lf.alternates:
         return lf
     best, problems = (lf.problem, lf.x, lf.z), [lf.problem]
+    alts = []
     for cand, x0, z0 in lf.alternates:
         alt = _Problem(ev, cand, lf.problem.obs, [0])
         x0 = np.asarray(x0, float)
         if np.array_equal(alt.inside(x0), x0):  # simulated with the starts
             alt.store(x0.tobytes(), z0)
-        xa, za = alt.local(x0, rounds=1)
+        alts.append((alt, x0))
+    # each alternate's round on its own problem, side by side on the workers (one's line-search points, a run
+    # set split by protocol, leave a worker idle that the other's runs take); compared in order as before
+    rounds = parallel.side_by_side(ev, [lambda a=a, x0=x0: a.local(x0, rounds=1) for a, x0 in alts])
+    for (alt, _x0), (xa, za) in zip(alts, rounds):
         problems.append(alt)
         if float(za @ za) < float(best[2] @ best[2]):
             best = (alt, xa, za)
