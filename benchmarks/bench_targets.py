@@ -17,8 +17,10 @@ Rows (baseline = the issue's measurement before the work, 2-core machine):
            protocol (ER30_sens; benchmarks/sample_cost.py separates a sample's parts); the
            1000-sample wall on 2 idle cores is projected from its CPU (not run: ~20 min)
   dynamic  the dynamic driver on ER30 with friction 0.05 (in this process, force model built once), one run
-  diagnose one `anklec diagnose` (benchmarks/concealed_effects.py, case `none`: the refined spec, the
-           four chapter-4 cases, one held out); minutes of CPU: only with --rows diagnose or all
+  diagnose benchmarks/concealed_effects.py case `none` (the refined spec's truth recorded with noise, the
+           four chapter-4 cases, one held out, 10 deg steps, 3 mm contact samples), then one `anklec
+           diagnose` of those recordings alone with the same options (the row's value); minutes of CPU:
+           only with --rows diagnose or all
   suite    `make test` in a fresh clone of this repository's HEAD (venv, install with the kernel
            compile, pytest); ~8 min on 2 idle cores: only with --rows suite or all
 
@@ -194,10 +196,18 @@ def row_sample(args) -> dict:
     simulate(model, proto)  # warm
     solve_cpu = statistics.median(_timing.cpu_timed(lambda: simulate(model, proto))[1] for _ in range(3))
     per = statistics.mean(cpus)
+    # a few rows cannot decide the 1.5x line: a sample's solve path varies 0.3-0.8 s (1-4 snap-throughs, one of
+    # the 1000 took 10.7 s), so the mean of 6 has a standard error of ~0.1 s (session 14's quiet study: 6-row
+    # means of its own samples range 0.33-0.54 s, 5-95 %), and here the geometry memo starts cold (0.06 s a
+    # variant against 0.016 after a worker's first ~300 samples).  The issue's measure is the whole study's
+    # CPU over its samples (docs/performance.md, "Session 15 (diagspeed)"); this row says where a sample goes.
+    se = statistics.stdev(cpus) / len(cpus) ** 0.5 if len(cpus) > 1 else float("nan")
     return {"wall": statistics.mean(walls), "cpu": per, "value": per,
             "note": (f"{args.samples} random rows of the {n}-sample design ({failed} failed; per sample "
-                     + ", ".join(f"{k} {v:.2f}" for k, v in parts.items()) + f"); one {proto} solve of the spec itself (median of 3): "
-                     f"{solve_cpu:.2f} s CPU -> ratio {per / solve_cpu:.2f}; 1000 samples on 2 idle cores "
+                     + ", ".join(f"{k} {v:.2f}" for k, v in parts.items()) + f"; mean {per:.3f} +- {se:.3f} s (1 SE)); "
+                     f"one {proto} solve of the spec itself (median of 3): {solve_cpu:.2f} s CPU -> ratio "
+                     f"{per / solve_cpu:.2f} +- {se / solve_cpu:.2f} (a few rows, cold memo: the 1000-sample study's "
+                     f"CPU over its samples is the measure); 1000 samples on 2 idle cores "
                      f"~{1000 * per / 2:.0f} s projected from the CPU")}
 
 
@@ -216,11 +226,27 @@ def row_dynamic(args) -> dict:
 
 
 def row_diagnose(args) -> dict:
+    """The harness as sessions 3-14 timed it (benchmarks/concealed_effects.py none: the truth compiled and
+    recorded, then the diagnosis and its report), then `anklec diagnose` alone on the recordings it wrote,
+    with the harness's options: the command the issue's row names.  The two diagnosis.json must agree (but
+    for their timings and paths): else the row fails."""
     out = Path(tempfile.mkdtemp(prefix="bench-diagnose-"))
-    wall, cpu, proc = _timed_subprocess([sys.executable, "benchmarks/concealed_effects.py", "--out", str(out),
-                                         "none"])
+    wall_h, cpu_h, proc = _timed_subprocess([sys.executable, "benchmarks/concealed_effects.py", "--out", str(out),
+                                             "none"])
     last = [ln for ln in proc.stdout.strip().splitlines() if ln.strip()][-1:] or [""]
-    return {"wall": wall, "cpu": cpu, "value": wall, "note": f"case `none`; {last[0][:200]}"}
+    rec, cli = out / "none" / "recordings.csv", out / "cli"
+    wall, cpu, _p = _timed_subprocess([str(BIN / "anklec"), "diagnose", SPEC, "--data", str(rec), "--holdout",
+                                       "DF20_EV20_ER30", "-o", str(cli), "--step-deg", "10",
+                                       "--contact-resolution", "3", "--sites", "1", "--workers", "2"])
+    a, b = (json.loads((d / "diagnosis.json").read_text()) for d in (out / "none" / "out", cli))
+    skip = {"seconds", "spec", "data", "search_steps"}
+    same = {k: v for k, v in a.items() if k not in skip} == {k: v for k, v in b.items() if k not in skip}
+    if not same:
+        raise SystemExit(f"bench diagnose: `anklec diagnose` and the harness disagree ({out})")
+    return {"wall": wall, "cpu": cpu, "value": wall,
+            "note": (f"`anklec diagnose` alone {wall:.1f} s wall, {cpu:.1f} s CPU, {b['verdict']}, {b['runs']} runs, "
+                     f"diagnosis.json = the harness's; the harness (case `none`, truth recorded first, as sessions "
+                     f"3-14 timed it) {wall_h:.1f} s wall, {cpu_h:.1f} s CPU; {last[0][:120]}")}
 
 
 def row_suite(args) -> dict:
