@@ -31,10 +31,14 @@ class _InProcess:
         return False
 
     def imap(self, tasks, lane):
-        for _fn, blob in tasks:
+        for fn, blob in tasks:
             cand, x, obs, recal, _step, _share = pickle.loads(blob)  # (the stand-in inherits nothing by reference)
             self.parts.append((None if x is None else float(np.atleast_1d(x)[0]), tuple(obs.protocols())))
-            yield self.ev.z(cand, x, obs, recal)
+            active, evaluate._ACTIVE = evaluate._ACTIVE, self.ev
+            try:
+                yield fn(blob)  # a whole job's z, or a split part's (z, its run failed)
+            finally:
+                evaluate._ACTIVE = active
 
 
 def _lock():

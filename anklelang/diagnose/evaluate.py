@@ -93,6 +93,15 @@ def _packed_job(blob: bytes):
     return _job(_ForkedUnpickler(io.BytesIO(blob)).load())
 
 
+def _packed_part(blob: bytes):
+    """One protocol of a job split by z_batch: (its z, whether its run failed).  Why the flag: a job's model
+    whose run fails for any protocol has no runs at all (Evaluator.runs), so one worker scores every point of
+    the job PENALTY; a part sees only its own protocol, and z_batch gives the whole job PENALTY from the flag."""
+    _ACTIVE._tls.run_failed = False
+    z = _packed_job(blob)
+    return z, bool(getattr(_ACTIVE._tls, "run_failed", False))
+
+
 def _forked() -> None:
     """A forked worker's start: the counters' lock anew (the pool forks under it, and a worker added later
     may fork while a stage's thread holds it; the worker has one thread, and its runs count under it)."""
@@ -256,10 +265,12 @@ class Evaluator:
         else:
             runs = self.runs(self.model(cand if physics else None, x, recal), protos, key)
         if runs is None:
+            self._tls.run_failed = True  # (a split job's part: z_batch fails the whole job, _packed_part)
             return np.full(len(obs), np.nan)
         change = cand.view(x) if cand is not None and model_override is None else {}
         tare_runs = self.tare_runs(change, recal, protos, key)
         if tare_runs is False:
+            self._tls.run_failed = True
             return np.full(len(obs), np.nan)
         return self.read(runs, obs, model_override or self.base, change, tare_runs)
 
@@ -370,6 +381,7 @@ class Evaluator:
             if i < len(jobs) - split:
                 parts.append((cand, x, obs, recal))
                 owners.append((i, np.ones(len(obs), bool)))
+        whole = len(parts)  # parts[:whole] are whole jobs, the rest split jobs' protocols
         tail = []  # the split jobs' protocols, the dearest first (the whole jobs are already on their way)
         for i in range(len(jobs) - split, len(jobs)):
             cand, x, obs, recal = jobs[i]
@@ -384,11 +396,19 @@ class Evaluator:
         left = [1 if i < len(jobs) - split else len(j[2].protocols()) for i, j in enumerate(jobs)]
         runs = sum(len(j[2].protocols()) for j in jobs)  # protocol runs, however they were split
         try:
-            tasks = [(_packed_job, pack_job((*p, self.step_deg, self.share_prefixes), self._inherited))
-                     for p in parts]
-            for (i, mask), z in zip(owners, dispatch.imap(tasks, lane)):
+            tasks = [(_packed_job if n < whole else _packed_part,
+                      pack_job((*p, self.step_deg, self.share_prefixes), self._inherited))
+                     for n, p in enumerate(parts)]
+            failed = set()  # split jobs a part of which had a failed run: PENALTY everywhere, as on one worker
+            for n, ((i, mask), z) in enumerate(zip(owners, dispatch.imap(tasks, lane))):
+                if n >= whole:
+                    z, run_failed = z
+                    if run_failed:
+                        failed.add(i)
                 if z is None or out[i] is None:
                     out[i] = None
+                elif i in failed:
+                    out[i][:] = PENALTY
                 else:
                     out[i][mask] = z
                 left[i] -= 1
