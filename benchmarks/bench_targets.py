@@ -225,6 +225,17 @@ def row_dynamic(args) -> dict:
             "note": f"max KE/IE {res.energy_ratio_max:.4f}; {res.notes[-1] if res.notes else ''}"}
 
 
+def diagnose_command(rec: Path, out: Path) -> list[str]:
+    """`anklec diagnose` with the harness's options, read from tests/concealed_cases.py (the proof tier's set-up,
+    which the harness uses: its step, contact sampling, held-out case, one site per pair, the options' 2
+    workers), so the row times the diagnosis the harness made and not another one when that set-up changes."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    import concealed_cases as T
+
+    return [str(BIN / "anklec"), "diagnose", T.REFINED, "--data", str(rec), "--holdout", ",".join(T.HOLDOUT), "-o", str(out), "--step-deg", f"{T.STEP_DEG:g}", "--contact-resolution",
+            f"{T.CONTACT_RES:g}", "--sites", "1", "--workers", "2"]
+
+
 def row_diagnose(args) -> dict:
     """The harness as sessions 3-14 timed it (benchmarks/concealed_effects.py none: the truth compiled and
     recorded, then the diagnosis and its report), then `anklec diagnose` alone on the recordings it wrote,
@@ -235,9 +246,7 @@ def row_diagnose(args) -> dict:
                                              "none"])
     last = [ln for ln in proc.stdout.strip().splitlines() if ln.strip()][-1:] or [""]
     rec, cli = out / "none" / "recordings.csv", out / "cli"
-    wall, cpu, _p = _timed_subprocess([str(BIN / "anklec"), "diagnose", SPEC, "--data", str(rec), "--holdout",
-                                       "DF20_EV20_ER30", "-o", str(cli), "--step-deg", "10",
-                                       "--contact-resolution", "3", "--sites", "1", "--workers", "2"])
+    wall, cpu, _p = _timed_subprocess(diagnose_command(rec, cli))
     a, b = (json.loads((d / "diagnosis.json").read_text()) for d in (out / "none" / "out", cli))
     skip = {"seconds", "spec", "data", "search_steps"}
     same = {k: v for k, v in a.items() if k not in skip} == {k: v for k, v in b.items() if k not in skip}
