@@ -47,6 +47,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
+# the deck variants' `slaves` mode of calculix_surface_fields.with_deck (deck_nodes*: the deck's nodes on the
+# static driver's own field; until review, session 15, every one but deck_shells was built as "deck")
+DECK_SLAVES = {"deck_shells": "static", "deck": "deck", "deck_nodes": "nodes", "deck_nodes_own_T": "nodes_own_T"}
 VARIANTS = ("default", "every", "classes", "facets", "shells", "cells_facets", "cells_shells", "deck_shells", "deck", "deck_nodes", "deck_nodes_own_T", "every_sdf0.25", "default_sdf0.25")
 
 
@@ -75,10 +78,10 @@ def force_model(model, variant: str, deck=None):
 
         return with_deck_surfaces(ForceModel(model), model, variant[len("cells_"):])
     fm = ForceModel(model, contact_resolution=None)
-    if variant in ("deck_shells", "deck", "deck_nodes", "deck_nodes_own_T", "every_sdf0.25", "default_sdf0.25"):  # an exported deck's own shells (and slaves)
+    if variant in DECK_SLAVES:  # an exported deck's own shells and/or slave nodes
         from calculix_surface_fields import with_deck
 
-        return with_deck(fm, model, deck, "static" if variant == "deck_shells" else "deck")
+        return with_deck(fm, model, deck, DECK_SLAVES[variant])
     if variant in ("facets", "shells"):
         from calculix_surface_fields import with_deck_surfaces
 
