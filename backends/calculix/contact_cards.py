@@ -71,6 +71,8 @@ def offset_master() -> bool:
 # flag for the whole deck, allocont.f).  Over the refined ER30's last 7.5 deg at 0.5 deg the latter ended with
 # the moment +1.4 % over the every-sample static driver instead of +9.7 % at 1.36 x the CPU (docs/validation.md,
 # session 14); a whole run with it was not made (the preload did not converge that way in session 5's deck).
+# Session 15: that difference was the shadows of the raised shells (a node sliding into one loses its element
+# inside the increment): with them halved (offset_contact.RAISE_PER_CLASS) both pairings end together.
 CONTACT_PAIRINGS = ("increment", "iteration")
 
 

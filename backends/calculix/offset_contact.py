@@ -39,10 +39,9 @@ OFFSET_REGULARISATION = 1.0e-2
 # wedge-shaped shadow in which a node projects into neither (ccx gives it no contact element), and it grows with
 # that depth: at neutral the per-class raise halves the refined ER30's loaded slave area in shadows (14.8 -> 7.7 %
 # on the tibia's shell, 18.3 -> 7.6 % on the navicular's) and brings ccx's distances nearer the static driver's
-# field.  Not the default: over the refined ER30's last 7.5 deg (paired every iteration) it ends FARTHER from the
-# static driver (ATaT 45.6 -> 58.8 N against 36.2, moment +1.4 -> +10.5 % of the every-sample reference;
-# docs/validation.md, session 15): both shells agree with the field to ~0.01 mm and the stiff fibers move by
-# 10-30 % between them.
+# field.  Not the default: over the refined ER30's last 7.5 deg it changes nothing paired once per increment
+# (the default; ATaT 58.0 -> 58.6 N against the static driver's 36.2) and, paired every iteration, takes away that
+# pairing's difference (45.6 -> 58.8 N), which was the shadows' softness (docs/validation.md, session 15).
 RAISE_PER_CLASS = False
 
 
