@@ -72,3 +72,18 @@ def test_a_split_job_with_a_failed_run_scores_as_on_one_worker(monkeypatch):
     ok = [(cand, np.array([1.0]), fit, None)]  # and a job without a failure is split as before
     np.testing.assert_array_equal(two.z_batch(ok)[0], one.z_batch(ok)[0])
     assert not np.any(two.z_batch(ok)[0] == PENALTY)
+
+
+def test_on_forked_workers_too():
+    """The same through the real pool (the part's flag set and read in the worker)."""
+    fit = _recordings(_eversion_lock, [12.0])
+    protos = fit.protocols()
+    cand = _Effect("lock", [Param("k", "N/mm", 0, 50, 0, 1, 1)], _eversion_lock)
+    jobs = [(cand, np.array([3.0]), fit, None)]
+    expect = _FailsOneProtocol(1, protos[0]).z_batch(jobs)
+    two = _FailsOneProtocol(2, protos[0])
+    try:
+        got = two.z_batch(jobs)
+    finally:
+        two.close()
+    np.testing.assert_array_equal(got[0], expect[0])
