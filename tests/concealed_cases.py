@@ -17,7 +17,7 @@ from anklelang.diagnose import spec_edit
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REFINED = os.path.join(ROOT, "specs", "refined.ankle")
-STEP_DEG = 10.0  # coarse load steps: recordings at 10, 20, 30 deg lie on steps
+STEP_DEG = 2.5  # load steps the recordings (10, 20, 30 deg) lie on; 10 deg put a truth on a branch finer steps do not (session 15)
 CONTACT_RES = 3.0  # mm: coarse contact sampling, used for the truth and the diagnosis alike
 # the set-up: four Table 12 cases, the combined DF20_EV20_ER30 held out
 CASES = {"ER30": ("ER30", [10, 20, 30]), "EV20_ER30": ("EV20_ER30", [10, 20, 30]),
