@@ -526,17 +526,22 @@ def test_raised_shell_faces_sit_at_the_raise_from_the_faces_they_offset():
     assert np.allclose(raised - np.asarray(flat.vertices)[used], [0.0, 0.0, 3.0])  # a flat patch: straight up
 
 
+def _box_model_with_thickness_classes(tmp_path):
+    """The box contact model with its dome's cartilage 0.7-1.3 mm thick across x: several thickness classes."""
+    model = box_contact_model(tmp_path)
+    dome = model.layer("dome")
+    thick = [0.7 + 0.6 * (x + 4.75) / 9.5 for x, _y, _z in dome.points]
+    return model.model_copy(update={"cartilage": [l if l.name != "dome" else l.model_copy(update={"thickness": thick})
+                                                  for l in model.cartilage]})
+
+
 def test_every_contact_pair_has_a_master_surface_of_its_own_nodes(tmp_path):
     """ccx catalogues master-triangle neighbours by node ids over all pairs at once, so pairs sharing a
     master surface walk off their own triangles and drop slave nodes (25-36 % of the refined model's):
     each thickness class's pair gets its own copy of the raised shell, whose S2 nodes no other pair uses."""
     import re
 
-    model = box_contact_model(tmp_path)
-    dome = model.layer("dome")
-    thick = [0.7 + 0.6 * (x + 4.75) / 9.5 for x, _y, _z in dome.points]  # 0.7-1.3 mm: several classes
-    model = model.model_copy(update={"cartilage": [l if l.name != "dome" else l.model_copy(update={"thickness": thick})
-                                                   for l in model.cartilage]})
+    model = _box_model_with_thickness_classes(tmp_path)
     export_deck(model, "P", tmp_path / "d.inp")
     text = (tmp_path / "d.inp").read_text()
     masters = re.findall(r"\*CONTACT PAIR[^\n]*\n[^,\n]+, *(\w+)", text)
@@ -561,11 +566,7 @@ def test_each_thickness_class_has_its_shell_raised_the_clearance_above_its_own_t
     import backends.calculix.offset_contact as OC
     from backends.calculix.contact_cards import CONTACT_CLEARANCE
 
-    model = box_contact_model(tmp_path)
-    dome = model.layer("dome")
-    thick = [0.7 + 0.6 * (x + 4.75) / 9.5 for x, _y, _z in dome.points]  # 0.7-1.3 mm: several classes
-    model = model.model_copy(update={"cartilage": [l if l.name != "dome" else l.model_copy(update={"thickness": thick})
-                                                   for l in model.cartilage]})
+    model = _box_model_with_thickness_classes(tmp_path)
     export_deck(model, "P", tmp_path / "side.inp")
     side = (tmp_path / "side.inp").read_text()
     his = [float(hi) for _lo, hi, _T, _b, _s, master in re.findall(
